@@ -1,0 +1,134 @@
+//! Evaluation (DESIGN section 3): mean per-step distance in episode 1 (zero-shot)
+//! and episode 2 (one-shot after an expert demonstration), closed loop, with 95%
+//! intervals over tasks; and the reference policies' table.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::fps::FpsPolicy;
+use crate::policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+use crate::pool::{Pairing, TaskSampler};
+use crate::rollout::{rollout, Actor};
+use crate::stroke_env::EnvConfig;
+use crate::task::Task;
+
+/// A mean with its 95% normal interval over `n` values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Interval {
+    /// The mean.
+    pub mean: f64,
+    /// Half the width of the 95% interval, `1.96 sd / sqrt(n)`.
+    pub half_width: f64,
+    /// Number of values.
+    pub n: usize,
+}
+
+impl Interval {
+    /// The mean and 95% interval of `values`.
+    pub fn of(values: &[f64]) -> Interval {
+        let n = values.len();
+        if n == 0 {
+            return Interval { mean: f64::NAN, half_width: f64::NAN, n };
+        }
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let var = if n > 1 { values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+        Interval { mean, half_width: 1.96 * (var / n as f64).sqrt(), n }
+    }
+}
+
+impl std::fmt::Display for Interval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.4} ± {:.4}", self.mean, self.half_width)
+    }
+}
+
+/// One policy's figures on one task set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalResult {
+    /// The policy's name.
+    pub policy: String,
+    /// Episode-1 distance with no demonstration (`None` for copy).
+    pub zero_shot: Option<Interval>,
+    /// Episode-2 distance after an expert demonstration, closed loop.
+    pub one_shot: Option<Interval>,
+    /// The one-shot distance at each step `t = 1..H`, averaged over tasks.
+    pub one_shot_by_step: Vec<f64>,
+}
+
+/// `count` evaluation sequences (episode tasks) drawn from a sampler with `seed`.
+pub fn sample_eval_tasks(sampler: &TaskSampler, pairing: Pairing, count: usize, seed: u64) -> Result<Vec<Vec<Task>>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let t = sampler.sample(&mut rng)?;
+            sampler.episode_tasks(&t, pairing, 2, &mut rng)
+        })
+        .collect()
+}
+
+/// Evaluates a policy on task sequences (each of at least 2 episode tasks).
+/// Rollout `i` uses seed `seed + i` for its noise, so policies compared with the
+/// same seed see the same goal images and demonstrations.
+pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, seed: u64) -> Result<EvalResult> {
+    let mut zero = Vec::new();
+    let mut one = Vec::new();
+    let mut by_step = vec![0.0f64; cfg.horizon];
+    for (i, seq) in tasks.iter().enumerate() {
+        let s = seed.wrapping_add(i as u64);
+        if !policy.needs_demonstration() {
+            let r = rollout(&seq[..1], &[Actor::Policy], policy, cfg, s)?;
+            zero.push(r[0].distance());
+        }
+        let r = rollout(&seq[..2], &[Actor::Demonstrator, Actor::Policy], policy, cfg, s)?;
+        one.push(r[1].distance());
+        for (acc, rew) in by_step.iter_mut().zip(&r[1].rewards) {
+            *acc -= *rew as f64;
+        }
+    }
+    let n = tasks.len().max(1) as f64;
+    by_step.iter_mut().for_each(|v| *v /= n);
+    Ok(EvalResult {
+        policy: policy.name(),
+        zero_shot: (!zero.is_empty()).then(|| Interval::of(&zero)),
+        one_shot: (!one.is_empty()).then(|| Interval::of(&one)),
+        one_shot_by_step: by_step,
+    })
+}
+
+/// How many fresh training tasks the mean policy averages when N = all.
+pub const MEAN_POLICY_SAMPLE: usize = 2048;
+
+/// The reference policies for a training sampler: expert, copy, mean (over the
+/// pool, or over [`MEAN_POLICY_SAMPLE`] fresh training tasks when N = all) and,
+/// when the pool is finite, F-PS.
+pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig, seed: u64) -> Result<Vec<Box<dyn Policy>>> {
+    let mean = match train.pool() {
+        Some(pool) => MeanPolicy::from_tasks(pool),
+        None => {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xA5A5);
+            let sample = (0..MEAN_POLICY_SAMPLE).map(|_| train.fresh_task(&mut rng)).collect::<Result<Vec<_>>>()?;
+            MeanPolicy::from_tasks(&sample)
+        }
+    };
+    let mut out: Vec<Box<dyn Policy>> = vec![Box::new(ExpertPolicy::default()), Box::new(CopyPolicy::default()), Box::new(mean)];
+    if let Some(pool) = train.pool() {
+        out.push(Box::new(FpsPolicy::new(pool, pairing, train.corpus(), cfg)?));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interval_of_constant_values_is_tight() {
+        let i = Interval::of(&[0.5; 10]);
+        assert_eq!(i.mean, 0.5);
+        assert_eq!(i.half_width, 0.0);
+        let j = Interval::of(&[0.0, 1.0]);
+        assert!((j.mean - 0.5).abs() < 1e-12 && (j.half_width - 1.96 * 0.5).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,90 @@
+//! # The Omniglot stroke environment for in-context RL
+//!
+//! ## Description
+//! Write a character. A task `T = (drawing, dynamics)` pairs a drawing (Omniglot,
+//! or a seeded synthetic glyph) resampled to `H = 50` points with a hidden affine
+//! map `A_T` (rotation, shear, zoom, shift about the canvas centre) from action
+//! space to the canvas. Because `A_T` is hidden, the goal image alone cannot tell
+//! which actions write it: the dynamics must be inferred from context.
+//!
+//! ## Action space
+//! [`Action`] `(x, y, lift)`, `f32`, unbounded (expert actions may leave the unit
+//! square). The pen moves to `p_t = A_T(x, y)`, inking a segment from `p_{t-1}`
+//! unless `lift >= 0.5`.
+//!
+//! ## Observation space
+//! Per episode first the goal image ([`GoalImage`], `S x S` in `[0, 1]`, default
+//! `S = 32`), then per step an [`Observation`] of [`OBS_DIM`] = 7 floats
+//! `[a_{t-1} (3), p_{t-1} (2), r_{t-1}, (t - 1) / H]`, all zeros at `t = 1`, and
+//! after the last step the END token `(a_H, p_H, r_H, 1)`.
+//!
+//! ## Rewards
+//! `r_t = -|| (x, y) - a*_t.xy ||_2` in action space, with the expert action
+//! `a*_t = (A_T^-1(g_t), lift_t)`. The expert earns 0 every step.
+//!
+//! ## Starting state
+//! [`StrokeEnv::reset`] draws the goal image's noise from its seed; the pen has
+//! no position yet (no segment is inked at the first step).
+//!
+//! ## Episode end
+//! `terminated` after exactly `H` steps; never truncated.
+//!
+//! ## Arguments
+//! [`EnvConfig`]: horizon, image size, pen width and the augmentations of the
+//! paper's Table 1 ([`AugmentConfig`], each switchable). Task pools
+//! ([`TaskSampler`]: N tasks or N = all, train / test split, `same` / `cross`
+//! pairing), the pretraining [`SequenceBuilder`], reference policies and
+//! [`evaluate`] complete the crate.
+//!
+//! ## Example
+//! ```
+//! use std::sync::Arc;
+//! use icrl_env::{Corpus, EnvConfig, PoolSize, Split, StrokeEnv, TaskSampler};
+//! let corpus = Arc::new(Corpus::synthetic(Default::default(), 50)?);
+//! let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, Default::default())?;
+//! let task = sampler.fresh_task(&mut rand::thread_rng())?;
+//! let mut env = StrokeEnv::new(task, EnvConfig::default())?;
+//! let (start, _info) = env.reset(42);
+//! assert_eq!(start.goal.pixels.len(), 32 * 32);
+//! let expert = env.expert_actions().to_vec();
+//! let step = env.step(&expert[0])?;
+//! assert_eq!(step.reward, 0.0);
+//! # Ok::<(), icrl_env::Error>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod corpus;
+pub mod demo;
+pub mod drawing;
+pub mod error;
+pub mod eval;
+pub mod fps;
+pub mod geometry;
+pub mod io;
+pub mod omniglot;
+pub mod policy;
+pub mod pool;
+pub mod render;
+pub mod rollout;
+pub mod sequence;
+pub mod stroke_env;
+pub mod stroke_file;
+pub mod synthetic;
+pub mod task;
+
+pub use corpus::{Corpus, DataConfig, SourceKind, Split};
+pub use demo::DemoFile;
+pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
+pub use error::{Error, Result};
+pub use eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult, Interval};
+pub use fps::FpsPolicy;
+pub use geometry::{Dynamics, Point};
+pub use omniglot::Omniglot;
+pub use policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+pub use pool::{Pairing, PoolSize, TaskSampler};
+pub use render::GoalImage;
+pub use rollout::{rollout, Actor, EpisodeRecord};
+pub use sequence::{Batch, SequenceBuilder, SequenceConfig};
+pub use stroke_env::{EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT};
+pub use synthetic::{GlyphId, SyntheticConfig};
+pub use task::{Action, AugmentConfig, DrawingId, Task};

@@ -1,0 +1,174 @@
+//! The policy interface (a policy reads the token stream of a sequence, exactly
+//! what the transformer sees) and the simple reference policies of DESIGN
+//! section 3: expert, copy and mean. F-PS lives in [`crate::fps`].
+
+use crate::error::Result;
+use crate::render::GoalImage;
+use crate::stroke_env::Observation;
+use crate::task::{Action, Task};
+
+/// An agent that reads a sequence token by token: for each episode the goal
+/// image, then one observation per step (answering each with an action), then
+/// the END token.
+///
+/// During a demonstration episode the driver still calls [`Policy::act`] on every
+/// step token (so the policy's context grows exactly as in pretraining) but
+/// executes the demonstrator's action instead of the answer.
+pub trait Policy {
+    /// A short name for tables.
+    fn name(&self) -> String;
+
+    /// Forgets the context: a new sequence (task) starts.
+    fn reset(&mut self) -> Result<()>;
+
+    /// An episode starts with this goal image (the IMG token).
+    fn begin_episode(&mut self, goal: &GoalImage) -> Result<()>;
+
+    /// The next action given observation `o_t` (a step token).
+    fn act(&mut self, obs: &Observation) -> Result<Action>;
+
+    /// The episode ends; `last` holds `(a_H, p_H, r_H, 1)` (the END token).
+    fn end_episode(&mut self, last: &Observation) -> Result<()>;
+
+    /// True for policies that only make sense after a demonstration (copy): the
+    /// evaluation reports no zero-shot figure for them.
+    fn needs_demonstration(&self) -> bool {
+        false
+    }
+
+    /// Oracle hook: the evaluation passes each episode's true task here before the
+    /// episode starts. Only the expert uses it; learned policies must ignore it.
+    fn observe_task(&mut self, _task: &Task) {}
+}
+
+/// The optimal policy: emits `a*_t` (an oracle; distance 0).
+#[derive(Debug, Default, Clone)]
+pub struct ExpertPolicy {
+    actions: Vec<Action>,
+    t: usize,
+}
+
+impl Policy for ExpertPolicy {
+    fn name(&self) -> String {
+        "expert".into()
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.t = 0;
+        Ok(())
+    }
+    fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
+        self.t = 0;
+        Ok(())
+    }
+    fn act(&mut self, _obs: &Observation) -> Result<Action> {
+        let a = self.actions.get(self.t).copied().unwrap_or_default();
+        self.t += 1;
+        Ok(a)
+    }
+    fn end_episode(&mut self, _last: &Observation) -> Result<()> {
+        Ok(())
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.actions = task.expert_actions();
+    }
+}
+
+/// Replays the demonstration's actions: the ideal one-shot learner under the
+/// `same` pairing. It reads the demonstrated actions back from the token stream
+/// (each step token holds the previous action, the END token the last one).
+#[derive(Debug, Default, Clone)]
+pub struct CopyPolicy {
+    episodes: Vec<Vec<Action>>,
+    current: Vec<Action>,
+    t: usize,
+}
+
+impl Policy for CopyPolicy {
+    fn name(&self) -> String {
+        "copy".into()
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.episodes.clear();
+        self.current.clear();
+        Ok(())
+    }
+    fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
+        self.current.clear();
+        self.t = 0;
+        Ok(())
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Action> {
+        if self.t > 0 {
+            self.current.push(obs.prev_action);
+        }
+        let a = self.episodes.first().and_then(|demo| demo.get(self.t)).copied().unwrap_or(Action { x: 0.5, y: 0.5, lift: 1.0 });
+        self.t += 1;
+        Ok(a)
+    }
+    fn end_episode(&mut self, last: &Observation) -> Result<()> {
+        self.current.push(last.prev_action);
+        self.episodes.push(std::mem::take(&mut self.current));
+        Ok(())
+    }
+    fn needs_demonstration(&self) -> bool {
+        true
+    }
+}
+
+/// Ignores the context: emits the average expert action at step `t` over a set
+/// of tasks (the training pool).
+#[derive(Debug, Clone)]
+pub struct MeanPolicy {
+    mean: Vec<Action>,
+    t: usize,
+}
+
+impl MeanPolicy {
+    /// The per-step mean of the tasks' expert actions (lift averaged too).
+    pub fn from_tasks<'a>(tasks: impl IntoIterator<Item = &'a Task>) -> MeanPolicy {
+        let mut sum: Vec<[f64; 3]> = Vec::new();
+        let mut n = 0usize;
+        for task in tasks {
+            let acts = task.expert_actions();
+            if sum.is_empty() {
+                sum = vec![[0.0; 3]; acts.len()];
+            }
+            for (s, a) in sum.iter_mut().zip(&acts) {
+                s[0] += a.x as f64;
+                s[1] += a.y as f64;
+                s[2] += a.lift as f64;
+            }
+            n += 1;
+        }
+        let n = n.max(1) as f64;
+        let mean = sum.iter().map(|s| Action { x: (s[0] / n) as f32, y: (s[1] / n) as f32, lift: (s[2] / n) as f32 }).collect();
+        MeanPolicy { mean, t: 0 }
+    }
+
+    /// The mean action per step.
+    pub fn actions(&self) -> &[Action] {
+        &self.mean
+    }
+}
+
+impl Policy for MeanPolicy {
+    fn name(&self) -> String {
+        "mean".into()
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.t = 0;
+        Ok(())
+    }
+    fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
+        self.t = 0;
+        Ok(())
+    }
+    fn act(&mut self, _obs: &Observation) -> Result<Action> {
+        let a = self.mean.get(self.t).copied().unwrap_or_default();
+        self.t += 1;
+        Ok(a)
+    }
+    fn end_episode(&mut self, _last: &Observation) -> Result<()> {
+        Ok(())
+    }
+}

@@ -1,0 +1,225 @@
+//! Goal-image rendering: anti-aliased pen-down segments at S x S (ink = 1,
+//! background = 0), Gaussian image noise, and colour pictures of trajectories.
+//!
+//! A pixel's ink is its coverage by the pen: with `d` the distance (in pixels)
+//! from the pixel centre to the nearest segment and `w` the pen width in pixels,
+//! `ink = clamp(w / 2 + 0.5 - d, 0, 1)`, a one-pixel linear ramp at the edge. The
+//! canvas is the unit square; ink outside it is clipped.
+
+use image::{Rgb, RgbImage};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Point;
+
+/// The default goal-image side S.
+pub const DEFAULT_IMAGE_SIZE: usize = 32;
+/// The largest supported goal-image side.
+pub const MAX_IMAGE_SIZE: usize = 105;
+/// The default pen width in canvas units (about 2.6 px of Omniglot's 105).
+pub const DEFAULT_PEN_WIDTH: f32 = 0.025;
+
+/// A square grey image, row-major (y then x), values in `[0, 1]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalImage {
+    /// The side S.
+    pub size: usize,
+    /// `size * size` values.
+    pub pixels: Vec<f32>,
+}
+
+impl GoalImage {
+    /// A blank image.
+    pub fn blank(size: usize) -> Self {
+        GoalImage { size, pixels: vec![0.0; size * size] }
+    }
+}
+
+/// Renders pen-down segments (canvas coordinates) with anti-aliasing.
+///
+/// The pen width is `max(pen_width * size, 1)` pixels, so that thin strokes stay
+/// visible at small sizes.
+pub fn render_segments(segments: impl IntoIterator<Item = (Point, Point)>, size: usize, pen_width: f32) -> GoalImage {
+    let mut img = GoalImage::blank(size);
+    let s = size as f32;
+    let half = (pen_width * s).max(1.0) * 0.5 + 0.5; // reach of the ramp, in pixels
+    for (a, b) in segments {
+        let (ax, ay, bx, by) = (a[0] * s, a[1] * s, b[0] * s, b[1] * s);
+        let x0 = ((ax.min(bx) - half).floor().max(0.0)) as usize;
+        let y0 = ((ay.min(by) - half).floor().max(0.0)) as usize;
+        let x1 = ((ax.max(bx) + half).ceil().min(s)) as usize;
+        let y1 = ((ay.max(by) + half).ceil().min(s)) as usize;
+        let (dx, dy) = (bx - ax, by - ay);
+        let len2 = dx * dx + dy * dy;
+        for y in y0..y1 {
+            let cy = y as f32 + 0.5;
+            let row = &mut img.pixels[y * size..(y + 1) * size];
+            for (x, px) in row.iter_mut().enumerate().take(x1).skip(x0) {
+                let cx = x as f32 + 0.5;
+                let u = if len2 > 0.0 { (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+                let (ex, ey) = (ax + u * dx - cx, ay + u * dy - cy);
+                let ink = (half - (ex * ex + ey * ey).sqrt()).clamp(0.0, 1.0);
+                if ink > *px {
+                    *px = ink;
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Adds Gaussian noise of deviation `sigma` to every pixel, clipped to `[0, 1]`.
+pub fn add_noise(img: &mut GoalImage, sigma: f32, rng: &mut impl Rng) {
+    if sigma <= 0.0 {
+        return;
+    }
+    for p in &mut img.pixels {
+        let n: f32 = StandardNormal.sample(rng);
+        *p = (*p + sigma * n).clamp(0.0, 1.0);
+    }
+}
+
+/// Ink mask of an image at threshold 0.5.
+pub fn ink_mask(img: &GoalImage) -> Vec<bool> {
+    img.pixels.iter().map(|&v| v >= 0.5).collect()
+}
+
+/// Intersection over union of two ink masks (1 when both are empty).
+pub fn iou(a: &[bool], b: &[bool]) -> f64 {
+    let inter = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
+    let union = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
+    if union == 0 {
+        1.0
+    } else {
+        inter as f64 / union as f64
+    }
+}
+
+/// A grey image as an RGB picture scaled up by `scale` (ink dark on white).
+pub fn to_rgb(img: &GoalImage, scale: u32) -> RgbImage {
+    let side = img.size as u32 * scale;
+    RgbImage::from_fn(side, side, |x, y| {
+        let v = img.pixels[(y / scale) as usize * img.size + (x / scale) as usize];
+        let g = (255.0 * (1.0 - v.clamp(0.0, 1.0))) as u8;
+        Rgb([g, g, g])
+    })
+}
+
+/// The colour of stroke `k` of `n`: a hue ramp from blue (first) to red (last).
+pub fn order_colour(k: usize, n: usize) -> Rgb<u8> {
+    let u = if n <= 1 { 0.0 } else { k as f32 / (n - 1) as f32 };
+    let hue = 240.0 * (1.0 - u); // 240 = blue, 0 = red
+    hsv(hue, 0.9, 0.85)
+}
+
+fn hsv(h: f32, s: f32, v: f32) -> Rgb<u8> {
+    let c = v * s;
+    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
+    let (r, g, b) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    Rgb([((r + m) * 255.0) as u8, ((g + m) * 255.0) as u8, ((b + m) * 255.0) as u8])
+}
+
+/// Draws a trajectory over a picture: segments of stroke `k` in
+/// `order_colour(k, strokes)`, with a dot at each stroke start. Points are in
+/// canvas coordinates; the picture covers the unit square.
+pub fn draw_trajectory(pic: &mut RgbImage, points: &[Point], lifts: &[bool]) {
+    let side = pic.width() as f32;
+    let n_strokes = lifts.iter().filter(|&&l| l).count().max(1);
+    let mut stroke = 0usize;
+    for t in 0..points.len() {
+        if lifts[t] {
+            if t > 0 {
+                stroke += 1;
+            }
+            let col = order_colour(stroke.min(n_strokes - 1), n_strokes);
+            let p = points[t];
+            disc(pic, p[0] * side, p[1] * side, side / 80.0 + 1.5, col);
+        } else if t > 0 {
+            let col = order_colour(stroke.min(n_strokes - 1), n_strokes);
+            let (a, b) = (points[t - 1], points[t]);
+            line(pic, a[0] * side, a[1] * side, b[0] * side, b[1] * side, side / 150.0 + 1.0, col);
+        }
+    }
+}
+
+fn disc(pic: &mut RgbImage, cx: f32, cy: f32, r: f32, col: Rgb<u8>) {
+    line(pic, cx, cy, cx, cy, r, col);
+}
+
+fn line(pic: &mut RgbImage, ax: f32, ay: f32, bx: f32, by: f32, r: f32, col: Rgb<u8>) {
+    let (w, h) = (pic.width() as i64, pic.height() as i64);
+    let x0 = ((ax.min(bx) - r).floor() as i64).max(0);
+    let y0 = ((ay.min(by) - r).floor() as i64).max(0);
+    let x1 = ((ax.max(bx) + r).ceil() as i64).min(w);
+    let y1 = ((ay.max(by) + r).ceil() as i64).min(h);
+    let (dx, dy) = (bx - ax, by - ay);
+    let len2 = dx * dx + dy * dy;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (cx, cy) = (x as f32 + 0.5, y as f32 + 0.5);
+            let u = if len2 > 0.0 { (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            let (ex, ey) = (ax + u * dx - cx, ay + u * dy - cy);
+            let a = (r + 0.5 - (ex * ex + ey * ey).sqrt()).clamp(0.0, 1.0);
+            if a > 0.0 {
+                let p = pic.get_pixel_mut(x as u32, y as u32);
+                for k in 0..3 {
+                    p.0[k] = (p.0[k] as f32 * (1.0 - a) + col.0[k] as f32 * a) as u8;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn a_horizontal_segment_inks_its_row_and_nothing_far_away() {
+        // The segment runs through the centres of pixel row 16.
+        let y = 16.5 / 32.0;
+        let img = render_segments([([0.1, y], [0.9, y])], 32, 0.03);
+        let at = |x: usize, y: usize| img.pixels[y * 32 + x];
+        assert!(at(16, 16) > 0.99, "{}", at(16, 16));
+        assert!(at(16, 15) < 0.1, "{}", at(16, 15));
+        assert_eq!(at(16, 5), 0.0);
+        assert_eq!(at(1, 16), 0.0);
+        assert!(img.pixels.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+
+    #[test]
+    fn ink_outside_the_canvas_is_clipped() {
+        let img = render_segments([([-0.5, -0.5], [1.5, 1.5])], 16, 0.05);
+        assert_eq!(img.pixels.len(), 256);
+        assert!(img.pixels[0] > 0.5 && img.pixels[255] > 0.5);
+    }
+
+    #[test]
+    fn noise_stays_in_range_and_is_seeded() {
+        let base = render_segments([([0.2, 0.2], [0.8, 0.8])], 32, 0.03);
+        let mut a = base.clone();
+        let mut b = base.clone();
+        add_noise(&mut a, 0.1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
+        add_noise(&mut b, 0.1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
+        assert_eq!(a, b);
+        assert_ne!(a, base);
+        assert!(a.pixels.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+
+    #[test]
+    fn iou_of_identical_masks_is_one() {
+        let m = vec![true, false, true];
+        assert_eq!(iou(&m, &m), 1.0);
+        assert_eq!(iou(&[true, false], &[false, true]), 0.0);
+    }
+}

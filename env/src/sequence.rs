@@ -1,0 +1,203 @@
+//! The pretraining sequence builder: batches of K-episode expert sequences as
+//! flat `f32` buffers.
+//!
+//! # Shapes (row-major)
+//! - `images`:  `(B, K, S, S)`: episode `k`'s goal image (with noise).
+//! - `steps`:   `(B, K, H + 1, OBS_DIM)`: episode `k`'s step tokens `o_1..o_H`,
+//!   then its END token `(a_H, p_H, r_H, 1)`, features in
+//!   [`crate::stroke_env::OBS_LAYOUT`] order.
+//! - `targets`: `(B, K, H, ACTION_DIM)`: the clean expert actions `a*_1..a*_H`.
+//! - `mask`:    `(B, K, H)`: 1 where a target exists (every step of expert data).
+//!
+//! The model's token order is `[IMG_1, o_1..o_H, END_1, IMG_2, ..., END_K]`:
+//! `K (H + 2)` tokens, of which the `o_t` tokens predict `a*_t`.
+
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::pool::{Pairing, TaskSampler};
+use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
+use crate::task::Action;
+
+/// How sequences are assembled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SequenceConfig {
+    /// Episodes per sequence K. Default 2.
+    pub episodes: usize,
+    /// How later episodes relate to the first. Default `same`.
+    pub pairing: Pairing,
+}
+
+impl Default for SequenceConfig {
+    fn default() -> Self {
+        Self { episodes: 2, pairing: Pairing::Same }
+    }
+}
+
+/// A batch of sequences (see the module docs for the shapes).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Batch {
+    /// B.
+    pub batch: usize,
+    /// K.
+    pub episodes: usize,
+    /// H.
+    pub horizon: usize,
+    /// S.
+    pub image_size: usize,
+    /// `(B, K, S, S)`.
+    pub images: Vec<f32>,
+    /// `(B, K, H + 1, OBS_DIM)`.
+    pub steps: Vec<f32>,
+    /// `(B, K, H, ACTION_DIM)`.
+    pub targets: Vec<f32>,
+    /// `(B, K, H)`.
+    pub mask: Vec<f32>,
+}
+
+/// Builds batches of expert sequences from a task sampler.
+#[derive(Debug, Clone)]
+pub struct SequenceBuilder {
+    sampler: TaskSampler,
+    env: EnvConfig,
+    seq: SequenceConfig,
+}
+
+impl SequenceBuilder {
+    /// A builder; checks that the configs agree.
+    pub fn new(sampler: TaskSampler, env: EnvConfig, seq: SequenceConfig) -> Result<SequenceBuilder> {
+        env.validate()?;
+        if seq.episodes == 0 || seq.episodes > 16 {
+            return Err(Error::Config(format!("episodes per sequence must be in 1..=16, got {}", seq.episodes)));
+        }
+        if sampler.corpus().horizon() != env.horizon {
+            return Err(Error::ShapeMismatch { what: "corpus horizon".into(), expected: env.horizon, got: sampler.corpus().horizon() });
+        }
+        Ok(SequenceBuilder { sampler, env, seq })
+    }
+
+    /// The environment settings.
+    pub fn env_config(&self) -> &EnvConfig {
+        &self.env
+    }
+
+    /// The sequence settings.
+    pub fn sequence_config(&self) -> &SequenceConfig {
+        &self.seq
+    }
+
+    /// The task sampler.
+    pub fn sampler(&self) -> &TaskSampler {
+        &self.sampler
+    }
+
+    /// Tokens per sequence, `K (H + 2)`.
+    pub fn tokens_per_sequence(&self) -> usize {
+        self.seq.episodes * (self.env.horizon + 2)
+    }
+
+    /// A new batch of `batch` sequences.
+    pub fn build(&self, batch: usize, rng: &mut impl Rng) -> Result<Batch> {
+        let mut out = Batch::default();
+        self.fill(&mut out, batch, rng)?;
+        Ok(out)
+    }
+
+    /// Refills `out` with `batch` sequences, reusing its buffers.
+    pub fn fill(&self, out: &mut Batch, batch: usize, rng: &mut impl Rng) -> Result<()> {
+        let (k, h, s) = (self.seq.episodes, self.env.horizon, self.env.image_size);
+        out.batch = batch;
+        out.episodes = k;
+        out.horizon = h;
+        out.image_size = s;
+        out.images.resize(batch * k * s * s, 0.0);
+        out.steps.resize(batch * k * (h + 1) * OBS_DIM, 0.0);
+        out.targets.resize(batch * k * h * ACTION_DIM, 0.0);
+        out.mask.clear();
+        out.mask.resize(batch * k * h, 1.0);
+        let sigma = self.env.augment.stroke_noise;
+        for b in 0..batch {
+            let task = self.sampler.sample(rng)?;
+            let tasks = self.sampler.episode_tasks(&task, self.seq.pairing, k, rng)?;
+            let mut env: Option<StrokeEnv> = None;
+            for (e, t) in tasks.into_iter().enumerate() {
+                // Same pairing: one env (one clean render) serves every episode.
+                if env.as_ref().is_none_or(|en| en.task() != &t) {
+                    env = Some(StrokeEnv::new(t, self.env.clone())?);
+                }
+                let env = env.as_mut().expect("set just above");
+                let seq_ep = b * k + e;
+                let (start, _) = env.reset(rng.gen());
+                out.images[seq_ep * s * s..(seq_ep + 1) * s * s].copy_from_slice(&start.goal.pixels);
+                let steps = &mut out.steps[seq_ep * (h + 1) * OBS_DIM..(seq_ep + 1) * (h + 1) * OBS_DIM];
+                let targets = &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
+                let mut obs = start.obs;
+                for t in 0..h {
+                    steps[t * OBS_DIM..(t + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
+                    let expert = env.expert_actions()[t];
+                    targets[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(&expert.to_array());
+                    let action = if sigma > 0.0 {
+                        let nx: f32 = StandardNormal.sample(rng);
+                        let ny: f32 = StandardNormal.sample(rng);
+                        Action { x: expert.x + sigma * nx, y: expert.y + sigma * ny, lift: expert.lift }
+                    } else {
+                        expert
+                    };
+                    obs = env.step(&action)?.obs;
+                }
+                steps[h * OBS_DIM..(h + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::corpus::{Corpus, Split};
+    use crate::pool::PoolSize;
+    use rand::SeedableRng;
+    use std::sync::Arc;
+
+    fn builder(pairing: Pairing) -> SequenceBuilder {
+        let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
+        let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
+        SequenceBuilder::new(sampler, EnvConfig::default(), SequenceConfig { episodes: 2, pairing }).unwrap()
+    }
+
+    #[test]
+    fn shapes_and_token_contents_follow_the_design() {
+        let b = builder(Pairing::Same).build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).unwrap();
+        assert_eq!(b.images.len(), 3 * 2 * 32 * 32);
+        assert_eq!(b.steps.len(), 3 * 2 * 51 * OBS_DIM);
+        assert_eq!(b.targets.len(), 3 * 2 * 50 * 3);
+        assert_eq!(b.mask.len(), 3 * 2 * 50);
+        let tok = |seq: usize, ep: usize, t: usize| &b.steps[((seq * 2 + ep) * 51 + t) * OBS_DIM..][..OBS_DIM];
+        let tgt = |seq: usize, ep: usize, t: usize| &b.targets[((seq * 2 + ep) * 50 + t) * 3..][..3];
+        assert!(tok(0, 0, 0).iter().all(|&v| v == 0.0), "o_1 is all zeros");
+        // o_{t+1} holds the noisy a_t: close to the clean target, not equal.
+        for t in 0..50 {
+            let (o, a) = (tok(1, 0, t + 1), tgt(1, 0, t));
+            assert!((o[0] - a[0]).abs() < 0.03 && (o[1] - a[1]).abs() < 0.03 && o[2] == a[2]);
+            assert!(o[5] < 0.0 && o[5] > -0.05, "expert reward {}", o[5]);
+            assert!((o[6] - (t + 1) as f32 / 50.0).abs() < 1e-6);
+        }
+        assert_eq!(tok(1, 0, 50)[6], 1.0, "END token time is 1");
+        // Same pairing: equal targets in both episodes, different image noise.
+        assert_eq!(tgt(2, 0, 7), tgt(2, 1, 7));
+        assert_ne!(b.images[4 * 1024..5 * 1024], b.images[5 * 1024..6 * 1024]);
+    }
+
+    #[test]
+    fn cross_pairing_changes_the_drawing_and_same_seed_same_batch() {
+        let bc = builder(Pairing::Cross);
+        let a = bc.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let b = bc.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a.targets[..150], a.targets[150..300]);
+    }
+}
