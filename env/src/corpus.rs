@@ -187,6 +187,28 @@ impl Corpus {
         }
     }
 
+    /// The `index`-th drawing of a split: Omniglot in loading order (alphabet,
+    /// character, drawer); synthetic the character with seed `split start + index`,
+    /// drawer 0.
+    pub fn indexed_drawing(&self, split: Split, index: usize) -> Result<DrawingId> {
+        match &self.kind {
+            Kind::Omniglot { train, test, .. } => {
+                let list = if split == Split::Train { train } else { test };
+                list.get(index).map(|&i| DrawingId::Omniglot(i)).ok_or_else(|| {
+                    Error::Config(format!("drawing index {index} is out of range: the {split} split has {}", list.len()))
+                })
+            }
+            Kind::Synthetic(_) => {
+                let start = if split == Split::Train { 0 } else { TEST_SEED_START };
+                let limit = TEST_SEED_START;
+                if index as u64 >= limit {
+                    return Err(Error::Config(format!("synthetic index {index} is out of range (< {limit})")));
+                }
+                Ok(DrawingId::Synthetic(GlyphId { seed: start + index as u64, drawer: 0 }))
+            }
+        }
+    }
+
     /// A uniformly random drawing of a split.
     pub fn random_drawing(&self, split: Split, rng: &mut impl Rng) -> DrawingId {
         match &self.kind {

@@ -17,8 +17,15 @@ use crate::geometry::Point;
 pub const DEFAULT_IMAGE_SIZE: usize = 32;
 /// The largest supported goal-image side.
 pub const MAX_IMAGE_SIZE: usize = 105;
-/// The default pen width in canvas units (about 2.6 px of Omniglot's 105).
-pub const DEFAULT_PEN_WIDTH: f32 = 0.025;
+/// The default pen width in canvas units: 5.25 px of Omniglot's 105, the width
+/// that best matches the official PNGs (mean ink IoU 0.91 over all 4840
+/// drawings; `cargo run -p icrl-env --example iou_sweep` reproduces the sweep).
+pub const DEFAULT_PEN_WIDTH: f32 = 0.05;
+
+/// Omniglot's PNG pixel `(i, j)` is centred on motor coordinate `(i, -j)`, while
+/// this renderer centres pixel `i` on `(i + 0.5) / S`: comparisons with the
+/// official PNGs shift drawings by this much (half a pixel of 105) first.
+pub const OMNIGLOT_PIXEL_CENTRE_OFFSET: f32 = 0.5 / 105.0;
 
 /// A square grey image, row-major (y then x), values in `[0, 1]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

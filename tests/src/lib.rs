@@ -1,1 +1,1 @@
-
+//! Workspace-level tests live in `tests/tests/`.

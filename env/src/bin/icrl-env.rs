@@ -1,1 +1,302 @@
-fn main(){}
+//! `icrl-env`: inspect the stroke environment — data statistics, demo files,
+//! rendered goal images and trajectories, and the reference policies' table.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
+use icrl_env::render::{draw_trajectory, to_rgb};
+use icrl_env::{AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, GoalImage, Omniglot, Pairing, PoolSize, SourceKind, Split, StrokeEnv, TaskSampler};
+use image::RgbImage;
+use serde::Serialize;
+
+/// Inspect the Omniglot stroke environment.
+#[derive(Parser)]
+#[command(name = "icrl-env", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Alphabets, characters and drawings per split of the Omniglot data.
+    Stats {
+        /// The Omniglot folder (default: $OMNIGLOT_DIR).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Alphabets held out for testing, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "Korean,Tagalog")]
+        test_alphabets: Vec<String>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a demo file: an expert demonstration of a task and the same task as the query.
+    Demo {
+        #[command(flatten)]
+        task: TaskArgs,
+        /// Pairing of the query with the demonstration.
+        #[arg(long, default_value = "same")]
+        pairing: Pairing,
+        /// Output JSON file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Render a PNG: the goal image and the expert's trajectory over it (strokes coloured by order, blue first).
+    Render {
+        #[command(flatten)]
+        task: TaskArgs,
+        /// Render this demo file instead (demonstration, query goal, query target).
+        #[arg(long)]
+        demo: Option<PathBuf>,
+        /// Side of each panel in pixels.
+        #[arg(long, default_value_t = 256)]
+        panel: u32,
+        /// Output PNG file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The reference policies' distances (expert, copy, mean, F-PS) on training and held-out tasks.
+    Baselines {
+        #[command(flatten)]
+        data: DataArgs,
+        /// Number of pretraining tasks N (a number or "all").
+        #[arg(long, default_value = "64")]
+        n: PoolSize,
+        /// Pairing of the episodes.
+        #[arg(long, default_value = "same")]
+        pairing: Pairing,
+        /// Evaluation tasks per split.
+        #[arg(long, default_value_t = 200)]
+        tasks: usize,
+        /// Seed of the task pool.
+        #[arg(long, default_value_t = 0)]
+        pool_seed: u64,
+        /// Seed of the evaluation tasks and noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args, Clone)]
+struct DataArgs {
+    /// Data source: synthetic or omniglot.
+    #[arg(long, default_value = "synthetic")]
+    source: SourceKind,
+    /// The Omniglot folder (default: $OMNIGLOT_DIR).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Goal-image side S.
+    #[arg(long, default_value_t = 32)]
+    image_size: usize,
+    /// Switch every augmentation off (identity dynamics, no noise).
+    #[arg(long)]
+    no_augment: bool,
+}
+
+#[derive(Args, Clone)]
+struct TaskArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// Which split the drawing comes from.
+    #[arg(long, default_value = "test")]
+    split: Split,
+    /// Which drawing of the split (Omniglot: loading order; synthetic: seed offset).
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+    /// Seed of the dynamics and the noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl DataArgs {
+    fn env_config(&self) -> EnvConfig {
+        let augment = if self.no_augment { AugmentConfig::none() } else { AugmentConfig::default() };
+        EnvConfig { image_size: self.image_size, augment, ..EnvConfig::default() }
+    }
+
+    fn corpus(&self, horizon: usize) -> Result<Arc<Corpus>> {
+        let cfg = DataConfig { source: self.source, omniglot_dir: self.data.clone(), ..DataConfig::default() };
+        Ok(Arc::new(Corpus::from_config(&cfg, horizon).context("while loading the data")?))
+    }
+}
+
+impl TaskArgs {
+    /// The chosen task twice (same pairing) or with another drawer (cross).
+    fn tasks(&self, pairing: Pairing) -> Result<(Arc<Corpus>, EnvConfig, [icrl_env::Task; 2])> {
+        use rand::SeedableRng;
+        let cfg = self.data.env_config();
+        cfg.validate()?;
+        let corpus = self.data.corpus(cfg.horizon)?;
+        let id = corpus.indexed_drawing(self.split, self.index)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        let task = icrl_env::Task::new(id, corpus.resampled(id)?, cfg.augment.sample_dynamics(&mut rng))?;
+        let sampler = TaskSampler::new(corpus.clone(), self.split, PoolSize::All, self.seed, cfg.augment.clone())?;
+        let eps = sampler.episode_tasks(&task, pairing, 2, &mut rng)?;
+        Ok((corpus, cfg, [eps[0].clone(), eps[1].clone()]))
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let bad_input = e.chain().any(|c| c.downcast_ref::<icrl_env::Error>().is_some_and(|e| !matches!(e, icrl_env::Error::Io { .. })));
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Stats { data, test_alphabets, json } => stats(data, &test_alphabets, json),
+        Command::Demo { task, pairing, out } => {
+            let (corpus, cfg, tasks) = task.tasks(pairing)?;
+            let desc = format!(
+                "{} ({} split, index {}), dynamics seed {}, pairing {:?}; query: {}",
+                corpus.describe(tasks[0].id),
+                task.split,
+                task.index,
+                task.seed,
+                pairing,
+                corpus.describe(tasks[1].id)
+            );
+            let demo = DemoFile::from_tasks(&tasks, &cfg, task.seed, desc)?;
+            icrl_env::io::write_atomic(&out, demo.to_json().as_bytes())?;
+            eprintln!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Render { task, demo, panel, out } => {
+            let pic = match demo {
+                Some(path) => render_demo(&DemoFile::read(&path)?, panel)?,
+                None => {
+                    let (_, cfg, tasks) = task.tasks(Pairing::Same)?;
+                    let mut env = StrokeEnv::new(tasks[0].clone(), cfg)?;
+                    let (start, _) = env.reset(task.seed);
+                    let t = &tasks[0].target;
+                    side_by_side(&[panel_of(&start.goal, panel, None), panel_of(&start.goal, panel, Some((&t.points, &t.lifts)))])
+                }
+            };
+            save_png(&pic, &out)
+        }
+        Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => baselines(&data, n, pairing, tasks, pool_seed, seed, json),
+    }
+}
+
+fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result<()> {
+    let dir = match data {
+        Some(d) => d,
+        None => DataConfig::default().omniglot_path()?,
+    };
+    let o = Omniglot::load(&dir)?;
+    let (train, test) = o.split(test_alphabets)?;
+    let all: Vec<usize> = (0..o.drawings.len()).collect();
+    #[derive(Serialize)]
+    struct Stats {
+        all: icrl_env::omniglot::SplitStats,
+        train: icrl_env::omniglot::SplitStats,
+        test: icrl_env::omniglot::SplitStats,
+    }
+    let s = Stats { all: o.stats(&all), train: o.stats(&train), test: o.stats(&test) };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
+        for (name, st) in [("all", &s.all), ("train", &s.train), ("test", &s.test)] {
+            println!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
+        }
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_seed: u64, seed: u64, json: bool) -> Result<()> {
+    let cfg = data.env_config();
+    cfg.validate()?;
+    let corpus = data.corpus(cfg.horizon)?;
+    let train = TaskSampler::new(corpus.clone(), Split::Train, n, pool_seed, cfg.augment.clone())?;
+    let test = TaskSampler::new(corpus, Split::Test, PoolSize::All, seed, cfg.augment.clone())?;
+    let train_tasks = sample_eval_tasks(&train, pairing, tasks, seed)?;
+    let test_tasks = sample_eval_tasks(&test, pairing, tasks, seed.wrapping_add(1))?;
+    #[derive(Serialize)]
+    struct Row {
+        split: &'static str,
+        #[serde(flatten)]
+        result: EvalResult,
+    }
+    let mut rows = Vec::new();
+    for mut policy in reference_policies(&train, pairing, &cfg, pool_seed)? {
+        for (split, set) in [("train", &train_tasks), ("test", &test_tasks)] {
+            rows.push(Row { split, result: evaluate(policy.as_mut(), set, &cfg, seed)? });
+        }
+    }
+    if json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            source: SourceKind,
+            n: String,
+            pairing: Pairing,
+            tasks: usize,
+            rows: &'a [Row],
+        }
+        println!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
+        return Ok(());
+    }
+    println!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
+    println!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
+    for r in &rows {
+        println!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+    }
+    Ok(())
+}
+
+fn panel_of(goal: &GoalImage, side: u32, traj: Option<(&[icrl_env::Point], &[bool])>) -> RgbImage {
+    let scale = side.div_ceil(goal.size as u32).max(1);
+    let mut pic = to_rgb(goal, scale);
+    if let Some((points, lifts)) = traj {
+        // Fade the goal so the trajectory stands out.
+        pic.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = 255 - (255 - *c) / 3));
+        draw_trajectory(&mut pic, points, lifts);
+    }
+    image::imageops::resize(&pic, side, side, image::imageops::FilterType::Triangle)
+}
+
+fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
+    let pens = &demo.demonstration.pens;
+    let lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
+    let mut panels = vec![panel_of(&demo.demo_goal(), side, Some((pens, &lifts))), panel_of(&demo.query_goal(), side, None)];
+    if let Some(t) = &demo.query.target {
+        panels.push(panel_of(&demo.query_goal(), side, Some((&t.points, &t.lifts))));
+    }
+    Ok(side_by_side(&panels))
+}
+
+fn side_by_side(panels: &[RgbImage]) -> RgbImage {
+    let gap = 8;
+    let h = panels.iter().map(|p| p.height()).max().unwrap_or(0);
+    let w = panels.iter().map(|p| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
+    let mut out = RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    let mut x = 0;
+    for p in panels {
+        image::imageops::replace(&mut out, p, x as i64, 0);
+        x += p.width() + gap;
+    }
+    out
+}
+
+fn save_png(pic: &RgbImage, out: &std::path::Path) -> Result<()> {
+    let mut bytes = Vec::new();
+    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    icrl_env::io::write_atomic(out, &bytes)?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}

@@ -1,0 +1,37 @@
+//! The crate map of the README holds: `env` has no ML dependency, `runtime` never
+//! depends on candle, and nothing depends on `trainer`.
+
+use std::process::Command;
+
+fn tree(package: &str) -> String {
+    let out = Command::new(env!("CARGO"))
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-p", package])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree -p {package}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
+fn names(tree: &str) -> Vec<String> {
+    tree.lines().filter_map(|l| l.split_whitespace().next()).map(String::from).collect()
+}
+
+#[test]
+fn env_has_no_ml_dependency() {
+    let deps = names(&tree("icrl-env"));
+    for banned in ["candle-core", "tract-onnx", "tract-core", "icrl-trainer", "icrl-runtime"] {
+        assert!(!deps.iter().any(|d| d == banned), "icrl-env depends on {banned}");
+    }
+}
+
+#[test]
+fn runtime_never_depends_on_candle_or_the_trainer() {
+    let deps = names(&tree("icrl-runtime"));
+    assert!(deps.iter().any(|d| d == "tract-onnx"), "the runtime runs models with tract");
+    assert!(deps.iter().any(|d| d == "icrl-env"));
+    for d in &deps {
+        assert!(!d.starts_with("candle"), "icrl-runtime depends on {d}");
+        assert_ne!(d, "icrl-trainer");
+    }
+}
