@@ -1,1 +1,28 @@
-//! trainer
+//! # icrl-trainer
+//!
+//! Pretrains the ICRL policy of DESIGN section 4 in candle on sequences from
+//! `icrl-env`, evaluates it closed loop, and writes every checkpoint as one
+//! self-describing ONNX file that tract and candle-onnx run as candle does.
+//!
+//! Modules, in the order data flows: [`config`] (presets in `trainer/configs`),
+//! [`params`] (seeded parameters), [`ops`] (gradient-safe layer norm and
+//! softmax), [`encoder`] and [`model`] (the network), [`optim`] (AdamW and the
+//! schedule), [`data`] (background batches), [`policy`] (closed-loop
+//! evaluation with a KV cache), [`train`] (the loop), [`export`] (ONNX) and
+//! [`plot`] (curves).
+
+pub mod config;
+pub mod data;
+pub mod encoder;
+pub mod error;
+pub mod export;
+pub mod model;
+pub mod ops;
+pub mod optim;
+pub mod params;
+pub mod plot;
+pub mod policy;
+pub mod train;
+
+pub use config::TrainConfig;
+pub use error::{Error, Result};

@@ -1,0 +1,336 @@
+//! Training configuration: `TrainConfig { model, encoder, optim, data, eval, .. }`
+//! nests the smaller configs. Presets live in `trainer/configs/*.toml`; every
+//! field has a default, unknown fields are errors, and `validate` rejects
+//! impossible values before anything runs.
+
+use std::path::Path;
+
+use icrl_env::{DataConfig, EnvConfig, PoolSize, SequenceConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The GPT-2 style decoder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GptConfig {
+    /// Transformer blocks. Default 2 (tiny).
+    pub n_layer: usize,
+    /// Attention heads; must divide `n_embd`. Default 4.
+    pub n_head: usize,
+    /// Width C. Default 64.
+    pub n_embd: usize,
+    /// Dropout on embeddings, attention output and MLP output (training only). Default 0.
+    pub dropout: f32,
+    /// Most tokens in a context (learned positions). Default 104 = 2 x (50 + 2).
+    pub block_size: usize,
+}
+
+impl Default for GptConfig {
+    fn default() -> Self {
+        Self::tiny()
+    }
+}
+
+impl GptConfig {
+    /// 2 layers x 64 wide, 4 heads: trains on 2 CPU cores in minutes.
+    pub fn tiny() -> Self {
+        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104 }
+    }
+    /// 4 layers x 128, 4 heads: the PyTorch prototype's size.
+    pub fn small() -> Self {
+        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104 }
+    }
+    /// The paper's 8 layers x 512, 8 heads.
+    pub fn paper() -> Self {
+        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104 }
+    }
+}
+
+/// The goal-image encoder: a ResNet without normalisation layers (residual
+/// branches start at zero), with coordinate channels, whose final feature map is
+/// flattened so that where the ink is survives (DESIGN section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Channels of the stem convolution. Default 16.
+    pub stem_channels: usize,
+    /// Channels per stage; each stage halves the resolution. Default [16, 32, 32].
+    pub stage_channels: Vec<usize>,
+    /// Residual blocks per stage. Default [1, 1, 1].
+    pub blocks_per_stage: Vec<usize>,
+    /// Add x and y coordinate channels to the input. Default true.
+    pub coord_channels: bool,
+}
+
+impl Default for EncoderConfig {
+    fn default() -> Self {
+        Self::tiny()
+    }
+}
+
+impl EncoderConfig {
+    /// Three stages of one block: 32 x 32 -> 4 x 4 x 32.
+    pub fn tiny() -> Self {
+        Self { stem_channels: 16, stage_channels: vec![16, 32, 32], blocks_per_stage: vec![1, 1, 1], coord_channels: true }
+    }
+    /// The ResNet-18 layout (2, 2, 2, 2 blocks of 64, 128, 256, 512 channels).
+    pub fn resnet18() -> Self {
+        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![2, 2, 2, 2], coord_channels: true }
+    }
+    /// The ResNet-34 layout (3, 4, 6, 3 blocks).
+    pub fn resnet34() -> Self {
+        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![3, 4, 6, 3], coord_channels: true }
+    }
+
+    /// Side of the final feature map for an input of side `s`.
+    pub fn final_side(&self, s: usize) -> usize {
+        self.stage_channels.iter().fold(s, |side, _| side.div_ceil(2))
+    }
+}
+
+/// The optimiser and schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OptimConfig {
+    /// Peak learning rate. Default 1e-3.
+    pub lr: f64,
+    /// Learning rate at the end of the cosine decay. Default 1e-4.
+    pub min_lr: f64,
+    /// Linear warmup steps. Default 100.
+    pub warmup_steps: usize,
+    /// Decoupled weight decay on matrices and kernels (not biases, norms, positions). Default 0.01.
+    pub weight_decay: f64,
+    /// Adam beta1. Default 0.9.
+    pub beta1: f64,
+    /// Adam beta2. Default 0.95.
+    pub beta2: f64,
+    /// Adam epsilon. Default 1e-8.
+    pub eps: f64,
+    /// Clip the global gradient norm to this (0 = off). Default 1.0.
+    pub grad_clip: f64,
+    /// Micro-batches accumulated per optimiser step. Default 1.
+    pub accumulation: usize,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        Self { lr: 1e-3, min_lr: 1e-4, warmup_steps: 100, weight_decay: 0.01, beta1: 0.9, beta2: 0.95, eps: 1e-8, grad_clip: 1.0, accumulation: 1 }
+    }
+}
+
+/// What the model is trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DataSection {
+    /// The drawing source and split.
+    pub corpus: DataConfig,
+    /// Number of pretraining tasks N (a number or "all"). Default "all".
+    pub n: PoolSize,
+    /// Seed of the task pool. Default 0.
+    pub pool_seed: u64,
+    /// Environment settings (horizon, image size, augmentations).
+    pub env: EnvConfig,
+    /// Episodes per sequence and pairing.
+    pub sequence: SequenceConfig,
+    /// Sequences per micro-batch. Default 32.
+    pub batch_size: usize,
+    /// Batches prepared ahead by the background data thread. Default 4.
+    pub prefetch: usize,
+}
+
+impl Default for DataSection {
+    fn default() -> Self {
+        Self {
+            corpus: DataConfig::default(),
+            n: PoolSize::All,
+            pool_seed: 0,
+            env: EnvConfig::default(),
+            sequence: SequenceConfig::default(),
+            batch_size: 32,
+            prefetch: 4,
+        }
+    }
+}
+
+/// Periodic closed-loop evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalSection {
+    /// Evaluate (and checkpoint) every this many steps (0 = only at the end). Default 250.
+    pub every: usize,
+    /// Tasks per split for the closed-loop distances. Default 50.
+    pub tasks: usize,
+    /// Held-out sequences for the teacher-forced held-out loss. Default 64.
+    pub loss_sequences: usize,
+    /// Seed of the evaluation tasks. Default 12345.
+    pub seed: u64,
+}
+
+impl Default for EvalSection {
+    fn default() -> Self {
+        Self { every: 250, tasks: 50, loss_sequences: 64, seed: 12345 }
+    }
+}
+
+/// Everything a training run needs; travels inside every exported ONNX file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// A name for the run (metadata, file names). Default "tiny".
+    pub name: String,
+    /// Optimiser steps. Default 2000.
+    pub steps: usize,
+    /// Seed of the weights, the data stream and dropout. Default 0.
+    pub seed: u64,
+    /// Worker threads for candle's kernels (0 = all cores). Default 0.
+    pub threads: usize,
+    /// The decoder.
+    pub model: GptConfig,
+    /// The image encoder.
+    pub encoder: EncoderConfig,
+    /// Optimiser and schedule.
+    pub optim: OptimConfig,
+    /// Data.
+    pub data: DataSection,
+    /// Evaluation.
+    pub eval: EvalSection,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            name: "tiny".into(),
+            steps: 2000,
+            seed: 0,
+            threads: 0,
+            model: GptConfig::tiny(),
+            encoder: EncoderConfig::tiny(),
+            optim: OptimConfig::default(),
+            data: DataSection::default(),
+            eval: EvalSection::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Parses TOML text and validates it. `origin` names the text in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<TrainConfig> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads a TOML preset.
+    pub fn read(path: &Path) -> Result<TrainConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
+        TrainConfig::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Applies `key=value` overrides (dotted paths, TOML values; bare words are
+    /// strings), e.g. `optim.lr=3e-4`, `data.n=16`, `data.corpus.source=omniglot`.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<TrainConfig> {
+        let mut doc: toml::Value = toml::Value::try_from(self).map_err(|e| Error::Config(e.to_string()))?;
+        for ov in overrides {
+            let (key, raw) = ov.split_once('=').ok_or_else(|| Error::Config(format!("override {ov:?} is not key=value")))?;
+            let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+                Ok(mut t) => t.remove("v").expect("parsed table has v"),
+                Err(_) => toml::Value::String(raw.to_string()),
+            };
+            let mut node = &mut doc;
+            let parts: Vec<&str> = key.split('.').collect();
+            for (i, part) in parts.iter().enumerate() {
+                let table = node.as_table_mut().ok_or_else(|| Error::Config(format!("override {key}: {part} is not a section")))?;
+                if i + 1 == parts.len() {
+                    table.insert(part.to_string(), value.clone());
+                    break;
+                }
+                node = table.entry(part.to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+            }
+        }
+        let text = toml::to_string(&doc).map_err(|e| Error::Config(e.to_string()))?;
+        TrainConfig::from_toml(&text, "overrides")
+    }
+
+    /// Rejects impossible values with a message naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        let m = &self.model;
+        if m.n_layer == 0 || m.n_head == 0 || m.n_embd == 0 {
+            return bad(format!("model.n_layer, n_head and n_embd must be positive (got {}, {}, {})", m.n_layer, m.n_head, m.n_embd));
+        }
+        if m.n_embd % m.n_head != 0 {
+            return bad(format!("model.n_embd = {} is not divisible by model.n_head = {}", m.n_embd, m.n_head));
+        }
+        if !(0.0..1.0).contains(&m.dropout) {
+            return bad(format!("model.dropout must be in [0, 1), got {}", m.dropout));
+        }
+        let tokens = self.data.sequence.episodes * (self.data.env.horizon + 2);
+        if m.block_size < tokens {
+            return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
+        }
+        let e = &self.encoder;
+        if e.stage_channels.is_empty() || e.stage_channels.len() != e.blocks_per_stage.len() || e.stem_channels == 0 || e.stage_channels.contains(&0) {
+            return bad("encoder.stage_channels and blocks_per_stage must be non-empty, equally long, with positive channels".into());
+        }
+        let o = &self.optim;
+        if !(o.lr > 0.0 && o.lr.is_finite() && o.min_lr >= 0.0 && o.min_lr <= o.lr) {
+            return bad(format!("optim.lr must be positive and min_lr in [0, lr] (got {}, {})", o.lr, o.min_lr));
+        }
+        if o.accumulation == 0 {
+            return bad("optim.accumulation must be at least 1".into());
+        }
+        if !(0.0..1.0).contains(&o.beta1) || !(0.0..1.0).contains(&o.beta2) || o.grad_clip < 0.0 || o.weight_decay < 0.0 {
+            return bad("optim.beta1 and beta2 must be in [0, 1); grad_clip and weight_decay non-negative".into());
+        }
+        if self.data.batch_size == 0 || self.steps == 0 {
+            return bad("data.batch_size and steps must be positive".into());
+        }
+        if self.data.sequence.episodes < 2 {
+            return bad("data.sequence.episodes must be at least 2 (a demonstration and a trial)".into());
+        }
+        self.data.env.validate().map_err(Error::from)?;
+        if self.data.corpus.source == icrl_env::SourceKind::Omniglot {
+            let dir = self.data.corpus.omniglot_path().map_err(Error::from)?;
+            if !dir.is_dir() {
+                return bad(format!("the Omniglot folder {} does not exist", dir.display()));
+            }
+        }
+        Ok(())
+    }
+
+    /// The environment settings.
+    pub fn env(&self) -> &EnvConfig {
+        &self.data.env
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_parse_and_validate() {
+        for p in ["tiny", "small", "paper"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{p}.toml"));
+            let cfg = TrainConfig::read(&path).unwrap_or_else(|e| panic!("{p}: {e}"));
+            assert_eq!(cfg.name, p);
+        }
+    }
+
+    #[test]
+    fn impossible_values_are_rejected_with_the_field() {
+        let base = TrainConfig::default();
+        let err = |ovs: &[&str]| base.with_overrides(&ovs.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap_err().to_string();
+        assert!(err(&["model.n_embd=65"]).contains("not divisible"));
+        assert!(err(&["data.n=0"]).contains("at least 1"));
+        assert!(err(&["model.unknown=1"]).contains("unknown field"));
+        assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""]).contains("/nonexistent"));
+        assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
+        assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
+        let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();
+        assert_eq!(ok.data.n, PoolSize::Finite(16));
+        assert_eq!(ok.optim.lr, 3e-4);
+        assert_eq!(ok.name, "run");
+    }
+}

@@ -1,0 +1,52 @@
+//! Batches generated on a background thread, so the training step never waits
+//! for the environment.
+
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::thread::JoinHandle;
+
+use icrl_env::{Batch, SequenceBuilder};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{Error, Result};
+
+/// A stream of batches from a seeded builder on its own thread.
+pub struct BatchStream {
+    rx: Receiver<icrl_env::Result<Batch>>,
+    _worker: JoinHandle<()>,
+}
+
+impl BatchStream {
+    /// Starts the worker: `prefetch` batches of `batch_size` sequences are kept
+    /// ready. The stream is determined by `seed` and the number of batches
+    /// `skip`ped first (so a resumed run sees the data it would have seen).
+    pub fn start(builder: SequenceBuilder, batch_size: usize, prefetch: usize, seed: u64, skip: usize) -> BatchStream {
+        let (tx, rx) = sync_channel(prefetch.max(1));
+        let worker = std::thread::spawn(move || {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            // Skipping re-derives the stream position by generating (cheap: ~30 us a sequence).
+            let mut scratch = Batch::default();
+            for _ in 0..skip {
+                if let Err(e) = builder.fill(&mut scratch, batch_size, &mut rng) {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            }
+            loop {
+                let b = builder.build(batch_size, &mut rng);
+                if tx.send(b).is_err() {
+                    return; // the trainer is gone
+                }
+            }
+        });
+        BatchStream { rx, _worker: worker }
+    }
+
+    /// The next batch.
+    pub fn next_batch(&self) -> Result<Batch> {
+        match self.rx.recv() {
+            Ok(b) => b.map_err(Error::from),
+            Err(_) => Err(Error::Config("the data thread stopped".into())),
+        }
+    }
+}

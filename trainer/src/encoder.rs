@@ -1,0 +1,107 @@
+//! The goal-image encoder: a small ResNet trained from scratch.
+//!
+//! `[image, x, y] -> stem conv 3x3 -> ReLU -> per stage: conv 3x3 stride 2 ->
+//! ReLU -> residual blocks -> flatten -> enc.proj -> (N, C)`.
+//! Residual blocks are `relu(x + conv2(relu(conv1(x))))` with `conv2` zero at
+//! init, so every block starts as the identity and no normalisation layer is
+//! needed (nothing to keep in sync between training and export). Flattening the
+//! final map (4 x 4 at S = 32) and the coordinate channels keep where the ink is.
+
+use candle_core::{DType, Device, Module, Result, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, Init, Linear, VarBuilder};
+
+use crate::config::EncoderConfig;
+
+struct ResBlock {
+    conv1: Conv2d,
+    conv2: Conv2d,
+}
+
+impl ResBlock {
+    fn new(c: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self { conv1: conv(c, c, 1, false, vb.pp("conv1"))?, conv2: conv(c, c, 1, true, vb.pp("conv2"))? })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.conv2.forward(&self.conv1.forward(x)?.relu()?)?;
+        (x + y)?.relu()
+    }
+}
+
+struct Stage {
+    down: Conv2d,
+    blocks: Vec<ResBlock>,
+}
+
+/// A 3x3 convolution with padding 1. `zero` initialises it to output zeros.
+fn conv(cin: usize, cout: usize, stride: usize, zero: bool, vb: VarBuilder) -> Result<Conv2d> {
+    let init = if zero { Init::Const(0.0) } else { candle_nn::init::DEFAULT_KAIMING_NORMAL };
+    let w = vb.get_with_hints((cout, cin, 3, 3), "weight", init)?;
+    let b = vb.get_with_hints(cout, "bias", Init::Const(0.0))?;
+    Ok(Conv2d::new(w, Some(b), Conv2dConfig { padding: 1, stride, dilation: 1, groups: 1, cudnn_fwd_algo: None }))
+}
+
+/// The coordinate channels `(1, 2, S, S)`: x then y, pixel centres in `[0, 1]`.
+pub fn coord_channels(s: usize, dev: &Device) -> Result<Tensor> {
+    let c: Vec<f32> = (0..s).map(|i| (i as f32 + 0.5) / s as f32).collect();
+    let xs = Tensor::new(c.as_slice(), dev)?.reshape((1, 1, 1, s))?.broadcast_as((1, 1, s, s))?;
+    let ys = Tensor::new(c.as_slice(), dev)?.reshape((1, 1, s, 1))?.broadcast_as((1, 1, s, s))?;
+    Tensor::cat(&[xs, ys], 1)?.contiguous()
+}
+
+/// The goal-image encoder (parameters under `enc.`).
+pub struct ImageEncoder {
+    cfg: EncoderConfig,
+    image_size: usize,
+    coords: Option<Tensor>,
+    stem: Conv2d,
+    stages: Vec<Stage>,
+    proj: Linear,
+}
+
+impl ImageEncoder {
+    /// An encoder for `image_size`-sided images producing `n_embd` features.
+    pub fn new(cfg: &EncoderConfig, image_size: usize, n_embd: usize, vb: VarBuilder) -> Result<Self> {
+        let cin = if cfg.coord_channels { 3 } else { 1 };
+        let stem = conv(cin, cfg.stem_channels, 1, false, vb.pp("stem"))?;
+        let mut c = cfg.stem_channels;
+        let mut stages = Vec::new();
+        for (s, (&cout, &n)) in cfg.stage_channels.iter().zip(&cfg.blocks_per_stage).enumerate() {
+            let vs = vb.pp(format!("stages.{s}"));
+            let down = conv(c, cout, 2, false, vs.pp("down"))?;
+            let blocks = (0..n).map(|b| ResBlock::new(cout, vs.pp(format!("blocks.{b}")))).collect::<Result<_>>()?;
+            stages.push(Stage { down, blocks });
+            c = cout;
+        }
+        let side = cfg.final_side(image_size);
+        let flat = c * side * side;
+        let w = vb.pp("proj").get_with_hints((n_embd, flat), "weight", Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() })?;
+        let b = vb.pp("proj").get_with_hints(n_embd, "bias", Init::Const(0.0))?;
+        let coords = if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
+        Ok(Self { cfg: cfg.clone(), image_size, coords, stem, stages, proj: Linear::new(w, Some(b)) })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EncoderConfig {
+        &self.cfg
+    }
+
+    /// # Shapes
+    /// `images: (N, 1, S, S) -> (N, C)`
+    pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
+        let n = images.dim(0)?;
+        let x = match &self.coords {
+            Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, self.image_size, self.image_size))?.contiguous()?], 1)?,
+            None => images.clone(),
+        };
+        let mut x = self.stem.forward(&x)?.relu()?; // (N, C0, S, S)
+        for st in &self.stages {
+            x = st.down.forward(&x)?.relu()?; // (N, Cs, S/2^s, ..)
+            for b in &st.blocks {
+                x = b.forward(&x)?;
+            }
+        }
+        let x = x.flatten_from(1)?; // (N, C_last * side^2)
+        self.proj.forward(&x.to_dtype(DType::F32)?) // (N, C)
+    }
+}

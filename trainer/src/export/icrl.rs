@@ -1,0 +1,259 @@
+//! The ICRL policy as an ONNX graph with two disconnected parts (DESIGN
+//! section 7, option 2):
+//!
+//! - image encoder: `image (N, 1, S, S) -> image_embedding (N, C)`;
+//! - decoder with cached keys and values: `token_features (B, T, 7)`,
+//!   `token_is_image (B, T, 1)`, `token_image_embedding (B, T, C)`,
+//!   `past_key_values.{i}.key|value (B, h, P, hd)` -> `actions (B, T, 3)`,
+//!   `present.{i}.key|value (B, h, P + T, hd)`.
+//!
+//! A token's embedding is `is_image * image_embedding + (1 - is_image) *
+//! wte(features)`; positions `P..P+T` are derived from the past length, so the
+//! same graph serves one closed-loop step (T = 1) and the teacher-forced pass
+//! over a whole sequence (P = 0). Initializers carry the candle parameter names.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use candle_core::Tensor;
+use candle_onnx::onnx::{tensor_proto::DataType, ModelProto, OperatorSetIdProto, StringStringEntryProto};
+use prost::Message;
+
+use super::graph::{attr_i, attr_ints, Dim, GraphBuilder};
+use crate::config::TrainConfig;
+use crate::error::{Error, Result};
+use crate::params::Params;
+
+/// `metadata_props["format"]`.
+pub const FORMAT_NAME: &str = "icrl-onnx";
+/// `metadata_props["format_version"]`: bump on any change of inputs, outputs or meaning.
+pub const FORMAT_VERSION: u32 = 1;
+/// The ONNX opset the graph uses.
+pub const OPSET: i64 = 17;
+/// The additive mask value for future positions (also used by the candle model).
+pub const MASK_VALUE: f32 = -1e9;
+
+const F: DataType = DataType::Float;
+
+struct Ctx<'a> {
+    g: GraphBuilder,
+    w: &'a BTreeMap<String, Tensor>,
+}
+
+impl Ctx<'_> {
+    fn p(&mut self, name: &str) -> Result<String> {
+        let t = self.w.get(name).ok_or_else(|| Error::Export(format!("missing parameter {name}")))?.clone();
+        self.g.param(name, &t)
+    }
+
+    /// `x @ W^T + b` for a candle Linear named `prefix` (W stored as (out, in)).
+    fn linear(&mut self, x: &str, prefix: &str) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        let wt = self.g.op("Transpose", &[&w], vec![attr_ints("perm", &[1, 0])]);
+        let y = self.g.op("MatMul", &[x, &wt], vec![]);
+        Ok(self.g.op("Add", &[&y, &b], vec![]))
+    }
+
+    /// Layer norm over the last axis from primitive ops (eps 1e-5).
+    fn layer_norm(&mut self, x: &str, prefix: &str) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        let mean = self.g.op("ReduceMean", &[x], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let xc = self.g.op("Sub", &[x, &mean], vec![]);
+        let sq = self.g.op("Mul", &[&xc, &xc], vec![]);
+        let var = self.g.op("ReduceMean", &[&sq], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let eps = self.g.const_f32("eps", &[], &[1e-5]);
+        let ve = self.g.op("Add", &[&var, &eps], vec![]);
+        let sd = self.g.op("Sqrt", &[&ve], vec![]);
+        let xn = self.g.op("Div", &[&xc, &sd], vec![]);
+        let y = self.g.op("Mul", &[&xn, &w], vec![]);
+        Ok(self.g.op("Add", &[&y, &b], vec![]))
+    }
+
+    fn conv(&mut self, x: &str, prefix: &str, stride: i64) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        Ok(self.g.op(
+            "Conv",
+            &[x, &w, &b],
+            vec![attr_ints("kernel_shape", &[3, 3]), attr_ints("pads", &[1, 1, 1, 1]), attr_ints("strides", &[stride, stride]), attr_ints("dilations", &[1, 1])],
+        ))
+    }
+}
+
+fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
+    StringStringEntryProto { key: k.to_string(), value: v.to_string() }
+}
+
+/// The ONNX model of the current parameters.
+pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {
+    let weights = params.tensors();
+    let m = &cfg.model;
+    let (c, nh) = (m.n_embd, m.n_head);
+    let hd = c / nh;
+    let s = cfg.env().image_size;
+    let mut x = Ctx { g: GraphBuilder::default(), w: &weights };
+
+    // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C)
+    let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
+    let mut h = image.clone();
+    if cfg.encoder.coord_channels {
+        let coords = crate::encoder::coord_channels(s, &candle_core::Device::Cpu)?;
+        let coords = x.g.param("enc.coords", &coords)?; // (1, 2, S, S), a constant
+        let shape = x.g.op("Shape", &[&image], vec![]);
+        let (s0, s1) = (x.g.const_i64("s0", &[1], &[0]), x.g.const_i64("s1", &[1], &[1]));
+        let n = x.g.op("Slice", &[&shape, &s0, &s1], vec![]);
+        let rest = x.g.const_i64("rest", &[3], &[2, s as i64, s as i64]);
+        let target = x.g.op("Concat", &[&n, &rest], vec![attr_i("axis", 0)]);
+        let ce = x.g.op("Expand", &[&coords, &target], vec![]);
+        h = x.g.op("Concat", &[&image, &ce], vec![attr_i("axis", 1)]);
+    }
+    h = x.conv(&h, "enc.stem", 1)?;
+    h = x.g.op("Relu", &[&h], vec![]);
+    for (si, &nb) in cfg.encoder.blocks_per_stage.iter().enumerate() {
+        h = x.conv(&h, &format!("enc.stages.{si}.down"), 2)?;
+        h = x.g.op("Relu", &[&h], vec![]);
+        for b in 0..nb {
+            let pre = format!("enc.stages.{si}.blocks.{b}");
+            let y = x.conv(&h, &format!("{pre}.conv1"), 1)?;
+            let y = x.g.op("Relu", &[&y], vec![]);
+            let y = x.conv(&y, &format!("{pre}.conv2"), 1)?;
+            let sum = x.g.op("Add", &[&h, &y], vec![]);
+            h = x.g.op("Relu", &[&sum], vec![]);
+        }
+    }
+    let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
+    let emb = x.linear(&flat, "enc.proj")?;
+    x.g.output(&emb, "image_embedding", F, &[Dim::Named("n_images"), Dim::Fixed(c)]);
+
+    // ---- decoder with KV cache
+    let feats = x.g.input("token_features", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::OBS_DIM)]);
+    let is_img = x.g.input("token_is_image", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(1)]);
+    let img_emb = x.g.input("token_image_embedding", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(c)]);
+    let past_dims = [Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past"), Dim::Fixed(hd)];
+    let pasts: Vec<(String, String)> = (0..m.n_layer)
+        .map(|i| {
+            (x.g.input(&format!("past_key_values.{i}.key"), F, &past_dims), x.g.input(&format!("past_key_values.{i}.value"), F, &past_dims))
+        })
+        .collect();
+    let step_emb = x.linear(&feats, "wte")?; // (B, T, C)
+    let one = x.g.const_f32("one", &[], &[1.0]);
+    let not_img = x.g.op("Sub", &[&one, &is_img], vec![]);
+    let a = x.g.op("Mul", &[&is_img, &img_emb], vec![]);
+    let b = x.g.op("Mul", &[&not_img, &step_emb], vec![]);
+    let tok = x.g.op("Add", &[&a, &b], vec![]);
+    // positions P .. P + T
+    let pshape = x.g.op("Shape", &[&pasts[0].0], vec![]);
+    let i2 = x.g.const_i64("i2", &[], &[2]);
+    let p = x.g.op("Gather", &[&pshape, &i2], vec![attr_i("axis", 0)]);
+    let tshape = x.g.op("Shape", &[&feats], vec![]);
+    let i1 = x.g.const_i64("i1", &[], &[1]);
+    let t = x.g.op("Gather", &[&tshape, &i1], vec![attr_i("axis", 0)]);
+    let pt = x.g.op("Add", &[&p, &t], vec![]);
+    let step1 = x.g.const_i64("d1", &[], &[1]);
+    let pos_ids = x.g.op("Range", &[&p, &pt, &step1], vec![]); // (T,)
+    let wpe = x.p("wpe.weight")?;
+    let pos = x.g.op("Gather", &[&wpe, &pos_ids], vec![attr_i("axis", 0)]); // (T, C)
+    let mut hs = x.g.op("Add", &[&tok, &pos], vec![]);
+    // additive causal mask (T, P + T): key j visible to query P + i when j <= P + i
+    let zero = x.g.const_i64("z", &[], &[0]);
+    let keys = x.g.op("Range", &[&zero, &pt, &step1], vec![]);
+    let (ax0, ax1) = (x.g.const_i64("ax0", &[1], &[0]), x.g.const_i64("ax1", &[1], &[1]));
+    let krow = x.g.op("Unsqueeze", &[&keys, &ax0], vec![]);
+    let qcol = x.g.op("Unsqueeze", &[&pos_ids, &ax1], vec![]);
+    let future = x.g.op("Greater", &[&krow, &qcol], vec![]);
+    let neg = x.g.const_f32("neg", &[], &[MASK_VALUE]);
+    let zf = x.g.const_f32("zf", &[], &[0.0]);
+    let mask = x.g.op("Where", &[&future, &neg, &zf], vec![]);
+    let scale = x.g.const_f32("scale", &[], &[1.0 / (hd as f32).sqrt()]);
+    let heads_shape = x.g.const_i64("bthd", &[4], &[0, 0, nh as i64, hd as i64]);
+    let merge_shape = x.g.const_i64("btc", &[3], &[0, 0, c as i64]);
+    for (i, (pk, pv)) in pasts.iter().enumerate() {
+        let pre = format!("h.{i}");
+        let ln1 = x.layer_norm(&hs, &format!("{pre}.ln_1"))?;
+        let qkv = x.linear(&ln1, &format!("{pre}.attn.c_attn"))?; // (B, T, 3C)
+        let mut parts = Vec::new();
+        for j in 0..3 {
+            let st = x.g.const_i64("st", &[1], &[(j * c) as i64]);
+            let en = x.g.const_i64("en", &[1], &[((j + 1) * c) as i64]);
+            let ax = x.g.const_i64("ax", &[1], &[2]);
+            let sl = x.g.op("Slice", &[&qkv, &st, &en, &ax], vec![]);
+            let r = x.g.op("Reshape", &[&sl, &heads_shape], vec![]); // (B, T, h, hd)
+            parts.push(x.g.op("Transpose", &[&r], vec![attr_ints("perm", &[0, 2, 1, 3])])); // (B, h, T, hd)
+        }
+        let k = x.g.op("Concat", &[pk, &parts[1]], vec![attr_i("axis", 2)]); // (B, h, P + T, hd)
+        let v = x.g.op("Concat", &[pv, &parts[2]], vec![attr_i("axis", 2)]);
+        x.g.output(&k, &format!("present.{i}.key"), F, &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)]);
+        x.g.output(&v, &format!("present.{i}.value"), F, &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)]);
+        let kt = x.g.op("Transpose", &[&k], vec![attr_ints("perm", &[0, 1, 3, 2])]);
+        let att = x.g.op("MatMul", &[&parts[0], &kt], vec![]); // (B, h, T, P + T)
+        let att = x.g.op("Mul", &[&att, &scale], vec![]);
+        let att = x.g.op("Add", &[&att, &mask], vec![]);
+        let att = x.g.op("Softmax", &[&att], vec![attr_i("axis", -1)]);
+        let y = x.g.op("MatMul", &[&att, &v], vec![]); // (B, h, T, hd)
+        let y = x.g.op("Transpose", &[&y], vec![attr_ints("perm", &[0, 2, 1, 3])]);
+        let y = x.g.op("Reshape", &[&y, &merge_shape], vec![]); // (B, T, C)
+        let y = x.linear(&y, &format!("{pre}.attn.c_proj"))?;
+        hs = x.g.op("Add", &[&hs, &y], vec![]);
+        let ln2 = x.layer_norm(&hs, &format!("{pre}.ln_2"))?;
+        let f = x.linear(&ln2, &format!("{pre}.mlp.c_fc"))?;
+        // exact GELU: 0.5 x (1 + erf(x / sqrt 2))
+        let r2 = x.g.const_f32("rsqrt2", &[], &[std::f32::consts::FRAC_1_SQRT_2]);
+        let half = x.g.const_f32("half", &[], &[0.5]);
+        let u = x.g.op("Mul", &[&f, &r2], vec![]);
+        let e = x.g.op("Erf", &[&u], vec![]);
+        let e1 = x.g.op("Add", &[&e, &one], vec![]);
+        let fe = x.g.op("Mul", &[&f, &e1], vec![]);
+        let gel = x.g.op("Mul", &[&fe, &half], vec![]);
+        let y = x.linear(&gel, &format!("{pre}.mlp.c_proj"))?;
+        hs = x.g.op("Add", &[&hs, &y], vec![]);
+    }
+    let lnf = x.layer_norm(&hs, "ln_f")?;
+    let actions = x.linear(&lnf, "head")?;
+    x.g.output(&actions, "actions", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::ACTION_DIM)]);
+
+    let graph = x.g.finish("icrl_policy")?;
+    let env = cfg.env();
+    let config_json = serde_json::to_string(cfg).map_err(|e| Error::Export(e.to_string()))?;
+    let metadata_props = vec![
+        meta("format", FORMAT_NAME),
+        meta("format_version", FORMAT_VERSION),
+        meta("kind", "icrl-policy"),
+        meta("horizon", env.horizon),
+        meta("image_size", env.image_size),
+        meta("episodes", cfg.data.sequence.episodes),
+        meta("obs_layout", serde_json::to_string(&icrl_env::OBS_LAYOUT).expect("layout serialises")),
+        meta("action_layout", "[\"x\",\"y\",\"lift\"]"),
+        meta("token_order", "per episode: IMG, o_1..o_H, END; step tokens o_t predict a_t"),
+        meta("n_layer", m.n_layer),
+        meta("n_head", nh),
+        meta("n_embd", c),
+        meta("head_dim", hd),
+        meta("block_size", m.block_size),
+        meta("source", serde_json::to_string(&cfg.data.corpus.source).expect("serialises").trim_matches('"')),
+        meta("n_tasks", cfg.data.n),
+        meta("pairing", serde_json::to_string(&cfg.data.sequence.pairing).expect("serialises").trim_matches('"')),
+        meta("seed", cfg.seed),
+        meta("step", step),
+        meta("name", &cfg.name),
+        meta("config", config_json),
+    ];
+    Ok(ModelProto {
+        ir_version: 8,
+        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],
+        producer_name: "icrl-trainer".into(),
+        producer_version: env!("CARGO_PKG_VERSION").into(),
+        doc_string: "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md".into(),
+        graph: Some(graph),
+        metadata_props,
+        ..Default::default()
+    })
+}
+
+/// Writes the policy as `path` (atomically).
+pub fn export_onnx(params: &Params, cfg: &TrainConfig, step: usize, path: &Path) -> Result<()> {
+    let proto = icrl_model_proto(params, cfg, step)?;
+    icrl_env::io::write_atomic(path, &proto.encode_to_vec())?;
+    Ok(())
+}

@@ -1,0 +1,233 @@
+//! The ICRL policy: a GPT-2 style decoder over the token stream
+//! `[IMG_1, o_1..o_H, END_1, IMG_2, ..., END_K]`, with the goal-image encoder for
+//! IMG tokens, a linear step projection (`wte`) for step and END tokens, learned
+//! positions (`wpe`), pre-LayerNorm blocks, a GELU MLP, causal self-attention and
+//! a linear action head (MSE).
+//!
+//! Parameter names follow GPT-2 (`wte`, `wpe`, `h.{i}.ln_1`, `h.{i}.attn.c_attn`,
+//! `h.{i}.attn.c_proj`, `h.{i}.ln_2`, `h.{i}.mlp.c_fc`, `h.{i}.mlp.c_proj`,
+//! `ln_f`, `head`), the encoder's live under `enc.`; the ONNX initializers use the
+//! same names.
+
+use candle_core::{DType, Device, Module, Result, Tensor, D};
+use candle_nn::{Init, Linear, VarBuilder};
+use icrl_env::{ACTION_DIM, OBS_DIM};
+
+use crate::config::{EncoderConfig, GptConfig};
+use crate::encoder::ImageEncoder;
+use crate::ops::{softmax_last, LayerNorm};
+
+/// Cached keys and values per layer, each `(B, n_head, past, head_dim)`.
+pub type KvCache = Vec<(Tensor, Tensor)>;
+
+fn linear(cin: usize, cout: usize, stdev: f64, vb: VarBuilder) -> Result<Linear> {
+    let w = vb.get_with_hints((cout, cin), "weight", Init::Randn { mean: 0.0, stdev })?;
+    let b = vb.get_with_hints(cout, "bias", Init::Const(0.0))?;
+    Ok(Linear::new(w, Some(b)))
+}
+
+struct Attention {
+    c_attn: Linear,
+    c_proj: Linear,
+    n_head: usize,
+    head_dim: usize,
+}
+
+impl Attention {
+    fn new(cfg: &GptConfig, vb: VarBuilder) -> Result<Self> {
+        let c = cfg.n_embd;
+        let proj_std = 0.02 / (2.0 * cfg.n_layer as f64).sqrt();
+        Ok(Self {
+            c_attn: linear(c, 3 * c, 0.02, vb.pp("c_attn"))?,
+            c_proj: linear(c, c, proj_std, vb.pp("c_proj"))?,
+            n_head: cfg.n_head,
+            head_dim: c / cfg.n_head,
+        })
+    }
+
+    /// # Shapes
+    /// `x: (B, T, C)`, `mask: (T, P + T)` additive, `past: (B, h, P, hd)` twice
+    /// -> `(B, T, C)` and the new `(B, h, P + T, hd)` keys and values.
+    fn forward(&self, x: &Tensor, mask: &Tensor, past: Option<&(Tensor, Tensor)>) -> Result<(Tensor, (Tensor, Tensor))> {
+        let (b, t, c) = x.dims3()?;
+        let qkv = self.c_attn.forward(x)?; // (B, T, 3C)
+        let split = |i: usize| -> Result<Tensor> {
+            qkv.narrow(D::Minus1, i * c, c)?.reshape((b, t, self.n_head, self.head_dim))?.transpose(1, 2)?.contiguous()
+        }; // (B, h, T, hd)
+        let (q, mut k, mut v) = (split(0)?, split(1)?, split(2)?);
+        if let Some((pk, pv)) = past {
+            k = Tensor::cat(&[pk, &k], 2)?; // (B, h, P + T, hd)
+            v = Tensor::cat(&[pv, &v], 2)?;
+        }
+        let scale = 1.0 / (self.head_dim as f64).sqrt();
+        let att = (q.matmul(&k.t()?)? * scale)?.broadcast_add(mask)?; // (B, h, T, P + T)
+        let att = softmax_last(&att)?;
+        let y = att.matmul(&v)?; // (B, h, T, hd)
+        let y = y.transpose(1, 2)?.reshape((b, t, c))?; // (B, T, C)
+        Ok((self.c_proj.forward(&y)?, (k, v)))
+    }
+}
+
+struct Mlp {
+    c_fc: Linear,
+    c_proj: Linear,
+}
+
+impl Mlp {
+    fn new(cfg: &GptConfig, vb: VarBuilder) -> Result<Self> {
+        let c = cfg.n_embd;
+        let proj_std = 0.02 / (2.0 * cfg.n_layer as f64).sqrt();
+        Ok(Self { c_fc: linear(c, 4 * c, 0.02, vb.pp("c_fc"))?, c_proj: linear(4 * c, c, proj_std, vb.pp("c_proj"))? })
+    }
+
+    /// # Shapes
+    /// `(B, T, C) -> (B, T, C)`
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.c_proj.forward(&self.c_fc.forward(x)?.gelu_erf()?)
+    }
+}
+
+struct Block {
+    ln_1: LayerNorm,
+    attn: Attention,
+    ln_2: LayerNorm,
+    mlp: Mlp,
+}
+
+impl Block {
+    fn new(cfg: &GptConfig, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            ln_1: LayerNorm::new(cfg.n_embd, vb.pp("ln_1"))?,
+            attn: Attention::new(cfg, vb.pp("attn"))?,
+            ln_2: LayerNorm::new(cfg.n_embd, vb.pp("ln_2"))?,
+            mlp: Mlp::new(cfg, vb.pp("mlp"))?,
+        })
+    }
+}
+
+/// The ICRL policy model.
+pub struct IcrlModel {
+    cfg: GptConfig,
+    wte: Linear,
+    wpe: Tensor,
+    h: Vec<Block>,
+    ln_f: LayerNorm,
+    head: Linear,
+    enc: ImageEncoder,
+    image_size: usize,
+}
+
+impl IcrlModel {
+    /// Builds the model; checks `n_embd % n_head == 0`.
+    pub fn new(cfg: &GptConfig, enc: &EncoderConfig, image_size: usize, vb: VarBuilder) -> Result<Self> {
+        if cfg.n_embd % cfg.n_head != 0 {
+            candle_core::bail!("n_embd {} is not divisible by n_head {}", cfg.n_embd, cfg.n_head);
+        }
+        let c = cfg.n_embd;
+        Ok(Self {
+            cfg: cfg.clone(),
+            wte: linear(OBS_DIM, c, 0.02, vb.pp("wte"))?,
+            wpe: vb.get_with_hints((cfg.block_size, c), "wpe.weight", Init::Randn { mean: 0.0, stdev: 0.01 })?,
+            h: (0..cfg.n_layer).map(|i| Block::new(cfg, vb.pp(format!("h.{i}")))).collect::<Result<_>>()?,
+            ln_f: LayerNorm::new(c, vb.pp("ln_f"))?,
+            head: linear(c, ACTION_DIM, 0.02, vb.pp("head"))?,
+            enc: ImageEncoder::new(enc, image_size, c, vb.pp("enc"))?,
+            image_size,
+        })
+    }
+
+    /// The decoder configuration.
+    pub fn config(&self) -> &GptConfig {
+        &self.cfg
+    }
+
+    /// The goal-image side S.
+    pub fn image_size(&self) -> usize {
+        self.image_size
+    }
+
+    /// The encoder.
+    pub fn encoder(&self) -> &ImageEncoder {
+        &self.enc
+    }
+
+    /// # Shapes
+    /// `images: (N, 1, S, S) -> (N, C)`
+    pub fn encode_images(&self, images: &Tensor) -> Result<Tensor> {
+        self.enc.forward(images)
+    }
+
+    /// # Shapes
+    /// `features: (.., OBS_DIM) -> (.., C)`
+    pub fn embed_steps(&self, features: &Tensor) -> Result<Tensor> {
+        self.wte.forward(features)
+    }
+
+    /// Runs the decoder on token embeddings that follow `past` cached tokens.
+    /// Returns the actions and the updated cache.
+    ///
+    /// # Shapes
+    /// `x: (B, T, C)` (without positions), cache `(B, h, P, hd)` per layer ->
+    /// `(B, T, ACTION_DIM)`, cache `(B, h, P + T, hd)`.
+    pub fn decode(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
+        let (_, t, _) = x.dims3()?;
+        let p = match past {
+            Some(c) if !c.is_empty() => c[0].0.dim(2)?,
+            _ => 0,
+        };
+        if p + t > self.cfg.block_size {
+            candle_core::bail!("context of {} tokens exceeds block_size {}", p + t, self.cfg.block_size);
+        }
+        let pos = self.wpe.narrow(0, p, t)?; // (T, C)
+        let mut x = x.broadcast_add(&pos)?; // (B, T, C)
+        if train && self.cfg.dropout > 0.0 {
+            x = candle_nn::ops::dropout(&x, self.cfg.dropout)?;
+        }
+        let mask = causal_mask(t, p, x.device())?; // (T, P + T)
+        let mut present = Vec::with_capacity(self.h.len());
+        for (i, blk) in self.h.iter().enumerate() {
+            let (a, kv) = blk.attn.forward(&blk.ln_1.forward(&x)?, &mask, past.and_then(|c| c.get(i)))?;
+            let a = if train && self.cfg.dropout > 0.0 { candle_nn::ops::dropout(&a, self.cfg.dropout)? } else { a };
+            x = (x + a)?;
+            let m = blk.mlp.forward(&blk.ln_2.forward(&x)?)?;
+            let m = if train && self.cfg.dropout > 0.0 { candle_nn::ops::dropout(&m, self.cfg.dropout)? } else { m };
+            x = (x + m)?;
+            present.push(kv);
+        }
+        let out = self.head.forward(&self.ln_f.forward(&x)?)?; // (B, T, 3)
+        Ok((out, present))
+    }
+
+    /// The teacher-forced pass over whole sequences.
+    ///
+    /// # Shapes
+    /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)` ->
+    /// predicted actions for the step tokens `(B, K, H, ACTION_DIM)`.
+    pub fn forward_sequences(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
+        let (b, k, s, _) = images.dims4()?;
+        let (_, _, h1, _) = steps.dims4()?;
+        let c = self.cfg.n_embd;
+        let img = self.encode_images(&images.reshape((b * k, 1, s, s))?)?.reshape((b, k, 1, c))?; // (B, K, 1, C)
+        let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
+        let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + 1), c))?; // (B, T, C)
+        let (out, _) = self.decode(&tokens, None, train)?; // (B, T, 3)
+        out.reshape((b, k, h1 + 1, ACTION_DIM))?.narrow(2, 1, h1 - 1) // (B, K, H, 3)
+    }
+
+    /// Masked MSE of `forward_sequences` against the targets.
+    ///
+    /// # Shapes
+    /// `pred, targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
+    pub fn mse(pred: &Tensor, targets: &Tensor, mask: &Tensor) -> Result<Tensor> {
+        let se = (pred - targets)?.sqr()?.broadcast_mul(&mask.unsqueeze(D::Minus1)?)?;
+        let denom = (mask.sum_all()?.to_dtype(DType::F32)? * ACTION_DIM as f64)?;
+        se.sum_all()?.broadcast_div(&denom)
+    }
+}
+
+/// The additive causal mask `(T, P + T)`: query `i` (absolute position `P + i`)
+/// sees keys `j <= P + i`.
+pub fn causal_mask(t: usize, p: usize, dev: &Device) -> Result<Tensor> {
+    let data: Vec<f32> = (0..t).flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { crate::export::icrl::MASK_VALUE })).collect();
+    Tensor::from_vec(data, (t, p + t), dev)
+}

@@ -1,0 +1,79 @@
+//! Gradient-safe building blocks. candle-nn's `LayerNorm` module (on contiguous
+//! input) and `ops::softmax_last_dim` run through `apply_op*_no_bwd`, so in
+//! training they silently cut the gradient; these composite versions keep it.
+
+use candle_core::{Module, Result, Tensor, D};
+use candle_nn::VarBuilder;
+
+/// Layer normalisation over the last dimension, with learned scale and shift,
+/// built from differentiable ops. Parameter names follow GPT-2 (`weight`, `bias`).
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+    eps: f64,
+}
+
+impl LayerNorm {
+    /// A layer norm over `dim` features (scale 1, shift 0 at init).
+    pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
+        let weight = vb.get_with_hints(dim, "weight", candle_nn::Init::Const(1.0))?;
+        let bias = vb.get_with_hints(dim, "bias", candle_nn::Init::Const(0.0))?;
+        Ok(Self { weight, bias, eps: 1e-5 })
+    }
+}
+
+impl Module for LayerNorm {
+    /// # Shapes
+    /// `(.., C) -> (.., C)`
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = xc.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        xn.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+/// Softmax over the last dimension from differentiable ops.
+pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    let max = x.max_keepdim(D::Minus1)?;
+    let e = x.broadcast_sub(&max)?.exp()?;
+    let s = e.sum_keepdim(D::Minus1)?;
+    e.broadcast_div(&s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Var};
+
+    #[test]
+    fn layer_norm_and_softmax_pass_gradients() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 8), &dev).unwrap()).unwrap();
+        let vm = candle_nn::VarMap::new();
+        let ln = LayerNorm::new(8, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let w = Tensor::randn(0f32, 1.0, (3, 8), &dev).unwrap();
+        let y = softmax_last(&ln.forward(x.as_tensor()).unwrap()).unwrap();
+        let loss = (y * &w).unwrap().sum_all().unwrap();
+        let grads = loss.backward().unwrap();
+        let gx = grads.get(x.as_tensor()).expect("gradient reaches the input");
+        assert!(gx.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 1e-4);
+        for v in vm.all_vars() {
+            let g = grads.get(v.as_tensor()).expect("gradient reaches the parameters");
+            assert!(g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 1e-6);
+        }
+    }
+
+    #[test]
+    fn layer_norm_normalises() {
+        let dev = Device::Cpu;
+        let vm = candle_nn::VarMap::new();
+        let ln = LayerNorm::new(16, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let x = (Tensor::randn(0f32, 3.0, (4, 16), &dev).unwrap() + 5.0).unwrap();
+        let y = ln.forward(&x).unwrap();
+        let m: Vec<f32> = y.mean(1).unwrap().to_vec1().unwrap();
+        assert!(m.iter().all(|v| v.abs() < 1e-5));
+    }
+}

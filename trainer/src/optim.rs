@@ -1,0 +1,147 @@
+//! AdamW with decoupled weight decay, global-norm gradient clipping, and the
+//! warmup-then-cosine learning-rate schedule. Its moments can be saved and
+//! restored, so a resumed run continues the same curve.
+
+use std::collections::HashMap;
+
+use candle_core::{backprop::GradStore, Result, Tensor, Var};
+
+use crate::config::OptimConfig;
+
+/// The learning rate at `step` (0-based): linear warmup over `warmup_steps`, then
+/// cosine decay from `lr` to `min_lr` at `total` steps.
+pub fn lr_at(cfg: &OptimConfig, step: usize, total: usize) -> f64 {
+    if step < cfg.warmup_steps {
+        // warmup: lr * (step + 1) / warmup
+        return cfg.lr * (step + 1) as f64 / cfg.warmup_steps as f64;
+    }
+    let span = total.saturating_sub(cfg.warmup_steps).max(1);
+    let progress = ((step - cfg.warmup_steps) as f64 / span as f64).min(1.0);
+    // cosine from 1 to 0 over the remaining steps
+    let cos = 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
+    cfg.min_lr + (cfg.lr - cfg.min_lr) * cos
+}
+
+/// The global L2 norm of a list of gradients.
+pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
+    let mut total = 0f64;
+    for g in grads.iter().flatten() {
+        total += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+    }
+    Ok(total.sqrt())
+}
+
+/// One named parameter with its Adam moments.
+struct Slot {
+    name: String,
+    var: Var,
+    m: Tensor,
+    v: Tensor,
+    decay: bool,
+}
+
+/// AdamW over named variables.
+pub struct AdamW {
+    slots: Vec<Slot>,
+    cfg: OptimConfig,
+    /// Optimiser steps taken.
+    pub t: usize,
+}
+
+impl AdamW {
+    /// Weight decay applies to names ending in `.weight` with two or more
+    /// dimensions, except the position table `wpe`.
+    pub fn new(named: Vec<(String, Var)>, cfg: OptimConfig) -> Result<Self> {
+        let slots = named
+            .into_iter()
+            .map(|(name, var)| {
+                let decay = name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
+                Ok(Slot { m: var.zeros_like()?, v: var.zeros_like()?, name, var, decay })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self { slots, cfg, t: 0 })
+    }
+
+    /// One update from a `GradStore`.
+    pub fn step(&mut self, grads: &GradStore, lr: f64, scale: f64) -> Result<()> {
+        let g: Vec<Option<Tensor>> = self.slots.iter().map(|s| grads.get(s.var.as_tensor()).cloned()).collect();
+        self.step_with(&g, lr, scale)
+    }
+
+    /// One update with learning rate `lr` from gradients in parameter order (the
+    /// order of [`crate::params::Params::named`]); they are scaled by `scale` first
+    /// (clipping, accumulation). Parameters change in place.
+    pub fn step_with(&mut self, grads: &[Option<Tensor>], lr: f64, scale: f64) -> Result<()> {
+        self.t += 1;
+        let (b1, b2) = (self.cfg.beta1, self.cfg.beta2);
+        let bc1 = 1.0 - b1.powi(self.t as i32);
+        let bc2 = 1.0 - b2.powi(self.t as i32);
+        for (s, g) in self.slots.iter_mut().zip(grads) {
+            let Some(g) = g else { continue };
+            let g = (g * scale)?;
+            s.m = ((&s.m * b1)? + (&g * (1.0 - b1))?)?;
+            s.v = ((&s.v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
+            let mhat = (&s.m / bc1)?;
+            let vhat = (&s.v / bc2)?;
+            let update = (mhat / (vhat.sqrt()? + self.cfg.eps)?)?;
+            let mut w = s.var.as_tensor().clone();
+            if s.decay && self.cfg.weight_decay > 0.0 {
+                w = (w * (1.0 - lr * self.cfg.weight_decay))?;
+            }
+            s.var.set(&(w - (update * lr)?)?)?;
+        }
+        Ok(())
+    }
+
+    /// The moments as named tensors (`{name}.m`, `{name}.v`) for a checkpoint.
+    pub fn state(&self) -> HashMap<String, Tensor> {
+        let mut out = HashMap::new();
+        for s in &self.slots {
+            out.insert(format!("{}.m", s.name), s.m.clone());
+            out.insert(format!("{}.v", s.name), s.v.clone());
+        }
+        out
+    }
+
+    /// Restores moments saved by [`AdamW::state`].
+    pub fn load_state(&mut self, state: &HashMap<String, Tensor>, t: usize) -> Result<()> {
+        for s in &mut self.slots {
+            let (Some(m), Some(v)) = (state.get(&format!("{}.m", s.name)), state.get(&format!("{}.v", s.name))) else {
+                candle_core::bail!("optimizer state lacks the moments of {}", s.name)
+            };
+            s.m = m.clone();
+            s.v = v.clone();
+        }
+        self.t = t;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_warms_up_then_decays_to_min() {
+        let cfg = OptimConfig { lr: 1.0, min_lr: 0.1, warmup_steps: 10, ..Default::default() };
+        assert!((lr_at(&cfg, 0, 100) - 0.1).abs() < 1e-12);
+        assert!((lr_at(&cfg, 9, 100) - 1.0).abs() < 1e-12);
+        assert!((lr_at(&cfg, 10, 100) - 1.0).abs() < 1e-12);
+        assert!((lr_at(&cfg, 55, 100) - 0.55).abs() < 1e-9);
+        assert!((lr_at(&cfg, 100, 100) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn adamw_minimises_a_quadratic() {
+        let dev = candle_core::Device::Cpu;
+        let x = Var::from_tensor(&Tensor::new(&[3.0f32, -2.0], &dev).unwrap()).unwrap();
+        let mut opt = AdamW::new(vec![("x".into(), x.clone())], OptimConfig { weight_decay: 0.0, ..Default::default() }).unwrap();
+        for _ in 0..500 {
+            let loss = x.as_tensor().sqr().unwrap().sum_all().unwrap();
+            let g = loss.backward().unwrap();
+            opt.step(&g, 0.05, 1.0).unwrap();
+        }
+        let v: Vec<f32> = x.as_tensor().to_vec1().unwrap();
+        assert!(v.iter().all(|a| a.abs() < 0.05), "{v:?}");
+    }
+}

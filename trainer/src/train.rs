@@ -1,0 +1,302 @@
+//! The training loop, as a straight line: setup, `lr_at(step)`, batches from the
+//! background thread, evaluation and checkpoint every `eval.every` steps.
+//!
+//! Output folder layout:
+//! - `config.toml`: the resolved configuration;
+//! - `metrics.jsonl`: one JSON object per evaluation (and per training-loss window);
+//! - `checkpoints/step_{N}/model.onnx` (self-describing, see docs/onnx-contract.md),
+//!   `weights.safetensors`, `optimizer.safetensors`, `state.json`;
+//! - `latest.json`: the step of the newest complete checkpoint (written last, atomically);
+//! - `curves.png`: the evaluation curves at the end.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use icrl_env::{evaluate, sample_eval_tasks, Batch, Corpus, Interval, PoolSize, SequenceBuilder, Split, Task, TaskSampler};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::error::{Error, Result};
+use crate::model::IcrlModel;
+use crate::optim::{lr_at, AdamW};
+use crate::params::Params;
+use crate::policy::CandlePolicy;
+
+/// One evaluation's figures (closed loop unless named teacher-forced).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// The optimiser step.
+    pub step: usize,
+    /// Training tasks, episode 1 (zero-shot), closed loop.
+    pub train_zero_shot: f64,
+    /// Training tasks, episode 2 after a demonstration, closed loop.
+    pub train_one_shot: f64,
+    /// Held-out tasks, zero-shot, closed loop.
+    pub test_zero_shot: f64,
+    /// Held-out tasks, one-shot, closed loop.
+    pub test_one_shot: f64,
+    /// 95% half-width of `test_one_shot`.
+    pub test_one_shot_ci: f64,
+    /// Teacher-forced MSE on held-out sequences (not a result; a learning signal).
+    pub test_loss_teacher_forced: f64,
+    /// Mean training loss since the previous evaluation.
+    pub train_loss: f64,
+    /// Seconds since the run started.
+    pub elapsed_s: f64,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// The last evaluation.
+    pub last: EvalRecord,
+    /// Its ONNX file.
+    pub onnx: PathBuf,
+    /// Steps per second over the run.
+    pub steps_per_s: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct StateFile {
+    step: usize,
+    optimizer_t: usize,
+    batches_drawn: usize,
+    config: TrainConfig,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Latest {
+    step: usize,
+    dir: String,
+}
+
+/// Everything the loop needs besides the model.
+struct Setup {
+    builder: SequenceBuilder,
+    train_eval: Vec<Vec<Task>>,
+    test_eval: Vec<Vec<Task>>,
+    test_loss_batch: Batch,
+}
+
+fn setup(cfg: &TrainConfig) -> Result<Setup> {
+    let env = cfg.env().clone();
+    let corpus = Arc::new(Corpus::from_config(&cfg.data.corpus, env.horizon)?);
+    let train = TaskSampler::new(corpus.clone(), Split::Train, cfg.data.n, cfg.data.pool_seed, env.augment.clone())?;
+    let test = TaskSampler::new(corpus, Split::Test, PoolSize::All, cfg.eval.seed, env.augment.clone())?;
+    let pairing = cfg.data.sequence.pairing;
+    let train_eval = sample_eval_tasks(&train, pairing, cfg.eval.tasks, cfg.eval.seed)?;
+    let test_eval = sample_eval_tasks(&test, pairing, cfg.eval.tasks, cfg.eval.seed + 1)?;
+    let test_builder = SequenceBuilder::new(test, env.clone(), cfg.data.sequence.clone())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
+    let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
+    let builder = SequenceBuilder::new(train, env, cfg.data.sequence.clone())?;
+    Ok(Setup { builder, train_eval, test_eval, test_loss_batch })
+}
+
+/// The batch as tensors: images `(B, K, S, S)`, steps `(B, K, H + 1, 7)`,
+/// targets `(B, K, H, 3)`, mask `(B, K, H)`.
+pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+    let (n, k, h, s) = (b.batch, b.episodes, b.horizon, b.image_size);
+    Ok((
+        Tensor::from_slice(&b.images, (n, k, s, s), dev)?,
+        Tensor::from_slice(&b.steps, (n, k, h + 1, icrl_env::OBS_DIM), dev)?,
+        Tensor::from_slice(&b.targets, (n, k, h, icrl_env::ACTION_DIM), dev)?,
+        Tensor::from_slice(&b.mask, (n, k, h), dev)?,
+    ))
+}
+
+/// Teacher-forced loss on a batch (no gradient kept).
+pub fn batch_loss(model: &IcrlModel, b: &Batch, dev: &Device) -> Result<f64> {
+    let (img, steps, tgt, mask) = batch_tensors(b, dev)?;
+    let pred = model.forward_sequences(&img, &steps, false)?;
+    Ok(IcrlModel::mse(&pred, &tgt, &mask)?.to_scalar::<f32>()? as f64)
+}
+
+/// Closed-loop figures on the evaluation task sets.
+fn evaluate_model(model: &IcrlModel, s: &Setup, cfg: &TrainConfig, step: usize) -> Result<(Interval, Interval, Interval, Interval, f64)> {
+    let env = cfg.env();
+    let mut p = CandlePolicy::new(model, cfg.name.clone());
+    let tr = evaluate(&mut p, &s.train_eval, env, cfg.eval.seed)?;
+    let te = evaluate(&mut p, &s.test_eval, env, cfg.eval.seed + 1)?;
+    let loss = batch_loss(model, &s.test_loss_batch, &Device::Cpu)?;
+    let get = |i: Option<Interval>| i.ok_or_else(|| Error::Config(format!("evaluation at step {step} produced no figure")));
+    Ok((get(tr.zero_shot)?, get(tr.one_shot)?, get(te.zero_shot)?, get(te.one_shot)?, loss))
+}
+
+/// Builds a model whose parameters live in `params`.
+pub fn build_model(cfg: &TrainConfig, params: &Params) -> Result<IcrlModel> {
+    let vb = params.var_builder(&Device::Cpu);
+    Ok(IcrlModel::new(&cfg.model, &cfg.encoder, cfg.env().image_size, vb)?)
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::File { path: path.display().to_string(), reason: e.to_string() }
+}
+
+fn save_tensors(map: &HashMap<String, Tensor>, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("safetensors.tmp");
+    candle_core::safetensors::save(map, &tmp).map_err(|e| file_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| file_err(path, e))
+}
+
+fn write_checkpoint(out: &Path, cfg: &TrainConfig, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
+    let dir = out.join("checkpoints").join(format!("step_{step:06}"));
+    std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, e))?;
+    let onnx = dir.join("model.onnx");
+    crate::export::export_onnx(params, cfg, step, &onnx)?;
+    let weights: HashMap<String, Tensor> = params.tensors().into_iter().collect();
+    save_tensors(&weights, &dir.join("weights.safetensors"))?;
+    save_tensors(&opt.state(), &dir.join("optimizer.safetensors"))?;
+    let state = StateFile { step, optimizer_t: opt.t, batches_drawn: batches, config: cfg.clone() };
+    icrl_env::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(&state).expect("state serialises").as_bytes())?;
+    // Only now does the checkpoint become the one to resume from.
+    let latest = Latest { step, dir: format!("checkpoints/step_{step:06}") };
+    icrl_env::io::write_atomic(out.join("latest.json"), serde_json::to_string(&latest).expect("serialises").as_bytes())?;
+    Ok(onnx)
+}
+
+/// Trains (or resumes, when `resume` and `out/latest.json` exists) and returns
+/// the final evaluation.
+pub fn train(cfg: &TrainConfig, out: &Path, resume: bool, progress: bool) -> Result<TrainSummary> {
+    cfg.validate()?;
+    if cfg.threads > 0 {
+        std::env::set_var("RAYON_NUM_THREADS", cfg.threads.to_string());
+    }
+    std::fs::create_dir_all(out).map_err(|e| file_err(out, format!("cannot create the output folder: {e}")))?;
+    let probe = out.join(".write-probe");
+    std::fs::write(&probe, b"").map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+
+    let dev = Device::Cpu;
+    let params = Params::new(cfg.seed);
+    let model = build_model(cfg, &params)?;
+    let mut opt = AdamW::new(params.named(), cfg.optim.clone())?;
+    let mut start = 0usize;
+    let mut batches = 0usize;
+    let latest_path = out.join("latest.json");
+    if resume && latest_path.exists() {
+        let latest: Latest = serde_json::from_str(&std::fs::read_to_string(&latest_path).map_err(|e| file_err(&latest_path, e))?)
+            .map_err(|e| file_err(&latest_path, e))?;
+        let dir = out.join(&latest.dir);
+        let state_path = dir.join("state.json");
+        let state: StateFile = serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?)
+            .map_err(|e| file_err(&state_path, e))?;
+        if state.config.model != cfg.model || state.config.encoder != cfg.encoder || state.config.data != cfg.data {
+            return Err(Error::Config(format!("{} was trained with another model or data configuration; resume with its config", dir.display())));
+        }
+        let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
+        params.load(&w)?;
+        let o = candle_core::safetensors::load(dir.join("optimizer.safetensors"), &dev)?;
+        opt.load_state(&o, state.optimizer_t)?;
+        start = state.step;
+        batches = state.batches_drawn;
+        eprintln!("resuming {} from step {start}", out.display());
+    } else {
+        let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
+        icrl_env::io::write_atomic(out.join("config.toml"), text.as_bytes())?;
+        let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+    }
+
+    let s = setup(cfg)?;
+    let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, cfg.seed ^ 0xDA7A, batches);
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out.join("metrics.jsonl"))
+        .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+    let bar = if progress { indicatif::ProgressBar::new(cfg.steps as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise} < {eta_precise}, {per_sec}]")
+            .expect("valid template"),
+    );
+    bar.set_position(start as u64);
+    eprintln!("{}: {} parameters, {} tokens per sequence", cfg.name, params.count(), s.builder.tokens_per_sequence());
+
+    let t0 = Instant::now();
+    let mut window = (0.0f64, 0usize);
+    let mut last: Option<(EvalRecord, PathBuf)> = None;
+    for step in start..cfg.steps {
+        let lr = lr_at(&cfg.optim, step, cfg.steps);
+        let mut grads: Option<Vec<Option<Tensor>>> = None;
+        let mut loss_sum = 0.0f64;
+        for _ in 0..cfg.optim.accumulation {
+            let b = stream.next_batch()?;
+            batches += 1;
+            let (img, steps_t, tgt, mask) = batch_tensors(&b, &dev)?;
+            let pred = model.forward_sequences(&img, &steps_t, true)?;
+            let loss = IcrlModel::mse(&pred, &tgt, &mask)?;
+            let lv = loss.to_scalar::<f32>()?;
+            if !lv.is_finite() {
+                return Err(Error::NonFinite { step, loss: lv });
+            }
+            loss_sum += lv as f64;
+            let g = loss.backward()?;
+            let named = params.named();
+            let these: Vec<Option<Tensor>> = named.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+            grads = Some(match grads {
+                None => these,
+                Some(acc) => acc
+                    .into_iter()
+                    .zip(these)
+                    .map(|(a, b)| match (a, b) {
+                        (Some(a), Some(b)) => (a + b).ok(),
+                        (a, b) => a.or(b),
+                    })
+                    .collect(),
+            });
+        }
+        let grads = grads.expect("at least one micro-batch");
+        let acc = cfg.optim.accumulation as f64;
+        let norm = crate::optim::global_norm(&grads)? / acc;
+        if !norm.is_finite() {
+            return Err(Error::NonFinite { step, loss: norm as f32 });
+        }
+        let clip = if cfg.optim.grad_clip > 0.0 && norm > cfg.optim.grad_clip { cfg.optim.grad_clip / norm } else { 1.0 };
+        opt.step_with(&grads, lr, clip / acc)?;
+        let loss = loss_sum / acc;
+        window.0 += loss;
+        window.1 += 1;
+        bar.set_message(format!("loss {loss:.5} lr {lr:.2e}"));
+        bar.inc(1);
+
+        let done = step + 1;
+        let due = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
+        if due {
+            let (trz, tro, tez, teo, tl) = evaluate_model(&model, &s, cfg, done)?;
+            let rec = EvalRecord {
+                step: done,
+                train_zero_shot: trz.mean,
+                train_one_shot: tro.mean,
+                test_zero_shot: tez.mean,
+                test_one_shot: teo.mean,
+                test_one_shot_ci: teo.half_width,
+                test_loss_teacher_forced: tl,
+                train_loss: window.0 / window.1.max(1) as f64,
+                elapsed_s: t0.elapsed().as_secs_f64(),
+            };
+            window = (0.0, 0);
+            writeln!(metrics, "{}", serde_json::to_string(&rec).expect("record serialises")).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+            bar.println(format!(
+                "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
+                rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
+            ));
+            let onnx = write_checkpoint(out, cfg, &params, &opt, done, batches)?;
+            last = Some((rec, onnx));
+        }
+    }
+    bar.finish_and_clear();
+    let (last, onnx) = match last {
+        Some(l) => l,
+        None => return Err(Error::Config(format!("nothing to do: the run in {} is already at step {}", out.display(), cfg.steps))),
+    };
+    if let Err(e) = crate::plot::plot_curves(&out.join("metrics.jsonl"), &out.join("curves.png")) {
+        eprintln!("warning: could not draw curves.png: {e}");
+    }
+    let ran = (cfg.steps - start) as f64;
+    Ok(TrainSummary { last, onnx, steps_per_s: ran / t0.elapsed().as_secs_f64() })
+}

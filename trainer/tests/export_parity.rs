@@ -1,0 +1,169 @@
+//! Every export is verified: candle's forward pass, candle-onnx's evaluation of
+//! the file and tract's run of it agree within 1e-4 relative error, on random
+//! inputs (an incremental step with a cache) and on a real sequence (the
+//! teacher-forced pass with an empty cache).
+
+use std::sync::Arc;
+
+use candle_core::{Device, Tensor};
+use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler, OBS_DIM};
+use icrl_trainer::export::verify::{relative_error, run_candle_onnx, run_tract, Named};
+use icrl_trainer::model::KvCache;
+use icrl_trainer::params::Params;
+use icrl_trainer::train::build_model;
+use icrl_trainer::TrainConfig;
+use rand::SeedableRng;
+
+const TOL: f64 = 1e-4;
+
+fn flat(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1().unwrap()
+}
+
+/// A tiny config with trained-looking (non-zero) residual branches.
+fn setup() -> (TrainConfig, Params, icrl_trainer::model::IcrlModel) {
+    let cfg = TrainConfig::default();
+    let params = Params::new(7);
+    let model = build_model(&cfg, &params).unwrap();
+    // Zero-initialised conv2 weights would hide encoder bugs: perturb every parameter.
+    for (i, (_, v)) in params.named().into_iter().enumerate() {
+        let noise = Tensor::randn(0f32, 0.05, v.shape(), &Device::Cpu).unwrap();
+        let _ = i;
+        v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
+    }
+    (cfg, params, model)
+}
+
+fn inputs_for(
+    cfg: &TrainConfig,
+    image: &[f32],
+    feats: &Tensor,
+    is_img: &Tensor,
+    img_emb: &Tensor,
+    past: Option<&KvCache>,
+) -> Named {
+    let s = cfg.env().image_size;
+    let (b, t, _) = feats.dims3().unwrap();
+    let (nh, hd) = (cfg.model.n_head, cfg.model.n_embd / cfg.model.n_head);
+    let mut v: Named = vec![
+        ("image".into(), vec![image.len() / (s * s), 1, s, s], image.to_vec()),
+        ("token_features".into(), vec![b, t, OBS_DIM], flat(feats)),
+        ("token_is_image".into(), vec![b, t, 1], flat(is_img)),
+        ("token_image_embedding".into(), vec![b, t, cfg.model.n_embd], flat(img_emb)),
+    ];
+    for i in 0..cfg.model.n_layer {
+        match past {
+            Some(c) => {
+                v.push((format!("past_key_values.{i}.key"), c[i].0.dims().to_vec(), flat(&c[i].0)));
+                v.push((format!("past_key_values.{i}.value"), c[i].1.dims().to_vec(), flat(&c[i].1)));
+            }
+            None => {
+                v.push((format!("past_key_values.{i}.key"), vec![b, nh, 0, hd], vec![]));
+                v.push((format!("past_key_values.{i}.value"), vec![b, nh, 0, hd], vec![]));
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn incremental_step_with_cache_agrees_in_candle_tract_and_candle_onnx() {
+    let (cfg, params, model) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.onnx");
+    icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
+    let dev = Device::Cpu;
+    let s = cfg.env().image_size;
+    let c = cfg.model.n_embd;
+
+    // A past of 6 random tokens, then 3 new tokens: image, step, step.
+    let past_emb = Tensor::randn(0f32, 1.0, (2, 6, c), &dev).unwrap();
+    let (_, past) = model.decode(&past_emb, None, false).unwrap();
+    let image: Vec<f32> = (0..s * s).map(|i| (i * 37 % 101) as f32 / 101.0).collect();
+    let img_t = Tensor::from_slice(&image, (1, 1, s, s), &dev).unwrap();
+    let emb = model.encode_images(&img_t).unwrap(); // (1, C)
+    let feats = Tensor::randn(0f32, 0.5, (2, 3, OBS_DIM), &dev).unwrap();
+    let is_img = Tensor::from_slice(&[1f32, 0., 0., 0., 1., 0.], (2, 3, 1), &dev).unwrap();
+    let img_emb = emb.unsqueeze(0).unwrap().broadcast_as((2, 3, c)).unwrap().broadcast_mul(&is_img).unwrap();
+    // candle: the same mixture of image and step embeddings
+    let step_emb = model.embed_steps(&feats).unwrap();
+    let tok = (img_emb.clone() + step_emb.broadcast_mul(&(1.0 - &is_img).unwrap()).unwrap()).unwrap();
+    let (want, present) = model.decode(&tok, Some(&past), false).unwrap();
+
+    let inputs = inputs_for(&cfg, &image, &feats, &is_img, &img_emb, Some(&past));
+    let tract = run_tract(&path, &inputs).unwrap();
+    let get = |name: &str| tract.iter().find(|(n, _, _)| n == name).unwrap_or_else(|| panic!("tract output {name}")).2.clone();
+    assert!(relative_error(&get("actions"), &flat(&want)) < TOL, "tract actions {}", relative_error(&get("actions"), &flat(&want)));
+    assert!(relative_error(&get("image_embedding"), &flat(&emb)) < TOL);
+    for i in 0..cfg.model.n_layer {
+        assert!(relative_error(&get(&format!("present.{i}.key")), &flat(&present[i].0)) < TOL);
+        assert!(relative_error(&get(&format!("present.{i}.value")), &flat(&present[i].1)) < TOL);
+    }
+    let conx = run_candle_onnx(&path, &inputs).unwrap();
+    let e = relative_error(&conx["actions"].1, &flat(&want));
+    assert!(e < TOL, "candle-onnx actions {e}");
+    assert!(relative_error(&conx["image_embedding"].1, &flat(&emb)) < TOL);
+    assert!(relative_error(&conx["present.1.value"].1, &flat(&present[1].1)) < TOL);
+}
+
+#[test]
+fn teacher_forced_pass_over_a_real_sequence_agrees() {
+    let (cfg, params, model) = setup();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.onnx");
+    icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
+    let env = cfg.env().clone();
+    let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
+    let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, env.augment.clone()).unwrap();
+    let b = SequenceBuilder::new(sampler, env.clone(), Default::default())
+        .unwrap()
+        .build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
+    let dev = Device::Cpu;
+    let (img, steps, _, _) = icrl_trainer::train::batch_tensors(&b, &dev).unwrap();
+    let want = model.forward_sequences(&img, &steps, false).unwrap(); // (1, K, H, 3)
+
+    // The ONNX way: encoder once per image, then the decoder over all 104 tokens.
+    let (k, h, s, c) = (b.episodes, b.horizon, b.image_size, cfg.model.n_embd);
+    let enc_in: Named = inputs_for(&cfg, &b.images, &Tensor::zeros((1, 1, OBS_DIM), candle_core::DType::F32, &dev).unwrap(),
+        &Tensor::zeros((1, 1, 1), candle_core::DType::F32, &dev).unwrap(), &Tensor::zeros((1, 1, c), candle_core::DType::F32, &dev).unwrap(), None);
+    let enc_out = run_tract(&path, &enc_in).unwrap();
+    let embs = enc_out.iter().find(|(n, _, _)| n == "image_embedding").unwrap().2.clone(); // (K, C)
+    let t = k * (h + 2);
+    let mut feats = vec![0f32; t * OBS_DIM];
+    let mut is_img = vec![0f32; t];
+    let mut img_emb = vec![0f32; t * c];
+    for e in 0..k {
+        let base = e * (h + 2);
+        is_img[base] = 1.0;
+        img_emb[base * c..(base + 1) * c].copy_from_slice(&embs[e * c..(e + 1) * c]);
+        for j in 0..h + 1 {
+            let src = &b.steps[(e * (h + 1) + j) * OBS_DIM..][..OBS_DIM];
+            feats[(base + 1 + j) * OBS_DIM..][..OBS_DIM].copy_from_slice(src);
+        }
+    }
+    let ft = Tensor::from_slice(&feats, (1, t, OBS_DIM), &dev).unwrap();
+    let it = Tensor::from_slice(&is_img, (1, t, 1), &dev).unwrap();
+    let et = Tensor::from_slice(&img_emb, (1, t, c), &dev).unwrap();
+    let inputs = inputs_for(&cfg, &b.images[..s * s], &ft, &it, &et, None);
+    let tract = run_tract(&path, &inputs).unwrap();
+    let acts = tract.iter().find(|(n, _, _)| n == "actions").unwrap().2.clone(); // (1, T, 3)
+    // Pick the step-token predictions: positions 1..=H of each episode.
+    let mut got = Vec::new();
+    for e in 0..k {
+        for j in 1..=h {
+            got.extend_from_slice(&acts[(e * (h + 2) + j) * 3..][..3]);
+        }
+    }
+    let err = relative_error(&got, &flat(&want));
+    assert!(err < TOL, "tract teacher-forced {err}");
+    let conx = run_candle_onnx(&path, &inputs).unwrap();
+    let mut got2 = Vec::new();
+    for e in 0..k {
+        for j in 1..=h {
+            got2.extend_from_slice(&conx["actions"].1[(e * (h + 2) + j) * 3..][..3]);
+        }
+    }
+    let err2 = relative_error(&got2, &flat(&want));
+    assert!(err2 < TOL, "candle-onnx teacher-forced {err2}");
+}
