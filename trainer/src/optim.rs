@@ -78,13 +78,14 @@ impl AdamW {
         let bc2 = 1.0 - b2.powi(self.t as i32);
         for (s, g) in self.slots.iter_mut().zip(grads) {
             let Some(g) = g else { continue };
-            let g = (g * scale)?;
-            s.m = ((&s.m * b1)? + (&g * (1.0 - b1))?)?;
-            s.v = ((&s.v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
+            // Detached: moments must not record the autograd history of every step.
+            let g = (g.detach() * scale)?;
+            s.m = ((&s.m * b1)? + (&g * (1.0 - b1))?)?.detach();
+            s.v = ((&s.v * b2)? + (g.sqr()? * (1.0 - b2))?)?.detach();
             let mhat = (&s.m / bc1)?;
             let vhat = (&s.v / bc2)?;
             let update = (mhat / (vhat.sqrt()? + self.cfg.eps)?)?;
-            let mut w = s.var.as_tensor().clone();
+            let mut w = s.var.as_tensor().detach();
             if s.decay && self.cfg.weight_decay > 0.0 {
                 w = (w * (1.0 - lr * self.cfg.weight_decay))?;
             }

@@ -144,11 +144,25 @@ fn save_tensors(map: &HashMap<String, Tensor>, path: &Path) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| file_err(path, e))
 }
 
-fn write_checkpoint(out: &Path, cfg: &TrainConfig, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
-    let dir = out.join("checkpoints").join(format!("step_{step:06}"));
-    std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, e))?;
+/// The tolerance of the export check (max relative error, DESIGN section 5).
+pub const EXPORT_TOLERANCE: f64 = 1e-4;
+
+/// Writes `dir/model.onnx` and its backend-test data set from candle's outputs,
+/// and checks that tract and candle-onnx reproduce them.
+pub fn export_verified(model: &IcrlModel, params: &Params, cfg: &TrainConfig, step: usize, dir: &Path) -> Result<PathBuf> {
     let onnx = dir.join("model.onnx");
     crate::export::export_onnx(params, cfg, step, &onnx)?;
+    let (inputs, outputs) = crate::export::verify::reference_io(model, cfg)?;
+    crate::export::verify::write_test_data_set(dir, &inputs, &outputs)?;
+    crate::export::verify::verify_export(&onnx, &inputs, &outputs, EXPORT_TOLERANCE)?;
+    Ok(onnx)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_checkpoint(out: &Path, cfg: &TrainConfig, model: &IcrlModel, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
+    let dir = out.join("checkpoints").join(format!("step_{step:06}"));
+    std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, e))?;
+    let onnx = export_verified(model, params, cfg, step, &dir)?;
     let weights: HashMap<String, Tensor> = params.tensors().into_iter().collect();
     save_tensors(&weights, &dir.join("weights.safetensors"))?;
     save_tensors(&opt.state(), &dir.join("optimizer.safetensors"))?;
@@ -160,9 +174,22 @@ fn write_checkpoint(out: &Path, cfg: &TrainConfig, params: &Params, opt: &AdamW,
     Ok(onnx)
 }
 
-/// Trains (or resumes, when `resume` and `out/latest.json` exists) and returns
-/// the final evaluation.
-pub fn train(cfg: &TrainConfig, out: &Path, resume: bool, progress: bool) -> Result<TrainSummary> {
+/// How to run [`train`].
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    /// Continue from `out/latest.json` when it exists.
+    pub resume: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Stop (after checkpointing) once this many steps are done, as if
+    /// interrupted; the schedule still follows `cfg.steps`. For tests.
+    pub stop_after: Option<usize>,
+}
+
+/// Trains (or resumes, when `opts.resume` and `out/latest.json` exists) and
+/// returns the final evaluation.
+pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
+    let (resume, progress) = (opts.resume, opts.progress);
     cfg.validate()?;
     if cfg.threads > 0 {
         std::env::set_var("RAYON_NUM_THREADS", cfg.threads.to_string());
@@ -285,8 +312,14 @@ pub fn train(cfg: &TrainConfig, out: &Path, resume: bool, progress: bool) -> Res
                 "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
                 rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
             ));
-            let onnx = write_checkpoint(out, cfg, &params, &opt, done, batches)?;
+            if let Some((name, _)) = params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
+                return Err(Error::Config(format!("parameter {name} is not finite at step {done}: checkpoint not written")));
+            }
+            let onnx = write_checkpoint(out, cfg, &model, &params, &opt, done, batches)?;
             last = Some((rec, onnx));
+            if opts.stop_after.is_some_and(|n| done >= n) {
+                break;
+            }
         }
     }
     bar.finish_and_clear();
@@ -297,6 +330,6 @@ pub fn train(cfg: &TrainConfig, out: &Path, resume: bool, progress: bool) -> Res
     if let Err(e) = crate::plot::plot_curves(&out.join("metrics.jsonl"), &out.join("curves.png")) {
         eprintln!("warning: could not draw curves.png: {e}");
     }
-    let ran = (cfg.steps - start) as f64;
+    let ran = (last.step - start) as f64;
     Ok(TrainSummary { last, onnx, steps_per_s: ran / t0.elapsed().as_secs_f64() })
 }

@@ -83,3 +83,71 @@ pub fn write_test_data_set(dir: &Path, inputs: &Named, outputs: &Named) -> Resul
     }
     Ok(())
 }
+
+/// A deterministic input for a model (a synthetic held-out sequence: the first
+/// 10 tokens as the cache, the next 3 as new tokens, and its first goal image)
+/// and candle's outputs for it, both in the graph's input / output order.
+pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -> Result<(Named, Named)> {
+    use rand::SeedableRng;
+    let dev = Device::Cpu;
+    let env = cfg.env().clone();
+    let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), env.horizon)?);
+    let sampler = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::All, 11, env.augment.clone())?;
+    let seq = icrl_env::SequenceConfig { episodes: 1, ..Default::default() };
+    let b = icrl_env::SequenceBuilder::new(sampler, env, seq)?.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?;
+    let (s, c, h) = (b.image_size, cfg.model.n_embd, b.horizon);
+    let image = Tensor::from_slice(&b.images[..s * s], (1, 1, s, s), &dev)?;
+    let emb = model.encode_images(&image)?; // (1, C)
+    // Episode tokens: IMG then o_1..o_H, END; features zero on the IMG token.
+    let t_all = h + 2;
+    let mut feats = vec![0f32; t_all * icrl_env::OBS_DIM];
+    feats[icrl_env::OBS_DIM..].copy_from_slice(&b.steps[..(h + 1) * icrl_env::OBS_DIM]);
+    let mut is_img = vec![0f32; t_all];
+    is_img[0] = 1.0;
+    let emb_v: Vec<f32> = emb.flatten_all()?.to_vec1()?;
+    let mut img_emb = vec![0f32; t_all * c];
+    img_emb[..c].copy_from_slice(&emb_v);
+    let ft = Tensor::from_vec(feats, (1, t_all, icrl_env::OBS_DIM), &dev)?;
+    let it = Tensor::from_vec(is_img, (1, t_all, 1), &dev)?;
+    let et = Tensor::from_vec(img_emb, (1, t_all, c), &dev)?;
+    let tok = (et.broadcast_mul(&it)? + model.embed_steps(&ft)?.broadcast_mul(&(1.0 - &it)?)?)?;
+    let (p, t) = (10, 3);
+    let (_, past) = model.decode(&tok.narrow(1, 0, p)?, None, false)?;
+    let (actions, present) = model.decode(&tok.narrow(1, p, t)?, Some(&past), false)?;
+    let flat = |x: &Tensor| -> Result<Vec<f32>> { Ok(x.flatten_all()?.to_vec1()?) };
+    let mut inputs: Named = vec![
+        ("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec()),
+        ("token_features".into(), vec![1, t, icrl_env::OBS_DIM], flat(&ft.narrow(1, p, t)?)?),
+        ("token_is_image".into(), vec![1, t, 1], flat(&it.narrow(1, p, t)?)?),
+        ("token_image_embedding".into(), vec![1, t, c], flat(&et.narrow(1, p, t)?)?),
+    ];
+    let mut outputs: Named = vec![("image_embedding".into(), vec![1, c], emb_v)];
+    for (i, ((pk, pv), (k, v))) in past.iter().zip(&present).enumerate() {
+        inputs.push((format!("past_key_values.{i}.key"), pk.dims().to_vec(), flat(pk)?));
+        inputs.push((format!("past_key_values.{i}.value"), pv.dims().to_vec(), flat(pv)?));
+        outputs.push((format!("present.{i}.key"), k.dims().to_vec(), flat(k)?));
+        outputs.push((format!("present.{i}.value"), v.dims().to_vec(), flat(v)?));
+    }
+    outputs.push(("actions".into(), actions.dims().to_vec(), flat(&actions)?));
+    Ok((inputs, outputs))
+}
+
+/// The export check: tract and candle-onnx reproduce candle's outputs on
+/// [`reference_io`] within `tol` relative error. Returns the worst error seen.
+pub fn verify_export(path: &Path, inputs: &Named, want: &Named, tol: f64) -> Result<f64> {
+    let tract = run_tract(path, inputs)?;
+    let conx = run_candle_onnx(path, inputs)?;
+    let mut worst = 0f64;
+    for (name, _, data) in want {
+        let t = tract.iter().find(|(n, _, _)| n == name).ok_or_else(|| Error::Export(format!("tract gave no output {name}")))?;
+        let c = conx.get(name).ok_or_else(|| Error::Export(format!("candle-onnx gave no output {name}")))?;
+        for (who, got) in [("tract", &t.2), ("candle-onnx", &c.1)] {
+            let e = relative_error(got, data);
+            worst = worst.max(e);
+            if e > tol {
+                return Err(Error::Export(format!("{who} output {name} differs from candle by {e:.2e} (tolerance {tol:.0e})")));
+            }
+        }
+    }
+    Ok(worst)
+}

@@ -1,0 +1,79 @@
+//! `icrl-train`: pretrain the ICRL policy and export every checkpoint as ONNX.
+//!
+//! `icrl-train --config trainer/configs/tiny.toml --steps 2000 --out runs/tiny`
+//! reaches, on held-out synthetic glyphs, a closed-loop one-shot distance well
+//! below its zero-shot distance (see docs/RESULTS.md for measured figures).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use icrl_trainer::{Error, TrainConfig};
+
+/// Pretrain the ICRL transformer on expert stroke sequences.
+#[derive(Parser)]
+#[command(name = "icrl-train", version)]
+struct Args {
+    /// A TOML preset (trainer/configs/*.toml); defaults to the built-in tiny preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override the number of optimiser steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Output folder (metrics, checkpoints, curves).
+    #[arg(long, default_value = "runs/tiny")]
+    out: PathBuf,
+    /// Continue the run in this folder from its latest checkpoint.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Override any config field: `--set optim.lr=3e-4 --set data.n=16`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Print the resolved configuration and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let (mut cfg, out, resume) = match &args.resume {
+        Some(dir) => {
+            let path = dir.join("config.toml");
+            (TrainConfig::read(&path).with_context(|| format!("while reading {}", path.display()))?, dir.clone(), true)
+        }
+        None => {
+            let cfg = match &args.config {
+                Some(p) => TrainConfig::read(p)?,
+                None => TrainConfig::default(),
+            };
+            (cfg, args.out.clone(), false)
+        }
+    };
+    let mut overrides = args.overrides.clone();
+    if let Some(s) = args.steps {
+        overrides.push(format!("steps={s}"));
+    }
+    cfg = cfg.with_overrides(&overrides)?;
+    if args.print_config {
+        println!("{}", toml::to_string(&cfg)?);
+        return Ok(());
+    }
+    let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, stop_after: None };
+    let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let bad_input = e.chain().any(|c| matches!(c.downcast_ref::<Error>(), Some(Error::Config(_)) | Some(Error::Env(_))));
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}

@@ -1,0 +1,147 @@
+//! Training behaviour: every parameter learns, each model part can overfit one
+//! batch, a resumed run continues the same curve, and bad runs stop cleanly.
+
+use std::sync::Arc;
+
+use candle_core::{Device, Tensor};
+use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
+use icrl_trainer::model::IcrlModel;
+use icrl_trainer::optim::AdamW;
+use icrl_trainer::params::Params;
+use icrl_trainer::train::{batch_tensors, build_model, train, TrainOptions};
+use icrl_trainer::TrainConfig;
+use rand::SeedableRng;
+
+fn small_cfg(extra: &[&str]) -> TrainConfig {
+    let mut ov: Vec<String> = ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2"].iter().map(|s| s.to_string()).collect();
+    ov.extend(extra.iter().map(|s| s.to_string()));
+    TrainConfig::default().with_overrides(&ov).unwrap()
+}
+
+fn batch(cfg: &TrainConfig, n: usize, seed: u64) -> icrl_env::Batch {
+    let env = cfg.env().clone();
+    let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
+    let s = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone()).unwrap();
+    SequenceBuilder::new(s, env, Default::default()).unwrap().build(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap()
+}
+
+fn loss_and_grads(model: &IcrlModel, b: &icrl_env::Batch) -> (f32, candle_core::backprop::GradStore) {
+    let (img, steps, tgt, mask) = batch_tensors(b, &Device::Cpu).unwrap();
+    let pred = model.forward_sequences(&img, &steps, true).unwrap();
+    let loss = IcrlModel::mse(&pred, &tgt, &mask).unwrap();
+    (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
+}
+
+#[test]
+fn every_parameter_receives_a_finite_nonzero_gradient() {
+    let cfg = small_cfg(&[]);
+    let params = Params::new(1);
+    let model = build_model(&cfg, &params).unwrap();
+    let b = batch(&cfg, 4, 0);
+    // One step first: zero-initialised residual branches hide the gradient of the
+    // convolution before them at step 0, by design.
+    let mut opt = AdamW::new(params.named(), cfg.optim.clone()).unwrap();
+    let (_, g) = loss_and_grads(&model, &b);
+    opt.step(&g, 1e-3, 1.0).unwrap();
+    let (_, g) = loss_and_grads(&model, &b);
+    for (name, v) in params.named() {
+        let grad = g.get(v.as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
+        let s: f32 = grad.abs().unwrap().sum_all().unwrap().to_scalar().unwrap();
+        assert!(s.is_finite() && s > 0.0, "{name}: |grad| sum {s}");
+    }
+}
+
+#[test]
+fn the_decoder_overfits_one_batch() {
+    let cfg = small_cfg(&[]);
+    let params = Params::new(2);
+    let model = build_model(&cfg, &params).unwrap();
+    let b = batch(&cfg, 4, 1);
+    let mut opt = AdamW::new(params.named(), cfg.optim.clone()).unwrap();
+    let (first, _) = loss_and_grads(&model, &b);
+    let mut last = first;
+    for _ in 0..150 {
+        let (l, g) = loss_and_grads(&model, &b);
+        opt.step(&g, 3e-3, 1.0).unwrap();
+        last = l;
+    }
+    assert!(last < first * 0.1, "loss {first} -> {last}");
+}
+
+#[test]
+fn the_image_encoder_overfits_and_keeps_where_the_ink_is() {
+    // Regress each image's first stroke point: impossible if position were pooled away.
+    let cfg = small_cfg(&[]);
+    let params = Params::new(3);
+    let model = build_model(&cfg, &params).unwrap();
+    let b = batch(&cfg, 8, 2);
+    let (n, s) = (b.batch * b.episodes, b.image_size);
+    let images = Tensor::from_slice(&b.images, (n, 1, s, s), &Device::Cpu).unwrap();
+    // Target: the canvas position of the first point = pen after step 1 (END-free: token o_2's pen).
+    let targets: Vec<f32> = (0..n).flat_map(|e| b.steps[(e * 51 + 1) * 7 + 3..(e * 51 + 1) * 7 + 5].to_vec()).collect();
+    let targets = Tensor::from_vec(targets, (n, 2), &Device::Cpu).unwrap();
+    let enc_params: Vec<(String, candle_core::Var)> = params.named().into_iter().filter(|(k, _)| k.starts_with("enc.")).collect();
+    let mut opt = AdamW::new(enc_params, cfg.optim.clone()).unwrap();
+    let loss_of = |model: &IcrlModel| {
+        let e = model.encode_images(&images).unwrap().narrow(1, 0, 2).unwrap();
+        (e - &targets).unwrap().sqr().unwrap().mean_all().unwrap()
+    };
+    let first: f32 = loss_of(&model).to_scalar().unwrap();
+    for _ in 0..200 {
+        let l = loss_of(&model);
+        let g = l.backward().unwrap();
+        opt.step(&g, 3e-3, 1.0).unwrap();
+    }
+    let last: f32 = loss_of(&model).to_scalar().unwrap();
+    assert!(last < first * 0.05 && last < 1e-3, "encoder loss {first} -> {last}");
+}
+
+#[test]
+fn a_resumed_run_continues_the_same_curve() {
+    let cfg = small_cfg(&["steps=6", "eval.every=3"]);
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let full = train(&cfg, a.path(), &TrainOptions::default()).unwrap();
+    let first = train(&cfg, b.path(), &TrainOptions { stop_after: Some(3), ..Default::default() }).unwrap();
+    assert_eq!(first.last.step, 3);
+    let resumed = train(&cfg, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
+    assert_eq!(resumed.last.step, 6);
+    let wa = candle_core::safetensors::load(a.path().join("checkpoints/step_000006/weights.safetensors"), &Device::Cpu).unwrap();
+    let wb = candle_core::safetensors::load(b.path().join("checkpoints/step_000006/weights.safetensors"), &Device::Cpu).unwrap();
+    for (k, ta) in &wa {
+        let d: f32 = (ta - &wb[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        assert!(d < 1e-6, "{k} differs by {d} after resume");
+    }
+    assert_eq!(full.last.train_loss, resumed.last.train_loss);
+    // Every checkpoint carries its backend-test data set and a verified ONNX file.
+    let ck = a.path().join("checkpoints/step_000003");
+    for f in ["model.onnx", "test_data_set_0/input_0.pb", "test_data_set_0/output_0.pb", "state.json"] {
+        assert!(ck.join(f).exists(), "{f} missing");
+    }
+    assert!(a.path().join("curves.png").exists());
+}
+
+#[test]
+fn a_diverging_run_stops_and_keeps_the_last_good_checkpoint() {
+    let cfg = small_cfg(&["steps=40", "eval.every=1", "optim.lr=1e6", "optim.min_lr=1e6", "optim.grad_clip=0.0"]);
+    let dir = tempfile::tempdir().unwrap();
+    let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err().to_string();
+    assert!(err.contains("non-finite") || err.contains("not finite"), "{err}");
+    if dir.path().join("latest.json").exists() {
+        let latest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("latest.json")).unwrap()).unwrap();
+        let w = candle_core::safetensors::load(dir.path().join(latest["dir"].as_str().unwrap()).join("weights.safetensors"), &Device::Cpu).unwrap();
+        for (k, t) in w {
+            let s: f32 = t.sum_all().unwrap().to_scalar().unwrap();
+            assert!(s.is_finite(), "the kept checkpoint has a non-finite {k}");
+        }
+    }
+}
+
+#[test]
+fn an_unwritable_output_folder_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, b"x").unwrap();
+    let err = train(&small_cfg(&["steps=1"]), &file.join("out"), &TrainOptions::default()).unwrap_err().to_string();
+    assert!(err.contains("a_file"), "{err}");
+}
