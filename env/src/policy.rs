@@ -30,6 +30,17 @@ pub trait Policy {
     /// The episode ends; `last` holds `(a_H, p_H, r_H, 1)` (the END token).
     fn end_episode(&mut self, last: &Observation) -> Result<()>;
 
+    /// Reads a whole demonstrated episode (goal image, step tokens `o_1..o_H`, END
+    /// token). The default feeds the tokens one by one; a model runtime may
+    /// override it to process the episode in one pass (prefill).
+    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+        self.begin_episode(goal)?;
+        for o in steps {
+            self.act(o)?;
+        }
+        self.end_episode(end)
+    }
+
     /// True for policies that only make sense after a demonstration (copy): the
     /// evaluation reports no zero-shot figure for them.
     fn needs_demonstration(&self) -> bool {

@@ -60,7 +60,6 @@ pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, s
     let sigma = env.config().augment.stroke_noise;
     let noise = Normal::new(0.0f32, sigma.max(0.0)).map_err(|e| Error::Config(format!("stroke noise: {e}")))?;
     policy.observe_task(env.task());
-    policy.begin_episode(&start.goal)?;
     let mut rec = EpisodeRecord {
         goal: start.goal,
         actions: Vec::with_capacity(h),
@@ -69,19 +68,31 @@ pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, s
         ink: Vec::new(),
     };
     let mut obs = start.obs;
+    if actor == Actor::Demonstrator {
+        // The demonstration does not depend on the policy: run it, then let the
+        // policy read the whole episode at once.
+        let mut seen = Vec::with_capacity(h);
+        for t in 0..h {
+            let e = env.expert_actions()[t];
+            let action = if sigma > 0.0 {
+                Action { x: e.x + noise.sample(&mut noise_rng), y: e.y + noise.sample(&mut noise_rng), lift: e.lift }
+            } else {
+                e
+            };
+            seen.push(obs);
+            let step = env.step(&action)?;
+            rec.actions.push(action);
+            rec.pens.push(step.info.pen);
+            rec.rewards.push(step.reward);
+            obs = step.obs;
+        }
+        policy.observe_episode(&rec.goal, &seen, &obs)?;
+        rec.ink = env.ink().to_vec();
+        return Ok(rec);
+    }
+    policy.begin_episode(&rec.goal)?;
     for t in 0..h {
-        let answer = policy.act(&obs)?;
-        let action = match actor {
-            Actor::Policy => answer,
-            Actor::Demonstrator => {
-                let e = env.expert_actions()[t];
-                if sigma > 0.0 {
-                    Action { x: e.x + noise.sample(&mut noise_rng), y: e.y + noise.sample(&mut noise_rng), lift: e.lift }
-                } else {
-                    e
-                }
-            }
-        };
+        let action = policy.act(&obs)?;
         let step = env.step(&action).map_err(|e| match e {
             Error::InvalidAction { action } => Error::Policy(format!("{} emitted a non-finite action {action:?} at step {}", policy.name(), t + 1)),
             other => other,

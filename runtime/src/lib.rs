@@ -1,1 +1,35 @@
-//! runtime
+//! # icrl-runtime
+//!
+//! Runs exported ICRL policies (`.onnx` files written by `icrl-train`) with
+//! tract, with nothing else: no candle, no trainer. A [`IcrlPolicy`] is loaded
+//! once (metadata validated, tract plans built); each rollout uses a
+//! [`Session`], which implements [`icrl_env::Policy`], so the environment's
+//! closed-loop rollouts and evaluation drive it directly.
+//!
+//! Inference runs the image encoder once per episode and the decoder one token
+//! at a time with cached keys and values: a closed-loop step costs O(context).
+//! Demonstrations are read in one decoder call (prefill).
+//!
+//! ```no_run
+//! use icrl_env::{rollout, Actor, DemoFile, EnvConfig, Policy};
+//! let policy = icrl_runtime::IcrlPolicy::load("models/tiny-synthetic/model.onnx")?;
+//! let mut session = policy.session();
+//! let demo = DemoFile::read("examples/demo.json")?;
+//! let result = icrl_runtime::run_demo(&policy, &demo)?;
+//! println!("one-shot distance {:?}", result.distance);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod demo;
+pub mod error;
+pub mod eval;
+pub mod icrl;
+pub mod info;
+pub mod regress;
+
+pub use demo::{run_demo, DemoRollout};
+pub use error::{Error, Result};
+pub use eval::{evaluate_policy, EvalReport, EvalSpec};
+pub use icrl::{IcrlPolicy, Session};
+pub use info::ModelInfo;

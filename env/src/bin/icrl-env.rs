@@ -5,6 +5,15 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 
+/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
@@ -207,11 +216,11 @@ fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result
     }
     let s = Stats { all: o.stats(&all), train: o.stats(&train), test: o.stats(&test) };
     if json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        say!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        println!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
+        say!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
         for (name, st) in [("all", &s.all), ("train", &s.train), ("test", &s.test)] {
-            println!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
+            say!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
         }
     }
     Ok(())
@@ -247,14 +256,14 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
             tasks: usize,
             rows: &'a [Row],
         }
-        println!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
+        say!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
         return Ok(());
     }
-    println!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
-    println!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
+    say!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for r in &rows {
-        println!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+        say!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
     }
     Ok(())
 }

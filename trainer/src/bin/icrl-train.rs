@@ -7,6 +7,15 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+
 use anyhow::Context;
 use clap::Parser;
 use icrl_trainer::{Error, TrainConfig};
@@ -58,12 +67,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     cfg = cfg.with_overrides(&overrides)?;
     if args.print_config {
-        println!("{}", toml::to_string(&cfg)?);
+        say!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
     let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, stop_after: None };
     let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    say!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
 

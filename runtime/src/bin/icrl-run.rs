@@ -1,0 +1,191 @@
+//! `icrl-run`: one-shot in-context RL with an exported policy, run by tract.
+//!
+//! - `icrl-run --demo examples/demo.json [--model m.onnx] [--png out.png]`: reads
+//!   the demonstration, writes the query closed loop, prints JSON.
+//! - `icrl-run eval --model m.onnx --split test --tasks 200 [--json]`.
+//! - `icrl-run info m.onnx`.
+//!
+//! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
+use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
+use serde::Serialize;
+
+/// The default model, shipped inside the binary (see models/README.md).
+const DEFAULT_MODEL: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tiny-synthetic/model.onnx"));
+
+/// One-shot in-context RL on the Omniglot stroke environment with an exported policy.
+#[derive(Parser)]
+#[command(name = "icrl-run", version, args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// The policy (.onnx); default: the model shipped with the binary.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The demo file (docs/demo-format.md).
+    #[arg(long)]
+    demo: Option<PathBuf>,
+    /// Also render demonstration | goal | written character side by side to this PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Closed-loop evaluation on a task set, with the reference policies on the same tasks.
+    Eval {
+        /// The policy (.onnx); default: the shipped model.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Which tasks: train (the model's pretraining pool) or test (held out).
+        #[arg(long, default_value = "test")]
+        split: Split,
+        /// Number of tasks.
+        #[arg(long, default_value_t = 200)]
+        tasks: usize,
+        /// Data source; default: the one the model was trained on.
+        #[arg(long)]
+        source: Option<SourceKind>,
+        /// Number of pretraining tasks N for train tasks and F-PS; default: the model's.
+        #[arg(long)]
+        n: Option<PoolSize>,
+        /// Pairing; default: the model's.
+        #[arg(long)]
+        pairing: Option<Pairing>,
+        /// Seed of the evaluation tasks.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a model's metadata and training configuration.
+    Info {
+        /// The policy (.onnx).
+        model: PathBuf,
+    },
+}
+
+fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
+    Ok(match model {
+        Some(p) => IcrlPolicy::load(p)?,
+        None => IcrlPolicy::from_bytes(DEFAULT_MODEL, "<shipped default model>")?,
+    })
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let bad_input = e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<icrl_runtime::Error>(),
+                    Some(icrl_runtime::Error::BadInput(_) | icrl_runtime::Error::NotOnnx { .. } | icrl_runtime::Error::Foreign { .. } | icrl_runtime::Error::Io { .. } | icrl_runtime::Error::Env(_))
+                ) || c.downcast_ref::<icrl_env::Error>().is_some()
+            });
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Some(Command::Info { model }) => {
+            let p = IcrlPolicy::load(&model)?;
+            let info = p.info();
+            #[derive(Serialize)]
+            struct Out<'a> {
+                info: &'a icrl_runtime::ModelInfo,
+                training_config: Option<serde_json::Value>,
+            }
+            let mut shown = info.clone();
+            shown.metadata.remove("config");
+            say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
+            Ok(())
+        }
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, json }) => eval(&load(&model)?, split, tasks, source, n, pairing, seed, json),
+        None => {
+            let demo_path = cli.run.demo.context("give --demo FILE (or a subcommand: eval, info; see --help)").map_err(|e| {
+                anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string()))
+            })?;
+            let policy = load(&cli.run.model)?;
+            let demo = DemoFile::read(&demo_path)?;
+            let out = icrl_runtime::run_demo(&policy, &demo)?;
+            if let Some(png) = &cli.run.png {
+                render(&demo, &out, png)?;
+            }
+            say!("{}", serde_json::to_string_pretty(&out)?);
+            Ok(())
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval(policy: &IcrlPolicy, split: Split, tasks: usize, source: Option<SourceKind>, n: Option<PoolSize>, pairing: Option<Pairing>, seed: u64, json: bool) -> Result<()> {
+    let spec = EvalSpec { split, tasks, source, n, pairing, seed };
+    let r = evaluate_policy(policy, &spec, true).context("while evaluating")?;
+    if json {
+        say!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    say!("{} tasks: {} ({:?}, N = {}, pairing {:?}, seed {}); closed-loop mean per-step distance ± 95% interval", r.split, r.tasks, r.source, r.n, r.pairing, r.seed);
+    say!("{:<12} {:>20} {:>20}", "policy", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
+    for row in &r.rows {
+        say!("{:<12} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
+    }
+    Ok(())
+}
+
+fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
+    use icrl_env::render::{draw_trajectory, to_rgb};
+    let side = 256u32;
+    let panel = |goal: &icrl_env::GoalImage, traj: Option<(&[icrl_env::Point], &[bool])>| {
+        let scale = side.div_ceil(goal.size as u32).max(1);
+        let mut pic = to_rgb(goal, scale);
+        if let Some((p, l)) = traj {
+            pic.pixels_mut().for_each(|px| px.0.iter_mut().for_each(|c| *c = 255 - (255 - *c) / 3));
+            draw_trajectory(&mut pic, p, l);
+        }
+        image::imageops::resize(&pic, side, side, image::imageops::FilterType::Triangle)
+    };
+    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
+    let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || a[2] >= 0.5).collect();
+    let panels = [
+        panel(&demo.demo_goal(), Some((&demo.demonstration.pens, &demo_lifts))),
+        panel(&demo.query_goal(), None),
+        panel(&icrl_env::GoalImage::blank(demo.image_size), Some((&out.pens, &lifts))),
+    ];
+    let gap = 8;
+    let mut pic = image::RgbImage::from_pixel(3 * side + 2 * gap, side, image::Rgb([255, 255, 255]));
+    for (i, p) in panels.iter().enumerate() {
+        image::imageops::replace(&mut pic, p, (i as u32 * (side + gap)) as i64, 0);
+    }
+    let mut bytes = Vec::new();
+    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    icrl_env::io::write_atomic(path, &bytes)?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}

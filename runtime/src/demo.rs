@@ -1,0 +1,105 @@
+//! One-shot ICRL on a demo file: the policy reads the demonstration, then
+//! writes the query closed loop, its actions executed through the query's
+//! dynamics and fed back.
+
+use icrl_env::geometry::Point;
+use icrl_env::{Action, DemoFile, EnvConfig, Observation, Policy, StrokeEnv};
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::icrl::IcrlPolicy;
+
+/// What a demo rollout produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoRollout {
+    /// The policy's executed actions `a_1..a_H`.
+    pub actions: Vec<[f32; 3]>,
+    /// Pen positions after each action (canvas).
+    pub pens: Vec<Point>,
+    /// Per-step rewards, when the query's target is known.
+    pub rewards: Option<Vec<f32>>,
+    /// The mean per-step distance `-mean reward`, when the target is known.
+    pub distance: Option<f64>,
+    /// The demonstration's own mean distance (its stroke noise), for scale.
+    pub demo_distance: f64,
+    /// Tokens in the context at the end.
+    pub context_tokens: usize,
+}
+
+/// The observations a policy reads for a demonstrated episode: `o_1..o_H` and END.
+pub fn demo_observations(demo: &DemoFile) -> (Vec<Observation>, Observation) {
+    let h = demo.horizon as f32;
+    let d = &demo.demonstration;
+    let mut obs = vec![Observation::default()];
+    for t in 0..demo.horizon {
+        let o = Observation { prev_action: Action::from_array(d.actions[t]), prev_pen: d.pens[t], prev_reward: d.rewards[t], time: (t + 1) as f32 / h };
+        obs.push(o);
+    }
+    let end = obs.pop().expect("horizon >= 1");
+    (obs, end)
+}
+
+/// Runs one-shot ICRL on `demo` with `policy`.
+///
+/// Without a known target the rewards fed back are the demonstration's mean
+/// reward (what an expert-trained model expects; DESIGN section 6).
+pub fn run_demo(policy: &IcrlPolicy, demo: &DemoFile) -> Result<DemoRollout> {
+    let info = policy.info();
+    if demo.horizon != info.horizon {
+        return Err(Error::BadInput(format!("the demo's horizon is {}, the model's {}", demo.horizon, info.horizon)));
+    }
+    if demo.image_size != info.image_size {
+        return Err(Error::BadInput(format!("the demo's image size is {}, the model's {}", demo.image_size, info.image_size)));
+    }
+    let mut session = policy.session();
+    session.reset()?;
+    let (steps, end) = demo_observations(demo);
+    session.observe_episode(&demo.demo_goal(), &steps, &end)?;
+    let demo_distance = -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
+    session.begin_episode(&demo.query_goal())?;
+    let h = demo.horizon;
+    let mut actions = Vec::with_capacity(h);
+    let mut pens = Vec::with_capacity(h);
+    let mut rewards = Vec::with_capacity(h);
+    let mut obs = Observation::default();
+    match demo.query_task()? {
+        Some(task) => {
+            let cfg = EnvConfig { horizon: h, image_size: demo.image_size, ..EnvConfig::default() };
+            let mut env = StrokeEnv::new(task, cfg)?;
+            env.reset(0);
+            for _ in 0..h {
+                let a = session.act(&obs)?;
+                let step = env.step(&a).map_err(|e| Error::BadInput(format!("the policy's action {:?}: {e}", a.to_array())))?;
+                actions.push(a.to_array());
+                pens.push(step.info.pen);
+                rewards.push(step.reward);
+                obs = step.obs;
+            }
+        }
+        None => {
+            let affine = demo.query.dynamics.affine();
+            let expected = -demo_distance as f32;
+            for t in 0..h {
+                let a = session.act(&obs)?;
+                if !a.is_finite() {
+                    return Err(Error::BadInput(format!("the policy emitted a non-finite action {:?}", a.to_array())));
+                }
+                let pen = affine.apply([a.x, a.y]);
+                actions.push(a.to_array());
+                pens.push(pen);
+                obs = Observation { prev_action: a, prev_pen: pen, prev_reward: expected, time: (t + 1) as f32 / h as f32 };
+            }
+        }
+    }
+    session.end_episode(&obs)?;
+    let known = demo.query.target.is_some();
+    let distance = known.then(|| -rewards.iter().map(|&r| r as f64).sum::<f64>() / h as f64);
+    Ok(DemoRollout {
+        actions,
+        pens,
+        rewards: known.then_some(rewards),
+        distance,
+        demo_distance,
+        context_tokens: session.context_len(),
+    })
+}

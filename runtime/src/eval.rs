@@ -1,0 +1,85 @@
+//! Batch evaluation of a policy over a task set, with the reference policies
+//! (expert, copy, mean, F-PS) on the same tasks (DESIGN section 3).
+
+use std::sync::Arc;
+
+use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks};
+use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Pairing, PoolSize, SourceKind, Split, TaskSampler};
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+use crate::icrl::IcrlPolicy;
+
+/// Which tasks to evaluate on. `None` fields default to the model's training settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSpec {
+    /// Training-pool tasks or held-out tasks.
+    pub split: Split,
+    /// Number of tasks.
+    pub tasks: usize,
+    /// Data source.
+    pub source: Option<SourceKind>,
+    /// Pool size N (train tasks and F-PS).
+    pub n: Option<PoolSize>,
+    /// Pairing.
+    pub pairing: Option<Pairing>,
+    /// Seed of the evaluation tasks and their noise.
+    pub seed: u64,
+}
+
+/// The evaluation table: the model's row first, then the references.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// The spec with defaults resolved.
+    pub split: Split,
+    /// Number of tasks.
+    pub tasks: usize,
+    /// Data source used.
+    pub source: SourceKind,
+    /// Pool size used.
+    pub n: String,
+    /// Pairing used.
+    pub pairing: Pairing,
+    /// Seed.
+    pub seed: u64,
+    /// One row per policy.
+    pub rows: Vec<EvalResult>,
+}
+
+/// The data settings a model was trained with, from its metadata.
+pub fn trained_on(policy: &IcrlPolicy) -> (DataConfig, EnvConfig, PoolSize, u64, Pairing) {
+    let cfg = policy.info().training_config().unwrap_or_default();
+    let data = &cfg["data"];
+    let corpus: DataConfig = serde_json::from_value(data["corpus"].clone()).unwrap_or_default();
+    let env: EnvConfig = serde_json::from_value(data["env"].clone()).unwrap_or_default();
+    let n: PoolSize = serde_json::from_value(data["n"].clone()).unwrap_or(PoolSize::All);
+    let pool_seed = data["pool_seed"].as_u64().unwrap_or(0);
+    let pairing: Pairing = serde_json::from_value(data["sequence"]["pairing"].clone()).unwrap_or_default();
+    (corpus, env, n, pool_seed, pairing)
+}
+
+/// Evaluates `policy` closed loop (and, with `references`, the reference
+/// policies) on the tasks `spec` names.
+pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -> Result<EvalReport> {
+    let (mut corpus_cfg, env, model_n, pool_seed, model_pairing) = trained_on(policy);
+    if let Some(s) = spec.source {
+        corpus_cfg.source = s;
+    }
+    corpus_cfg.omniglot_dir = None; // this machine's OMNIGLOT_DIR, not the trainer's path
+    let n = spec.n.unwrap_or(model_n);
+    let pairing = spec.pairing.unwrap_or(model_pairing);
+    let corpus = Arc::new(Corpus::from_config(&corpus_cfg, env.horizon)?);
+    let train = TaskSampler::new(corpus.clone(), Split::Train, n, pool_seed, env.augment.clone())?;
+    let sampler = match spec.split {
+        Split::Train => train.clone(),
+        Split::Test => TaskSampler::new(corpus, Split::Test, PoolSize::All, spec.seed, env.augment.clone())?,
+    };
+    let set = sample_eval_tasks(&sampler, pairing, spec.tasks, spec.seed)?;
+    let mut rows = vec![evaluate(&mut policy.session(), &set, &env, spec.seed)?];
+    if references {
+        for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
+            rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
+        }
+    }
+    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source: corpus_cfg.source, n: n.to_string(), pairing, seed: spec.seed, rows })
+}

@@ -1,0 +1,278 @@
+//! An exported ICRL policy run by tract: the image encoder once per episode, the
+//! decoder token by token with cached keys and values (O(context) per step),
+//! and a one-pass prefill of demonstrated episodes.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, OBS_DIM};
+use tract_onnx::pb::ModelProto;
+use tract_onnx::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::info::ModelInfo;
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// A loaded policy: metadata plus two tract plans. Cheap to share; make a
+/// [`Session`] per rollout.
+pub struct IcrlPolicy {
+    info: ModelInfo,
+    encoder: Plan,
+    decoder: Plan,
+    /// Graph-input index of each named input, per plan.
+    enc_inputs: Vec<String>,
+    dec_inputs: Vec<String>,
+    dec_outputs: Vec<String>,
+}
+
+fn input_names(proto: &ModelProto) -> Vec<String> {
+    proto.graph.as_ref().map(|g| g.input.iter().map(|i| i.name.clone()).collect()).unwrap_or_default()
+}
+
+impl IcrlPolicy {
+    /// Loads and validates an exported policy file.
+    pub fn load(path: impl AsRef<Path>) -> Result<IcrlPolicy> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
+        IcrlPolicy::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Loads a policy from the bytes of an ONNX file; `name` labels errors.
+    pub fn from_bytes(bytes: &[u8], name: &str) -> Result<IcrlPolicy> {
+        let onnx = tract_onnx::onnx();
+        let proto = onnx
+            .proto_model_for_read(&mut &bytes[..])
+            .map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        if proto.graph.is_none() {
+            return Err(Error::NotOnnx { path: name.to_string(), reason: "no graph (truncated or empty file)".into() });
+        }
+        let metadata: BTreeMap<String, String> = proto.metadata_props.iter().map(|e| (e.key.clone(), e.value.clone())).collect();
+        let info = ModelInfo::from_metadata(name, metadata)?;
+        let inputs = input_names(&proto);
+        let mut wanted = vec!["image".to_string(), "token_features".into(), "token_is_image".into(), "token_image_embedding".into()];
+        for i in 0..info.n_layer {
+            wanted.push(format!("past_key_values.{i}.key"));
+            wanted.push(format!("past_key_values.{i}.value"));
+        }
+        if let Some(missing) = wanted.iter().find(|w| !inputs.contains(w)) {
+            return Err(Error::Foreign { path: name.to_string(), reason: format!("the graph has no input {missing:?}") });
+        }
+        let model = onnx.model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
+
+        // The encoder plan: image (1, 1, S, S) -> image_embedding; decoder inputs empty.
+        let mut enc = model.clone();
+        let t0 = 0usize.to_dim();
+        for (ix, n) in inputs.iter().enumerate() {
+            let shape: Vec<TDim> = match n.as_str() {
+                "image" => vec![1.into(), 1.into(), s.into(), s.into()],
+                "token_features" => vec![1.into(), t0.clone(), OBS_DIM.into()],
+                "token_is_image" => vec![1.into(), t0.clone(), 1.into()],
+                "token_image_embedding" => vec![1.into(), t0.clone(), c.into()],
+                _ => vec![1.into(), h.into(), 0.into(), hd.into()],
+            };
+            enc.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape))?;
+        }
+        let enc_out = output_outlet(&enc, "image_embedding", name)?;
+        enc.select_output_outlets(&[enc_out])?;
+        let encoder = enc.into_optimized()?.into_runnable()?;
+
+        // The decoder plan: T new tokens after P cached ones, both symbolic.
+        let mut dec = model;
+        let tt = dec.sym("T");
+        let pp = dec.sym("P");
+        for (ix, n) in inputs.iter().enumerate() {
+            let shape: Vec<TDim> = match n.as_str() {
+                "image" => vec![0.into(), 1.into(), s.into(), s.into()],
+                "token_features" => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
+                "token_is_image" => vec![1.into(), tt.clone().into(), 1.into()],
+                "token_image_embedding" => vec![1.into(), tt.clone().into(), c.into()],
+                _ => vec![1.into(), h.into(), pp.clone().into(), hd.into()],
+            };
+            dec.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape))?;
+        }
+        let mut dec_outputs = vec!["actions".to_string()];
+        for i in 0..info.n_layer {
+            dec_outputs.push(format!("present.{i}.key"));
+            dec_outputs.push(format!("present.{i}.value"));
+        }
+        let outs = dec_outputs.iter().map(|o| output_outlet(&dec, o, name)).collect::<Result<Vec<_>>>()?;
+        dec.select_output_outlets(&outs)?;
+        let decoder = dec.into_optimized()?.into_runnable()?;
+        Ok(IcrlPolicy { info, encoder, decoder, enc_inputs: inputs.clone(), dec_inputs: inputs, dec_outputs })
+    }
+
+    /// The model's metadata.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// A fresh rollout state (empty context).
+    pub fn session(&self) -> Session<'_> {
+        Session { policy: self, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()) }
+    }
+
+    fn empty(shape: &[usize]) -> TValue {
+        Tensor::zero::<f32>(shape).expect("zero-size tensor").into_tvalue()
+    }
+
+    /// Runs the encoder on one goal image: `(S * S) -> (C)`.
+    pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
+        let s = self.info.image_size;
+        if goal.size != s || goal.pixels.len() != s * s {
+            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
+        }
+        if goal.pixels.iter().any(|p| !p.is_finite()) {
+            return Err(Error::BadInput("goal image has a non-finite pixel".into()));
+        }
+        let (c, h, hd) = (self.info.n_embd, self.info.n_head, self.info.head_dim());
+        let inputs: TVec<TValue> = self
+            .enc_inputs
+            .iter()
+            .map(|n| -> Result<TValue> {
+                Ok(match n.as_str() {
+                    "image" => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
+                    "token_features" => Self::empty(&[1, 0, OBS_DIM]),
+                    "token_is_image" => Self::empty(&[1, 0, 1]),
+                    "token_image_embedding" => Self::empty(&[1, 0, c]),
+                    _ => Self::empty(&[1, h, 0, hd]),
+                })
+            })
+            .collect::<Result<_>>()?;
+        let out = self.encoder.run(inputs)?;
+        Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
+    }
+}
+
+fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> Result<OutletId> {
+    for o in model.output_outlets()? {
+        if model.outlet_label(*o) == Some(name) || model.node(o.node).name == name {
+            return Ok(*o);
+        }
+    }
+    Err(Error::Foreign { path: file.to_string(), reason: format!("the graph has no output {name:?}") })
+}
+
+/// One token for the decoder.
+enum Token<'a> {
+    Image(&'a [f32]),
+    Step([f32; OBS_DIM]),
+}
+
+/// A rollout's state: the KV cache of the context so far. Implements
+/// [`icrl_env::Policy`], so the environment's evaluation drives it.
+pub struct Session<'p> {
+    policy: &'p IcrlPolicy,
+    cache: Option<TVec<TValue>>,
+    past: usize,
+    name: String,
+}
+
+impl Session<'_> {
+    /// Tokens in the context so far.
+    pub fn context_len(&self) -> usize {
+        self.past
+    }
+
+    /// Feeds tokens; returns the action predicted at each.
+    fn feed(&mut self, tokens: &[Token]) -> Result<Vec<Action>> {
+        let info = &self.policy.info;
+        let t = tokens.len();
+        if self.past + t > info.block_size {
+            return Err(Error::BadInput(format!("context of {} tokens exceeds the model's block_size {}", self.past + t, info.block_size)));
+        }
+        let (c, h, hd, s) = (info.n_embd, info.n_head, info.head_dim(), info.image_size);
+        let mut feats = vec![0f32; t * OBS_DIM];
+        let mut is_img = vec![0f32; t];
+        let mut img = vec![0f32; t * c];
+        for (i, tok) in tokens.iter().enumerate() {
+            match tok {
+                Token::Image(e) => {
+                    is_img[i] = 1.0;
+                    img[i * c..(i + 1) * c].copy_from_slice(e);
+                }
+                Token::Step(f) => {
+                    if f.iter().any(|v| !v.is_finite()) {
+                        return Err(Error::BadInput(format!("observation {f:?} has a non-finite value")));
+                    }
+                    feats[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(f);
+                }
+            }
+        }
+        let mut cache = self.cache.take();
+        let mut k = 0usize;
+        let inputs: TVec<TValue> = self
+            .policy
+            .dec_inputs
+            .iter()
+            .map(|n| -> Result<TValue> {
+                Ok(match n.as_str() {
+                    "image" => IcrlPolicy::empty(&[0, 1, s, s]),
+                    "token_features" => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
+                    "token_is_image" => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
+                    "token_image_embedding" => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
+                    _ => {
+                        // past_key_values in graph order = present outputs in our order
+                        let v = match cache.as_mut() {
+                            Some(cv) => cv[1 + k].clone(),
+                            None => IcrlPolicy::empty(&[1, h, 0, hd]),
+                        };
+                        k += 1;
+                        v
+                    }
+                })
+            })
+            .collect::<Result<_>>()?;
+        let out = self.policy.decoder.run(inputs)?;
+        let acts = out[0].to_plain_array_view::<f32>()?;
+        let acts: Vec<f32> = acts.iter().copied().collect();
+        debug_assert_eq!(self.policy.dec_outputs.len(), out.len());
+        self.cache = Some(out);
+        self.past += t;
+        Ok(acts.chunks(ACTION_DIM).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect())
+    }
+}
+
+fn env_err(e: Error) -> icrl_env::Error {
+    match e {
+        Error::Env(e) => e,
+        other => icrl_env::Error::Policy(other.to_string()),
+    }
+}
+
+impl icrl_env::Policy for Session<'_> {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn reset(&mut self) -> icrl_env::Result<()> {
+        self.cache = None;
+        self.past = 0;
+        Ok(())
+    }
+
+    fn begin_episode(&mut self, goal: &GoalImage) -> icrl_env::Result<()> {
+        let e = self.policy.encode(goal).map_err(env_err)?;
+        self.feed(&[Token::Image(&e)]).map(|_| ()).map_err(env_err)
+    }
+
+    fn act(&mut self, obs: &Observation) -> icrl_env::Result<Action> {
+        let a = self.feed(&[Token::Step(obs.to_features())]).map_err(env_err)?;
+        Ok(a[0])
+    }
+
+    fn end_episode(&mut self, last: &Observation) -> icrl_env::Result<()> {
+        self.feed(&[Token::Step(last.to_features())]).map(|_| ()).map_err(env_err)
+    }
+
+    /// Prefill: the whole demonstrated episode in one decoder call.
+    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> icrl_env::Result<()> {
+        let e = self.policy.encode(goal).map_err(env_err)?;
+        let mut toks = vec![Token::Image(&e)];
+        toks.extend(steps.iter().map(|o| Token::Step(o.to_features())));
+        toks.push(Token::Step(end.to_features()));
+        self.feed(&toks).map(|_| ()).map_err(env_err)
+    }
+}

@@ -1,0 +1,105 @@
+//! The metadata an exported policy carries (`metadata_props`), validated.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// The format name every ICRL checkpoint carries.
+pub const FORMAT_NAME: &str = "icrl-onnx";
+/// The newest format version this runtime reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What an exported policy says about itself.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelInfo {
+    /// `icrl-policy` (or `maml-policy` later).
+    pub kind: String,
+    /// The format version.
+    pub format_version: u32,
+    /// Steps per episode H.
+    pub horizon: usize,
+    /// Goal-image side S.
+    pub image_size: usize,
+    /// Episodes per context.
+    pub episodes: usize,
+    /// Decoder layers.
+    pub n_layer: usize,
+    /// Attention heads.
+    pub n_head: usize,
+    /// Width C.
+    pub n_embd: usize,
+    /// Most tokens in a context.
+    pub block_size: usize,
+    /// Step-token feature names, in order.
+    pub obs_layout: Vec<String>,
+    /// Every metadata entry, raw (the training configuration is under `config`).
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl ModelInfo {
+    /// Validates the metadata of `path`: format name, version, kind, and the
+    /// observation layout this build of the environment produces.
+    pub fn from_metadata(path: &str, metadata: BTreeMap<String, String>) -> Result<ModelInfo> {
+        let foreign = |reason: String| Error::Foreign { path: path.to_string(), reason };
+        match metadata.get("format").map(String::as_str) {
+            Some(FORMAT_NAME) => {}
+            Some(other) => return Err(foreign(format!("format is {other:?}, not {FORMAT_NAME:?}"))),
+            None => return Err(foreign(format!("no metadata_props[\"format\"] = \"{FORMAT_NAME}\": not an exported ICRL policy"))),
+        }
+        let num = |key: &str| -> Result<usize> {
+            metadata
+                .get(key)
+                .ok_or_else(|| foreign(format!("metadata_props lacks {key:?}")))?
+                .parse::<usize>()
+                .map_err(|_| foreign(format!("metadata_props[{key:?}] is not a number")))
+        };
+        let version = num("format_version")? as u32;
+        if version > FORMAT_VERSION {
+            return Err(foreign(format!("format version {version} is newer than this runtime reads ({FORMAT_VERSION}); upgrade icrl-runtime")));
+        }
+        let kind = metadata.get("kind").cloned().ok_or_else(|| foreign("metadata_props lacks \"kind\"".into()))?;
+        if kind != "icrl-policy" {
+            return Err(foreign(format!("kind {kind:?} is not supported (expected \"icrl-policy\")")));
+        }
+        let obs_layout: Vec<String> = metadata
+            .get("obs_layout")
+            .and_then(|s| serde_json::from_str(s).ok())
+            .ok_or_else(|| foreign("metadata_props[\"obs_layout\"] is missing or not a JSON list".into()))?;
+        let ours: Vec<String> = icrl_env::OBS_LAYOUT.iter().map(|s| s.to_string()).collect();
+        if obs_layout != ours {
+            return Err(foreign(format!("observation layout {obs_layout:?} differs from this environment's {ours:?}")));
+        }
+        let info = ModelInfo {
+            kind,
+            format_version: version,
+            horizon: num("horizon")?,
+            image_size: num("image_size")?,
+            episodes: num("episodes")?,
+            n_layer: num("n_layer")?,
+            n_head: num("n_head")?,
+            n_embd: num("n_embd")?,
+            block_size: num("block_size")?,
+            obs_layout,
+            metadata,
+        };
+        if info.n_head == 0 || info.n_embd % info.n_head != 0 || info.n_layer == 0 {
+            return Err(foreign(format!("impossible decoder shape: {} layers, {} heads, width {}", info.n_layer, info.n_head, info.n_embd)));
+        }
+        if info.block_size < 2 * (info.horizon + 2) {
+            return Err(foreign(format!("block_size {} cannot hold a demonstration and a trial of horizon {}", info.block_size, info.horizon)));
+        }
+        Ok(info)
+    }
+
+    /// The training configuration, as JSON, when present.
+    pub fn training_config(&self) -> Option<serde_json::Value> {
+        self.metadata.get("config").and_then(|s| serde_json::from_str(s).ok())
+    }
+
+    /// Per-head width.
+    pub fn head_dim(&self) -> usize {
+        self.n_embd / self.n_head
+    }
+}

@@ -1,0 +1,69 @@
+//! Regression checks for shipped models: replay an ONNX backend-test data set
+//! (`test_data_set_0/input_*.pb`, `output_*.pb`) through tract.
+
+use std::path::Path;
+
+use prost::Message;
+use tract_onnx::pb::TensorProto;
+use tract_onnx::prelude::*;
+
+use crate::error::{Error, Result};
+
+fn read_tensor(path: &Path) -> Result<(String, Vec<usize>, Vec<f32>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
+    let t = TensorProto::decode(&bytes[..]).map_err(|e| Error::NotOnnx { path: path.display().to_string(), reason: e.to_string() })?;
+    let dims: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
+    let data: Vec<f32> = if !t.raw_data.is_empty() {
+        t.raw_data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    } else {
+        t.float_data.clone()
+    };
+    if data.len() != dims.iter().product::<usize>() {
+        return Err(Error::BadInput(format!("{}: {} values for shape {dims:?}", path.display(), data.len())));
+    }
+    Ok((t.name, dims, data))
+}
+
+fn read_set(dir: &Path, prefix: &str) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+    let mut out = Vec::new();
+    for i in 0.. {
+        let p = dir.join(format!("{prefix}_{i}.pb"));
+        if !p.exists() {
+            break;
+        }
+        out.push(read_tensor(&p)?);
+    }
+    Ok(out)
+}
+
+/// Runs `model_dir/model.onnx` in tract on `model_dir/test_data_set_0`'s inputs
+/// and returns the worst relative error (`max |a - b| / max |b|` per output)
+/// against the recorded outputs.
+pub fn replay_test_data_set(model_dir: &Path) -> Result<f64> {
+    let set = model_dir.join("test_data_set_0");
+    let inputs = read_set(&set, "input")?;
+    let outputs = read_set(&set, "output")?;
+    if inputs.is_empty() || outputs.is_empty() {
+        return Err(Error::BadInput(format!("{} holds no input_*.pb / output_*.pb", set.display())));
+    }
+    let mut model = tract_onnx::onnx().model_for_path(model_dir.join("model.onnx"))?;
+    for (i, (_, dims, _)) in inputs.iter().enumerate() {
+        model.set_input_fact(i, f32::fact(dims).into())?;
+    }
+    let labels: Vec<String> = model.output_outlets()?.iter().map(|o| model.outlet_label(*o).unwrap_or_default().to_string()).collect();
+    let plan = model.into_optimized()?.into_runnable()?;
+    let feed: TVec<TValue> = inputs.iter().map(|(_, d, v)| Ok(Tensor::from_shape(d, v)?.into_tvalue())).collect::<Result<_>>()?;
+    let got = plan.run(feed)?;
+    let mut worst = 0f64;
+    for (name, _, want) in &outputs {
+        let i = labels.iter().position(|l| l == name).ok_or_else(|| Error::BadInput(format!("the model has no output {name}")))?;
+        let g: Vec<f32> = got[i].to_plain_array_view::<f32>()?.iter().copied().collect();
+        if g.len() != want.len() {
+            return Err(Error::BadInput(format!("output {name}: {} values, recorded {}", g.len(), want.len())));
+        }
+        let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6) as f64;
+        let diff = g.iter().zip(want).fold(0f32, |m, (a, b)| m.max((a - b).abs())) as f64;
+        worst = worst.max(diff / scale);
+    }
+    Ok(worst)
+}

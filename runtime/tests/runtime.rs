@@ -1,0 +1,125 @@
+//! The runtime on the shipped models: bad files get clear errors, the cached
+//! closed loop equals a full recompute, and the CLI's exit codes hold.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use icrl_env::{DemoFile, EnvConfig, Observation, Policy};
+use icrl_runtime::{Error, IcrlPolicy};
+use prost::Message;
+
+fn model_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx")
+}
+
+fn demo_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/demo.json")
+}
+
+#[test]
+fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
+    let bytes = std::fs::read(model_path()).unwrap();
+    let err = IcrlPolicy::from_bytes(&bytes[..bytes.len() / 3], "half.onnx").err().unwrap();
+    assert!(matches!(err, Error::NotOnnx { .. }), "{err}");
+    assert!(err.to_string().contains("half.onnx"));
+    let err = IcrlPolicy::from_bytes(b"definitely not protobuf \xff\xff\xff", "junk.onnx").err().unwrap();
+    assert!(matches!(err, Error::NotOnnx { .. }), "{err}");
+    let err = IcrlPolicy::load("/nonexistent/m.onnx").err().unwrap();
+    assert!(err.to_string().contains("/nonexistent/m.onnx"));
+
+    let proto = tract_onnx::pb::ModelProto::decode(&bytes[..]).unwrap();
+    let edit = |f: &dyn Fn(&mut tract_onnx::pb::ModelProto)| {
+        let mut p = proto.clone();
+        f(&mut p);
+        IcrlPolicy::from_bytes(&p.encode_to_vec(), "edited.onnx").err().map(|e| e.to_string()).unwrap_or_default()
+    };
+    let foreign = edit(&|p| p.metadata_props.clear());
+    assert!(foreign.contains("not an exported ICRL policy"), "{foreign}");
+    let newer = edit(&|p| p.metadata_props.iter_mut().filter(|e| e.key == "format_version").for_each(|e| e.value = "99".into()));
+    assert!(newer.contains("newer"), "{newer}");
+    let missing = edit(&|p| p.graph.as_mut().unwrap().input.retain(|i| i.name != "token_is_image"));
+    assert!(missing.contains("token_is_image"), "{missing}");
+}
+
+#[test]
+fn the_cached_closed_loop_equals_a_full_recompute() {
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let demo = DemoFile::read(demo_path()).unwrap();
+    let (steps, end) = icrl_runtime::demo::demo_observations(&demo);
+    // A: prefill the demonstration in one call; B: token by token.
+    let mut a = policy.session();
+    a.reset().unwrap();
+    a.observe_episode(&demo.demo_goal(), &steps, &end).unwrap();
+    let mut b = policy.session();
+    b.reset().unwrap();
+    b.begin_episode(&demo.demo_goal()).unwrap();
+    let mut per_token = Vec::new();
+    for o in &steps {
+        per_token.push(b.act(o).unwrap());
+    }
+    b.end_episode(&end).unwrap();
+    for s in [&mut a, &mut b] {
+        s.begin_episode(&demo.query_goal()).unwrap();
+    }
+    let mut obs = Observation::default();
+    for t in 0..10 {
+        let (x, y) = (a.act(&obs).unwrap(), b.act(&obs).unwrap());
+        let d = (x.x - y.x).abs().max((x.y - y.y).abs()).max((x.lift - y.lift).abs());
+        assert!(d < 1e-4, "step {t}: prefill {x:?} vs incremental {y:?}");
+        obs = Observation { prev_action: x, prev_pen: [x.x, x.y], prev_reward: -0.1, time: (t + 1) as f32 / 50.0 };
+    }
+    assert_eq!(a.context_len(), 52 + 1 + 10);
+    // Nothing about the demonstration's per-token outputs is lost: they are finite.
+    assert!(per_token.iter().all(|p| p.is_finite()));
+    let _ = EnvConfig::default();
+}
+
+fn icrl_run() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+}
+
+#[test]
+fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("out.png");
+    let out = icrl_run().arg("--demo").arg(demo_path()).arg("--png").arg(&png).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["actions"].as_array().unwrap().len(), 50);
+    assert!(v["distance"].as_f64().unwrap() > 0.0);
+    assert!(png.exists());
+
+    let demo = std::fs::read_to_string(demo_path()).unwrap();
+    let cases: Vec<(&str, String)> = vec![
+        ("truncated", demo[..demo.len() / 2].to_string()),
+        ("not json", "{{{".into()),
+        ("wrong horizon", {
+            let mut v: serde_json::Value = serde_json::from_str(&demo).unwrap();
+            v["horizon"] = 40.into();
+            v.to_string()
+        }),
+        ("empty strokes", {
+            let mut v: serde_json::Value = serde_json::from_str(&demo).unwrap();
+            v["query"]["target"]["points"] = serde_json::json!([]);
+            v["query"]["target"]["lifts"] = serde_json::json!([]);
+            v.to_string()
+        }),
+        ("out of range", {
+            let mut v: serde_json::Value = serde_json::from_str(&demo).unwrap();
+            v["demonstration"]["pens"][0][0] = 1e9.into();
+            v.to_string()
+        }),
+    ];
+    for (what, text) in cases {
+        let f = dir.path().join("bad.json");
+        std::fs::write(&f, text).unwrap();
+        let out = icrl_run().arg("--demo").arg(&f).arg("--png").arg(dir.path().join("bad.png")).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{what}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(!dir.path().join("bad.png").exists(), "{what}: no output on failure");
+        assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"), "{what}");
+    }
+    let out = icrl_run().args(["info", "/nonexistent.onnx"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = icrl_run().output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "no --demo is bad usage");
+}
