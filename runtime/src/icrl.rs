@@ -111,7 +111,13 @@ impl IcrlPolicy {
 
     /// A fresh rollout state (empty context).
     pub fn session(&self) -> Session<'_> {
-        Session { policy: self, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()) }
+        Session { policy: self, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None }
+    }
+
+    /// A session without the KV cache: every call re-runs the decoder over the
+    /// whole context (O(context^2) per rollout step). For benchmarks and checks.
+    pub fn session_without_cache(&self) -> Session<'_> {
+        Session { recompute: Some(Vec::new()), ..self.session() }
     }
 
     fn empty(shape: &[usize]) -> TValue {
@@ -156,8 +162,16 @@ fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> Result<Outle
 }
 
 /// One token for the decoder.
+#[derive(Clone)]
 enum Token<'a> {
     Image(&'a [f32]),
+    Step([f32; OBS_DIM]),
+}
+
+/// An owned token, kept by sessions without a cache.
+#[derive(Clone)]
+enum OwnedToken {
+    Image(Vec<f32>),
     Step([f32; OBS_DIM]),
 }
 
@@ -168,16 +182,44 @@ pub struct Session<'p> {
     cache: Option<TVec<TValue>>,
     past: usize,
     name: String,
+    /// Without a cache: every token so far.
+    recompute: Option<Vec<OwnedToken>>,
 }
 
 impl Session<'_> {
     /// Tokens in the context so far.
     pub fn context_len(&self) -> usize {
-        self.past
+        match &self.recompute {
+            Some(h) => h.len(),
+            None => self.past,
+        }
     }
 
     /// Feeds tokens; returns the action predicted at each.
     fn feed(&mut self, tokens: &[Token]) -> Result<Vec<Action>> {
+        if let Some(history) = self.recompute.as_mut() {
+            history.extend(tokens.iter().map(|t| match t {
+                Token::Image(e) => OwnedToken::Image(e.to_vec()),
+                Token::Step(f) => OwnedToken::Step(*f),
+            }));
+            let all: Vec<OwnedToken> = history.clone();
+            let borrowed: Vec<Token> = all
+                .iter()
+                .map(|t| match t {
+                    OwnedToken::Image(e) => Token::Image(e),
+                    OwnedToken::Step(f) => Token::Step(*f),
+                })
+                .collect();
+            self.cache = None;
+            self.past = 0;
+            let acts = self.feed_cached(&borrowed)?;
+            self.cache = None;
+            return Ok(acts[acts.len() - tokens.len()..].to_vec());
+        }
+        self.feed_cached(tokens)
+    }
+
+    fn feed_cached(&mut self, tokens: &[Token]) -> Result<Vec<Action>> {
         let info = &self.policy.info;
         let t = tokens.len();
         if self.past + t > info.block_size {
@@ -250,6 +292,9 @@ impl icrl_env::Policy for Session<'_> {
     fn reset(&mut self) -> icrl_env::Result<()> {
         self.cache = None;
         self.past = 0;
+        if let Some(h) = self.recompute.as_mut() {
+            h.clear();
+        }
         Ok(())
     }
 
