@@ -53,6 +53,16 @@
 //! ```
 #![warn(missing_docs)]
 
+/// `println!` that ignores a closed stdout (e.g. output piped into `head`)
+/// instead of panicking; for the project's command-line tools.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 pub mod corpus;
 pub mod demo;
 pub mod drawing;

@@ -113,6 +113,40 @@ pub fn to_rgb(img: &GoalImage, scale: u32) -> RgbImage {
     })
 }
 
+/// A square panel of `side` pixels: the goal image (ink dark on white) and,
+/// when given, a trajectory drawn over the faded goal.
+pub fn panel(goal: &GoalImage, side: u32, trajectory: Option<(&[Point], &[bool])>) -> RgbImage {
+    let scale = side.div_ceil(goal.size as u32).max(1);
+    let mut pic = to_rgb(goal, scale);
+    if let Some((points, lifts)) = trajectory {
+        pic.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = 255 - (255 - *c) / 3));
+        draw_trajectory(&mut pic, points, lifts);
+    }
+    image::imageops::resize(&pic, side, side, image::imageops::FilterType::Triangle)
+}
+
+/// Panels side by side on white, 8 pixels apart.
+pub fn side_by_side(panels: &[RgbImage]) -> RgbImage {
+    let gap = 8;
+    let h = panels.iter().map(|p| p.height()).max().unwrap_or(0);
+    let w = panels.iter().map(|p| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
+    let mut out = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let mut x = 0;
+    for p in panels {
+        image::imageops::replace(&mut out, p, x as i64, 0);
+        x += p.width() + gap;
+    }
+    out
+}
+
+/// Writes a picture as PNG, atomically.
+pub fn save_png(pic: &RgbImage, path: &std::path::Path) -> crate::Result<()> {
+    let mut bytes = Vec::new();
+    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| crate::Error::BadImage { path: path.display().to_string(), reason: e.to_string() })?;
+    crate::io::write_atomic(path, &bytes)
+}
+
 /// The colour of stroke `k` of `n`: a hue ramp from blue (first) to red (last).
 pub fn order_colour(k: usize, n: usize) -> Rgb<u8> {
     let u = if n <= 1 { 0.0 } else { k as f32 / (n - 1) as f32 };

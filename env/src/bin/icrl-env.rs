@@ -5,20 +5,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 
-/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
-
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
-use icrl_env::render::{draw_trajectory, to_rgb};
-use icrl_env::{AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, GoalImage, Omniglot, Pairing, PoolSize, SourceKind, Split, StrokeEnv, TaskSampler};
+use icrl_env::render::{panel, save_png, side_by_side};
+use icrl_env::{AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize, SourceKind, Split, StrokeEnv, TaskSampler};
 use image::RgbImage;
 use serde::Serialize;
 
@@ -183,18 +175,20 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Command::Render { task, demo, panel, out } => {
+        Command::Render { task, demo, panel: side, out } => {
             let pic = match demo {
-                Some(path) => render_demo(&DemoFile::read(&path)?, panel)?,
+                Some(path) => render_demo(&DemoFile::read(&path)?, side)?,
                 None => {
                     let (_, cfg, tasks) = task.tasks(Pairing::Same)?;
                     let mut env = StrokeEnv::new(tasks[0].clone(), cfg)?;
                     let (start, _) = env.reset(task.seed);
                     let t = &tasks[0].target;
-                    side_by_side(&[panel_of(&start.goal, panel, None), panel_of(&start.goal, panel, Some((&t.points, &t.lifts)))])
+                    side_by_side(&[panel(&start.goal, side, None), panel(&start.goal, side, Some((&t.points, &t.lifts)))])
                 }
             };
-            save_png(&pic, &out)
+            save_png(&pic, &out)?;
+            eprintln!("wrote {}", out.display());
+            Ok(())
         }
         Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => baselines(&data, n, pairing, tasks, pool_seed, seed, json),
     }
@@ -216,11 +210,11 @@ fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result
     }
     let s = Stats { all: o.stats(&all), train: o.stats(&train), test: o.stats(&test) };
     if json {
-        say!("{}", serde_json::to_string_pretty(&s)?);
+        icrl_env::say!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        say!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
+        icrl_env::say!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
         for (name, st) in [("all", &s.all), ("train", &s.train), ("test", &s.test)] {
-            say!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
+            icrl_env::say!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
         }
     }
     Ok(())
@@ -256,56 +250,24 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
             tasks: usize,
             rows: &'a [Row],
         }
-        say!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
+        icrl_env::say!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
         return Ok(());
     }
-    say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
-    say!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
+    icrl_env::say!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for r in &rows {
-        say!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+        icrl_env::say!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
     }
     Ok(())
-}
-
-fn panel_of(goal: &GoalImage, side: u32, traj: Option<(&[icrl_env::Point], &[bool])>) -> RgbImage {
-    let scale = side.div_ceil(goal.size as u32).max(1);
-    let mut pic = to_rgb(goal, scale);
-    if let Some((points, lifts)) = traj {
-        // Fade the goal so the trajectory stands out.
-        pic.pixels_mut().for_each(|p| p.0.iter_mut().for_each(|c| *c = 255 - (255 - *c) / 3));
-        draw_trajectory(&mut pic, points, lifts);
-    }
-    image::imageops::resize(&pic, side, side, image::imageops::FilterType::Triangle)
 }
 
 fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
     let pens = &demo.demonstration.pens;
     let lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
-    let mut panels = vec![panel_of(&demo.demo_goal(), side, Some((pens, &lifts))), panel_of(&demo.query_goal(), side, None)];
+    let mut panels = vec![panel(&demo.demo_goal(), side, Some((pens, &lifts))), panel(&demo.query_goal(), side, None)];
     if let Some(t) = &demo.query.target {
-        panels.push(panel_of(&demo.query_goal(), side, Some((&t.points, &t.lifts))));
+        panels.push(panel(&demo.query_goal(), side, Some((&t.points, &t.lifts))));
     }
     Ok(side_by_side(&panels))
-}
-
-fn side_by_side(panels: &[RgbImage]) -> RgbImage {
-    let gap = 8;
-    let h = panels.iter().map(|p| p.height()).max().unwrap_or(0);
-    let w = panels.iter().map(|p| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
-    let mut out = RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let mut x = 0;
-    for p in panels {
-        image::imageops::replace(&mut out, p, x as i64, 0);
-        x += p.width() + gap;
-    }
-    out
-}
-
-fn save_png(pic: &RgbImage, out: &std::path::Path) -> Result<()> {
-    let mut bytes = Vec::new();
-    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
-    icrl_env::io::write_atomic(out, &bytes)?;
-    eprintln!("wrote {}", out.display());
-    Ok(())
 }

@@ -10,14 +10,6 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
-
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -122,7 +114,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let mut shown = info.clone();
             shown.metadata.remove("config");
-            say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
+            icrl_env::say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
             Ok(())
         }
         Some(Command::Eval { model, split, tasks, source, n, pairing, seed, json }) => eval(&load(&model)?, split, tasks, source, n, pairing, seed, json),
@@ -136,7 +128,7 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(png) = &cli.run.png {
                 render(&demo, &out, png)?;
             }
-            say!("{}", serde_json::to_string_pretty(&out)?);
+            icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
             Ok(())
         }
     }
@@ -147,45 +139,29 @@ fn eval(policy: &IcrlPolicy, split: Split, tasks: usize, source: Option<SourceKi
     let spec = EvalSpec { split, tasks, source, n, pairing, seed };
     let r = evaluate_policy(policy, &spec, true).context("while evaluating")?;
     if json {
-        say!("{}", serde_json::to_string_pretty(&r)?);
+        icrl_env::say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    say!("{} tasks: {} ({:?}, N = {}, pairing {:?}, seed {}); closed-loop mean per-step distance ± 95% interval", r.split, r.tasks, r.source, r.n, r.pairing, r.seed);
-    say!("{:<12} {:>20} {:>20}", "policy", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!("{} tasks: {} ({:?}, N = {}, pairing {:?}, seed {}); closed-loop mean per-step distance ± 95% interval", r.split, r.tasks, r.source, r.n, r.pairing, r.seed);
+    icrl_env::say!("{:<12} {:>20} {:>20}", "policy", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for row in &r.rows {
-        say!("{:<12} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
+        icrl_env::say!("{:<12} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
     }
     Ok(())
 }
 
 fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
-    use icrl_env::render::{draw_trajectory, to_rgb};
+    use icrl_env::render::{panel, save_png, side_by_side};
     let side = 256u32;
-    let panel = |goal: &icrl_env::GoalImage, traj: Option<(&[icrl_env::Point], &[bool])>| {
-        let scale = side.div_ceil(goal.size as u32).max(1);
-        let mut pic = to_rgb(goal, scale);
-        if let Some((p, l)) = traj {
-            pic.pixels_mut().for_each(|px| px.0.iter_mut().for_each(|c| *c = 255 - (255 - *c) / 3));
-            draw_trajectory(&mut pic, p, l);
-        }
-        image::imageops::resize(&pic, side, side, image::imageops::FilterType::Triangle)
-    };
     let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
     let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || a[2] >= 0.5).collect();
-    let panels = [
-        panel(&demo.demo_goal(), Some((&demo.demonstration.pens, &demo_lifts))),
-        panel(&demo.query_goal(), None),
-        panel(&icrl_env::GoalImage::blank(demo.image_size), Some((&out.pens, &lifts))),
-    ];
-    let gap = 8;
-    let mut pic = image::RgbImage::from_pixel(3 * side + 2 * gap, side, image::Rgb([255, 255, 255]));
-    for (i, p) in panels.iter().enumerate() {
-        image::imageops::replace(&mut pic, p, (i as u32 * (side + gap)) as i64, 0);
-    }
-    let mut bytes = Vec::new();
-    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
-    icrl_env::io::write_atomic(path, &bytes)?;
+    let pic = side_by_side(&[
+        panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
+        panel(&demo.query_goal(), side, None),
+        panel(&icrl_env::GoalImage::blank(demo.image_size), side, Some((&out.pens, &lifts))),
+    ]);
+    save_png(&pic, path)?;
     eprintln!("wrote {}", path.display());
     Ok(())
 }

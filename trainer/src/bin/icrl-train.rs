@@ -7,14 +7,6 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// `println!` that ignores a closed stdout (e.g. piped into `head`) instead of panicking.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
-
 
 use anyhow::Context;
 use clap::Parser;
@@ -67,12 +59,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     cfg = cfg.with_overrides(&overrides)?;
     if args.print_config {
-        say!("{}", toml::to_string(&cfg)?);
+        icrl_env::say!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
     let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, stop_after: None };
     let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
-    say!("{}", serde_json::to_string_pretty(&summary)?);
+    icrl_env::say!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
 
