@@ -90,7 +90,7 @@ pub use eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult, Inte
 pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point};
 pub use omniglot::Omniglot;
-pub use policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+pub use policy::{ConstantReward, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
 pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use render::GoalImage;
 pub use rollout::{rollout, Actor, EpisodeRecord};

@@ -183,3 +183,95 @@ impl Policy for MeanPolicy {
         Ok(())
     }
 }
+
+/// Wraps a policy so that every reward it reads is replaced by a constant
+/// (by default the expert's typical reward under stroke noise). A pretrained
+/// model has only seen expert rewards; in closed loop its own rewards are far
+/// larger in magnitude, out of its training distribution (DESIGN section 6).
+pub struct ConstantReward<P> {
+    /// The wrapped policy.
+    pub inner: P,
+    /// The reward every step token carries.
+    pub value: f32,
+}
+
+impl<P> ConstantReward<P> {
+    /// The expected expert reward under stroke noise `sigma`:
+    /// `-E||N(0, sigma^2 I_2)|| = -sigma sqrt(pi / 2)`.
+    pub fn expert_value(sigma: f32) -> f32 {
+        -sigma * (std::f32::consts::PI / 2.0).sqrt()
+    }
+
+    fn fix(&self, obs: &Observation) -> Observation {
+        let mut o = *obs;
+        if o != Observation::default() {
+            o.prev_reward = self.value;
+        }
+        o
+    }
+}
+
+impl<P: Policy> Policy for ConstantReward<P> {
+    fn name(&self) -> String {
+        format!("{} (constant reward)", self.inner.name())
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.inner.reset()
+    }
+    fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
+        self.inner.begin_episode(goal)
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Action> {
+        let o = self.fix(obs);
+        self.inner.act(&o)
+    }
+    fn end_episode(&mut self, last: &Observation) -> Result<()> {
+        let o = self.fix(last);
+        self.inner.end_episode(&o)
+    }
+    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+        let steps: Vec<Observation> = steps.iter().map(|o| self.fix(o)).collect();
+        let end = self.fix(end);
+        self.inner.observe_episode(goal, &steps, &end)
+    }
+    fn needs_demonstration(&self) -> bool {
+        self.inner.needs_demonstration()
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.inner.observe_task(task)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Recorder(Vec<f32>);
+    impl Policy for Recorder {
+        fn name(&self) -> String {
+            "rec".into()
+        }
+        fn reset(&mut self) -> Result<()> {
+            Ok(())
+        }
+        fn begin_episode(&mut self, _: &GoalImage) -> Result<()> {
+            Ok(())
+        }
+        fn act(&mut self, obs: &Observation) -> Result<Action> {
+            self.0.push(obs.prev_reward);
+            Ok(Action::default())
+        }
+        fn end_episode(&mut self, _: &Observation) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn constant_reward_replaces_every_reward_but_keeps_the_empty_first_token() {
+        let mut p = ConstantReward { inner: Recorder(vec![]), value: -0.006 };
+        p.act(&Observation::default()).unwrap();
+        p.act(&Observation { prev_reward: -0.4, time: 0.02, ..Default::default() }).unwrap();
+        assert_eq!(p.inner.0, vec![0.0, -0.006]);
+        assert!((ConstantReward::<Recorder>::expert_value(0.005) + 0.006267).abs() < 1e-5);
+    }
+}

@@ -25,6 +25,10 @@ pub struct EvalSpec {
     pub pairing: Option<Pairing>,
     /// Seed of the evaluation tasks and their noise.
     pub seed: u64,
+    /// Also evaluate the model with every fed-back reward replaced by the
+    /// expert's expected reward ([`icrl_env::ConstantReward`]).
+    #[serde(default)]
+    pub constant_reward: bool,
 }
 
 /// The evaluation table: the model's row first, then the references.
@@ -76,6 +80,10 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
     };
     let set = sample_eval_tasks(&sampler, pairing, spec.tasks, spec.seed)?;
     let mut rows = vec![evaluate(&mut policy.session(), &set, &env, spec.seed)?];
+    if spec.constant_reward {
+        let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
+        rows.push(evaluate(&mut icrl_env::ConstantReward { inner: policy.session(), value }, &set, &env, spec.seed)?);
+    }
     if references {
         for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);

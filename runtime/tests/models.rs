@@ -35,6 +35,7 @@ fn every_shipped_model_replays_its_test_data_and_its_figures() {
             n: Some(recorded["n"].as_str().unwrap().parse().unwrap()),
             pairing: Some(serde_json::from_value(recorded["pairing"].clone()).unwrap()),
             seed: recorded["seed"].as_u64().unwrap(),
+            constant_reward: false,
         };
         let now = evaluate_policy(&policy, &spec, false).unwrap();
         let (want, got) = (&recorded["rows"][0], &now.rows[0]);

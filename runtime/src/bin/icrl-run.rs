@@ -68,6 +68,9 @@ enum Command {
         /// Seed of the evaluation tasks.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Also evaluate with every fed-back reward replaced by the expert's expected reward.
+        #[arg(long)]
+        constant_reward: bool,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -117,7 +120,10 @@ fn run(cli: Cli) -> Result<()> {
             icrl_env::say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
             Ok(())
         }
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, json }) => eval(&load(&model)?, split, tasks, source, n, pairing, seed, json),
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, json }) => {
+            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward };
+            eval(&load(&model)?, &spec, json)
+        }
         None => {
             let demo_path = cli.run.demo.context("give --demo FILE (or a subcommand: eval, info; see --help)").map_err(|e| {
                 anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string()))
@@ -134,19 +140,17 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn eval(policy: &IcrlPolicy, split: Split, tasks: usize, source: Option<SourceKind>, n: Option<PoolSize>, pairing: Option<Pairing>, seed: u64, json: bool) -> Result<()> {
-    let spec = EvalSpec { split, tasks, source, n, pairing, seed };
-    let r = evaluate_policy(policy, &spec, true).context("while evaluating")?;
+fn eval(policy: &IcrlPolicy, spec: &EvalSpec, json: bool) -> Result<()> {
+    let r = evaluate_policy(policy, spec, true).context("while evaluating")?;
     if json {
         icrl_env::say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
     icrl_env::say!("{} tasks: {} ({:?}, N = {}, pairing {:?}, seed {}); closed-loop mean per-step distance ± 95% interval", r.split, r.tasks, r.source, r.n, r.pairing, r.seed);
-    icrl_env::say!("{:<12} {:>20} {:>20}", "policy", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!("{:<24} {:>20} {:>20}", "policy", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for row in &r.rows {
-        icrl_env::say!("{:<12} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
+        icrl_env::say!("{:<24} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
     }
     Ok(())
 }
