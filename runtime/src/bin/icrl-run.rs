@@ -38,7 +38,7 @@ struct RunArgs {
     /// The demo file (docs/demo-format.md).
     #[arg(long)]
     demo: Option<PathBuf>,
-    /// Also render demonstration | goal | written character side by side to this PNG.
+    /// Also render to this PNG: the demonstration | the query goal | the written character over the faded goal.
     #[arg(long)]
     png: Option<PathBuf>,
 }
@@ -163,7 +163,7 @@ fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Resu
     let pic = side_by_side(&[
         panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
         panel(&demo.query_goal(), side, None),
-        panel(&icrl_env::GoalImage::blank(demo.image_size), side, Some((&out.pens, &lifts))),
+        panel(&demo.query_goal(), side, Some((&out.pens, &lifts))),
     ]);
     save_png(&pic, path)?;
     eprintln!("wrote {}", path.display());
