@@ -147,23 +147,14 @@ fn teacher_forced_pass_over_a_real_sequence_agrees() {
     let et = Tensor::from_slice(&img_emb, (1, t, c), &dev).unwrap();
     let inputs = inputs_for(&cfg, &b.images[..s * s], &ft, &it, &et, None);
     let tract = run_tract(&path, &inputs).unwrap();
-    let acts = tract.iter().find(|(n, _, _)| n == "actions").unwrap().2.clone(); // (1, T, 3)
-    // Pick the step-token predictions: positions 1..=H of each episode.
-    let mut got = Vec::new();
-    for e in 0..k {
-        for j in 1..=h {
-            got.extend_from_slice(&acts[(e * (h + 2) + j) * 3..][..3]);
-        }
-    }
-    let err = relative_error(&got, &flat(&want));
+    // The step-token predictions: positions 1..=H of each episode of (1, T, 3).
+    let step_predictions = |acts: &[f32]| -> Vec<f32> {
+        (0..k).flat_map(|e| (1..=h).flat_map(move |j| acts[(e * (h + 2) + j) * 3..][..3].to_vec())).collect()
+    };
+    let acts = &tract.iter().find(|(n, _, _)| n == "actions").unwrap().2;
+    let err = relative_error(&step_predictions(acts), &flat(&want));
     assert!(err < TOL, "tract teacher-forced {err}");
     let conx = run_candle_onnx(&path, &inputs).unwrap();
-    let mut got2 = Vec::new();
-    for e in 0..k {
-        for j in 1..=h {
-            got2.extend_from_slice(&conx["actions"].1[(e * (h + 2) + j) * 3..][..3]);
-        }
-    }
-    let err2 = relative_error(&got2, &flat(&want));
+    let err2 = relative_error(&step_predictions(&conx["actions"].1), &flat(&want));
     assert!(err2 < TOL, "candle-onnx teacher-forced {err2}");
 }
