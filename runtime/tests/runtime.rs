@@ -118,6 +118,18 @@ fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
         assert!(!dir.path().join("bad.png").exists(), "{what}: no output on failure");
         assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"), "{what}");
     }
+    // A well-formed demo whose image size is not the model's.
+    let env16 = EnvConfig { image_size: 16, ..EnvConfig::default() };
+    let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), 50).unwrap());
+    let s = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::Finite(1), 0, Default::default()).unwrap();
+    let t = s.pool().unwrap()[0].clone();
+    let small = DemoFile::from_tasks(&[t.clone(), t], &env16, 0, "16 px".into()).unwrap();
+    let f = dir.path().join("small.json");
+    std::fs::write(&f, small.to_json()).unwrap();
+    let out = icrl_run().arg("--demo").arg(&f).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("image size"), "{}", String::from_utf8_lossy(&out.stderr));
+
     let out = icrl_run().args(["info", "/nonexistent.onnx"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let out = icrl_run().output().unwrap();
