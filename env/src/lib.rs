@@ -63,6 +63,7 @@ macro_rules! say {
     }};
 }
 
+pub mod adaptive;
 pub mod corpus;
 pub mod demo;
 pub mod drawing;
@@ -70,6 +71,7 @@ pub mod error;
 pub mod eval;
 pub mod fps;
 pub mod geometry;
+pub mod history;
 pub mod io;
 pub mod omniglot;
 pub mod policy;
@@ -82,6 +84,7 @@ pub mod stroke_file;
 pub mod synthetic;
 pub mod task;
 
+pub use adaptive::{DemoEpisode, MamlAgent, MamlBackend};
 pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
@@ -89,6 +92,7 @@ pub use error::{Error, Result};
 pub use eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult, Interval};
 pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point};
+pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
 pub use policy::{ConstantReward, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
 pub use pool::{Pairing, PoolSize, TaskSampler};

@@ -173,6 +173,52 @@ impl Default for EvalSection {
     }
 }
 
+/// Which policy a run trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The ICRL transformer (`model` and `encoder`).
+    #[default]
+    Icrl,
+    /// The MAML baseline (`maml` and `encoder`).
+    Maml,
+}
+
+/// The MAML baseline of DESIGN section 4: an MLP over `[goal-image embedding,
+/// history]` (history: the last 5 actions and the time, `icrl_env::history`),
+/// meta-trained so that a few gradient steps on demonstrations adapt it.
+///
+/// Meta-training reads sequences of `data.sequence.episodes` episodes per task:
+/// all but the last are the support set (the inner steps imitate their executed
+/// actions, as a learner that only sees a demonstration must), the last is the
+/// query (its loss against the clean expert actions is the meta-loss).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MamlConfig {
+    /// Width of the goal-image embedding. Default 64.
+    pub embed_dim: usize,
+    /// Hidden layer widths of the MLP (ReLU between layers). Default [256, 256]
+    /// (the paper: four of 1024).
+    pub hidden: Vec<usize>,
+    /// Inner-loop learning rate alpha (its starting value when learned). Default 0.1.
+    pub inner_lr: f64,
+    /// Learn alpha in the outer loop (as log alpha, Meta-SGD with one scalar). Default true.
+    pub learn_inner_lr: bool,
+    /// Inner gradient steps during meta-training. Default 1.
+    pub inner_steps: usize,
+    /// First-order MAML (the inner gradient is treated as a constant). Default
+    /// false: second order, exact through the inner steps.
+    pub first_order: bool,
+    /// Gradient steps on the demonstration when evaluating during training. Default 16.
+    pub eval_adapt_steps: usize,
+}
+
+impl Default for MamlConfig {
+    fn default() -> Self {
+        Self { embed_dim: 64, hidden: vec![256, 256], inner_lr: 0.1, learn_inner_lr: true, inner_steps: 1, first_order: false, eval_adapt_steps: 16 }
+    }
+}
+
 /// Everything a training run needs; travels inside every exported ONNX file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -185,8 +231,12 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Worker threads for candle's kernels (0 = all cores). Default 0.
     pub threads: usize,
-    /// The decoder.
+    /// The policy trained: `icrl` (default) or `maml`.
+    pub kind: ModelKind,
+    /// The decoder (ICRL).
     pub model: GptConfig,
+    /// The MLP and its inner loop (MAML).
+    pub maml: MamlConfig,
     /// The image encoder.
     pub encoder: EncoderConfig,
     /// Optimiser and schedule.
@@ -204,7 +254,9 @@ impl Default for TrainConfig {
             steps: 2000,
             seed: 0,
             threads: 0,
+            kind: ModelKind::Icrl,
             model: GptConfig::tiny(),
+            maml: MamlConfig::default(),
             encoder: EncoderConfig::tiny(),
             optim: OptimConfig::default(),
             data: DataSection::default(),
@@ -266,8 +318,15 @@ impl TrainConfig {
             return bad(format!("model.dropout must be in [0, 1), got {}", m.dropout));
         }
         let tokens = self.data.sequence.episodes * (self.data.env.horizon + 2);
-        if m.block_size < tokens {
+        if self.kind == ModelKind::Icrl && m.block_size < tokens {
             return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
+        }
+        let q = &self.maml;
+        if q.embed_dim == 0 || q.hidden.contains(&0) || q.inner_steps == 0 || !(q.inner_lr > 0.0 && q.inner_lr.is_finite()) {
+            return bad(format!(
+                "maml.embed_dim, hidden widths and inner_steps must be positive and inner_lr positive and finite (got {}, {:?}, {}, {})",
+                q.embed_dim, q.hidden, q.inner_steps, q.inner_lr
+            ));
         }
         let e = &self.encoder;
         if e.stage_channels.is_empty() || e.stage_channels.len() != e.blocks_per_stage.len() || e.stem_channels == 0 || e.stage_channels.contains(&0) {
@@ -311,7 +370,7 @@ mod tests {
 
     #[test]
     fn presets_parse_and_validate() {
-        for p in ["tiny", "small", "paper"] {
+        for p in ["tiny", "small", "paper", "maml-tiny"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{p}.toml"));
             let cfg = TrainConfig::read(&path).unwrap_or_else(|e| panic!("{p}: {e}"));
             assert_eq!(cfg.name, p);

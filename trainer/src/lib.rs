@@ -15,6 +15,8 @@ pub mod config;
 pub mod data;
 pub mod encoder;
 pub mod error;
+pub mod learner;
+pub mod maml;
 pub mod export;
 pub mod model;
 pub mod ops;

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
-use icrl_env::{evaluate, sample_eval_tasks, Batch, Corpus, Interval, PoolSize, SequenceBuilder, Split, Task, TaskSampler};
+use icrl_env::{sample_eval_tasks, Batch, Corpus, Interval, PoolSize, SequenceBuilder, Split, Task, TaskSampler};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::model::IcrlModel;
 use crate::optim::{lr_at, AdamW};
 use crate::params::Params;
-use crate::policy::CandlePolicy;
+use crate::learner::Learner;
 
 /// One evaluation's figures (closed loop unless named teacher-forced).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,20 +110,11 @@ pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor,
     ))
 }
 
-/// Teacher-forced loss on a batch (no gradient kept).
-pub fn batch_loss(model: &IcrlModel, b: &Batch, dev: &Device) -> Result<f64> {
-    let (img, steps, tgt, mask) = batch_tensors(b, dev)?;
-    let pred = model.forward_sequences(&img, &steps, false)?;
-    Ok(IcrlModel::mse(&pred, &tgt, &mask)?.to_scalar::<f32>()? as f64)
-}
-
-/// Closed-loop figures on the evaluation task sets.
-fn evaluate_model(model: &IcrlModel, s: &Setup, cfg: &TrainConfig, step: usize) -> Result<(Interval, Interval, Interval, Interval, f64)> {
-    let env = cfg.env();
-    let mut p = CandlePolicy::new(model, cfg.name.clone());
-    let tr = evaluate(&mut p, &s.train_eval, env, cfg.eval.seed)?;
-    let te = evaluate(&mut p, &s.test_eval, env, cfg.eval.seed + 1)?;
-    let loss = batch_loss(model, &s.test_loss_batch, &Device::Cpu)?;
+/// Closed-loop figures on the evaluation task sets and the held-out loss.
+fn evaluate_model(learner: &Learner, s: &Setup, cfg: &TrainConfig, step: usize) -> Result<(Interval, Interval, Interval, Interval, f64)> {
+    let tr = learner.evaluate(cfg, &s.train_eval, cfg.eval.seed)?;
+    let te = learner.evaluate(cfg, &s.test_eval, cfg.eval.seed + 1)?;
+    let loss = learner.loss(&s.test_loss_batch, false)?.to_scalar::<f32>()? as f64;
     let get = |i: Option<Interval>| i.ok_or_else(|| Error::Config(format!("evaluation at step {step} produced no figure")));
     Ok((get(tr.zero_shot)?, get(tr.one_shot)?, get(te.zero_shot)?, get(te.one_shot)?, loss))
 }
@@ -144,25 +135,11 @@ fn save_tensors(map: &HashMap<String, Tensor>, path: &Path) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| file_err(path, e))
 }
 
-/// The tolerance of the export check (max relative error, DESIGN section 5).
-pub const EXPORT_TOLERANCE: f64 = 1e-4;
-
-/// Writes `dir/model.onnx` and its backend-test data set from candle's outputs,
-/// and checks that tract and candle-onnx reproduce them.
-pub fn export_verified(model: &IcrlModel, params: &Params, cfg: &TrainConfig, step: usize, dir: &Path) -> Result<PathBuf> {
-    let onnx = dir.join("model.onnx");
-    crate::export::export_onnx(params, cfg, step, &onnx)?;
-    let (inputs, outputs) = crate::export::verify::reference_io(model, cfg)?;
-    crate::export::verify::write_test_data_set(dir, &inputs, &outputs)?;
-    crate::export::verify::verify_export(&onnx, &inputs, &outputs, EXPORT_TOLERANCE)?;
-    Ok(onnx)
-}
-
 #[allow(clippy::too_many_arguments)]
-fn write_checkpoint(out: &Path, cfg: &TrainConfig, model: &IcrlModel, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
+fn write_checkpoint(out: &Path, cfg: &TrainConfig, learner: &Learner, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
     let dir = out.join("checkpoints").join(format!("step_{step:06}"));
     std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, e))?;
-    let onnx = export_verified(model, params, cfg, step, &dir)?;
+    let onnx = learner.export_verified(params, cfg, step, &dir)?;
     let weights: HashMap<String, Tensor> = params.tensors().into_iter().collect();
     save_tensors(&weights, &dir.join("weights.safetensors"))?;
     save_tensors(&opt.state(), &dir.join("optimizer.safetensors"))?;
@@ -201,7 +178,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
 
     let dev = Device::Cpu;
     let params = Params::new(cfg.seed);
-    let model = build_model(cfg, &params)?;
+    let learner = Learner::build(cfg, &params)?;
     let mut opt = AdamW::new(params.named(), cfg.optim.clone())?;
     let mut start = 0usize;
     let mut batches = 0usize;
@@ -213,7 +190,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
         let state_path = dir.join("state.json");
         let state: StateFile = serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?)
             .map_err(|e| file_err(&state_path, e))?;
-        if state.config.model != cfg.model || state.config.encoder != cfg.encoder || state.config.data != cfg.data {
+        if state.config.kind != cfg.kind || state.config.model != cfg.model || state.config.maml != cfg.maml || state.config.encoder != cfg.encoder || state.config.data != cfg.data {
             return Err(Error::Config(format!("{} was trained with another model or data configuration; resume with its config", dir.display())));
         }
         let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
@@ -242,7 +219,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
             .expect("valid template"),
     );
     bar.set_position(start as u64);
-    eprintln!("{}: {} parameters, {} tokens per sequence", cfg.name, params.count(), s.builder.tokens_per_sequence());
+    eprintln!("{} ({:?}): {} parameters, {} tokens per sequence", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence());
 
     let t0 = Instant::now();
     let mut window = (0.0f64, 0usize);
@@ -254,9 +231,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
         for _ in 0..cfg.optim.accumulation {
             let b = stream.next_batch()?;
             batches += 1;
-            let (img, steps_t, tgt, mask) = batch_tensors(&b, &dev)?;
-            let pred = model.forward_sequences(&img, &steps_t, true)?;
-            let loss = IcrlModel::mse(&pred, &tgt, &mask)?;
+            let loss = learner.loss(&b, true)?;
             let lv = loss.to_scalar::<f32>()?;
             if !lv.is_finite() {
                 return Err(Error::NonFinite { step, loss: lv });
@@ -294,7 +269,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
         let done = step + 1;
         let due = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
         if due {
-            let (trz, tro, tez, teo, tl) = evaluate_model(&model, &s, cfg, done)?;
+            let (trz, tro, tez, teo, tl) = evaluate_model(&learner, &s, cfg, done)?;
             let rec = EvalRecord {
                 step: done,
                 train_zero_shot: trz.mean,
@@ -315,7 +290,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
             if let Some((name, _)) = params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
                 return Err(Error::Config(format!("parameter {name} is not finite at step {done}: checkpoint not written")));
             }
-            let onnx = write_checkpoint(out, cfg, &model, &params, &opt, done, batches)?;
+            let onnx = write_checkpoint(out, cfg, &learner, &params, &opt, done, batches)?;
             last = Some((rec, onnx));
             if opts.stop_after.is_some_and(|n| done >= n) {
                 break;

@@ -12,14 +12,13 @@
 //! same graph serves one closed-loop step (T = 1) and the teacher-forced pass
 //! over a whole sequence (P = 0). Initializers carry the candle parameter names.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use candle_core::Tensor;
-use candle_onnx::onnx::{tensor_proto::DataType, ModelProto, OperatorSetIdProto, StringStringEntryProto};
+use candle_onnx::onnx::ModelProto;
 use prost::Message;
 
-use super::graph::{attr_i, attr_ints, Dim, GraphBuilder};
+use super::common::{encoder_graph, meta, model_proto, Ctx, F};
+use super::graph::{attr_i, attr_ints, Dim};
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -28,63 +27,8 @@ use crate::params::Params;
 pub const FORMAT_NAME: &str = "icrl-onnx";
 /// `metadata_props["format_version"]`: bump on any change of inputs, outputs or meaning.
 pub const FORMAT_VERSION: u32 = 1;
-/// The ONNX opset the graph uses.
-pub const OPSET: i64 = 17;
 /// The additive mask value for future positions (also used by the candle model).
 pub const MASK_VALUE: f32 = -1e9;
-
-const F: DataType = DataType::Float;
-
-struct Ctx<'a> {
-    g: GraphBuilder,
-    w: &'a BTreeMap<String, Tensor>,
-}
-
-impl Ctx<'_> {
-    fn p(&mut self, name: &str) -> Result<String> {
-        let t = self.w.get(name).ok_or_else(|| Error::Export(format!("missing parameter {name}")))?.clone();
-        self.g.param(name, &t)
-    }
-
-    /// `x @ W^T + b` for a candle Linear named `prefix` (W stored as (out, in)).
-    fn linear(&mut self, x: &str, prefix: &str) -> Result<String> {
-        let w = self.p(&format!("{prefix}.weight"))?;
-        let b = self.p(&format!("{prefix}.bias"))?;
-        let wt = self.g.op("Transpose", &[&w], vec![attr_ints("perm", &[1, 0])]);
-        let y = self.g.op("MatMul", &[x, &wt], vec![]);
-        Ok(self.g.op("Add", &[&y, &b], vec![]))
-    }
-
-    /// Layer norm over the last axis from primitive ops (eps 1e-5).
-    fn layer_norm(&mut self, x: &str, prefix: &str) -> Result<String> {
-        let w = self.p(&format!("{prefix}.weight"))?;
-        let b = self.p(&format!("{prefix}.bias"))?;
-        let mean = self.g.op("ReduceMean", &[x], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
-        let xc = self.g.op("Sub", &[x, &mean], vec![]);
-        let sq = self.g.op("Mul", &[&xc, &xc], vec![]);
-        let var = self.g.op("ReduceMean", &[&sq], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
-        let eps = self.g.const_f32("eps", &[], &[1e-5]);
-        let ve = self.g.op("Add", &[&var, &eps], vec![]);
-        let sd = self.g.op("Sqrt", &[&ve], vec![]);
-        let xn = self.g.op("Div", &[&xc, &sd], vec![]);
-        let y = self.g.op("Mul", &[&xn, &w], vec![]);
-        Ok(self.g.op("Add", &[&y, &b], vec![]))
-    }
-
-    fn conv(&mut self, x: &str, prefix: &str, stride: i64) -> Result<String> {
-        let w = self.p(&format!("{prefix}.weight"))?;
-        let b = self.p(&format!("{prefix}.bias"))?;
-        Ok(self.g.op(
-            "Conv",
-            &[x, &w, &b],
-            vec![attr_ints("kernel_shape", &[3, 3]), attr_ints("pads", &[1, 1, 1, 1]), attr_ints("strides", &[stride, stride]), attr_ints("dilations", &[1, 1])],
-        ))
-    }
-}
-
-fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
-    StringStringEntryProto { key: k.to_string(), value: v.to_string() }
-}
 
 /// The ONNX model of the current parameters.
 pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {
@@ -93,39 +37,9 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     let (c, nh) = (m.n_embd, m.n_head);
     let hd = c / nh;
     let s = cfg.env().image_size;
-    let mut x = Ctx { g: GraphBuilder::default(), w: &weights };
+    let mut x = Ctx::new(&weights);
 
-    // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C)
-    let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
-    let mut h = image.clone();
-    if cfg.encoder.coord_channels {
-        let coords = crate::encoder::coord_channels(s, &candle_core::Device::Cpu)?;
-        let coords = x.g.param("enc.coords", &coords)?; // (1, 2, S, S), a constant
-        let shape = x.g.op("Shape", &[&image], vec![]);
-        let (s0, s1) = (x.g.const_i64("s0", &[1], &[0]), x.g.const_i64("s1", &[1], &[1]));
-        let n = x.g.op("Slice", &[&shape, &s0, &s1], vec![]);
-        let rest = x.g.const_i64("rest", &[3], &[2, s as i64, s as i64]);
-        let target = x.g.op("Concat", &[&n, &rest], vec![attr_i("axis", 0)]);
-        let ce = x.g.op("Expand", &[&coords, &target], vec![]);
-        h = x.g.op("Concat", &[&image, &ce], vec![attr_i("axis", 1)]);
-    }
-    h = x.conv(&h, "enc.stem", 1)?;
-    h = x.g.op("Relu", &[&h], vec![]);
-    for (si, &nb) in cfg.encoder.blocks_per_stage.iter().enumerate() {
-        h = x.conv(&h, &format!("enc.stages.{si}.down"), 2)?;
-        h = x.g.op("Relu", &[&h], vec![]);
-        for b in 0..nb {
-            let pre = format!("enc.stages.{si}.blocks.{b}");
-            let y = x.conv(&h, &format!("{pre}.conv1"), 1)?;
-            let y = x.g.op("Relu", &[&y], vec![]);
-            let y = x.conv(&y, &format!("{pre}.conv2"), 1)?;
-            let sum = x.g.op("Add", &[&h, &y], vec![]);
-            h = x.g.op("Relu", &[&sum], vec![]);
-        }
-    }
-    let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
-    let emb = x.linear(&flat, "enc.proj")?;
-    x.g.output(&emb, "image_embedding", F, &[Dim::Named("n_images"), Dim::Fixed(c)]);
+    encoder_graph(&mut x, &cfg.encoder, s, c)?;
 
     // ---- decoder with KV cache
     let feats = x.g.input("token_features", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::OBS_DIM)]);
@@ -239,16 +153,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         meta("name", &cfg.name),
         meta("config", config_json),
     ];
-    Ok(ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],
-        producer_name: "icrl-trainer".into(),
-        producer_version: env!("CARGO_PKG_VERSION").into(),
-        doc_string: "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md".into(),
-        graph: Some(graph),
-        metadata_props,
-        ..Default::default()
-    })
+    Ok(model_proto(graph, metadata_props, "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md"))
 }
 
 /// Writes the policy as `path` (atomically).

@@ -1,0 +1,126 @@
+//! What the exported graphs share: parameters as named initializers, linear
+//! layers, layer norm, convolutions, the goal-image encoder, metadata and the
+//! model wrapper.
+
+use std::collections::BTreeMap;
+
+use candle_core::Tensor;
+use candle_onnx::onnx::{tensor_proto::DataType, GraphProto, ModelProto, OperatorSetIdProto, StringStringEntryProto};
+
+use super::graph::{attr_i, attr_ints, Dim, GraphBuilder};
+use crate::config::EncoderConfig;
+use crate::error::{Error, Result};
+
+/// The ONNX opset the graphs use.
+pub const OPSET: i64 = 17;
+
+pub(crate) const F: DataType = DataType::Float;
+
+/// A graph under construction with the parameters it may read.
+pub(crate) struct Ctx<'a> {
+    pub g: GraphBuilder,
+    pub w: &'a BTreeMap<String, Tensor>,
+}
+
+impl<'a> Ctx<'a> {
+    pub fn new(w: &'a BTreeMap<String, Tensor>) -> Self {
+        Ctx { g: GraphBuilder::default(), w }
+    }
+
+    pub fn p(&mut self, name: &str) -> Result<String> {
+        let t = self.w.get(name).ok_or_else(|| Error::Export(format!("missing parameter {name}")))?.clone();
+        self.g.param(name, &t)
+    }
+
+    /// `x @ W^T + b` for a candle Linear named `prefix` (W stored as (out, in)).
+    pub fn linear(&mut self, x: &str, prefix: &str) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        let wt = self.g.op("Transpose", &[&w], vec![attr_ints("perm", &[1, 0])]);
+        let y = self.g.op("MatMul", &[x, &wt], vec![]);
+        Ok(self.g.op("Add", &[&y, &b], vec![]))
+    }
+
+    /// Layer norm over the last axis from primitive ops (eps 1e-5).
+    pub fn layer_norm(&mut self, x: &str, prefix: &str) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        let mean = self.g.op("ReduceMean", &[x], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let xc = self.g.op("Sub", &[x, &mean], vec![]);
+        let sq = self.g.op("Mul", &[&xc, &xc], vec![]);
+        let var = self.g.op("ReduceMean", &[&sq], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let eps = self.g.const_f32("eps", &[], &[1e-5]);
+        let ve = self.g.op("Add", &[&var, &eps], vec![]);
+        let sd = self.g.op("Sqrt", &[&ve], vec![]);
+        let xn = self.g.op("Div", &[&xc, &sd], vec![]);
+        let y = self.g.op("Mul", &[&xn, &w], vec![]);
+        Ok(self.g.op("Add", &[&y, &b], vec![]))
+    }
+
+    pub fn conv(&mut self, x: &str, prefix: &str, stride: i64) -> Result<String> {
+        let w = self.p(&format!("{prefix}.weight"))?;
+        let b = self.p(&format!("{prefix}.bias"))?;
+        Ok(self.g.op(
+            "Conv",
+            &[x, &w, &b],
+            vec![attr_ints("kernel_shape", &[3, 3]), attr_ints("pads", &[1, 1, 1, 1]), attr_ints("strides", &[stride, stride]), attr_ints("dilations", &[1, 1])],
+        ))
+    }
+}
+
+/// Adds the goal-image encoder: input `image (N, 1, S, S)`, output
+/// `image_embedding (N, C)`, parameters under `enc.`.
+pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize) -> Result<String> {
+    // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C)
+    let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
+    let mut h = image.clone();
+    if cfg.coord_channels {
+        let coords = crate::encoder::coord_channels(s, &candle_core::Device::Cpu)?;
+        let coords = x.g.param("enc.coords", &coords)?; // (1, 2, S, S), a constant
+        let shape = x.g.op("Shape", &[&image], vec![]);
+        let (s0, s1) = (x.g.const_i64("s0", &[1], &[0]), x.g.const_i64("s1", &[1], &[1]));
+        let n = x.g.op("Slice", &[&shape, &s0, &s1], vec![]);
+        let rest = x.g.const_i64("rest", &[3], &[2, s as i64, s as i64]);
+        let target = x.g.op("Concat", &[&n, &rest], vec![attr_i("axis", 0)]);
+        let ce = x.g.op("Expand", &[&coords, &target], vec![]);
+        h = x.g.op("Concat", &[&image, &ce], vec![attr_i("axis", 1)]);
+    }
+    h = x.conv(&h, "enc.stem", 1)?;
+    h = x.g.op("Relu", &[&h], vec![]);
+    for (si, &nb) in cfg.blocks_per_stage.iter().enumerate() {
+        h = x.conv(&h, &format!("enc.stages.{si}.down"), 2)?;
+        h = x.g.op("Relu", &[&h], vec![]);
+        for b in 0..nb {
+            let pre = format!("enc.stages.{si}.blocks.{b}");
+            let y = x.conv(&h, &format!("{pre}.conv1"), 1)?;
+            let y = x.g.op("Relu", &[&y], vec![]);
+            let y = x.conv(&y, &format!("{pre}.conv2"), 1)?;
+            let sum = x.g.op("Add", &[&h, &y], vec![]);
+            h = x.g.op("Relu", &[&sum], vec![]);
+        }
+    }
+    let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
+    let emb = x.linear(&flat, "enc.proj")?;
+    x.g.output(&emb, "image_embedding", F, &[Dim::Named("n_images"), Dim::Fixed(c)]);
+
+    Ok(emb)
+}
+
+/// A metadata entry.
+pub(crate) fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
+    StringStringEntryProto { key: k.to_string(), value: v.to_string() }
+}
+
+/// Wraps a graph as a model of [`OPSET`] with its metadata.
+pub(crate) fn model_proto(graph: GraphProto, metadata_props: Vec<StringStringEntryProto>, doc: &str) -> ModelProto {
+    ModelProto {
+        ir_version: 8,
+        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],
+        producer_name: "icrl-trainer".into(),
+        producer_version: env!("CARGO_PKG_VERSION").into(),
+        doc_string: doc.into(),
+        graph: Some(graph),
+        metadata_props,
+        ..Default::default()
+    }
+}

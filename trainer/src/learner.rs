@@ -1,0 +1,82 @@
+//! What the training loop trains: the ICRL transformer or the MAML baseline
+//! (`kind` in the config). Both are built from the same seeded parameters,
+//! read the same sequence batches, are evaluated by the same closed-loop
+//! protocol (as `icrl_env::Policy`s) and exported as verified ONNX files, so
+//! the loop in [`crate::train`] is one piece of code for both.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use icrl_env::{evaluate, Batch, EvalResult, Task};
+
+use crate::config::{ModelKind, TrainConfig};
+use crate::error::Result;
+use crate::maml::{policy::CandleMaml, MamlModel, MetaBatch};
+use crate::model::IcrlModel;
+use crate::params::Params;
+use crate::policy::CandlePolicy;
+
+/// The tolerance of the export check (max relative error, DESIGN section 5).
+pub const EXPORT_TOLERANCE: f64 = 1e-4;
+
+/// A model being trained.
+pub enum Learner {
+    /// The ICRL transformer.
+    Icrl(IcrlModel),
+    /// The MAML baseline.
+    Maml(MamlModel),
+}
+
+impl Learner {
+    /// Builds the model `cfg.kind` names with its parameters in `params`.
+    pub fn build(cfg: &TrainConfig, params: &Params) -> Result<Learner> {
+        let vb = params.var_builder(&Device::Cpu);
+        let s = cfg.env().image_size;
+        Ok(match cfg.kind {
+            ModelKind::Icrl => Learner::Icrl(IcrlModel::new(&cfg.model, &cfg.encoder, s, vb)?),
+            ModelKind::Maml => Learner::Maml(MamlModel::new(&cfg.maml, &cfg.encoder, s, vb)?),
+        })
+    }
+
+    /// The training objective on a batch: the teacher-forced MSE of the ICRL
+    /// model, the meta-loss (query MSE after adaptation) of MAML.
+    pub fn loss(&self, b: &Batch, train: bool) -> Result<Tensor> {
+        let dev = Device::Cpu;
+        Ok(match self {
+            Learner::Icrl(m) => {
+                let (img, steps, tgt, mask) = crate::train::batch_tensors(b, &dev)?;
+                let pred = m.forward_sequences(&img, &steps, train)?;
+                IcrlModel::mse(&pred, &tgt, &mask)?
+            }
+            Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, &dev)?)?,
+        })
+    }
+
+    /// Closed-loop zero-shot and one-shot figures on a task set.
+    pub fn evaluate(&self, cfg: &TrainConfig, tasks: &[Vec<Task>], seed: u64) -> Result<EvalResult> {
+        let env = cfg.env();
+        Ok(match self {
+            Learner::Icrl(m) => evaluate(&mut CandlePolicy::new(m, cfg.name.clone()), tasks, env, seed)?,
+            Learner::Maml(m) => evaluate(&mut CandleMaml::agent(m, cfg.maml.eval_adapt_steps, cfg.name.clone())?, tasks, env, seed)?,
+        })
+    }
+
+    /// Writes `dir/model.onnx` and its backend-test data set from candle's
+    /// outputs, and checks that tract and candle-onnx reproduce them.
+    pub fn export_verified(&self, params: &Params, cfg: &TrainConfig, step: usize, dir: &Path) -> Result<PathBuf> {
+        let onnx = dir.join("model.onnx");
+        let (inputs, outputs) = match self {
+            Learner::Icrl(m) => {
+                crate::export::export_onnx(params, cfg, step, &onnx)?;
+                crate::export::verify::reference_io(m, cfg)?
+            }
+            Learner::Maml(m) => {
+                crate::maml::export::export_onnx(params, cfg, step, &onnx)?;
+                crate::maml::export::reference_io(m, cfg)?
+            }
+        };
+        crate::export::verify::write_test_data_set(dir, &inputs, &outputs)?;
+        crate::export::verify::verify_export(&onnx, &inputs, &outputs, EXPORT_TOLERANCE)?;
+        Ok(onnx)
+    }
+}
