@@ -10,8 +10,8 @@ use crate::error::Result;
 use crate::fps::FpsPolicy;
 use crate::policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
 use crate::pool::{Pairing, TaskSampler};
-use crate::rollout::{rollout, Actor};
-use crate::stroke_env::EnvConfig;
+use crate::rollout::{rollout, run_episode, Actor};
+use crate::stroke_env::{EnvConfig, StrokeEnv};
 use crate::task::Task;
 
 /// A mean with its 95% normal interval over `n` values.
@@ -97,6 +97,37 @@ pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, s
     })
 }
 
+/// The seed of demonstration `j` in [`evaluate_demos`]: demonstration 0 uses
+/// episode seed 0 and the trial always episode seed 1, as in [`evaluate`]'s
+/// one-shot rollout, so one demonstration reproduces the one-shot figure and
+/// every number of demonstrations is scored on the same trial episode.
+fn demo_seed(seed: u64, j: usize) -> u64 {
+    crate::rollout::episode_seed(seed, if j == 0 { 0 } else { j + 1 })
+}
+
+/// The closed-loop distance of the trial (episode 2's task) after `demos`
+/// expert demonstrations of episode 1's task, each with its own noise:
+/// `demos = 1` is [`evaluate`]'s one-shot figure, `demos = 0` the trial with
+/// no context. Rollout `i` uses seed `seed + i`, as in [`evaluate`].
+pub fn evaluate_demos(policy: &mut dyn Policy, tasks: &[Vec<Task>], demos: usize, cfg: &EnvConfig, seed: u64) -> Result<Interval> {
+    let mut trial = Vec::with_capacity(tasks.len());
+    for (i, seq) in tasks.iter().enumerate() {
+        let s = seed.wrapping_add(i as u64);
+        let (demo_task, trial_task) = match seq.as_slice() {
+            [a, b, ..] => (a, b),
+            _ => return Err(crate::Error::ShapeMismatch { what: "episode tasks per evaluation sequence".into(), expected: 2, got: seq.len() }),
+        };
+        policy.reset()?;
+        let mut env = StrokeEnv::new(demo_task.clone(), cfg.clone())?;
+        for j in 0..demos {
+            run_episode(&mut env, policy, Actor::Demonstrator, demo_seed(s, j))?;
+        }
+        let mut env = StrokeEnv::new(trial_task.clone(), cfg.clone())?;
+        trial.push(run_episode(&mut env, policy, Actor::Policy, crate::rollout::episode_seed(s, 1))?.distance());
+    }
+    Ok(Interval::of(&trial))
+}
+
 /// How many fresh training tasks the mean policy averages when N = all.
 pub const MEAN_POLICY_SAMPLE: usize = 2048;
 
@@ -122,6 +153,22 @@ pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_demonstration_reproduces_the_one_shot_figure() {
+        let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
+        let cfg = EnvConfig::default();
+        let s = TaskSampler::new(corpus, crate::Split::Test, crate::PoolSize::All, 4, cfg.augment.clone()).unwrap();
+        let tasks = sample_eval_tasks(&s, Pairing::Same, 5, 4).unwrap();
+        let mut copy = CopyPolicy::default();
+        let one = evaluate(&mut copy, &tasks, &cfg, 4).unwrap().one_shot.unwrap();
+        assert_eq!(evaluate_demos(&mut copy, &tasks, 1, &cfg, 4).unwrap(), one);
+        // Copy replays the first demonstration only: more demonstrations change nothing.
+        assert_eq!(evaluate_demos(&mut copy, &tasks, 3, &cfg, 4).unwrap(), one);
+        let mut mean = MeanPolicy::from_tasks(tasks.iter().map(|t| &t[0]));
+        assert_eq!(evaluate_demos(&mut mean, &tasks, 0, &cfg, 4).unwrap(), evaluate_demos(&mut mean, &tasks, 2, &cfg, 4).unwrap());
+        assert!(evaluate_demos(&mut copy, &tasks[..0], 1, &cfg, 4).unwrap().n == 0);
+    }
 
     #[test]
     fn interval_of_constant_values_is_tight() {

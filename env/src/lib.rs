@@ -74,6 +74,8 @@ pub mod geometry;
 pub mod history;
 pub mod io;
 pub mod omniglot;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod policy;
 pub mod pool;
 pub mod render;
@@ -89,7 +91,7 @@ pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use error::{Error, Result};
-pub use eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult, Interval};
+pub use eval::{evaluate, evaluate_demos, reference_policies, sample_eval_tasks, EvalResult, Interval};
 pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point};
 pub use history::{history_at, HISTORY_DIM};

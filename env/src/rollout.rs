@@ -49,7 +49,7 @@ impl EpisodeRecord {
 
 /// The seed of episode `e` of the rollout with seed `seed`.
 pub fn episode_seed(seed: u64, e: usize) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(e as u64 * 0xD1B5_4A32_D192_ED03 + 1)
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add((e as u64).wrapping_mul(0xD1B5_4A32_D192_ED03).wrapping_add(1))
 }
 
 /// Runs one episode of `env` (already holding its task) with `policy` reading.

@@ -4,11 +4,12 @@
 use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks};
-use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Pairing, PoolSize, SourceKind, Split, TaskSampler};
+use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Pairing, PoolSize, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::icrl::IcrlPolicy;
+use crate::info::ModelInfo;
 
 /// Which tasks to evaluate on. `None` fields default to the model's training settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,8 +52,8 @@ pub struct EvalReport {
 }
 
 /// The data settings a model was trained with, from its metadata.
-pub fn trained_on(policy: &IcrlPolicy) -> (DataConfig, EnvConfig, PoolSize, u64, Pairing) {
-    let cfg = policy.info().training_config().unwrap_or_default();
+pub fn trained_on(info: &ModelInfo) -> (DataConfig, EnvConfig, PoolSize, u64, Pairing) {
+    let cfg = info.training_config().unwrap_or_default();
     let data = &cfg["data"];
     let corpus: DataConfig = serde_json::from_value(data["corpus"].clone()).unwrap_or_default();
     let env: EnvConfig = serde_json::from_value(data["env"].clone()).unwrap_or_default();
@@ -62,10 +63,27 @@ pub fn trained_on(policy: &IcrlPolicy) -> (DataConfig, EnvConfig, PoolSize, u64,
     (corpus, env, n, pool_seed, pairing)
 }
 
-/// Evaluates `policy` closed loop (and, with `references`, the reference
-/// policies) on the tasks `spec` names.
-pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -> Result<EvalReport> {
-    let (mut corpus_cfg, env, model_n, pool_seed, model_pairing) = trained_on(policy);
+/// The tasks an [`EvalSpec`] names for a model, with what produced them.
+pub struct TaskSet {
+    /// Evaluation sequences (demonstration task, trial task).
+    pub tasks: Vec<Vec<Task>>,
+    /// The environment the model was trained in.
+    pub env: EnvConfig,
+    /// The training pool's sampler (for the reference policies).
+    pub train: TaskSampler,
+    /// The data source used.
+    pub source: SourceKind,
+    /// The pool size used.
+    pub n: PoolSize,
+    /// The pool's seed.
+    pub pool_seed: u64,
+    /// The pairing used.
+    pub pairing: Pairing,
+}
+
+/// Resolves `spec` against the training settings in `info` and draws the tasks.
+pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
+    let (mut corpus_cfg, env, model_n, pool_seed, model_pairing) = trained_on(info);
     if let Some(s) = spec.source {
         corpus_cfg.source = s;
     }
@@ -78,7 +96,14 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
         Split::Train => train.clone(),
         Split::Test => TaskSampler::new(corpus, Split::Test, PoolSize::All, spec.seed, env.augment.clone())?,
     };
-    let set = sample_eval_tasks(&sampler, pairing, spec.tasks, spec.seed)?;
+    let tasks = sample_eval_tasks(&sampler, pairing, spec.tasks, spec.seed)?;
+    Ok(TaskSet { tasks, env, train, source: corpus_cfg.source, n, pool_seed, pairing })
+}
+
+/// Evaluates `policy` closed loop (and, with `references`, the reference
+/// policies) on the tasks `spec` names.
+pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -> Result<EvalReport> {
+    let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } = task_set(policy.info(), spec)?;
     let mut rows = vec![evaluate(&mut policy.session(), &set, &env, spec.seed)?];
     if spec.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
@@ -89,5 +114,5 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
         }
     }
-    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source: corpus_cfg.source, n: n.to_string(), pairing, seed: spec.seed, rows })
+    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, rows })
 }

@@ -2,18 +2,14 @@
 //! decoder token by token with cached keys and values (O(context) per step),
 //! and a one-pass prefill of demonstrated episodes.
 
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 
 use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, OBS_DIM};
-use tract_onnx::pb::ModelProto;
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
-
-type Plan = Arc<TypedRunnableModel>;
+use crate::plan::{input_names, plan, read_proto, zeros, Plan};
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.
@@ -27,10 +23,6 @@ pub struct IcrlPolicy {
     dec_outputs: Vec<String>,
 }
 
-fn input_names(proto: &ModelProto) -> Vec<String> {
-    proto.graph.as_ref().map(|g| g.input.iter().map(|i| i.name.clone()).collect()).unwrap_or_default()
-}
-
 impl IcrlPolicy {
     /// Loads and validates an exported policy file.
     pub fn load(path: impl AsRef<Path>) -> Result<IcrlPolicy> {
@@ -41,15 +33,11 @@ impl IcrlPolicy {
 
     /// Loads a policy from the bytes of an ONNX file; `name` labels errors.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<IcrlPolicy> {
-        let onnx = tract_onnx::onnx();
-        let proto = onnx
-            .proto_model_for_read(&mut &bytes[..])
-            .map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
-        if proto.graph.is_none() {
-            return Err(Error::NotOnnx { path: name.to_string(), reason: "no graph (truncated or empty file)".into() });
-        }
-        let metadata: BTreeMap<String, String> = proto.metadata_props.iter().map(|e| (e.key.clone(), e.value.clone())).collect();
+        let (proto, metadata) = read_proto(bytes, name)?;
         let info = ModelInfo::from_metadata(name, metadata)?;
+        if info.kind != crate::info::ICRL_KIND {
+            return Err(Error::Foreign { path: name.to_string(), reason: format!("a {} file, not an ICRL transformer: run it with `icrl-run maml`", info.kind) });
+        }
         let inputs = input_names(&proto);
         let mut wanted = vec!["image".to_string(), "token_features".into(), "token_is_image".into(), "token_image_embedding".into()];
         for i in 0..info.n_layer {
@@ -59,48 +47,46 @@ impl IcrlPolicy {
         if let Some(missing) = wanted.iter().find(|w| !inputs.contains(w)) {
             return Err(Error::Foreign { path: name.to_string(), reason: format!("the graph has no input {missing:?}") });
         }
-        let model = onnx.model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
         let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
 
         // The encoder plan: image (1, 1, S, S) -> image_embedding; decoder inputs empty.
-        let mut enc = model.clone();
         let t0 = 0usize.to_dim();
-        for (ix, n) in inputs.iter().enumerate() {
-            let shape: Vec<TDim> = match n.as_str() {
+        let encoder = plan(
+            &model,
+            &inputs,
+            |n| match n {
                 "image" => vec![1.into(), 1.into(), s.into(), s.into()],
                 "token_features" => vec![1.into(), t0.clone(), OBS_DIM.into()],
                 "token_is_image" => vec![1.into(), t0.clone(), 1.into()],
                 "token_image_embedding" => vec![1.into(), t0.clone(), c.into()],
                 _ => vec![1.into(), h.into(), 0.into(), hd.into()],
-            };
-            enc.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape))?;
-        }
-        let enc_out = output_outlet(&enc, "image_embedding", name)?;
-        enc.select_output_outlets(&[enc_out])?;
-        let encoder = enc.into_optimized()?.into_runnable()?;
+            },
+            &["image_embedding".to_string()],
+            name,
+        )?;
 
         // The decoder plan: T new tokens after P cached ones, both symbolic.
-        let mut dec = model;
-        let tt = dec.sym("T");
-        let pp = dec.sym("P");
-        for (ix, n) in inputs.iter().enumerate() {
-            let shape: Vec<TDim> = match n.as_str() {
-                "image" => vec![0.into(), 1.into(), s.into(), s.into()],
-                "token_features" => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
-                "token_is_image" => vec![1.into(), tt.clone().into(), 1.into()],
-                "token_image_embedding" => vec![1.into(), tt.clone().into(), c.into()],
-                _ => vec![1.into(), h.into(), pp.clone().into(), hd.into()],
-            };
-            dec.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape))?;
-        }
+        let tt = model.sym("T");
+        let pp = model.sym("P");
         let mut dec_outputs = vec!["actions".to_string()];
         for i in 0..info.n_layer {
             dec_outputs.push(format!("present.{i}.key"));
             dec_outputs.push(format!("present.{i}.value"));
         }
-        let outs = dec_outputs.iter().map(|o| output_outlet(&dec, o, name)).collect::<Result<Vec<_>>>()?;
-        dec.select_output_outlets(&outs)?;
-        let decoder = dec.into_optimized()?.into_runnable()?;
+        let decoder = plan(
+            &model,
+            &inputs,
+            |n| match n {
+                "image" => vec![0.into(), 1.into(), s.into(), s.into()],
+                "token_features" => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
+                "token_is_image" => vec![1.into(), tt.clone().into(), 1.into()],
+                "token_image_embedding" => vec![1.into(), tt.clone().into(), c.into()],
+                _ => vec![1.into(), h.into(), pp.clone().into(), hd.into()],
+            },
+            &dec_outputs,
+            name,
+        )?;
         Ok(IcrlPolicy { info, encoder, decoder, enc_inputs: inputs.clone(), dec_inputs: inputs, dec_outputs })
     }
 
@@ -120,10 +106,6 @@ impl IcrlPolicy {
         Session { recompute: Some(Vec::new()), ..self.session() }
     }
 
-    fn empty(shape: &[usize]) -> TValue {
-        Tensor::zero::<f32>(shape).expect("zero-size tensor").into_tvalue()
-    }
-
     /// Runs the encoder on one goal image: `(S * S) -> (C)`.
     pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
         let s = self.info.image_size;
@@ -140,25 +122,16 @@ impl IcrlPolicy {
             .map(|n| -> Result<TValue> {
                 Ok(match n.as_str() {
                     "image" => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
-                    "token_features" => Self::empty(&[1, 0, OBS_DIM]),
-                    "token_is_image" => Self::empty(&[1, 0, 1]),
-                    "token_image_embedding" => Self::empty(&[1, 0, c]),
-                    _ => Self::empty(&[1, h, 0, hd]),
+                    "token_features" => zeros(&[1, 0, OBS_DIM]),
+                    "token_is_image" => zeros(&[1, 0, 1]),
+                    "token_image_embedding" => zeros(&[1, 0, c]),
+                    _ => zeros(&[1, h, 0, hd]),
                 })
             })
             .collect::<Result<_>>()?;
         let out = self.encoder.run(inputs)?;
         Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
     }
-}
-
-fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> Result<OutletId> {
-    for o in model.output_outlets()? {
-        if model.outlet_label(*o) == Some(name) || model.node(o.node).name == name {
-            return Ok(*o);
-        }
-    }
-    Err(Error::Foreign { path: file.to_string(), reason: format!("the graph has no output {name:?}") })
 }
 
 /// One token for the decoder.
@@ -251,7 +224,7 @@ impl Session<'_> {
             .iter()
             .map(|n| -> Result<TValue> {
                 Ok(match n.as_str() {
-                    "image" => IcrlPolicy::empty(&[0, 1, s, s]),
+                    "image" => zeros(&[0, 1, s, s]),
                     "token_features" => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
                     "token_is_image" => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
                     "token_image_embedding" => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
@@ -259,7 +232,7 @@ impl Session<'_> {
                         // past_key_values in graph order = present outputs in our order
                         let v = match cache.as_mut() {
                             Some(cv) => cv[1 + k].clone(),
-                            None => IcrlPolicy::empty(&[1, h, 0, hd]),
+                            None => zeros(&[1, h, 0, hd]),
                         };
                         k += 1;
                         v

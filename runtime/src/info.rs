@@ -11,10 +11,16 @@ pub const FORMAT_NAME: &str = "icrl-onnx";
 /// The newest format version this runtime reads.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// `metadata_props["kind"]` of an ICRL transformer.
+pub const ICRL_KIND: &str = "icrl-policy";
+/// `metadata_props["kind"]` of a MAML baseline.
+pub const MAML_KIND: &str = "maml-policy";
+
 /// What an exported policy says about itself.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ModelInfo {
-    /// `icrl-policy` (or `maml-policy` later).
+    /// `icrl-policy` or `maml-policy` ([`ICRL_KIND`], [`MAML_KIND`]). The
+    /// decoder fields below (`episodes` to `block_size`) are 0 for a MAML policy.
     pub kind: String,
     /// The format version.
     pub format_version: u32,
@@ -60,9 +66,11 @@ impl ModelInfo {
             return Err(foreign(format!("format version {version} is newer than this runtime reads ({FORMAT_VERSION}); upgrade icrl-runtime")));
         }
         let kind = metadata.get("kind").cloned().ok_or_else(|| foreign("metadata_props lacks \"kind\"".into()))?;
-        if kind != "icrl-policy" {
-            return Err(foreign(format!("kind {kind:?} is not supported (expected \"icrl-policy\")")));
+        if kind != ICRL_KIND && kind != MAML_KIND {
+            return Err(foreign(format!("kind {kind:?} is not supported (expected {ICRL_KIND:?} or {MAML_KIND:?})")));
         }
+        let is_icrl = kind == ICRL_KIND;
+        let decoder = |key: &str| if is_icrl { num(key) } else { Ok(0) };
         let obs_layout: Vec<String> = metadata
             .get("obs_layout")
             .and_then(|s| serde_json::from_str(s).ok())
@@ -76,14 +84,17 @@ impl ModelInfo {
             format_version: version,
             horizon: num("horizon")?,
             image_size: num("image_size")?,
-            episodes: num("episodes")?,
-            n_layer: num("n_layer")?,
-            n_head: num("n_head")?,
-            n_embd: num("n_embd")?,
-            block_size: num("block_size")?,
+            episodes: decoder("episodes")?,
+            n_layer: decoder("n_layer")?,
+            n_head: decoder("n_head")?,
+            n_embd: decoder("n_embd")?,
+            block_size: decoder("block_size")?,
             obs_layout,
             metadata,
         };
+        if info.kind != ICRL_KIND {
+            return Ok(info);
+        }
         if info.n_head == 0 || info.n_embd % info.n_head != 0 || info.n_layer == 0 {
             return Err(foreign(format!("impossible decoder shape: {} layers, {} heads, width {}", info.n_layer, info.n_head, info.n_embd)));
         }

@@ -21,11 +21,14 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod compare;
 pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod icrl;
 pub mod info;
+pub mod maml;
+mod plan;
 pub mod regress;
 
 pub use demo::{run_demo, DemoRollout};
@@ -33,3 +36,4 @@ pub use error::{Error, Result};
 pub use eval::{evaluate_policy, EvalReport, EvalSpec};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
+pub use maml::{AdaptConfig, MamlPolicy};

@@ -1,12 +1,13 @@
 //! Regression tests over every model in models/: its backend-test data set
 //! replays in tract within 1e-4, and its recorded evaluation figures
 //! (`eval.json`, written by `icrl-run eval --json`) are reproduced on the same
-//! seeds within their 95% interval. Models trained on Omniglot are checked only
-//! when OMNIGLOT_DIR is set.
+//! seeds within their 95% interval (for a MAML model, `icrl-run maml --json`:
+//! the adaptation curve). Models trained on Omniglot are checked only when
+//! OMNIGLOT_DIR is set.
 
 use std::path::Path;
 
-use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
+use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
 
 #[test]
 fn every_shipped_model_replays_its_test_data_and_its_figures() {
@@ -19,15 +20,21 @@ fn every_shipped_model_replays_its_test_data_and_its_figures() {
         }
         let err = icrl_runtime::regress::replay_test_data_set(&dir).unwrap();
         assert!(err < 1e-4, "{}: tract differs from the recorded outputs by {err:.2e}", dir.display());
-        let policy = IcrlPolicy::load(dir.join("model.onnx")).unwrap();
         let eval_path = dir.join("eval.json");
         let recorded: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&eval_path).unwrap_or_else(|_| panic!("{} has no eval.json", dir.display()))).unwrap();
-        let source = recorded["source"].as_str().unwrap();
+        let maml = recorded.get("by_steps").is_some();
+        let source = if maml { recorded["spec"]["source"].as_str().unwrap_or("synthetic") } else { recorded["source"].as_str().unwrap() };
         if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
             eprintln!("NOTICE: OMNIGLOT_DIR is unset; skipping the figures of {}", dir.display());
             checked += 1;
             continue;
         }
+        if maml {
+            check_maml_curve(&dir, &recorded);
+            checked += 1;
+            continue;
+        }
+        let policy = IcrlPolicy::load(dir.join("model.onnx")).unwrap();
         let spec = EvalSpec {
             split: serde_json::from_value(recorded["split"].clone()).unwrap(),
             tasks: recorded["tasks"].as_u64().unwrap() as usize,
@@ -48,4 +55,19 @@ fn every_shipped_model_replays_its_test_data_and_its_figures() {
         checked += 1;
     }
     assert!(checked >= 1, "no models found in {}", root.display());
+}
+
+/// Re-runs the recorded adaptation curve (same tasks, demonstrations and steps).
+fn check_maml_curve(dir: &Path, recorded: &serde_json::Value) {
+    let policy = MamlPolicy::load(dir.join("model.onnx")).unwrap();
+    let spec: EvalSpec = serde_json::from_value(recorded["spec"].clone()).unwrap();
+    let adapt: AdaptConfig = serde_json::from_value(recorded["adapt"].clone()).unwrap();
+    let episodes = recorded["episodes"].as_u64().unwrap() as usize;
+    let points = recorded["by_steps"].as_array().unwrap();
+    let steps: Vec<usize> = points.iter().map(|p| p["x"].as_u64().unwrap() as usize).collect();
+    let now = icrl_runtime::compare::adaptation_curve(&policy, &spec, episodes, &steps, adapt).unwrap();
+    for (want, got) in points.iter().zip(&now) {
+        let (mean, hw) = (want["distance"]["mean"].as_f64().unwrap(), want["distance"]["half_width"].as_f64().unwrap());
+        assert!((got.distance.mean - mean).abs() <= hw, "{} after {} steps: {} now, {mean} ± {hw} recorded", dir.display(), got.x, got.distance.mean);
+    }
 }

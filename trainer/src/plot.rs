@@ -8,28 +8,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::train::EvalRecord;
 
-const FONT_PATHS: [&str; 3] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-];
-
-/// Registers a system font for plot text once; false when none is found (the
-/// plot is then drawn without text).
-pub fn ensure_font() -> bool {
-    static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *FONT.get_or_init(|| {
-        for p in FONT_PATHS {
-            if let Ok(bytes) = std::fs::read(p) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return true;
-                }
-            }
-        }
-        false
-    })
-}
+pub use icrl_env::plot::ensure_font;
 
 /// Reads the evaluation records of a `metrics.jsonl`.
 pub fn read_records(metrics: &Path) -> Result<Vec<EvalRecord>> {
@@ -88,9 +67,6 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| err("buffer size".into()))?;
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| err(e.to_string()))?;
-    icrl_env::io::write_atomic(out, &png)?;
+    icrl_env::plot::write_png(buf, w, h, out)?;
     Ok(())
 }

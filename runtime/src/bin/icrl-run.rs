@@ -3,6 +3,11 @@
 //! - `icrl-run --demo examples/demo.json [--model m.onnx] [--png out.png]`: reads
 //!   the demonstration, writes the query closed loop, prints JSON.
 //! - `icrl-run eval --model m.onnx --split test --tasks 200 [--json]`.
+//! - `icrl-run maml --model maml.onnx --split test --tasks 100 --steps 16 --episodes 16`:
+//!   adapts a MAML policy on each task's demonstrations with tract and reports the
+//!   trial distance after 0, 1, 2, 4, 8, 16 gradient steps.
+//! - `icrl-run compare --icrl m.onnx --maml maml.onnx [--png plot.png]`: distance
+//!   against demonstrated episodes (MAML 0 to 256, ICRL 0 and 1).
 //! - `icrl-run info m.onnx`.
 //!
 //! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure.
@@ -14,7 +19,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
-use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
+use icrl_runtime::compare::{adaptation_curve, compare, doubling, plot_comparison, Point};
+use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
 use serde::Serialize;
 
 /// The default model, shipped inside the binary (see models/README.md).
@@ -75,11 +81,100 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Adapt a MAML policy on demonstrations of each task (in tract) and report
+    /// the trial distance after 0, 1, 2, 4, .. gradient steps.
+    Maml {
+        /// The MAML policy (.onnx).
+        #[arg(long)]
+        model: PathBuf,
+        #[command(flatten)]
+        tasks: TaskArgs,
+        /// Gradient steps (the curve reports 0, 1, 2, 4, .. up to this).
+        #[arg(long, default_value_t = 16)]
+        steps: usize,
+        /// Demonstrated episodes of each task to adapt on.
+        #[arg(long, default_value_t = 16)]
+        episodes: usize,
+        #[command(flatten)]
+        adapt: AdaptArgs,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Held-out distance against the number of demonstrated episodes: MAML
+    /// (0, 1, 2, 4, .. up to --max-episodes) against ICRL (0 and 1).
+    Compare {
+        /// The ICRL policy (.onnx); default: the shipped model.
+        #[arg(long)]
+        icrl: Option<PathBuf>,
+        /// The MAML policy (.onnx).
+        #[arg(long)]
+        maml: PathBuf,
+        #[command(flatten)]
+        tasks: TaskArgs,
+        /// MAML's gradient steps per task.
+        #[arg(long, default_value_t = 16)]
+        steps: usize,
+        /// The largest number of demonstrated episodes for MAML.
+        #[arg(long, default_value_t = 256)]
+        max_episodes: usize,
+        #[command(flatten)]
+        adapt: AdaptArgs,
+        /// Also draw the comparison to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print a model's metadata and training configuration.
     Info {
         /// The policy (.onnx).
         model: PathBuf,
     },
+}
+
+/// Which tasks to evaluate on.
+#[derive(Args)]
+struct TaskArgs {
+    /// train (the model's pretraining pool) or test (held out).
+    #[arg(long, default_value = "test")]
+    split: Split,
+    /// Number of tasks.
+    #[arg(long, default_value_t = 100)]
+    tasks: usize,
+    /// Data source; default: the one the model was trained on.
+    #[arg(long)]
+    source: Option<SourceKind>,
+    /// Seed of the evaluation tasks.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+impl TaskArgs {
+    fn spec(&self) -> EvalSpec {
+        EvalSpec { split: self.split, tasks: self.tasks, source: self.source, n: None, pairing: None, seed: self.seed, constant_reward: false }
+    }
+}
+
+/// How MAML adapts.
+#[derive(Args)]
+struct AdaptArgs {
+    /// Demonstrated episodes per gradient step (windows of this many when there are more).
+    #[arg(long, default_value_t = 16)]
+    batch_episodes: usize,
+    /// Inner learning rate; default: the meta-learned one in the file.
+    #[arg(long)]
+    inner_lr: Option<f32>,
+}
+
+impl AdaptArgs {
+    fn config(&self, steps: usize) -> Result<AdaptConfig> {
+        if self.batch_episodes == 0 || self.inner_lr.is_some_and(|l| !(l.is_finite() && l > 0.0)) {
+            return Err(icrl_runtime::Error::BadInput("--batch-episodes must be positive and --inner-lr a positive number".into()).into());
+        }
+        Ok(AdaptConfig { steps, batch_episodes: self.batch_episodes, inner_lr: self.inner_lr })
+    }
 }
 
 fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
@@ -107,9 +202,62 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Some(Command::Maml { model, tasks, steps, episodes, adapt, json }) => {
+            let maml = MamlPolicy::load(&model)?;
+            let spec = tasks.spec();
+            let adapt = adapt.config(steps)?;
+            let curve = adaptation_curve(&maml, &spec, episodes, &doubling(steps), adapt).context("while adapting")?;
+            if json {
+                #[derive(Serialize)]
+                struct Out<'a> {
+                    model: String,
+                    spec: &'a EvalSpec,
+                    episodes: usize,
+                    adapt: AdaptConfig,
+                    meta_inner_lr: f32,
+                    by_steps: &'a [Point],
+                }
+                let out = Out { model: model.display().to_string(), spec: &spec, episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps: &curve };
+                icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
+            } else {
+                let lr = adapt.inner_lr.unwrap_or(maml.meta_inner_lr());
+                icrl_env::say!("{} {:?} tasks, {episodes} demonstrated episodes each, inner lr {lr:.4}; trial closed-loop mean per-step distance ± 95% interval", spec.tasks, spec.split);
+                icrl_env::say!("{:>14} {:>20}", "gradient steps", "distance");
+                for p in &curve {
+                    icrl_env::say!("{:>14} {:>20}", p.x, p.distance.to_string());
+                }
+            }
+            Ok(())
+        }
+        Some(Command::Compare { icrl, maml, tasks, steps, max_episodes, adapt, png, json }) => {
+            let icrl = load(&icrl)?;
+            let maml = MamlPolicy::load(&maml)?;
+            let c = compare(&icrl, &maml, &tasks.spec(), max_episodes, adapt.config(steps)?).context("while comparing")?;
+            if let Some(p) = &png {
+                plot_comparison(&c, p)?;
+                eprintln!("wrote {}", p.display());
+            }
+            if json {
+                icrl_env::say!("{}", serde_json::to_string_pretty(&c)?);
+            } else {
+                icrl_env::say!("{} {:?} tasks; MAML: {} gradient steps; trial closed-loop mean per-step distance ± 95% interval", c.spec.tasks, c.spec.split, c.adapt.steps);
+                icrl_env::say!("{:>22} {:>20} {:>20}", "demonstrated episodes", "ICRL", "MAML");
+                for p in &c.maml {
+                    let i = c.icrl.iter().find(|q| q.x == p.x).map_or("".to_string(), |q| q.distance.to_string());
+                    icrl_env::say!("{:>22} {:>20} {:>20}", p.x, i, p.distance.to_string());
+                }
+            }
+            Ok(())
+        }
         Some(Command::Info { model }) => {
-            let p = IcrlPolicy::load(&model)?;
-            let info = p.info();
+            let bytes = std::fs::read(&model).map_err(|e| icrl_runtime::Error::Io { path: model.display().to_string(), reason: e.to_string() })?;
+            let name = model.display().to_string();
+            let info = match IcrlPolicy::from_bytes(&bytes, &name) {
+                Ok(p) => p.info().clone(),
+                Err(icrl_runtime::Error::Foreign { .. }) => MamlPolicy::from_bytes(&bytes, &name)?.info().clone(),
+                Err(e) => return Err(e.into()),
+            };
+            let info = &info;
             #[derive(Serialize)]
             struct Out<'a> {
                 info: &'a icrl_runtime::ModelInfo,

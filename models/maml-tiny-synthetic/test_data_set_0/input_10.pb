@@ -1,0 +1,2 @@
+
+Bparams.mlp.2.biasJ¦Pö:êiô:Â	;

@@ -1,0 +1,2 @@
+
+Badapted.mlp.2.biasJã@Æ<·^Î<ñoÚ;

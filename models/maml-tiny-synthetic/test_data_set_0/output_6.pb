@@ -1,0 +1,2 @@
+
+Bmeta.mlp.2.biasJ¦Pö:êiô:Â	;

@@ -1,0 +1,302 @@
+//! An exported MAML baseline run by tract, adaptation included: the file's
+//! adaptation step (one gradient step as graph operations) is run `steps`
+//! times on demonstrations of the task, then the adapted MLP acts closed loop.
+//! Nothing here needs candle.
+
+use std::path::Path;
+
+use icrl_env::{Action, DemoEpisode, GoalImage, MamlAgent, MamlBackend, ACTION_DIM, HISTORY_DIM};
+use serde::{Deserialize, Serialize};
+use tract_onnx::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::info::{ModelInfo, MAML_KIND};
+use crate::plan::{input_names, plan, read_proto, zeros, Plan};
+
+/// How a MAML policy adapts to a task.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AdaptConfig {
+    /// Gradient steps (the paper: 16).
+    pub steps: usize,
+    /// Demonstrated episodes per step: all of them when there are at most this
+    /// many, else consecutive windows of this many, cycling (the paper: 16).
+    pub batch_episodes: usize,
+    /// The inner learning rate; `None`: the meta-learned one in the file.
+    pub inner_lr: Option<f32>,
+}
+
+impl Default for AdaptConfig {
+    fn default() -> Self {
+        Self { steps: 16, batch_episodes: 16, inner_lr: None }
+    }
+}
+
+/// A loaded MAML policy: metadata, the meta-learned weights and four plans.
+pub struct MamlPolicy {
+    info: ModelInfo,
+    /// `[E + 16, hidden.., 3]`.
+    widths: Vec<usize>,
+    embed_dim: usize,
+    meta: Vec<TValue>,
+    meta_lr: f32,
+    inputs: Vec<String>,
+    encoder: Plan,
+    policy: Plan,
+    adapt: Plan,
+}
+
+fn weight_names(layers: usize) -> Vec<String> {
+    (0..layers).flat_map(|l| [format!("mlp.{l}.weight"), format!("mlp.{l}.bias")]).collect()
+}
+
+impl MamlPolicy {
+    /// Loads and validates an exported MAML policy.
+    pub fn load(path: impl AsRef<Path>) -> Result<MamlPolicy> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
+        MamlPolicy::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Loads a MAML policy from the bytes of an ONNX file; `name` labels errors.
+    pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MamlPolicy> {
+        let foreign = |reason: String| Error::Foreign { path: name.to_string(), reason };
+        let (proto, metadata) = read_proto(bytes, name)?;
+        let info = ModelInfo::from_metadata(name, metadata)?;
+        if info.kind != MAML_KIND {
+            return Err(foreign(format!("a {} file, not a MAML policy: run it with `icrl-run eval` or `--demo`", info.kind)));
+        }
+        let widths: Vec<usize> = info
+            .metadata
+            .get("mlp_widths")
+            .and_then(|s| serde_json::from_str(s).ok())
+            .ok_or_else(|| foreign("metadata_props[\"mlp_widths\"] is missing or not a JSON list of numbers".into()))?;
+        let history: Vec<String> = info.metadata.get("history_layout").and_then(|s| serde_json::from_str(s).ok()).unwrap_or_default();
+        if history != icrl_env::history::history_layout() {
+            return Err(foreign(format!("history layout {history:?} differs from this environment's")));
+        }
+        if widths.len() < 2 || widths[0] <= HISTORY_DIM || widths.last() != Some(&ACTION_DIM) || widths.contains(&0) {
+            return Err(foreign(format!("impossible MLP widths {widths:?}")));
+        }
+        let embed_dim = widths[0] - HISTORY_DIM;
+        let inputs = input_names(&proto);
+        let layers = widths.len() - 1;
+        let names = weight_names(layers);
+        for w in ["image", "embedding", "history", "targets", "inner_lr"].into_iter().map(String::from).chain(names.iter().map(|n| format!("params.{n}"))) {
+            if !inputs.contains(&w) {
+                return Err(foreign(format!("the graph has no input {w:?}")));
+            }
+        }
+        let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        let s = info.image_size;
+        let param_shape = |n: &str| -> Vec<TDim> {
+            let i = names.iter().position(|m| n.strip_prefix("params.") == Some(m.as_str())).unwrap_or(0);
+            let l = i / 2;
+            if i % 2 == 0 {
+                vec![widths[l].into(), widths[l + 1].into()]
+            } else {
+                vec![widths[l + 1].into()]
+            }
+        };
+        // rows: the row count of the parts that read embedding / history / targets.
+        let facts = |images: usize, rows: TDim, target_rows: TDim| {
+            move |n: &str| -> Vec<TDim> {
+                match n {
+                    "image" => vec![images.into(), 1.into(), s.into(), s.into()],
+                    "embedding" => vec![rows.clone(), embed_dim.into()],
+                    "history" => vec![rows.clone(), HISTORY_DIM.into()],
+                    "targets" => vec![target_rows.clone(), ACTION_DIM.into()],
+                    "inner_lr" => vec![1.into()],
+                    other => param_shape(other),
+                }
+            }
+        };
+        let none = 0usize.to_dim();
+        let r: TDim = model.sym("R").into();
+        let encoder = plan(&model, &inputs, facts(1, none.clone(), none.clone()), &["image_embedding".to_string()], name)?;
+        let mut meta_out: Vec<String> = names.iter().map(|n| format!("meta.{n}")).collect();
+        meta_out.push("meta.inner_lr".into());
+        let meta_plan = plan(&model, &inputs, facts(0, none.clone(), none.clone()), &meta_out, name)?;
+        let policy = plan(&model, &inputs, facts(0, r.clone(), none), &["actions".to_string()], name)?;
+        let mut adapt_out = vec!["loss".to_string()];
+        adapt_out.extend(names.iter().map(|n| format!("adapted.{n}")));
+        let adapt = plan(&model, &inputs, facts(0, r.clone(), r), &adapt_out, name)?;
+
+        let mut me = MamlPolicy { info, widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, inputs, encoder, policy, adapt };
+        let feed = me.feed(&[], &[], &[], 0.0, None, 0)?;
+        let mut out = me.run_plan(&meta_plan, feed)?;
+        let lr_t = out.pop().expect("meta.inner_lr");
+        me.meta_lr = lr_t.to_plain_array_view::<f32>()?.iter().copied().next().unwrap_or(f32::NAN);
+        if !(me.meta_lr.is_finite() && me.meta_lr > 0.0) {
+            return Err(foreign(format!("the meta-learned inner learning rate {} is not a positive number", me.meta_lr)));
+        }
+        me.meta = out.into_iter().collect();
+        Ok(me)
+    }
+
+    fn run_plan(&self, p: &Plan, feed: TVec<TValue>) -> Result<Vec<TValue>> {
+        Ok(p.run(feed)?.into_iter().collect())
+    }
+
+    /// The inputs in graph order: rows of embedding / history / targets,
+    /// the learning rate, and the weights (`None`: the meta-learned ones, or
+    /// zeros before they are known).
+    fn feed(&self, emb: &[f32], hist: &[f32], targets: &[f32], lr: f32, weights: Option<&[TValue]>, images: usize) -> Result<TVec<TValue>> {
+        let s = self.info.image_size;
+        let rows = hist.len() / HISTORY_DIM;
+        let layers = self.widths.len() - 1;
+        let names = weight_names(layers);
+        self.inputs
+            .iter()
+            .map(|n| -> Result<TValue> {
+                Ok(match n.as_str() {
+                    "image" => zeros(&[images, 1, s, s]),
+                    "embedding" => Tensor::from_shape(&[rows, self.embed_dim], emb)?.into_tvalue(),
+                    "history" => Tensor::from_shape(&[rows, HISTORY_DIM], hist)?.into_tvalue(),
+                    "targets" => Tensor::from_shape(&[targets.len() / ACTION_DIM, ACTION_DIM], targets)?.into_tvalue(),
+                    "inner_lr" => Tensor::from_shape(&[1], &[lr])?.into_tvalue(),
+                    other => {
+                        let i = names.iter().position(|m| other.strip_prefix("params.") == Some(m.as_str())).unwrap_or(0);
+                        match weights.or((!self.meta.is_empty()).then_some(self.meta.as_slice())) {
+                            Some(w) => w[i].clone(),
+                            None => {
+                                let l = i / 2;
+                                if i % 2 == 0 {
+                                    zeros(&[self.widths[l], self.widths[l + 1]])
+                                } else {
+                                    zeros(&[self.widths[l + 1]])
+                                }
+                            }
+                        }
+                    }
+                })
+            })
+            .collect()
+    }
+
+    /// The model's metadata.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// The meta-learned inner learning rate.
+    pub fn meta_inner_lr(&self) -> f32 {
+        self.meta_lr
+    }
+
+    /// The gradient steps the model was evaluated with in training (metadata `adapt_steps`).
+    pub fn trained_adapt_steps(&self) -> Option<usize> {
+        self.info.metadata.get("adapt_steps").and_then(|s| s.parse().ok())
+    }
+
+    /// The goal image's embedding `(E)`.
+    pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
+        let s = self.info.image_size;
+        if goal.size != s || goal.pixels.len() != s * s {
+            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
+        }
+        if goal.pixels.iter().any(|p| !p.is_finite()) {
+            return Err(Error::BadInput("goal image has a non-finite pixel".into()));
+        }
+        let mut feed = self.feed(&[], &[], &[], 0.0, None, 1)?;
+        let ix = self.inputs.iter().position(|n| n == "image").expect("checked at load");
+        feed[ix] = Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue();
+        let out = self.run_plan(&self.encoder, feed)?;
+        Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
+    }
+
+    /// Actions `(R, 3)` for rows of embedding `(R, E)` and history `(R, 16)`.
+    fn actions(&self, weights: &[TValue], emb: &[f32], hist: &[f32]) -> Result<Vec<f32>> {
+        let out = self.run_plan(&self.policy, self.feed(emb, hist, &[], 0.0, Some(weights), 0)?)?;
+        Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
+    }
+
+    /// One adaptation step on rows: the MSE before the step and the new weights.
+    fn adapt_step(&self, weights: &[TValue], emb: &[f32], hist: &[f32], targets: &[f32], lr: f32) -> Result<(f32, Vec<TValue>)> {
+        let mut out = self.run_plan(&self.adapt, self.feed(emb, hist, targets, lr, Some(weights), 0)?)?;
+        let loss = out.remove(0).to_plain_array_view::<f32>()?.iter().copied().next().unwrap_or(f32::NAN);
+        Ok((loss, out))
+    }
+
+    /// The meta-learned weights (the starting point of every adaptation), in
+    /// `mlp.0.weight, mlp.0.bias, ..` order, flat.
+    pub fn meta_weights(&self) -> Vec<Vec<f32>> {
+        self.meta.iter().map(|t| t.to_plain_array_view::<f32>().map(|v| v.iter().copied().collect()).unwrap_or_default()).collect()
+    }
+
+    /// A closed-loop agent (an [`icrl_env::Policy`]) that adapts as `cfg` says.
+    pub fn agent(&self, cfg: AdaptConfig) -> MamlAgent<TractMaml<'_>> {
+        let name = format!("maml ({} steps)", cfg.steps);
+        MamlAgent::new(TractMaml { policy: self, weights: self.meta.clone(), cfg, name, losses: Vec::new() })
+    }
+}
+
+/// The tract backend of a [`MamlAgent`]: the current weights of one task.
+pub struct TractMaml<'p> {
+    policy: &'p MamlPolicy,
+    weights: Vec<TValue>,
+    cfg: AdaptConfig,
+    name: String,
+    /// The support loss before each step of the last adaptation.
+    pub losses: Vec<f32>,
+}
+
+fn env_err(e: Error) -> icrl_env::Error {
+    match e {
+        Error::Env(e) => e,
+        other => icrl_env::Error::Policy(other.to_string()),
+    }
+}
+
+impl MamlBackend for TractMaml<'_> {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn encode(&mut self, goal: &GoalImage) -> icrl_env::Result<Vec<f32>> {
+        self.policy.encode(goal).map_err(env_err)
+    }
+
+    fn reset_weights(&mut self) -> icrl_env::Result<()> {
+        self.weights = self.policy.meta.clone();
+        Ok(())
+    }
+
+    fn adapt(&mut self, demos: &[DemoEpisode]) -> icrl_env::Result<()> {
+        self.losses.clear();
+        if demos.is_empty() || self.cfg.steps == 0 {
+            return Ok(());
+        }
+        let lr = self.cfg.inner_lr.unwrap_or(self.policy.meta_lr);
+        let per = self.cfg.batch_episodes.clamp(1, demos.len());
+        let (mut emb, mut hist, mut tgt) = (Vec::new(), Vec::new(), Vec::new());
+        for step in 0..self.cfg.steps {
+            emb.clear();
+            hist.clear();
+            tgt.clear();
+            for j in 0..per {
+                let d = &demos[(step * per + j) % demos.len()];
+                for _ in 0..d.len() {
+                    emb.extend_from_slice(&d.embedding);
+                }
+                hist.extend_from_slice(&d.history);
+                tgt.extend_from_slice(&d.actions);
+            }
+            let (loss, next) = self.policy.adapt_step(&self.weights, &emb, &hist, &tgt, lr).map_err(env_err)?;
+            if !loss.is_finite() {
+                return Err(icrl_env::Error::Policy(format!("adaptation diverged at step {step} (support loss {loss}); try a smaller inner learning rate")));
+            }
+            self.losses.push(loss);
+            self.weights = next;
+        }
+        Ok(())
+    }
+
+    fn act(&mut self, embedding: &[f32], history: &[f32; HISTORY_DIM]) -> icrl_env::Result<Action> {
+        let a = self.policy.actions(&self.weights, embedding, history).map_err(env_err)?;
+        let a = Action { x: a[0], y: a[1], lift: a[2] };
+        if !a.is_finite() {
+            return Err(icrl_env::Error::Policy(format!("the adapted policy produced a non-finite action {a:?}")));
+        }
+        Ok(a)
+    }
+}
