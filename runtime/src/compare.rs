@@ -62,6 +62,9 @@ pub struct Comparison {
     pub icrl: Vec<Point>,
     /// MAML: by number of demonstrations.
     pub maml: Vec<Point>,
+    /// Reference policies on the same trial: the training pool's mean (no
+    /// demonstration) and copy (replays one demonstration).
+    pub references: Vec<(String, Interval)>,
 }
 
 /// Runs both models on the tasks of `spec` (resolved with the ICRL model's
@@ -87,7 +90,16 @@ pub fn compare(icrl: &IcrlPolicy, maml: &MamlPolicy, spec: &EvalSpec, max_episod
         .into_iter()
         .map(|e| Ok(Point { x: e, distance: evaluate_demos(&mut agent, &set.tasks, e, &set.env, spec.seed)? }))
         .collect::<Result<Vec<_>>>()?;
-    Ok(Comparison { spec: spec.clone(), adapt, icrl: icrl_points, maml: maml_points })
+    let mut references = Vec::new();
+    for mut p in icrl_env::reference_policies(&set.train, set.pairing, &set.env, set.pool_seed)? {
+        let demos = match p.name().as_str() {
+            "mean" => 0,
+            "copy" => 1,
+            _ => continue,
+        };
+        references.push((p.name(), evaluate_demos(p.as_mut(), &set.tasks, demos, &set.env, spec.seed)?));
+    }
+    Ok(Comparison { spec: spec.clone(), adapt, icrl: icrl_points, maml: maml_points, references })
 }
 
 /// Draws the comparison: distance (with 95% intervals) against demonstrated
@@ -135,6 +147,16 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
                 }))
                 .map_err(|e| err(e.to_string()))?;
             chart.draw_series(pts.iter().map(|p| Circle::new((xpos(p.x), p.distance.mean), 4, colour.filled()))).map_err(|e| err(e.to_string()))?;
+        }
+        for (name, r) in &c.references {
+            if name != "mean" {
+                continue;
+            }
+            let grey = RGBColor(110, 110, 110);
+            let s = chart.draw_series(LineSeries::new([(-1.5, r.mean), (xmax, r.mean)], grey.stroke_width(1))).map_err(|e| err(e.to_string()))?;
+            if text {
+                s.label("mean baseline").legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1)));
+            }
         }
         if text {
             chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;

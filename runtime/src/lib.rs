@@ -10,6 +10,11 @@
 //! at a time with cached keys and values: a closed-loop step costs O(context).
 //! Demonstrations are read in one decoder call (prefill).
 //!
+//! A [`MamlPolicy`] (the MAML baseline) adapts to a task by running the
+//! adaptation step exported in its file (one gradient step as graph
+//! operations) on demonstrations, then acts closed loop; [`compare`] sets the
+//! two side by side against the number of demonstrated episodes.
+//!
 //! ```no_run
 //! use icrl_env::{rollout, Actor, DemoFile, EnvConfig, Policy};
 //! let policy = icrl_runtime::IcrlPolicy::load("models/tiny-synthetic/model.onnx")?;

@@ -9,7 +9,8 @@
 //! softmax), [`encoder`] and [`model`] (the network), [`optim`] (AdamW and the
 //! schedule), [`data`] (background batches), [`policy`] (closed-loop
 //! evaluation with a KV cache), [`train`] (the loop), [`export`] (ONNX) and
-//! [`plot`] (curves).
+//! [`plot`] (curves). [`maml`] holds the MAML baseline, and [`learner`] lets
+//! the one training loop train either (`kind` in the config).
 
 pub mod config;
 pub mod data;

@@ -232,7 +232,16 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Compare { icrl, maml, tasks, steps, max_episodes, adapt, png, json }) => {
             let icrl = load(&icrl)?;
             let maml = MamlPolicy::load(&maml)?;
-            let c = compare(&icrl, &maml, &tasks.spec(), max_episodes, adapt.config(steps)?).context("while comparing")?;
+            let adapt = adapt.config(steps)?;
+            if max_episodes > adapt.steps * adapt.batch_episodes {
+                eprintln!(
+                    "note: {} steps of {} episodes use only {} of the {max_episodes} demonstrations",
+                    adapt.steps,
+                    adapt.batch_episodes,
+                    adapt.steps * adapt.batch_episodes
+                );
+            }
+            let c = compare(&icrl, &maml, &tasks.spec(), max_episodes, adapt).context("while comparing")?;
             if let Some(p) = &png {
                 plot_comparison(&c, p)?;
                 eprintln!("wrote {}", p.display());
@@ -245,6 +254,9 @@ fn run(cli: Cli) -> Result<()> {
                 for p in &c.maml {
                     let i = c.icrl.iter().find(|q| q.x == p.x).map_or("".to_string(), |q| q.distance.to_string());
                     icrl_env::say!("{:>22} {:>20} {:>20}", p.x, i, p.distance.to_string());
+                }
+                for (name, r) in &c.references {
+                    icrl_env::say!("reference {name}: {r}");
                 }
             }
             Ok(())
