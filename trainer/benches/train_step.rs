@@ -1,7 +1,11 @@
 //! Training-step speed: median time of one full step (data -> forward ->
 //! backward -> AdamW) for the tiny and small presets at batch 32, with
 //! sequences per second and achieved GFLOP/s (analytic FLOPs: 3 x forward).
-//! Run: cargo bench -p icrl-trainer --bench train_step [-- tiny|small]
+//! Each preset runs twice in the same process, with candle's composite layer
+//! norm / softmax / linear (the baseline) and with the fused ops of
+//! `icrl_trainer::fused`, interleaved step by step so that machine noise hits
+//! both alike; the ratio of the medians is printed.
+//! Run: cargo bench --profile dev -p icrl-trainer --bench train_step [-- tiny|small]
 
 use std::path::Path;
 use std::sync::Arc;
@@ -40,7 +44,7 @@ fn forward_flops(cfg: &TrainConfig) -> f64 {
     dec + k * enc
 }
 
-fn bench(preset: &str) {
+fn bench(preset: &str) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{preset}.toml"));
     let cfg = TrainConfig::read(&path).expect("preset");
     let params = Params::new(0);
@@ -67,31 +71,47 @@ fn bench(preset: &str) {
         let t3 = Instant::now();
         (t1 - t0, t2 - t1, t3 - t2, t3 - t0)
     };
-    step();
-    let mut times: Vec<_> = (0..7).map(|_| step()).collect();
-    times.sort_by_key(|t| t.3);
-    let (f, b, o, total) = times[3];
-    let secs = total.as_secs_f64();
     let flops = 3.0 * forward_flops(&cfg) * bs as f64;
-    println!(
-        "{preset:<6} batch {bs}: step {:.0} ms (forward {:.0}, backward {:.0}, optimizer {:.0}), {:.1} sequences/s, {:.2} GFLOP/s ({} parameters, {:.2} GFLOP per step)",
-        secs * 1e3,
+    let mut by_mode: [Vec<_>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..8 {
+        for (m, fused) in [false, true].into_iter().enumerate() {
+            icrl_trainer::ops::set_fused(fused);
+            let t = step();
+            if round > 0 {
+                by_mode[m].push(t); // round 0 warms up
+            }
+        }
+    }
+    let mut medians = [0f64; 2];
+    for (m, times) in by_mode.iter_mut().enumerate() {
+        times.sort_by_key(|t| t.3);
+        let (f, b, o, total) = times[times.len() / 2];
+        let secs = total.as_secs_f64();
+        medians[m] = secs;
+        println!(
+            "{preset:<6} {:<9} batch {bs}: step {:.0} ms (forward {:.0}, backward {:.0}, optimizer {:.0}), {:.1} sequences/s, {:.2} GFLOP/s ({} parameters, {:.2} GFLOP per step)",
+            if m == 0 { "composite" } else { "fused" },
+            secs * 1e3,
         f.as_secs_f64() * 1e3,
         b.as_secs_f64() * 1e3,
         o.as_secs_f64() * 1e3,
         bs as f64 / secs,
         flops / secs / 1e9,
-        params.count(),
-        flops / 1e9
-    );
+            params.count(),
+            flops / 1e9
+        );
+    }
+    let ratio = medians[0] / medians[1];
+    println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 interleaved steps each)");
+    ratio
 }
 
 fn main() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    println!("training step, median of 7, {} threads", candle_core::utils::get_num_threads());
+    println!("training step, median of 7 per mode, {} threads", candle_core::utils::get_num_threads());
     for p in ["tiny", "small"] {
         if which.is_empty() || which.iter().any(|w| w == p) {
-            bench(p);
+            let _ = bench(p);
         }
     }
 }

@@ -8,7 +8,9 @@
 //! final map (4 x 4 at S = 32) and the coordinate channels keep where the ink is.
 
 use candle_core::{DType, Device, Module, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, Init, Linear, VarBuilder};
+use candle_nn::{Conv2d, Conv2dConfig, Init, VarBuilder};
+
+use crate::ops::Linear;
 
 use crate::config::EncoderConfig;
 

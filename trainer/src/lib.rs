@@ -19,6 +19,7 @@ pub mod error;
 pub mod learner;
 pub mod maml;
 pub mod export;
+pub mod fused;
 pub mod model;
 pub mod ops;
 pub mod optim;

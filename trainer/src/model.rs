@@ -10,12 +10,12 @@
 //! same names.
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Init, Linear, VarBuilder};
+use candle_nn::{Init, VarBuilder};
 use icrl_env::{ACTION_DIM, OBS_DIM};
 
 use crate::config::{EncoderConfig, GptConfig};
 use crate::encoder::ImageEncoder;
-use crate::ops::{softmax_last, LayerNorm};
+use crate::ops::{softmax_last, LayerNorm, Linear};
 
 /// Cached keys and values per layer, each `(B, n_head, past, head_dim)`.
 pub type KvCache = Vec<(Tensor, Tensor)>;

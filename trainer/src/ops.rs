@@ -1,9 +1,54 @@
 //! Gradient-safe building blocks. candle-nn's `LayerNorm` module (on contiguous
 //! input) and `ops::softmax_last_dim` run through `apply_op*_no_bwd`, so in
-//! training they silently cut the gradient; these composite versions keep it.
+//! training they silently cut the gradient; these versions keep it. Each runs
+//! the fused op of [`crate::fused`] (one pass with a hand-written backward) or,
+//! after `set_fused(false)`, the composite candle version (for benchmarks and
+//! checks: both compute the same function).
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
+
+static FUSED: AtomicBool = AtomicBool::new(true);
+
+/// Chooses the fused ops (the default) or the composite candle versions, for
+/// the whole process.
+pub fn set_fused(on: bool) {
+    FUSED.store(on, Ordering::Relaxed);
+}
+
+/// Whether the fused ops are in use.
+pub fn fused() -> bool {
+    FUSED.load(Ordering::Relaxed)
+}
+
+/// A linear layer `x W^T + b`, W stored `(out, in)` (candle-nn's layout and
+/// GPT-2's parameter names `weight`, `bias`).
+#[derive(Debug, Clone)]
+pub struct Linear {
+    weight: Tensor,
+    bias: Option<Tensor>,
+}
+
+impl Linear {
+    /// From its weight `(out, in)` and bias `(out)`.
+    pub fn new(weight: Tensor, bias: Option<Tensor>) -> Self {
+        Self { weight, bias }
+    }
+}
+
+impl Module for Linear {
+    /// # Shapes
+    /// `(.., in) -> (.., out)`
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if fused() {
+            crate::fused::linear(x, &self.weight, self.bias.as_ref())
+        } else {
+            candle_nn::Linear::new(self.weight.clone(), self.bias.clone()).forward(x)
+        }
+    }
+}
 
 /// Layer normalisation over the last dimension, with learned scale and shift,
 /// built from differentiable ops. Parameter names follow GPT-2 (`weight`, `bias`).
@@ -27,6 +72,9 @@ impl Module for LayerNorm {
     /// # Shapes
     /// `(.., C) -> (.., C)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if fused() {
+            return crate::fused::layer_norm(x, &self.weight, &self.bias, self.eps);
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
@@ -37,6 +85,9 @@ impl Module for LayerNorm {
 
 /// Softmax over the last dimension from differentiable ops.
 pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    if fused() {
+        return crate::fused::softmax_last(x);
+    }
     let max = x.max_keepdim(D::Minus1)?;
     let e = x.broadcast_sub(&max)?.exp()?;
     let s = e.sum_keepdim(D::Minus1)?;

@@ -65,9 +65,11 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
     let b = batch(&cfg, 8, 1);
     let first: f32 = learner.loss(&b, true).unwrap().to_scalar().unwrap();
     let mut last = first;
+    let mut trace = Vec::new();
     for step in 0..80 {
         let loss = learner.loss(&b, true).unwrap();
         last = loss.to_scalar().unwrap();
+        trace.push(last);
         let g = loss.backward().unwrap();
         if step == 1 {
             for (name, v) in params.named() {
@@ -76,9 +78,13 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
                 assert!(s.is_finite() && s > 0.0, "{name}: |grad| sum {s}");
             }
         }
-        opt.step(&g, 3e-3, 1.0).unwrap();
+        // As the trainer does: clip the global norm to 1 (second-order
+        // meta-gradients through three inner steps can be large).
+        let grads: Vec<Option<candle_core::Tensor>> = params.named().iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+        let norm = icrl_trainer::optim::global_norm(&grads).unwrap();
+        opt.step_with(&grads, 2e-3, if norm > 1.0 { 1.0 / norm } else { 1.0 }).unwrap();
     }
-    assert!(last < first * 0.3, "meta-loss {first} -> {last}");
+    assert!(last < first * 0.3, "meta-loss {first} -> {last}: {trace:?}");
     // The adaptation itself helps: one inner step lowers the support loss.
     let Learner::Maml(m) = &learner else { panic!() };
     let mb = MetaBatch::new(&b, &Device::Cpu).unwrap();

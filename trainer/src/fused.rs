@@ -1,0 +1,351 @@
+//! Fused CPU operations with hand-written backward passes, as candle custom
+//! ops (issue 5): softmax over the last axis, layer norm, and the bias add of
+//! a linear layer. candle's composite versions build many small nodes whose
+//! backward passes reduce over leading axes on one thread; these run each
+//! pass as one loop over rows, split across threads, and reduce bias and
+//! scale gradients with per-thread partial sums.
+//!
+//! Every op is checked against the composite candle version (forward and
+//! gradients within 1e-4 relative error) by the property tests below.
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Rows per parallel task: small enough to spread work, large enough to amortise.
+const ROWS_PER_TASK: usize = 64;
+
+fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    let CpuStorage::F32(v) = s else { candle_core::bail!("{what}: only f32 is supported") };
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("{what}: the input must be contiguous"),
+    }
+}
+
+fn last_dim(l: &Layout) -> usize {
+    l.dims().last().copied().unwrap_or(1).max(1)
+}
+
+// ---------------------------------------------------------------- softmax
+
+struct Softmax;
+struct SoftmaxBackward;
+
+impl CustomOp1 for Softmax {
+    fn name(&self) -> &'static str {
+        "fused-softmax"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s, l, self.name())?;
+        let c = last_dim(l);
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
+            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+                let m = xr.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0f32;
+                for (o, &v) in yr.iter_mut().zip(xr) {
+                    *o = (v - m).exp();
+                    sum += *o;
+                }
+                let inv = 1.0 / sum;
+                yr.iter_mut().for_each(|o| *o *= inv);
+            }
+        });
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(res.apply_op2_no_bwd(&grad_res.contiguous()?, &SoftmaxBackward)?))
+    }
+}
+
+impl CustomOp2 for SoftmaxBackward {
+    fn name(&self) -> &'static str {
+        "fused-softmax-backward"
+    }
+
+    /// `dx = y * (g - sum(g * y))` per row.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (y, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let c = last_dim(l1);
+        let mut dx = vec![0f32; y.len()];
+        dx.par_chunks_mut(c * ROWS_PER_TASK).zip(y.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK))).for_each(|(dc, (yc, gc))| {
+            for ((dr, yr), gr) in dc.chunks_mut(c).zip(yc.chunks(c)).zip(gc.chunks(c)) {
+                let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+                for ((d, &yv), &gv) in dr.iter_mut().zip(yr).zip(gr) {
+                    *d = yv * (gv - dot);
+                }
+            }
+        });
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// Softmax over the last axis (f32), differentiable.
+pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    x.contiguous()?.apply_op1(Softmax)
+}
+
+// ------------------------------------------------------------- layer norm
+
+struct LayerNormOp {
+    eps: f32,
+}
+struct LayerNormBackward {
+    eps: f32,
+}
+
+/// Per row: mean and 1 / sqrt(var + eps).
+fn moments(xr: &[f32], eps: f32) -> (f32, f32) {
+    let c = xr.len() as f32;
+    let mean = xr.iter().sum::<f32>() / c;
+    let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / c;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        "fused-layer-norm"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, w, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
+        let c = last_dim(l1);
+        if w.len() != c || b.len() != c {
+            candle_core::bail!("{}: weight and bias must have {c} values", self.name());
+        }
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
+            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+                let (mean, rstd) = moments(xr, self.eps);
+                for (j, (o, &v)) in yr.iter_mut().zip(xr).enumerate() {
+                    *o = (v - mean) * rstd * w[j] + b[j];
+                }
+            }
+        });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, w: &Tensor, _b: &Tensor, _res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let c = w.elem_count();
+        let n = x.elem_count() / c;
+        let packed = x.apply_op3_no_bwd(w, &g.contiguous()?, &LayerNormBackward { eps: self.eps })?; // (n + 2, c)
+        let dx = packed.narrow(0, 0, n)?.reshape(x.shape())?;
+        let dw = packed.narrow(0, n, 1)?.reshape(w.shape())?;
+        let db = packed.narrow(0, n + 1, 1)?.reshape(w.shape())?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+impl CustomOp3 for LayerNormBackward {
+    fn name(&self) -> &'static str {
+        "fused-layer-norm-backward"
+    }
+
+    /// Rows `0..n`: `dx = rstd * (g w - mean(g w) - xhat * mean(g w xhat))`;
+    /// row `n`: `dw = sum(g * xhat)`; row `n + 1`: `db = sum(g)`.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, w, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
+        let c = last_dim(l1);
+        let n = x.len() / c;
+        let mut out = vec![0f32; (n + 2) * c];
+        let (dx, sums) = out.split_at_mut(n * c);
+        let partial: Vec<Vec<f32>> = dx
+            .par_chunks_mut(c * ROWS_PER_TASK)
+            .zip(x.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK)))
+            .map(|(dc, (xc, gc))| {
+                let mut acc = vec![0f32; 2 * c]; // dw then db
+                let mut xhat = vec![0f32; c];
+                for ((dr, xr), gr) in dc.chunks_mut(c).zip(xc.chunks(c)).zip(gc.chunks(c)) {
+                    let (mean, rstd) = moments(xr, self.eps);
+                    let (mut m1, mut m2) = (0f32, 0f32);
+                    for j in 0..c {
+                        xhat[j] = (xr[j] - mean) * rstd;
+                        let gw = gr[j] * w[j];
+                        m1 += gw;
+                        m2 += gw * xhat[j];
+                        acc[j] += gr[j] * xhat[j];
+                        acc[c + j] += gr[j];
+                    }
+                    let (m1, m2) = (m1 / c as f32, m2 / c as f32);
+                    for j in 0..c {
+                        dr[j] = rstd * (gr[j] * w[j] - m1 - xhat[j] * m2);
+                    }
+                }
+                acc
+            })
+            .collect();
+        for p in partial {
+            sums.iter_mut().zip(&p).for_each(|(s, v)| *s += v);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n + 2, c))))
+    }
+}
+
+/// Layer norm over the last axis with scale `w` and shift `b` (both `(C)`).
+pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor> {
+    x.contiguous()?.apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps: eps as f32 })
+}
+
+// --------------------------------------------------------------- bias add
+
+struct AddBias;
+struct ColumnSums;
+
+impl CustomOp2 for AddBias {
+    fn name(&self) -> &'static str {
+        "fused-add-bias"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let c = last_dim(l1);
+        if b.len() != c {
+            candle_core::bail!("{}: the bias must have {c} values", self.name());
+        }
+        let mut y = x.to_vec();
+        y.par_chunks_mut(c * ROWS_PER_TASK).for_each(|yc| {
+            for yr in yc.chunks_mut(c) {
+                yr.iter_mut().zip(b).for_each(|(o, bv)| *o += bv);
+            }
+        });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, b: &Tensor, _res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let db = g.contiguous()?.apply_op1_no_bwd(&ColumnSums)?.reshape(b.shape())?;
+        Ok((Some(g.clone()), Some(db)))
+    }
+}
+
+impl CustomOp1 for ColumnSums {
+    fn name(&self) -> &'static str {
+        "fused-column-sums"
+    }
+
+    /// `(.., C) -> (C)`: the sum over every row.
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = f32_slice(s, l, self.name())?;
+        let c = last_dim(l);
+        let partial: Vec<Vec<f32>> = g
+            .par_chunks(c * ROWS_PER_TASK * 4)
+            .map(|gc| {
+                let mut acc = vec![0f32; c];
+                for gr in gc.chunks(c) {
+                    acc.iter_mut().zip(gr).for_each(|(a, v)| *a += v);
+                }
+                acc
+            })
+            .collect();
+        let mut out = vec![0f32; c];
+        for p in partial {
+            out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
+        }
+        Ok((CpuStorage::F32(out), Shape::from(c)))
+    }
+}
+
+/// `x + b` with `b: (C)` broadcast over the rows of `x: (.., C)`.
+pub fn add_bias(x: &Tensor, b: &Tensor) -> Result<Tensor> {
+    x.contiguous()?.apply_op2(&b.contiguous()?, AddBias)
+}
+
+/// A linear layer `x W^T + b` (W stored `(out, in)` as candle-nn holds it),
+/// as one 2-D product over all rows: the weight gradient is then one GEMM
+/// instead of a batch of them summed over the leading axis.
+pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    let dims = x.dims().to_vec();
+    let cin = *dims.last().unwrap_or(&1);
+    let rows = x.elem_count() / cin.max(1);
+    let y = x.reshape((rows, cin))?.matmul(&w.t()?)?;
+    let y = match b {
+        Some(b) => add_bias(&y, b)?,
+        None => y,
+    };
+    let mut out = dims;
+    *out.last_mut().expect("rank >= 1") = w.dim(0)?;
+    y.reshape(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var, D};
+    use proptest::prelude::*;
+
+    fn rel(a: &Tensor, b: &Tensor) -> f64 {
+        let d: f32 = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        let s: f32 = b.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        d as f64 / (s as f64).max(1e-6)
+    }
+
+    fn composite_softmax(x: &Tensor) -> Tensor {
+        let m = x.max_keepdim(D::Minus1).unwrap();
+        let e = x.broadcast_sub(&m).unwrap().exp().unwrap();
+        e.broadcast_div(&e.sum_keepdim(D::Minus1).unwrap()).unwrap()
+    }
+
+    fn composite_layer_norm(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
+        let mean = x.mean_keepdim(D::Minus1).unwrap();
+        let xc = x.broadcast_sub(&mean).unwrap();
+        let var = xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
+        let xn = xc.broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap()).unwrap();
+        xn.broadcast_mul(w).unwrap().broadcast_add(b).unwrap()
+    }
+
+    /// Forward and every gradient of `fused` and `composite` on the same
+    /// inputs and the same random upstream gradient agree within 1e-4.
+    fn check(inputs: &[Var], fused: impl Fn(&[Tensor]) -> Tensor, composite: impl Fn(&[Tensor]) -> Tensor) {
+        let ts: Vec<Tensor> = inputs.iter().map(|v| v.as_tensor().clone()).collect();
+        let (yf, yc) = (fused(&ts), composite(&ts));
+        assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
+        let dev = Device::Cpu;
+        let up = Tensor::randn(0f32, 1.0, yc.shape(), &dev).unwrap();
+        let gf = (yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let gc = (yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        for (i, v) in inputs.iter().enumerate() {
+            let (a, b) = (gf.get(v.as_tensor()).expect("fused gradient"), gc.get(v.as_tensor()).expect("composite gradient"));
+            let e = rel(a, b);
+            assert!(e < 1e-4, "gradient of input {i} differs by {e:.2e}");
+        }
+    }
+
+    fn var(shape: &[usize], scale: f32) -> Var {
+        Var::from_tensor(&(Tensor::randn(0f32, 1.0, shape, &Device::Cpu).unwrap() * scale as f64).unwrap()).unwrap()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        #[test]
+        fn softmax_matches_the_composite(rows in 1usize..300, c in 1usize..130, scale in 0.1f32..8.0) {
+            let x = var(&[rows, c], scale);
+            check(&[x], |t| softmax_last(&t[0]).unwrap(), |t| composite_softmax(&t[0]));
+        }
+
+        #[test]
+        fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 2usize..130, scale in 0.1f32..5.0) {
+            let (x, w, bias) = (var(&[b, rows, c], scale), var(&[c], 1.0), var(&[c], 1.0));
+            check(&[x, w, bias], |t| layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(), |t| composite_layer_norm(&t[0], &t[1], &t[2]));
+        }
+
+        #[test]
+        fn linear_matches_candle_nn(b in 1usize..4, rows in 1usize..100, cin in 1usize..70, cout in 1usize..70) {
+            let (x, w, bias) = (var(&[b, rows, cin], 1.0), var(&[cout, cin], 0.3), var(&[cout], 1.0));
+            check(
+                &[x, w, bias],
+                |t| linear(&t[0], &t[1], Some(&t[2])).unwrap(),
+                |t| candle_core::Module::forward(&candle_nn::Linear::new(t[1].clone(), Some(t[2].clone())), &t[0]).unwrap(),
+            );
+        }
+    }
+
+    #[test]
+    fn a_row_of_huge_logits_stays_finite() {
+        let x = Tensor::new(&[[1e30f32, 0.0, -1e30], [80.0, 80.0, 80.0]], &Device::Cpu).unwrap();
+        let y: Vec<Vec<f32>> = softmax_last(&x).unwrap().to_vec2().unwrap();
+        assert_eq!(y[0], vec![1.0, 0.0, 0.0]);
+        assert!(y[1].iter().all(|v| (v - 1.0 / 3.0).abs() < 1e-6));
+    }
+}
