@@ -9,7 +9,7 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
-use crate::plan::{input_names, plan, read_proto, zeros, Plan};
+use crate::plan::{input_names, plan, read_file, read_proto, zeros, Plan};
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.
@@ -26,9 +26,8 @@ pub struct IcrlPolicy {
 impl IcrlPolicy {
     /// Loads and validates an exported policy file.
     pub fn load(path: impl AsRef<Path>) -> Result<IcrlPolicy> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
-        IcrlPolicy::from_bytes(&bytes, &path.display().to_string())
+        let (bytes, name) = read_file(path.as_ref())?;
+        IcrlPolicy::from_bytes(&bytes, &name)
     }
 
     /// Loads a policy from the bytes of an ONNX file; `name` labels errors.
@@ -109,12 +108,7 @@ impl IcrlPolicy {
     /// Runs the encoder on one goal image: `(S * S) -> (C)`.
     pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
         let s = self.info.image_size;
-        if goal.size != s || goal.pixels.len() != s * s {
-            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
-        }
-        if goal.pixels.iter().any(|p| !p.is_finite()) {
-            return Err(Error::BadInput("goal image has a non-finite pixel".into()));
-        }
+        self.info.check_goal(goal)?;
         let (c, h, hd) = (self.info.n_embd, self.info.n_head, self.info.head_dim());
         let inputs: TVec<TValue> = self
             .enc_inputs

@@ -109,6 +109,18 @@ impl ModelInfo {
         self.metadata.get("config").and_then(|s| serde_json::from_str(s).ok())
     }
 
+    /// Rejects a goal image of the wrong size or with a non-finite pixel.
+    pub fn check_goal(&self, goal: &icrl_env::GoalImage) -> Result<()> {
+        let s = self.image_size;
+        if goal.size != s || goal.pixels.len() != s * s {
+            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
+        }
+        if goal.pixels.iter().any(|p| !p.is_finite()) {
+            return Err(Error::BadInput("goal image has a non-finite pixel".into()));
+        }
+        Ok(())
+    }
+
     /// Per-head width.
     pub fn head_dim(&self) -> usize {
         self.n_embd / self.n_head

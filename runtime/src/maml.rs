@@ -11,7 +11,7 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::{ModelInfo, MAML_KIND};
-use crate::plan::{input_names, plan, read_proto, zeros, Plan};
+use crate::plan::{input_names, plan, read_file, read_proto, zeros, Plan};
 
 /// How a MAML policy adapts to a task.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -52,9 +52,8 @@ fn weight_names(layers: usize) -> Vec<String> {
 impl MamlPolicy {
     /// Loads and validates an exported MAML policy.
     pub fn load(path: impl AsRef<Path>) -> Result<MamlPolicy> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
-        MamlPolicy::from_bytes(&bytes, &path.display().to_string())
+        let (bytes, name) = read_file(path.as_ref())?;
+        MamlPolicy::from_bytes(&bytes, &name)
     }
 
     /// Loads a MAML policy from the bytes of an ONNX file; `name` labels errors.
@@ -191,12 +190,7 @@ impl MamlPolicy {
     /// The goal image's embedding `(E)`.
     pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
         let s = self.info.image_size;
-        if goal.size != s || goal.pixels.len() != s * s {
-            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
-        }
-        if goal.pixels.iter().any(|p| !p.is_finite()) {
-            return Err(Error::BadInput("goal image has a non-finite pixel".into()));
-        }
+        self.info.check_goal(goal)?;
         let mut feed = self.feed(&[], &[], &[], 0.0, None, 1)?;
         let ix = self.inputs.iter().position(|n| n == "image").expect("checked at load");
         feed[ix] = Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue();

@@ -18,6 +18,13 @@ pub(crate) fn input_names(proto: &ModelProto) -> Vec<String> {
     proto.graph.as_ref().map(|g| g.input.iter().map(|i| i.name.clone()).collect()).unwrap_or_default()
 }
 
+/// The bytes of a model file and its name for errors.
+pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: name.clone(), reason: e.to_string() })?;
+    Ok((bytes, name))
+}
+
 /// The file's metadata, with a readable error when there is no graph.
 pub(crate) fn read_proto(bytes: &[u8], name: &str) -> Result<(ModelProto, BTreeMap<String, String>)> {
     let proto = tract_onnx::onnx()

@@ -84,17 +84,23 @@ pub fn write_test_data_set(dir: &Path, inputs: &Named, outputs: &Named) -> Resul
     Ok(())
 }
 
-/// A deterministic input for a model (a synthetic held-out sequence: the first
-/// 10 tokens as the cache, the next 3 as new tokens, and its first goal image)
-/// and candle's outputs for it, both in the graph's input / output order.
-pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -> Result<(Named, Named)> {
+/// The deterministic episode every export check reads: one held-out synthetic
+/// glyph in the model's environment (a one-episode batch).
+pub fn reference_episode(cfg: &crate::TrainConfig) -> Result<icrl_env::Batch> {
     use rand::SeedableRng;
-    let dev = Device::Cpu;
     let env = cfg.env().clone();
     let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), env.horizon)?);
     let sampler = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::All, 11, env.augment.clone())?;
     let seq = icrl_env::SequenceConfig { episodes: 1, ..Default::default() };
-    let b = icrl_env::SequenceBuilder::new(sampler, env, seq)?.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?;
+    Ok(icrl_env::SequenceBuilder::new(sampler, env, seq)?.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?)
+}
+
+/// A deterministic input for a model (a synthetic held-out sequence: the first
+/// 10 tokens as the cache, the next 3 as new tokens, and its first goal image)
+/// and candle's outputs for it, both in the graph's input / output order.
+pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -> Result<(Named, Named)> {
+    let dev = Device::Cpu;
+    let b = reference_episode(cfg)?;
     let (s, c, h) = (b.image_size, cfg.model.n_embd, b.horizon);
     let image = Tensor::from_slice(&b.images[..s * s], (1, 1, s, s), &dev)?;
     let emb = model.encode_images(&image)?; // (1, C)

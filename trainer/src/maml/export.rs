@@ -155,13 +155,8 @@ pub fn export_onnx(params: &Params, cfg: &TrainConfig, step: usize, path: &Path)
 /// hand-written gradient, so the check covers the exported gradient graph.
 pub fn reference_io(model: &super::MamlModel, cfg: &TrainConfig) -> Result<(crate::export::verify::Named, crate::export::verify::Named)> {
     use candle_core::{Device, Tensor, Var};
-    use rand::SeedableRng;
     let dev = Device::Cpu;
-    let env = cfg.env().clone();
-    let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), env.horizon)?);
-    let sampler = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::All, 11, env.augment.clone())?;
-    let seq = icrl_env::SequenceConfig { episodes: 1, ..Default::default() };
-    let b = icrl_env::SequenceBuilder::new(sampler, env, seq)?.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?;
+    let b = crate::export::verify::reference_episode(cfg)?;
     let mb = super::MetaBatch::new(&b, &dev)?;
     let (s, h) = (b.image_size, b.horizon);
     let q = &cfg.maml;
