@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks};
-use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Pairing, PoolSize, SourceKind, Split, Task, TaskSampler};
+use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_tasks};
+use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -49,6 +49,10 @@ pub struct EvalReport {
     pub seed: u64,
     /// One row per policy.
     pub rows: Vec<EvalResult>,
+    /// With `--closeness`: the mean (x, y) distance per step between the model's
+    /// one-shot actions and those of F-PS / copy reading the same tokens.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub closeness: Vec<(String, Interval)>,
 }
 
 /// The data settings a model was trained with, from its metadata.
@@ -114,5 +118,26 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
         }
     }
-    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, rows })
+    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, rows, closeness: Vec::new() })
+}
+
+/// How close the model's one-shot actions are to those of F-PS (when the pool
+/// is finite) and of copy, each reading exactly the model's token stream (its
+/// own closed-loop steps included): per task the mean (x, y) distance over the
+/// trial's steps, then a 95% interval over tasks.
+pub fn closeness(policy: &IcrlPolicy, spec: &EvalSpec) -> Result<Vec<(String, Interval)>> {
+    let TaskSet { tasks, env, train, pool_seed, pairing, .. } = task_set(policy.info(), spec)?;
+    let mut out = Vec::new();
+    for mut reference in reference_policies(&train, pairing, &env, pool_seed)? {
+        let name = reference.name();
+        if name != "copy" && name != "F-PS" {
+            continue;
+        }
+        let mut session = policy.session();
+        let mut shadowed = Shadowed::new(&mut session, reference.as_mut());
+        evaluate_demos(&mut shadowed, &tasks, 1, &env, spec.seed)?;
+        let per_task: Vec<f64> = shadowed.distances().chunks(env.horizon).map(|c| c.iter().sum::<f64>() / c.len() as f64).collect();
+        out.push((name, Interval::of(&per_task)));
+    }
+    Ok(out)
 }

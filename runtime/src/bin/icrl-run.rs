@@ -77,6 +77,9 @@ enum Command {
         /// Also evaluate with every fed-back reward replaced by the expert's expected reward.
         #[arg(long)]
         constant_reward: bool,
+        /// Also measure how close the model's one-shot actions are to F-PS's and copy's.
+        #[arg(long)]
+        closeness: bool,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -280,9 +283,9 @@ fn run(cli: Cli) -> Result<()> {
             icrl_env::say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
             Ok(())
         }
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, json }) => {
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, closeness, json }) => {
             let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward };
-            eval(&load(&model)?, &spec, json)
+            eval(&load(&model)?, &spec, closeness, json)
         }
         None => {
             let demo_path = cli.run.demo.context("give --demo FILE (or a subcommand: eval, info; see --help)").map_err(|e| {
@@ -300,8 +303,11 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn eval(policy: &IcrlPolicy, spec: &EvalSpec, json: bool) -> Result<()> {
-    let r = evaluate_policy(policy, spec, true).context("while evaluating")?;
+fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Result<()> {
+    let mut r = evaluate_policy(policy, spec, true).context("while evaluating")?;
+    if closeness {
+        r.closeness = icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
+    }
     if json {
         icrl_env::say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -311,6 +317,9 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, json: bool) -> Result<()> {
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for row in &r.rows {
         icrl_env::say!("{:<24} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
+    }
+    for (name, c) in &r.closeness {
+        icrl_env::say!("one-shot action distance to {name}: {c}");
     }
     Ok(())
 }
