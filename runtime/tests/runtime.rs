@@ -135,3 +135,17 @@ fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
     let out = icrl_run().output().unwrap();
     assert_eq!(out.status.code(), Some(2), "no --demo is bad usage");
 }
+
+#[test]
+fn closeness_to_copy_tracks_the_one_shot_distance() {
+    // Copy is within 0.007 of the expert, so the model's distance to copy's
+    // actions must be close to its one-shot distance to the expert's.
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 12, source: None, n: Some(icrl_env::PoolSize::Finite(8)), pairing: None, seed: 5, constant_reward: false };
+    let one = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
+    let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
+    let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, vec!["copy", "F-PS"]);
+    assert!((c[0].1.mean - one.mean).abs() < 0.02, "to copy {} vs one-shot {}", c[0].1, one);
+    assert!(c[1].1.mean > c[0].1.mean, "the N = all model is closer to copy than to an 8-task posterior");
+}
