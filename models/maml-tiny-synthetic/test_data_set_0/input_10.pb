@@ -1,2 +1,2 @@
 
-Bparams.mlp.2.biasJ¦Pö:êiô:Â	;
+Bparams.mlp.2.biasJð'Û<IRé<¨¶”<

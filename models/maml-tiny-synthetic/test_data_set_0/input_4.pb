@@ -1,2 +1,2 @@
 
-Binner_lrJc˜Ì=
+Binner_lrJp¹Õ=

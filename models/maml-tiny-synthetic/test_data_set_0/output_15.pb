@@ -1,2 +1,2 @@
 
-Badapted.mlp.2.biasJã@Æ<·^Î<ñoÚ;
+Badapted.mlp.2.biasJ¦ª<~ÄÐ<@Î;

@@ -1,2 +1,2 @@
 
-Bmeta.mlp.2.biasJ¦Pö:êiô:Â	;
+Bmeta.mlp.2.biasJð'Û<IRé<¨¶”<

@@ -1,2 +1,2 @@
 
-Bmeta.inner_lrJc˜Ì=
+Bmeta.inner_lrJp¹Õ=
