@@ -60,8 +60,12 @@ pub struct Comparison {
     pub adapt: AdaptConfig,
     /// ICRL: no demonstration and one.
     pub icrl: Vec<Point>,
-    /// MAML: by number of demonstrations.
+    /// MAML: by number of demonstrations, `adapt.steps` gradient steps each.
     pub maml: Vec<Point>,
+    /// MAML in one pass over the demonstrations: `ceil(episodes /
+    /// batch_episodes)` gradient steps, each demonstration used once (the
+    /// paper's "16 steps of 16 episodes" is its 256-episode point).
+    pub maml_one_pass: Vec<Point>,
     /// Reference policies on the same trial: the training pool's mean (no
     /// demonstration) and copy (replays one demonstration).
     pub references: Vec<(String, Interval)>,
@@ -90,6 +94,13 @@ pub fn compare(icrl: &IcrlPolicy, maml: &MamlPolicy, spec: &EvalSpec, max_episod
         .into_iter()
         .map(|e| Ok(Point { x: e, distance: evaluate_demos(&mut agent, &set.tasks, e, &set.env, spec.seed)? }))
         .collect::<Result<Vec<_>>>()?;
+    let one_pass = doubling(max_episodes)
+        .into_iter()
+        .map(|e| {
+            let mut agent = maml.agent(AdaptConfig { steps: e.div_ceil(adapt.batch_episodes.max(1)), ..adapt });
+            Ok(Point { x: e, distance: evaluate_demos(&mut agent, &set.tasks, e, &set.env, spec.seed)? })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut references = Vec::new();
     for mut p in icrl_env::reference_policies(&set.train, set.pairing, &set.env, set.pool_seed)? {
         let demos = match p.name().as_str() {
@@ -99,7 +110,7 @@ pub fn compare(icrl: &IcrlPolicy, maml: &MamlPolicy, spec: &EvalSpec, max_episod
         };
         references.push((p.name(), evaluate_demos(p.as_mut(), &set.tasks, demos, &set.env, spec.seed)?));
     }
-    Ok(Comparison { spec: spec.clone(), adapt, icrl: icrl_points, maml: maml_points, references })
+    Ok(Comparison { spec: spec.clone(), adapt, icrl: icrl_points, maml: maml_points, maml_one_pass: one_pass, references })
 }
 
 /// Draws the comparison: distance (with 95% intervals) against demonstrated
@@ -110,7 +121,7 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
     let err = |e: String| Error::BadInput(format!("plot: {e}"));
     // x position: 0 episodes at -1, then log2(e).
     let xpos = |e: usize| if e == 0 { -1.0 } else { (e as f64).log2() };
-    let all: Vec<&Point> = c.icrl.iter().chain(&c.maml).collect();
+    let all: Vec<&Point> = c.icrl.iter().chain(&c.maml).chain(&c.maml_one_pass).collect();
     let xmax = all.iter().map(|p| xpos(p.x)).fold(1.0, f64::max) + 0.5;
     let ymax = all.iter().map(|p| p.distance.mean + p.distance.half_width).fold(0.05, f64::max) * 1.15;
     {
@@ -133,7 +144,10 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
             mesh.disable_x_axis().disable_y_axis();
         }
         mesh.draw().map_err(|e| err(e.to_string()))?;
-        for (name, colour, pts) in [("MAML", RGBColor(30, 90, 200), &c.maml), ("ICRL", RGBColor(210, 40, 30), &c.icrl)] {
+        let fixed = format!("MAML, {} steps", c.adapt.steps);
+        let pass = format!("MAML, one pass ({} episodes a step)", c.adapt.batch_episodes);
+        let curves = [(fixed.as_str(), RGBColor(30, 90, 200), &c.maml), (pass.as_str(), RGBColor(120, 170, 240), &c.maml_one_pass), ("ICRL", RGBColor(210, 40, 30), &c.icrl)];
+        for (name, colour, pts) in curves {
             let s = chart
                 .draw_series(LineSeries::new(pts.iter().map(|p| (xpos(p.x), p.distance.mean)), colour.stroke_width(2)))
                 .map_err(|e| err(e.to_string()))?;

@@ -82,6 +82,9 @@ fn the_maml_and_compare_commands_work_and_reject_bad_arguments() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["maml"].as_array().unwrap().len(), 4, "0, 1, 2, 4 episodes");
+    assert_eq!(v["maml_one_pass"].as_array().unwrap().len(), 4);
+    // No demonstration and no step: both MAML curves start at the same point.
+    assert_eq!(v["maml"][0]["distance"], v["maml_one_pass"][0]["distance"]);
     assert_eq!(v["icrl"].as_array().unwrap().len(), 2, "0 and 1 episodes");
     assert!(png.exists() && std::fs::metadata(&png).unwrap().len() > 1000);
 

@@ -105,7 +105,8 @@ enum Command {
         json: bool,
     },
     /// Held-out distance against the number of demonstrated episodes: MAML
-    /// (0, 1, 2, 4, .. up to --max-episodes) against ICRL (0 and 1).
+    /// (0, 1, 2, 4, .. up to --max-episodes; with --steps gradient steps, and in
+    /// one pass over the demonstrations) against ICRL (0 and 1).
     Compare {
         /// The ICRL policy (.onnx); default: the shipped model.
         #[arg(long)]
@@ -253,10 +254,10 @@ fn run(cli: Cli) -> Result<()> {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&c)?);
             } else {
                 icrl_env::say!("{} {:?} tasks; MAML: {} gradient steps; trial closed-loop mean per-step distance ± 95% interval", c.spec.tasks, c.spec.split, c.adapt.steps);
-                icrl_env::say!("{:>22} {:>20} {:>20}", "demonstrated episodes", "ICRL", "MAML");
-                for p in &c.maml {
-                    let i = c.icrl.iter().find(|q| q.x == p.x).map_or("".to_string(), |q| q.distance.to_string());
-                    icrl_env::say!("{:>22} {:>20} {:>20}", p.x, i, p.distance.to_string());
+                icrl_env::say!("{:>22} {:>20} {:>20} {:>20}", "demonstrated episodes", "ICRL", "MAML", "MAML one pass");
+                for (p, q) in c.maml.iter().zip(&c.maml_one_pass) {
+                    let i = c.icrl.iter().find(|r| r.x == p.x).map_or("".to_string(), |r| r.distance.to_string());
+                    icrl_env::say!("{:>22} {:>20} {:>20} {:>20}", p.x, i, p.distance.to_string(), q.distance.to_string());
                 }
                 for (name, r) in &c.references {
                     icrl_env::say!("reference {name}: {r}");
