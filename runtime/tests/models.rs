@@ -23,7 +23,7 @@ fn every_shipped_model_replays_its_test_data_and_its_figures() {
         let eval_path = dir.join("eval.json");
         let recorded: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&eval_path).unwrap_or_else(|_| panic!("{} has no eval.json", dir.display()))).unwrap();
         let maml = recorded.get("by_steps").is_some();
-        let source = if maml { recorded["spec"]["source"].as_str().unwrap_or("synthetic") } else { recorded["source"].as_str().unwrap() };
+        let source = recorded["source"].as_str().unwrap();
         if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
             eprintln!("NOTICE: OMNIGLOT_DIR is unset; skipping the figures of {}", dir.display());
             checked += 1;

@@ -215,13 +215,15 @@ fn run(cli: Cli) -> Result<()> {
                 #[derive(Serialize)]
                 struct Out<'a> {
                     model: String,
+                    source: SourceKind,
                     spec: &'a EvalSpec,
                     episodes: usize,
                     adapt: AdaptConfig,
                     meta_inner_lr: f32,
                     by_steps: &'a [Point],
                 }
-                let out = Out { model: model.display().to_string(), spec: &spec, episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps: &curve };
+                let source = spec.source.unwrap_or(icrl_runtime::eval::trained_on(maml.info()).0.source);
+                let out = Out { model: model.display().to_string(), source, spec: &spec, episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps: &curve };
                 icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
             } else {
                 let lr = adapt.inner_lr.unwrap_or(maml.meta_inner_lr());

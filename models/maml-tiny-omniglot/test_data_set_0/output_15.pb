@@ -1,0 +1,2 @@
+
+Badapted.mlp.2.biasJÒv=œ=£Õ¼

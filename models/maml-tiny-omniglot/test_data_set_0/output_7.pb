@@ -1,0 +1,2 @@
+
+Bmeta.inner_lrJ!ò=
