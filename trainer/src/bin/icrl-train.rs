@@ -1,4 +1,6 @@
-//! `icrl-train`: pretrain the ICRL policy and export every checkpoint as ONNX.
+//! `icrl-train`: pretrain the ICRL policy (or meta-train the MAML baseline,
+//! `kind = "maml"`, e.g. `--config trainer/configs/maml-tiny.toml`) and export
+//! every checkpoint as ONNX.
 //!
 //! `icrl-train --config trainer/configs/tiny.toml --steps 2000 --out runs/tiny`
 //! reaches, on held-out synthetic glyphs, a closed-loop one-shot distance well
@@ -12,7 +14,7 @@ use anyhow::Context;
 use clap::Parser;
 use icrl_trainer::{Error, TrainConfig};
 
-/// Pretrain the ICRL transformer on expert stroke sequences.
+/// Pretrain the ICRL transformer (or meta-train the MAML baseline) on expert stroke sequences.
 #[derive(Parser)]
 #[command(name = "icrl-train", version)]
 struct Args {
