@@ -370,7 +370,7 @@ mod tests {
 
     #[test]
     fn presets_parse_and_validate() {
-        for p in ["tiny", "small", "paper", "maml-tiny"] {
+        for p in ["tiny", "small", "paper", "maml-tiny", "maml-paper"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{p}.toml"));
             let cfg = TrainConfig::read(&path).unwrap_or_else(|e| panic!("{p}: {e}"));
             assert_eq!(cfg.name, p);
