@@ -39,7 +39,8 @@ pub struct MamlPolicy {
     embed_dim: usize,
     meta: Vec<TValue>,
     meta_lr: f32,
-    inputs: Vec<String>,
+    /// What each graph input is, in graph order (resolved once at load).
+    slots: Vec<Slot>,
     encoder: Plan,
     policy: Plan,
     adapt: Plan,
@@ -47,6 +48,28 @@ pub struct MamlPolicy {
 
 fn weight_names(layers: usize) -> Vec<String> {
     (0..layers).flat_map(|l| [format!("mlp.{l}.weight"), format!("mlp.{l}.bias")]).collect()
+}
+
+/// The shape of weight `i` (`W_l (in, out)` at even `i`, `b_l (out)` at odd).
+fn weight_shape(widths: &[usize], i: usize) -> Vec<usize> {
+    let l = i / 2;
+    if i % 2 == 0 {
+        vec![widths[l], widths[l + 1]]
+    } else {
+        vec![widths[l + 1]]
+    }
+}
+
+/// One graph input of a MAML file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Slot {
+    Image,
+    Embedding,
+    History,
+    Targets,
+    InnerLr,
+    /// `params.*`: the index into the weight list.
+    Weight(usize),
 }
 
 impl MamlPolicy {
@@ -87,14 +110,25 @@ impl MamlPolicy {
         }
         let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
         let s = info.image_size;
+        let slots = inputs
+            .iter()
+            .map(|n| {
+                Ok(match n.as_str() {
+                    "image" => Slot::Image,
+                    "embedding" => Slot::Embedding,
+                    "history" => Slot::History,
+                    "targets" => Slot::Targets,
+                    "inner_lr" => Slot::InnerLr,
+                    other => match names.iter().position(|m| other.strip_prefix("params.") == Some(m.as_str())) {
+                        Some(i) => Slot::Weight(i),
+                        None => return Err(foreign(format!("unexpected graph input {other:?}"))),
+                    },
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let param_shape = |n: &str| -> Vec<TDim> {
-            let i = names.iter().position(|m| n.strip_prefix("params.") == Some(m.as_str())).unwrap_or(0);
-            let l = i / 2;
-            if i % 2 == 0 {
-                vec![widths[l].into(), widths[l + 1].into()]
-            } else {
-                vec![widths[l + 1].into()]
-            }
+            let i = names.iter().position(|m| n.strip_prefix("params.") == Some(m.as_str())).expect("checked above");
+            weight_shape(&widths, i).into_iter().map(TDim::from).collect()
         };
         // rows: the row count of the parts that read embedding / history / targets.
         let facts = |images: usize, rows: TDim, target_rows: TDim| {
@@ -120,7 +154,7 @@ impl MamlPolicy {
         adapt_out.extend(names.iter().map(|n| format!("adapted.{n}")));
         let adapt = plan(&model, &inputs, facts(0, r.clone(), r), &adapt_out, name)?;
 
-        let mut me = MamlPolicy { info, widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, inputs, encoder, policy, adapt };
+        let mut me = MamlPolicy { info, widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, slots, encoder, policy, adapt };
         let feed = me.feed(&[], &[], &[], 0.0, None, 0)?;
         let mut out = me.run_plan(&meta_plan, feed)?;
         let lr_t = out.pop().expect("meta.inner_lr");
@@ -142,31 +176,20 @@ impl MamlPolicy {
     fn feed(&self, emb: &[f32], hist: &[f32], targets: &[f32], lr: f32, weights: Option<&[TValue]>, images: usize) -> Result<TVec<TValue>> {
         let s = self.info.image_size;
         let rows = hist.len() / HISTORY_DIM;
-        let layers = self.widths.len() - 1;
-        let names = weight_names(layers);
-        self.inputs
+        let known = weights.or((!self.meta.is_empty()).then_some(self.meta.as_slice()));
+        self.slots
             .iter()
-            .map(|n| -> Result<TValue> {
-                Ok(match n.as_str() {
-                    "image" => zeros(&[images, 1, s, s]),
-                    "embedding" => Tensor::from_shape(&[rows, self.embed_dim], emb)?.into_tvalue(),
-                    "history" => Tensor::from_shape(&[rows, HISTORY_DIM], hist)?.into_tvalue(),
-                    "targets" => Tensor::from_shape(&[targets.len() / ACTION_DIM, ACTION_DIM], targets)?.into_tvalue(),
-                    "inner_lr" => Tensor::from_shape(&[1], &[lr])?.into_tvalue(),
-                    other => {
-                        let i = names.iter().position(|m| other.strip_prefix("params.") == Some(m.as_str())).unwrap_or(0);
-                        match weights.or((!self.meta.is_empty()).then_some(self.meta.as_slice())) {
-                            Some(w) => w[i].clone(),
-                            None => {
-                                let l = i / 2;
-                                if i % 2 == 0 {
-                                    zeros(&[self.widths[l], self.widths[l + 1]])
-                                } else {
-                                    zeros(&[self.widths[l + 1]])
-                                }
-                            }
-                        }
-                    }
+            .map(|slot| -> Result<TValue> {
+                Ok(match *slot {
+                    Slot::Image => zeros(&[images, 1, s, s]),
+                    Slot::Embedding => Tensor::from_shape(&[rows, self.embed_dim], emb)?.into_tvalue(),
+                    Slot::History => Tensor::from_shape(&[rows, HISTORY_DIM], hist)?.into_tvalue(),
+                    Slot::Targets => Tensor::from_shape(&[targets.len() / ACTION_DIM, ACTION_DIM], targets)?.into_tvalue(),
+                    Slot::InnerLr => Tensor::from_shape(&[1], &[lr])?.into_tvalue(),
+                    Slot::Weight(i) => match known {
+                        Some(w) => w[i].clone(),
+                        None => zeros(&weight_shape(&self.widths, i)),
+                    },
                 })
             })
             .collect()
@@ -192,7 +215,7 @@ impl MamlPolicy {
         let s = self.info.image_size;
         self.info.check_goal(goal)?;
         let mut feed = self.feed(&[], &[], &[], 0.0, None, 1)?;
-        let ix = self.inputs.iter().position(|n| n == "image").expect("checked at load");
+        let ix = self.slots.iter().position(|&n| n == Slot::Image).expect("checked at load");
         feed[ix] = Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue();
         let out = self.run_plan(&self.encoder, feed)?;
         Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
