@@ -8,15 +8,44 @@
 //! final map (4 x 4 at S = 32) and the coordinate channels keep where the ink is.
 
 use candle_core::{DType, Device, Module, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, Init, VarBuilder};
+use candle_nn::{Init, VarBuilder};
 
-use crate::ops::Linear;
+use crate::im2col::conv2d_nhwc;
+use crate::ops::{fused, Linear};
 
 use crate::config::EncoderConfig;
 
+/// A 3x3 convolution with padding 1 and its weight `(Cout, Cin, 3, 3)`.
+struct Conv {
+    weight: Tensor,
+    bias: Tensor,
+    stride: usize,
+}
+
+impl Conv {
+    /// On NCHW input: candle's conv2d (the composite baseline).
+    fn forward_nchw(&self, x: &Tensor) -> Result<Tensor> {
+        let y = x.conv2d(&self.weight, 1, self.stride, 1, 1)?;
+        y.broadcast_add(&self.bias.reshape((1, self.bias.dim(0)?, 1, 1))?)
+    }
+
+    /// On NHWC input: im2col and one GEMM (the fused path).
+    fn forward_nhwc(&self, x: &Tensor) -> Result<Tensor> {
+        conv2d_nhwc(x, &self.weight, Some(&self.bias), self.stride, 1)
+    }
+
+    fn forward(&self, x: &Tensor, nhwc: bool) -> Result<Tensor> {
+        if nhwc {
+            self.forward_nhwc(x)
+        } else {
+            self.forward_nchw(x)
+        }
+    }
+}
+
 struct ResBlock {
-    conv1: Conv2d,
-    conv2: Conv2d,
+    conv1: Conv,
+    conv2: Conv,
 }
 
 impl ResBlock {
@@ -24,23 +53,23 @@ impl ResBlock {
         Ok(Self { conv1: conv(c, c, 1, false, vb.pp("conv1"))?, conv2: conv(c, c, 1, true, vb.pp("conv2"))? })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.conv2.forward(&self.conv1.forward(x)?.relu()?)?;
+    fn forward(&self, x: &Tensor, nhwc: bool) -> Result<Tensor> {
+        let y = self.conv2.forward(&self.conv1.forward(x, nhwc)?.relu()?, nhwc)?;
         (x + y)?.relu()
     }
 }
 
 struct Stage {
-    down: Conv2d,
+    down: Conv,
     blocks: Vec<ResBlock>,
 }
 
 /// A 3x3 convolution with padding 1. `zero` initialises it to output zeros.
-fn conv(cin: usize, cout: usize, stride: usize, zero: bool, vb: VarBuilder) -> Result<Conv2d> {
+fn conv(cin: usize, cout: usize, stride: usize, zero: bool, vb: VarBuilder) -> Result<Conv> {
     let init = if zero { Init::Const(0.0) } else { candle_nn::init::DEFAULT_KAIMING_NORMAL };
-    let w = vb.get_with_hints((cout, cin, 3, 3), "weight", init)?;
-    let b = vb.get_with_hints(cout, "bias", Init::Const(0.0))?;
-    Ok(Conv2d::new(w, Some(b), Conv2dConfig { padding: 1, stride, dilation: 1, groups: 1, cudnn_fwd_algo: None }))
+    let weight = vb.get_with_hints((cout, cin, 3, 3), "weight", init)?;
+    let bias = vb.get_with_hints(cout, "bias", Init::Const(0.0))?;
+    Ok(Conv { weight, bias, stride })
 }
 
 /// The coordinate channels `(1, 2, S, S)`: x then y, pixel centres in `[0, 1]`.
@@ -56,7 +85,7 @@ pub struct ImageEncoder {
     cfg: EncoderConfig,
     image_size: usize,
     coords: Option<Tensor>,
-    stem: Conv2d,
+    stem: Conv,
     stages: Vec<Stage>,
     proj: Linear,
 }
@@ -90,20 +119,37 @@ impl ImageEncoder {
 
     /// # Shapes
     /// `images: (N, 1, S, S) -> (N, C)`
+    ///
+    /// With the fused ops on (the default) the convolutions run channels
+    /// last through im2col; the final map is put back in NCHW order before
+    /// flattening, so both paths compute the same function and `enc.proj`
+    /// keeps its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
-        let n = images.dim(0)?;
-        let x = match &self.coords {
-            Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, self.image_size, self.image_size))?.contiguous()?], 1)?,
-            None => images.clone(),
+        let nhwc = fused();
+        let (n, s) = (images.dim(0)?, self.image_size);
+        let mut x = if nhwc {
+            let img = images.reshape((n, s, s, 1))?; // one channel: NCHW and NHWC share the layout
+            match &self.coords {
+                Some(c) => Tensor::cat(&[img, c.permute((0, 2, 3, 1))?.broadcast_as((n, s, s, 2))?.contiguous()?], 3)?,
+                None => img,
+            }
+        } else {
+            match &self.coords {
+                Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, s, s))?.contiguous()?], 1)?,
+                None => images.clone(),
+            }
         };
-        let mut x = self.stem.forward(&x)?.relu()?; // (N, C0, S, S)
+        x = self.stem.forward(&x, nhwc)?.relu()?; // (N, C0, S, S) or (N, S, S, C0)
         for st in &self.stages {
-            x = st.down.forward(&x)?.relu()?; // (N, Cs, S/2^s, ..)
+            x = st.down.forward(&x, nhwc)?.relu()?; // halves the side
             for b in &st.blocks {
-                x = b.forward(&x)?;
+                x = b.forward(&x, nhwc)?;
             }
         }
-        let x = x.flatten_from(1)?; // (N, C_last * side^2)
+        if nhwc {
+            x = x.permute((0, 3, 1, 2))?; // (N, C_last, side, side)
+        }
+        let x = x.flatten_from(1)?; // (N, C_last * side^2), NCHW order
         self.proj.forward(&x.to_dtype(DType::F32)?) // (N, C)
     }
 }

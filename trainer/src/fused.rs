@@ -12,9 +12,9 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, S
 use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.
-const ROWS_PER_TASK: usize = 64;
+pub(crate) const ROWS_PER_TASK: usize = 64;
 
-fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
     let CpuStorage::F32(v) = s else { candle_core::bail!("{what}: only f32 is supported") };
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&v[a..b]),
@@ -268,35 +268,22 @@ pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     y.reshape(out)
 }
 
+/// Shared by the property tests of the fused ops: compare a fused op with
+/// its composite candle version.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use candle_core::{Device, Var, D};
-    use proptest::prelude::*;
+pub(crate) mod testing {
+    use candle_core::{Device, Tensor, Var};
 
-    fn rel(a: &Tensor, b: &Tensor) -> f64 {
+    /// Largest absolute difference relative to the largest magnitude of `b`.
+    pub fn rel(a: &Tensor, b: &Tensor) -> f64 {
         let d: f32 = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
         let s: f32 = b.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
         d as f64 / (s as f64).max(1e-6)
     }
 
-    fn composite_softmax(x: &Tensor) -> Tensor {
-        let m = x.max_keepdim(D::Minus1).unwrap();
-        let e = x.broadcast_sub(&m).unwrap().exp().unwrap();
-        e.broadcast_div(&e.sum_keepdim(D::Minus1).unwrap()).unwrap()
-    }
-
-    fn composite_layer_norm(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
-        let mean = x.mean_keepdim(D::Minus1).unwrap();
-        let xc = x.broadcast_sub(&mean).unwrap();
-        let var = xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
-        let xn = xc.broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap()).unwrap();
-        xn.broadcast_mul(w).unwrap().broadcast_add(b).unwrap()
-    }
-
     /// Forward and every gradient of `fused` and `composite` on the same
     /// inputs and the same random upstream gradient agree within 1e-4.
-    fn check(inputs: &[Var], fused: impl Fn(&[Tensor]) -> Tensor, composite: impl Fn(&[Tensor]) -> Tensor) {
+    pub fn check(inputs: &[Var], fused: impl Fn(&[Tensor]) -> Tensor, composite: impl Fn(&[Tensor]) -> Tensor) {
         let ts: Vec<Tensor> = inputs.iter().map(|v| v.as_tensor().clone()).collect();
         let (yf, yc) = (fused(&ts), composite(&ts));
         assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
@@ -311,8 +298,31 @@ mod tests {
         }
     }
 
-    fn var(shape: &[usize], scale: f32) -> Var {
+    pub fn var(shape: &[usize], scale: f32) -> Var {
         Var::from_tensor(&(Tensor::randn(0f32, 1.0, shape, &Device::Cpu).unwrap() * scale as f64).unwrap()).unwrap()
+    }
+
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testing::{check, var};
+    use super::*;
+    use candle_core::{Device, Var, D};
+    use proptest::prelude::*;
+
+    fn composite_softmax(x: &Tensor) -> Tensor {
+        let m = x.max_keepdim(D::Minus1).unwrap();
+        let e = x.broadcast_sub(&m).unwrap().exp().unwrap();
+        e.broadcast_div(&e.sum_keepdim(D::Minus1).unwrap()).unwrap()
+    }
+
+    fn composite_layer_norm(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
+        let mean = x.mean_keepdim(D::Minus1).unwrap();
+        let xc = x.broadcast_sub(&mean).unwrap();
+        let var = xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
+        let xn = xc.broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap()).unwrap();
+        xn.broadcast_mul(w).unwrap().broadcast_add(b).unwrap()
     }
 
     proptest! {

@@ -20,6 +20,7 @@ pub mod learner;
 pub mod maml;
 pub mod export;
 pub mod fused;
+pub mod im2col;
 pub mod model;
 pub mod ops;
 pub mod optim;
