@@ -7,6 +7,12 @@
 //! both alike; the ratio of the medians is printed.
 //! Run: cargo bench --profile dev -p icrl-trainer --bench train_step [-- tiny|small]
 
+/// mimalloc keeps freed pages for reuse: with the system allocator every
+/// large tensor of a step is a fresh mmap whose pages fault in again, which
+/// cost about a third of the decoder's time (docs/PERFORMANCE.md).
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;

@@ -1,6 +1,6 @@
 //! Fused CPU operations with hand-written backward passes, as candle custom
-//! ops (issue 5): softmax over the last axis, layer norm, and the bias add of
-//! a linear layer. candle's composite versions build many small nodes whose
+//! ops (issue 5): softmax over the last axis, layer norm, the exact GELU, and
+//! the bias add of a linear layer. candle's composite versions build many small nodes whose
 //! backward passes reduce over leading axes on one thread; these run each
 //! pass as one loop over rows, split across threads, and reduce bias and
 //! scale gradients with per-thread partial sums.
@@ -13,6 +13,8 @@ use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.
 pub(crate) const ROWS_PER_TASK: usize = 64;
+/// Elements per parallel task of an elementwise op.
+const ELEMS_PER_TASK: usize = 16 * 1024;
 
 pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
     let CpuStorage::F32(v) = s else { candle_core::bail!("{what}: only f32 is supported") };
@@ -188,6 +190,74 @@ pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor
     x.contiguous()?.apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps: eps as f32 })
 }
 
+// ------------------------------------------------------------------- GELU
+
+/// `Phi(x)` (the standard normal CDF) and the density `phi(x)`, sharing one
+/// `exp`: `erfc` by Abramowitz and Stegun 7.1.26 (absolute error below
+/// 1.5e-7), so `x Phi(x)` is the exact (erf) GELU to float precision.
+#[inline]
+fn normal_cdf_pdf(x: f32) -> (f32, f32) {
+    const P: f32 = 0.327_591_1;
+    const A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_7, -1.453_152_1, 1.061_405_4];
+    let z = x.abs() * std::f32::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + P * z);
+    let e = (-z * z).exp();
+    let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
+    let half_erfc = 0.5 * poly * e;
+    let cdf = if x >= 0.0 { 1.0 - half_erfc } else { half_erfc };
+    (cdf, e * 0.398_942_3) // e^{-x^2/2} / sqrt(2 pi)
+}
+
+struct Gelu;
+struct GeluBackward;
+
+impl CustomOp1 for Gelu {
+    fn name(&self) -> &'static str {
+        "fused-gelu"
+    }
+
+    /// `x Phi(x)` elementwise.
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s, l, self.name())?;
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| {
+            yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = v * normal_cdf_pdf(v).0);
+        });
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(x.apply_op2_no_bwd(&grad.contiguous()?, &GeluBackward)?))
+    }
+}
+
+impl CustomOp2 for GeluBackward {
+    fn name(&self) -> &'static str {
+        "fused-gelu-backward"
+    }
+
+    /// `dx = g (Phi(x) + x phi(x))`.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        if x.len() != g.len() {
+            candle_core::bail!("{}: {} inputs but {} gradients", self.name(), x.len(), g.len());
+        }
+        let mut dx = vec![0f32; x.len()];
+        dx.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (xc, gc))| {
+            for ((d, &v), &gv) in dc.iter_mut().zip(xc).zip(gc) {
+                let (cdf, pdf) = normal_cdf_pdf(v);
+                *d = gv * (cdf + v * pdf);
+            }
+        });
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// The exact (erf) GELU `x Phi(x)`, as candle's `gelu_erf` and ONNX `Gelu`.
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    x.contiguous()?.apply_op1(Gelu)
+}
+
 // --------------------------------------------------------------- bias add
 
 struct AddBias;
@@ -338,6 +408,12 @@ mod tests {
         fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 2usize..130, scale in 0.1f32..5.0) {
             let (x, w, bias) = (var(&[b, rows, c], scale), var(&[c], 1.0), var(&[c], 1.0));
             check(&[x, w, bias], |t| layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(), |t| composite_layer_norm(&t[0], &t[1], &t[2]));
+        }
+
+        #[test]
+        fn gelu_matches_candle_gelu_erf(rows in 1usize..200, c in 1usize..100, scale in 0.1f32..6.0) {
+            let x = var(&[rows, c], scale);
+            check(&[x], |t| gelu(&t[0]).unwrap(), |t| t[0].gelu_erf().unwrap());
         }
 
         #[test]

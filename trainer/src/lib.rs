@@ -19,6 +19,7 @@ pub mod error;
 pub mod learner;
 pub mod maml;
 pub mod export;
+pub mod attention;
 pub mod fused;
 pub mod im2col;
 pub mod model;

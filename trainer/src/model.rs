@@ -15,7 +15,8 @@ use icrl_env::{ACTION_DIM, OBS_DIM};
 
 use crate::config::{EncoderConfig, GptConfig};
 use crate::encoder::ImageEncoder;
-use crate::ops::{softmax_last, LayerNorm, Linear};
+use crate::attention::causal_attention;
+use crate::ops::{fused, gelu, softmax_last, LayerNorm, Linear};
 
 /// Cached keys and values per layer, each `(B, n_head, past, head_dim)`.
 pub type KvCache = Vec<(Tensor, Tensor)>;
@@ -54,6 +55,12 @@ impl Attention {
         let split = |i: usize| -> Result<Tensor> {
             qkv.narrow(D::Minus1, i * c, c)?.reshape((b, t, self.n_head, self.head_dim))?.transpose(1, 2)?.contiguous()
         }; // (B, h, T, hd)
+        if past.is_none() && fused() {
+            // Full sequence: the fused causal attention (the mask is causal by
+            // construction here, P = 0); keys and values still feed the cache.
+            let y = causal_attention(&qkv, self.n_head)?;
+            return Ok((self.c_proj.forward(&y)?, (split(1)?, split(2)?)));
+        }
         let (q, mut k, mut v) = (split(0)?, split(1)?, split(2)?);
         if let Some((pk, pv)) = past {
             k = Tensor::cat(&[pk, &k], 2)?; // (B, h, P + T, hd)
@@ -83,7 +90,7 @@ impl Mlp {
     /// # Shapes
     /// `(B, T, C) -> (B, T, C)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.c_proj.forward(&self.c_fc.forward(x)?.gelu_erf()?)
+        self.c_proj.forward(&gelu(&self.c_fc.forward(x)?)?)
     }
 }
 

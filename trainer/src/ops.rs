@@ -83,6 +83,15 @@ impl Module for LayerNorm {
     }
 }
 
+/// The exact (erf) GELU.
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    if fused() {
+        crate::fused::gelu(x)
+    } else {
+        x.gelu_erf()
+    }
+}
+
 /// Softmax over the last dimension from differentiable ops.
 pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
     if fused() {

@@ -6,9 +6,14 @@
 //! reaches, on held-out synthetic glyphs, a closed-loop one-shot distance well
 //! below its zero-shot distance (see docs/RESULTS.md for measured figures).
 
+/// mimalloc keeps freed pages for reuse: with the system allocator every
+/// large tensor of a step is a fresh mmap whose pages fault in again, which
+/// cost about a third of the decoder's time (docs/PERFORMANCE.md).
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
-
 
 use anyhow::Context;
 use clap::Parser;
