@@ -5,6 +5,9 @@
 //! norm / softmax / linear (the baseline) and with the fused ops of
 //! `icrl_trainer::fused`, interleaved step by step so that machine noise hits
 //! both alike; the ratio of the medians is printed.
+//! It also measures candle's GEMM rate (1024^3) and prints each step against
+//! its FLOP floor at that rate. `bench/step_vs_torch.sh` runs this and the
+//! PyTorch reference (bench/torch_step.py) side by side.
 //! Run: cargo bench --profile dev -p icrl-trainer --bench train_step [-- tiny|small]
 
 /// mimalloc keeps freed pages for reuse: with the system allocator every
@@ -50,7 +53,26 @@ fn forward_flops(cfg: &TrainConfig) -> f64 {
     dec + k * enc
 }
 
-fn bench(preset: &str) -> f64 {
+/// The GEMM rate of this machine through candle: median of 5 products of
+/// 1024 x 1024 matrices, in GFLOP/s. The FLOP floor of a step is its FLOPs at
+/// this rate.
+fn gemm_rate() -> f64 {
+    let dev = Device::Cpu;
+    let a = candle_core::Tensor::randn(0f32, 1.0, (1024, 1024), &dev).expect("matrix");
+    let mut times: Vec<f64> = (0..6)
+        .map(|_| {
+            let t = Instant::now();
+            let c = a.matmul(&a).expect("matmul");
+            let _ = c.sum_all().and_then(|s| s.to_scalar::<f32>());
+            t.elapsed().as_secs_f64()
+        })
+        .skip(1)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    2.0 * 1024f64.powi(3) / times[times.len() / 2] / 1e9
+}
+
+fn bench(preset: &str, rate: f64) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{preset}.toml"));
     let cfg = TrainConfig::read(&path).expect("preset");
     let params = Params::new(0);
@@ -109,15 +131,27 @@ fn bench(preset: &str) -> f64 {
     }
     let ratio = medians[0] / medians[1];
     println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 interleaved steps each)");
+    let floor = flops / (rate * 1e9);
+    println!(
+        "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor, composite = {:.2}x",
+        floor * 1e3,
+        medians[1] / floor,
+        medians[0] / floor
+    );
+    println!("RESULT {preset} candle-composite {:.1}", medians[0] * 1e3);
+    println!("RESULT {preset} candle-fused {:.1}", medians[1] * 1e3);
+    println!("RESULT {preset} floor {:.1}", floor * 1e3);
     ratio
 }
 
 fn main() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     println!("training step, median of 7 per mode, {} threads", candle_core::utils::get_num_threads());
+    let rate = gemm_rate();
+    println!("GEMM rate (candle, 1024^3, median of 5): {rate:.1} GFLOP/s");
     for p in ["tiny", "small"] {
         if which.is_empty() || which.iter().any(|w| w == p) {
-            let _ = bench(p);
+            let _ = bench(p, rate);
         }
     }
 }

@@ -10,7 +10,7 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::im2col::conv2d_nhwc;
+use crate::im2col::conv2d_nhwc_relu;
 use crate::ops::{fused, Linear};
 
 use crate::config::EncoderConfig;
@@ -29,16 +29,17 @@ impl Conv {
         y.broadcast_add(&self.bias.reshape((1, self.bias.dim(0)?, 1, 1))?)
     }
 
-    /// On NHWC input: im2col and one GEMM (the fused path).
-    fn forward_nhwc(&self, x: &Tensor) -> Result<Tensor> {
-        conv2d_nhwc(x, &self.weight, Some(&self.bias), self.stride, 1)
-    }
-
-    fn forward(&self, x: &Tensor, nhwc: bool) -> Result<Tensor> {
+    /// `relu(residual + conv(x))`. On NHWC input (the fused path) the
+    /// convolution is im2col and one GEMM, and the bias, residual and ReLU run
+    /// as one pass after it; on NCHW input it is candle's conv2d.
+    fn forward_relu(&self, x: &Tensor, residual: Option<&Tensor>, nhwc: bool) -> Result<Tensor> {
         if nhwc {
-            self.forward_nhwc(x)
-        } else {
-            self.forward_nchw(x)
+            return conv2d_nhwc_relu(x, &self.weight, &self.bias, self.stride, 1, residual);
+        }
+        let y = self.forward_nchw(x)?;
+        match residual {
+            Some(r) => (y + r)?.relu(),
+            None => y.relu(),
         }
     }
 }
@@ -54,8 +55,8 @@ impl ResBlock {
     }
 
     fn forward(&self, x: &Tensor, nhwc: bool) -> Result<Tensor> {
-        let y = self.conv2.forward(&self.conv1.forward(x, nhwc)?.relu()?, nhwc)?;
-        (x + y)?.relu()
+        let y = self.conv1.forward_relu(x, None, nhwc)?;
+        self.conv2.forward_relu(&y, Some(x), nhwc)
     }
 }
 
@@ -139,9 +140,9 @@ impl ImageEncoder {
                 None => images.clone(),
             }
         };
-        x = self.stem.forward(&x, nhwc)?.relu()?; // (N, C0, S, S) or (N, S, S, C0)
+        x = self.stem.forward_relu(&x, None, nhwc)?; // (N, C0, S, S) or (N, S, S, C0)
         for st in &self.stages {
-            x = st.down.forward(&x, nhwc)?.relu()?; // halves the side
+            x = st.down.forward_relu(&x, None, nhwc)?; // halves the side
             for b in &st.blocks {
                 x = b.forward(&x, nhwc)?;
             }

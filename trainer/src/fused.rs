@@ -316,6 +316,57 @@ impl CustomOp1 for ColumnSums {
     }
 }
 
+struct AddBiasRelu;
+struct ReluBackward;
+
+impl CustomOp2 for AddBiasRelu {
+    fn name(&self) -> &'static str {
+        "fused-add-bias-relu"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let c = last_dim(l1);
+        if b.len() != c {
+            candle_core::bail!("{}: the bias must have {c} values", self.name());
+        }
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
+            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+                yr.iter_mut().zip(xr).zip(b).for_each(|((o, xv), bv)| *o = (xv + bv).max(0.0));
+            }
+        });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, b: &Tensor, res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let dx = res.apply_op2_no_bwd(&g.contiguous()?, &ReluBackward)?;
+        let db = dx.apply_op1_no_bwd(&ColumnSums)?.reshape(b.shape())?;
+        Ok((Some(dx), Some(db)))
+    }
+}
+
+impl CustomOp2 for ReluBackward {
+    fn name(&self) -> &'static str {
+        "fused-relu-backward"
+    }
+
+    /// `g` where the output was positive, else 0.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (y, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let mut dx = vec![0f32; y.len()];
+        dx.par_chunks_mut(ELEMS_PER_TASK).zip(y.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (yc, gc))| {
+            dc.iter_mut().zip(yc).zip(gc).for_each(|((d, &yv), &gv)| *d = if yv > 0.0 { gv } else { 0.0 });
+        });
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// `max(x + b, 0)` with `b: (C)` broadcast over the rows of `x: (.., C)`.
+pub fn add_bias_relu(x: &Tensor, b: &Tensor) -> Result<Tensor> {
+    x.contiguous()?.apply_op2(&b.contiguous()?, AddBiasRelu)
+}
+
 /// `x + b` with `b: (C)` broadcast over the rows of `x: (.., C)`.
 pub fn add_bias(x: &Tensor, b: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op2(&b.contiguous()?, AddBias)
@@ -414,6 +465,12 @@ mod tests {
         fn gelu_matches_candle_gelu_erf(rows in 1usize..200, c in 1usize..100, scale in 0.1f32..6.0) {
             let x = var(&[rows, c], scale);
             check(&[x], |t| gelu(&t[0]).unwrap(), |t| t[0].gelu_erf().unwrap());
+        }
+
+        #[test]
+        fn add_bias_relu_matches_the_composite(rows in 1usize..300, c in 1usize..70) {
+            let (x, b) = (var(&[rows, c], 1.0), var(&[c], 1.0));
+            check(&[x, b], |t| add_bias_relu(&t[0], &t[1]).unwrap(), |t| t[0].broadcast_add(&t[1]).unwrap().relu().unwrap());
         }
 
         #[test]

@@ -13,7 +13,7 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::fused::{add_bias, f32_slice};
+use crate::fused::{add_bias, add_bias_relu, f32_slice};
 
 /// The geometry of one square-kernel convolution on an NHWC input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -129,13 +129,9 @@ impl CustomOp1 for Col2Im {
     }
 }
 
-/// A 2-D convolution on channels-last input, with a square kernel, zero
-/// padding `pad` and `stride`.
-///
-/// # Shapes
-/// `x: (N, H, W, Cin)`, `weight: (Cout, Cin, k, k)` (the ONNX / candle layout),
-/// `bias: (Cout)` -> `(N, Ho, Wo, Cout)`.
-pub fn conv2d_nhwc(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: usize, pad: usize) -> Result<Tensor> {
+/// The convolution's output rows before the bias: `(N Ho Wo, Cout)` and the
+/// output geometry `(N, Ho, Wo, Cout)`.
+fn conv_rows(x: &Tensor, weight: &Tensor, stride: usize, pad: usize) -> Result<(Tensor, (usize, usize, usize, usize))> {
     let (cout, cin, k, k2) = weight.dims4()?;
     if k != k2 {
         candle_core::bail!("conv2d_nhwc: only square kernels, got {k}x{k2}");
@@ -146,12 +142,39 @@ pub fn conv2d_nhwc(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: u
     }
     let cols = x.contiguous()?.apply_op1(Im2Col(g))?; // (N Ho Wo, k k Cin)
     let w = weight.permute((0, 2, 3, 1))?.reshape((cout, g.patch()))?; // (Cout, k k Cin)
-    let y = cols.matmul(&w.t()?)?; // (N Ho Wo, Cout)
+    Ok((cols.matmul(&w.t()?)?, (g.n, g.out_h(), g.out_w(), cout)))
+}
+
+/// A 2-D convolution on channels-last input, with a square kernel, zero
+/// padding `pad` and `stride`.
+///
+/// # Shapes
+/// `x: (N, H, W, Cin)`, `weight: (Cout, Cin, k, k)` (the ONNX / candle layout),
+/// `bias: (Cout)` -> `(N, Ho, Wo, Cout)`.
+pub fn conv2d_nhwc(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: usize, pad: usize) -> Result<Tensor> {
+    let (y, out) = conv_rows(x, weight, stride, pad)?;
     let y = match bias {
         Some(b) => add_bias(&y, b)?,
         None => y,
     };
-    y.reshape((g.n, g.out_h(), g.out_w(), cout))
+    y.reshape(out)
+}
+
+/// `relu(residual + conv(x) + bias)` in one epilogue pass after the GEMM
+/// (`residual` of the output's shape, or none).
+///
+/// # Shapes
+/// as [`conv2d_nhwc`]; `residual: (N, Ho, Wo, Cout)`.
+pub fn conv2d_nhwc_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, stride: usize, pad: usize, residual: Option<&Tensor>) -> Result<Tensor> {
+    let (y, out) = conv_rows(x, weight, stride, pad)?;
+    let y = match residual {
+        Some(r) => {
+            let r = r.reshape(y.shape())?;
+            (y + r)?
+        }
+        None => y,
+    };
+    add_bias_relu(&y, bias)?.reshape(out)
 }
 
 #[cfg(test)]
@@ -210,6 +233,16 @@ mod tests {
             let rhs: f32 = (x * back).unwrap().sum_all().unwrap().to_scalar().unwrap();
             prop_assert!((lhs - rhs).abs() <= 1e-4 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
         }
+    }
+
+    #[test]
+    fn the_relu_epilogue_matches_conv_then_relu() {
+        let (x, w, b, r) = (var(&[2, 6, 6, 3], 1.0), var(&[4, 3, 3, 3], 0.5), var(&[4], 1.0), var(&[2, 3, 3, 4], 1.0));
+        check(
+            &[x, w, b, r],
+            |t| conv2d_nhwc_relu(&t[0], &t[1], &t[2], 2, 1, Some(&t[3])).unwrap(),
+            |t| (conv2d_nhwc(&t[0], &t[1], Some(&t[2]), 2, 1).unwrap() + &t[3]).unwrap().relu().unwrap(),
+        );
     }
 
     #[test]
