@@ -1,0 +1,60 @@
+//! The training step split into its two networks: median forward and
+//! backward time of the image encoder (on the batch's B x K images) and of
+//! the decoder (on B sequences of token embeddings), for profiling.
+//!
+//! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both] [rounds]`
+//! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`).
+
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{Device, Tensor};
+use icrl_trainer::params::Params;
+use icrl_trainer::train::build_model;
+use icrl_trainer::TrainConfig;
+
+fn median_ms(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN) * 1e3
+}
+
+/// Forward (with a scalar loss read back) and backward times of `f`, seconds.
+fn time_pass(f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<(f64, f64)> {
+    let t0 = Instant::now();
+    let loss = f()?.sqr()?.sum_all()?;
+    let _ = loss.to_scalar::<f32>()?;
+    let t1 = Instant::now();
+    let _ = loss.backward()?;
+    Ok(((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64()))
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let preset = args.first().map_or("tiny", String::as_str);
+    let part = args.get(1).map_or("both", String::as_str);
+    let rounds: usize = args.get(2).map(|r| r.parse()).transpose().context("rounds must be a number")?.unwrap_or(6);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{preset}.toml"));
+    let cfg = TrainConfig::read(&path)?;
+    let model = build_model(&cfg, &Params::new(0))?;
+    let dev = Device::Cpu;
+    let (b, k, s) = (cfg.data.batch_size, cfg.data.sequence.episodes, cfg.env().image_size);
+    let images = Tensor::rand(0f32, 1.0, (b * k, 1, s, s), &dev)?;
+    let tokens = Tensor::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), cfg.model.n_embd), &dev)?;
+    let (mut enc, mut dec) = (Vec::new(), Vec::new());
+    for round in 0..=rounds {
+        let e = if part != "decoder" { Some(time_pass(|| model.encode_images(&images))?) } else { None };
+        let d = if part != "encoder" { Some(time_pass(|| Ok(model.decode(&tokens, None, true)?.0))?) } else { None };
+        if round > 0 {
+            enc.extend(e);
+            dec.extend(d);
+        }
+    }
+    let split = |v: &[(f64, f64)]| (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+    let ((ef, eb), (df, db)) = (split(&enc), split(&dec));
+    println!("{preset}: encoder forward {ef:.1} ms, backward {eb:.1} ms | decoder forward {df:.1} ms, backward {db:.1} ms (median of {rounds})");
+    Ok(())
+}
