@@ -29,11 +29,34 @@ pub struct SequenceConfig {
     pub episodes: usize,
     /// How later episodes relate to the first. Default `same`.
     pub pairing: Pairing,
+    /// Extra noise on the executed actions of training sequences, against
+    /// closed-loop drift (DESIGN section 6): each episode draws a deviation
+    /// uniformly from `[0, input_noise_max]` and adds Gaussian noise of that
+    /// deviation to every action it executes, on top of the stroke noise.
+    /// Targets stay the clean expert actions, and the pen positions and
+    /// rewards the tokens hold follow from the noisy actions, so the model
+    /// sees the off-expert inputs its own errors produce and learns the
+    /// expert's action from them. Default 0 (off; the batch is then the same,
+    /// seed for seed, as without this option).
+    pub input_noise_max: f32,
 }
 
 impl Default for SequenceConfig {
     fn default() -> Self {
-        Self { episodes: 2, pairing: Pairing::Same }
+        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0 }
+    }
+}
+
+impl SequenceConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.episodes == 0 || self.episodes > 16 {
+            return Err(Error::Config(format!("episodes per sequence must be in 1..=16, got {}", self.episodes)));
+        }
+        if !(self.input_noise_max.is_finite() && (0.0..=1.0).contains(&self.input_noise_max)) {
+            return Err(Error::Config(format!("input_noise_max must be in [0, 1], got {}", self.input_noise_max)));
+        }
+        Ok(())
     }
 }
 
@@ -70,9 +93,7 @@ impl SequenceBuilder {
     /// A builder; checks that the configs agree.
     pub fn new(sampler: TaskSampler, env: EnvConfig, seq: SequenceConfig) -> Result<SequenceBuilder> {
         env.validate()?;
-        if seq.episodes == 0 || seq.episodes > 16 {
-            return Err(Error::Config(format!("episodes per sequence must be in 1..=16, got {}", seq.episodes)));
-        }
+        seq.validate()?;
         if sampler.corpus().horizon() != env.horizon {
             return Err(Error::ShapeMismatch { what: "corpus horizon".into(), expected: env.horizon, got: sampler.corpus().horizon() });
         }
@@ -135,17 +156,19 @@ impl SequenceBuilder {
                 let steps = &mut out.steps[seq_ep * (h + 1) * OBS_DIM..(seq_ep + 1) * (h + 1) * OBS_DIM];
                 let targets = &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
                 let mut obs = start.obs;
+                let extra = if self.seq.input_noise_max > 0.0 { rng.gen_range(0.0..=self.seq.input_noise_max) } else { 0.0 };
                 for t in 0..h {
                     steps[t * OBS_DIM..(t + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
                     let expert = env.expert_actions()[t];
                     targets[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(&expert.to_array());
-                    let action = if sigma > 0.0 {
-                        let nx: f32 = StandardNormal.sample(rng);
-                        let ny: f32 = StandardNormal.sample(rng);
-                        Action { x: expert.x + sigma * nx, y: expert.y + sigma * ny, lift: expert.lift }
-                    } else {
-                        expert
-                    };
+                    let mut action = expert;
+                    for sd in [sigma, extra] {
+                        if sd > 0.0 {
+                            let nx: f32 = StandardNormal.sample(rng);
+                            let ny: f32 = StandardNormal.sample(rng);
+                            action = Action { x: action.x + sd * nx, y: action.y + sd * ny, lift: action.lift };
+                        }
+                    }
                     obs = env.step(&action)?.obs;
                 }
                 steps[h * OBS_DIM..(h + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
@@ -164,9 +187,44 @@ mod tests {
     use std::sync::Arc;
 
     fn builder(pairing: Pairing) -> SequenceBuilder {
+        builder_with(SequenceConfig { episodes: 2, pairing, ..Default::default() })
+    }
+
+    fn builder_with(seq: SequenceConfig) -> SequenceBuilder {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
-        SequenceBuilder::new(sampler, EnvConfig::default(), SequenceConfig { episodes: 2, pairing }).unwrap()
+        SequenceBuilder::new(sampler, EnvConfig::default(), seq).unwrap()
+    }
+
+    #[test]
+    fn input_noise_moves_the_inputs_not_the_targets() {
+        let clean = builder(Pairing::Same).build(8, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2)).unwrap();
+        let noisy = builder_with(SequenceConfig { input_noise_max: 0.2, ..Default::default() });
+        let b = noisy.build(8, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2)).unwrap();
+        // Executed actions (o_{t+1}[0..2]) sit further from the clean targets, and
+        // the rewards the tokens hold say so.
+        let spread = |b: &Batch| {
+            let (mut d, mut r, mut n) = (0f64, 0f64, 0usize);
+            for ep in 0..b.batch * b.episodes {
+                for t in 0..b.horizon {
+                    let o = &b.steps[(ep * (b.horizon + 1) + t + 1) * OBS_DIM..][..OBS_DIM];
+                    let a = &b.targets[(ep * b.horizon + t) * ACTION_DIM..][..ACTION_DIM];
+                    d += ((o[0] - a[0]).powi(2) + (o[1] - a[1]).powi(2)).sqrt() as f64;
+                    r += o[5] as f64;
+                    n += 1;
+                    assert_eq!(o[2], a[2], "the lift is never noised");
+                }
+            }
+            (d / n as f64, r / n as f64)
+        };
+        let ((dc, rc), (dn, rn)) = (spread(&clean), spread(&b));
+        assert!(dc < 0.01 && dn > 0.04, "mean action error clean {dc}, noisy {dn}");
+        assert!((rn + dn).abs() < 1e-4 && rn < rc, "rewards follow the executed actions: {rn} vs {dn}");
+        // The targets are the clean expert actions either way: same tasks, same targets
+        // up to the sampler, so every target is finite and the batch shapes agree.
+        assert!(b.targets.iter().all(|v| v.is_finite()) && b.targets.len() == clean.targets.len());
+        assert!(SequenceConfig { input_noise_max: f32::NAN, ..Default::default() }.validate().is_err());
+        assert!(SequenceConfig { input_noise_max: -0.1, ..Default::default() }.validate().is_err());
     }
 
     #[test]

@@ -349,6 +349,7 @@ impl TrainConfig {
             return bad("data.sequence.episodes must be at least 2 (a demonstration and a trial)".into());
         }
         self.data.env.validate().map_err(Error::from)?;
+        self.data.sequence.validate().map_err(Error::from)?;
         if self.data.corpus.source == icrl_env::SourceKind::Omniglot {
             let dir = self.data.corpus.omniglot_path().map_err(Error::from)?;
             if !dir.is_dir() {
@@ -386,6 +387,7 @@ mod tests {
         assert!(err(&["model.unknown=1"]).contains("unknown field"));
         assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""]).contains("/nonexistent"));
         assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
+        assert!(err(&["data.sequence.input_noise_max=2.0"]).contains("input_noise_max"));
         assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
         let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();
         assert_eq!(ok.data.n, PoolSize::Finite(16));
