@@ -22,7 +22,6 @@ use std::time::Instant;
 
 use candle_core::Device;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
-use icrl_trainer::model::IcrlModel;
 use icrl_trainer::optim::AdamW;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model};
@@ -89,8 +88,7 @@ fn bench(preset: &str, rate: f64) -> f64 {
     let mut step = || {
         let (img, steps, tgt, mask) = batch_tensors(&batch, &dev).expect("tensors");
         let t0 = Instant::now();
-        let pred = model.forward_sequences(&img, &steps, true).expect("forward");
-        let loss = IcrlModel::mse(&pred, &tgt, &mask).expect("loss");
+        let loss = model.objective(&img, &steps, &tgt, &mask, true).expect("forward and loss");
         let _ = loss.to_scalar::<f32>();
         let t1 = Instant::now();
         let g = loss.backward().expect("backward");

@@ -24,6 +24,16 @@ pub struct GptConfig {
     pub dropout: f32,
     /// Most tokens in a context (learned positions). Default 104 = 2 x (50 + 2).
     pub block_size: usize,
+    /// The action head. 0 (the default): linear, trained with MSE. N > 0:
+    /// the discrete head of the paper's appendix B.1, each action dimension
+    /// in N uniform bins over `[bin_low, bin_high]` trained with
+    /// cross-entropy; the action it emits is the expected bin centre.
+    pub action_bins: usize,
+    /// Lower edge of the first bin (discrete head). Default -1 (expert
+    /// actions leave the unit square under the dynamics' rotation and zoom).
+    pub bin_low: f32,
+    /// Upper edge of the last bin (discrete head). Default 2.
+    pub bin_high: f32,
 }
 
 impl Default for GptConfig {
@@ -35,15 +45,15 @@ impl Default for GptConfig {
 impl GptConfig {
     /// 2 layers x 64 wide, 4 heads: trains on 2 CPU cores in minutes.
     pub fn tiny() -> Self {
-        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104 }
+        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
     }
     /// 4 layers x 128, 4 heads: the PyTorch prototype's size.
     pub fn small() -> Self {
-        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104 }
+        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
     }
     /// The paper's 8 layers x 512, 8 heads.
     pub fn paper() -> Self {
-        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104 }
+        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
     }
 }
 
@@ -317,6 +327,12 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&m.dropout) {
             return bad(format!("model.dropout must be in [0, 1), got {}", m.dropout));
         }
+        if m.action_bins == 1 || m.action_bins > 4096 || !(m.bin_low.is_finite() && m.bin_high.is_finite() && m.bin_low < m.bin_high) {
+            return bad(format!(
+                "model.action_bins must be 0 (linear head) or 2..=4096, and bin_low < bin_high finite (got {}, [{}, {}])",
+                m.action_bins, m.bin_low, m.bin_high
+            ));
+        }
         let tokens = self.data.sequence.episodes * (self.data.env.horizon + 2);
         if self.kind == ModelKind::Icrl && m.block_size < tokens {
             return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
@@ -388,6 +404,8 @@ mod tests {
         assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""]).contains("/nonexistent"));
         assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
         assert!(err(&["data.sequence.input_noise_max=2.0"]).contains("input_noise_max"));
+        assert!(err(&["model.action_bins=1"]).contains("action_bins"));
+        assert!(err(&["model.action_bins=256", "model.bin_low=3.0"]).contains("bin_low < bin_high"));
         assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
         let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();
         assert_eq!(ok.data.n, PoolSize::Finite(16));

@@ -38,15 +38,14 @@ impl Learner {
         })
     }
 
-    /// The training objective on a batch: the teacher-forced MSE of the ICRL
-    /// model, the meta-loss (query MSE after adaptation) of MAML.
+    /// The training objective on a batch: the teacher-forced MSE (or, with
+    /// the discrete head, the bins' cross-entropy) of the ICRL model, the meta-loss (query MSE after adaptation) of MAML.
     pub fn loss(&self, b: &Batch, train: bool) -> Result<Tensor> {
         let dev = Device::Cpu;
         Ok(match self {
             Learner::Icrl(m) => {
                 let (img, steps, tgt, mask) = crate::train::batch_tensors(b, &dev)?;
-                let pred = m.forward_sequences(&img, &steps, train)?;
-                IcrlModel::mse(&pred, &tgt, &mask)?
+                m.objective(&img, &steps, &tgt, &mask, train)?
             }
             Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, &dev)?)?,
         })

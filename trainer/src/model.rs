@@ -137,7 +137,7 @@ impl IcrlModel {
             wpe: vb.get_with_hints((cfg.block_size, c), "wpe.weight", Init::Randn { mean: 0.0, stdev: 0.01 })?,
             h: (0..cfg.n_layer).map(|i| Block::new(cfg, vb.pp(format!("h.{i}")))).collect::<Result<_>>()?,
             ln_f: LayerNorm::new(c, vb.pp("ln_f"))?,
-            head: linear(c, ACTION_DIM, 0.02, vb.pp("head"))?,
+            head: linear(c, ACTION_DIM * cfg.action_bins.max(1), 0.02, vb.pp("head"))?,
             enc: ImageEncoder::new(enc, image_size, c, vb.pp("enc"))?,
             image_size,
         })
@@ -177,6 +177,14 @@ impl IcrlModel {
     /// `x: (B, T, C)` (without positions), cache `(B, h, P, hd)` per layer ->
     /// `(B, T, ACTION_DIM)`, cache `(B, h, P + T, hd)`.
     pub fn decode(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
+        let (raw, cache) = self.decode_head(x, past, train)?;
+        Ok((self.actions(&raw)?, cache))
+    }
+
+    /// As [`Self::decode`], but returns the head's raw output: the actions
+    /// themselves for the linear head, the bin logits `(B, T, ACTION_DIM * N)`
+    /// (dimension-major) for the discrete one.
+    pub fn decode_head(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
         let (_, t, _) = x.dims3()?;
         let p = match past {
             Some(c) if !c.is_empty() => c[0].0.dim(2)?,
@@ -201,8 +209,36 @@ impl IcrlModel {
             x = (x + m)?;
             present.push(kv);
         }
-        let out = self.head.forward(&self.ln_f.forward(&x)?)?; // (B, T, 3)
+        let out = self.head.forward(&self.ln_f.forward(&x)?)?; // (B, T, 3) or (B, T, 3 N)
         Ok((out, present))
+    }
+
+    /// The bin centres of the discrete head, `(N)`.
+    fn bin_centres(&self, dev: &Device) -> Result<Tensor> {
+        let (n, lo, hi) = (self.cfg.action_bins, self.cfg.bin_low, self.cfg.bin_high);
+        let w = (hi - lo) / n as f32;
+        let c: Vec<f32> = (0..n).map(|i| lo + (i as f32 + 0.5) * w).collect();
+        Tensor::from_vec(c, n, dev)
+    }
+
+    /// Actions from the head's raw output: itself for the linear head, the
+    /// expected bin centre under the softmax over each dimension's bins for
+    /// the discrete one.
+    ///
+    /// # Shapes
+    /// `(.., ACTION_DIM * max(N, 1)) -> (.., ACTION_DIM)`
+    pub fn actions(&self, raw: &Tensor) -> Result<Tensor> {
+        let n = self.cfg.action_bins;
+        if n == 0 {
+            return Ok(raw.clone());
+        }
+        let mut dims = raw.dims().to_vec();
+        let last = dims.len() - 1;
+        dims[last] = ACTION_DIM;
+        let mut binned = dims.clone();
+        binned.push(n);
+        let probs = softmax_last(&raw.reshape(binned)?)?; // (.., 3, N)
+        probs.broadcast_mul(&self.bin_centres(raw.device())?)?.sum(D::Minus1)?.reshape(dims)
     }
 
     /// The teacher-forced pass over whole sequences.
@@ -211,14 +247,36 @@ impl IcrlModel {
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)` ->
     /// predicted actions for the step tokens `(B, K, H, ACTION_DIM)`.
     pub fn forward_sequences(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
+        self.actions(&self.forward_sequences_head(images, steps, train)?)
+    }
+
+    /// As [`Self::forward_sequences`], with the head's raw output
+    /// `(B, K, H, ACTION_DIM * max(N, 1))`.
+    pub fn forward_sequences_head(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
         let (b, k, s, _) = images.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
         let c = self.cfg.n_embd;
         let img = self.encode_images(&images.reshape((b * k, 1, s, s))?)?.reshape((b, k, 1, c))?; // (B, K, 1, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
         let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + 1), c))?; // (B, T, C)
-        let (out, _) = self.decode(&tokens, None, train)?; // (B, T, 3)
-        out.reshape((b, k, h1 + 1, ACTION_DIM))?.narrow(2, 1, h1 - 1) // (B, K, H, 3)
+        let (out, _) = self.decode_head(&tokens, None, train)?; // (B, T, 3 max(N, 1))
+        let width = out.dim(2)?;
+        out.reshape((b, k, h1 + 1, width))?.narrow(2, 1, h1 - 1) // (B, K, H, ..)
+    }
+
+    /// The training objective on a batch: masked MSE of the actions (linear
+    /// head) or masked cross-entropy of the target bins (discrete head).
+    ///
+    /// # Shapes
+    /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)`,
+    /// `targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
+    pub fn objective(&self, images: &Tensor, steps: &Tensor, targets: &Tensor, mask: &Tensor, train: bool) -> Result<Tensor> {
+        let raw = self.forward_sequences_head(images, steps, train)?;
+        if self.cfg.action_bins == 0 {
+            Self::mse(&raw, targets, mask)
+        } else {
+            self.bin_cross_entropy(&raw, targets, mask)
+        }
     }
 
     /// Masked MSE of `forward_sequences` against the targets.
@@ -229,6 +287,35 @@ impl IcrlModel {
         let se = (pred - targets)?.sqr()?.broadcast_mul(&mask.unsqueeze(D::Minus1)?)?;
         let denom = (mask.sum_all()?.to_dtype(DType::F32)? * ACTION_DIM as f64)?;
         se.sum_all()?.broadcast_div(&denom)
+    }
+
+    /// Mean cross-entropy of each action dimension's target bin (targets
+    /// outside `[bin_low, bin_high]` fall in the edge bins), over the masked
+    /// steps.
+    ///
+    /// # Shapes
+    /// `logits: (B, K, H, 3 N)`, `targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
+    pub fn bin_cross_entropy(&self, logits: &Tensor, targets: &Tensor, mask: &Tensor) -> Result<Tensor> {
+        let (n, lo, hi) = (self.cfg.action_bins, self.cfg.bin_low, self.cfg.bin_high);
+        let (b, k, h, _) = targets.dims4()?;
+        let tv: Vec<f32> = targets.flatten_all()?.to_vec1()?;
+        let mv: Vec<f32> = mask.flatten_all()?.to_vec1()?;
+        let count: f32 = mv.iter().sum::<f32>() * ACTION_DIM as f32;
+        // weights: 1 / count at each (step, dimension)'s target bin, 0 elsewhere
+        let mut w = vec![0f32; tv.len() * n];
+        for (i, &t) in tv.iter().enumerate() {
+            let m = mv[i / ACTION_DIM];
+            if m > 0.0 && count > 0.0 {
+                let bin = (((t - lo) / (hi - lo) * n as f32).floor().max(0.0) as usize).min(n - 1);
+                w[i * n + bin] = m / count;
+            }
+        }
+        let w = Tensor::from_vec(w, (b, k, h, ACTION_DIM, n), logits.device())?;
+        let z = logits.reshape((b, k, h, ACTION_DIM, n))?;
+        let zmax = z.max_keepdim(D::Minus1)?.detach();
+        let zc = z.broadcast_sub(&zmax)?;
+        let log_p = zc.broadcast_sub(&zc.exp()?.sum_keepdim(D::Minus1)?.log()?)?;
+        (log_p * w)?.sum_all()?.neg()
     }
 }
 

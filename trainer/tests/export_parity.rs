@@ -22,7 +22,10 @@ fn flat(t: &Tensor) -> Vec<f32> {
 
 /// A tiny config with trained-looking (non-zero) residual branches.
 fn setup() -> (TrainConfig, Params, icrl_trainer::model::IcrlModel) {
-    let cfg = TrainConfig::default();
+    setup_with(TrainConfig::default())
+}
+
+fn setup_with(cfg: TrainConfig) -> (TrainConfig, Params, icrl_trainer::model::IcrlModel) {
     let params = Params::new(7);
     let model = build_model(&cfg, &params).unwrap();
     // Zero-initialised conv2 weights would hide encoder bugs: perturb every parameter.
@@ -68,7 +71,16 @@ fn inputs_for(
 
 #[test]
 fn incremental_step_with_cache_agrees_in_candle_tract_and_candle_onnx() {
-    let (cfg, params, model) = setup();
+    incremental_step_agrees(setup());
+}
+
+#[test]
+fn the_discrete_head_exports_its_expected_bin_centre() {
+    let cfg = TrainConfig::default().with_overrides(&["model.action_bins=256".to_string()]).unwrap();
+    incremental_step_agrees(setup_with(cfg));
+}
+
+fn incremental_step_agrees((cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel)) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.onnx");
     icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();

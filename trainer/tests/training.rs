@@ -27,14 +27,21 @@ fn batch(cfg: &TrainConfig, n: usize, seed: u64) -> icrl_env::Batch {
 
 fn loss_and_grads(model: &IcrlModel, b: &icrl_env::Batch) -> (f32, candle_core::backprop::GradStore) {
     let (img, steps, tgt, mask) = batch_tensors(b, &Device::Cpu).unwrap();
-    let pred = model.forward_sequences(&img, &steps, true).unwrap();
-    let loss = IcrlModel::mse(&pred, &tgt, &mask).unwrap();
+    let loss = model.objective(&img, &steps, &tgt, &mask, true).unwrap();
     (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
 }
 
 #[test]
 fn every_parameter_receives_a_finite_nonzero_gradient() {
-    let cfg = small_cfg(&[]);
+    every_parameter_learns(small_cfg(&[]));
+}
+
+#[test]
+fn every_parameter_learns_with_the_discrete_head() {
+    every_parameter_learns(small_cfg(&["model.action_bins=64"]));
+}
+
+fn every_parameter_learns(cfg: TrainConfig) {
     let params = Params::new(1);
     let model = build_model(&cfg, &params).unwrap();
     let b = batch(&cfg, 4, 0);
@@ -53,19 +60,40 @@ fn every_parameter_receives_a_finite_nonzero_gradient() {
 
 #[test]
 fn the_decoder_overfits_one_batch() {
-    let cfg = small_cfg(&[]);
+    let (_, first, last) = overfits_one_batch(small_cfg(&[]), 150);
+    assert!(last < first * 0.1, "loss {first} -> {last}");
+}
+
+#[test]
+fn the_discrete_head_overfits_one_batch_and_its_actions_reach_the_targets() {
+    let cfg = small_cfg(&["model.action_bins=16"]);
+    let b = batch(&cfg, 4, 1);
+    let (img, steps, tgt, mask) = batch_tensors(&b, &Device::Cpu).unwrap();
+    let decoded_mse = |m: &IcrlModel| -> f32 {
+        let pred = m.forward_sequences(&img, &steps, false).unwrap();
+        IcrlModel::mse(&pred, &tgt, &mask).unwrap().to_scalar().unwrap()
+    };
+    let before = decoded_mse(&build_model(&cfg, &Params::new(2)).unwrap());
+    let (model, first, last) = overfits_one_batch(cfg.clone(), 60);
+    let after = decoded_mse(&model);
+    assert!(last < first * 0.5, "cross-entropy {first} -> {last}");
+    assert!(after < before * 0.5, "decoded-action MSE {before} -> {after}");
+}
+
+/// `steps` AdamW steps on one batch: the model and its first and last loss.
+fn overfits_one_batch(cfg: TrainConfig, steps: usize) -> (IcrlModel, f32, f32) {
     let params = Params::new(2);
     let model = build_model(&cfg, &params).unwrap();
     let b = batch(&cfg, 4, 1);
     let mut opt = AdamW::new(params.named(), cfg.optim.clone()).unwrap();
     let (first, _) = loss_and_grads(&model, &b);
     let mut last = first;
-    for _ in 0..150 {
+    for _ in 0..steps {
         let (l, g) = loss_and_grads(&model, &b);
         opt.step(&g, 3e-3, 1.0).unwrap();
         last = l;
     }
-    assert!(last < first * 0.1, "loss {first} -> {last}");
+    (model, first, last)
 }
 
 #[test]

@@ -124,7 +124,22 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         hs = x.g.op("Add", &[&hs, &y], vec![]);
     }
     let lnf = x.layer_norm(&hs, "ln_f")?;
-    let actions = x.linear(&lnf, "head")?;
+    let head = x.linear(&lnf, "head")?;
+    let actions = if m.action_bins == 0 {
+        head
+    } else {
+        // discrete head: the expected bin centre per dimension, as IcrlModel::actions
+        let n = m.action_bins;
+        let binned = x.g.const_i64("binned", &[4], &[0, 0, icrl_env::ACTION_DIM as i64, n as i64]);
+        let z = x.g.op("Reshape", &[&head, &binned], vec![]); // (B, T, 3, N)
+        let p = x.g.op("Softmax", &[&z], vec![attr_i("axis", -1)]);
+        let w = (m.bin_high - m.bin_low) / n as f32;
+        let centres: Vec<f32> = (0..n).map(|i| m.bin_low + (i as f32 + 0.5) * w).collect();
+        let centres = x.g.const_f32("bin_centres", &[n], &centres);
+        let pc = x.g.op("Mul", &[&p, &centres], vec![]);
+        let last = x.g.const_i64("bin_axis", &[1], &[3]); // candle-onnx rejects negative axes here
+        x.g.op("ReduceSum", &[&pc, &last], vec![attr_i("keepdims", 0)]) // (B, T, 3)
+    };
     x.g.output(&actions, "actions", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::ACTION_DIM)]);
 
     let graph = x.g.finish("icrl_policy")?;
@@ -145,6 +160,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         meta("n_embd", c),
         meta("head_dim", hd),
         meta("block_size", m.block_size),
+        meta("action_head", if m.action_bins == 0 { "linear".to_string() } else { format!("discrete-{} expected-centre [{}, {}]", m.action_bins, m.bin_low, m.bin_high) }),
         meta("source", serde_json::to_string(&cfg.data.corpus.source).expect("serialises").trim_matches('"')),
         meta("n_tasks", cfg.data.n),
         meta("pairing", serde_json::to_string(&cfg.data.sequence.pairing).expect("serialises").trim_matches('"')),
