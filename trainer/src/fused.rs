@@ -190,6 +190,19 @@ pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor
     x.contiguous()?.apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps: eps as f32 })
 }
 
+/// `f(a[i], b[i])` for every element, split across threads; the two inputs
+/// must be equally long (`what` names the op in the error).
+fn zip_map(a: &[f32], b: &[f32], what: &str, f: impl Fn(f32, f32) -> f32 + Sync) -> Result<Vec<f32>> {
+    if a.len() != b.len() {
+        candle_core::bail!("{what}: {} inputs but {} gradients", a.len(), b.len());
+    }
+    let mut out = vec![0f32; a.len()];
+    out.par_chunks_mut(ELEMS_PER_TASK).zip(a.par_chunks(ELEMS_PER_TASK).zip(b.par_chunks(ELEMS_PER_TASK))).for_each(|(oc, (ac, bc))| {
+        oc.iter_mut().zip(ac).zip(bc).for_each(|((o, &av), &bv)| *o = f(av, bv));
+    });
+    Ok(out)
+}
+
 // ------------------------------------------------------------------- GELU
 
 /// `Phi(x)` (the standard normal CDF) and the density `phi(x)`, sharing one
@@ -239,16 +252,10 @@ impl CustomOp2 for GeluBackward {
     /// `dx = g (Phi(x) + x phi(x))`.
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        if x.len() != g.len() {
-            candle_core::bail!("{}: {} inputs but {} gradients", self.name(), x.len(), g.len());
-        }
-        let mut dx = vec![0f32; x.len()];
-        dx.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (xc, gc))| {
-            for ((d, &v), &gv) in dc.iter_mut().zip(xc).zip(gc) {
-                let (cdf, pdf) = normal_cdf_pdf(v);
-                *d = gv * (cdf + v * pdf);
-            }
-        });
+        let dx = zip_map(x, g, self.name(), |v, gv| {
+            let (cdf, pdf) = normal_cdf_pdf(v);
+            gv * (cdf + v * pdf)
+        })?;
         Ok((CpuStorage::F32(dx), l1.shape().clone()))
     }
 }
@@ -354,10 +361,7 @@ impl CustomOp2 for ReluBackward {
     /// `g` where the output was positive, else 0.
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (y, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let mut dx = vec![0f32; y.len()];
-        dx.par_chunks_mut(ELEMS_PER_TASK).zip(y.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (yc, gc))| {
-            dc.iter_mut().zip(yc).zip(gc).for_each(|((d, &yv), &gv)| *d = if yv > 0.0 { gv } else { 0.0 });
-        });
+        let dx = zip_map(y, g, self.name(), |yv, gv| if yv > 0.0 { gv } else { 0.0 })?;
         Ok((CpuStorage::F32(dx), l1.shape().clone()))
     }
 }
@@ -429,7 +433,7 @@ pub(crate) mod testing {
 mod tests {
     use super::testing::{check, var};
     use super::*;
-    use candle_core::{Device, Var, D};
+    use candle_core::{Device, D};
     use proptest::prelude::*;
 
     fn composite_softmax(x: &Tensor) -> Tensor {

@@ -50,6 +50,25 @@ impl Geometry {
         self.k * self.k * self.c
     }
 
+    /// Calls `f(patch_offset, pixel_offset)` for every kernel tap of every
+    /// output position of one image that reads a real pixel (not padding):
+    /// the `c` values at `patch_offset` of the image's patch rows pair with
+    /// the `c` values at `pixel_offset` of its NHWC pixels.
+    fn for_each_tap(&self, mut f: impl FnMut(usize, usize)) {
+        let (wo, p, c) = (self.out_w(), self.patch(), self.c);
+        for oy in 0..self.out_h() {
+            for ox in 0..wo {
+                for ky in 0..self.k {
+                    for kx in 0..self.k {
+                        if let Some((iy, ix)) = self.source(oy, ox, ky, kx) {
+                            f((oy * wo + ox) * p + (ky * self.k + kx) * c, (iy * self.w + ix) * c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// The input row and column that kernel tap `(ky, kx)` of output
     /// `(oy, ox)` reads, or `None` in the padding.
     fn source(&self, oy: usize, ox: usize, ky: usize, kx: usize) -> Option<(usize, usize)> {
@@ -73,18 +92,7 @@ impl CustomOp1 for Im2Col {
         let (ho, wo, p, c) = (g.out_h(), g.out_w(), g.patch(), g.c);
         let mut cols = vec![0f32; g.n * ho * wo * p];
         cols.par_chunks_mut(ho * wo * p).zip(x.par_chunks(g.h * g.w * c)).for_each(|(out, img)| {
-            for oy in 0..ho {
-                for ox in 0..wo {
-                    let row = &mut out[(oy * wo + ox) * p..][..p];
-                    for ky in 0..g.k {
-                        for kx in 0..g.k {
-                            if let Some((iy, ix)) = g.source(oy, ox, ky, kx) {
-                                row[(ky * g.k + kx) * c..][..c].copy_from_slice(&img[(iy * g.w + ix) * c..][..c]);
-                            }
-                        }
-                    }
-                }
-            }
+            g.for_each_tap(|dst, src| out[dst..dst + c].copy_from_slice(&img[src..src + c]));
         });
         Ok((CpuStorage::F32(cols), Shape::from((g.n * ho * wo, p))))
     }
@@ -111,19 +119,7 @@ impl CustomOp1 for Col2Im {
         }
         let mut dx = vec![0f32; g.n * g.h * g.w * c];
         dx.par_chunks_mut(g.h * g.w * c).zip(cols.par_chunks(ho * wo * p)).for_each(|(img, rows)| {
-            for oy in 0..ho {
-                for ox in 0..wo {
-                    let row = &rows[(oy * wo + ox) * p..][..p];
-                    for ky in 0..g.k {
-                        for kx in 0..g.k {
-                            if let Some((iy, ix)) = g.source(oy, ox, ky, kx) {
-                                let dst = &mut img[(iy * g.w + ix) * c..][..c];
-                                dst.iter_mut().zip(&row[(ky * g.k + kx) * c..][..c]).for_each(|(d, v)| *d += v);
-                            }
-                        }
-                    }
-                }
-            }
+            g.for_each_tap(|src, dst| img[dst..dst + c].iter_mut().zip(&rows[src..src + c]).for_each(|(d, v)| *d += v));
         });
         Ok((CpuStorage::F32(dx), Shape::from((g.n, g.h, g.w, c))))
     }
