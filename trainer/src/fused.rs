@@ -456,7 +456,11 @@ mod tests {
         #[test]
         fn softmax_matches_the_composite(rows in 1usize..300, c in 1usize..130, scale in 0.1f32..8.0) {
             let x = var(&[rows, c], scale);
-            check(&[x], |t| softmax_last(&t[0]).unwrap(), |t| composite_softmax(&t[0]));
+            // The reference runs in f64: the f32 composite's own rounding alone
+            // reached 1.6e-4 on large logits.
+            check(&[x], |t| softmax_last(&t[0]).unwrap(), |t| {
+                composite_softmax(&t[0].to_dtype(candle_core::DType::F64).unwrap()).to_dtype(candle_core::DType::F32).unwrap()
+            });
         }
 
         #[test]
