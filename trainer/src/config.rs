@@ -183,6 +183,33 @@ impl Default for EvalSection {
     }
 }
 
+/// The optional pretext stage (the paper's encoder pretraining): before the
+/// main training, the image encoder and a linear head learn to locate the
+/// task's stroke points `g_1..g_H` in its goal image (canvas coordinates and
+/// lifts, MSE; `icrl_env::pretext`), on the same training pool. The head is
+/// dropped afterwards; the encoder keeps what it learned.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PretextConfig {
+    /// Optimiser steps of the stage (0 = no pretext stage, the default).
+    pub steps: usize,
+    /// Peak learning rate (AdamW, 10% warmup, cosine to a tenth). Default 1e-3.
+    pub lr: f64,
+    /// Images per step. Default 64 (as many as a main batch of 32 two-episode sequences).
+    pub batch_size: usize,
+    /// Held-out images for the stage's report (point distance, `pretext.json`). Default 256.
+    pub eval_images: usize,
+    /// Keep the encoder fixed during the main training (only the rest learns).
+    /// Default false: the pretext stage only initialises it.
+    pub freeze_encoder: bool,
+}
+
+impl Default for PretextConfig {
+    fn default() -> Self {
+        Self { steps: 0, lr: 1e-3, batch_size: 64, eval_images: 256, freeze_encoder: false }
+    }
+}
+
 /// Which policy a run trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -249,6 +276,8 @@ pub struct TrainConfig {
     pub maml: MamlConfig,
     /// The image encoder.
     pub encoder: EncoderConfig,
+    /// The optional pretext stage of the encoder (off by default).
+    pub pretext: PretextConfig,
     /// Optimiser and schedule.
     pub optim: OptimConfig,
     /// Data.
@@ -268,6 +297,7 @@ impl Default for TrainConfig {
             model: GptConfig::tiny(),
             maml: MamlConfig::default(),
             encoder: EncoderConfig::tiny(),
+            pretext: PretextConfig::default(),
             optim: OptimConfig::default(),
             data: DataSection::default(),
             eval: EvalSection::default(),
@@ -348,6 +378,10 @@ impl TrainConfig {
         if e.stage_channels.is_empty() || e.stage_channels.len() != e.blocks_per_stage.len() || e.stem_channels == 0 || e.stage_channels.contains(&0) {
             return bad("encoder.stage_channels and blocks_per_stage must be non-empty, equally long, with positive channels".into());
         }
+        let p = &self.pretext;
+        if p.steps > 0 && (!(p.lr > 0.0 && p.lr.is_finite()) || p.batch_size == 0 || p.eval_images == 0) {
+            return bad(format!("pretext.lr must be positive and finite, batch_size and eval_images positive (got {}, {}, {})", p.lr, p.batch_size, p.eval_images));
+        }
         let o = &self.optim;
         if !(o.lr > 0.0 && o.lr.is_finite() && o.min_lr >= 0.0 && o.min_lr <= o.lr) {
             return bad(format!("optim.lr must be positive and min_lr in [0, lr] (got {}, {})", o.lr, o.min_lr));
@@ -405,6 +439,9 @@ mod tests {
         assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
         assert!(err(&["data.sequence.input_noise_max=2.0"]).contains("input_noise_max"));
         assert!(err(&["model.action_bins=1"]).contains("action_bins"));
+        assert!(err(&["pretext.steps=10", "pretext.lr=0.0"]).contains("pretext.lr"));
+        assert!(err(&["pretext.steps=10", "pretext.batch_size=0"]).contains("batch_size"));
+        assert!(err(&["pretext.nonsense=1"]).contains("unknown field"));
         assert!(err(&["model.action_bins=256", "model.bin_low=3.0"]).contains("bin_low < bin_high"));
         assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
         let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();

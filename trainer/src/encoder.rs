@@ -85,6 +85,7 @@ pub fn coord_channels(s: usize, dev: &Device) -> Result<Tensor> {
 pub struct ImageEncoder {
     cfg: EncoderConfig,
     image_size: usize,
+    out_dim: usize,
     coords: Option<Tensor>,
     stem: Conv,
     stages: Vec<Stage>,
@@ -110,12 +111,17 @@ impl ImageEncoder {
         let w = vb.pp("proj").get_with_hints((n_embd, flat), "weight", Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() })?;
         let b = vb.pp("proj").get_with_hints(n_embd, "bias", Init::Const(0.0))?;
         let coords = if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
-        Ok(Self { cfg: cfg.clone(), image_size, coords, stem, stages, proj: Linear::new(w, Some(b)) })
+        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, coords, stem, stages, proj: Linear::new(w, Some(b)) })
     }
 
     /// The configuration.
     pub fn config(&self) -> &EncoderConfig {
         &self.cfg
+    }
+
+    /// Width of the embedding it produces.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
     }
 
     /// # Shapes

@@ -38,6 +38,14 @@ impl Learner {
         })
     }
 
+    /// The goal-image encoder (the pretext stage trains it).
+    pub fn encoder(&self) -> &crate::encoder::ImageEncoder {
+        match self {
+            Learner::Icrl(m) => m.encoder(),
+            Learner::Maml(m) => &m.encoder,
+        }
+    }
+
     /// The training objective on a batch: the teacher-forced MSE (or, with
     /// the discrete head, the bins' cross-entropy) of the ICRL model, the meta-loss (query MSE after adaptation) of MAML.
     pub fn loss(&self, b: &Batch, train: bool) -> Result<Tensor> {

@@ -8,7 +8,7 @@
 //! [`params`] (seeded parameters), [`ops`] (gradient-safe layer norm and
 //! softmax), [`encoder`] and [`model`] (the network), [`optim`] (AdamW and the
 //! schedule), [`data`] (background batches), [`policy`] (closed-loop
-//! evaluation with a KV cache), [`train`] (the loop), [`export`] (ONNX) and
+//! evaluation with a KV cache), [`pretext`] (the optional encoder pretraining), [`train`] (the loop), [`export`] (ONNX) and
 //! [`plot`] (curves). [`maml`] holds the MAML baseline, and [`learner`] lets
 //! the one training loop train either (`kind` in the config).
 
@@ -28,6 +28,7 @@ pub mod optim;
 pub mod params;
 pub mod plot;
 pub mod policy;
+pub mod pretext;
 pub mod train;
 
 pub use config::TrainConfig;

@@ -7,7 +7,8 @@
 //! - `checkpoints/step_{N}/model.onnx` (self-describing, see docs/onnx-contract.md),
 //!   `weights.safetensors`, `optimizer.safetensors`, `state.json`;
 //! - `latest.json`: the step of the newest complete checkpoint (written last, atomically);
-//! - `curves.png`: the evaluation curves at the end.
+//! - `curves.png`: the evaluation curves at the end;
+//! - `pretext.json`, `pretext.png`: the pretext stage's report, when it ran.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -16,7 +17,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
-use icrl_env::{sample_eval_tasks, Batch, Corpus, Interval, PoolSize, SequenceBuilder, Split, Task, TaskSampler};
+use icrl_env::{sample_eval_tasks, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -78,6 +79,7 @@ struct Latest {
 /// Everything the loop needs besides the model.
 struct Setup {
     builder: SequenceBuilder,
+    test_sampler: TaskSampler,
     train_eval: Vec<Vec<Task>>,
     test_eval: Vec<Vec<Task>>,
     test_loss_batch: Batch,
@@ -91,11 +93,11 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     let pairing = cfg.data.sequence.pairing;
     let train_eval = sample_eval_tasks(&train, pairing, cfg.eval.tasks, cfg.eval.seed)?;
     let test_eval = sample_eval_tasks(&test, pairing, cfg.eval.tasks, cfg.eval.seed + 1)?;
-    let test_builder = SequenceBuilder::new(test, env.clone(), cfg.data.sequence.clone())?;
+    let test_builder = SequenceBuilder::new(test.clone(), env.clone(), cfg.data.sequence.clone())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
     let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
     let builder = SequenceBuilder::new(train, env, cfg.data.sequence.clone())?;
-    Ok(Setup { builder, train_eval, test_eval, test_loss_batch })
+    Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch })
 }
 
 /// The batch as tensors: images `(B, K, S, S)`, steps `(B, K, H + 1, 7)`,
@@ -151,6 +153,31 @@ fn write_checkpoint(out: &Path, cfg: &TrainConfig, learner: &Learner, params: &P
     Ok(onnx)
 }
 
+/// The parameters the main training updates: all of them, or all but the
+/// encoder's (`enc.`) when `pretext.freeze_encoder` keeps it fixed.
+pub fn trainable(params: &Params, cfg: &TrainConfig) -> Vec<(String, candle_core::Var)> {
+    params.named().into_iter().filter(|(name, _)| !(cfg.pretext.freeze_encoder && name.starts_with("enc."))).collect()
+}
+
+/// Runs the pretext stage on the learner's encoder and writes its report
+/// (`pretext.json`) and picture (`pretext.png`) to `out`.
+fn pretext_stage(cfg: &TrainConfig, learner: &Learner, params: &Params, s: &Setup, out: &Path, progress: bool) -> Result<()> {
+    let env = cfg.env().clone();
+    let train = PretextBuilder::new(s.builder.sampler().clone(), env.clone())?;
+    let test = PretextBuilder::new(s.test_sampler.clone(), env)?;
+    let encoder_vars = params.named().into_iter().filter(|(name, _)| name.starts_with("enc.")).collect();
+    let (report, sample) = crate::pretext::run(cfg, learner.encoder(), encoder_vars, &train, &test, progress)?;
+    eprintln!(
+        "pretext: {} steps in {:.0} s, held-out point distance {:.4} -> {:.4} (mean baseline {:.4}), lifts {:.1}% right",
+        report.steps, report.seconds, report.test_distance_before, report.test_distance_after, report.test_distance_mean_baseline, 100.0 * report.test_lift_accuracy
+    );
+    icrl_env::io::write_atomic(out.join("pretext.json"), serde_json::to_string_pretty(&report).expect("report serialises").as_bytes())?;
+    if let Err(e) = icrl_env::render::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png")) {
+        eprintln!("warning: could not draw pretext.png: {e}");
+    }
+    Ok(())
+}
+
 /// How to run [`train`].
 #[derive(Debug, Clone, Default)]
 pub struct TrainOptions {
@@ -179,7 +206,8 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
     let dev = Device::Cpu;
     let params = Params::new(cfg.seed);
     let learner = Learner::build(cfg, &params)?;
-    let mut opt = AdamW::new(params.named(), cfg.optim.clone())?;
+    let trained = trainable(&params, cfg);
+    let mut opt = AdamW::new(trained.clone(), cfg.optim.clone())?;
     let mut start = 0usize;
     let mut batches = 0usize;
     let latest_path = out.join("latest.json");
@@ -190,7 +218,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
         let state_path = dir.join("state.json");
         let state: StateFile = serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?)
             .map_err(|e| file_err(&state_path, e))?;
-        if state.config.kind != cfg.kind || state.config.model != cfg.model || state.config.maml != cfg.maml || state.config.encoder != cfg.encoder || state.config.data != cfg.data {
+        if state.config.kind != cfg.kind || state.config.model != cfg.model || state.config.maml != cfg.maml || state.config.encoder != cfg.encoder || state.config.pretext != cfg.pretext || state.config.data != cfg.data {
             return Err(Error::Config(format!("{} was trained with another model or data configuration; resume with its config", dir.display())));
         }
         let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
@@ -207,6 +235,9 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
     }
 
     let s = setup(cfg)?;
+    if start == 0 && cfg.pretext.steps > 0 {
+        pretext_stage(cfg, &learner, &params, &s, out, progress)?;
+    }
     let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, cfg.seed ^ 0xDA7A, batches);
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
@@ -238,8 +269,7 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
             }
             loss_sum += lv as f64;
             let g = loss.backward()?;
-            let named = params.named();
-            let these: Vec<Option<Tensor>> = named.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+            let these: Vec<Option<Tensor>> = trained.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
             grads = Some(match grads {
                 None => these,
                 Some(acc) => acc

@@ -173,3 +173,47 @@ fn an_unwritable_output_folder_is_a_clear_error() {
     let err = train(&small_cfg(&["steps=1"]), &file.join("out"), &TrainOptions::default()).unwrap_err().to_string();
     assert!(err.contains("a_file"), "{err}");
 }
+
+#[test]
+fn the_pretext_stage_learns_to_locate_stroke_points() {
+    let cfg = small_cfg(&["pretext.steps=150", "pretext.batch_size=32", "pretext.eval_images=64", "pretext.lr=3e-3"]);
+    let params = Params::new(cfg.seed);
+    let model = build_model(&cfg, &params).unwrap();
+    let env = cfg.env().clone();
+    let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
+    let builder = |split| icrl_env::PretextBuilder::new(TaskSampler::new(corpus.clone(), split, PoolSize::All, 0, env.augment.clone()).unwrap(), env.clone()).unwrap();
+    let enc = params.named().into_iter().filter(|(n, _)| n.starts_with("enc.")).collect();
+    let (r, sample) = icrl_trainer::pretext::run(&cfg, model.encoder(), enc, &builder(Split::Train), &builder(Split::Test), false).unwrap();
+    assert!(r.last_loss < 0.5 * r.first_loss, "point loss {} -> {}", r.first_loss, r.last_loss);
+    assert!(r.test_distance_after < r.test_distance_before, "held-out distance {} -> {}", r.test_distance_before, r.test_distance_after);
+    assert!(r.test_distance_after < r.test_distance_mean_baseline, "held-out {} vs mean baseline {}", r.test_distance_after, r.test_distance_mean_baseline);
+    assert_eq!(sample.predicted.len(), 64 * 50 * icrl_env::POINT_DIM);
+}
+
+#[test]
+fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
+    let cfg = small_cfg(&["steps=2", "eval.every=1", "pretext.steps=3", "pretext.batch_size=4", "pretext.eval_images=4", "pretext.freeze_encoder=true"]);
+    let dir = tempfile::tempdir().unwrap();
+    train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
+    let report: icrl_trainer::pretext::PretextReport = serde_json::from_str(&std::fs::read_to_string(dir.path().join("pretext.json")).unwrap()).unwrap();
+    assert_eq!(report.steps, 3);
+    assert!(report.test_distance_after.is_finite() && dir.path().join("pretext.png").exists());
+    let load = |s: usize| candle_core::safetensors::load(dir.path().join(format!("checkpoints/step_{s:06}/weights.safetensors")), &Device::Cpu).unwrap();
+    let (w1, w2) = (load(1), load(2));
+    let init = Params::new(cfg.seed);
+    build_model(&cfg, &init).unwrap();
+    let init = init.tensors();
+    let diff = |a: &Tensor, b: &Tensor| -> f32 { (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap() };
+    assert!(w1.keys().all(|k| !k.starts_with("pretext")), "the pretext head leaked into the checkpoint");
+    let mut moved_by_pretext = 0;
+    for (k, t1) in &w1 {
+        let d12 = diff(t1, &w2[k]);
+        if k.starts_with("enc.") {
+            assert_eq!(d12, 0.0, "{k} moved while frozen");
+            moved_by_pretext += (diff(t1, &init[k]) > 0.0) as usize;
+        } else if k.ends_with(".weight") && !k.starts_with("ln") && !k.contains(".ln_") {
+            assert!(d12 > 0.0, "{k} did not train");
+        }
+    }
+    assert!(moved_by_pretext > 0, "the pretext stage changed no encoder weight");
+}
