@@ -13,78 +13,8 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
+use crate::dense::{gemm, View};
 use crate::fused::f32_slice;
-
-/// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
-/// `offset + r * rs + c * cs`.
-#[derive(Debug, Clone, Copy)]
-struct View {
-    offset: usize,
-    rs: usize,
-    cs: usize,
-}
-
-impl View {
-    fn rows(offset: usize, rs: usize) -> Self {
-        Self { offset, rs, cs: 1 }
-    }
-
-    /// The transpose of the same storage.
-    fn t(self) -> Self {
-        Self { offset: self.offset, rs: self.cs, cs: self.rs }
-    }
-
-    /// One past the largest index an `r x c` matrix reads.
-    fn end(&self, r: usize, c: usize) -> usize {
-        if r == 0 || c == 0 {
-            return self.offset;
-        }
-        self.offset + (r - 1) * self.rs + (c - 1) * self.cs + 1
-    }
-}
-
-/// `dst = (accumulate ? dst : 0) + scale * lhs @ rhs` with `lhs (m, k)`,
-/// `rhs (k, n)`, `dst (m, n)`, on one thread (the caller parallelises).
-#[allow(clippy::too_many_arguments)]
-fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
-    assert!(d.end(m, n) <= dst.len() && l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(), "gemm: a view runs past its buffer");
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            (0..m).for_each(|i| (0..n).for_each(|j| dst[d.offset + i * d.rs + j * d.cs] = 0.0));
-        }
-        return;
-    }
-    // SAFETY: the assert above keeps every index the product touches inside
-    // its slice (the views are non-negative strides over m x n, m x k and
-    // k x n elements), `dst` is borrowed mutably and cannot alias the inputs,
-    // and `Parallelism::None` runs on this thread only.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr().add(d.offset),
-            d.cs as isize,
-            d.rs as isize,
-            accumulate,
-            lhs.as_ptr().add(l.offset),
-            l.cs as isize,
-            l.rs as isize,
-            rhs.as_ptr().add(r.offset),
-            r.cs as isize,
-            r.rs as isize,
-            1.0,
-            scale,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        )
-    }
-}
 
 /// Causal softmax of each row of the `t x t` scores in place: row `i` keeps
 /// keys `0..=i`, the rest become 0.

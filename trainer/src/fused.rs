@@ -1,6 +1,7 @@
 //! Fused CPU operations with hand-written backward passes, as candle custom
 //! ops (issue 5): softmax over the last axis, layer norm, the exact GELU, and
-//! the bias add of a linear layer. candle's composite versions build many small nodes whose
+//! the bias and ReLU epilogue of a convolution (linear layers are in
+//! [`crate::dense`]). candle's composite versions build many small nodes whose
 //! backward passes reduce over leading axes on one thread; these run each
 //! pass as one loop over rows, split across threads, and reduce bias and
 //! scale gradients with per-thread partial sums.
@@ -265,36 +266,9 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op1(Gelu)
 }
 
-// --------------------------------------------------------------- bias add
+// ------------------------------------------------------- bias gradient
 
-struct AddBias;
 struct ColumnSums;
-
-impl CustomOp2 for AddBias {
-    fn name(&self) -> &'static str {
-        "fused-add-bias"
-    }
-
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (x, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let c = last_dim(l1);
-        if b.len() != c {
-            candle_core::bail!("{}: the bias must have {c} values", self.name());
-        }
-        let mut y = x.to_vec();
-        y.par_chunks_mut(c * ROWS_PER_TASK).for_each(|yc| {
-            for yr in yc.chunks_mut(c) {
-                yr.iter_mut().zip(b).for_each(|(o, bv)| *o += bv);
-            }
-        });
-        Ok((CpuStorage::F32(y), l1.shape().clone()))
-    }
-
-    fn bwd(&self, _x: &Tensor, b: &Tensor, _res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let db = g.contiguous()?.apply_op1_no_bwd(&ColumnSums)?.reshape(b.shape())?;
-        Ok((Some(g.clone()), Some(db)))
-    }
-}
 
 impl CustomOp1 for ColumnSums {
     fn name(&self) -> &'static str {
@@ -371,23 +345,14 @@ pub fn add_bias_relu(x: &Tensor, b: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op2(&b.contiguous()?, AddBiasRelu)
 }
 
-/// `x + b` with `b: (C)` broadcast over the rows of `x: (.., C)`.
-pub fn add_bias(x: &Tensor, b: &Tensor) -> Result<Tensor> {
-    x.contiguous()?.apply_op2(&b.contiguous()?, AddBias)
-}
-
 /// A linear layer `x W^T + b` (W stored `(out, in)` as candle-nn holds it),
-/// as one 2-D product over all rows: the weight gradient is then one GEMM
-/// instead of a batch of them summed over the leading axis.
+/// as one [`crate::dense::dense`] product over all rows: the weight gradient
+/// is then one reduction instead of a batch of GEMMs summed over the leading axis.
 pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     let dims = x.dims().to_vec();
     let cin = *dims.last().unwrap_or(&1);
     let rows = x.elem_count() / cin.max(1);
-    let y = x.reshape((rows, cin))?.matmul(&w.t()?)?;
-    let y = match b {
-        Some(b) => add_bias(&y, b)?,
-        None => y,
-    };
+    let y = crate::dense::dense(&x.reshape((rows, cin))?, w, b)?;
     let mut out = dims;
     *out.last_mut().expect("rank >= 1") = w.dim(0)?;
     y.reshape(out)

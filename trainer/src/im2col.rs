@@ -13,7 +13,7 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::fused::{add_bias, add_bias_relu, f32_slice};
+use crate::fused::{add_bias_relu, f32_slice};
 
 /// The geometry of one square-kernel convolution on an NHWC input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,9 +125,9 @@ impl CustomOp1 for Col2Im {
     }
 }
 
-/// The convolution's output rows before the bias: `(N Ho Wo, Cout)` and the
-/// output geometry `(N, Ho, Wo, Cout)`.
-fn conv_rows(x: &Tensor, weight: &Tensor, stride: usize, pad: usize) -> Result<(Tensor, (usize, usize, usize, usize))> {
+/// The convolution's output rows `(N Ho Wo, Cout)` (with the bias when
+/// given) and the output geometry `(N, Ho, Wo, Cout)`.
+fn conv_rows(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: usize, pad: usize) -> Result<(Tensor, (usize, usize, usize, usize))> {
     let (cout, cin, k, k2) = weight.dims4()?;
     if k != k2 {
         candle_core::bail!("conv2d_nhwc: only square kernels, got {k}x{k2}");
@@ -138,7 +138,7 @@ fn conv_rows(x: &Tensor, weight: &Tensor, stride: usize, pad: usize) -> Result<(
     }
     let cols = x.contiguous()?.apply_op1(Im2Col(g))?; // (N Ho Wo, k k Cin)
     let w = weight.permute((0, 2, 3, 1))?.reshape((cout, g.patch()))?; // (Cout, k k Cin)
-    Ok((cols.matmul(&w.t()?)?, (g.n, g.out_h(), g.out_w(), cout)))
+    Ok((crate::dense::dense(&cols, &w, bias)?, (g.n, g.out_h(), g.out_w(), cout)))
 }
 
 /// A 2-D convolution on channels-last input, with a square kernel, zero
@@ -148,11 +148,7 @@ fn conv_rows(x: &Tensor, weight: &Tensor, stride: usize, pad: usize) -> Result<(
 /// `x: (N, H, W, Cin)`, `weight: (Cout, Cin, k, k)` (the ONNX / candle layout),
 /// `bias: (Cout)` -> `(N, Ho, Wo, Cout)`.
 pub fn conv2d_nhwc(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: usize, pad: usize) -> Result<Tensor> {
-    let (y, out) = conv_rows(x, weight, stride, pad)?;
-    let y = match bias {
-        Some(b) => add_bias(&y, b)?,
-        None => y,
-    };
+    let (y, out) = conv_rows(x, weight, bias, stride, pad)?;
     y.reshape(out)
 }
 
@@ -162,7 +158,7 @@ pub fn conv2d_nhwc(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: u
 /// # Shapes
 /// as [`conv2d_nhwc`]; `residual: (N, Ho, Wo, Cout)`.
 pub fn conv2d_nhwc_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, stride: usize, pad: usize, residual: Option<&Tensor>) -> Result<Tensor> {
-    let (y, out) = conv_rows(x, weight, stride, pad)?;
+    let (y, out) = conv_rows(x, weight, None, stride, pad)?;
     let y = match residual {
         Some(r) => {
             let r = r.reshape(y.shape())?;

@@ -14,6 +14,7 @@
 
 pub mod config;
 pub mod data;
+pub mod dense;
 pub mod encoder;
 pub mod error;
 pub mod learner;

@@ -1,0 +1,276 @@
+//! Dense layers as one custom op with a hand-written backward (issue 5):
+//! `y = x W^T + b` on 2-D rows, and the strided GEMM it and the fused
+//! attention share.
+//!
+//! Through candle, a linear layer is a matmul against a transposed view plus
+//! a bias node, and its backward is two more matmuls whose weight gradient
+//! `dW = dY^T X` reduces over every row: the `gemm` crate splits work over
+//! output tiles only, so with a small `(out, in)` output (64 x 64 on the tiny
+//! preset, 16 x 27 for the stem convolution) that product runs on one thread
+//! over thousands of rows. Here each thread reduces its own block of rows
+//! into a partial `dW` (and a partial bias gradient), the partials are summed
+//! once, and the input gradient and the forward run as row blocks in
+//! parallel. Every gradient is written once, with no zero-then-add.
+
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::fused::f32_slice;
+
+/// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
+/// `offset + r * rs + c * cs`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct View {
+    pub offset: usize,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl View {
+    /// Rows of `rs` values starting at `offset`.
+    pub fn rows(offset: usize, rs: usize) -> Self {
+        Self { offset, rs, cs: 1 }
+    }
+
+    /// The transpose of the same storage.
+    pub fn t(self) -> Self {
+        Self { offset: self.offset, rs: self.cs, cs: self.rs }
+    }
+
+    /// One past the largest index an `r x c` matrix reads.
+    fn end(&self, r: usize, c: usize) -> usize {
+        if r == 0 || c == 0 {
+            return self.offset;
+        }
+        self.offset + (r - 1) * self.rs + (c - 1) * self.cs + 1
+    }
+}
+
+/// `dst = (accumulate ? dst : 0) + scale * lhs @ rhs` with `lhs (m, k)`,
+/// `rhs (k, n)`, `dst (m, n)`, on one thread (the caller parallelises).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
+    assert!(d.end(m, n) <= dst.len() && l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(), "gemm: a view runs past its buffer");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            (0..m).for_each(|i| (0..n).for_each(|j| dst[d.offset + i * d.rs + j * d.cs] = 0.0));
+        }
+        return;
+    }
+    // SAFETY: the assert above keeps every index the product touches inside
+    // its slice (the views are non-negative strides over m x n, m x k and
+    // k x n elements), `dst` is borrowed mutably and cannot alias the inputs,
+    // and `Parallelism::None` runs on this thread only.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr().add(d.offset),
+            d.cs as isize,
+            d.rs as isize,
+            accumulate,
+            lhs.as_ptr().add(l.offset),
+            l.cs as isize,
+            l.rs as isize,
+            rhs.as_ptr().add(r.offset),
+            r.cs as isize,
+            r.rs as isize,
+            1.0,
+            scale,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
+}
+
+/// Rows per parallel block: one block per thread, but no block under this.
+const MIN_ROWS_PER_BLOCK: usize = 256;
+
+/// Row blocks `(start, len)` covering `rows`, one per thread at most.
+fn row_blocks(rows: usize) -> Vec<(usize, usize)> {
+    let blocks = rayon::current_num_threads().min(rows.div_ceil(MIN_ROWS_PER_BLOCK)).max(1);
+    let per = rows.div_ceil(blocks).max(1);
+    (0..rows).step_by(per).map(|s| (s, per.min(rows - s))).collect()
+}
+
+/// `dst (rows, n) = lhs (rows, k) @ rhs (k, n)`, row-major `lhs` and `dst`,
+/// `rhs` any view; blocks of rows in parallel.
+fn rows_times(rows: usize, n: usize, k: usize, lhs: &[f32], rhs: &[f32], r: View, init: Option<&[f32]>) -> Vec<f32> {
+    let mut dst = vec![0f32; rows * n];
+    if dst.is_empty() {
+        return dst;
+    }
+    let per = row_blocks(rows).first().map_or(1, |b| b.1);
+    dst.par_chunks_mut(per * n).zip(lhs.par_chunks(per * k)).for_each(|(d, l)| {
+        let m = d.len() / n.max(1);
+        if let Some(b) = init {
+            d.chunks_mut(n).for_each(|row| row.copy_from_slice(b));
+        }
+        gemm(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r, 1.0, init.is_some());
+    });
+    dst
+}
+
+/// The product, with (`CustomOp3`) or without (`CustomOp2`) the bias.
+struct Dense;
+struct DenseGradients;
+
+fn dims2(l: &Layout, what: &str) -> Result<(usize, usize)> {
+    match l.dims() {
+        [r, c] => Ok((*r, *c)),
+        d => candle_core::bail!("{what}: expected a matrix, got shape {d:?}"),
+    }
+}
+
+fn dense_fwd(s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, b: Option<&[f32]>) -> Result<(CpuStorage, Shape)> {
+    let what = "dense";
+    let (x, w) = (f32_slice(s1, l1, what)?, f32_slice(s2, l2, what)?);
+    let ((rows, cin), (cout, win)) = (dims2(l1, what)?, dims2(l2, what)?);
+    if win != cin || b.is_some_and(|b| b.len() != cout) {
+        candle_core::bail!("{what}: input {rows}x{cin}, weight {cout}x{win}, bias {:?}: shapes do not chain", b.map(<[f32]>::len));
+    }
+    let y = rows_times(rows, cout, cin, x, w, View::rows(0, cin).t(), b);
+    Ok((CpuStorage::F32(y), Shape::from((rows, cout))))
+}
+
+/// `dX` and `[dW | db]` of `y = x W^T (+ b)`.
+fn dense_bwd(x: &Tensor, w: &Tensor, g: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
+    let g = g.contiguous()?;
+    let (cout, cin) = w.dims2()?;
+    let dx = g.apply_op2_no_bwd(w, &InputGradient)?;
+    let dwb = g.apply_op2_no_bwd(x, &DenseGradients)?;
+    Ok((dx, dwb.narrow(1, 0, cin)?.contiguous()?, dwb.narrow(1, cin, 1)?.reshape(cout)?))
+}
+
+impl CustomOp3 for Dense {
+    fn name(&self) -> &'static str {
+        "dense"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+        dense_fwd(s1, l1, s2, l2, Some(f32_slice(s3, l3, "dense")?))
+    }
+
+    fn bwd(&self, x: &Tensor, w: &Tensor, _b: &Tensor, _y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw, db) = dense_bwd(x, w, g)?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+impl CustomOp2 for Dense {
+    fn name(&self) -> &'static str {
+        "dense-no-bias"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        dense_fwd(s1, l1, s2, l2, None)
+    }
+
+    fn bwd(&self, x: &Tensor, w: &Tensor, _y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw, _) = dense_bwd(x, w, g)?;
+        Ok((Some(dx), Some(dw)))
+    }
+}
+
+struct InputGradient;
+
+impl CustomOp2 for InputGradient {
+    fn name(&self) -> &'static str {
+        "dense-input-gradient"
+    }
+
+    /// `dY (rows, out), W (out, in) -> dX = dY W (rows, in)`.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (g, w) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let ((rows, cout), (wout, cin)) = (dims2(l1, self.name())?, dims2(l2, self.name())?);
+        if wout != cout {
+            candle_core::bail!("{}: gradient {rows}x{cout} against weight {wout}x{cin}", self.name());
+        }
+        Ok((CpuStorage::F32(rows_times(rows, cin, cout, g, w, View::rows(0, cin), None)), Shape::from((rows, cin))))
+    }
+}
+
+impl CustomOp2 for DenseGradients {
+    fn name(&self) -> &'static str {
+        "dense-weight-gradient"
+    }
+
+    /// `dY (rows, out), X (rows, in) -> [dY^T X | colsum(dY)] (out, in + 1)`.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (g, x) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let ((rows, cout), (xrows, cin)) = (dims2(l1, self.name())?, dims2(l2, self.name())?);
+        if xrows != rows {
+            candle_core::bail!("{}: gradient has {rows} rows, input {xrows}", self.name());
+        }
+        let partials: Vec<Vec<f32>> = row_blocks(rows)
+            .into_par_iter()
+            .map(|(r0, m)| {
+                // Partial [dW | db] of this block of rows.
+                let mut p = vec![0f32; cout * (cin + 1)];
+                let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
+                gemm(cout, cin, m, &mut p, View::rows(0, cin + 1), g, dy, x, View::rows(r0 * cin, cin), 1.0, false);
+                for row in g[r0 * cout..(r0 + m) * cout].chunks(cout) {
+                    row.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] += v);
+                }
+                p
+            })
+            .collect();
+        let mut out = vec![0f32; cout * (cin + 1)];
+        for p in partials {
+            out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((cout, cin + 1))))
+    }
+}
+
+/// `x W^T + b` on rows: `x (rows, in)`, `W (out, in)`, `b (out)` or none -> `(rows, out)`.
+pub fn dense(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    let (x, w) = (x.contiguous()?, w.contiguous()?);
+    match b {
+        Some(b) => x.apply_op3(&w, &b.contiguous()?, Dense),
+        None => x.apply_op2(&w, Dense),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::testing::{check, var};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// Forward and the three gradients match candle's matmul plus bias,
+        /// from one row to several blocks of rows.
+        #[test]
+        fn dense_matches_matmul_and_bias(rows in 1usize..1200, cin in 1usize..40, cout in 1usize..40) {
+            let (x, w, b) = (var(&[rows, cin], 1.0), var(&[cout, cin], 0.5), var(&[cout], 1.0));
+            check(&[x.clone(), w.clone(), b], |t| dense(&t[0], &t[1], Some(&t[2])).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap().broadcast_add(&t[2]).unwrap());
+            check(&[x, w], |t| dense(&t[0], &t[1], None).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap());
+        }
+    }
+
+    #[test]
+    fn blocks_cover_every_row_once() {
+        for rows in [1, 255, 256, 257, 1000, 4096] {
+            let b = row_blocks(rows);
+            assert_eq!(b.iter().map(|x| x.1).sum::<usize>(), rows);
+            assert!(b.windows(2).all(|w| w[0].0 + w[0].1 == w[1].0));
+        }
+    }
+
+    #[test]
+    fn shapes_that_do_not_chain_are_errors() {
+        let x = var(&[4, 3], 1.0).as_tensor().clone();
+        let w = var(&[2, 5], 1.0).as_tensor().clone();
+        let b = var(&[2], 1.0).as_tensor().clone();
+        assert!(dense(&x, &w, Some(&b)).unwrap_err().to_string().contains("do not chain"));
+    }
+}
