@@ -142,15 +142,54 @@ def bench(cfg, sdpa, rounds):
     return times[len(times) // 2], sum(p.numel() for p in model.parameters())
 
 
+def parts(cfg, rounds):
+    """Encoder and decoder forward / backward medians, as trainer/examples/step_parts.rs times them."""
+    torch.manual_seed(0)
+    model = Icrl(cfg, True)
+    d, c = cfg["data"], cfg["model"]["n_embd"]
+    b, k, h, s = d["batch_size"], d["sequence"]["episodes"], d["env"]["horizon"], d["env"]["image_size"]
+    images = torch.rand(b * k, 1, s, s)
+    tokens = torch.randn(b, k * (h + 2), c)
+
+    def decoder(x):
+        x = x + model.wpe[: x.shape[1]]
+        for blk in model.h:
+            x = blk(x)
+        return model.head(model.ln_f(x))
+
+    out = {}
+    for name, f in (("encoder", lambda: model.enc(images)), ("decoder", lambda: decoder(tokens))):
+        times = []
+        for r in range(rounds + 1):
+            t0 = time.perf_counter()
+            loss = (f() ** 2).sum()
+            loss.item()
+            t1 = time.perf_counter()
+            model.zero_grad(set_to_none=True)
+            loss.backward()
+            t2 = time.perf_counter()
+            if r > 0:
+                times.append((t1 - t0, t2 - t1))
+        fw = sorted(t[0] for t in times)[len(times) // 2]
+        bw = sorted(t[1] for t in times)[len(times) // 2]
+        out[name] = (fw * 1e3, bw * 1e3)
+    (ef, eb), (df, db) = out["encoder"], out["decoder"]
+    print(f"{cfg['name']} (torch): encoder forward {ef:.1f} ms, backward {eb:.1f} ms | decoder forward {df:.1f} ms, backward {db:.1f} ms (median of {rounds})")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", required=True, help="resolved TOML from icrl-train --print-config")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--parts", action="store_true", help="time the encoder and the decoder separately (as step_parts.rs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     with open(a.config, "rb") as f:
         cfg = tomllib.load(f)
+    if a.parts:
+        parts(cfg, a.rounds)
+        return
     for sdpa in (False, True):
         (total, fwd, bwd, opt), n = bench(cfg, sdpa, a.rounds)
         mode = "torch-sdpa" if sdpa else "torch-manual"

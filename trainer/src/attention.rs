@@ -35,7 +35,7 @@ fn causal_softmax(s: &mut [f32], t: usize) {
 
 /// Shapes of one call: `B` sequences of `T` tokens, `h` heads of `hd` each.
 #[derive(Debug, Clone, Copy)]
-struct Dims {
+pub(crate) struct Dims {
     t: usize,
     c: usize,
     heads: usize,
@@ -44,6 +44,14 @@ struct Dims {
 }
 
 impl Dims {
+    /// `T` tokens of `C` features in `heads` heads (`heads` must divide `C`).
+    pub(crate) fn new(t: usize, c: usize, heads: usize) -> Result<Self> {
+        if heads == 0 || c % heads != 0 {
+            candle_core::bail!("causal attention: {c} features do not split into {heads} heads");
+        }
+        Ok(Self { t, c, heads, hd: c / heads, scale: 1.0 / ((c / heads) as f32).sqrt() })
+    }
+
     fn of(l: &Layout, heads: usize) -> Result<(usize, Self)> {
         let [b, t, c3] = l.dims() else { candle_core::bail!("causal attention: expected qkv of rank 3, got {:?}", l.dims()) };
         if heads == 0 || *c3 % (3 * heads) != 0 {
@@ -95,16 +103,7 @@ impl CustomOp1 for CausalAttention {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let qkv = f32_slice(s, l, self.name())?;
         let (b, d) = Dims::of(l, self.heads)?;
-        let t = d.t;
-        let mut y = vec![0f32; b * t * d.c];
-        y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c)).for_each(|(y, x)| {
-            let mut p = vec![0f32; t * t];
-            for head in 0..d.heads {
-                d.weights(x, head, &mut p);
-                gemm(t, d.hd, t, y, d.out(head), &p, View::rows(0, t), x, d.v(head), 1.0, false);
-            }
-        });
-        Ok((CpuStorage::F32(y), Shape::from((b, t, d.c))))
+        Ok((CpuStorage::F32(attention_forward(qkv, d)), Shape::from((b, d.t, d.c))))
     }
 
     fn bwd(&self, qkv: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
@@ -122,28 +121,48 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (qkv, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let (b, d) = Dims::of(l1, self.heads)?;
-        let t = d.t;
-        if g.len() != b * t * d.c {
-            candle_core::bail!("{}: the gradient has {} values, expected {}", self.name(), g.len(), b * t * d.c);
+        if g.len() != b * d.t * d.c {
+            candle_core::bail!("{}: the gradient has {} values, expected {}", self.name(), g.len(), b * d.t * d.c);
         }
-        let mut dx = vec![0f32; qkv.len()];
-        dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c))).for_each(|(dx, (x, g))| {
-            let (mut p, mut dp) = (vec![0f32; t * t], vec![0f32; t * t]);
-            let square = View::rows(0, t);
-            for head in 0..d.heads {
-                d.weights(x, head, &mut p);
-                gemm(t, d.hd, t, dx, d.v(head), &p, square.t(), g, d.out(head), 1.0, false);
-                gemm(t, t, d.hd, &mut dp, square, g, d.out(head), x, d.v(head).t(), 1.0, false);
-                for (pr, dr) in p.chunks(t).zip(dp.chunks_mut(t)) {
-                    let dot: f32 = pr.iter().zip(dr.iter()).map(|(a, b)| a * b).sum();
-                    dr.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
-                }
-                gemm(t, d.hd, t, dx, d.q(head), &dp, square, x, d.k(head), d.scale, false);
-                gemm(t, d.hd, t, dx, d.k(head), &dp, square.t(), x, d.q(head), d.scale, false);
-            }
-        });
-        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+        Ok((CpuStorage::F32(attention_backward(qkv, g, d)), l1.shape().clone()))
     }
+}
+
+/// `y (B, T, C)` from packed `qkv (B, T, 3C)`, one sequence per task.
+pub(crate) fn attention_forward(qkv: &[f32], d: Dims) -> Vec<f32> {
+    let t = d.t;
+    let mut y = vec![0f32; qkv.len() / 3];
+    y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c)).for_each(|(y, x)| {
+        let mut p = vec![0f32; t * t];
+        for head in 0..d.heads {
+            d.weights(x, head, &mut p);
+            gemm(t, d.hd, t, y, d.out(head), &p, View::rows(0, t), x, d.v(head), 1.0, false);
+        }
+    });
+    y
+}
+
+/// `dqkv (B, T, 3C)` from `qkv` and the output gradient `g (B, T, C)`, the
+/// weights recomputed (see [`CausalAttentionBackward`]).
+pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims) -> Vec<f32> {
+    let t = d.t;
+    let mut dx = vec![0f32; qkv.len()];
+    dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c))).for_each(|(dx, (x, g))| {
+        let (mut p, mut dp) = (vec![0f32; t * t], vec![0f32; t * t]);
+        let square = View::rows(0, t);
+        for head in 0..d.heads {
+            d.weights(x, head, &mut p);
+            gemm(t, d.hd, t, dx, d.v(head), &p, square.t(), g, d.out(head), 1.0, false);
+            gemm(t, t, d.hd, &mut dp, square, g, d.out(head), x, d.v(head).t(), 1.0, false);
+            for (pr, dr) in p.chunks(t).zip(dp.chunks_mut(t)) {
+                let dot: f32 = pr.iter().zip(dr.iter()).map(|(a, b)| a * b).sum();
+                dr.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
+            }
+            gemm(t, d.hd, t, dx, d.q(head), &dp, square, x, d.k(head), d.scale, false);
+            gemm(t, d.hd, t, dx, d.k(head), &dp, square.t(), x, d.q(head), d.scale, false);
+        }
+    });
+    dx
 }
 
 /// Causal self-attention over a packed projection, without a cache.

@@ -12,6 +12,8 @@
 //! once, and the input gradient and the forward run as row blocks in
 //! parallel. Every gradient is written once, with no zero-then-add.
 
+use std::mem::MaybeUninit;
+
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -50,26 +52,46 @@ impl View {
 /// `rhs (k, n)`, `dst (m, n)`, on one thread (the caller parallelises).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
-    assert!(d.end(m, n) <= dst.len() && l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(), "gemm: a view runs past its buffer");
+    assert!(d.end(m, n) <= dst.len(), "gemm: the destination view runs past its buffer");
+    // SAFETY: the destination is a live, initialised, exclusively borrowed slice
+    // whose view was just checked.
+    unsafe { gemm_raw(m, n, k, dst.as_mut_ptr(), d, lhs, l, rhs, r, scale, accumulate) }
+}
+
+/// As [`gemm`] without accumulation, into memory that need not be
+/// initialised: the product writes every element of the `m x n` view (the
+/// `gemm` crate does not read the destination when it does not accumulate).
+#[allow(clippy::too_many_arguments)]
+fn gemm_into(m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<f32>], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View) {
+    assert!(d.end(m, n) <= dst.len(), "gemm: the destination view runs past its buffer");
+    // SAFETY: as in `gemm`; the destination is only written (accumulate = false).
+    unsafe { gemm_raw(m, n, k, dst.as_mut_ptr().cast(), d, lhs, l, rhs, r, 1.0, false) }
+}
+
+/// # Safety
+/// `dst` must be valid for writes (and, when `accumulate`, reads) of every
+/// element of the `m x n` view `d`, and must not alias `lhs` or `rhs`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_raw(m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
+    assert!(l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(), "gemm: an input view runs past its buffer");
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
         if !accumulate {
-            (0..m).for_each(|i| (0..n).for_each(|j| dst[d.offset + i * d.rs + j * d.cs] = 0.0));
+            (0..m).for_each(|i| (0..n).for_each(|j| *dst.add(d.offset + i * d.rs + j * d.cs) = 0.0));
         }
         return;
     }
-    // SAFETY: the assert above keeps every index the product touches inside
-    // its slice (the views are non-negative strides over m x n, m x k and
-    // k x n elements), `dst` is borrowed mutably and cannot alias the inputs,
-    // and `Parallelism::None` runs on this thread only.
+    // SAFETY: the asserts keep every index the product touches inside its
+    // buffer (non-negative strides over m x n, m x k and k x n elements), the
+    // caller vouches for `dst`, and `Parallelism::None` runs on this thread only.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr().add(d.offset),
+            dst.add(d.offset),
             d.cs as isize,
             d.rs as isize,
             accumulate,
@@ -99,22 +121,42 @@ fn row_blocks(rows: usize) -> Vec<(usize, usize)> {
     (0..rows).step_by(per).map(|s| (s, per.min(rows - s))).collect()
 }
 
-/// `dst (rows, n) = lhs (rows, k) @ rhs (k, n)`, row-major `lhs` and `dst`,
-/// `rhs` any view; blocks of rows in parallel.
-fn rows_times(rows: usize, n: usize, k: usize, lhs: &[f32], rhs: &[f32], r: View, init: Option<&[f32]>) -> Vec<f32> {
-    let mut dst = vec![0f32; rows * n];
-    if dst.is_empty() {
+/// `dst (rows, n) = lhs (rows, k) @ rhs (k, n) (+ init on every row)`,
+/// row-major `lhs` and `dst`, `rhs` any view; blocks of rows in parallel.
+/// The result is written once: no zero-fill first.
+pub(crate) fn rows_times(rows: usize, n: usize, k: usize, lhs: &[f32], rhs: &[f32], r: View, init: Option<&[f32]>) -> Vec<f32> {
+    assert!(lhs.len() >= rows * k && init.is_none_or(|b| b.len() == n), "rows_times: inputs do not match {rows}x{k} -> {rows}x{n}");
+    let mut dst: Vec<f32> = Vec::with_capacity(rows * n);
+    if rows * n == 0 {
         return dst;
     }
     let per = row_blocks(rows).first().map_or(1, |b| b.1);
-    dst.par_chunks_mut(per * n).zip(lhs.par_chunks(per * k)).for_each(|(d, l)| {
-        let m = d.len() / n.max(1);
-        if let Some(b) = init {
-            d.chunks_mut(n).for_each(|row| row.copy_from_slice(b));
+    dst.spare_capacity_mut()[..rows * n].par_chunks_mut(per * n).zip(lhs.par_chunks(per * k)).for_each(|(d, l)| {
+        let m = d.len() / n;
+        match init {
+            Some(b) => {
+                let d = fill_rows(d, b);
+                gemm(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r, 1.0, true);
+            }
+            None => gemm_into(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r),
         }
-        gemm(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r, 1.0, init.is_some());
     });
+    // SAFETY: the chunks cover the first rows * n slots, and each was written
+    // in full above (by the product, or by the bias rows and then the product).
+    unsafe { dst.set_len(rows * n) };
     dst
+}
+
+/// Writes `row` into every row of `d` and returns it as initialised values.
+fn fill_rows<'a>(d: &'a mut [MaybeUninit<f32>], row: &[f32]) -> &'a mut [f32] {
+    for chunk in d.chunks_mut(row.len()) {
+        chunk.iter_mut().zip(row).for_each(|(o, v)| {
+            o.write(*v);
+        });
+    }
+    // SAFETY: every element was written just above (the chunks cover `d`, whose
+    // length is a multiple of the row's, as the caller's row blocks are).
+    unsafe { &mut *(d as *mut [MaybeUninit<f32>] as *mut [f32]) }
 }
 
 /// The product, with (`CustomOp3`) or without (`CustomOp2`) the bias.
@@ -208,25 +250,31 @@ impl CustomOp2 for DenseGradients {
         if xrows != rows {
             candle_core::bail!("{}: gradient has {rows} rows, input {xrows}", self.name());
         }
-        let partials: Vec<Vec<f32>> = row_blocks(rows)
-            .into_par_iter()
-            .map(|(r0, m)| {
-                // Partial [dW | db] of this block of rows.
-                let mut p = vec![0f32; cout * (cin + 1)];
-                let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
-                gemm(cout, cin, m, &mut p, View::rows(0, cin + 1), g, dy, x, View::rows(r0 * cin, cin), 1.0, false);
-                for row in g[r0 * cout..(r0 + m) * cout].chunks(cout) {
-                    row.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] += v);
-                }
-                p
-            })
-            .collect();
-        let mut out = vec![0f32; cout * (cin + 1)];
-        for p in partials {
-            out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
-        }
-        Ok((CpuStorage::F32(out), Shape::from((cout, cin + 1))))
+        Ok((CpuStorage::F32(weight_and_bias_gradients(g, x, rows, cout, cin)), Shape::from((cout, cin + 1))))
     }
+}
+
+/// `[dY^T X | colsum(dY)]` `(out, in + 1)` for `dY (rows, out)`, `X (rows, in)`:
+/// each thread reduces one block of rows into a partial, summed once at the end.
+pub(crate) fn weight_and_bias_gradients(g: &[f32], x: &[f32], rows: usize, cout: usize, cin: usize) -> Vec<f32> {
+    assert!(g.len() >= rows * cout && x.len() >= rows * cin, "weight gradients: inputs shorter than {rows} rows");
+    let partials: Vec<Vec<f32>> = row_blocks(rows)
+        .into_par_iter()
+        .map(|(r0, m)| {
+            let mut p = vec![0f32; cout * (cin + 1)];
+            let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
+            gemm(cout, cin, m, &mut p, View::rows(0, cin + 1), g, dy, x, View::rows(r0 * cin, cin), 1.0, false);
+            for row in g[r0 * cout..(r0 + m) * cout].chunks(cout) {
+                row.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] += v);
+            }
+            p
+        })
+        .collect();
+    let mut out = vec![0f32; cout * (cin + 1)];
+    for p in partials {
+        out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
+    }
+    out
 }
 
 /// `x W^T + b` on rows: `x (rows, in)`, `W (out, in)`, `b (out)` or none -> `(rows, out)`.

@@ -10,12 +10,12 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::im2col::conv2d_nhwc_relu;
 use crate::ops::{fused, Linear};
 
 use crate::config::EncoderConfig;
 
-/// A 3x3 convolution with padding 1 and its weight `(Cout, Cin, 3, 3)`.
+/// A 3x3 convolution with padding 1 and its weight `(Cout, Cin, 3, 3)` (the
+/// layout [`crate::trunk`] packs and ONNX `Conv` reads).
 struct Conv {
     weight: Tensor,
     bias: Tensor,
@@ -29,13 +29,8 @@ impl Conv {
         y.broadcast_add(&self.bias.reshape((1, self.bias.dim(0)?, 1, 1))?)
     }
 
-    /// `relu(residual + conv(x))`. On NHWC input (the fused path) the
-    /// convolution is im2col and one GEMM, and the bias, residual and ReLU run
-    /// as one pass after it; on NCHW input it is candle's conv2d.
-    fn forward_relu(&self, x: &Tensor, residual: Option<&Tensor>, nhwc: bool) -> Result<Tensor> {
-        if nhwc {
-            return conv2d_nhwc_relu(x, &self.weight, &self.bias, self.stride, 1, residual);
-        }
+    /// `relu(residual + conv(x))` on NCHW input, through candle's conv2d.
+    fn forward_relu(&self, x: &Tensor, residual: Option<&Tensor>) -> Result<Tensor> {
         let y = self.forward_nchw(x)?;
         match residual {
             Some(r) => (y + r)?.relu(),
@@ -54,9 +49,9 @@ impl ResBlock {
         Ok(Self { conv1: conv(c, c, 1, false, vb.pp("conv1"))?, conv2: conv(c, c, 1, true, vb.pp("conv2"))? })
     }
 
-    fn forward(&self, x: &Tensor, nhwc: bool) -> Result<Tensor> {
-        let y = self.conv1.forward_relu(x, None, nhwc)?;
-        self.conv2.forward_relu(&y, Some(x), nhwc)
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.conv1.forward_relu(x, None)?;
+        self.conv2.forward_relu(&y, Some(x))
     }
 }
 
@@ -127,36 +122,51 @@ impl ImageEncoder {
     /// # Shapes
     /// `images: (N, 1, S, S) -> (N, C)`
     ///
-    /// With the fused ops on (the default) the convolutions run channels
-    /// last through im2col; the final map is put back in NCHW order before
-    /// flattening, so both paths compute the same function and `enc.proj`
-    /// keeps its meaning in the export.
+    /// With the fused ops on (the default) the convolution stack is one
+    /// custom op ([`crate::trunk`]); otherwise it is candle's conv2d layer by
+    /// layer. Both flatten the final map in NCHW order, so `enc.proj` keeps
+    /// its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
-        let nhwc = fused();
-        let (n, s) = (images.dim(0)?, self.image_size);
-        let mut x = if nhwc {
-            let img = images.reshape((n, s, s, 1))?; // one channel: NCHW and NHWC share the layout
-            match &self.coords {
-                Some(c) => Tensor::cat(&[img, c.permute((0, 2, 3, 1))?.broadcast_as((n, s, s, 2))?.contiguous()?], 3)?,
-                None => img,
-            }
+        if fused() {
+            self.forward_fused(images)
         } else {
-            match &self.coords {
-                Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, s, s))?.contiguous()?], 1)?,
-                None => images.clone(),
-            }
+            self.forward_composite(images)
+        }
+    }
+
+    /// The convolutions' parameters packed in [`crate::trunk::Plan`] order.
+    fn packed_params(&self) -> Result<Tensor> {
+        let mut parts = Vec::new();
+        let convs = std::iter::once(&self.stem).chain(self.stages.iter().flat_map(|st| std::iter::once(&st.down).chain(st.blocks.iter().flat_map(|b| [&b.conv1, &b.conv2]))));
+        for c in convs {
+            parts.push(c.weight.flatten_all()?);
+            parts.push(c.bias.clone());
+        }
+        Tensor::cat(&parts, 0)
+    }
+
+    /// [`Self::forward`] through the one-op convolution stack.
+    pub fn forward_fused(&self, images: &Tensor) -> Result<Tensor> {
+        let plan = crate::trunk::Plan::new(&self.cfg, images.dim(0)?, self.image_size)?;
+        let x = crate::trunk::trunk(images, &self.packed_params()?, plan)?;
+        self.proj.forward(&x)
+    }
+
+    /// [`Self::forward`] through candle's conv2d, layer by layer (NCHW).
+    pub fn forward_composite(&self, images: &Tensor) -> Result<Tensor> {
+        let n = images.dim(0)?;
+        let s = self.image_size;
+        let mut x = match &self.coords {
+            Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, s, s))?.contiguous()?], 1)?,
+            None => images.clone(),
         };
-        x = self.stem.forward_relu(&x, None, nhwc)?; // (N, C0, S, S) or (N, S, S, C0)
+        x = self.stem.forward_relu(&x, None)?;
         for st in &self.stages {
-            x = st.down.forward_relu(&x, None, nhwc)?; // halves the side
+            x = st.down.forward_relu(&x, None)?;
             for b in &st.blocks {
-                x = b.forward(&x, nhwc)?;
+                x = b.forward(&x)?;
             }
         }
-        if nhwc {
-            x = x.permute((0, 3, 1, 2))?; // (N, C_last, side, side)
-        }
-        let x = x.flatten_from(1)?; // (N, C_last * side^2), NCHW order
-        self.proj.forward(&x.to_dtype(DType::F32)?) // (N, C)
+        self.proj.forward(&x.flatten_from(1)?.to_dtype(DType::F32)?)
     }
 }

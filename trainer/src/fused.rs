@@ -1,10 +1,10 @@
 //! Fused CPU operations with hand-written backward passes, as candle custom
-//! ops (issue 5): softmax over the last axis, layer norm, the exact GELU, and
-//! the bias and ReLU epilogue of a convolution (linear layers are in
-//! [`crate::dense`]). candle's composite versions build many small nodes whose
-//! backward passes reduce over leading axes on one thread; these run each
-//! pass as one loop over rows, split across threads, and reduce bias and
-//! scale gradients with per-thread partial sums.
+//! ops (issue 5): softmax over the last axis, layer norm and the exact GELU
+//! (linear layers are in [`crate::dense`], the image encoder's convolutions
+//! in [`crate::trunk`]). candle's composite versions build many small nodes
+//! whose backward passes reduce over leading axes on one thread; these run
+//! each pass as one loop over rows, split across threads, and reduce scale
+//! gradients with per-thread partial sums.
 //!
 //! Every op is checked against the composite candle version (forward and
 //! gradients within 1e-4 relative error) by the property tests below.
@@ -118,16 +118,7 @@ impl CustomOp3 for LayerNormOp {
         if w.len() != c || b.len() != c {
             candle_core::bail!("{}: weight and bias must have {c} values", self.name());
         }
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
-            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
-                let (mean, rstd) = moments(xr, self.eps);
-                for (j, (o, &v)) in yr.iter_mut().zip(xr).enumerate() {
-                    *o = (v - mean) * rstd * w[j] + b[j];
-                }
-            }
-        });
-        Ok((CpuStorage::F32(y), l1.shape().clone()))
+        Ok((CpuStorage::F32(layer_norm_rows(x, w, b, self.eps)), l1.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, w: &Tensor, _b: &Tensor, _res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
@@ -152,38 +143,64 @@ impl CustomOp3 for LayerNormBackward {
         let (x, w, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
         let c = last_dim(l1);
         let n = x.len() / c;
-        let mut out = vec![0f32; (n + 2) * c];
-        let (dx, sums) = out.split_at_mut(n * c);
-        let partial: Vec<Vec<f32>> = dx
-            .par_chunks_mut(c * ROWS_PER_TASK)
-            .zip(x.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK)))
-            .map(|(dc, (xc, gc))| {
-                let mut acc = vec![0f32; 2 * c]; // dw then db
-                let mut xhat = vec![0f32; c];
-                for ((dr, xr), gr) in dc.chunks_mut(c).zip(xc.chunks(c)).zip(gc.chunks(c)) {
-                    let (mean, rstd) = moments(xr, self.eps);
-                    let (mut m1, mut m2) = (0f32, 0f32);
-                    for j in 0..c {
-                        xhat[j] = (xr[j] - mean) * rstd;
-                        let gw = gr[j] * w[j];
-                        m1 += gw;
-                        m2 += gw * xhat[j];
-                        acc[j] += gr[j] * xhat[j];
-                        acc[c + j] += gr[j];
-                    }
-                    let (m1, m2) = (m1 / c as f32, m2 / c as f32);
-                    for j in 0..c {
-                        dr[j] = rstd * (gr[j] * w[j] - m1 - xhat[j] * m2);
-                    }
-                }
-                acc
-            })
-            .collect();
-        for p in partial {
-            sums.iter_mut().zip(&p).for_each(|(s, v)| *s += v);
+        if g.len() != x.len() || w.len() != c {
+            candle_core::bail!("{}: {} inputs, {} gradients, {} weights for rows of {c}", self.name(), x.len(), g.len(), w.len());
         }
-        Ok((CpuStorage::F32(out), Shape::from((n + 2, c))))
+        Ok((CpuStorage::F32(layer_norm_backward_rows(x, w, g, self.eps)), Shape::from((n + 2, c))))
     }
+}
+
+/// Layer norm of each row of `x` (rows of `w.len()` values).
+pub(crate) fn layer_norm_rows(x: &[f32], w: &[f32], b: &[f32], eps: f32) -> Vec<f32> {
+    let c = w.len();
+    let mut y = vec![0f32; x.len()];
+    y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
+        for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+            let (mean, rstd) = moments(xr, eps);
+            for (j, (o, &v)) in yr.iter_mut().zip(xr).enumerate() {
+                *o = (v - mean) * rstd * w[j] + b[j];
+            }
+        }
+    });
+    y
+}
+
+/// The layer norm's gradients for upstream `g`: rows `0..n` hold `dx`, row
+/// `n` `dw`, row `n + 1` `db` (see [`LayerNormBackward`]).
+pub(crate) fn layer_norm_backward_rows(x: &[f32], w: &[f32], g: &[f32], eps: f32) -> Vec<f32> {
+    let c = w.len();
+    let n = x.len() / c;
+    let mut out = vec![0f32; (n + 2) * c];
+    let (dx, sums) = out.split_at_mut(n * c);
+    let partial: Vec<Vec<f32>> = dx
+        .par_chunks_mut(c * ROWS_PER_TASK)
+        .zip(x.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK)))
+        .map(|(dc, (xc, gc))| {
+            let mut acc = vec![0f32; 2 * c]; // dw then db
+            let mut xhat = vec![0f32; c];
+            for ((dr, xr), gr) in dc.chunks_mut(c).zip(xc.chunks(c)).zip(gc.chunks(c)) {
+                let (mean, rstd) = moments(xr, eps);
+                let (mut m1, mut m2) = (0f32, 0f32);
+                for j in 0..c {
+                    xhat[j] = (xr[j] - mean) * rstd;
+                    let gw = gr[j] * w[j];
+                    m1 += gw;
+                    m2 += gw * xhat[j];
+                    acc[j] += gr[j] * xhat[j];
+                    acc[c + j] += gr[j];
+                }
+                let (m1, m2) = (m1 / c as f32, m2 / c as f32);
+                for j in 0..c {
+                    dr[j] = rstd * (gr[j] * w[j] - m1 - xhat[j] * m2);
+                }
+            }
+            acc
+        })
+        .collect();
+    for p in partial {
+        sums.iter_mut().zip(&p).for_each(|(s, v)| *s += v);
+    }
+    out
 }
 
 /// Layer norm over the last axis with scale `w` and shift `b` (both `(C)`).
@@ -233,11 +250,7 @@ impl CustomOp1 for Gelu {
     /// `x Phi(x)` elementwise.
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = f32_slice(s, l, self.name())?;
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| {
-            yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = v * normal_cdf_pdf(v).0);
-        });
-        Ok((CpuStorage::F32(y), l.shape().clone()))
+        Ok((CpuStorage::F32(gelu_values(x)), l.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
@@ -253,96 +266,30 @@ impl CustomOp2 for GeluBackward {
     /// `dx = g (Phi(x) + x phi(x))`.
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let dx = zip_map(x, g, self.name(), |v, gv| {
-            let (cdf, pdf) = normal_cdf_pdf(v);
-            gv * (cdf + v * pdf)
-        })?;
-        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+        Ok((CpuStorage::F32(gelu_gradient(x, g, self.name())?), l1.shape().clone()))
     }
+}
+
+/// `x Phi(x)` of every value, in parallel.
+pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
+    let mut y = vec![0f32; x.len()];
+    y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| {
+        yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = v * normal_cdf_pdf(v).0);
+    });
+    y
+}
+
+/// `dx = g (Phi(x) + x phi(x))`; `what` names the caller in the length error.
+pub(crate) fn gelu_gradient(x: &[f32], g: &[f32], what: &str) -> Result<Vec<f32>> {
+    zip_map(x, g, what, |v, gv| {
+        let (cdf, pdf) = normal_cdf_pdf(v);
+        gv * (cdf + v * pdf)
+    })
 }
 
 /// The exact (erf) GELU `x Phi(x)`, as candle's `gelu_erf` and ONNX `Gelu`.
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op1(Gelu)
-}
-
-// ------------------------------------------------------- bias gradient
-
-struct ColumnSums;
-
-impl CustomOp1 for ColumnSums {
-    fn name(&self) -> &'static str {
-        "fused-column-sums"
-    }
-
-    /// `(.., C) -> (C)`: the sum over every row.
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = f32_slice(s, l, self.name())?;
-        let c = last_dim(l);
-        let partial: Vec<Vec<f32>> = g
-            .par_chunks(c * ROWS_PER_TASK * 4)
-            .map(|gc| {
-                let mut acc = vec![0f32; c];
-                for gr in gc.chunks(c) {
-                    acc.iter_mut().zip(gr).for_each(|(a, v)| *a += v);
-                }
-                acc
-            })
-            .collect();
-        let mut out = vec![0f32; c];
-        for p in partial {
-            out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
-        }
-        Ok((CpuStorage::F32(out), Shape::from(c)))
-    }
-}
-
-struct AddBiasRelu;
-struct ReluBackward;
-
-impl CustomOp2 for AddBiasRelu {
-    fn name(&self) -> &'static str {
-        "fused-add-bias-relu"
-    }
-
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (x, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let c = last_dim(l1);
-        if b.len() != c {
-            candle_core::bail!("{}: the bias must have {c} values", self.name());
-        }
-        let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
-            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
-                yr.iter_mut().zip(xr).zip(b).for_each(|((o, xv), bv)| *o = (xv + bv).max(0.0));
-            }
-        });
-        Ok((CpuStorage::F32(y), l1.shape().clone()))
-    }
-
-    fn bwd(&self, _x: &Tensor, b: &Tensor, res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dx = res.apply_op2_no_bwd(&g.contiguous()?, &ReluBackward)?;
-        let db = dx.apply_op1_no_bwd(&ColumnSums)?.reshape(b.shape())?;
-        Ok((Some(dx), Some(db)))
-    }
-}
-
-impl CustomOp2 for ReluBackward {
-    fn name(&self) -> &'static str {
-        "fused-relu-backward"
-    }
-
-    /// `g` where the output was positive, else 0.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (y, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let dx = zip_map(y, g, self.name(), |yv, gv| if yv > 0.0 { gv } else { 0.0 })?;
-        Ok((CpuStorage::F32(dx), l1.shape().clone()))
-    }
-}
-
-/// `max(x + b, 0)` with `b: (C)` broadcast over the rows of `x: (.., C)`.
-pub fn add_bias_relu(x: &Tensor, b: &Tensor) -> Result<Tensor> {
-    x.contiguous()?.apply_op2(&b.contiguous()?, AddBiasRelu)
 }
 
 /// A linear layer `x W^T + b` (W stored `(out, in)` as candle-nn holds it),
@@ -438,12 +385,6 @@ mod tests {
         fn gelu_matches_candle_gelu_erf(rows in 1usize..200, c in 1usize..100, scale in 0.1f32..6.0) {
             let x = var(&[rows, c], scale);
             check(&[x], |t| gelu(&t[0]).unwrap(), |t| t[0].gelu_erf().unwrap());
-        }
-
-        #[test]
-        fn add_bias_relu_matches_the_composite(rows in 1usize..300, c in 1usize..70) {
-            let (x, b) = (var(&[rows, c], 1.0), var(&[c], 1.0));
-            check(&[x, b], |t| add_bias_relu(&t[0], &t[1]).unwrap(), |t| t[0].broadcast_add(&t[1]).unwrap().relu().unwrap());
         }
 
         #[test]

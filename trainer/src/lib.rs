@@ -31,6 +31,7 @@ pub mod plot;
 pub mod policy;
 pub mod pretext;
 pub mod train;
+pub mod trunk;
 
 pub use config::TrainConfig;
 pub use error::{Error, Result};
