@@ -47,7 +47,7 @@ fn main() -> anyhow::Result<()> {
     let (mut enc, mut dec) = (Vec::new(), Vec::new());
     for round in 0..=rounds {
         let e = if part != "decoder" { Some(time_pass(|| model.encode_images(&images))?) } else { None };
-        let d = if part != "encoder" { Some(time_pass(|| Ok(model.decode(&tokens, None, true)?.0))?) } else { None };
+        let d = if part != "encoder" { Some(time_pass(|| model.decode_sequence(&tokens, true))?) } else { None };
         if round > 0 {
             enc.extend(e);
             dec.extend(d);

@@ -12,6 +12,7 @@
 //! [`plot`] (curves). [`maml`] holds the MAML baseline, and [`learner`] lets
 //! the one training loop train either (`kind` in the config).
 
+pub mod block;
 pub mod config;
 pub mod data;
 pub mod dense;

@@ -110,6 +110,26 @@ impl Block {
             mlp: Mlp::new(cfg, vb.pp("mlp"))?,
         })
     }
+
+    /// The block as one op ([`crate::block`]): its parameters packed in
+    /// [`crate::block::Layout`] order.
+    fn forward_fused(&self, x: &Tensor) -> Result<Tensor> {
+        let (w1, b1, eps) = self.ln_1.parts();
+        let (w2, b2, _) = self.ln_2.parts();
+        let mut parts = vec![w1.clone(), b1.clone()];
+        for lin in [&self.attn.c_attn, &self.attn.c_proj] {
+            let (w, b) = lin.parts();
+            parts.push(w.flatten_all()?);
+            parts.extend(b.cloned());
+        }
+        parts.extend([w2.clone(), b2.clone()]);
+        for lin in [&self.mlp.c_fc, &self.mlp.c_proj] {
+            let (w, b) = lin.parts();
+            parts.push(w.flatten_all()?);
+            parts.extend(b.cloned());
+        }
+        crate::block::block(x, &Tensor::cat(&parts, 0)?, self.attn.n_head, eps)
+    }
 }
 
 /// The ICRL policy model.
@@ -185,6 +205,22 @@ impl IcrlModel {
     /// themselves for the linear head, the bin logits `(B, T, ACTION_DIM * N)`
     /// (dimension-major) for the discrete one.
     pub fn decode_head(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
+        self.decode_head_with(x, past, train, true)
+    }
+
+    /// The full-sequence pass without a cache (teacher forcing): as
+    /// [`Self::decode_head`] from no past, the head's raw output only.
+    ///
+    /// # Shapes
+    /// `x: (B, T, C)` -> `(B, T, ACTION_DIM * max(N, 1))`
+    pub fn decode_sequence(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        Ok(self.decode_head_with(x, None, train, false)?.0)
+    }
+
+    /// [`Self::decode_head`]; without `want_cache` (the teacher-forced pass)
+    /// the returned cache is empty and, with the fused ops on and dropout
+    /// inactive, each block runs as one op ([`crate::block`]).
+    pub(crate) fn decode_head_with(&self, x: &Tensor, past: Option<&KvCache>, train: bool, want_cache: bool) -> Result<(Tensor, KvCache)> {
         let (_, t, _) = x.dims3()?;
         let p = match past {
             Some(c) if !c.is_empty() => c[0].0.dim(2)?,
@@ -197,6 +233,13 @@ impl IcrlModel {
         let mut x = x.broadcast_add(&pos)?; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
             x = candle_nn::ops::dropout(&x, self.cfg.dropout)?;
+        }
+        let dropout = train && self.cfg.dropout > 0.0;
+        if !want_cache && past.is_none() && fused() && !dropout {
+            for blk in &self.h {
+                x = blk.forward_fused(&x)?;
+            }
+            return Ok((self.head.forward(&self.ln_f.forward(&x)?)?, Vec::new()));
         }
         let mask = causal_mask(t, p, x.device())?; // (T, P + T)
         let mut present = Vec::with_capacity(self.h.len());
@@ -259,7 +302,7 @@ impl IcrlModel {
         let img = self.encode_images(&images.reshape((b * k, 1, s, s))?)?.reshape((b, k, 1, c))?; // (B, K, 1, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
         let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + 1), c))?; // (B, T, C)
-        let (out, _) = self.decode_head(&tokens, None, train)?; // (B, T, 3 max(N, 1))
+        let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
         let width = out.dim(2)?;
         out.reshape((b, k, h1 + 1, width))?.narrow(2, 1, h1 - 1) // (B, K, H, ..)
     }

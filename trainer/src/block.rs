@@ -1,0 +1,263 @@
+//! A GPT-2 decoder block as one custom op with a hand-written backward
+//! (issue 5), for the full-sequence training pass.
+//!
+//! Op by op, a block is about a dozen candle nodes (two layer norms, four
+//! dense layers, attention, GELU, two residual adds and the reshapes between
+//! them), and candle's backward allocates a zero tensor for every node's
+//! input gradient and adds into it: those adds, with the page faults of the
+//! fresh buffers, were the largest cost after the GEMMs. Here
+//! `x -> x + attn(ln_1(x)) -> x1 + mlp(ln_2(x1))` is one node: the forward
+//! keeps its intermediate activations, and the backward runs the same
+//! kernels as the per-op path (layer norm, dense, causal attention, GELU)
+//! over plain buffers, writing each gradient once.
+//!
+//! Parameters travel packed, in [`Layout`] order; candle's `cat` backward
+//! hands each piece of the packed gradient to its variable. Dropout is not
+//! supported: the model uses this op only when dropout is off.
+
+use std::sync::{Arc, Mutex};
+
+use candle_core::{CpuStorage, CustomOp2, Layout as TensorLayout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::attention::{attention_backward, attention_forward, Dims};
+use crate::dense::{rows_times, weight_and_bias_gradients, View};
+use crate::fused::{f32_slice, gelu_gradient, gelu_values, layer_norm_backward_rows, layer_norm_rows};
+
+/// Where each parameter sits in the packed vector, for width `C`:
+/// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
+/// `attn.c_proj.weight (C, C), .bias (C)`, `ln_2.weight, ln_2.bias (C)`,
+/// `mlp.c_fc.weight (4C, C), .bias (4C)`, `mlp.c_proj.weight (C, 4C), .bias (C)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Layout {
+    offsets: [usize; 13],
+}
+
+impl Layout {
+    /// The sizes of the twelve parameters, in packed order.
+    fn sizes(c: usize) -> [usize; 12] {
+        [c, c, 3 * c * c, 3 * c, c * c, c, c, c, 4 * c * c, 4 * c, 4 * c * c, c]
+    }
+
+    pub(crate) fn new(c: usize) -> Self {
+        let mut offsets = [0; 13];
+        for (i, s) in Self::sizes(c).iter().enumerate() {
+            offsets[i + 1] = offsets[i] + s;
+        }
+        Self { offsets }
+    }
+
+    /// Values in the packed vector.
+    pub(crate) fn len(&self) -> usize {
+        self.offsets[12]
+    }
+
+    fn part<'a>(&self, p: &'a [f32], i: usize) -> &'a [f32] {
+        &p[self.offsets[i]..self.offsets[i + 1]]
+    }
+}
+
+/// The shape of one call: `B` sequences of `T` tokens, width `C`, `heads` heads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BlockShape {
+    pub b: usize,
+    pub t: usize,
+    pub c: usize,
+    pub heads: usize,
+    pub eps: f32,
+}
+
+impl BlockShape {
+    fn rows(&self) -> usize {
+        self.b * self.t
+    }
+}
+
+/// `a + b` elementwise, in parallel, into `a`.
+fn add_into(a: &mut [f32], b: &[f32]) {
+    a.par_chunks_mut(16 * 1024).zip(b.par_chunks(16 * 1024)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
+}
+
+/// What the forward keeps for the backward.
+struct Saved {
+    x: Vec<f32>,
+    h1: Vec<f32>,
+    qkv: Vec<f32>,
+    y: Vec<f32>,
+    x1: Vec<f32>,
+    h2: Vec<f32>,
+    u: Vec<f32>,
+    g: Vec<f32>,
+}
+
+struct Block {
+    shape: BlockShape,
+    layout: Layout,
+    saved: Arc<Mutex<Option<Saved>>>,
+}
+
+struct BlockBackward {
+    shape: BlockShape,
+    layout: Layout,
+    saved: Arc<Mutex<Option<Saved>>>,
+}
+
+fn poisoned<T>(_: T) -> candle_core::Error {
+    candle_core::Error::Msg("decoder block: poisoned state".into())
+}
+
+impl CustomOp2 for Block {
+    fn name(&self) -> &'static str {
+        "decoder-block"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout) -> Result<(CpuStorage, Shape)> {
+        let (x, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let (sh, lay) = (self.shape, self.layout);
+        let (r, c) = (sh.rows(), sh.c);
+        if x.len() != r * c || p.len() != lay.len() {
+            candle_core::bail!("{}: {} inputs and {} parameters, expected {}x{}x{} and {}", self.name(), x.len(), p.len(), sh.b, sh.t, c, lay.len());
+        }
+        let dims = Dims::new(sh.t, c, sh.heads)?;
+        let h1 = layer_norm_rows(x, lay.part(p, 0), lay.part(p, 1), sh.eps);
+        let qkv = rows_times(r, 3 * c, c, &h1, lay.part(p, 2), View::rows(0, c).t(), Some(lay.part(p, 3)));
+        let y = attention_forward(&qkv, dims);
+        let mut x1 = rows_times(r, c, c, &y, lay.part(p, 4), View::rows(0, c).t(), Some(lay.part(p, 5)));
+        add_into(&mut x1, x);
+        let h2 = layer_norm_rows(&x1, lay.part(p, 6), lay.part(p, 7), sh.eps);
+        let u = rows_times(r, 4 * c, c, &h2, lay.part(p, 8), View::rows(0, c).t(), Some(lay.part(p, 9)));
+        let g = gelu_values(&u);
+        let mut out = rows_times(r, c, 4 * c, &g, lay.part(p, 10), View::rows(0, 4 * c).t(), Some(lay.part(p, 11)));
+        add_into(&mut out, &x1);
+        *self.saved.lock().map_err(poisoned)? = Some(Saved { x: x.to_vec(), h1, qkv, y, x1, h2, u, g });
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let op = BlockBackward { shape: self.shape, layout: self.layout, saved: self.saved.clone() };
+        let packed = grad.contiguous()?.apply_op2_no_bwd(params, &op)?; // [dx | dparams]
+        let n = x.elem_count();
+        Ok((Some(packed.narrow(0, 0, n)?.reshape(x.shape())?), Some(packed.narrow(0, n, self.layout.len())?)))
+    }
+}
+
+/// Writes `[dW | db]` (rows of `cin + 1`, from [`weight_and_bias_gradients`])
+/// into the packed gradient's weight `w` and bias `b` parts.
+fn scatter(wb: &[f32], cin: usize, w: &mut [f32], b: &mut [f32]) {
+    for (o, row) in wb.chunks(cin + 1).enumerate() {
+        w[o * cin..(o + 1) * cin].copy_from_slice(&row[..cin]);
+        b[o] = row[cin];
+    }
+}
+
+impl CustomOp2 for BlockBackward {
+    fn name(&self) -> &'static str {
+        "decoder-block-backward"
+    }
+
+    /// `dOut (B T C), params -> [dX (B T C) | dParams (P)]`.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout) -> Result<(CpuStorage, Shape)> {
+        let (dout, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let (sh, lay) = (self.shape, self.layout);
+        let (r, c) = (sh.rows(), sh.c);
+        if dout.len() != r * c {
+            candle_core::bail!("{}: {} gradient values, expected {}", self.name(), dout.len(), r * c);
+        }
+        let guard = self.saved.lock().map_err(poisoned)?;
+        let Some(s) = guard.as_ref() else { candle_core::bail!("{}: no forward pass to differentiate", self.name()) };
+        let dims = Dims::new(sh.t, c, sh.heads)?;
+        let mut out = vec![0f32; r * c + lay.len()];
+        let (dx, dp) = out.split_at_mut(r * c);
+        // The weight (part i) and bias (part i + 1) gradients of one dense layer.
+        let grads_of = |i: usize, cin: usize, wb: &[f32], dp: &mut [f32]| {
+            let (w, rest) = dp[lay.offsets[i]..lay.offsets[i + 2]].split_at_mut(lay.offsets[i + 1] - lay.offsets[i]);
+            scatter(wb, cin, w, rest);
+        };
+        // MLP: out = x1 + c_proj(gelu(c_fc(ln_2(x1)))).
+        grads_of(10, 4 * c, &weight_and_bias_gradients(dout, &s.g, r, c, 4 * c), dp);
+        let dg = rows_times(r, 4 * c, c, dout, lay.part(p, 10), View::rows(0, 4 * c), None);
+        let du = gelu_gradient(&s.u, &dg, self.name())?;
+        grads_of(8, c, &weight_and_bias_gradients(&du, &s.h2, r, 4 * c, c), dp);
+        let dh2 = rows_times(r, c, 4 * c, &du, lay.part(p, 8), View::rows(0, c), None);
+        let ln2 = layer_norm_backward_rows(&s.x1, lay.part(p, 6), &dh2, sh.eps);
+        dp[lay.offsets[6]..lay.offsets[8]].copy_from_slice(&ln2[r * c..]);
+        let mut dx1 = ln2;
+        dx1.truncate(r * c);
+        add_into(&mut dx1, dout);
+        // Attention: x1 = x + c_proj(attn(c_attn(ln_1(x)))).
+        grads_of(4, c, &weight_and_bias_gradients(&dx1, &s.y, r, c, c), dp);
+        let dy = rows_times(r, c, c, &dx1, lay.part(p, 4), View::rows(0, c), None);
+        let dqkv = attention_backward(&s.qkv, &dy, dims);
+        grads_of(2, c, &weight_and_bias_gradients(&dqkv, &s.h1, r, 3 * c, c), dp);
+        let dh1 = rows_times(r, c, 3 * c, &dqkv, lay.part(p, 2), View::rows(0, c), None);
+        let ln1 = layer_norm_backward_rows(&s.x, lay.part(p, 0), &dh1, sh.eps);
+        dp[..lay.offsets[2]].copy_from_slice(&ln1[r * c..]);
+        dx.copy_from_slice(&ln1[..r * c]);
+        add_into(dx, &dx1);
+        Ok((CpuStorage::F32(out), Shape::from(r * c + lay.len())))
+    }
+}
+
+/// One decoder block on `x (B, T, C)` with its parameters packed in
+/// [`Layout`] order -> `(B, T, C)`.
+pub(crate) fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Result<Tensor> {
+    let (b, t, c) = x.dims3()?;
+    let shape = BlockShape { b, t, c, heads, eps: eps as f32 };
+    let layout = Layout::new(c);
+    x.contiguous()?.apply_op2(&params.contiguous()?, Block { shape, layout, saved: Arc::new(Mutex::new(None)) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{EncoderConfig, GptConfig};
+    use crate::fused::testing::rel;
+    use crate::model::IcrlModel;
+    use crate::params::Params;
+    use candle_core::{Device, Var};
+    use proptest::prelude::*;
+
+    /// The one-op blocks and the per-op path compute the same decoder:
+    /// output, input gradient and every decoder parameter's gradient within
+    /// 1e-4 (all parameters random, layer norms too).
+    fn one_op_matches_per_op(cfg: &GptConfig, b: usize, t: usize, seed: u64) {
+        let params = Params::new(seed);
+        let model = IcrlModel::new(cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu)).unwrap();
+        for (_, v) in params.named() {
+            v.set(&Tensor::randn(0f32, 0.2, v.shape(), &Device::Cpu).unwrap()).unwrap();
+        }
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (b, t, cfg.n_embd), &Device::Cpu).unwrap()).unwrap();
+        let (fused, per_op) = (model.decode_head_with(&x, None, true, false).unwrap().0, model.decode_head_with(&x, None, true, true).unwrap().0);
+        assert!(rel(&fused, &per_op) < 1e-4, "forward differs by {}", rel(&fused, &per_op));
+        let up = Tensor::randn(0f32, 1.0, per_op.shape(), &Device::Cpu).unwrap();
+        let gf = (fused * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let gp = (per_op * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let mut checked = 0;
+        for (name, v) in params.named().into_iter().chain([("x".to_string(), x)]) {
+            if let (Some(a), Some(b)) = (gf.get(v.as_tensor()), gp.get(v.as_tensor())) {
+                assert!(rel(a, b) < 1e-4, "gradient of {name} differs by {}", rel(a, b));
+                checked += 1;
+            }
+        }
+        // x, 12 per block, wpe, ln_f and head (weight, bias).
+        assert_eq!(checked, 1 + 12 * cfg.n_layer + 5, "a gradient is missing on one side");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(12))]
+
+        #[test]
+        fn the_one_op_block_matches_the_per_op_block(
+            b in 1usize..4, t in 1usize..30, heads in 1usize..4, hd in 1usize..9, layers in 1usize..3, seed in 0u64..1000,
+        ) {
+            let cfg = GptConfig { n_layer: layers, n_head: heads, n_embd: heads * hd, block_size: 32, ..GptConfig::tiny() };
+            one_op_matches_per_op(&cfg, b, t, seed);
+        }
+    }
+
+    #[test]
+    fn the_tiny_preset_decoder_matches() {
+        one_op_matches_per_op(&GptConfig::tiny(), 2, 104, 3);
+        assert_eq!(Layout::new(64).len(), 12 * 64 * 64 + 13 * 64);
+    }
+}
