@@ -81,6 +81,7 @@ pub struct ImageEncoder {
     cfg: EncoderConfig,
     image_size: usize,
     out_dim: usize,
+    frozen: std::sync::atomic::AtomicBool,
     coords: Option<Tensor>,
     stem: Conv,
     stages: Vec<Stage>,
@@ -106,12 +107,19 @@ impl ImageEncoder {
         let w = vb.pp("proj").get_with_hints((n_embd, flat), "weight", Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() })?;
         let b = vb.pp("proj").get_with_hints(n_embd, "bias", Init::Const(0.0))?;
         let coords = if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
-        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, coords, stem, stages, proj: Linear::new(w, Some(b)) })
+        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, frozen: Default::default(), coords, stem, stages, proj: Linear::new(w, Some(b)) })
     }
 
     /// The configuration.
     pub fn config(&self) -> &EncoderConfig {
         &self.cfg
+    }
+
+    /// Keep the encoder fixed: its output is detached from the graph, so a
+    /// backward pass neither computes nor returns its parameters' gradients
+    /// (`pretext.freeze_encoder`).
+    pub fn freeze(&self) {
+        self.frozen.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// Width of the embedding it produces.
@@ -127,11 +135,8 @@ impl ImageEncoder {
     /// layer. Both flatten the final map in NCHW order, so `enc.proj` keeps
     /// its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
-        if fused() {
-            self.forward_fused(images)
-        } else {
-            self.forward_composite(images)
-        }
+        let y = if fused() { self.forward_fused(images)? } else { self.forward_composite(images)? };
+        Ok(if self.frozen.load(std::sync::atomic::Ordering::Relaxed) { y.detach() } else { y })
     }
 
     /// The convolutions' parameters packed in [`crate::trunk::Plan`] order.

@@ -238,6 +238,9 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
     if start == 0 && cfg.pretext.steps > 0 {
         pretext_stage(cfg, &learner, &params, &s, out, progress)?;
     }
+    if cfg.pretext.freeze_encoder {
+        learner.encoder().freeze(); // after the pretext stage, which trains it
+    }
     let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, cfg.seed ^ 0xDA7A, batches);
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)

@@ -216,4 +216,12 @@ fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
         }
     }
     assert!(moved_by_pretext > 0, "the pretext stage changed no encoder weight");
+    // A frozen encoder is out of the backward pass altogether.
+    let params = Params::new(cfg.seed);
+    let model = build_model(&cfg, &params).unwrap();
+    model.encoder().freeze();
+    let (_, grads) = loss_and_grads(&model, &batch(&cfg, 2, 0));
+    for (k, v) in params.named() {
+        assert_eq!(grads.get(v.as_tensor()).is_some(), !k.starts_with("enc."), "{k}: gradient presence");
+    }
 }
