@@ -1,10 +1,10 @@
 //! Training-step speed: median time of one full step (data -> forward ->
 //! backward -> AdamW) for the tiny and small presets at batch 32, with
 //! sequences per second and achieved GFLOP/s (analytic FLOPs: 3 x forward).
-//! Each preset runs twice in the same process, with candle's composite layer
-//! norm / softmax / linear (the baseline) and with the fused ops of
-//! `icrl_trainer::fused`, interleaved step by step so that machine noise hits
-//! both alike; the ratio of the medians is printed.
+//! Each preset runs twice in the same process, with candle's composite ops
+//! (the baseline) and with the fused ops and one-op blocks of the trainer
+//! (what `icrl-train` runs), each as its own block of steps; the ratio of the
+//! medians is printed.
 //! It also measures candle's GEMM rate (1024^3) and prints each step against
 //! its FLOP floor at that rate. `bench/step_vs_torch.sh` runs this and the
 //! PyTorch reference (bench/torch_step.py) side by side.
@@ -98,10 +98,14 @@ fn bench(preset: &str, rate: f64) -> f64 {
         (t1 - t0, t2 - t1, t3 - t2, t3 - t0)
     };
     let flops = 3.0 * forward_flops(&cfg) * bs as f64;
+    // Each mode runs as its own block (a warm-up step, then 7 timed): steps
+    // interleaved with the composite ones, whose large allocations leave the
+    // allocator handing fresh (page-faulting) memory to the next step, made
+    // the fused step look about 25% slower than it runs in a training.
     let mut by_mode: [Vec<_>; 2] = [Vec::new(), Vec::new()];
-    for round in 0..8 {
-        for (m, fused) in [false, true].into_iter().enumerate() {
-            icrl_trainer::ops::set_fused(fused);
+    for (m, fused) in [false, true].into_iter().enumerate() {
+        icrl_trainer::ops::set_fused(fused);
+        for round in 0..8 {
             let t = step();
             if round > 0 {
                 by_mode[m].push(t); // round 0 warms up
@@ -128,7 +132,7 @@ fn bench(preset: &str, rate: f64) -> f64 {
         );
     }
     let ratio = medians[0] / medians[1];
-    println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 interleaved steps each)");
+    println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 steps each)");
     let floor = flops / (rate * 1e9);
     println!(
         "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor, composite = {:.2}x",

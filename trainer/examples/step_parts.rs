@@ -2,8 +2,9 @@
 //! backward time of the image encoder (on the batch's B x K images) and of
 //! the decoder (on B sequences of token embeddings), for profiling.
 //!
-//! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both] [rounds]`
-//! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`).
+//! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both|step] [rounds]`
+//! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`;
+//! `step` times the whole objective instead).
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -44,6 +45,24 @@ fn main() -> anyhow::Result<()> {
     let (b, k, s) = (cfg.data.batch_size, cfg.data.sequence.episodes, cfg.env().image_size);
     let images = Tensor::rand(0f32, 1.0, (b * k, 1, s, s), &dev)?;
     let tokens = Tensor::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), cfg.model.n_embd), &dev)?;
+    if part == "step" {
+        // The whole objective on random data of the batch's shapes, as the train_step bench times it.
+        let h = cfg.env().horizon;
+        let img = Tensor::rand(0f32, 1.0, (b, k, s, s), &dev)?;
+        let steps = Tensor::randn(0f32, 1.0, (b, k, h + 1, icrl_env::OBS_DIM), &dev)?;
+        let tgt = Tensor::randn(0f32, 1.0, (b, k, h, icrl_env::ACTION_DIM), &dev)?;
+        let mask = Tensor::ones((b, k, h), candle_core::DType::F32, &dev)?;
+        let mut v = Vec::new();
+        for round in 0..=rounds {
+            let t = time_pass(|| model.objective(&img, &steps, &tgt, &mask, true))?;
+            if round > 0 {
+                v.push(t);
+            }
+        }
+        let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+        println!("{preset}: whole objective forward {f:.1} ms, backward {bw:.1} ms (median of {rounds})");
+        return Ok(());
+    }
     let (mut enc, mut dec) = (Vec::new(), Vec::new());
     for round in 0..=rounds {
         let e = if part != "decoder" { Some(time_pass(|| model.encode_images(&images))?) } else { None };
