@@ -49,19 +49,26 @@ impl Geometry {
         self.k * self.k * self.c
     }
 
-    /// Calls `f(patch_offset, pixel_offset)` for every kernel tap of every
-    /// output position of one image that reads a real pixel (not padding):
-    /// the `c` values at `patch_offset` of the image's patch rows pair with
-    /// the `c` values at `pixel_offset` of its NHWC pixels.
-    fn for_each_tap(&self, mut f: impl FnMut(usize, usize)) {
+    /// Calls `f(patch_offset, pixel_offset, len)` for every run of kernel
+    /// taps of one image that read real pixels (not padding): the `len`
+    /// values at `patch_offset` of the image's patch rows pair with the `len`
+    /// values at `pixel_offset` of its NHWC pixels. Taps along a kernel row
+    /// read consecutive pixels, so each kernel row inside the image is one
+    /// run of up to `k c` values.
+    fn for_each_tap(&self, mut f: impl FnMut(usize, usize, usize)) {
         let (wo, p, c) = (self.out_w(), self.patch(), self.c);
         for oy in 0..self.out_h() {
             for ox in 0..wo {
+                // Kernel columns kx0..kx1 land inside the image: ix = ox stride + kx - pad.
+                let x0 = ox * self.stride;
+                let kx0 = self.pad.saturating_sub(x0);
+                let kx1 = self.k.min((self.w + self.pad).saturating_sub(x0));
+                if kx0 >= kx1 {
+                    continue;
+                }
                 for ky in 0..self.k {
-                    for kx in 0..self.k {
-                        if let Some((iy, ix)) = self.source(oy, ox, ky, kx) {
-                            f((oy * wo + ox) * p + (ky * self.k + kx) * c, (iy * self.w + ix) * c);
-                        }
+                    if let Some((iy, ix)) = self.source(oy, ox, ky, kx0) {
+                        f((oy * wo + ox) * p + (ky * self.k + kx0) * c, (iy * self.w + ix) * c, (kx1 - kx0) * c);
                     }
                 }
             }
@@ -73,7 +80,7 @@ impl Geometry {
         let (ho, wo, p, c) = (self.out_h(), self.out_w(), self.patch(), self.c);
         let mut cols = vec![0f32; self.n * ho * wo * p];
         cols.par_chunks_mut(ho * wo * p).zip(x.par_chunks(self.h * self.w * c)).for_each(|(out, img)| {
-            self.for_each_tap(|dst, src| out[dst..dst + c].copy_from_slice(&img[src..src + c]));
+            self.for_each_tap(|dst, src, len| out[dst..dst + len].copy_from_slice(&img[src..src + len]));
         });
         cols
     }
@@ -85,7 +92,7 @@ impl Geometry {
         let (ho, wo, p, c) = (self.out_h(), self.out_w(), self.patch(), self.c);
         let mut dx = vec![0f32; self.n * self.h * self.w * c];
         dx.par_chunks_mut(self.h * self.w * c).zip(cols.par_chunks(ho * wo * p)).for_each(|(img, rows)| {
-            self.for_each_tap(|src, dst| img[dst..dst + c].iter_mut().zip(&rows[src..src + c]).for_each(|(d, v)| *d += v));
+            self.for_each_tap(|src, dst, len| img[dst..dst + len].iter_mut().zip(&rows[src..src + len]).for_each(|(d, v)| *d += v));
         });
         dx
     }
