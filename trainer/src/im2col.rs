@@ -11,6 +11,8 @@
 //! weight keeps the `(Cout, Cin, k, k)` layout of ONNX `Conv`, so the export
 //! does not change.
 
+use std::mem::MaybeUninit;
+
 use candle_core::Result;
 use rayon::prelude::*;
 
@@ -75,13 +77,47 @@ impl Geometry {
         }
     }
 
-    /// The patch matrix `(N Ho Wo, k k C)` of NHWC pixels `x` (padding reads 0).
+    /// The patch matrix `(N Ho Wo, k k C)` of NHWC pixels `x` (padding reads
+    /// 0). Every value is written once: the copied runs, and zeros only where
+    /// a kernel row reaches into the padding.
     pub(crate) fn im2col(&self, x: &[f32]) -> Vec<f32> {
-        let (ho, wo, p, c) = (self.out_h(), self.out_w(), self.patch(), self.c);
-        let mut cols = vec![0f32; self.n * ho * wo * p];
-        cols.par_chunks_mut(ho * wo * p).zip(x.par_chunks(self.h * self.w * c)).for_each(|(out, img)| {
-            self.for_each_tap(|dst, src, len| out[dst..dst + len].copy_from_slice(&img[src..src + len]));
+        let (ho, wo, p, c, k) = (self.out_h(), self.out_w(), self.patch(), self.c, self.k);
+        let total = self.n * ho * wo * p;
+        assert!(x.len() >= self.n * self.h * self.w * c, "im2col: {} values for the geometry {self:?}", x.len());
+        let mut cols: Vec<f32> = Vec::with_capacity(total);
+        if total == 0 {
+            return cols;
+        }
+        let zero = |d: &mut [MaybeUninit<f32>]| d.iter_mut().for_each(|v| {
+            v.write(0.0);
         });
+        cols.spare_capacity_mut()[..total].par_chunks_mut(ho * wo * p).zip(x.par_chunks(self.h * self.w * c)).for_each(|(out, img)| {
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let x0 = ox * self.stride;
+                    let kx0 = self.pad.saturating_sub(x0).min(k);
+                    let kx1 = k.min((self.w + self.pad).saturating_sub(x0)).max(kx0);
+                    for ky in 0..k {
+                        let row = &mut out[(oy * wo + ox) * p + ky * k * c..][..k * c];
+                        match self.source(oy, ox, ky, kx0).filter(|_| kx0 < kx1) {
+                            Some((iy, ix)) => {
+                                let src = &img[(iy * self.w + ix) * c..][..(kx1 - kx0) * c];
+                                zero(&mut row[..kx0 * c]);
+                                row[kx0 * c..kx1 * c].iter_mut().zip(src).for_each(|(d, v)| {
+                                    d.write(*v);
+                                });
+                                zero(&mut row[kx1 * c..]);
+                            }
+                            None => zero(row),
+                        }
+                    }
+                }
+            }
+        });
+        // SAFETY: the loops above write every one of the `total` values: each
+        // output position's `k` kernel rows of `k c` values, as a copied run
+        // between zeros, or all zeros.
+        unsafe { cols.set_len(total) };
         cols
     }
 
