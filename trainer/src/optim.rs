@@ -1,10 +1,15 @@
 //! AdamW with decoupled weight decay, global-norm gradient clipping, and the
 //! warmup-then-cosine learning-rate schedule. Its moments can be saved and
 //! restored, so a resumed run continues the same curve.
+//!
+//! The update runs as one pass over each parameter's values (weight,
+//! gradient and both moments together, split across threads) rather than
+//! a dozen tensor ops that each allocate and traverse the whole parameter.
 
 use std::collections::HashMap;
 
-use candle_core::{backprop::GradStore, Result, Tensor, Var};
+use candle_core::{backprop::GradStore, CpuStorage, Device, Result, Storage, Tensor, Var};
+use rayon::prelude::*;
 
 use crate::config::OptimConfig;
 
@@ -22,11 +27,25 @@ pub fn lr_at(cfg: &OptimConfig, step: usize, total: usize) -> f64 {
     cfg.min_lr + (cfg.lr - cfg.min_lr) * cos
 }
 
+/// Runs `f` on the values of a CPU f32 tensor (copied to a contiguous
+/// layout first when it is not one).
+fn with_values<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    let (Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) = (&*storage, layout.contiguous_offsets()) else {
+        candle_core::bail!("optimizer: expected a contiguous f32 CPU tensor")
+    };
+    Ok(f(&v[a..b]))
+}
+
+/// Values per parallel task of the update.
+const CHUNK: usize = 16 * 1024;
+
 /// The global L2 norm of a list of gradients.
 pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     let mut total = 0f64;
     for g in grads.iter().flatten() {
-        total += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        total += with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?;
     }
     Ok(total.sqrt())
 }
@@ -35,8 +54,8 @@ pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
 struct Slot {
     name: String,
     var: Var,
-    m: Tensor,
-    v: Tensor,
+    m: Vec<f32>,
+    v: Vec<f32>,
     decay: bool,
 }
 
@@ -56,7 +75,8 @@ impl AdamW {
             .into_iter()
             .map(|(name, var)| {
                 let decay = name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
-                Ok(Slot { m: var.zeros_like()?, v: var.zeros_like()?, name, var, decay })
+                let n = var.elem_count();
+                Ok(Slot { m: vec![0.0; n], v: vec![0.0; n], name, var, decay })
             })
             .collect::<Result<_>>()?;
         Ok(Self { slots, cfg, t: 0 })
@@ -76,20 +96,29 @@ impl AdamW {
         let (b1, b2) = (self.cfg.beta1, self.cfg.beta2);
         let bc1 = 1.0 - b1.powi(self.t as i32);
         let bc2 = 1.0 - b2.powi(self.t as i32);
+        let (b1, b2, bc1, bc2, eps, lr, scale) = (b1 as f32, b2 as f32, bc1 as f32, bc2 as f32, self.cfg.eps as f32, lr as f32, scale as f32);
         for (s, g) in self.slots.iter_mut().zip(grads) {
             let Some(g) = g else { continue };
-            // Detached: moments must not record the autograd history of every step.
-            let g = (g.detach() * scale)?;
-            s.m = ((&s.m * b1)? + (&g * (1.0 - b1))?)?.detach();
-            s.v = ((&s.v * b2)? + (g.sqr()? * (1.0 - b2))?)?.detach();
-            let mhat = (&s.m / bc1)?;
-            let vhat = (&s.v / bc2)?;
-            let update = (mhat / (vhat.sqrt()? + self.cfg.eps)?)?;
-            let mut w = s.var.as_tensor().detach();
-            if s.decay && self.cfg.weight_decay > 0.0 {
-                w = (w * (1.0 - lr * self.cfg.weight_decay))?;
-            }
-            s.var.set(&(w - (update * lr)?)?)?;
+            let shrink = if s.decay && self.cfg.weight_decay > 0.0 { 1.0 - lr * self.cfg.weight_decay as f32 } else { 1.0 };
+            let mut w = with_values(s.var.as_tensor(), <[f32]>::to_vec)?;
+            let (m, v) = (&mut s.m, &mut s.v);
+            let name = &s.name;
+            with_values(g, |g| {
+                if g.len() != w.len() {
+                    return Err(candle_core::Error::Msg(format!("optimizer: {name} has {} values but {} gradients", w.len(), g.len())));
+                }
+                w.par_chunks_mut(CHUNK).zip(m.par_chunks_mut(CHUNK)).zip(v.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|((w, m), (v, g))| {
+                    for i in 0..w.len() {
+                        let gi = g[i] * scale;
+                        m[i] = b1 * m[i] + (1.0 - b1) * gi;
+                        v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+                        let update = (m[i] / bc1) / ((v[i] / bc2).sqrt() + eps);
+                        w[i] = w[i] * shrink - lr * update;
+                    }
+                });
+                Ok(())
+            })??;
+            s.var.set(&Tensor::from_vec(w, s.var.shape(), &Device::Cpu)?)?;
         }
         Ok(())
     }
@@ -98,8 +127,10 @@ impl AdamW {
     pub fn state(&self) -> HashMap<String, Tensor> {
         let mut out = HashMap::new();
         for s in &self.slots {
-            out.insert(format!("{}.m", s.name), s.m.clone());
-            out.insert(format!("{}.v", s.name), s.v.clone());
+            for (suffix, values) in [("m", &s.m), ("v", &s.v)] {
+                let t = Tensor::from_slice(values, s.var.shape(), &Device::Cpu).expect("moments match their parameter's shape");
+                out.insert(format!("{}.{suffix}", s.name), t);
+            }
         }
         out
     }
@@ -110,8 +141,11 @@ impl AdamW {
             let (Some(m), Some(v)) = (state.get(&format!("{}.m", s.name)), state.get(&format!("{}.v", s.name))) else {
                 candle_core::bail!("optimizer state lacks the moments of {}", s.name)
             };
-            s.m = m.clone();
-            s.v = v.clone();
+            if m.dims() != s.var.dims() || v.dims() != s.var.dims() {
+                candle_core::bail!("optimizer state of {}: moments {:?} / {:?}, parameter {:?}", s.name, m.dims(), v.dims(), s.var.dims());
+            }
+            s.m = with_values(m, <[f32]>::to_vec)?;
+            s.v = with_values(v, <[f32]>::to_vec)?;
         }
         self.t = t;
         Ok(())
