@@ -18,11 +18,10 @@
 use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp2, Layout as TensorLayout, Result, Shape, Tensor};
-use rayon::prelude::*;
 
 use crate::attention::{attention_backward, attention_forward, Dims};
 use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::{f32_slice, gelu_gradient, gelu_values, layer_norm_backward_rows, layer_norm_rows};
+use crate::fused::{add_into, f32_slice, gelu_gradient, gelu_values, layer_norm_backward_rows, layer_norm_rows};
 
 /// Where each parameter sits in the packed vector, for width `C`:
 /// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
@@ -73,10 +72,6 @@ impl BlockShape {
     }
 }
 
-/// `a + b` elementwise, in parallel, into `a`.
-fn add_into(a: &mut [f32], b: &[f32]) {
-    a.par_chunks_mut(16 * 1024).zip(b.par_chunks(16 * 1024)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
-}
 
 /// What the forward keeps for the backward.
 struct Saved {

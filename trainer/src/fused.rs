@@ -208,6 +208,11 @@ pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor
     x.contiguous()?.apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps: eps as f32 })
 }
 
+/// `a += b` elementwise, split across threads.
+pub(crate) fn add_into(a: &mut [f32], b: &[f32]) {
+    a.par_chunks_mut(ELEMS_PER_TASK).zip(b.par_chunks(ELEMS_PER_TASK)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
+}
+
 /// `f(a[i], b[i])` for every element, split across threads; the two inputs
 /// must be equally long (`what` names the op in the error).
 fn zip_map(a: &[f32], b: &[f32], what: &str, f: impl Fn(f32, f32) -> f32 + Sync) -> Result<Vec<f32>> {

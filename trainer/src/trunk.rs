@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::config::EncoderConfig;
 use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::f32_slice;
+use crate::fused::{add_into, f32_slice};
 use crate::im2col::Geometry;
 
 /// Kernel side of every convolution of the encoder.
@@ -151,10 +151,6 @@ fn permute(x: &[f32], n: usize, side: usize, c: usize, to_nchw: bool) -> Vec<f32
     out
 }
 
-/// `a += b`, in parallel.
-fn add_into(a: &mut [f32], b: &[f32]) {
-    a.par_chunks_mut(16 * 1024).zip(b.par_chunks(16 * 1024)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
-}
 
 /// What the forward keeps for the backward.
 struct Saved {
