@@ -10,6 +10,8 @@
 //! gradients within 1e-4 relative error) by the property tests below.
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+
+use crate::gelu_simd::gelu_into;
 use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.
@@ -213,36 +215,7 @@ pub(crate) fn add_into(a: &mut [f32], b: &[f32]) {
     a.par_chunks_mut(ELEMS_PER_TASK).zip(b.par_chunks(ELEMS_PER_TASK)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
 }
 
-/// `f(a[i], b[i])` for every element, split across threads; the two inputs
-/// must be equally long (`what` names the op in the error).
-fn zip_map(a: &[f32], b: &[f32], what: &str, f: impl Fn(f32, f32) -> f32 + Sync) -> Result<Vec<f32>> {
-    if a.len() != b.len() {
-        candle_core::bail!("{what}: {} inputs but {} gradients", a.len(), b.len());
-    }
-    let mut out = vec![0f32; a.len()];
-    out.par_chunks_mut(ELEMS_PER_TASK).zip(a.par_chunks(ELEMS_PER_TASK).zip(b.par_chunks(ELEMS_PER_TASK))).for_each(|(oc, (ac, bc))| {
-        oc.iter_mut().zip(ac).zip(bc).for_each(|((o, &av), &bv)| *o = f(av, bv));
-    });
-    Ok(out)
-}
-
 // ------------------------------------------------------------------- GELU
-
-/// `Phi(x)` (the standard normal CDF) and the density `phi(x)`, sharing one
-/// `exp`: `erfc` by Abramowitz and Stegun 7.1.26 (absolute error below
-/// 1.5e-7), so `x Phi(x)` is the exact (erf) GELU to float precision.
-#[inline]
-fn normal_cdf_pdf(x: f32) -> (f32, f32) {
-    const P: f32 = 0.327_591_1;
-    const A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_7, -1.453_152_1, 1.061_405_4];
-    let z = x.abs() * std::f32::consts::FRAC_1_SQRT_2;
-    let t = 1.0 / (1.0 + P * z);
-    let e = (-z * z).exp();
-    let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
-    let half_erfc = 0.5 * poly * e;
-    let cdf = if x >= 0.0 { 1.0 - half_erfc } else { half_erfc };
-    (cdf, e * 0.398_942_3) // e^{-x^2/2} / sqrt(2 pi)
-}
 
 struct Gelu;
 struct GeluBackward;
@@ -278,18 +251,18 @@ impl CustomOp2 for GeluBackward {
 /// `x Phi(x)` of every value, in parallel.
 pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
     let mut y = vec![0f32; x.len()];
-    y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| {
-        yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = v * normal_cdf_pdf(v).0);
-    });
+    y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| gelu_into(xc, None, yc));
     y
 }
 
 /// `dx = g (Phi(x) + x phi(x))`; `what` names the caller in the length error.
 pub(crate) fn gelu_gradient(x: &[f32], g: &[f32], what: &str) -> Result<Vec<f32>> {
-    zip_map(x, g, what, |v, gv| {
-        let (cdf, pdf) = normal_cdf_pdf(v);
-        gv * (cdf + v * pdf)
-    })
+    if x.len() != g.len() {
+        candle_core::bail!("{what}: {} inputs but {} gradients", x.len(), g.len());
+    }
+    let mut dx = vec![0f32; x.len()];
+    dx.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (xc, gc))| gelu_into(xc, Some(gc), dc));
+    Ok(dx)
 }
 
 /// The exact (erf) GELU `x Phi(x)`, as candle's `gelu_erf` and ONNX `Gelu`.

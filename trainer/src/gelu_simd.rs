@@ -1,0 +1,137 @@
+//! The exact GELU and its derivative, eight values at a time with AVX2 and
+//! FMA when the CPU has them (issue 5).
+//!
+//! Per value the GELU needs an `exp` and a rational approximation of `erfc`
+//! (Abramowitz and Stegun 7.1.26, as the scalar version in
+//! [`crate::fused`]); with libm's `expf` a call per element keeps the loop
+//! scalar, and the GELU and its backward were a ninth of the small preset's
+//! decoder time. Here `exp` is computed in registers: `x = n ln 2 + r` (Cody-
+//! Waite in two parts), `e^r` by its degree-6 Taylor polynomial (relative
+//! error below 3e-7 for `|r| <= ln 2 / 2`), `2^n` in the exponent bits, and 0
+//! below -87. Other CPUs run the scalar code.
+
+/// `(Phi(x), phi(x))` for one value: the scalar reference (libm `exp`).
+#[inline]
+pub(crate) fn normal_cdf_pdf(x: f32) -> (f32, f32) {
+    let z = x.abs() * std::f32::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + P * z);
+    let e = (-z * z).exp();
+    let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
+    let half_erfc = 0.5 * poly * e;
+    let cdf = if x >= 0.0 { 1.0 - half_erfc } else { half_erfc };
+    (cdf, e * INV_SQRT_2PI)
+}
+
+const P: f32 = 0.327_591_1;
+const A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_7, -1.453_152_1, 1.061_405_4];
+const INV_SQRT_2PI: f32 = 0.398_942_3;
+
+/// `out[i] = x[i] Phi(x[i])` (the GELU), or with `g`, `out[i] = g[i] (Phi(x[i])
+/// + x[i] phi(x[i]))` (its gradient). The slices must be equally long.
+pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+    assert!(out.len() == x.len() && g.is_none_or(|g| g.len() == x.len()), "gelu: slices of different lengths");
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above), and the
+            // lengths were checked.
+            unsafe { avx2::gelu_into(x, g, out) };
+            return;
+        }
+    }
+    scalar(x, g, out, 0);
+}
+
+/// The scalar loop from element `from` on.
+fn scalar(x: &[f32], g: Option<&[f32]>, out: &mut [f32], from: usize) {
+    for i in from..x.len() {
+        let (cdf, pdf) = normal_cdf_pdf(x[i]);
+        out[i] = match g {
+            None => x[i] * cdf,
+            Some(g) => g[i] * (cdf + x[i] * pdf),
+        };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{A, INV_SQRT_2PI, P};
+
+    /// `e^a` for `a <= 0` (0 below -87).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn exp_nonpositive(a: __m256) -> __m256 {
+        let floor = _mm256_set1_ps(-87.0);
+        let under = _mm256_cmp_ps(a, floor, _CMP_LT_OQ);
+        let a = _mm256_max_ps(a, floor);
+        let n = _mm256_round_ps(_mm256_mul_ps(a, _mm256_set1_ps(std::f32::consts::LOG2_E)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_145_75), a);
+        let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm256_set1_ps(1.0 / 720.0);
+        for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
+        }
+        let scale = _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23));
+        _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
+    }
+
+    /// See [`super::gelu_into`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA; `out` and `g` (when given) must be as long as `x`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+        let n8 = x.len() / 8 * 8;
+        let sign = _mm256_set1_ps(-0.0);
+        for i in (0..n8).step_by(8) {
+            // SAFETY (loads and stores): i + 8 <= n8 <= every slice's length.
+            let xv = _mm256_loadu_ps(x.as_ptr().add(i));
+            let z = _mm256_mul_ps(_mm256_andnot_ps(sign, xv), _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+            let t = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_fmadd_ps(_mm256_set1_ps(P), z, _mm256_set1_ps(1.0)));
+            let e = exp_nonpositive(_mm256_xor_ps(_mm256_mul_ps(z, z), sign));
+            let mut poly = _mm256_set1_ps(A[4]);
+            for c in [A[3], A[2], A[1], A[0]] {
+                poly = _mm256_fmadd_ps(poly, t, _mm256_set1_ps(c));
+            }
+            let half_erfc = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(poly, t)), e);
+            let positive = _mm256_cmp_ps(xv, _mm256_setzero_ps(), _CMP_GE_OQ);
+            let cdf = _mm256_blendv_ps(half_erfc, _mm256_sub_ps(_mm256_set1_ps(1.0), half_erfc), positive);
+            let y = match g {
+                None => _mm256_mul_ps(xv, cdf),
+                Some(g) => {
+                    let pdf = _mm256_mul_ps(e, _mm256_set1_ps(INV_SQRT_2PI));
+                    _mm256_mul_ps(_mm256_loadu_ps(g.as_ptr().add(i)), _mm256_fmadd_ps(xv, pdf, cdf))
+                }
+            };
+            _mm256_storeu_ps(out.as_mut_ptr().add(i), y);
+        }
+        super::scalar(x, g, out, n8);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_vector_gelu_and_gradient_match_the_scalar_ones() {
+        // Every length class (tails of 0..7), values across the range, infinities and NaN.
+        let mut x: Vec<f32> = (0..2003).map(|i| -12.0 + 24.0 * i as f32 / 2002.0).collect();
+        x.extend([0.0, -0.0, 1e-30, -1e-30, 40.0, -40.0, f32::INFINITY, f32::NEG_INFINITY]);
+        let g: Vec<f32> = (0..x.len()).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
+        for grad in [None, Some(g.as_slice())] {
+            let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+            gelu_into(&x, grad, &mut fast);
+            scalar(&x, grad, &mut slow, 0);
+            for (i, (a, b)) in fast.iter().zip(&slow).enumerate() {
+                let tol = 1e-6 * b.abs().max(1.0);
+                assert!(a == b || (a - b).abs() <= tol || (a.is_nan() && b.is_nan()), "x = {}: {a} vs {b}", x[i]);
+            }
+        }
+        let mut nan = [0f32; 9];
+        gelu_into(&[f32::NAN; 9], None, &mut nan);
+        assert!(nan.iter().all(|v| v.is_nan()));
+    }
+}
