@@ -22,12 +22,7 @@ fn causal_softmax(s: &mut [f32], t: usize) {
     for (i, row) in s.chunks_mut(t).enumerate() {
         let (live, masked) = row.split_at_mut(i + 1);
         let m = live.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let mut sum = 0f32;
-        for v in live.iter_mut() {
-            *v = (*v - m).exp();
-            sum += *v;
-        }
-        let inv = 1.0 / sum;
+        let inv = 1.0 / crate::vector_math::exp_shifted(live, m);
         live.iter_mut().for_each(|v| *v *= inv);
         masked.fill(0.0);
     }

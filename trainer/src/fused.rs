@@ -11,7 +11,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
-use crate::gelu_simd::gelu_into;
+use crate::vector_math::gelu_into;
 use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.

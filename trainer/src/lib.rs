@@ -23,7 +23,7 @@ pub mod maml;
 pub mod export;
 pub mod attention;
 pub mod fused;
-pub mod gelu_simd;
+pub mod vector_math;
 pub mod im2col;
 pub mod model;
 pub mod ops;

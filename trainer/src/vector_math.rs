@@ -1,5 +1,5 @@
-//! The exact GELU and its derivative, eight values at a time with AVX2 and
-//! FMA when the CPU has them (issue 5).
+//! The exact GELU, its derivative and the softmax's exponentials, eight
+//! values at a time with AVX2 and FMA when the CPU has them (issue 5).
 //!
 //! Per value the GELU needs an `exp` and a rational approximation of `erfc`
 //! (Abramowitz and Stegun 7.1.26, as the scalar version in
@@ -42,6 +42,29 @@ pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
     scalar(x, g, out, 0);
 }
 
+/// Replaces every `v` of `row` by `e^(v - m)` and returns their sum; `m`
+/// must be at least every value (the row's maximum), so each exponent is at
+/// most 0.
+pub(crate) fn exp_shifted(row: &mut [f32], m: f32) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { avx2::exp_shifted(row, m) };
+        }
+    }
+    exp_shifted_scalar(row, m, 0)
+}
+
+fn exp_shifted_scalar(row: &mut [f32], m: f32, from: usize) -> f32 {
+    let mut sum = 0f32;
+    for v in &mut row[from..] {
+        *v = (*v - m).exp();
+        sum += *v;
+    }
+    sum
+}
+
 /// The scalar loop from element `from` on.
 fn scalar(x: &[f32], g: Option<&[f32]>, out: &mut [f32], from: usize) {
     for i in from..x.len() {
@@ -75,6 +98,26 @@ mod avx2 {
         }
         let scale = _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23));
         _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
+    }
+
+    /// See [`super::exp_shifted`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn exp_shifted(row: &mut [f32], m: f32) -> f32 {
+        let n8 = row.len() / 8 * 8;
+        let (mv, mut acc) = (_mm256_set1_ps(m), _mm256_setzero_ps());
+        for i in (0..n8).step_by(8) {
+            // SAFETY: i + 8 <= n8 <= row.len().
+            let p = row.as_mut_ptr().add(i);
+            let e = exp_nonpositive(_mm256_sub_ps(_mm256_loadu_ps(p), mv));
+            _mm256_storeu_ps(p, e);
+            acc = _mm256_add_ps(acc, e);
+        }
+        let mut lanes = [0f32; 8];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), acc);
+        lanes.iter().sum::<f32>() + super::exp_shifted_scalar(row, m, n8)
     }
 
     /// See [`super::gelu_into`].
@@ -130,6 +173,17 @@ mod tests {
                 assert!(a == b || (a - b).abs() <= tol || (a.is_nan() && b.is_nan()), "x = {}: {a} vs {b}", x[i]);
             }
         }
+        // The softmax's exponentials.
+        let mut row: Vec<f32> = (0..203).map(|i| -100.0 + i as f32 * 0.5).collect();
+        let m = 1.0;
+        let want: Vec<f64> = row.iter().map(|&v| ((v - m) as f64).exp()).collect();
+        let sum = exp_shifted(&mut row, m);
+        for (a, b) in row.iter().zip(&want) {
+            assert!(((*a as f64) - b).abs() <= 1e-6 * b.max(1e-30) || (*b < 1e-37 && *a == 0.0), "{a} vs {b}");
+        }
+        assert!(((sum as f64) - want.iter().sum::<f64>()).abs() < 1e-5);
+        let mut masked = [f32::NEG_INFINITY, 0.0];
+        assert_eq!(exp_shifted(&mut masked, 0.0), 1.0);
         let mut nan = [0f32; 9];
         gelu_into(&[f32::NAN; 9], None, &mut nan);
         assert!(nan.iter().all(|v| v.is_nan()));
