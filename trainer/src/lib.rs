@@ -8,9 +8,17 @@
 //! [`params`] (seeded parameters), [`ops`] (gradient-safe layer norm and
 //! softmax), [`encoder`] and [`model`] (the network), [`optim`] (AdamW and the
 //! schedule), [`data`] (background batches), [`policy`] (closed-loop
-//! evaluation with a KV cache), [`pretext`] (the optional encoder pretraining), [`train`] (the loop), [`export`] (ONNX) and
-//! [`plot`] (curves). [`maml`] holds the MAML baseline, and [`learner`] lets
-//! the one training loop train either (`kind` in the config).
+//! evaluation with a KV cache), [`pretext`] (the optional encoder
+//! pretraining), [`train`] (the loop), [`export`] (ONNX) and [`plot`]
+//! (curves). [`maml`] holds the MAML baseline, and [`learner`] lets the one
+//! training loop train either (`kind` in the config).
+//!
+//! The CPU kernels behind the training step (issue 5), each with a
+//! hand-written backward checked against candle's composite version:
+//! [`fused`] (softmax, layer norm, GELU), [`dense`] (linear layers),
+//! [`attention`] (causal self-attention), [`im2col`] and [`trunk`] (the
+//! encoder's convolution stack as one op), [`block`] (a decoder block as one
+//! op) and [`vector_math`] (AVX2 GELU and exponentials).
 
 pub mod block;
 pub mod config;
