@@ -243,8 +243,11 @@ mod tests {
 
         #[test]
         fn the_one_op_block_matches_the_per_op_block(
-            b in 1usize..4, t in 1usize..30, heads in 1usize..4, hd in 1usize..9, layers in 1usize..3, seed in 0u64..1000,
+            b in 1usize..4, t in 1usize..30, heads in 1usize..4, hd in 2usize..9, layers in 1usize..3, seed in 0u64..1000,
         ) {
+            // Widths of at least 4: a layer norm over 1 or 2 features has an
+            // input gradient of zero up to rounding, which no relative check can compare.
+            prop_assume!(heads * hd >= 4);
             let cfg = GptConfig { n_layer: layers, n_head: heads, n_embd: heads * hd, block_size: 32, ..GptConfig::tiny() };
             one_op_matches_per_op(&cfg, b, t, seed);
         }

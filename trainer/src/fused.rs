@@ -323,7 +323,7 @@ pub(crate) mod testing {
 mod tests {
     use super::testing::{check, var};
     use super::*;
-    use candle_core::{Device, D};
+    use candle_core::{Device, Var, D};
     use proptest::prelude::*;
 
     fn composite_softmax(x: &Tensor) -> Tensor {
@@ -354,9 +354,24 @@ mod tests {
         }
 
         #[test]
-        fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 2usize..130, scale in 0.1f32..5.0) {
-            let (x, w, bias) = (var(&[b, rows, c], scale), var(&[c], 1.0), var(&[c], 1.0));
-            check(&[x, w, bias], |t| layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(), |t| composite_layer_norm(&t[0], &t[1], &t[2]));
+        fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 3usize..130, scale in 0.1f32..5.0) {
+            // Not c = 2: there x_hat is +-1 whatever x is, the input gradient is
+            // zero up to epsilon's effect, and both versions return only rounding
+            // noise, so a relative comparison measures nothing.
+            // Rows whose values nearly coincide (likely with 2 or 3 features) are
+            // ill-conditioned in any f32 layer norm: x - mean keeps few digits,
+            // and both versions' gradients drifted apart by up to 1e-2. So the
+            // features are a ramp of step `scale` (centred) plus noise of a fifth
+            // of it: neighbours stay apart by five standard deviations.
+            let ramp = Tensor::arange(0u32, c as u32, &Device::Cpu).unwrap().to_dtype(candle_core::DType::F32).unwrap();
+            let ramp = ((ramp - (c as f64 - 1.0) / 2.0).unwrap() * scale as f64).unwrap();
+            let x = Var::from_tensor(&var(&[b, rows, c], 0.2 * scale).as_tensor().broadcast_add(&ramp).unwrap()).unwrap();
+            let (w, bias) = (var(&[c], 1.0), var(&[c], 1.0));
+            // The reference runs in f64, free of the composite's own rounding.
+            let f64s = |t: &Tensor| t.to_dtype(candle_core::DType::F64).unwrap();
+            check(&[x, w, bias], |t| layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(), |t| {
+                composite_layer_norm(&f64s(&t[0]), &f64s(&t[1]), &f64s(&t[2])).to_dtype(candle_core::DType::F32).unwrap()
+            });
         }
 
         #[test]
