@@ -17,7 +17,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, Layout as TensorLayout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor};
 
 use crate::attention::{attention_backward, attention_forward, Dims};
 use crate::dense::{rows_times, weight_and_bias_gradients, View};
@@ -75,7 +75,6 @@ impl BlockShape {
 
 /// What the forward keeps for the backward.
 struct Saved {
-    x: Vec<f32>,
     h1: Vec<f32>,
     qkv: Vec<f32>,
     y: Vec<f32>,
@@ -124,13 +123,13 @@ impl CustomOp2 for Block {
         let g = gelu_values(&u);
         let mut out = rows_times(r, c, 4 * c, &g, lay.part(p, 10), View::rows(0, 4 * c).t(), Some(lay.part(p, 11)));
         add_into(&mut out, &x1);
-        *self.saved.lock().map_err(poisoned)? = Some(Saved { x: x.to_vec(), h1, qkv, y, x1, h2, u, g });
+        *self.saved.lock().map_err(poisoned)? = Some(Saved { h1, qkv, y, x1, h2, u, g });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let op = BlockBackward { shape: self.shape, layout: self.layout, saved: self.saved.clone() };
-        let packed = grad.contiguous()?.apply_op2_no_bwd(params, &op)?; // [dx | dparams]
+        let packed = grad.contiguous()?.apply_op3_no_bwd(&x.contiguous()?, params, &op)?; // [dx | dparams]
         let n = x.elem_count();
         Ok((Some(packed.narrow(0, 0, n)?.reshape(x.shape())?), Some(packed.narrow(0, n, self.layout.len())?)))
     }
@@ -145,18 +144,19 @@ fn scatter(wb: &[f32], cin: usize, w: &mut [f32], b: &mut [f32]) {
     }
 }
 
-impl CustomOp2 for BlockBackward {
+impl CustomOp3 for BlockBackward {
     fn name(&self) -> &'static str {
         "decoder-block-backward"
     }
 
-    /// `dOut (B T C), params -> [dX (B T C) | dParams (P)]`.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout) -> Result<(CpuStorage, Shape)> {
-        let (dout, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+    /// `dOut (B T C), the block's input x (B T C), params -> [dX (B T C) | dParams (P)]`.
+    #[allow(clippy::too_many_arguments)]
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout, s3: &CpuStorage, l3: &TensorLayout) -> Result<(CpuStorage, Shape)> {
+        let (dout, x, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
         let (sh, lay) = (self.shape, self.layout);
         let (r, c) = (sh.rows(), sh.c);
-        if dout.len() != r * c {
-            candle_core::bail!("{}: {} gradient values, expected {}", self.name(), dout.len(), r * c);
+        if dout.len() != r * c || x.len() != r * c {
+            candle_core::bail!("{}: {} gradient and {} input values, expected {}", self.name(), dout.len(), x.len(), r * c);
         }
         let guard = self.saved.lock().map_err(poisoned)?;
         let Some(s) = guard.as_ref() else { candle_core::bail!("{}: no forward pass to differentiate", self.name()) };
@@ -185,7 +185,7 @@ impl CustomOp2 for BlockBackward {
         let dqkv = attention_backward(&s.qkv, &dy, dims);
         grads_of(2, c, &weight_and_bias_gradients(&dqkv, &s.h1, r, 3 * c, c), dp);
         let dh1 = rows_times(r, c, 3 * c, &dqkv, lay.part(p, 2), View::rows(0, c), None);
-        let ln1 = layer_norm_backward_rows(&s.x, lay.part(p, 0), &dh1, sh.eps);
+        let ln1 = layer_norm_backward_rows(x, lay.part(p, 0), &dh1, sh.eps);
         dp[..lay.offsets[2]].copy_from_slice(&ln1[r * c..]);
         dx.copy_from_slice(&ln1[..r * c]);
         add_into(dx, &dx1);

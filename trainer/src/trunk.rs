@@ -18,7 +18,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::config::EncoderConfig;
@@ -168,7 +168,7 @@ struct Trunk {
     saved: Arc<Mutex<Option<Saved>>>,
 }
 
-/// The backward op: `(dY (N, C S' S'), packed parameters) -> dP (P)`.
+/// The backward op: `dY (N, C S' S') -> dP (P)` (the weights it needs were saved by the forward).
 struct TrunkBackward {
     plan: Plan,
     saved: Arc<Mutex<Option<Saved>>>,
@@ -215,18 +215,18 @@ impl CustomOp2 for Trunk {
         Ok((CpuStorage::F32(out), Shape::from((p.n, c * side * side))))
     }
 
-    fn bwd(&self, _images: &Tensor, params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(&self, _images: &Tensor, _params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let op = TrunkBackward { plan: self.plan.clone(), saved: self.saved.clone() };
-        Ok((None, Some(grad.contiguous()?.apply_op2_no_bwd(params, &op)?)))
+        Ok((None, Some(grad.contiguous()?.apply_op1_no_bwd(&op)?)))
     }
 }
 
-impl CustomOp2 for TrunkBackward {
+impl CustomOp1 for TrunkBackward {
     fn name(&self) -> &'static str {
         "encoder-trunk-backward"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, _s2: &CpuStorage, _l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let grad = f32_slice(s1, l1, self.name())?;
         let p = &self.plan;
         let guard = self.saved.lock().map_err(|_| candle_core::Error::Msg("encoder trunk: poisoned state".into()))?;
