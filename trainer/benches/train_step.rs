@@ -147,6 +147,12 @@ fn bench(preset: &str, rate: f64) -> f64 {
 }
 
 fn main() {
+    icrl_trainer::parallel::quiet_candle_pool();
+    icrl_trainer::parallel::on_workers(run);
+}
+
+/// The benches, on a rayon worker as `icrl-train` runs them.
+fn run() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     println!("training step, median of 7 per mode, {} threads", candle_core::utils::get_num_threads());
     let rate = gemm_rate();

@@ -4,7 +4,9 @@
 //!
 //! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both|step] [rounds]`
 //! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`;
-//! `step` times the whole objective instead).
+//! `step` times the whole objective instead). Set `STEP_PARTS_MAIN_THREAD=1`
+//! to call the kernels from the main thread rather than from a rayon worker,
+//! and `CANDLE_BARRIER_POOL_SPIN_LIMIT` to override `quiet_candle_pool`.
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -34,6 +36,17 @@ fn time_pass(f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<(f64
 }
 
 fn main() -> anyhow::Result<()> {
+    icrl_trainer::parallel::quiet_candle_pool();
+    // As icrl-train runs: on a worker of rayon's pool (icrl_trainer::parallel);
+    // STEP_PARTS_MAIN_THREAD=1 calls the kernels from the main thread instead, for comparison.
+    if std::env::var_os("STEP_PARTS_MAIN_THREAD").is_some() {
+        run()
+    } else {
+        icrl_trainer::parallel::on_workers(run)
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let preset = args.first().map_or("tiny", String::as_str);
     let part = args.get(1).map_or("both", String::as_str);
@@ -60,7 +73,8 @@ fn main() -> anyhow::Result<()> {
             }
         }
         let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
-        println!("{preset}: whole objective forward {f:.1} ms, backward {bw:.1} ms (median of {rounds})");
+        let both = median_ms(v.iter().map(|t| t.0 + t.1).collect());
+        println!("{preset}: whole objective forward {f:.1} ms, backward {bw:.1} ms, both {both:.1} ms (median of {rounds})");
         return Ok(());
     }
     let (mut enc, mut dec) = (Vec::new(), Vec::new());

@@ -36,6 +36,7 @@ pub mod im2col;
 pub mod model;
 pub mod ops;
 pub mod optim;
+pub mod parallel;
 pub mod params;
 pub mod plot;
 pub mod policy;

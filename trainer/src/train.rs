@@ -193,11 +193,17 @@ pub struct TrainOptions {
 /// Trains (or resumes, when `opts.resume` and `out/latest.json` exists) and
 /// returns the final evaluation.
 pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
-    let (resume, progress) = (opts.resume, opts.progress);
     cfg.validate()?;
     if cfg.threads > 0 {
         std::env::set_var("RAYON_NUM_THREADS", cfg.threads.to_string());
     }
+    // The whole run on a worker of the pool its kernels use (crate::parallel).
+    crate::parallel::on_workers(|| train_on_workers(cfg, out, opts))
+}
+
+/// [`train`] after validation, on a rayon worker.
+fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
+    let (resume, progress) = (opts.resume, opts.progress);
     std::fs::create_dir_all(out).map_err(|e| file_err(out, format!("cannot create the output folder: {e}")))?;
     let probe = out.join(".write-probe");
     std::fs::write(&probe, b"").map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;

@@ -1,0 +1,63 @@
+//! Where the trainer's work runs (issue 5).
+//!
+//! Every kernel of [`crate::dense`], [`crate::block`], [`crate::trunk`] and
+//! the optimizer splits its work with rayon. Called from a thread outside
+//! rayon's pool (the program's main thread), each of those hundreds of
+//! parallel sections per step hands its job to the pool and puts the caller
+//! to sleep until the job is done; the caller then has to be woken and
+//! scheduled again, on a machine whose cores the pool's workers are still
+//! spinning on, looking for the next job. Run from a worker of the pool, a
+//! parallel section starts at once on the calling thread and only the spare
+//! halves are stolen. [`on_workers`] runs a whole training run that way: it
+//! took the training step from 454 to 434 ms on the small preset and from 112
+//! to 103 ms on tiny (2 cores, docs/PERFORMANCE.md).
+//!
+//! candle's own parallel kernels (the element-wise ops of its backward pass)
+//! use a second pool, whose worker spins for a while after every op, taking a
+//! core from rayon's workers while they run the next kernel. [`quiet_candle_pool`]
+//! asks it to sleep at once instead.
+
+/// Runs `f` on a worker thread of rayon's global pool and returns its
+/// result; the calling thread waits. From inside the pool, `f` runs on the
+/// calling thread. Set `RAYON_NUM_THREADS` (or the config's `threads`)
+/// before the first call: the pool starts with the first parallel work.
+pub fn on_workers<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() {
+        return f();
+    }
+    rayon::scope(|_| f())
+}
+
+/// candle's variable for its pool worker's spin limit.
+const SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
+
+/// Makes candle's pool workers sleep as soon as an op is done instead of
+/// spinning (`CANDLE_BARRIER_POOL_SPIN_LIMIT=0`), unless the variable is
+/// already set. candle reads it when it starts its pool, at its first
+/// parallel op: call this at the start of `main`, before any other thread
+/// exists (it sets a process environment variable).
+pub fn quiet_candle_pool() {
+    if std::env::var_os(SPIN_LIMIT_VAR).is_none() {
+        std::env::set_var(SPIN_LIMIT_VAR, "0");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn work_runs_on_a_pool_worker_and_returns_its_result() {
+        assert_eq!(rayon::current_thread_index(), None, "the test harness thread is not a rayon worker");
+        let (inside, nested, value) = on_workers(|| (rayon::current_thread_index(), on_workers(rayon::current_thread_index), 6 * 7));
+        assert!(inside.is_some(), "on_workers ran its closure outside the pool");
+        assert_eq!(nested, inside, "a nested call ran on another thread");
+        assert_eq!(value, 42);
+    }
+
+    #[test]
+    fn errors_come_back_to_the_caller() {
+        let r: Result<(), String> = on_workers(|| Err("no batch".to_string()));
+        assert_eq!(r.unwrap_err(), "no batch");
+    }
+}
