@@ -74,12 +74,27 @@ impl Dims {
         View::rows(head * self.hd, self.c)
     }
 
-    /// The attention weights `P = softmax(scale Q K^T + mask)` of one head.
+    /// The attention weights `P = softmax(scale Q K^T + mask)` of one head,
+    /// 0 right of the diagonal. Only the scores a query block can see are
+    /// computed (see [`causal_blocks`]).
     fn weights(&self, qkv: &[f32], head: usize, p: &mut [f32]) {
-        let t = self.t;
-        gemm(t, t, self.hd, p, View::rows(0, t), qkv, self.q(head), qkv, self.k(head).t(), self.scale, false);
+        let (t, sq) = (self.t, View::rows(0, self.t));
+        for (r0, r1) in causal_blocks(t) {
+            gemm(r1 - r0, r1, self.hd, p, sq.at(r0, 0), qkv, self.q(head).at(r0, 0), qkv, self.k(head).t(), self.scale, false);
+        }
         causal_softmax(p, t);
     }
+}
+
+/// Query rows per block of the causal products.
+const CAUSAL_BLOCK: usize = 32;
+
+/// The query blocks `[r0, r1)` of a `t`-token sequence. Block `[r0, r1)`
+/// sees keys `0..r1` only, so its products skip the masked columns `r1..t`
+/// (and, transposed, a key block `[c0, c1)` is seen by queries `c0..t`
+/// only): about 64% of the full products at 104 tokens.
+fn causal_blocks(t: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..t).step_by(CAUSAL_BLOCK).map(move |r0| (r0, (r0 + CAUSAL_BLOCK).min(t)))
 }
 
 struct CausalAttention {
@@ -98,7 +113,7 @@ impl CustomOp1 for CausalAttention {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let qkv = f32_slice(s, l, self.name())?;
         let (b, d) = Dims::of(l, self.heads)?;
-        Ok((CpuStorage::F32(attention_forward(qkv, d)), Shape::from((b, d.t, d.c))))
+        Ok((CpuStorage::F32(attention_forward(qkv, d, false).0), Shape::from((b, d.t, d.c))))
     }
 
     fn bwd(&self, qkv: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
@@ -119,44 +134,84 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
         if g.len() != b * d.t * d.c {
             candle_core::bail!("{}: the gradient has {} values, expected {}", self.name(), g.len(), b * d.t * d.c);
         }
-        Ok((CpuStorage::F32(attention_backward(qkv, g, d)), l1.shape().clone()))
+        Ok((CpuStorage::F32(attention_backward(qkv, g, d, None)), l1.shape().clone()))
     }
 }
 
-/// `y (B, T, C)` from packed `qkv (B, T, 3C)`, one sequence per task.
-pub(crate) fn attention_forward(qkv: &[f32], d: Dims) -> Vec<f32> {
-    let t = d.t;
+/// `y (B, T, C)` from packed `qkv (B, T, 3C)`, one sequence per task; with
+/// `keep`, also the attention weights `(B, h, T, T)` for
+/// [`attention_backward`].
+pub(crate) fn attention_forward(qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, Option<Vec<f32>>) {
+    let (t, sq) = (d.t, View::rows(0, d.t));
+    let b = qkv.len() / (t * 3 * d.c).max(1);
     let mut y = vec![0f32; qkv.len() / 3];
-    y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c)).for_each(|(y, x)| {
-        let mut p = vec![0f32; t * t];
+    let mut kept = keep.then(|| vec![0f32; b * d.heads * t * t]);
+    let per_seq = d.heads * t * t;
+    let mut scratch: Vec<Vec<f32>> = Vec::new();
+    let ps: Vec<&mut [f32]> = match kept.as_mut() {
+        Some(k) => k.chunks_mut(per_seq.max(1)).collect(),
+        None => {
+            scratch.resize_with(b, || vec![0f32; t * t]);
+            scratch.iter_mut().map(|v| v.as_mut_slice()).collect()
+        }
+    };
+    y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c)).zip(ps).for_each(|((y, x), ps)| {
         for head in 0..d.heads {
-            d.weights(x, head, &mut p);
-            gemm(t, d.hd, t, y, d.out(head), &p, View::rows(0, t), x, d.v(head), 1.0, false);
+            // Kept weights have a slot per head; scratch is reused.
+            let p = if keep { &mut ps[head * t * t..(head + 1) * t * t] } else { &mut ps[..] };
+            d.weights(x, head, p);
+            for (r0, r1) in causal_blocks(t) {
+                gemm(r1 - r0, d.hd, r1, y, d.out(head).at(r0, 0), p, sq.at(r0, 0), x, d.v(head), 1.0, false);
+            }
         }
     });
-    y
+    (y, kept)
 }
 
-/// `dqkv (B, T, 3C)` from `qkv` and the output gradient `g (B, T, C)`, the
-/// weights recomputed (see [`CausalAttentionBackward`]).
-pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims) -> Vec<f32> {
+/// `dqkv (B, T, 3C)` from `qkv` and the output gradient `g (B, T, C)`, with
+/// the weights the forward kept, or recomputed when `kept` is `None` (see
+/// [`CausalAttentionBackward`]).
+pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&[f32]>) -> Vec<f32> {
     let t = d.t;
+    let per_seq = d.heads * t * t;
     let mut dx = vec![0f32; qkv.len()];
-    dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c))).for_each(|(dx, (x, g))| {
-        let (mut p, mut dp) = (vec![0f32; t * t], vec![0f32; t * t]);
-        let square = View::rows(0, t);
+    let work = |dx: &mut [f32], x: &[f32], g: &[f32], kept: Option<&[f32]>| {
+        let (mut p, mut dp) = (vec![0f32; if kept.is_some() { 0 } else { t * t }], vec![0f32; t * t]);
+        let sq = View::rows(0, t);
         for head in 0..d.heads {
-            d.weights(x, head, &mut p);
-            gemm(t, d.hd, t, dx, d.v(head), &p, square.t(), g, d.out(head), 1.0, false);
-            gemm(t, t, d.hd, &mut dp, square, g, d.out(head), x, d.v(head).t(), 1.0, false);
-            for (pr, dr) in p.chunks(t).zip(dp.chunks_mut(t)) {
-                let dot: f32 = pr.iter().zip(dr.iter()).map(|(a, b)| a * b).sum();
-                dr.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
+            let p: &[f32] = match kept {
+                Some(k) => &k[head * t * t..(head + 1) * t * t],
+                None => {
+                    d.weights(x, head, &mut p);
+                    &p
+                }
+            };
+            // dV = P^T G: key block [c0, c1) gathers from queries c0..t.
+            for (c0, c1) in causal_blocks(t) {
+                gemm(c1 - c0, d.hd, t - c0, dx, d.v(head).at(c0, 0), p, sq.t().at(c0, c0), g, d.out(head).at(c0, 0), 1.0, false);
             }
-            gemm(t, d.hd, t, dx, d.q(head), &dp, square, x, d.k(head), d.scale, false);
-            gemm(t, d.hd, t, dx, d.k(head), &dp, square.t(), x, d.q(head), d.scale, false);
+            // dP = G V^T on the visible scores, then dS = P (dP - rowsum(dP P)).
+            for (r0, r1) in causal_blocks(t) {
+                gemm(r1 - r0, r1, d.hd, &mut dp, sq.at(r0, 0), g, d.out(head).at(r0, 0), x, d.v(head).t(), 1.0, false);
+            }
+            for (i, (pr, dr)) in p.chunks(t).zip(dp.chunks_mut(t)).enumerate() {
+                let (live, masked) = dr.split_at_mut(i + 1);
+                let dot = crate::vector_math::dot(&pr[..i + 1], live);
+                live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
+                masked.fill(0.0);
+            }
+            // dQ = scale dS K and dK = scale dS^T Q, over the visible blocks.
+            for (r0, r1) in causal_blocks(t) {
+                gemm(r1 - r0, d.hd, r1, dx, d.q(head).at(r0, 0), &dp, sq.at(r0, 0), x, d.k(head), d.scale, false);
+                gemm(r1 - r0, d.hd, t - r0, dx, d.k(head).at(r0, 0), &dp, sq.t().at(r0, r0), x, d.q(head).at(r0, 0), d.scale, false);
+            }
         }
-    });
+    };
+    let chunks = dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c)));
+    match kept {
+        Some(k) => chunks.zip(k.par_chunks(per_seq.max(1))).for_each(|((dx, (x, g)), k)| work(dx, x, g, Some(k))),
+        None => chunks.for_each(|(dx, (x, g))| work(dx, x, g, None)),
+    }
     dx
 }
 

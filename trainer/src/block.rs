@@ -21,7 +21,7 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Resu
 
 use crate::attention::{attention_backward, attention_forward, Dims};
 use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::{add_into, f32_slice, gelu_gradient, gelu_values, layer_norm_backward_rows, layer_norm_rows};
+use crate::fused::{add_into, f32_slice, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
 
 /// Where each parameter sits in the packed vector, for width `C`:
 /// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
@@ -77,10 +77,13 @@ impl BlockShape {
 struct Saved {
     h1: Vec<f32>,
     qkv: Vec<f32>,
+    /// The attention weights `(B, h, T, T)`.
+    att: Vec<f32>,
     y: Vec<f32>,
     x1: Vec<f32>,
     h2: Vec<f32>,
-    u: Vec<f32>,
+    /// The GELU's slope at its input (its backward is then one multiplication).
+    slope: Vec<f32>,
     g: Vec<f32>,
 }
 
@@ -115,15 +118,16 @@ impl CustomOp2 for Block {
         let dims = Dims::new(sh.t, c, sh.heads)?;
         let h1 = layer_norm_rows(x, lay.part(p, 0), lay.part(p, 1), sh.eps);
         let qkv = rows_times(r, 3 * c, c, &h1, lay.part(p, 2), View::rows(0, c).t(), Some(lay.part(p, 3)));
-        let y = attention_forward(&qkv, dims);
+        let (y, att) = attention_forward(&qkv, dims, true);
+        let att = att.unwrap_or_default(); // always kept here
         let mut x1 = rows_times(r, c, c, &y, lay.part(p, 4), View::rows(0, c).t(), Some(lay.part(p, 5)));
         add_into(&mut x1, x);
         let h2 = layer_norm_rows(&x1, lay.part(p, 6), lay.part(p, 7), sh.eps);
         let u = rows_times(r, 4 * c, c, &h2, lay.part(p, 8), View::rows(0, c).t(), Some(lay.part(p, 9)));
-        let g = gelu_values(&u);
+        let (g, slope) = gelu_values_and_slopes(&u);
         let mut out = rows_times(r, c, 4 * c, &g, lay.part(p, 10), View::rows(0, 4 * c).t(), Some(lay.part(p, 11)));
         add_into(&mut out, &x1);
-        *self.saved.lock().map_err(poisoned)? = Some(Saved { h1, qkv, y, x1, h2, u, g });
+        *self.saved.lock().map_err(poisoned)? = Some(Saved { h1, qkv, att, y, x1, h2, slope, g });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
@@ -170,8 +174,8 @@ impl CustomOp3 for BlockBackward {
         };
         // MLP: out = x1 + c_proj(gelu(c_fc(ln_2(x1)))).
         grads_of(10, 4 * c, &weight_and_bias_gradients(dout, &s.g, r, c, 4 * c), dp);
-        let dg = rows_times(r, 4 * c, c, dout, lay.part(p, 10), View::rows(0, 4 * c), None);
-        let du = gelu_gradient(&s.u, &dg, self.name())?;
+        let mut du = rows_times(r, 4 * c, c, dout, lay.part(p, 10), View::rows(0, 4 * c), None);
+        mul_into(&mut du, &s.slope);
         grads_of(8, c, &weight_and_bias_gradients(&du, &s.h2, r, 4 * c, c), dp);
         let dh2 = rows_times(r, c, 4 * c, &du, lay.part(p, 8), View::rows(0, c), None);
         let ln2 = layer_norm_backward_rows(&s.x1, lay.part(p, 6), &dh2, sh.eps);
@@ -182,7 +186,7 @@ impl CustomOp3 for BlockBackward {
         // Attention: x1 = x + c_proj(attn(c_attn(ln_1(x)))).
         grads_of(4, c, &weight_and_bias_gradients(&dx1, &s.y, r, c, c), dp);
         let dy = rows_times(r, c, c, &dx1, lay.part(p, 4), View::rows(0, c), None);
-        let dqkv = attention_backward(&s.qkv, &dy, dims);
+        let dqkv = attention_backward(&s.qkv, &dy, dims, Some(&s.att));
         grads_of(2, c, &weight_and_bias_gradients(&dqkv, &s.h1, r, 3 * c, c), dp);
         let dh1 = rows_times(r, c, 3 * c, &dqkv, lay.part(p, 2), View::rows(0, c), None);
         let ln1 = layer_norm_backward_rows(x, lay.part(p, 0), &dh1, sh.eps);
@@ -243,12 +247,12 @@ mod tests {
 
         #[test]
         fn the_one_op_block_matches_the_per_op_block(
-            b in 1usize..4, t in 1usize..30, heads in 1usize..4, hd in 2usize..9, layers in 1usize..3, seed in 0u64..1000,
+            b in 1usize..4, t in 1usize..70, heads in 1usize..4, hd in 2usize..9, layers in 1usize..3, seed in 0u64..1000,
         ) {
             // Widths of at least 4: a layer norm over 1 or 2 features has an
             // input gradient of zero up to rounding, which no relative check can compare.
             prop_assume!(heads * hd >= 4);
-            let cfg = GptConfig { n_layer: layers, n_head: heads, n_embd: heads * hd, block_size: 32, ..GptConfig::tiny() };
+            let cfg = GptConfig { n_layer: layers, n_head: heads, n_embd: heads * hd, block_size: 72, ..GptConfig::tiny() };
             one_op_matches_per_op(&cfg, b, t, seed);
         }
     }

@@ -39,6 +39,11 @@ impl View {
         Self { offset: self.offset, rs: self.cs, cs: self.rs }
     }
 
+    /// The sub-matrix whose first element is this view's `(r, c)`.
+    pub fn at(self, r: usize, c: usize) -> Self {
+        Self { offset: self.offset + r * self.rs + c * self.cs, ..self }
+    }
+
     /// One past the largest index an `r x c` matrix reads.
     fn end(&self, r: usize, c: usize) -> usize {
         if r == 0 || c == 0 {
@@ -264,9 +269,13 @@ pub(crate) fn weight_and_bias_gradients(g: &[f32], x: &[f32], rows: usize, cout:
             let mut p = vec![0f32; cout * (cin + 1)];
             let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
             gemm(cout, cin, m, &mut p, View::rows(0, cin + 1), g, dy, x, View::rows(r0 * cin, cin), 1.0, false);
+            // The bias gradient as a contiguous running row sum (vectorised),
+            // written into its strided column once.
+            let mut db = vec![0f32; cout];
             for row in g[r0 * cout..(r0 + m) * cout].chunks(cout) {
-                row.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] += v);
+                db.iter_mut().zip(row).for_each(|(s, v)| *s += v);
             }
+            db.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] = *v);
             p
         })
         .collect();

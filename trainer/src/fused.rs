@@ -11,7 +11,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
-use crate::vector_math::gelu_into;
+use crate::vector_math::{dot, gelu_and_slope_into, gelu_into, sum, sum_sq_dev};
 use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.
@@ -104,8 +104,8 @@ struct LayerNormBackward {
 /// Per row: mean and 1 / sqrt(var + eps).
 fn moments(xr: &[f32], eps: f32) -> (f32, f32) {
     let c = xr.len() as f32;
-    let mean = xr.iter().sum::<f32>() / c;
-    let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / c;
+    let mean = sum(xr) / c;
+    let var = sum_sq_dev(xr, mean) / c;
     (mean, 1.0 / (var + eps).sqrt())
 }
 
@@ -178,25 +178,25 @@ pub(crate) fn layer_norm_backward_rows(x: &[f32], w: &[f32], g: &[f32], eps: f32
         .par_chunks_mut(c * ROWS_PER_TASK)
         .zip(x.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK)))
         .map(|(dc, (xc, gc))| {
-            let mut acc = vec![0f32; 2 * c]; // dw then db
-            let mut xhat = vec![0f32; c];
+            let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
+            let (mut xhat, mut gw) = (vec![0f32; c], vec![0f32; c]);
             for ((dr, xr), gr) in dc.chunks_mut(c).zip(xc.chunks(c)).zip(gc.chunks(c)) {
                 let (mean, rstd) = moments(xr, eps);
-                let (mut m1, mut m2) = (0f32, 0f32);
-                for j in 0..c {
-                    xhat[j] = (xr[j] - mean) * rstd;
-                    let gw = gr[j] * w[j];
-                    m1 += gw;
-                    m2 += gw * xhat[j];
-                    acc[j] += gr[j] * xhat[j];
-                    acc[c + j] += gr[j];
+                // Each pass over the row is a plain element-wise loop (vectorised);
+                // the two row sums use lane reductions.
+                xhat.iter_mut().zip(xr).for_each(|(h, &v)| *h = (v - mean) * rstd);
+                gw.iter_mut().zip(gr).zip(w).for_each(|((o, &gv), &wv)| *o = gv * wv);
+                let (m1, m2) = (sum(&gw) / c as f32, dot(&gw, &xhat) / c as f32);
+                for (((a, b), &gv), &h) in dw.iter_mut().zip(db.iter_mut()).zip(gr).zip(&xhat) {
+                    *a += gv * h;
+                    *b += gv;
                 }
-                let (m1, m2) = (m1 / c as f32, m2 / c as f32);
-                for j in 0..c {
-                    dr[j] = rstd * (gr[j] * w[j] - m1 - xhat[j] * m2);
+                for ((d, &gwv), &h) in dr.iter_mut().zip(&gw).zip(&xhat) {
+                    *d = rstd * (gwv - m1 - h * m2);
                 }
             }
-            acc
+            dw.extend_from_slice(&db);
+            dw
         })
         .collect();
     for p in partial {
@@ -253,6 +253,18 @@ pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
     let mut y = vec![0f32; x.len()];
     y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| gelu_into(xc, None, yc));
     y
+}
+
+/// `(x Phi(x), Phi(x) + x phi(x))` of every value: the GELU and its slope, in parallel.
+pub(crate) fn gelu_values_and_slopes(x: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+    y.par_chunks_mut(ELEMS_PER_TASK).zip(slope.par_chunks_mut(ELEMS_PER_TASK)).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|((yc, sc), xc)| gelu_and_slope_into(xc, yc, sc));
+    (y, slope)
+}
+
+/// `g * slope` in place: the GELU's backward from the slopes its forward kept.
+pub(crate) fn mul_into(g: &mut [f32], slope: &[f32]) {
+    g.par_chunks_mut(ELEMS_PER_TASK).zip(slope.par_chunks(ELEMS_PER_TASK)).for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(u, v)| *u *= v));
 }
 
 /// `dx = g (Phi(x) + x phi(x))`; `what` names the caller in the length error.

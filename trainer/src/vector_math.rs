@@ -10,6 +10,42 @@
 //! error below 3e-7 for `|r| <= ln 2 / 2`), `2^n` in the exponent bits, and 0
 //! below -87. Other CPUs run the scalar code.
 
+/// Lanes of the reductions below: sums kept in eight independent partial
+/// sums, which the compiler turns into vector adds (a single running `f32`
+/// sum is a chain of dependent adds that cannot be reordered).
+const LANES: usize = 8;
+
+/// `sum_i f(a_i, b_i)` over two equally long slices, in [`LANES`] partial sums.
+#[inline(always)]
+fn reduce_pairs(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0f32; LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(&x, &y)| f(x, y)).sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..LANES {
+            acc[i] += f(x[i], y[i]);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// The sum of `a`.
+pub(crate) fn sum(a: &[f32]) -> f32 {
+    reduce_pairs(a, a, |x, _| x)
+}
+
+/// The dot product of two equally long slices.
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    reduce_pairs(a, b, |x, y| x * y)
+}
+
+/// `sum_i (a_i - m)^2`.
+pub(crate) fn sum_sq_dev(a: &[f32], m: f32) -> f32 {
+    reduce_pairs(a, a, |x, _| (x - m) * (x - m))
+}
+
 /// `(Phi(x), phi(x))` for one value: the scalar reference (libm `exp`).
 #[inline]
 pub(crate) fn normal_cdf_pdf(x: f32) -> (f32, f32) {
@@ -40,6 +76,24 @@ pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
         }
     }
     scalar(x, g, out, 0);
+}
+
+/// `y[i] = x[i] Phi(x[i])` (the GELU) and `slope[i] = Phi(x[i]) + x[i]
+/// phi(x[i])` (its derivative) in one pass: a forward pass that keeps the
+/// slope turns the backward's GELU into one multiplication. The slices must
+/// be equally long.
+pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [f32], slope: &mut [f32]) {
+    assert!(y.len() == x.len() && slope.len() == x.len(), "gelu: slices of different lengths");
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above), and the
+            // lengths were checked.
+            unsafe { avx2::gelu_and_slope_into(x, y, slope) };
+            return;
+        }
+    }
+    scalar_with_slope(x, y, slope, 0);
 }
 
 /// Replaces every `v` of `row` by `e^(v - m)` and returns their sum; `m`
@@ -73,6 +127,15 @@ fn scalar(x: &[f32], g: Option<&[f32]>, out: &mut [f32], from: usize) {
             None => x[i] * cdf,
             Some(g) => g[i] * (cdf + x[i] * pdf),
         };
+    }
+}
+
+/// [`gelu_and_slope_into`]'s scalar loop from element `from` on.
+fn scalar_with_slope(x: &[f32], y: &mut [f32], slope: &mut [f32], from: usize) {
+    for i in from..x.len() {
+        let (cdf, pdf) = normal_cdf_pdf(x[i]);
+        y[i] = x[i] * cdf;
+        slope[i] = cdf + x[i] * pdf;
     }
 }
 
@@ -120,6 +183,24 @@ mod avx2 {
         lanes.iter().sum::<f32>() + super::exp_shifted_scalar(row, m, n8)
     }
 
+    /// `(Phi(x), phi(x))` of eight values (see [`super::normal_cdf_pdf`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn cdf_pdf(xv: __m256) -> (__m256, __m256) {
+        let sign = _mm256_set1_ps(-0.0);
+        let z = _mm256_mul_ps(_mm256_andnot_ps(sign, xv), _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        let t = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_fmadd_ps(_mm256_set1_ps(P), z, _mm256_set1_ps(1.0)));
+        let e = exp_nonpositive(_mm256_xor_ps(_mm256_mul_ps(z, z), sign));
+        let mut poly = _mm256_set1_ps(A[4]);
+        for c in [A[3], A[2], A[1], A[0]] {
+            poly = _mm256_fmadd_ps(poly, t, _mm256_set1_ps(c));
+        }
+        let half_erfc = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(poly, t)), e);
+        let positive = _mm256_cmp_ps(xv, _mm256_setzero_ps(), _CMP_GE_OQ);
+        let cdf = _mm256_blendv_ps(half_erfc, _mm256_sub_ps(_mm256_set1_ps(1.0), half_erfc), positive);
+        (cdf, _mm256_mul_ps(e, _mm256_set1_ps(INV_SQRT_2PI)))
+    }
+
     /// See [`super::gelu_into`].
     ///
     /// # Safety
@@ -127,30 +208,34 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
         let n8 = x.len() / 8 * 8;
-        let sign = _mm256_set1_ps(-0.0);
         for i in (0..n8).step_by(8) {
             // SAFETY (loads and stores): i + 8 <= n8 <= every slice's length.
             let xv = _mm256_loadu_ps(x.as_ptr().add(i));
-            let z = _mm256_mul_ps(_mm256_andnot_ps(sign, xv), _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
-            let t = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_fmadd_ps(_mm256_set1_ps(P), z, _mm256_set1_ps(1.0)));
-            let e = exp_nonpositive(_mm256_xor_ps(_mm256_mul_ps(z, z), sign));
-            let mut poly = _mm256_set1_ps(A[4]);
-            for c in [A[3], A[2], A[1], A[0]] {
-                poly = _mm256_fmadd_ps(poly, t, _mm256_set1_ps(c));
-            }
-            let half_erfc = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(poly, t)), e);
-            let positive = _mm256_cmp_ps(xv, _mm256_setzero_ps(), _CMP_GE_OQ);
-            let cdf = _mm256_blendv_ps(half_erfc, _mm256_sub_ps(_mm256_set1_ps(1.0), half_erfc), positive);
+            let (cdf, pdf) = cdf_pdf(xv);
             let y = match g {
                 None => _mm256_mul_ps(xv, cdf),
-                Some(g) => {
-                    let pdf = _mm256_mul_ps(e, _mm256_set1_ps(INV_SQRT_2PI));
-                    _mm256_mul_ps(_mm256_loadu_ps(g.as_ptr().add(i)), _mm256_fmadd_ps(xv, pdf, cdf))
-                }
+                Some(g) => _mm256_mul_ps(_mm256_loadu_ps(g.as_ptr().add(i)), _mm256_fmadd_ps(xv, pdf, cdf)),
             };
             _mm256_storeu_ps(out.as_mut_ptr().add(i), y);
         }
         super::scalar(x, g, out, n8);
+    }
+
+    /// See [`super::gelu_and_slope_into`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA; `y` and `slope` must be as long as `x`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [f32], slope: &mut [f32]) {
+        let n8 = x.len() / 8 * 8;
+        for i in (0..n8).step_by(8) {
+            // SAFETY (loads and stores): i + 8 <= n8 <= every slice's length.
+            let xv = _mm256_loadu_ps(x.as_ptr().add(i));
+            let (cdf, pdf) = cdf_pdf(xv);
+            _mm256_storeu_ps(y.as_mut_ptr().add(i), _mm256_mul_ps(xv, cdf));
+            _mm256_storeu_ps(slope.as_mut_ptr().add(i), _mm256_fmadd_ps(xv, pdf, cdf));
+        }
+        super::scalar_with_slope(x, y, slope, n8);
     }
 }
 
@@ -159,20 +244,52 @@ mod tests {
     use super::*;
 
     #[test]
+    fn lane_reductions_match_f64_sums() {
+        for n in [0usize, 1, 7, 8, 9, 63, 128, 515] {
+            let a: Vec<f32> = (0..n).map(|i| ((i * 37) % 19) as f32 / 7.0 - 1.3).collect();
+            let b: Vec<f32> = (0..n).map(|i| ((i * 11) % 23) as f32 / 5.0 - 2.0).collect();
+            let m = 0.25f32;
+            let want = (
+                a.iter().map(|&x| x as f64).sum::<f64>(),
+                a.iter().zip(&b).map(|(&x, &y)| x as f64 * y as f64).sum::<f64>(),
+                a.iter().map(|&x| (x as f64 - m as f64).powi(2)).sum::<f64>(),
+            );
+            for (got, want) in [(sum(&a), want.0), (dot(&a, &b), want.1), (sum_sq_dev(&a, m), want.2)] {
+                assert!((got as f64 - want).abs() <= 1e-5 * want.abs().max(1.0), "n = {n}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
     fn the_vector_gelu_and_gradient_match_the_scalar_ones() {
         // Every length class (tails of 0..7), values across the range, infinities and NaN.
         let mut x: Vec<f32> = (0..2003).map(|i| -12.0 + 24.0 * i as f32 / 2002.0).collect();
         x.extend([0.0, -0.0, 1e-30, -1e-30, 40.0, -40.0, f32::INFINITY, f32::NEG_INFINITY]);
         let g: Vec<f32> = (0..x.len()).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
-        for grad in [None, Some(g.as_slice())] {
-            let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
-            gelu_into(&x, grad, &mut fast);
-            scalar(&x, grad, &mut slow, 0);
-            for (i, (a, b)) in fast.iter().zip(&slow).enumerate() {
+        let close = |fast: &[f32], slow: &[f32]| {
+            for (i, (a, b)) in fast.iter().zip(slow).enumerate() {
                 let tol = 1e-6 * b.abs().max(1.0);
                 assert!(a == b || (a - b).abs() <= tol || (a.is_nan() && b.is_nan()), "x = {}: {a} vs {b}", x[i]);
             }
+        };
+        let ones = vec![1f32; x.len()];
+        let mut slopes = Vec::new();
+        for grad in [None, Some(g.as_slice()), Some(ones.as_slice())] {
+            let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+            gelu_into(&x, grad, &mut fast);
+            scalar(&x, grad, &mut slow, 0);
+            close(&fast, &slow);
+            slopes.push(slow);
         }
+        // Values and slopes in one pass: the same as the two passes above.
+        let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+        gelu_and_slope_into(&x, &mut y, &mut slope);
+        close(&y, &slopes[0]);
+        close(&slope, &slopes[2]);
+        let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+        scalar_with_slope(&x, &mut y, &mut slope, 0);
+        close(&y, &slopes[0]);
+        close(&slope, &slopes[2]);
         // The softmax's exponentials.
         let mut row: Vec<f32> = (0..203).map(|i| -100.0 + i as f32 * 0.5).collect();
         let m = 1.0;
