@@ -147,7 +147,7 @@ fn bench(preset: &str, rate: f64) -> f64 {
 }
 
 fn main() {
-    icrl_trainer::parallel::quiet_candle_pool();
+    icrl_trainer::process::configure();
     icrl_trainer::parallel::on_workers(run);
 }
 

@@ -6,7 +6,8 @@
 //! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`;
 //! `step` times the whole objective instead). Set `STEP_PARTS_MAIN_THREAD=1`
 //! to call the kernels from the main thread rather than from a rayon worker,
-//! and `CANDLE_BARRIER_POOL_SPIN_LIMIT` to override `quiet_candle_pool`.
+//! and `CANDLE_BARRIER_POOL_SPIN_LIMIT` or `MIMALLOC_PURGE_DELAY` to override
+//! `icrl_trainer::process::configure`.
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -36,7 +37,7 @@ fn time_pass(f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<(f64
 }
 
 fn main() -> anyhow::Result<()> {
-    icrl_trainer::parallel::quiet_candle_pool();
+    icrl_trainer::process::configure();
     // As icrl-train runs: on a worker of rayon's pool (icrl_trainer::parallel);
     // STEP_PARTS_MAIN_THREAD=1 calls the kernels from the main thread instead, for comparison.
     if std::env::var_os("STEP_PARTS_MAIN_THREAD").is_some() {

@@ -257,8 +257,19 @@ pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
 
 /// `(x Phi(x), Phi(x) + x phi(x))` of every value: the GELU and its slope, in parallel.
 pub(crate) fn gelu_values_and_slopes(x: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
-    y.par_chunks_mut(ELEMS_PER_TASK).zip(slope.par_chunks_mut(ELEMS_PER_TASK)).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|((yc, sc), xc)| gelu_and_slope_into(xc, yc, sc));
+    let n = x.len();
+    let (mut y, mut slope) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    y.spare_capacity_mut()[..n]
+        .par_chunks_mut(ELEMS_PER_TASK)
+        .zip(slope.spare_capacity_mut()[..n].par_chunks_mut(ELEMS_PER_TASK))
+        .zip(x.par_chunks(ELEMS_PER_TASK))
+        .for_each(|((yc, sc), xc)| gelu_and_slope_into(xc, yc, sc));
+    // SAFETY: the chunks cover the first n slots of both, and
+    // `gelu_and_slope_into` writes every value of its outputs.
+    unsafe {
+        y.set_len(n);
+        slope.set_len(n);
+    }
     (y, slope)
 }
 

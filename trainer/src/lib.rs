@@ -18,7 +18,9 @@
 //! [`fused`] (softmax, layer norm, GELU), [`dense`] (linear layers),
 //! [`attention`] (causal self-attention), [`im2col`] and [`trunk`] (the
 //! encoder's convolution stack as one op), [`block`] (a decoder block as one
-//! op) and [`vector_math`] (AVX2 GELU and exponentials).
+//! op) and [`vector_math`] (AVX2 GELU and exponentials). [`parallel`] runs
+//! a training on rayon's workers and [`process`] holds the process-wide
+//! settings (candle's pool, the allocator) that training programs apply first.
 
 pub mod block;
 pub mod config;
@@ -38,6 +40,7 @@ pub mod ops;
 pub mod optim;
 pub mod parallel;
 pub mod params;
+pub mod process;
 pub mod plot;
 pub mod policy;
 pub mod pretext;

@@ -11,11 +11,8 @@
 //! halves are stolen. [`on_workers`] runs a whole training run that way: it
 //! took the training step from 454 to 434 ms on the small preset and from 112
 //! to 103 ms on tiny (2 cores, docs/PERFORMANCE.md).
-//!
-//! candle's own parallel kernels (the element-wise ops of its backward pass)
-//! use a second pool, whose worker spins for a while after every op, taking a
-//! core from rayon's workers while they run the next kernel. [`quiet_candle_pool`]
-//! asks it to sleep at once instead.
+//! [`crate::process`] has the other process-wide settings of a training
+//! program.
 
 /// Runs `f` on a worker thread of rayon's global pool and returns its
 /// result; the calling thread waits. From inside the pool, `f` runs on the
@@ -26,20 +23,6 @@ pub fn on_workers<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         return f();
     }
     rayon::scope(|_| f())
-}
-
-/// candle's variable for its pool worker's spin limit.
-const SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
-
-/// Makes candle's pool workers sleep as soon as an op is done instead of
-/// spinning (`CANDLE_BARRIER_POOL_SPIN_LIMIT=0`), unless the variable is
-/// already set. candle reads it when it starts its pool, at its first
-/// parallel op: call this at the start of `main`, before any other thread
-/// exists (it sets a process environment variable).
-pub fn quiet_candle_pool() {
-    if std::env::var_os(SPIN_LIMIT_VAR).is_none() {
-        std::env::set_var(SPIN_LIMIT_VAR, "0");
-    }
 }
 
 #[cfg(test)]

@@ -10,6 +10,8 @@
 //! error below 3e-7 for `|r| <= ln 2 / 2`), `2^n` in the exponent bits, and 0
 //! below -87. Other CPUs run the scalar code.
 
+use std::mem::MaybeUninit;
+
 /// Lanes of the reductions below: sums kept in eight independent partial
 /// sums, which the compiler turns into vector adds (a single running `f32`
 /// sum is a chain of dependent adds that cannot be reordered).
@@ -81,8 +83,9 @@ pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
 /// `y[i] = x[i] Phi(x[i])` (the GELU) and `slope[i] = Phi(x[i]) + x[i]
 /// phi(x[i])` (its derivative) in one pass: a forward pass that keeps the
 /// slope turns the backward's GELU into one multiplication. The slices must
-/// be equally long.
-pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [f32], slope: &mut [f32]) {
+/// be equally long; every value of `y` and `slope` is written (they need not
+/// be initialised).
+pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
     assert!(y.len() == x.len() && slope.len() == x.len(), "gelu: slices of different lengths");
     #[cfg(target_arch = "x86_64")]
     {
@@ -131,17 +134,18 @@ fn scalar(x: &[f32], g: Option<&[f32]>, out: &mut [f32], from: usize) {
 }
 
 /// [`gelu_and_slope_into`]'s scalar loop from element `from` on.
-fn scalar_with_slope(x: &[f32], y: &mut [f32], slope: &mut [f32], from: usize) {
+fn scalar_with_slope(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>], from: usize) {
     for i in from..x.len() {
         let (cdf, pdf) = normal_cdf_pdf(x[i]);
-        y[i] = x[i] * cdf;
-        slope[i] = cdf + x[i] * pdf;
+        y[i].write(x[i] * cdf);
+        slope[i].write(cdf + x[i] * pdf);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
 
     use super::{A, INV_SQRT_2PI, P};
 
@@ -226,14 +230,14 @@ mod avx2 {
     /// # Safety
     /// The CPU must have AVX2 and FMA; `y` and `slope` must be as long as `x`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [f32], slope: &mut [f32]) {
+    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
         let n8 = x.len() / 8 * 8;
         for i in (0..n8).step_by(8) {
             // SAFETY (loads and stores): i + 8 <= n8 <= every slice's length.
             let xv = _mm256_loadu_ps(x.as_ptr().add(i));
             let (cdf, pdf) = cdf_pdf(xv);
-            _mm256_storeu_ps(y.as_mut_ptr().add(i), _mm256_mul_ps(xv, cdf));
-            _mm256_storeu_ps(slope.as_mut_ptr().add(i), _mm256_fmadd_ps(xv, pdf, cdf));
+            _mm256_storeu_ps(y.as_mut_ptr().add(i).cast(), _mm256_mul_ps(xv, cdf));
+            _mm256_storeu_ps(slope.as_mut_ptr().add(i).cast(), _mm256_fmadd_ps(xv, pdf, cdf));
         }
         super::scalar_with_slope(x, y, slope, n8);
     }
@@ -282,14 +286,15 @@ mod tests {
             slopes.push(slow);
         }
         // Values and slopes in one pass: the same as the two passes above.
-        let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+        let init = |v: Vec<MaybeUninit<f32>>| v.into_iter().map(|u| unsafe { u.assume_init() }).collect::<Vec<f32>>();
+        let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
         gelu_and_slope_into(&x, &mut y, &mut slope);
-        close(&y, &slopes[0]);
-        close(&slope, &slopes[2]);
-        let (mut y, mut slope) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+        close(&init(y), &slopes[0]);
+        close(&init(slope), &slopes[2]);
+        let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
         scalar_with_slope(&x, &mut y, &mut slope, 0);
-        close(&y, &slopes[0]);
-        close(&slope, &slopes[2]);
+        close(&init(y), &slopes[0]);
+        close(&init(slope), &slopes[2]);
         // The softmax's exponentials.
         let mut row: Vec<f32> = (0..203).map(|i| -100.0 + i as f32 * 0.5).collect();
         let m = 1.0;

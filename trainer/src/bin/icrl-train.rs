@@ -76,7 +76,7 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    icrl_trainer::parallel::quiet_candle_pool(); // before any thread starts
+    icrl_trainer::process::configure(); // before any thread starts
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
