@@ -46,6 +46,15 @@ impl Geometry {
         (self.w + 2 * self.pad - self.k) / self.stride + 1
     }
 
+    /// For a stride-1 convolution producing `cout` channels: the geometry on
+    /// its output gradient `(N, Ho, Wo, cout)` whose patch matrix, times the
+    /// weight flipped in space with its channel axes swapped, is the input
+    /// gradient (a transposed convolution is then one more convolution,
+    /// padded by `k - 1 - pad`). `None` for other strides.
+    pub(crate) fn input_gradient(&self, cout: usize) -> Option<Geometry> {
+        (self.stride == 1 && self.pad < self.k).then(|| Geometry { n: self.n, h: self.out_h(), w: self.out_w(), c: cout, k: self.k, stride: 1, pad: self.k - 1 - self.pad })
+    }
+
     /// Columns of the patch matrix: `(ky, kx, c)`, channels fastest.
     pub(crate) fn patch(&self) -> usize {
         self.k * self.k * self.c
@@ -168,6 +177,51 @@ mod tests {
             let lhs: f32 = cols.iter().zip(&probe).map(|(a, b)| a * b).sum();
             let rhs: f32 = x.iter().zip(&back).map(|(a, b)| a * b).sum();
             prop_assert!((lhs - rhs).abs() <= 1e-4 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// For stride 1, `im2col'(dY) W_flip^T` (the transposed geometry)
+        /// equals `col2im(dY W)`, the input gradient the adjoint gives.
+        #[test]
+        fn the_transposed_geometry_gives_the_input_gradient(
+            n in 1usize..3, h in 1usize..8, w in 1usize..8, cin in 1usize..4, cout in 1usize..4, k in 1usize..4, pad in 0usize..3,
+        ) {
+            prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k && pad < k);
+            let g = Geometry::new(&[n, h, w, cin], k, 1, pad).unwrap();
+            let gt = g.input_gradient(cout).unwrap();
+            let rows = n * g.out_h() * g.out_w();
+            let (p, kk) = (g.patch(), k * k);
+            // Weight in patch order (cout, (ky, kx, ci)) and its flip ((ci, (ky', kx', co))).
+            let wp: Vec<f32> = (0..cout * p).map(|i| ((i * 31) % 17) as f32 / 8.0 - 1.0).collect();
+            let mut flip = vec![0f32; cin * kk * cout];
+            for co in 0..cout {
+                for t in 0..kk {
+                    for ci in 0..cin {
+                        flip[ci * kk * cout + (kk - 1 - t) * cout + co] = wp[co * p + t * cin + ci];
+                    }
+                }
+            }
+            let dy: Vec<f32> = (0..rows * cout).map(|i| ((i * 13) % 7) as f32 - 3.0).collect();
+            let mut dcols = vec![0f32; rows * p];
+            for r in 0..rows {
+                for j in 0..p {
+                    dcols[r * p + j] = (0..cout).map(|co| dy[r * cout + co] * wp[co * p + j]).sum();
+                }
+            }
+            let want = g.col2im(&dcols);
+            let cols = gt.im2col(&dy);
+            let (xr, pt) = (n * h * w, gt.patch());
+            prop_assert_eq!(n * gt.out_h() * gt.out_w(), xr);
+            for r in 0..xr {
+                for ci in 0..cin {
+                    let got: f32 = (0..pt).map(|j| cols[r * pt + j] * flip[ci * pt + j]).sum();
+                    let w = want[r * cin + ci];
+                    prop_assert!((got - w).abs() <= 1e-4 * w.abs().max(1.0), "at {r}, {ci}: {got} vs {w}");
+                }
+            }
         }
     }
 

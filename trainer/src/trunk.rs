@@ -9,8 +9,9 @@
 //! image (plus coordinate channels) to the flattened final map, is one node:
 //! the forward keeps each layer's patch matrix and output, and the backward
 //! walks the layers in reverse over plain buffers (ReLU mask, bias and weight
-//! gradients from per-thread partial sums, input gradient by GEMM and
-//! col2im), returning the gradient of all parameters packed in one vector.
+//! gradients from per-thread partial sums, input gradient as a convolution
+//! of the gradient with the flipped weight for stride 1, by GEMM and col2im
+//! for stride 2), returning the gradient of all parameters packed in one vector.
 //!
 //! Parameters travel packed: per convolution, in order, its weight
 //! `(Cout, Cin, 3, 3)` (the ONNX layout) then its bias `(Cout)`; candle's
@@ -126,6 +127,22 @@ fn patch_weight(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
         for ci in 0..cin {
             for t in 0..K * K {
                 out[co * K * K * cin + t * cin + ci] = w[(co * cin + ci) * K * K + t];
+            }
+        }
+    }
+    out
+}
+
+/// A patch-order weight `(Cout, (ky, kx, Cin))` flipped in space with its
+/// channel axes swapped, `(Cin, (ky', kx', Cout))` with `(ky', kx') = (k - 1 -
+/// ky, k - 1 - kx)`: the weight of the transposed convolution.
+fn flipped(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
+    let kk = K * K;
+    let mut out = vec![0f32; w.len()];
+    for co in 0..cout {
+        for t in 0..kk {
+            for ci in 0..cin {
+                out[ci * kk * cout + (kk - 1 - t) * cout + co] = w[co * kk * cin + t * cin + ci];
             }
         }
     }
@@ -265,8 +282,15 @@ impl CustomOp1 for TrunkBackward {
                 dp[l.b_off + co] = wb[co * (patch + 1) + patch];
             }
             if l.input > 0 {
-                let dcols = rows_times(rows, patch, l.cout, &d, &saved.weights[i], View::rows(0, patch), None);
-                let dx = l.g.col2im(&dcols);
+                let dx = match l.g.input_gradient(l.cout) {
+                    // Stride 1: one convolution of the gradient with the flipped weight.
+                    Some(gt) => {
+                        let cols = gt.im2col(&d);
+                        rows_times(gt.n * gt.out_h() * gt.out_w(), cin, gt.patch(), &cols, &flipped(&saved.weights[i], l.cout, cin), View::rows(0, gt.patch()).t(), None)
+                    }
+                    // Strided: the patch-matrix gradient, scattered back.
+                    None => l.g.col2im(&rows_times(rows, patch, l.cout, &d, &saved.weights[i], View::rows(0, patch), None)),
+                };
                 match &mut d_acts[l.input] {
                     Some(acc) => add_into(acc, &dx),
                     slot => *slot = Some(dx),
