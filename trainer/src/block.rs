@@ -21,7 +21,7 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Resu
 
 use crate::attention::{attention_backward, attention_forward, Dims};
 use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::{add_into, f32_slice, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
+use crate::fused::{add_into, add_residual_and_bias, f32_slice, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
 
 /// Where each parameter sits in the packed vector, for width `C`:
 /// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
@@ -120,13 +120,16 @@ impl CustomOp2 for Block {
         let qkv = rows_times(r, 3 * c, c, &h1, lay.part(p, 2), View::rows(0, c).t(), Some(lay.part(p, 3)));
         let (y, att) = attention_forward(&qkv, dims, true);
         let att = att.unwrap_or_default(); // always kept here
-        let mut x1 = rows_times(r, c, c, &y, lay.part(p, 4), View::rows(0, c).t(), Some(lay.part(p, 5)));
-        add_into(&mut x1, x);
+        // The biases of the three products below are added by the pass that
+        // follows each (residual, GELU) rather than filled in before it.
+        let mut x1 = rows_times(r, c, c, &y, lay.part(p, 4), View::rows(0, c).t(), None);
+        add_residual_and_bias(&mut x1, x, lay.part(p, 5));
         let h2 = layer_norm_rows(&x1, lay.part(p, 6), lay.part(p, 7), sh.eps);
-        let u = rows_times(r, 4 * c, c, &h2, lay.part(p, 8), View::rows(0, c).t(), Some(lay.part(p, 9)));
-        let (g, slope) = gelu_values_and_slopes(&u);
-        let mut out = rows_times(r, c, 4 * c, &g, lay.part(p, 10), View::rows(0, 4 * c).t(), Some(lay.part(p, 11)));
-        add_into(&mut out, &x1);
+        let mut u = rows_times(r, 4 * c, c, &h2, lay.part(p, 8), View::rows(0, c).t(), None);
+        let (g, slope) = gelu_values_and_slopes(&mut u, lay.part(p, 9));
+        drop(u);
+        let mut out = rows_times(r, c, 4 * c, &g, lay.part(p, 10), View::rows(0, 4 * c).t(), None);
+        add_residual_and_bias(&mut out, &x1, lay.part(p, 11));
         *self.saved.lock().map_err(poisoned)? = Some(Saved { h1, qkv, att, y, x1, h2, slope, g });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }

@@ -255,15 +255,21 @@ pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
     y
 }
 
-/// `(x Phi(x), Phi(x) + x phi(x))` of every value: the GELU and its slope, in parallel.
-pub(crate) fn gelu_values_and_slopes(x: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let n = x.len();
+/// `(x Phi(x), Phi(x) + x phi(x))` at `x = u + b` (the bias `b` added to every
+/// row of `u`, whose rows are `b.len()` long): the GELU and its slope, in
+/// parallel. The bias is added to each task's rows while they are in cache,
+/// so the product before it can be written without a bias fill.
+pub(crate) fn gelu_values_and_slopes(u: &mut [f32], b: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (n, width) = (u.len(), b.len().max(1));
+    assert_eq!(n % width, 0, "gelu: {n} values are not rows of {width}");
+    let per = (ELEMS_PER_TASK / width).max(1) * width; // whole rows per task
     let (mut y, mut slope) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    y.spare_capacity_mut()[..n]
-        .par_chunks_mut(ELEMS_PER_TASK)
-        .zip(slope.spare_capacity_mut()[..n].par_chunks_mut(ELEMS_PER_TASK))
-        .zip(x.par_chunks(ELEMS_PER_TASK))
-        .for_each(|((yc, sc), xc)| gelu_and_slope_into(xc, yc, sc));
+    y.spare_capacity_mut()[..n].par_chunks_mut(per).zip(slope.spare_capacity_mut()[..n].par_chunks_mut(per)).zip(u.par_chunks_mut(per)).for_each(|((yc, sc), uc)| {
+        if !b.is_empty() {
+            uc.chunks_mut(width).for_each(|row| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv));
+        }
+        gelu_and_slope_into(uc, yc, sc)
+    });
     // SAFETY: the chunks cover the first n slots of both, and
     // `gelu_and_slope_into` writes every value of its outputs.
     unsafe {
@@ -271,6 +277,20 @@ pub(crate) fn gelu_values_and_slopes(x: &[f32]) -> (Vec<f32>, Vec<f32>) {
         slope.set_len(n);
     }
     (y, slope)
+}
+
+/// `y += x + b` with the bias `b` added to every row (rows are `b.len()`
+/// long): a residual connection and the bias of the product that wrote `y`,
+/// in one pass.
+pub(crate) fn add_residual_and_bias(y: &mut [f32], x: &[f32], b: &[f32]) {
+    let width = b.len().max(1);
+    assert!(y.len() == x.len() && y.len() % width == 0, "residual: {} outputs, {} inputs, rows of {width}", y.len(), x.len());
+    let per = (ELEMS_PER_TASK / width).max(1) * width;
+    y.par_chunks_mut(per).zip(x.par_chunks(per)).for_each(|(yc, xc)| {
+        for (yr, xr) in yc.chunks_mut(width).zip(xc.chunks(width)) {
+            yr.iter_mut().zip(xr).zip(b).for_each(|((o, &xv), &bv)| *o += xv + bv);
+        }
+    });
 }
 
 /// `g * slope` in place: the GELU's backward from the slopes its forward kept.
