@@ -4,28 +4,63 @@
 # run; prints a table with the ratios. PyTorch comes from a throwaway venv:
 #   python3 -m venv /tmp/torchenv && /tmp/torchenv/bin/pip install torch
 # Usage: bash bench/step_vs_torch.sh [tiny small]   (TORCH_PYTHON=/path/to/python)
+# BASELINE_REV=<git revision> also builds that revision's bench (in a
+# temporary worktree) and runs it beside the current one, preset by preset,
+# so a before/after pair is measured in the same run. ROUNDS=n repeats the
+# whole sequence n times (default 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 py="${TORCH_PYTHON:-/tmp/torchenv/bin/python}"
 presets=("${@:-tiny}")
 [ $# -eq 0 ] && presets=(tiny small)
+rounds="${ROUNDS:-1}"
 "$py" -c "import torch" 2>/dev/null || { echo "no PyTorch at $py (set TORCH_PYTHON)"; exit 1; }
-cargo build --profile dev -q -p icrl-trainer --bin icrl-train
-cargo bench --profile dev -q -p icrl-trainer --bench train_step --no-run
 out=$(mktemp -d)
+bench_binary() { # the train_step bench binary cargo builds in the current directory
+  cargo bench --profile dev -p icrl-trainer --bench train_step --no-run --message-format=json 2>/dev/null |
+    sed -n 's/.*"executable":"\([^"]*train_step[^"]*\)".*/\1/p' | tail -n 1
+}
+if [ -n "${BASELINE_REV:-}" ]; then
+  wt="$out/baseline"
+  git worktree add -q --detach "$wt" "$BASELINE_REV"
+  trap 'git worktree remove --force "$wt"; rm -rf "$out"' EXIT
+  # The same target folder: dependencies are shared, only the workspace crates rebuild.
+  baseline=$(cd "$wt" && CARGO_TARGET_DIR="$OLDPWD/target" bench_binary)
+  cp "$baseline" "$out/train_step_baseline"
+else
+  trap 'rm -rf "$out"' EXIT
+fi
+cargo build --profile dev -q -p icrl-trainer --bin icrl-train
+current=$(bench_binary)
 for p in "${presets[@]}"; do
   ./target/debug/icrl-train --config "trainer/configs/$p.toml" --print-config > "$out/$p.toml"
-  cargo bench --profile dev -q -p icrl-trainer --bench train_step -- "$p" | tee -a "$out/log"
-  "$py" bench/torch_step.py --config "$out/$p.toml" --threads 2 2>/dev/null | tee -a "$out/log"
+done
+for _ in $(seq "$rounds"); do
+  for p in "${presets[@]}"; do
+    if [ -n "${BASELINE_REV:-}" ]; then
+      "$out/train_step_baseline" "$p" | sed -n 's/^RESULT \([a-z]*\) candle-fused /RESULT \1 baseline-fused /p' | tee -a "$out/log"
+    fi
+    "$current" "$p" | tee -a "$out/log"
+    "$py" bench/torch_step.py --config "$out/$p.toml" --threads 2 2>/dev/null | tee -a "$out/log"
+  done
 done
 echo
-echo "| preset | PyTorch (best of manual / SDPA attention) | candle composite | candle fused | fused / PyTorch | FLOP floor | fused / floor |"
-echo "|---|---|---|---|---|---|---|"
+echo "| preset | PyTorch (best of manual / SDPA attention) | candle composite | candle fused | fused / PyTorch | FLOP floor | fused / floor |${BASELINE_REV:+ baseline ($BASELINE_REV) |}"
+echo "|---|---|---|---|---|---|---|${BASELINE_REV:+---|}"
 for p in "${presets[@]}"; do
-  awk -v p="$p" '$1 == "RESULT" && $2 == p { v[$3] = $4 }
+  # Medians over the rounds of each figure (one value per round).
+  awk -v p="$p" -v base="${BASELINE_REV:-}" '
+    function median(k,   n, i, j, t, a) {
+      n = split(vals[k], a, " ")
+      for (i = 2; i <= n; i++) for (j = i; j > 1 && a[j - 1] + 0 > a[j] + 0; j--) { t = a[j]; a[j] = a[j - 1]; a[j - 1] = t }
+      return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2
+    }
+    $1 == "RESULT" && $2 == p { vals[$3] = vals[$3] " " $4 }
     END {
-      t = v["torch-manual"]; if (v["torch-sdpa"] < t) t = v["torch-sdpa"]
-      printf "| %s | %.0f ms | %.0f ms | %.0f ms | %.2fx | %.0f ms | %.2fx |\n", p, t, v["candle-composite"], v["candle-fused"], v["candle-fused"] / t, v["floor"], v["candle-fused"] / v["floor"]
+      t = median("torch-manual"); s = median("torch-sdpa"); if (s < t) t = s
+      f = median("candle-fused"); fl = median("floor")
+      printf "| %s | %.0f ms | %.0f ms | %.0f ms | %.2fx | %.0f ms | %.2fx |", p, t, median("candle-composite"), f, f / t, fl, f / fl
+      if (base != "") printf " %.0f ms (%.2fx PyTorch) |", median("baseline-fused"), median("baseline-fused") / t
+      printf "\n"
     }' "$out/log"
 done
-rm -rf "$out"
