@@ -143,13 +143,16 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
 /// [`attention_backward`].
 pub(crate) fn attention_forward(qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, Option<Vec<f32>>) {
     let (t, sq) = (d.t, View::rows(0, d.t));
-    let b = qkv.len() / (t * 3 * d.c).max(1);
+    if t * d.c == 0 {
+        return (Vec::new(), keep.then(Vec::new));
+    }
+    let b = qkv.len() / (t * 3 * d.c);
     let mut y = vec![0f32; qkv.len() / 3];
     let mut kept = keep.then(|| vec![0f32; b * d.heads * t * t]);
     let per_seq = d.heads * t * t;
     let mut scratch: Vec<Vec<f32>> = Vec::new();
     let ps: Vec<&mut [f32]> = match kept.as_mut() {
-        Some(k) => k.chunks_mut(per_seq.max(1)).collect(),
+        Some(k) => k.chunks_mut(per_seq).collect(),
         None => {
             scratch.resize_with(b, || vec![0f32; t * t]);
             scratch.iter_mut().map(|v| v.as_mut_slice()).collect()
@@ -175,6 +178,9 @@ pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&
     let t = d.t;
     let per_seq = d.heads * t * t;
     let mut dx = vec![0f32; qkv.len()];
+    if t * d.c == 0 {
+        return dx;
+    }
     let work = |dx: &mut [f32], x: &[f32], g: &[f32], kept: Option<&[f32]>| {
         let (mut p, mut dp) = (vec![0f32; if kept.is_some() { 0 } else { t * t }], vec![0f32; t * t]);
         let sq = View::rows(0, t);
@@ -209,7 +215,7 @@ pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&
     };
     let chunks = dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c)));
     match kept {
-        Some(k) => chunks.zip(k.par_chunks(per_seq.max(1))).for_each(|((dx, (x, g)), k)| work(dx, x, g, Some(k))),
+        Some(k) => chunks.zip(k.par_chunks(per_seq)).for_each(|((dx, (x, g)), k)| work(dx, x, g, Some(k))),
         None => chunks.for_each(|(dx, (x, g))| work(dx, x, g, None)),
     }
     dx
@@ -252,6 +258,15 @@ mod tests {
             let qkv = var(&[b, t, 3 * heads * hd], scale);
             check(&[qkv], |x| causal_attention(&x[0], heads).unwrap(), |x| composite(&x[0], heads));
         }
+    }
+
+    #[test]
+    fn an_empty_sequence_gives_an_empty_output_and_gradient() {
+        let x = candle_core::Var::zeros((2, 0, 6), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let y = causal_attention(x.as_tensor(), 2).unwrap();
+        assert_eq!(y.dims(), &[2, 0, 2]);
+        let g = y.sum_all().unwrap().backward().unwrap();
+        assert_eq!(g.get(x.as_tensor()).unwrap().dims(), &[2, 0, 6]);
     }
 
     #[test]

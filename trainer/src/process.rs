@@ -15,8 +15,8 @@
 //!   training run uses anyway.
 //!
 //! Measured on the small preset's step (2 cores, medians of 8 steps, 3
-//! alternating runs each, `step_parts small step`): the spin limit 434 -> 428
-//! ms, the kept memory 385 -> 375 ms.
+//! alternating runs each, `step_parts small step`): the spin limit 431 -> 428
+//! ms, the kept memory 384 -> 377 ms.
 
 /// `mi_option_purge_delay`: index 15 of mimalloc's `mi_option_e` (v2 and
 /// v3 alike); libmimalloc-sys names the options around it but not this one.
