@@ -313,6 +313,74 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op1(Gelu)
 }
 
+// --------------------------------------------------------- positions
+
+struct AddPositions;
+struct SumLeading;
+
+impl CustomOp2 for AddPositions {
+    fn name(&self) -> &'static str {
+        "fused-add-positions"
+    }
+
+    /// `x (.., T, C) + pos (T, C)` on every leading index.
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, pos) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
+        let (xd, pd) = (l1.dims(), l2.dims());
+        if pd.len() > xd.len() || xd[xd.len() - pd.len()..] != *pd {
+            candle_core::bail!("{}: positions {pd:?} are not the trailing dimensions of {xd:?}", self.name());
+        }
+        let width = pos.len();
+        let mut y = x.to_vec();
+        if width > 0 {
+            y.par_chunks_mut(width).for_each(|row| row.iter_mut().zip(pos).for_each(|(v, p)| *v += p));
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, pos: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let dpos = grad.apply_op1_no_bwd(&SumLeading)?.reshape(pos.shape())?;
+        Ok((Some(grad), Some(dpos)))
+    }
+}
+
+/// Parallel tasks of [`SumLeading`]: column blocks of the summed rows.
+const SUM_COLUMNS_PER_TASK: usize = 1024;
+
+impl CustomOp1 for SumLeading {
+    fn name(&self) -> &'static str {
+        "fused-sum-leading"
+    }
+
+    /// `g (B, ..)` -> the sum over its first axis, flattened: each task sums
+    /// a block of columns down all `B` rows (contiguous reads, no shared sums).
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = f32_slice(s, l, self.name())?;
+        let b = l.dims().first().copied().unwrap_or(1);
+        let width = if b == 0 { 0 } else { g.len() / b };
+        let mut out = vec![0f32; width];
+        out.par_chunks_mut(SUM_COLUMNS_PER_TASK).enumerate().for_each(|(i, o)| {
+            let (c0, n) = (i * SUM_COLUMNS_PER_TASK, o.len());
+            for row in g.chunks(width.max(1)) {
+                o.iter_mut().zip(&row[c0..c0 + n]).for_each(|(s, v)| *s += v);
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from(width)))
+    }
+}
+
+/// `x (B, T, C) + pos (T, C)` (learned positions added to every sequence),
+/// whose backward sums the positions' gradient over the sequences in
+/// parallel: candle's broadcast add reduces over the leading axis on one
+/// thread, which took as long as the rest of the add's backward.
+pub fn add_positions(x: &Tensor, pos: &Tensor) -> Result<Tensor> {
+    if x.dims().split_first().map(|(_, rest)| rest) != Some(pos.dims()) {
+        candle_core::bail!("add positions: positions {:?} do not match the trailing dimensions of {:?}", pos.dims(), x.dims());
+    }
+    x.contiguous()?.apply_op2(&pos.contiguous()?, AddPositions)
+}
+
 /// A linear layer `x W^T + b` (W stored `(out, in)` as candle-nn holds it),
 /// as one [`crate::dense::dense`] product over all rows: the weight gradient
 /// is then one reduction instead of a batch of GEMMs summed over the leading axis.
@@ -397,6 +465,12 @@ mod tests {
         }
 
         #[test]
+        fn positions_add_as_broadcast_add(b in 1usize..5, t in 1usize..40, c in 1usize..70) {
+            let (x, pos) = (var(&[b, t, c], 1.0), var(&[t, c], 1.0));
+            check(&[x, pos], |v| add_positions(&v[0], &v[1]).unwrap(), |v| v[0].broadcast_add(&v[1]).unwrap());
+        }
+
+        #[test]
         fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 3usize..130, scale in 0.1f32..5.0) {
             // Not c = 2: there x_hat is +-1 whatever x is, the input gradient is
             // zero up to epsilon's effect, and both versions return only rounding
@@ -432,6 +506,13 @@ mod tests {
                 |t| candle_core::Module::forward(&candle_nn::Linear::new(t[1].clone(), Some(t[2].clone())), &t[0]).unwrap(),
             );
         }
+    }
+
+    #[test]
+    fn positions_of_another_shape_are_an_error() {
+        let x = Tensor::zeros((2, 3, 4), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let pos = Tensor::zeros((4, 4), candle_core::DType::F32, &Device::Cpu).unwrap();
+        assert!(add_positions(&x, &pos).unwrap_err().to_string().contains("do not match"));
     }
 
     #[test]

@@ -230,7 +230,7 @@ impl IcrlModel {
             candle_core::bail!("context of {} tokens exceeds block_size {}", p + t, self.cfg.block_size);
         }
         let pos = self.wpe.narrow(0, p, t)?; // (T, C)
-        let mut x = x.broadcast_add(&pos)?; // (B, T, C)
+        let mut x = if fused() { crate::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
             x = candle_nn::ops::dropout(&x, self.cfg.dropout)?;
         }
