@@ -149,25 +149,22 @@ pub(crate) fn attention_forward(qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, 
     let b = qkv.len() / (t * 3 * d.c);
     let mut y = vec![0f32; qkv.len() / 3];
     let mut kept = keep.then(|| vec![0f32; b * d.heads * t * t]);
-    let per_seq = d.heads * t * t;
-    let mut scratch: Vec<Vec<f32>> = Vec::new();
-    let ps: Vec<&mut [f32]> = match kept.as_mut() {
-        Some(k) => k.chunks_mut(per_seq).collect(),
-        None => {
-            scratch.resize_with(b, || vec![0f32; t * t]);
-            scratch.iter_mut().map(|v| v.as_mut_slice()).collect()
-        }
-    };
-    y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c)).zip(ps).for_each(|((y, x), ps)| {
+    // `p` holds the weights of every head at `head * stride` (kept), or of one
+    // head at a time (stride 0, a scratch buffer reused across heads).
+    let work = |y: &mut [f32], x: &[f32], p: &mut [f32], stride: usize| {
         for head in 0..d.heads {
-            // Kept weights have a slot per head; scratch is reused.
-            let p = if keep { &mut ps[head * t * t..(head + 1) * t * t] } else { &mut ps[..] };
+            let p = &mut p[head * stride..][..t * t];
             d.weights(x, head, p);
             for (r0, r1) in causal_blocks(t) {
                 gemm(r1 - r0, d.hd, r1, y, d.out(head).at(r0, 0), p, sq.at(r0, 0), x, d.v(head), 1.0, false);
             }
         }
-    });
+    };
+    let chunks = y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c));
+    match kept.as_mut() {
+        Some(k) => chunks.zip(k.par_chunks_mut(d.heads * t * t)).for_each(|((y, x), p)| work(y, x, p, t * t)),
+        None => chunks.for_each(|(y, x)| work(y, x, &mut vec![0f32; t * t], 0)),
+    }
     (y, kept)
 }
 

@@ -323,17 +323,16 @@ impl CustomOp2 for AddPositions {
         "fused-add-positions"
     }
 
-    /// `x (.., T, C) + pos (T, C)` on every leading index.
+    /// `x (B, T, C) + pos (T, C)` for every sequence (one leading axis: the
+    /// one the backward's [`SumLeading`] sums over).
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, pos) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
-        let (xd, pd) = (l1.dims(), l2.dims());
-        if pd.len() > xd.len() || xd[xd.len() - pd.len()..] != *pd {
-            candle_core::bail!("{}: positions {pd:?} are not the trailing dimensions of {xd:?}", self.name());
+        if l1.dims().split_first().map(|(_, rest)| rest) != Some(l2.dims()) {
+            candle_core::bail!("{}: positions {:?} do not match the trailing dimensions of {:?}", self.name(), l2.dims(), l1.dims());
         }
-        let width = pos.len();
-        let mut y = x.to_vec();
-        if width > 0 {
-            y.par_chunks_mut(width).for_each(|row| row.iter_mut().zip(pos).for_each(|(v, p)| *v += p));
+        let mut y = vec![0f32; x.len()];
+        if !pos.is_empty() {
+            y.par_chunks_mut(pos.len()).zip(x.par_chunks(pos.len())).for_each(|(o, xr)| o.iter_mut().zip(xr).zip(pos).for_each(|((o, &v), &p)| *o = v + p));
         }
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
@@ -375,9 +374,6 @@ impl CustomOp1 for SumLeading {
 /// parallel: candle's broadcast add reduces over the leading axis on one
 /// thread, which took as long as the rest of the add's backward.
 pub fn add_positions(x: &Tensor, pos: &Tensor) -> Result<Tensor> {
-    if x.dims().split_first().map(|(_, rest)| rest) != Some(pos.dims()) {
-        candle_core::bail!("add positions: positions {:?} do not match the trailing dimensions of {:?}", pos.dims(), x.dims());
-    }
     x.contiguous()?.apply_op2(&pos.contiguous()?, AddPositions)
 }
 

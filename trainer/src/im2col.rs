@@ -70,11 +70,8 @@ impl Geometry {
         let (wo, p, c) = (self.out_w(), self.patch(), self.c);
         for oy in 0..self.out_h() {
             for ox in 0..wo {
-                // Kernel columns kx0..kx1 land inside the image: ix = ox stride + kx - pad.
-                let x0 = ox * self.stride;
-                let kx0 = self.pad.saturating_sub(x0);
-                let kx1 = self.k.min((self.w + self.pad).saturating_sub(x0));
-                if kx0 >= kx1 {
+                let (kx0, kx1) = self.inside_columns(ox);
+                if kx0 == kx1 {
                     continue;
                 }
                 for ky in 0..self.k {
@@ -103,9 +100,7 @@ impl Geometry {
         cols.spare_capacity_mut()[..total].par_chunks_mut(ho * wo * p).zip(x.par_chunks(self.h * self.w * c)).for_each(|(out, img)| {
             for oy in 0..ho {
                 for ox in 0..wo {
-                    let x0 = ox * self.stride;
-                    let kx0 = self.pad.saturating_sub(x0).min(k);
-                    let kx1 = k.min((self.w + self.pad).saturating_sub(x0)).max(kx0);
+                    let (kx0, kx1) = self.inside_columns(ox);
                     for ky in 0..k {
                         let row = &mut out[(oy * wo + ox) * p + ky * k * c..][..k * c];
                         match self.source(oy, ox, ky, kx0).filter(|_| kx0 < kx1) {
@@ -140,6 +135,15 @@ impl Geometry {
             self.for_each_tap(|src, dst, len| img[dst..dst + len].iter_mut().zip(&rows[src..src + len]).for_each(|(d, v)| *d += v));
         });
         dx
+    }
+
+    /// The kernel columns `kx0..kx1` of output column `ox` that land inside
+    /// the image (`ix = ox stride + kx - pad`); empty (`kx0 == kx1`) when all
+    /// of them fall in the padding.
+    fn inside_columns(&self, ox: usize) -> (usize, usize) {
+        let x0 = ox * self.stride;
+        let kx0 = self.pad.saturating_sub(x0).min(self.k);
+        (kx0, self.k.min((self.w + self.pad).saturating_sub(x0)).max(kx0))
     }
 
     /// The input row and column that kernel tap `(ky, kx)` of output
