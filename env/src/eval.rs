@@ -4,7 +4,7 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::fps::FpsPolicy;
@@ -15,7 +15,7 @@ use crate::stroke_env::{EnvConfig, StrokeEnv};
 use crate::task::Task;
 
 /// A mean with its 95% normal interval over `n` values.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Interval {
     /// The mean.
     pub mean: f64,

@@ -37,3 +37,14 @@ pub fn write_png(rgb: Vec<u8>, w: u32, h: u32, path: &Path) -> Result<()> {
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| Error::Config(format!("PNG encoding: {e}")))?;
     crate::io::write_atomic(path, &png)
 }
+
+/// The Okabe-Ito palette, which colour-blind readers can tell apart, in the
+/// order plots use it for categories: blue, orange, bluish green, vermillion,
+/// reddish purple, sky blue, yellow, black.
+pub const OKABE_ITO: [(u8, u8, u8); 8] =
+    [(0, 114, 178), (230, 159, 0), (0, 158, 115), (213, 94, 0), (204, 121, 167), (86, 180, 233), (240, 228, 66), (0, 0, 0)];
+
+/// The `i`-th category colour (the palette repeats).
+pub fn category_colour(i: usize) -> (u8, u8, u8) {
+    OKABE_ITO[i % OKABE_ITO.len()]
+}

@@ -35,3 +35,21 @@ fn runtime_never_depends_on_candle_or_the_trainer() {
         assert_ne!(d, "icrl-trainer");
     }
 }
+
+#[test]
+fn only_the_sweep_depends_on_the_trainer_and_nothing_on_the_sweep() {
+    let out = Command::new(env!("CARGO"))
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-i", "icrl-trainer", "--workspace"])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree -i icrl-trainer: {}", String::from_utf8_lossy(&out.stderr));
+    let mut users = names(&String::from_utf8(out.stdout).expect("utf-8"));
+    users.sort();
+    users.dedup();
+    assert_eq!(users, ["icrl-sweep", "icrl-trainer"], "who depends on the trainer");
+    let sweep = names(&tree("icrl-sweep"));
+    for needed in ["icrl-trainer", "icrl-runtime", "icrl-env"] {
+        assert!(sweep.iter().any(|d| d == needed), "icrl-sweep uses {needed} as a library");
+    }
+}

@@ -322,6 +322,16 @@ impl TrainConfig {
     /// Applies `key=value` overrides (dotted paths, TOML values; bare words are
     /// strings), e.g. `optim.lr=3e-4`, `data.n=16`, `data.corpus.source=omniglot`.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<TrainConfig> {
+        let cfg = self.with_overrides_unvalidated(overrides)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// [`TrainConfig::with_overrides`] without [`TrainConfig::validate`]: the
+    /// keys must exist and the values have their field's type, but values that
+    /// only make sense together (`optim.min_lr` above the base's `optim.lr`)
+    /// are not judged one by one.
+    pub fn with_overrides_unvalidated(&self, overrides: &[String]) -> Result<TrainConfig> {
         let mut doc: toml::Value = toml::Value::try_from(self).map_err(|e| Error::Config(e.to_string()))?;
         for ov in overrides {
             let (key, raw) = ov.split_once('=').ok_or_else(|| Error::Config(format!("override {ov:?} is not key=value")))?;
@@ -341,7 +351,7 @@ impl TrainConfig {
             }
         }
         let text = toml::to_string(&doc).map_err(|e| Error::Config(e.to_string()))?;
-        TrainConfig::from_toml(&text, "overrides")
+        toml::from_str(&text).map_err(|e| Error::Config(format!("overrides: {e}")))
     }
 
     /// Rejects impossible values with a message naming the field.

@@ -178,8 +178,11 @@ fn pretext_stage(cfg: &TrainConfig, learner: &Learner, params: &Params, s: &Setu
     Ok(())
 }
 
+/// Called after every optimiser step with `(steps done, steps in the run)`.
+pub type StepCallback = std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>;
+
 /// How to run [`train`].
-#[derive(Debug, Clone, Default)]
+#[derive(Clone, Default)]
 pub struct TrainOptions {
     /// Continue from `out/latest.json` when it exists.
     pub resume: bool,
@@ -188,6 +191,54 @@ pub struct TrainOptions {
     /// Stop (after checkpointing) once this many steps are done, as if
     /// interrupted; the schedule still follows `cfg.steps`. For tests.
     pub stop_after: Option<usize>,
+    /// Reports progress to a caller that draws its own (a sweep's children).
+    pub on_step: Option<StepCallback>,
+}
+
+impl std::fmt::Debug for TrainOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrainOptions")
+            .field("resume", &self.resume)
+            .field("progress", &self.progress)
+            .field("stop_after", &self.stop_after)
+            .field("on_step", &self.on_step.as_ref().map(|_| "callback"))
+            .finish()
+    }
+}
+
+/// The newest complete checkpoint of a run folder, as `latest.json` names it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LatestCheckpoint {
+    /// Optimiser steps done at the checkpoint.
+    pub step: usize,
+    /// Its folder (`out/checkpoints/step_N`), holding `model.onnx`.
+    pub dir: PathBuf,
+}
+
+/// Reads `out/latest.json`: `None` when the run has no checkpoint yet.
+pub fn latest_checkpoint(out: &Path) -> Result<Option<LatestCheckpoint>> {
+    let path = out.join("latest.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+    let latest: Latest = serde_json::from_str(&text).map_err(|e| file_err(&path, e))?;
+    Ok(Some(LatestCheckpoint { step: latest.step, dir: out.join(latest.dir) }))
+}
+
+/// Keeps the evaluation records of `metrics.jsonl` up to `step` (a resumed run
+/// re-evaluates what came after its checkpoint), rewriting the file atomically.
+fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| file_err(path, e))?;
+    let kept: String = text
+        .lines()
+        .filter(|l| serde_json::from_str::<EvalRecord>(l).is_ok_and(|r| r.step <= step))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    icrl_env::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)
 }
 
 /// Trains (or resumes, when `opts.resume` and `out/latest.json` exists) and
@@ -216,11 +267,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let mut opt = AdamW::new(trained.clone(), cfg.optim.clone())?;
     let mut start = 0usize;
     let mut batches = 0usize;
-    let latest_path = out.join("latest.json");
-    if resume && latest_path.exists() {
-        let latest: Latest = serde_json::from_str(&std::fs::read_to_string(&latest_path).map_err(|e| file_err(&latest_path, e))?)
-            .map_err(|e| file_err(&latest_path, e))?;
-        let dir = out.join(&latest.dir);
+    let latest = if resume { latest_checkpoint(out)? } else { None };
+    if let Some(latest) = latest {
+        let dir = latest.dir;
         let state_path = dir.join("state.json");
         let state: StateFile = serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?)
             .map_err(|e| file_err(&state_path, e))?;
@@ -233,6 +282,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         opt.load_state(&o, state.optimizer_t)?;
         start = state.step;
         batches = state.batches_drawn;
+        truncate_metrics(&out.join("metrics.jsonl"), start)?;
         eprintln!("resuming {} from step {start}", out.display());
     } else {
         let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
@@ -304,6 +354,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         window.1 += 1;
         bar.set_message(format!("loss {loss:.5} lr {lr:.2e}"));
         bar.inc(1);
+        if let Some(report) = &opts.on_step {
+            report(step + 1, cfg.steps);
+        }
 
         let done = step + 1;
         let due = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;

@@ -69,7 +69,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         icrl_env::say!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, stop_after: None };
+    let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, ..Default::default() };
     let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
     icrl_env::say!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())

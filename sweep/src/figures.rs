@@ -1,0 +1,293 @@
+//! The sweep's figures, as PNGs beside its tables:
+//! - `one_shot.png`: one-shot distance against the first axis (held-out
+//!   tasks left, training tasks right), the mean across seeds with its 95%
+//!   band, one line per combination of the other axes, copy and the mean
+//!   policy drawn as references;
+//! - `heatmap.png`: when two or more axes are crossed, the held-out one-shot
+//!   distance over the last two (viridis, the value written in each cell), one
+//!   panel per combination of the others;
+//! - `curves.png`: every point's training curve (held-out and training-task
+//!   one-shot against step), coloured by the first axis.
+//!
+//! Categories use the Okabe-Ito palette ([`icrl_env::plot::OKABE_ITO`]).
+
+use std::path::{Path, PathBuf};
+
+use icrl_env::plot::{category_colour, ensure_font, write_png};
+use icrl_env::{Pairing, Split};
+use plotters::coord::ranged1d::SegmentValue;
+use plotters::prelude::*;
+use plotters::style::colors::colormaps::ViridisRGB;
+
+use crate::error::{Error, Result};
+use crate::plan::{Plan, SEED_AXIS};
+use crate::report::{Finished, Group, Report};
+
+type Coords = Vec<(String, String)>;
+
+fn rgb(c: (u8, u8, u8)) -> RGBColor {
+    RGBColor(c.0, c.1, c.2)
+}
+
+/// The values an axis takes, in plan order.
+fn axis_values(plan: &Plan, axis: &str) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for p in &plan.points {
+        if let Some((_, v)) = p.coords.iter().find(|(k, _)| k == axis) {
+            if !out.contains(v) {
+                out.push(v.clone());
+            }
+        }
+    }
+    out
+}
+
+fn value_of<'a>(coords: &'a Coords, axis: &str) -> Option<&'a str> {
+    coords.iter().find(|(k, _)| k == axis).map(|(_, v)| v.as_str())
+}
+
+/// The combinations of `axes` that occur, in plan order.
+fn combinations(plan: &Plan, axes: &[String]) -> Vec<Coords> {
+    let mut out: Vec<Coords> = Vec::new();
+    for p in &plan.points {
+        let c: Coords = axes.iter().filter_map(|a| value_of(&p.coords, a).map(|v| (a.clone(), v.to_string()))).collect();
+        if !out.contains(&c) {
+            out.push(c);
+        }
+    }
+    out
+}
+
+use crate::report::label_of as label;
+
+fn matches(g: &Group, c: &Coords) -> bool {
+    c.iter().all(|(k, v)| value_of(&g.coords, k) == Some(v.as_str()))
+}
+
+fn plot_err(path: &Path) -> impl Fn(String) -> Error + '_ {
+    move |e| Error::io(path, format!("drawing: {e}"))
+}
+
+/// Draws every figure the sweep's shape allows; returns the files written.
+pub fn draw_all(plan: &Plan, report: &Report, finished: &Finished, dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    if report.groups.is_empty() {
+        return Ok(out);
+    }
+    let pairing = plan.sweep.eval.pairings[0];
+    let path = dir.join("one_shot.png");
+    one_shot_lines(plan, report, pairing, &path)?;
+    out.push(path);
+    if plan.plot_axes().len() >= 2 {
+        let path = dir.join("heatmap.png");
+        heatmap(plan, report, pairing, &path)?;
+        out.push(path);
+    }
+    let path = dir.join("curves.png");
+    curves(plan, finished, &path)?;
+    out.push(path);
+    Ok(out)
+}
+
+fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<()> {
+    let axes = plan.plot_axes();
+    let x_axis = axes.first().cloned();
+    let xs: Vec<String> = x_axis.as_ref().map_or(vec!["all".into()], |a| axis_values(plan, a));
+    let series = combinations(plan, &axes.iter().skip(1).cloned().collect::<Vec<_>>());
+    let series: Vec<Coords> = series.into_iter().take(8).collect();
+    let err = plot_err(path);
+    let (w, h) = (1200u32, 520u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let text = ensure_font();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let ymax = report.groups.iter().flat_map(|g| [g.one_shot.mean + g.one_shot.half_width.unwrap_or(0.0), g.mean_one_shot.unwrap_or(0.0)]).fold(0.01f64, f64::max) * 1.1;
+        let panels = root.split_evenly((1, 2));
+        for (panel, split) in panels.iter().zip([Split::Test, Split::Train]) {
+            let groups: Vec<&Group> = report.groups.iter().filter(|g| g.split == split && g.pairing == pairing).collect();
+            let mut b = ChartBuilder::on(panel);
+            b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
+            if text {
+                let what = if split == Split::Test { "held-out tasks" } else { "training tasks" };
+                b.caption(format!("{}: one-shot distance, {what} ({pairing:?})", plan.sweep.name), ("sans-serif", 17));
+            }
+            let mut chart = b.build_cartesian_2d((0..xs.len()).into_segmented(), 0f64..ymax).map_err(|e| err(e.to_string()))?;
+            let names = xs.clone();
+            let fmt = move |v: &SegmentValue<usize>| match v {
+                SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => names.get(*i).cloned().unwrap_or_default(),
+                SegmentValue::Last => String::new(),
+            };
+            let mut mesh = chart.configure_mesh();
+            mesh.x_label_formatter(&fmt).x_labels(xs.len() + 1);
+            if text {
+                mesh.x_desc(x_axis.clone().unwrap_or_else(|| "(seeds only)".into())).y_desc("closed-loop mean per-step distance");
+            } else {
+                mesh.disable_x_axis().disable_y_axis();
+            }
+            mesh.draw().map_err(|e| err(e.to_string()))?;
+            // References: copy (the ideal one-shot learner in `same`) and the mean policy.
+            for (name, colour, f) in [("copy", RGBColor(0, 0, 0), (|g: &Group| g.copy_one_shot) as fn(&Group) -> Option<f64>), ("mean policy", RGBColor(150, 150, 150), |g: &Group| g.mean_one_shot)] {
+                let v: Vec<f64> = groups.iter().filter_map(|g| f(g)).collect();
+                if v.is_empty() {
+                    continue;
+                }
+                let y = v.iter().sum::<f64>() / v.len() as f64;
+                let s = chart
+                    .draw_series(LineSeries::new([(SegmentValue::Exact(0), y), (SegmentValue::Last, y)], colour.stroke_width(1)))
+                    .map_err(|e| err(e.to_string()))?;
+                if text {
+                    s.label(format!("{name} {y:.3}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(1)));
+                }
+            }
+            for (si, sc) in series.iter().enumerate() {
+                let colour = rgb(category_colour(si));
+                let pts: Vec<(usize, &Group)> = xs
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, x)| groups.iter().find(|g| matches(g, sc) && x_axis.as_ref().is_none_or(|a| value_of(&g.coords, a) == Some(x))).map(|g| (i, *g)))
+                    .collect();
+                if pts.is_empty() {
+                    continue;
+                }
+                let band = |g: &Group| g.one_shot.half_width.unwrap_or(0.0);
+                let mut poly: Vec<(SegmentValue<usize>, f64)> = pts.iter().map(|(i, g)| (SegmentValue::CenterOf(*i), g.one_shot.mean + band(g))).collect();
+                poly.extend(pts.iter().rev().map(|(i, g)| (SegmentValue::CenterOf(*i), (g.one_shot.mean - band(g)).max(0.0))));
+                chart.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2).filled()))).map_err(|e| err(e.to_string()))?;
+                let line: Vec<(SegmentValue<usize>, f64)> = pts.iter().map(|(i, g)| (SegmentValue::CenterOf(*i), g.one_shot.mean)).collect();
+                let s = chart.draw_series(LineSeries::new(line.clone(), colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                if text {
+                    let seeds = pts.iter().map(|(_, g)| g.one_shot.n).max().unwrap_or(1);
+                    s.label(format!("{} ({seeds} seed{})", label(sc), if seeds == 1 { "" } else { "s" }))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                }
+                chart.draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled()))).map_err(|e| err(e.to_string()))?;
+            }
+            if text {
+                chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    write_png(buf, w, h, path)?;
+    Ok(())
+}
+
+fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<()> {
+    let axes = plan.plot_axes();
+    let (row_axis, col_axis) = (&axes[axes.len() - 2], &axes[axes.len() - 1]);
+    let (rows, cols) = (axis_values(plan, row_axis), axis_values(plan, col_axis));
+    let facets = combinations(plan, &axes[..axes.len() - 2]);
+    let groups: Vec<&Group> = report.groups.iter().filter(|g| g.split == Split::Test && g.pairing == pairing).collect();
+    let values: Vec<f64> = groups.iter().map(|g| g.one_shot.mean).collect();
+    let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1e-3, lo + 1e-3) };
+    let err = plot_err(path);
+    let side = 460u32;
+    let (w, h) = (side * facets.len().max(1) as u32, side + 20);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let text = ensure_font();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let panels = root.split_evenly((1, facets.len().max(1)));
+        for (panel, facet) in panels.iter().zip(facets.iter()) {
+            let mut b = ChartBuilder::on(panel);
+            b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
+            if text {
+                b.caption(format!("held-out one-shot, {}", label(facet)), ("sans-serif", 16));
+            }
+            let mut chart = b.build_cartesian_2d((0..cols.len()).into_segmented(), (0..rows.len()).into_segmented()).map_err(|e| err(e.to_string()))?;
+            let (cn, rn) = (cols.clone(), rows.clone());
+            let xf = move |v: &SegmentValue<usize>| if let SegmentValue::CenterOf(i) = v { cn.get(*i).cloned().unwrap_or_default() } else { String::new() };
+            let yf = move |v: &SegmentValue<usize>| if let SegmentValue::CenterOf(i) = v { rn.get(*i).cloned().unwrap_or_default() } else { String::new() };
+            let mut mesh = chart.configure_mesh();
+            mesh.disable_mesh().x_label_formatter(&xf).y_label_formatter(&yf).x_labels(cols.len() + 1).y_labels(rows.len() + 1);
+            if text {
+                mesh.x_desc(col_axis.as_str()).y_desc(row_axis.as_str());
+            }
+            mesh.draw().map_err(|e| err(e.to_string()))?;
+            for (ri, r) in rows.iter().enumerate() {
+                for (ci, c) in cols.iter().enumerate() {
+                    let cell = [(row_axis.clone(), r.clone()), (col_axis.clone(), c.clone())];
+                    let g = groups.iter().find(|g| matches(g, facet) && matches(g, &cell.to_vec()));
+                    let (x0, x1, y0, y1) = (SegmentValue::Exact(ci), SegmentValue::Exact(ci + 1), SegmentValue::Exact(ri), SegmentValue::Exact(ri + 1));
+                    let (fill, caption, dark) = match g {
+                        Some(g) => {
+                            let t = ((g.one_shot.mean - lo) / (hi - lo)) as f32;
+                            let fill = ViridisRGB.get_color(t);
+                            let ci = g.one_shot.half_width.map_or(String::new(), |h| format!("\n± {h:.3}"));
+                            (fill, format!("{:.3}{ci}", g.one_shot.mean), t < 0.6)
+                        }
+                        None => (RGBColor(220, 220, 220), "n/a".to_string(), false),
+                    };
+                    chart.draw_series(std::iter::once(Rectangle::new([(x0, y0), (x1, y1)], fill.filled()))).map_err(|e| err(e.to_string()))?;
+                    if text {
+                        let colour = if dark { WHITE } else { BLACK };
+                        for (li, line) in caption.lines().enumerate() {
+                            let style = ("sans-serif", 15).into_font().color(&colour).pos(plotters::style::text_anchor::Pos::new(
+                                plotters::style::text_anchor::HPos::Center,
+                                plotters::style::text_anchor::VPos::Center,
+                            ));
+                            let (px, py) = chart.backend_coord(&(SegmentValue::CenterOf(ci), SegmentValue::CenterOf(ri)));
+                            panel.draw(&Text::new(line.to_string(), (px, py + 16 * li as i32 - 8 * (caption.lines().count() as i32 - 1)), style)).map_err(|e| err(e.to_string()))?;
+                        }
+                    }
+                }
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    write_png(buf, w, h, path)?;
+    Ok(())
+}
+
+fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
+    let axes = plan.plot_axes();
+    let colour_axis = axes.first();
+    let values = colour_axis.map_or_else(Vec::new, |a| axis_values(plan, a));
+    let err = plot_err(path);
+    let (w, h) = (1200u32, 480u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let text = ensure_font();
+    let max_step = finished.iter().flat_map(|(_, s)| s.curve.iter().map(|r| r.step)).max().unwrap_or(1).max(1) as f64;
+    let ymax = finished.iter().flat_map(|(_, s)| s.curve.iter().flat_map(|r| [r.test_one_shot, r.train_one_shot])).fold(0.01f64, f64::max).min(1.0) * 1.1;
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let panels = root.split_evenly((1, 2));
+        for (pi, panel) in panels.iter().enumerate() {
+            let mut b = ChartBuilder::on(panel);
+            b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
+            if text {
+                let what = if pi == 0 { "held-out" } else { "training-task" };
+                b.caption(format!("{what} one-shot during training (closed loop)"), ("sans-serif", 17));
+            }
+            let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+            let mut mesh = chart.configure_mesh();
+            if text {
+                mesh.x_desc("step").y_desc("mean per-step distance");
+            }
+            mesh.draw().map_err(|e| err(e.to_string()))?;
+            let mut labelled = vec![false; values.len().max(1)];
+            for (_, s) in finished {
+                let ci = colour_axis.and_then(|a| value_of(&s.coords, a)).and_then(|v| values.iter().position(|x| x == v)).unwrap_or(0);
+                let colour = rgb(category_colour(ci));
+                let seed_offset = value_of(&s.coords, SEED_AXIS).is_some();
+                let pts = s.curve.iter().map(|r| (r.step as f64, if pi == 0 { r.test_one_shot } else { r.train_one_shot }));
+                let series = chart.draw_series(LineSeries::new(pts, colour.mix(if seed_offset { 0.8 } else { 1.0 }).stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                if text && !labelled[ci] {
+                    labelled[ci] = true;
+                    let name = colour_axis.map_or_else(|| "points".to_string(), |a| format!("{a}={}", values[ci]));
+                    series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                }
+            }
+            if text {
+                chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    write_png(buf, w, h, path)?;
+    Ok(())
+}

@@ -1,0 +1,204 @@
+//! The sweep end to end on micro points: run, skip what is finished, resume
+//! a killed point from its checkpoint to the same weights, record a failed
+//! point while the others go on, refuse bad summaries and held locks, and
+//! the command line's exit codes.
+
+mod common;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use common::{cli, exe, text, write_sweep};
+use icrl_sweep::local::{run_all, LocalOptions};
+use icrl_sweep::point::lock_path;
+use icrl_sweep::summary::{self, Status};
+use icrl_sweep::Plan;
+
+fn local(jobs: usize) -> LocalOptions {
+    LocalOptions { jobs, threads: Some(1), exe: exe() }
+}
+
+#[test]
+fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
+    let root = tempfile::tempdir().unwrap();
+    let file = write_sweep(root.path(), "micro", "[grid]\n\"data.n\" = [8, \"all\"]\n");
+    let plan = Plan::load(&file, root.path()).unwrap();
+    let report = run_all(&plan, &local(2)).unwrap();
+    assert_eq!(report.ran, ["data.n=8", "data.n=all"], "{report:?}");
+    assert!(report.failed.is_empty() && report.skipped.is_empty());
+    for p in &plan.points {
+        let s = summary::read(&plan, p).unwrap().expect("a summary per point");
+        assert_eq!(s.status, Status::Done);
+        assert_eq!((s.sweep.as_str(), s.id.as_str(), s.steps, s.threads), ("micro", p.id.as_str(), 20, 1));
+        assert_eq!(s.curve.iter().map(|r| r.step).collect::<Vec<_>>(), [10, 20]);
+        assert_eq!(s.evals.len(), 2);
+        let test = s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap();
+        assert_eq!(test.tasks, 4);
+        assert!(test.one_shot.mean.is_finite() && test.zero_shot.mean > 0.0);
+        assert!(test.reference_one_shot("copy").is_some() && test.reference_one_shot("mean").is_some());
+        assert!(test.closeness_copy.is_some());
+        // F-PS exists for the finite pool only.
+        assert_eq!(test.closeness_fps.is_some(), p.id == "data.n=8");
+        let bytes = std::fs::metadata(plan.summary_path(p)).unwrap().len();
+        assert!(bytes < 32 * 1024, "a summary stays small: {bytes} bytes");
+    }
+    // The report: a row per point and split, the figures.
+    let (r, files) = icrl_sweep::report::write(&plan).unwrap();
+    assert_eq!((r.done, r.rows.len(), r.groups.len()), (2, 4, 4));
+    assert!(r.missing.is_empty() && r.failed.is_empty());
+    for f in ["summary.csv", "summary.json", "one_shot.png", "curves.png"] {
+        assert!(files.iter().any(|p| p.ends_with(f)), "{f} not written: {files:?}");
+    }
+    let csv = std::fs::read_to_string(plan.results_dir().join("summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(csv.lines().next().unwrap().starts_with("index,id,status,data.n,split,pairing,tasks,zero_shot"), "{csv}");
+    // Nothing is run twice.
+    let before = std::fs::read(plan.summary_path(&plan.points[0])).unwrap();
+    let again = run_all(&plan, &local(2)).unwrap();
+    assert_eq!(again.skipped, ["data.n=8", "data.n=all"]);
+    assert!(again.ran.is_empty());
+    assert_eq!(std::fs::read(plan.summary_path(&plan.points[0])).unwrap(), before);
+    // The CLI says the same, exit 0.
+    let o = cli(root.path(), &["run", file.to_str().unwrap(), "--index", "1"]);
+    assert!(o.status.success() && text(&o).contains("is finished"), "{}", text(&o));
+    let o = cli(root.path(), &["plan", file.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("   0  data.n=8") && text(&o).contains("done"), "{}", text(&o));
+}
+
+fn weights(dir: &Path) -> std::collections::HashMap<String, candle_core::Tensor> {
+    candle_core::safetensors::load(dir.join("checkpoints/step_000060/weights.safetensors"), &candle_core::Device::Cpu).unwrap()
+}
+
+#[test]
+fn a_killed_point_resumes_from_its_checkpoint_to_the_same_final_weights() {
+    let head = "[[point]]\nid = \"long\"\nset = { steps = 60 }\n";
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (fa, fb) = (write_sweep(a.path(), "resume", head), write_sweep(b.path(), "resume", head));
+    let o = cli(a.path(), &["run", fa.to_str().unwrap(), "--index", "0", "--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let plan = Plan::load(&fb, b.path()).unwrap();
+    let run = plan.run_dir(&plan.points[0]);
+    let mut child = std::process::Command::new(exe())
+        .args(["run", fb.to_str().unwrap(), "--index", "0", "--threads", "1", "--root"])
+        .arg(b.path())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !run.join("latest.json").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(300), "no checkpoint within 5 minutes");
+        assert!(child.try_wait().unwrap().is_none(), "the point ended before its first checkpoint was seen");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL: no clean-up runs
+    child.wait().unwrap();
+    let killed_at = icrl_trainer::train::latest_checkpoint(&run).unwrap().unwrap().step;
+    assert!(killed_at < 60, "killed after the last checkpoint ({killed_at}): the test did not interrupt anything");
+    assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none(), "a killed point has no summary");
+
+    let o = cli(b.path(), &["run", fb.to_str().unwrap(), "--index", "0", "--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary::read(&plan, &plan.points[0]).unwrap().unwrap();
+    assert_eq!(s.status, Status::Done);
+    assert_eq!(s.resumed_from, Some(killed_at), "it resumed from the checkpoint it was killed after");
+    assert_eq!(s.curve.iter().map(|r| r.step).collect::<Vec<_>>(), [10, 20, 30, 40, 50, 60], "one record per evaluation, none twice");
+    let plan_a = Plan::load(&fa, a.path()).unwrap();
+    let (wa, wb) = (weights(&plan_a.run_dir(&plan_a.points[0])), weights(&run));
+    assert_eq!(wa.len(), wb.len());
+    for (k, ta) in &wa {
+        let d: f32 = (ta - &wb[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        assert!(d < 1e-6, "{k} differs by {d} between the resumed and the uninterrupted run");
+    }
+}
+
+#[test]
+fn a_failing_point_is_recorded_and_the_others_go_on() {
+    let root = tempfile::tempdir().unwrap();
+    let head = "[[point]]\nid = \"diverges\"\nset = { \"optim.lr\" = 1e6, \"optim.min_lr\" = 1e6, \"optim.grad_clip\" = 0.0, \"eval.every\" = 1 }\n[[point]]\nid = \"fine\"\n";
+    let file = write_sweep(root.path(), "fail", head);
+    let o = cli(root.path(), &["run", file.to_str().unwrap(), "--jobs", "1", "--threads", "1"]);
+    assert_eq!(o.status.code(), Some(1), "some point failed: exit 1\n{}", text(&o));
+    let plan = Plan::load(&file, root.path()).unwrap();
+    let bad = summary::read(&plan, &plan.points[0]).unwrap().unwrap();
+    assert_eq!(bad.status, Status::Failed);
+    let error = bad.error.unwrap();
+    // The divergence shows as a non-finite loss, or as an export whose outputs overflow.
+    assert!(error.contains("finite") || error.contains("differs from candle by inf"), "{error}");
+    let good = summary::read(&plan, &plan.points[1]).unwrap().unwrap();
+    assert_eq!(good.status, Status::Done);
+    // The report lists the failure, not drops it.
+    let (r, _) = icrl_sweep::report::write(&plan).unwrap();
+    assert_eq!(r.failed.len(), 1);
+    assert_eq!(r.failed[0].0, "diverges");
+    assert!(r.rows.iter().any(|row| row.id == "diverges" && row.status == "failed"));
+}
+
+#[test]
+fn bad_summaries_stop_the_run_and_are_left_untouched() {
+    let root = tempfile::tempdir().unwrap();
+    let file = write_sweep(root.path(), "guard", "[grid]\nseed = [0, 1]\n");
+    let plan = Plan::load(&file, root.path()).unwrap();
+    let path = plan.summary_path(&plan.points[1]);
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    for (content, says) in [
+        (&b"{\"format\": \"icrl-sweep-point\", \"vers"[..], "not a complete JSON file"),
+        (br#"{"format": "something-else"}"#, "not an icrl-sweep point summary"),
+        (br#"{"format": "icrl-sweep-point", "version": 99}"#, "version 99"),
+    ] {
+        std::fs::write(&path, content).unwrap();
+        let err = run_all(&plan, &local(1)).unwrap_err().to_string();
+        assert!(err.contains(says) && err.contains("seed=1.json"), "{err}");
+        assert_eq!(std::fs::read(&path).unwrap(), content, "the file is left as it was");
+        let o = cli(root.path(), &["run", file.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(!plan.run_dir(&plan.points[0]).exists(), "nothing ran");
+    }
+    // Another sweep's summary, complete and valid.
+    let mut s = icrl_sweep::point::failed_summary(&plan, &plan.points[1], 1, "x");
+    s.sweep = "other".into();
+    std::fs::write(&path, s.to_json()).unwrap();
+    let err = run_all(&plan, &local(1)).unwrap_err().to_string();
+    assert!(err.contains("belongs to sweep \"other\""), "{err}");
+    // Edited overrides.
+    s.sweep = "guard".into();
+    s.overrides = vec!["seed = 7".into()];
+    std::fs::write(&path, s.to_json()).unwrap();
+    let err = run_all(&plan, &local(1)).unwrap_err().to_string();
+    assert!(err.contains("overrides"), "{err}");
+}
+
+#[test]
+fn a_point_held_by_another_process_is_not_run_twice() {
+    let root = tempfile::tempdir().unwrap();
+    let file = write_sweep(root.path(), "locked", "[grid]\nseed = [0]\n");
+    let plan = Plan::load(&file, root.path()).unwrap();
+    let _held = icrl_sweep::lock::PointLock::acquire(&lock_path(&plan, &plan.points[0]), "seed=0").unwrap();
+    let o = cli(root.path(), &["run", file.to_str().unwrap(), "--index", "0"]);
+    assert_eq!(o.status.code(), Some(icrl_sweep::local::EXIT_BUSY), "{}", text(&o));
+    assert!(text(&o).contains("being run by another process") && text(&o).contains(&format!("pid {}", std::process::id())), "{}", text(&o));
+    assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none());
+    let report = run_all(&plan, &local(1)).unwrap();
+    assert_eq!(report.busy, ["seed=0"]);
+    assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none(), "a busy point gets no failure record");
+}
+
+#[test]
+fn the_command_line_rejects_bad_sweeps_with_exit_2() {
+    let root = tempfile::tempdir().unwrap();
+    let bad_key = write_sweep(root.path(), "badkey", "[grid]\n\"model.n_layr\" = [1]\n");
+    let o = cli(root.path(), &["plan", bad_key.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("model.n_layr"), "{}", text(&o));
+    let big = write_sweep(root.path(), "big", "max_points = 2\n[grid]\nseed = [0, 1, 2]\n");
+    let o = cli(root.path(), &["run", big.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("--yes"), "{}", text(&o));
+    let o = cli(root.path(), &["run", big.to_str().unwrap(), "--index", "3"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("no point 3"), "{}", text(&o));
+    let o = cli(root.path(), &["plan", "/nonexistent/sweep.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("/nonexistent/sweep.toml"), "{}", text(&o));
+}
