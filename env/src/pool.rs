@@ -80,6 +80,15 @@ pub enum Pairing {
     Cross,
 }
 
+impl std::fmt::Display for Pairing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Pairing::Same => "same",
+            Pairing::Cross => "cross",
+        })
+    }
+}
+
 impl std::str::FromStr for Pairing {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {

@@ -110,9 +110,9 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
             b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
             if text {
                 let what = if split == Split::Test { "held-out tasks" } else { "training tasks" };
-                b.caption(format!("{}: one-shot distance, {what} ({pairing:?})", plan.sweep.name), ("sans-serif", 17));
+                b.caption(format!("{}: one-shot distance, {what} ({} pairing)", plan.sweep.name, pairing), ("sans-serif", 17));
             }
-            let mut chart = b.build_cartesian_2d((0..xs.len()).into_segmented(), 0f64..ymax).map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d((0..xs.len() - 1).into_segmented(), 0f64..ymax).map_err(|e| err(e.to_string()))?;
             let names = xs.clone();
             let fmt = move |v: &SegmentValue<usize>| match v {
                 SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => names.get(*i).cloned().unwrap_or_default(),
@@ -127,17 +127,17 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
             }
             mesh.draw().map_err(|e| err(e.to_string()))?;
             // References: copy (the ideal one-shot learner in `same`) and the mean policy.
-            for (name, colour, f) in [("copy", RGBColor(0, 0, 0), (|g: &Group| g.copy_one_shot) as fn(&Group) -> Option<f64>), ("mean policy", RGBColor(150, 150, 150), |g: &Group| g.mean_one_shot)] {
+            for (name, colour, f) in [("copy", RGBColor(0, 0, 0), (|g: &Group| g.copy_one_shot) as fn(&Group) -> Option<f64>), ("mean policy", RGBColor(90, 90, 90), |g: &Group| g.mean_one_shot)] {
                 let v: Vec<f64> = groups.iter().filter_map(|g| f(g)).collect();
                 if v.is_empty() {
                     continue;
                 }
                 let y = v.iter().sum::<f64>() / v.len() as f64;
                 let s = chart
-                    .draw_series(LineSeries::new([(SegmentValue::Exact(0), y), (SegmentValue::Last, y)], colour.stroke_width(1)))
+                    .draw_series(LineSeries::new([(SegmentValue::Exact(0), y), (SegmentValue::Last, y)], colour.stroke_width(2)))
                     .map_err(|e| err(e.to_string()))?;
                 if text {
-                    s.label(format!("{name} {y:.3}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(1)));
+                    s.label(format!("{name} {y:.3}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
                 }
             }
             for (si, sc) in series.iter().enumerate() {
@@ -197,7 +197,7 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
             if text {
                 b.caption(format!("held-out one-shot, {}", label(facet)), ("sans-serif", 16));
             }
-            let mut chart = b.build_cartesian_2d((0..cols.len()).into_segmented(), (0..rows.len()).into_segmented()).map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d((0..cols.len() - 1).into_segmented(), (0..rows.len() - 1).into_segmented()).map_err(|e| err(e.to_string()))?;
             let (cn, rn) = (cols.clone(), rows.clone());
             let xf = move |v: &SegmentValue<usize>| if let SegmentValue::CenterOf(i) = v { cn.get(*i).cloned().unwrap_or_default() } else { String::new() };
             let yf = move |v: &SegmentValue<usize>| if let SegmentValue::CenterOf(i) = v { rn.get(*i).cloned().unwrap_or_default() } else { String::new() };
@@ -283,7 +283,7 @@ fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
                 }
             }
             if text {
-                chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+                chart.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
             }
         }
         root.present().map_err(|e| err(e.to_string()))?;

@@ -58,6 +58,9 @@ struct Running {
 /// Lines of a child's stderr kept for the failure message.
 const TAIL_LINES: usize = 12;
 
+/// How often the running points' progress is printed when stderr is not a terminal.
+const STATUS_EVERY: Duration = Duration::from_secs(30);
+
 fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -97,8 +100,13 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
             opts.jobs
         ),
     );
-    let overall = multi.add(ProgressBar::new(queue.len() as u64));
-    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {pos}/{len} points  [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    // The sweep's bar counts steps, so that its ETA moves before a point ends.
+    let total_steps: u64 = queue.iter().map(|&i| plan.points[i].config.steps as u64).sum();
+    let overall = multi.add(ProgressBar::new(total_steps));
+    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {msg} [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    let to_run = queue.len();
+    let (mut ended, mut ended_steps) = (0usize, 0u64);
+    let mut last_status = Instant::now();
     let point_style = ProgressStyle::with_template("{prefix:>32} {bar:25} {pos}/{len} steps {msg} [{per_sec}, {eta}]").expect("valid template");
 
     let mut running: Vec<Running> = Vec::new();
@@ -113,6 +121,15 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
             running.push(spawn(plan, p, threads, &opts.exe, bar)?);
         }
         std::thread::sleep(Duration::from_millis(100));
+        overall.set_position(ended_steps + running.iter().map(|r| r.bar.position()).sum::<u64>());
+        overall.set_message(format!("{ended}/{to_run} points"));
+        if !terminal && last_status.elapsed() >= STATUS_EVERY {
+            last_status = Instant::now();
+            for r in &running {
+                eprintln!("  {}: {}/{} steps, {:.1} steps/s", plan.points[r.point].id, r.bar.position(), r.bar.length().unwrap_or(0), r.bar.per_sec());
+            }
+            eprintln!("  sweep: {ended}/{to_run} points, {}/{total_steps} steps, ETA {}", overall.position(), indicatif::HumanDuration(overall.eta()));
+        }
         let mut i = 0;
         while i < running.len() {
             let status = running[i].child.try_wait().map_err(|e| Error::Scheduler(format!("waiting for a point: {e}")))?;
@@ -124,15 +141,16 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
             let _ = r.reader.join();
             r.bar.finish_and_clear();
             multi.remove(&r.bar);
-            overall.inc(1);
             let p = &plan.points[r.point];
+            ended += 1;
+            ended_steps += p.config.steps as u64;
             let secs = r.started.elapsed().as_secs_f64();
             let tail: Vec<String> = r.tail.lock().expect("tail lock").iter().cloned().collect();
             match status.code() {
                 Some(0) => {
                     let line = match summary::read(plan, p) {
                         Ok(Some(s)) if s.status == Status::Done => {
-                            let fig = s.evals.first().map_or(String::new(), |e| format!(": {:?} one-shot {}", e.split, e.one_shot));
+                            let fig = s.evals.first().map_or(String::new(), |e| format!(": {} one-shot {}", e.split, e.one_shot));
                             format!("done {} {}{fig} ({secs:.0} s)", p.index, p.id)
                         }
                         _ => format!("done {} {} ({secs:.0} s)", p.index, p.id),

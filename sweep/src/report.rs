@@ -269,7 +269,7 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
         let mut rec = vec![r.index.to_string(), r.id.clone(), r.status.clone()];
         rec.extend(axes.iter().map(|a| r.coords.iter().find(|(k, _)| k == a).map_or(String::new(), |(_, v)| v.clone())));
         rec.push(r.split.map_or(String::new(), |s| s.to_string()));
-        rec.push(r.pairing.map_or(String::new(), |p| format!("{p:?}").to_lowercase()));
+        rec.push(r.pairing.map_or(String::new(), |p| p.to_string()));
         rec.push(r.tasks.map_or(String::new(), |t| t.to_string()));
         for v in [r.zero_shot, r.zero_shot_ci, r.one_shot, r.one_shot_ci, r.train_one_shot, r.copy_one_shot, r.mean_one_shot, r.fps_one_shot, r.closeness_fps, r.closeness_copy] {
             rec.push(fmt(v));

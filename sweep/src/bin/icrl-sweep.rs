@@ -244,7 +244,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             for g in report.groups.iter() {
                 let ci = g.one_shot.half_width.map_or("(one seed)".to_string(), |h| format!("± {h:.4}"));
-                icrl_env::say!("{:<40} {:>5} {:>5}  one-shot {:.4} {ci}  ({} seed{})", icrl_sweep::report::label_of(&g.coords), g.split.to_string(), format!("{:?}", g.pairing).to_lowercase(), g.one_shot.mean, g.one_shot.n, if g.one_shot.n == 1 { "" } else { "s" });
+                icrl_env::say!("{:<40} {:>5} {:>5}  one-shot {:.4} {ci}  ({} seed{})", icrl_sweep::report::label_of(&g.coords), g.split.to_string(), g.pairing.to_string(), g.one_shot.mean, g.one_shot.n, if g.one_shot.n == 1 { "" } else { "s" });
             }
             for f in files {
                 eprintln!("wrote {}", f.display());
