@@ -16,7 +16,7 @@ use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
 
 /// One point of a curve.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Point {
     /// Demonstrated episodes (or, in [`adaptation_curve`], gradient steps).
     pub x: usize,

@@ -40,13 +40,19 @@ fn read_set(dir: &Path, prefix: &str) -> Result<Vec<(String, Vec<usize>, Vec<f32
 /// and returns the worst relative error (`max |a - b| / max |b|` per output)
 /// against the recorded outputs.
 pub fn replay_test_data_set(model_dir: &Path) -> Result<f64> {
-    let set = model_dir.join("test_data_set_0");
+    replay_data_set(&model_dir.join("model.onnx"), &model_dir.join("test_data_set_0"))
+}
+
+/// Runs `onnx` in tract on the inputs of the backend-test data set `set`
+/// (`input_*.pb`, `output_*.pb`) and returns the worst relative error.
+pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
+    let set = set.to_path_buf();
     let inputs = read_set(&set, "input")?;
     let outputs = read_set(&set, "output")?;
     if inputs.is_empty() || outputs.is_empty() {
         return Err(Error::BadInput(format!("{} holds no input_*.pb / output_*.pb", set.display())));
     }
-    let mut model = tract_onnx::onnx().model_for_path(model_dir.join("model.onnx"))?;
+    let mut model = tract_onnx::onnx().model_for_path(onnx)?;
     for (i, (_, dims, _)) in inputs.iter().enumerate() {
         model.set_input_fact(i, f32::fact(dims).into())?;
     }

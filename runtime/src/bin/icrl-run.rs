@@ -19,7 +19,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
-use icrl_runtime::compare::{adaptation_curve, compare, doubling, plot_comparison, Point};
+use icrl_runtime::compare::{compare, plot_comparison};
 use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
 use serde::Serialize;
 
@@ -131,6 +131,44 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The regression gate: for each model folder (model.onnx, test_data_set_*/,
+    /// eval.json), load the file, replay every data set in tract and re-run the
+    /// recorded evaluation within its stated tolerance. Exit 0 all pass, 1 a
+    /// figure regressed, 2 bad input.
+    Check {
+        /// Model folders (the layout of models/).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Tolerance on every recorded mean distance; default: eval.json's, else 1e-3.
+        #[arg(long)]
+        tolerance: Option<f64>,
+        /// Tolerance on each step of the one-shot curve; default: eval.json's, else 5e-3.
+        #[arg(long)]
+        curve_tolerance: Option<f64>,
+        /// Print JSON instead of lines.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Record a model folder's eval.json (with the tolerances its check uses), atomically.
+    Bless {
+        /// The model folder (holding model.onnx).
+        dir: PathBuf,
+        /// train (the model's pretraining pool) or test (held out).
+        #[arg(long, default_value = "test")]
+        split: Split,
+        /// Number of tasks; default: 200 (ICRL), 50 (MAML).
+        #[arg(long)]
+        tasks: Option<usize>,
+        /// Seed of the evaluation tasks.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Tolerance recorded for every mean distance.
+        #[arg(long, default_value_t = icrl_runtime::check::DEFAULT_TOLERANCE)]
+        tolerance: f64,
+        /// Tolerance recorded for each step of the one-shot curve.
+        #[arg(long, default_value_t = icrl_runtime::check::DEFAULT_CURVE_TOLERANCE)]
+        curve_tolerance: f64,
+    },
     /// Print a model's metadata and training configuration.
     Info {
         /// The policy (.onnx).
@@ -193,6 +231,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
+            if let Some(Exit(code, _)) = e.downcast_ref::<Exit>() {
+                return ExitCode::from(*code);
+            }
             let bad_input = e.chain().any(|c| {
                 matches!(
                     c.downcast_ref::<icrl_runtime::Error>(),
@@ -210,26 +251,15 @@ fn run(cli: Cli) -> Result<()> {
             let maml = MamlPolicy::load(&model)?;
             let spec = tasks.spec();
             let adapt = adapt.config(steps)?;
-            let curve = adaptation_curve(&maml, &spec, episodes, &doubling(steps), adapt).context("while adapting")?;
+            let record = icrl_runtime::check::maml_record(&maml, &model.display().to_string(), &spec, episodes, adapt).context("while adapting")?;
+            let curve = &record.by_steps;
             if json {
-                #[derive(Serialize)]
-                struct Out<'a> {
-                    model: String,
-                    source: SourceKind,
-                    spec: &'a EvalSpec,
-                    episodes: usize,
-                    adapt: AdaptConfig,
-                    meta_inner_lr: f32,
-                    by_steps: &'a [Point],
-                }
-                let source = spec.source.unwrap_or(icrl_runtime::eval::trained_on(maml.info()).0.source);
-                let out = Out { model: model.display().to_string(), source, spec: &spec, episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps: &curve };
-                icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
+                icrl_env::say!("{}", serde_json::to_string_pretty(&record)?);
             } else {
                 let lr = adapt.inner_lr.unwrap_or(maml.meta_inner_lr());
                 icrl_env::say!("{} {:?} tasks, {episodes} demonstrated episodes each, inner lr {lr:.4}; trial closed-loop mean per-step distance ± 95% interval", spec.tasks, spec.split);
                 icrl_env::say!("{:>14} {:>20}", "gradient steps", "distance");
-                for p in &curve {
+                for p in curve {
                     icrl_env::say!("{:>14} {:>20}", p.x, p.distance.to_string());
                 }
             }
@@ -265,6 +295,16 @@ fn run(cli: Cli) -> Result<()> {
                     icrl_env::say!("reference {name}: {r}");
                 }
             }
+            Ok(())
+        }
+        Some(Command::Check { dirs, tolerance, curve_tolerance, json }) => {
+            let opts = icrl_runtime::check::CheckOptions { tolerance, curve_tolerance };
+            Ok(check(&dirs, &opts, json)?)
+        }
+        Some(Command::Bless { dir, split, tasks, seed, tolerance, curve_tolerance }) => {
+            let spec = icrl_runtime::check::BlessSpec { split, tasks, seed, tolerance, curve_tolerance, ..Default::default() };
+            let path = icrl_runtime::check::bless(&dir, &spec).with_context(|| format!("while blessing {}", dir.display()))?;
+            eprintln!("wrote {}", path.display());
             Ok(())
         }
         Some(Command::Info { model }) => {
@@ -304,6 +344,62 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Exit code of `check` when a figure regressed (bad input is 2, as everywhere).
+const EXIT_REGRESSED: u8 = 1;
+
+/// A failure that carries its own exit code.
+#[derive(Debug)]
+struct Exit(u8, String);
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.1)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool) -> Result<()> {
+    use icrl_runtime::check::{check_model, Status};
+    // `icrl-run check models/*` also names models/README.md: files are not model folders.
+    let (files, dirs): (Vec<&PathBuf>, Vec<&PathBuf>) = dirs.iter().partition(|d| d.is_file());
+    for f in files {
+        eprintln!("note: {} is a file, not a model folder: ignored", f.display());
+    }
+    if dirs.is_empty() {
+        return Err(icrl_runtime::Error::BadInput("no model folder to check".into()).into());
+    }
+    let results: Vec<_> = dirs.iter().map(|d| check_model(d, opts)).collect();
+    let count = |s: Status| results.iter().filter(|r| r.status == s).count();
+    let (pass, regressed, bad, skipped) = (count(Status::Pass), count(Status::Regressed), count(Status::BadInput), count(Status::Skipped));
+    if json {
+        let out = serde_json::json!({"models": results, "passed": pass, "regressed": regressed, "bad_input": bad, "skipped": skipped});
+        icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for r in &results {
+            for f in &r.figures {
+                let verdict = if f.pass { "ok" } else { "REGRESSED" };
+                icrl_env::say!("{:<9} {} {}: {:.6} now, {:.6} recorded, tolerance {:.1e}", verdict, r.dir, f.figure, f.now, f.recorded, f.tolerance);
+            }
+            let status = match r.status {
+                Status::Pass => "PASS",
+                Status::Regressed => "REGRESSED",
+                Status::BadInput => "BAD INPUT",
+                Status::Skipped => "SKIPPED",
+            };
+            icrl_env::say!("{status} {}{}", r.dir, r.message.as_ref().map_or(String::new(), |m| format!(": {m}")));
+        }
+        icrl_env::say!("{pass} passed, {regressed} regressed, {bad} bad input, {skipped} skipped");
+    }
+    if bad > 0 {
+        return Err(icrl_runtime::Error::BadInput(format!("{bad} model folder(s) could not be checked")).into());
+    }
+    if regressed > 0 {
+        return Err(Exit(EXIT_REGRESSED, format!("{regressed} model(s) regressed")).into());
+    }
+    Ok(())
 }
 
 fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Result<()> {

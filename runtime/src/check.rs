@@ -1,0 +1,342 @@
+//! The regression gate for exported models (`icrl-run check`, `icrl-run
+//! bless`): a model folder in the layout of `models/` (`model.onnx`,
+//! `test_data_set_*/`, `eval.json`) passes when its file loads, every
+//! backend-test data set replays in tract within [`DATA_SET_TOLERANCE`], and
+//! the evaluation recorded in `eval.json` is reproduced within a tolerance
+//! that `eval.json` states (or the command line gives), never the figure's own
+//! confidence interval.
+//!
+//! `eval.json` is what `icrl-run eval --json` (ICRL) or `icrl-run maml --json`
+//! (MAML: the adaptation curve) prints, plus `format_version`, `tolerance`
+//! (on every mean distance) and `curve_tolerance` (on each step of the
+//! one-shot curve). Files from before these fields are version 1 and use the
+//! defaults below.
+
+use std::path::{Path, PathBuf};
+
+use icrl_env::{Interval, SourceKind};
+use serde::{Deserialize, Serialize};
+
+use crate::compare::{adaptation_curve, doubling, Point};
+use crate::error::{Error, Result};
+use crate::eval::{evaluate_policy, EvalSpec};
+use crate::icrl::IcrlPolicy;
+use crate::maml::{AdaptConfig, MamlPolicy};
+
+/// The newest `eval.json` version this runtime reads and writes.
+pub const EVAL_FORMAT_VERSION: u32 = 1;
+/// Max relative error of a backend-test data set replayed in tract (DESIGN section 5).
+pub const DATA_SET_TOLERANCE: f64 = 1e-4;
+/// Default tolerance on a recorded mean distance (absolute). A re-evaluation
+/// on the same seeds is deterministic on one host (measured difference 0 on
+/// the shipped models); across hosts, kernels that round differently move
+/// closed-loop trajectories a little. 1e-3 is about half the smallest
+/// recorded half-width of a 95% interval (0.0020, `models/tiny-synthetic`'s
+/// one-shot), so a change the interval would hide still fails.
+pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+/// Default tolerance on each step of the recorded one-shot curve (absolute):
+/// a per-step mean is over the tasks of one step only, so it moves more.
+pub const DEFAULT_CURVE_TOLERANCE: f64 = 5e-3;
+
+/// Tolerances given on the command line (they override `eval.json`'s).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CheckOptions {
+    /// On every mean distance.
+    pub tolerance: Option<f64>,
+    /// On each step of the one-shot curve.
+    pub curve_tolerance: Option<f64>,
+}
+
+/// One figure compared with its recorded value.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FigureCheck {
+    /// What it is: `test_data_set_0`, `zero_shot`, `one_shot`, `one_shot_step_7`, `after_16_steps`.
+    pub figure: String,
+    /// Its value now (for a data set: the worst relative error).
+    pub now: f64,
+    /// The recorded value (for a data set: 0).
+    pub recorded: f64,
+    /// The largest difference allowed.
+    pub tolerance: f64,
+    /// Whether it is within the tolerance.
+    pub pass: bool,
+}
+
+/// A model folder's verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// Every figure within its tolerance.
+    Pass,
+    /// Some figure outside its tolerance.
+    Regressed,
+    /// The folder cannot be checked: no model, a damaged file or data set, an eval.json from a newer format.
+    BadInput,
+    /// The data sets pass, the figures could not be re-run here (an Omniglot model without OMNIGLOT_DIR).
+    Skipped,
+}
+
+/// The check of one model folder.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelCheck {
+    /// The folder.
+    pub dir: String,
+    /// `icrl-policy` or `maml-policy`, once the file loaded.
+    pub kind: Option<String>,
+    /// The verdict.
+    pub status: Status,
+    /// Why it is bad input or skipped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+    /// Every figure compared.
+    pub figures: Vec<FigureCheck>,
+}
+
+/// A MAML model's `eval.json`: the adaptation curve (as `icrl-run maml --json` prints it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MamlRecord {
+    /// The file evaluated.
+    pub model: String,
+    /// The data source.
+    pub source: SourceKind,
+    /// The tasks.
+    pub spec: EvalSpec,
+    /// Demonstrated episodes per task.
+    pub episodes: usize,
+    /// How it adapted.
+    pub adapt: AdaptConfig,
+    /// The inner learning rate in the file.
+    pub meta_inner_lr: f32,
+    /// Trial distance after 0, 1, 2, 4, .. gradient steps.
+    pub by_steps: Vec<Point>,
+}
+
+/// An ICRL model's recorded row: what `check` compares.
+#[derive(Debug, Clone, Deserialize)]
+struct IcrlRow {
+    zero_shot: Option<Interval>,
+    one_shot: Option<Interval>,
+    #[serde(default)]
+    one_shot_by_step: Vec<f64>,
+}
+
+/// The fields `check` reads from an ICRL `eval.json`.
+#[derive(Debug, Clone, Deserialize)]
+struct IcrlRecord {
+    split: icrl_env::Split,
+    tasks: usize,
+    source: SourceKind,
+    n: String,
+    pairing: icrl_env::Pairing,
+    seed: u64,
+    rows: Vec<IcrlRow>,
+}
+
+/// The gate's own fields of an `eval.json`.
+#[derive(Debug, Clone, Default, Deserialize)]
+struct Gate {
+    format_version: Option<u64>,
+    tolerance: Option<f64>,
+    curve_tolerance: Option<f64>,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Io { path: path.display().to_string(), reason: e.to_string() }
+}
+
+/// The backend-test data sets of a model folder, in order (`test_data_set_0`, `_1`, ...).
+pub fn data_sets(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut sets: Vec<(usize, PathBuf)> = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| io(dir, e))? {
+        let path = entry.map_err(|e| io(dir, e))?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if let Some(i) = name.strip_prefix("test_data_set_").and_then(|i| i.parse::<usize>().ok()) {
+            if path.is_dir() {
+                sets.push((i, path));
+            }
+        }
+    }
+    sets.sort();
+    Ok(sets.into_iter().map(|(_, p)| p).collect())
+}
+
+fn bad(dir: &Path, kind: Option<String>, figures: Vec<FigureCheck>, e: impl std::fmt::Display) -> ModelCheck {
+    ModelCheck { dir: dir.display().to_string(), kind, status: Status::BadInput, message: Some(e.to_string()), figures }
+}
+
+fn compare(figure: impl Into<String>, now: f64, recorded: f64, tolerance: f64) -> FigureCheck {
+    FigureCheck { figure: figure.into(), now, recorded, tolerance, pass: (now - recorded).abs() <= tolerance }
+}
+
+/// Checks one model folder.
+pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
+    let onnx = dir.join("model.onnx");
+    if !onnx.is_file() {
+        return bad(dir, None, Vec::new(), format!("{} holds no model.onnx", dir.display()));
+    }
+    let bytes = match std::fs::read(&onnx) {
+        Ok(b) => b,
+        Err(e) => return bad(dir, None, Vec::new(), io(&onnx, e)),
+    };
+    let name = onnx.display().to_string();
+    let policy = match IcrlPolicy::from_bytes(&bytes, &name) {
+        Ok(p) => Ok(p),
+        Err(Error::Foreign { .. }) => match MamlPolicy::from_bytes(&bytes, &name) {
+            Ok(m) => Err(m),
+            Err(e) => return bad(dir, None, Vec::new(), e),
+        },
+        Err(e) => return bad(dir, None, Vec::new(), e),
+    };
+    let kind = Some(match &policy {
+        Ok(p) => p.info().kind.clone(),
+        Err(m) => m.info().kind.clone(),
+    });
+    let mut figures = Vec::new();
+    let sets = match data_sets(dir) {
+        Ok(s) => s,
+        Err(e) => return bad(dir, kind, figures, e),
+    };
+    for set in &sets {
+        match crate::regress::replay_data_set(&onnx, set) {
+            Ok(err) => figures.push(FigureCheck {
+                figure: set.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                now: err,
+                recorded: 0.0,
+                tolerance: DATA_SET_TOLERANCE,
+                pass: err <= DATA_SET_TOLERANCE,
+            }),
+            Err(e) => return bad(dir, kind, figures, e),
+        }
+    }
+    let eval_path = dir.join("eval.json");
+    let recorded: serde_json::Value = match std::fs::read_to_string(&eval_path).map_err(|e| io(&eval_path, e)).and_then(|t| {
+        serde_json::from_str(&t).map_err(|e| Error::BadInput(format!("{} is not valid JSON: {e}", eval_path.display())))
+    }) {
+        Ok(v) => v,
+        Err(e) => return bad(dir, kind, figures, e),
+    };
+    let gate: Gate = serde_json::from_value(recorded.clone()).unwrap_or_default();
+    let version = gate.format_version.unwrap_or(1);
+    if version == 0 || version > EVAL_FORMAT_VERSION as u64 {
+        return bad(dir, kind, figures, format!("{}: format_version {version} is newer than this runtime reads ({EVAL_FORMAT_VERSION})", eval_path.display()));
+    }
+    let tol = opts.tolerance.or(gate.tolerance).unwrap_or(DEFAULT_TOLERANCE);
+    let curve_tol = opts.curve_tolerance.or(gate.curve_tolerance).unwrap_or(DEFAULT_CURVE_TOLERANCE);
+    let source = recorded.get("source").and_then(|s| s.as_str()).unwrap_or("synthetic");
+    if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
+        let status = if figures.iter().all(|f| f.pass) { Status::Skipped } else { Status::Regressed };
+        return ModelCheck { dir: dir.display().to_string(), kind, status, message: Some("OMNIGLOT_DIR is unset: the recorded figures were not re-run".into()), figures };
+    }
+    let rerun = match &policy {
+        Ok(p) => rerun_icrl(p, &recorded, &eval_path, tol, curve_tol),
+        Err(m) => rerun_maml(m, &recorded, &eval_path, tol),
+    };
+    match rerun {
+        Ok(f) => figures.extend(f),
+        Err(e) => return bad(dir, kind, figures, e),
+    }
+    let status = if figures.iter().all(|f| f.pass) { Status::Pass } else { Status::Regressed };
+    ModelCheck { dir: dir.display().to_string(), kind, status, message: None, figures }
+}
+
+fn malformed(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::BadInput(format!("{}: {e}", path.display()))
+}
+
+fn rerun_icrl(policy: &IcrlPolicy, recorded: &serde_json::Value, path: &Path, tol: f64, curve_tol: f64) -> Result<Vec<FigureCheck>> {
+    let r: IcrlRecord = serde_json::from_value(recorded.clone()).map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
+    let want = r.rows.first().ok_or_else(|| malformed(path, "no rows"))?;
+    let (want_zero, want_one) = match (want.zero_shot, want.one_shot) {
+        (Some(z), Some(o)) => (z, o),
+        _ => return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot")),
+    };
+    let n = r.n.parse().map_err(|e| malformed(path, e))?;
+    let spec = EvalSpec { split: r.split, tasks: r.tasks, source: Some(r.source), n: Some(n), pairing: Some(r.pairing), seed: r.seed, constant_reward: false };
+    let now = evaluate_policy(policy, &spec, false)?;
+    let got = &now.rows[0];
+    let missing = || Error::BadInput("the evaluation produced no figure".into());
+    let mut out = vec![
+        compare("zero_shot", got.zero_shot.ok_or_else(missing)?.mean, want_zero.mean, tol),
+        compare("one_shot", got.one_shot.ok_or_else(missing)?.mean, want_one.mean, tol),
+    ];
+    if !want.one_shot_by_step.is_empty() {
+        if want.one_shot_by_step.len() != got.one_shot_by_step.len() {
+            return Err(malformed(path, format!("one_shot_by_step has {} steps, the model's horizon {}", want.one_shot_by_step.len(), got.one_shot_by_step.len())));
+        }
+        // The curve as one figure: its worst step.
+        let diff = |t: usize| (got.one_shot_by_step[t] - want.one_shot_by_step[t]).abs();
+        let step = (0..want.one_shot_by_step.len()).max_by(|&a, &b| diff(a).total_cmp(&diff(b))).unwrap_or(0);
+        out.push(compare(format!("one_shot_step_{}", step + 1), got.one_shot_by_step[step], want.one_shot_by_step[step], curve_tol));
+    }
+    Ok(out)
+}
+
+fn rerun_maml(policy: &MamlPolicy, recorded: &serde_json::Value, path: &Path, tol: f64) -> Result<Vec<FigureCheck>> {
+    let r: MamlRecord = serde_json::from_value(recorded.clone()).map_err(|e| malformed(path, format!("not an `icrl-run maml --json` record ({e})")))?;
+    let steps: Vec<usize> = r.by_steps.iter().map(|p| p.x).collect();
+    let now = adaptation_curve(policy, &r.spec, r.episodes, &steps, r.adapt)?;
+    Ok(now.iter().zip(&r.by_steps).map(|(g, w)| compare(format!("after_{}_steps", w.x), g.distance.mean, w.distance.mean, tol)).collect())
+}
+
+/// What `bless` evaluates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlessSpec {
+    /// Training-pool or held-out tasks.
+    pub split: icrl_env::Split,
+    /// Number of tasks (default: 200 for ICRL, 50 for MAML).
+    pub tasks: Option<usize>,
+    /// Seed of the tasks.
+    pub seed: u64,
+    /// The tolerance to record (default [`DEFAULT_TOLERANCE`]).
+    pub tolerance: f64,
+    /// The per-step tolerance to record (default [`DEFAULT_CURVE_TOLERANCE`]).
+    pub curve_tolerance: f64,
+    /// MAML: gradient steps (the curve reports 0, 1, 2, 4, .. up to this) and demonstrated episodes.
+    pub maml_steps: usize,
+    /// MAML: demonstrated episodes per task.
+    pub maml_episodes: usize,
+}
+
+impl Default for BlessSpec {
+    fn default() -> Self {
+        Self { split: icrl_env::Split::Test, tasks: None, seed: 1, tolerance: DEFAULT_TOLERANCE, curve_tolerance: DEFAULT_CURVE_TOLERANCE, maml_steps: 16, maml_episodes: 16 }
+    }
+}
+
+/// Records `dir/eval.json` from the runtime's own evaluation, atomically.
+pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<PathBuf> {
+    if !(spec.tolerance.is_finite() && spec.tolerance >= 0.0 && spec.curve_tolerance.is_finite() && spec.curve_tolerance >= 0.0) {
+        return Err(Error::BadInput("tolerances must be finite and non-negative".into()));
+    }
+    let onnx = dir.join("model.onnx");
+    let bytes = std::fs::read(&onnx).map_err(|e| io(&onnx, e))?;
+    let name = onnx.display().to_string();
+    let mut record = match IcrlPolicy::from_bytes(&bytes, &name) {
+        Ok(policy) => {
+            let eval = EvalSpec { split: spec.split, tasks: spec.tasks.unwrap_or(200), source: None, n: None, pairing: None, seed: spec.seed, constant_reward: false };
+            serde_json::to_value(evaluate_policy(&policy, &eval, true)?).expect("a report serialises")
+        }
+        Err(Error::Foreign { .. }) => {
+            let maml = MamlPolicy::from_bytes(&bytes, &name)?;
+            let eval = EvalSpec { split: spec.split, tasks: spec.tasks.unwrap_or(50), source: None, n: None, pairing: None, seed: spec.seed, constant_reward: false };
+            let adapt = AdaptConfig { steps: spec.maml_steps, ..AdaptConfig::default() };
+            serde_json::to_value(maml_record(&maml, &name, &eval, spec.maml_episodes, adapt)?).expect("a record serialises")
+        }
+        Err(e) => return Err(e),
+    };
+    let obj = record.as_object_mut().expect("records are objects");
+    obj.insert("format_version".into(), EVAL_FORMAT_VERSION.into());
+    obj.insert("tolerance".into(), spec.tolerance.into());
+    obj.insert("curve_tolerance".into(), spec.curve_tolerance.into());
+    let path = dir.join("eval.json");
+    let text = serde_json::to_string_pretty(&record).expect("serialises") + "\n";
+    icrl_env::io::write_atomic(&path, text.as_bytes())?;
+    Ok(path)
+}
+
+/// A MAML policy's adaptation curve as `eval.json` records it.
+pub fn maml_record(maml: &MamlPolicy, model: &str, spec: &EvalSpec, episodes: usize, adapt: AdaptConfig) -> Result<MamlRecord> {
+    let by_steps = adaptation_curve(maml, spec, episodes, &doubling(adapt.steps), adapt)?;
+    let source = spec.source.unwrap_or(crate::eval::trained_on(maml.info()).0.source);
+    Ok(MamlRecord { model: model.to_string(), source, spec: spec.clone(), episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps })
+}

@@ -1,0 +1,161 @@
+//! The regression gate (`icrl-run check`, `bless`) on copies of the shipped
+//! default model: a blessed folder passes; slightly changed weights and an
+//! eval.json edited to a better number regress (exit 1, the figure named);
+//! a missing model, a truncated data set and an eval.json from a newer
+//! format are bad input (exit 2); the JSON output has its documented fields.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use icrl_runtime::check::{bless, check_model, BlessSpec, CheckOptions, Status};
+use prost::Message;
+
+fn shipped() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic")
+}
+
+/// A copy of the shipped default model, blessed on 20 tasks (fast to check).
+fn blessed_copy() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(shipped().join("model.onnx"), dir.path().join("model.onnx")).unwrap();
+    let set = dir.path().join("test_data_set_0");
+    std::fs::create_dir(&set).unwrap();
+    for entry in std::fs::read_dir(shipped().join("test_data_set_0")).unwrap() {
+        let p = entry.unwrap().path();
+        std::fs::copy(&p, set.join(p.file_name().unwrap())).unwrap();
+    }
+    bless(dir.path(), &BlessSpec { tasks: Some(20), ..Default::default() }).unwrap();
+    dir
+}
+
+fn run_check(dirs: &[&Path], extra: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_icrl-run")).arg("check").args(dirs).args(extra).output().unwrap();
+    (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+}
+
+#[test]
+fn a_blessed_model_passes_and_reproduces_its_figures_exactly_here() {
+    let dir = blessed_copy();
+    let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["format_version"], 1);
+    assert_eq!(eval["tolerance"], icrl_runtime::check::DEFAULT_TOLERANCE);
+    assert_eq!(eval["tasks"], 20);
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert_eq!(c.status, Status::Pass, "{c:?}");
+    assert_eq!(c.kind.as_deref(), Some("icrl-policy"));
+    let names: Vec<&str> = c.figures.iter().map(|f| f.figure.as_str()).collect();
+    assert_eq!(&names[..3], ["test_data_set_0", "zero_shot", "one_shot"]);
+    assert!(names[3].starts_with("one_shot_step_"), "{names:?}");
+    // On the host that blessed it, the re-run is the same computation (up to
+    // the last digit that serde_json's default parser may round).
+    for f in &c.figures[1..] {
+        assert!((f.now - f.recorded).abs() < 1e-15, "{f:?}");
+    }
+    // A file beside the folders (models/README.md in `models/*`) is ignored, not an error.
+    let readme = dir.path().join("README.md");
+    std::fs::write(&readme, "notes").unwrap();
+    let (code, out) = run_check(&[dir.path(), &readme], &[]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("1 passed, 0 regressed, 0 bad input, 0 skipped") && out.contains("README.md is a file"), "{out}");
+    let (code, _) = run_check(&[&readme], &[]);
+    assert_eq!(code, Some(2), "nothing to check");
+}
+
+/// Scales every weight of the action head by `factor`.
+fn perturb(onnx: &Path, factor: f32) {
+    let mut model = tract_onnx::pb::ModelProto::decode(&std::fs::read(onnx).unwrap()[..]).unwrap();
+    let graph = model.graph.as_mut().unwrap();
+    let mut changed = 0;
+    for t in graph.initializer.iter_mut().filter(|t| t.name.starts_with("head") && t.data_type == 1) {
+        if t.raw_data.is_empty() {
+            t.float_data.iter_mut().for_each(|v| *v *= factor);
+        } else {
+            let scaled: Vec<u8> = t.raw_data.chunks_exact(4).flat_map(|c| (f32::from_le_bytes([c[0], c[1], c[2], c[3]]) * factor).to_le_bytes()).collect();
+            t.raw_data = scaled;
+        }
+        changed += 1;
+    }
+    assert!(changed > 0, "no head initializer in {}: {:?}", onnx.display(), graph.initializer.iter().map(|t| &t.name).collect::<Vec<_>>());
+    std::fs::write(onnx, model.encode_to_vec()).unwrap();
+}
+
+#[test]
+fn slightly_changed_weights_regress_and_the_figure_is_named() {
+    let dir = blessed_copy();
+    perturb(&dir.path().join("model.onnx"), 1.03);
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert_eq!(c.status, Status::Regressed, "{c:?}");
+    let failed: Vec<&str> = c.figures.iter().filter(|f| !f.pass).map(|f| f.figure.as_str()).collect();
+    assert!(failed.contains(&"test_data_set_0") && failed.contains(&"one_shot"), "{failed:?}");
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("REGRESSED") && out.contains("one_shot"), "{out}");
+    // A tolerance on the command line wide enough for the eval figures still
+    // leaves the data set's, which is fixed at 1e-4.
+    let (code, _) = run_check(&[dir.path()], &["--tolerance", "1", "--curve-tolerance", "1"]);
+    assert_eq!(code, Some(1));
+}
+
+#[test]
+fn an_eval_json_edited_to_a_better_number_regresses() {
+    let dir = blessed_copy();
+    let path = dir.path().join("eval.json");
+    let mut eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let better = eval["rows"][0]["one_shot"]["mean"].as_f64().unwrap() * 0.9;
+    eval["rows"][0]["one_shot"]["mean"] = better.into();
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.lines().any(|l| l.starts_with("REGRESSED") && l.contains("one_shot:")), "{out}");
+}
+
+#[test]
+fn missing_truncated_or_newer_inputs_are_bad_input() {
+    let empty = tempfile::tempdir().unwrap();
+    let (code, out) = run_check(&[empty.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("holds no model.onnx"), "{out}");
+
+    let dir = blessed_copy();
+    let pb = dir.path().join("test_data_set_0/input_0.pb");
+    let bytes = std::fs::read(&pb).unwrap();
+    std::fs::write(&pb, &bytes[..bytes.len() / 2]).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("input_0.pb"), "{out}");
+
+    let dir = blessed_copy();
+    let path = dir.path().join("eval.json");
+    let mut eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    eval["format_version"] = 99.into();
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("format_version 99"), "{out}");
+
+    std::fs::write(&path, "{\"split\": \"test\", \"tas").unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("eval.json is not valid JSON"), "{out}");
+}
+
+#[test]
+fn the_json_output_names_every_model_and_figure() {
+    let (good, bad) = (blessed_copy(), tempfile::tempdir().unwrap());
+    let (code, out) = run_check(&[good.path(), bad.path()], &["--json"]);
+    assert_eq!(code, Some(2), "bad input wins over a pass: {out}");
+    let json_start = out.find('{').unwrap();
+    let json_end = out.rfind('}').unwrap();
+    let v: serde_json::Value = serde_json::from_str(&out[json_start..=json_end]).unwrap();
+    assert_eq!((v["passed"].as_u64(), v["regressed"].as_u64(), v["bad_input"].as_u64(), v["skipped"].as_u64()), (Some(1), Some(0), Some(1), Some(0)));
+    let models = v["models"].as_array().unwrap();
+    assert_eq!(models[0]["status"], "pass");
+    assert_eq!(models[0]["kind"], "icrl-policy");
+    assert_eq!(models[1]["status"], "bad-input");
+    assert!(models[1]["message"].as_str().unwrap().contains("model.onnx"));
+    for f in models[0]["figures"].as_array().unwrap() {
+        for key in ["figure", "now", "recorded", "tolerance", "pass"] {
+            assert!(f.get(key).is_some(), "{key} missing in {f}");
+        }
+    }
+}
