@@ -193,6 +193,9 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     });
     let mut figures = Vec::new();
     let sets = match data_sets(dir) {
+        Ok(s) if s.is_empty() => {
+            return bad(dir, kind, figures, format!("{} holds no backend-test data set (test_data_set_*/, written beside every exported checkpoint)", dir.display()))
+        }
         Ok(s) => s,
         Err(e) => return bad(dir, kind, figures, e),
     };
@@ -295,16 +298,21 @@ pub struct BlessSpec {
     pub maml_steps: usize,
     /// MAML: demonstrated episodes per task.
     pub maml_episodes: usize,
+    /// Also record a new backend-test data set (the next free
+    /// `test_data_set_N`): the inputs of `test_data_set_0` with the outputs
+    /// tract computes for them now.
+    pub data_set: bool,
 }
 
 impl Default for BlessSpec {
     fn default() -> Self {
-        Self { split: icrl_env::Split::Test, tasks: None, seed: 1, tolerance: DEFAULT_TOLERANCE, curve_tolerance: DEFAULT_CURVE_TOLERANCE, maml_steps: 16, maml_episodes: 16 }
+        Self { split: icrl_env::Split::Test, tasks: None, seed: 1, tolerance: DEFAULT_TOLERANCE, curve_tolerance: DEFAULT_CURVE_TOLERANCE, maml_steps: 16, maml_episodes: 16, data_set: false }
     }
 }
 
-/// Records `dir/eval.json` from the runtime's own evaluation, atomically.
-pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<PathBuf> {
+/// Records `dir/eval.json` from the runtime's own evaluation, atomically
+/// (and with `spec.data_set` a new backend-test data set). Returns the files written.
+pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     if !(spec.tolerance.is_finite() && spec.tolerance >= 0.0 && spec.curve_tolerance.is_finite() && spec.curve_tolerance >= 0.0) {
         return Err(Error::BadInput("tolerances must be finite and non-negative".into()));
     }
@@ -328,10 +336,21 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<PathBuf> {
     obj.insert("format_version".into(), EVAL_FORMAT_VERSION.into());
     obj.insert("tolerance".into(), spec.tolerance.into());
     obj.insert("curve_tolerance".into(), spec.curve_tolerance.into());
+    let mut written = Vec::new();
+    if spec.data_set {
+        let first = dir.join("test_data_set_0");
+        if !first.is_dir() {
+            return Err(Error::BadInput(format!("--data-set takes its inputs from {}, which does not exist", first.display())));
+        }
+        let next = (1..).map(|i| dir.join(format!("test_data_set_{i}"))).find(|p| !p.exists()).expect("a free index");
+        crate::regress::record_data_set(&onnx, &first, &next)?;
+        written.push(next);
+    }
     let path = dir.join("eval.json");
     let text = serde_json::to_string_pretty(&record).expect("serialises") + "\n";
     icrl_env::io::write_atomic(&path, text.as_bytes())?;
-    Ok(path)
+    written.push(path);
+    Ok(written)
 }
 
 /// A MAML policy's adaptation curve as `eval.json` records it.

@@ -43,15 +43,11 @@ pub fn replay_test_data_set(model_dir: &Path) -> Result<f64> {
     replay_data_set(&model_dir.join("model.onnx"), &model_dir.join("test_data_set_0"))
 }
 
-/// Runs `onnx` in tract on the inputs of the backend-test data set `set`
-/// (`input_*.pb`, `output_*.pb`) and returns the worst relative error.
-pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
-    let set = set.to_path_buf();
-    let inputs = read_set(&set, "input")?;
-    let outputs = read_set(&set, "output")?;
-    if inputs.is_empty() || outputs.is_empty() {
-        return Err(Error::BadInput(format!("{} holds no input_*.pb / output_*.pb", set.display())));
-    }
+/// A named tensor of a data set: `(name, shape, values)`.
+pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
+
+/// Runs every output of `onnx` in tract on `inputs` (in graph-input order).
+fn run_inputs(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
     let mut model = tract_onnx::onnx().model_for_path(onnx)?;
     for (i, (_, dims, _)) in inputs.iter().enumerate() {
         model.set_input_fact(i, f32::fact(dims).into())?;
@@ -60,10 +56,30 @@ pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
     let plan = model.into_optimized()?.into_runnable()?;
     let feed: TVec<TValue> = inputs.iter().map(|(_, d, v)| Ok(Tensor::from_shape(d, v)?.into_tvalue())).collect::<Result<_>>()?;
     let got = plan.run(feed)?;
+    labels
+        .into_iter()
+        .zip(got.iter())
+        .map(|(name, t)| Ok((name, t.shape().to_vec(), t.to_plain_array_view::<f32>()?.iter().copied().collect())))
+        .collect()
+}
+
+fn read_inputs_and_outputs(set: &Path) -> Result<(Vec<NamedTensor>, Vec<NamedTensor>)> {
+    let inputs = read_set(set, "input")?;
+    let outputs = read_set(set, "output")?;
+    if inputs.is_empty() || outputs.is_empty() {
+        return Err(Error::BadInput(format!("{} holds no input_*.pb / output_*.pb", set.display())));
+    }
+    Ok((inputs, outputs))
+}
+
+/// Runs `onnx` in tract on the inputs of the backend-test data set `set`
+/// (`input_*.pb`, `output_*.pb`) and returns the worst relative error.
+pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
+    let (inputs, outputs) = read_inputs_and_outputs(set)?;
+    let got = run_inputs(onnx, &inputs)?;
     let mut worst = 0f64;
     for (name, _, want) in &outputs {
-        let i = labels.iter().position(|l| l == name).ok_or_else(|| Error::BadInput(format!("the model has no output {name}")))?;
-        let g: Vec<f32> = got[i].to_plain_array_view::<f32>()?.iter().copied().collect();
+        let (_, _, g) = got.iter().find(|(l, _, _)| l == name).ok_or_else(|| Error::BadInput(format!("the model has no output {name}")))?;
         if g.len() != want.len() {
             return Err(Error::BadInput(format!("output {name}: {} values, recorded {}", g.len(), want.len())));
         }
@@ -72,4 +88,45 @@ pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
         worst = worst.max(diff / scale);
     }
     Ok(worst)
+}
+
+fn write_tensor(path: &Path, (name, dims, data): &NamedTensor) -> Result<()> {
+    let t = TensorProto {
+        name: name.clone(),
+        dims: dims.iter().map(|&d| d as i64).collect(),
+        data_type: 1, // FLOAT
+        raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ..Default::default()
+    };
+    std::fs::write(path, t.encode_to_vec()).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })
+}
+
+/// Writes a new backend-test data set `to` holding the inputs of the data set
+/// `from` and the outputs tract computes for them now: the runtime's own
+/// outputs, so that a later runtime version or host is checked against this
+/// one. The folder appears whole or not at all (written beside, then renamed).
+pub fn record_data_set(onnx: &Path, from: &Path, to: &Path) -> Result<()> {
+    let io = |p: &Path, e: std::io::Error| Error::Io { path: p.display().to_string(), reason: e.to_string() };
+    if to.exists() {
+        return Err(Error::BadInput(format!("{} exists already", to.display())));
+    }
+    let (inputs, _) = read_inputs_and_outputs(from)?;
+    let outputs = run_inputs(onnx, &inputs)?;
+    let name = to.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = to.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let written = (|| {
+        for (i, t) in inputs.iter().enumerate() {
+            write_tensor(&tmp.join(format!("input_{i}.pb")), t)?;
+        }
+        for (i, t) in outputs.iter().enumerate() {
+            write_tensor(&tmp.join(format!("output_{i}.pb")), t)?;
+        }
+        std::fs::rename(&tmp, to).map_err(|e| io(to, e))
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written
 }

@@ -80,6 +80,30 @@ fn perturb(onnx: &Path, factor: f32) {
 }
 
 #[test]
+fn bless_records_a_data_set_from_the_runtimes_own_outputs() {
+    let dir = blessed_copy();
+    let o = Command::new(env!("CARGO_BIN_EXE_icrl-run")).args(["bless"]).arg(dir.path()).args(["--tasks", "5", "--data-set"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let set = dir.path().join("test_data_set_1");
+    let files = |p: &Path| std::fs::read_dir(p).unwrap().count();
+    assert_eq!(files(&set), files(&dir.path().join("test_data_set_0")), "the same inputs and outputs");
+    // tract reproduces its own outputs exactly, and the exporter's within 1e-4.
+    assert_eq!(icrl_runtime::regress::replay_data_set(&dir.path().join("model.onnx"), &set).unwrap(), 0.0);
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert_eq!(c.status, Status::Pass, "{c:?}");
+    assert_eq!(c.figures.iter().filter(|f| f.figure.starts_with("test_data_set_")).count(), 2);
+    // After a change to the weights, the runtime's own data set catches it too.
+    perturb(&dir.path().join("model.onnx"), 1.03);
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert!(c.figures.iter().any(|f| f.figure == "test_data_set_1" && !f.pass), "{c:?}");
+    let empty = tempfile::tempdir().unwrap();
+    std::fs::copy(dir.path().join("model.onnx"), empty.path().join("model.onnx")).unwrap();
+    let err = bless(empty.path(), &BlessSpec { tasks: Some(2), data_set: true, ..Default::default() }).unwrap_err().to_string();
+    assert!(err.contains("test_data_set_0"), "{err}");
+    assert!(!empty.path().join("eval.json").exists(), "nothing written on an error");
+}
+
+#[test]
 fn slightly_changed_weights_regress_and_the_figure_is_named() {
     let dir = blessed_copy();
     perturb(&dir.path().join("model.onnx"), 1.03);
@@ -115,6 +139,12 @@ fn missing_truncated_or_newer_inputs_are_bad_input() {
     let (code, out) = run_check(&[empty.path()], &[]);
     assert_eq!(code, Some(2), "{out}");
     assert!(out.contains("holds no model.onnx"), "{out}");
+
+    let dir = blessed_copy();
+    std::fs::remove_dir_all(dir.path().join("test_data_set_0")).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("holds no backend-test data set"), "{out}");
 
     let dir = blessed_copy();
     let pb = dir.path().join("test_data_set_0/input_0.pb");

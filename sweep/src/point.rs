@@ -83,22 +83,19 @@ pub fn run_point(plan: &Plan, index: usize, opts: &PointOptions) -> Result<Outco
     }
 }
 
-/// The summary of a point that failed: its error, and the curve so far.
-pub fn failed_summary(plan: &Plan, p: &Point, threads: usize, error: &str) -> PointSummary {
-    let run = plan.run_dir(p);
-    let curve = icrl_trainer::plot::read_records(&run.join("metrics.jsonl")).unwrap_or_default();
-    let steps = latest_checkpoint(&run).ok().flatten().map_or(0, |l| l.step);
+/// A summary of `p` with its identity filled in and no figures yet.
+fn blank_summary(plan: &Plan, p: &Point, status: Status, threads: usize) -> PointSummary {
     PointSummary {
         format: summary::FORMAT.into(),
         version: summary::VERSION,
         sweep: plan.sweep.name.clone(),
         id: p.id.clone(),
         index: p.index,
-        status: Status::Failed,
-        error: Some(error.to_string()),
+        status,
+        error: None,
         overrides: summary::override_lines(p),
         coords: p.coords.clone(),
-        steps,
+        steps: 0,
         train_s: 0.0,
         eval_s: 0.0,
         resumed_from: None,
@@ -106,7 +103,18 @@ pub fn failed_summary(plan: &Plan, p: &Point, threads: usize, error: &str) -> Po
         git_rev: summary::git_revision(&plan.root),
         written_at: summary::now(),
         evals: Vec::new(),
-        curve,
+        curve: Vec::new(),
+    }
+}
+
+/// The summary of a point that failed: its error, and the curve so far.
+pub fn failed_summary(plan: &Plan, p: &Point, threads: usize, error: &str) -> PointSummary {
+    let run = plan.run_dir(p);
+    PointSummary {
+        error: Some(error.to_string()),
+        steps: latest_checkpoint(&run).ok().flatten().map_or(0, |l| l.step),
+        curve: icrl_trainer::plot::read_records(&run.join("metrics.jsonl")).unwrap_or_default(),
+        ..blank_summary(plan, p, Status::Failed, threads)
     }
 }
 
@@ -154,24 +162,13 @@ fn train_and_evaluate(plan: &Plan, p: &Point, opts: &PointOptions) -> Result<Poi
     let evals = evaluate(plan, &onnx)?;
     let curve = icrl_trainer::plot::read_records(&run.join("metrics.jsonl"))?;
     Ok(PointSummary {
-        format: summary::FORMAT.into(),
-        version: summary::VERSION,
-        sweep: plan.sweep.name.clone(),
-        id: p.id.clone(),
-        index: p.index,
-        status: Status::Done,
-        error: None,
-        overrides: summary::override_lines(p),
-        coords: p.coords.clone(),
         steps: cfg.steps,
         train_s,
         eval_s: t1.elapsed().as_secs_f64(),
         resumed_from,
-        threads: opts.threads,
-        git_rev: summary::git_revision(&plan.root),
-        written_at: summary::now(),
         evals,
         curve,
+        ..blank_summary(plan, p, Status::Done, opts.threads)
     })
 }
 

@@ -168,6 +168,9 @@ enum Command {
         /// Tolerance recorded for each step of the one-shot curve.
         #[arg(long, default_value_t = icrl_runtime::check::DEFAULT_CURVE_TOLERANCE)]
         curve_tolerance: f64,
+        /// Also record a new backend-test data set: test_data_set_0's inputs with the outputs tract computes now.
+        #[arg(long)]
+        data_set: bool,
     },
     /// Print a model's metadata and training configuration.
     Info {
@@ -301,10 +304,11 @@ fn run(cli: Cli) -> Result<()> {
             let opts = icrl_runtime::check::CheckOptions { tolerance, curve_tolerance };
             Ok(check(&dirs, &opts, json)?)
         }
-        Some(Command::Bless { dir, split, tasks, seed, tolerance, curve_tolerance }) => {
-            let spec = icrl_runtime::check::BlessSpec { split, tasks, seed, tolerance, curve_tolerance, ..Default::default() };
-            let path = icrl_runtime::check::bless(&dir, &spec).with_context(|| format!("while blessing {}", dir.display()))?;
-            eprintln!("wrote {}", path.display());
+        Some(Command::Bless { dir, split, tasks, seed, tolerance, curve_tolerance, data_set }) => {
+            let spec = icrl_runtime::check::BlessSpec { split, tasks, seed, tolerance, curve_tolerance, data_set, ..Default::default() };
+            for path in icrl_runtime::check::bless(&dir, &spec).with_context(|| format!("while blessing {}", dir.display()))? {
+                eprintln!("wrote {}", path.display());
+            }
             Ok(())
         }
         Some(Command::Info { model }) => {
