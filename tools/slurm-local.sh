@@ -18,7 +18,12 @@ if [ "${1:-start}" = stop ]; then
   as_root pkill -x slurmd || true
   as_root pkill -x slurmctld || true
   as_root pkill -x munged || true
-  exit 0
+  for _ in $(seq 1 20); do
+    pgrep -x 'slurmd|slurmctld|munged' >/dev/null || exit 0
+    sleep 0.5
+  done
+  echo "slurm-local: daemons still running after 10 s" >&2
+  exit 1
 fi
 
 if ! command -v slurmctld >/dev/null 2>&1 || ! command -v munged >/dev/null 2>&1; then
@@ -40,7 +45,7 @@ fi
 if id munge >/dev/null 2>&1; then
   as_root chown -R munge:munge /etc/munge /var/log/munge /var/lib/munge /run/munge
   as_root chmod 400 /etc/munge/munge.key
-  pgrep -x munged >/dev/null || as_root runuser -u munge -- munged
+  pgrep -x munged >/dev/null || as_root runuser -u munge -- munged --force
 else
   as_root chmod 400 /etc/munge/munge.key
   pgrep -x munged >/dev/null || as_root munged --force
