@@ -31,6 +31,7 @@ pub mod compare;
 pub mod demo;
 pub mod error;
 pub mod eval;
+pub mod gallery;
 pub mod icrl;
 pub mod info;
 pub mod maml;

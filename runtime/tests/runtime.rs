@@ -149,3 +149,41 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
     assert!((c[0].1.mean - one.mean).abs() < 0.02, "to copy {} vs one-shot {}", c[0].1, one);
     assert!(c[1].1.mean > c[0].1.mean, "the N = all model is closer to copy than to an 8-task posterior");
 }
+
+#[test]
+fn the_gallery_shows_every_model_on_the_same_tasks() {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
+    let models = vec![("a".to_string(), IcrlPolicy::load(&shipped).unwrap()), ("b".to_string(), IcrlPolicy::load(&shipped).unwrap())];
+    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 2, source: None, n: None, pairing: None, seed: 5, constant_reward: false };
+    let (g, pic) = icrl_runtime::gallery::gallery(&models, &spec, 64).unwrap();
+    assert_eq!(pic.dimensions(), (4 * 64, 24 + 2 * (64 + 24)), "demonstration, goal and a column per model; a row per task");
+    assert_eq!(g.models, ["a", "b"]);
+    assert_eq!(g.distances.len(), 2);
+    // The same model on the same tasks writes the same character, and each cell is its demo rollout.
+    for row in &g.distances {
+        assert_eq!(row[0], row[1]);
+        assert!(row[0] > 0.0 && row[0] < 1.0);
+    }
+    let err = icrl_runtime::gallery::gallery(&[], &spec, 64).err().unwrap().to_string();
+    assert!(err.contains("at least one model"), "{err}");
+    assert_eq!(icrl_runtime::gallery::default_label(Path::new("runs/sweeps/x/data.n=16,seed=0/checkpoints/step_002000/model.onnx")), "data.n=16,seed=0");
+    assert_eq!(icrl_runtime::gallery::default_label(Path::new("models/tiny-synthetic/model.onnx")), "tiny-synthetic");
+    // The command line writes the PNG and refuses a label count that does not match.
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("g.png");
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+            .args(["gallery", "--models"])
+            .arg(&shipped)
+            .args(["--tasks", "1", "--side", "48", "--png"])
+            .arg(&png)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(image::open(&png).unwrap().to_rgb8().dimensions(), (3 * 48, 24 + 48 + 24));
+    let o = run(&["--label", "x", "--label", "y"]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -172,6 +172,35 @@ enum Command {
         #[arg(long)]
         data_set: bool,
     },
+    /// A gallery: one row per task (its demonstration and goal first), one
+    /// column per model, each cell the character the model wrote closed loop
+    /// with its distance.
+    Gallery {
+        /// The policies (.onnx), one column each.
+        #[arg(long, required = true, num_args = 1..)]
+        models: Vec<PathBuf>,
+        /// A column title per model (repeat the flag); default: each model's run folder.
+        #[arg(long = "label")]
+        labels: Vec<String>,
+        /// Tasks (rows).
+        #[arg(long, default_value_t = 6)]
+        tasks: usize,
+        /// train (the first model's pretraining pool) or test (held out).
+        #[arg(long, default_value = "test")]
+        split: Split,
+        /// Seed of the tasks.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Side of a cell in pixels.
+        #[arg(long, default_value_t = 160)]
+        side: u32,
+        /// The PNG to write.
+        #[arg(long)]
+        png: PathBuf,
+        /// Print the distances as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print a model's metadata and training configuration.
     Info {
         /// The policy (.onnx).
@@ -308,6 +337,29 @@ fn run(cli: Cli) -> Result<()> {
             let spec = icrl_runtime::check::BlessSpec { split, tasks, seed, tolerance, curve_tolerance, data_set, ..Default::default() };
             for path in icrl_runtime::check::bless(&dir, &spec).with_context(|| format!("while blessing {}", dir.display()))? {
                 eprintln!("wrote {}", path.display());
+            }
+            Ok(())
+        }
+        Some(Command::Gallery { models, labels, tasks, split, seed, side, png, json }) => {
+            if !labels.is_empty() && labels.len() != models.len() {
+                return Err(icrl_runtime::Error::BadInput(format!("{} --label for {} --models: give one per model or none", labels.len(), models.len())).into());
+            }
+            let loaded = models
+                .iter()
+                .enumerate()
+                .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), IcrlPolicy::load(p)?)))
+                .collect::<Result<Vec<_>>>()?;
+            let spec = EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false };
+            let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side).context("while drawing the gallery")?;
+            icrl_env::render::save_png(&pic, &png)?;
+            eprintln!("wrote {}", png.display());
+            if json {
+                icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
+            } else {
+                for (label, j) in g.models.iter().zip(0..) {
+                    let mean = g.distances.iter().map(|r| r[j]).sum::<f64>() / g.distances.len() as f64;
+                    icrl_env::say!("{label}: mean distance {mean:.4} over {} tasks", g.distances.len());
+                }
             }
             Ok(())
         }
