@@ -226,7 +226,7 @@ pub fn latest_checkpoint(out: &Path) -> Result<Option<LatestCheckpoint>> {
     Ok(Some(LatestCheckpoint { step: latest.step, dir: out.join(latest.dir) }))
 }
 
-/// Keeps the evaluation records of `metrics.jsonl` up to `step` (a resumed run
+/// Drops the evaluation records of `metrics.jsonl` after `step` (a resumed run
 /// re-evaluates what came after its checkpoint), rewriting the file atomically.
 fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
     if !path.exists() {
@@ -235,7 +235,7 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
     let text = std::fs::read_to_string(path).map_err(|e| file_err(path, e))?;
     let kept: String = text
         .lines()
-        .filter(|l| serde_json::from_str::<EvalRecord>(l).is_ok_and(|r| r.step <= step))
+        .filter(|l| !serde_json::from_str::<EvalRecord>(l).is_ok_and(|r| r.step > step))
         .map(|l| format!("{l}\n"))
         .collect();
     icrl_env::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)

@@ -212,7 +212,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 None => std::env::current_exe().context("while finding this binary for the job scripts")?,
             };
             let opts = SlurmOptions { partition, time, cpus, mem, max_parallel, exe };
+            // The jobs' logs go here: Slurm does not create the folder of --output.
             let dir = plan.root.join(&plan.sweep.runs_dir).join(&plan.sweep.name);
+            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
             let report_path = dir.join("report.sbatch");
             if let Some(id) = after {
                 let path = write_script(&out.unwrap_or(report_path), &report_script(&plan, &opts, Some(&id))?)?;
