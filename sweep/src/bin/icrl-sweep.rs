@@ -245,7 +245,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 eprintln!("  missing {id}");
             }
             for g in report.groups.iter() {
-                let ci = g.one_shot.half_width.map_or("(one seed)".to_string(), |h| format!("± {h:.4}"));
+                let ci = g.one_shot.half_width.map_or(String::new(), |h| format!("± {h:.4}"));
                 icrl_env::say!("{:<40} {:>5} {:>5}  one-shot {:.4} {ci}  ({} seed{})", icrl_sweep::report::label_of(&g.coords), g.split.to_string(), g.pairing.to_string(), g.one_shot.mean, g.one_shot.n, if g.one_shot.n == 1 { "" } else { "s" });
             }
             for f in files {
