@@ -138,7 +138,7 @@ pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig
     let mean = match train.pool() {
         Some(pool) => MeanPolicy::from_tasks(pool),
         None => {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xA5A5);
+            let mut rng = ChaCha8Rng::seed_from_u64(crate::seed::MEAN_POLICY_TASKS.of(seed));
             let sample = (0..MEAN_POLICY_SAMPLE).map(|_| train.fresh_task(&mut rng)).collect::<Result<Vec<_>>>()?;
             MeanPolicy::from_tasks(&sample)
         }

@@ -64,6 +64,7 @@ macro_rules! say {
 }
 
 pub mod adaptive;
+pub mod contract;
 pub mod corpus;
 pub mod demo;
 pub mod drawing;
@@ -72,6 +73,7 @@ pub mod eval;
 pub mod fps;
 pub mod geometry;
 pub mod history;
+pub mod integrity;
 pub mod io;
 pub mod omniglot;
 #[cfg(feature = "plot")]
@@ -81,6 +83,7 @@ pub mod pool;
 pub mod pretext;
 pub mod render;
 pub mod rollout;
+pub mod seed;
 pub mod sequence;
 pub mod shadow;
 pub mod stroke_env;

@@ -56,7 +56,7 @@ pub fn episode_seed(seed: u64, e: usize) -> u64 {
 pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, seed: u64) -> Result<EpisodeRecord> {
     let h = env.config().horizon;
     let (start, _) = env.reset(seed);
-    let mut noise_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5DEE_CE66_D1CE_4E5B);
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(crate::seed::ROLLOUT_NOISE.of(seed));
     let sigma = env.config().augment.stroke_noise;
     let noise = Normal::new(0.0f32, sigma.max(0.0)).map_err(|e| Error::Config(format!("stroke noise: {e}")))?;
     policy.observe_task(env.task());

@@ -27,7 +27,36 @@ pub enum Error {
         /// What is missing or unsupported.
         reason: String,
     },
-    /// tract failed to optimise or run the model.
+    /// A sealed model file whose bytes no longer match its digest (see
+    /// [`icrl_env::integrity`]): it is refused, not run.
+    #[error("{path} is refused: {reason}")]
+    Damaged {
+        /// The file.
+        path: String,
+        /// What the seal check found.
+        reason: String,
+    },
+    /// tract rejected the model while loading or planning it.
+    #[error("{path}: tract failed while {stage} the model: {reason}")]
+    Model {
+        /// The file.
+        path: String,
+        /// Loading or planning.
+        stage: crate::guard::Stage,
+        /// tract's message.
+        reason: String,
+    },
+    /// tract panicked (a damaged or foreign model); caught at the boundary.
+    #[error("{path}: tract panicked while {stage}: {message}")]
+    Panicked {
+        /// The file.
+        path: String,
+        /// Loading, planning or running.
+        stage: crate::guard::Stage,
+        /// The panic's message.
+        message: String,
+    },
+    /// tract failed to run the model.
     #[error("tract: {0}")]
     Tract(String),
     /// Input that does not fit the model (shapes, horizon, image size).
@@ -36,6 +65,14 @@ pub enum Error {
     /// The environment rejected something.
     #[error(transparent)]
     Env(#[from] icrl_env::Error),
+}
+
+impl Error {
+    /// True for errors caused by what a user gave (a file, a model, a value),
+    /// which the CLIs report with exit code 2; false for internal failures.
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Error::Tract(_))
+    }
 }
 
 /// The runtime's result type.

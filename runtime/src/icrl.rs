@@ -4,17 +4,20 @@
 
 use std::path::Path;
 
+use icrl_env::contract::{self, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE};
 use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, OBS_DIM};
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
-use crate::plan::{input_names, plan, read_file, read_proto, zeros, Plan};
+use crate::plan::{check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan};
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.
 pub struct IcrlPolicy {
     info: ModelInfo,
+    /// The file's name, for errors.
+    file: String,
     encoder: Plan,
     decoder: Plan,
     /// Graph-input index of each named input, per plan.
@@ -31,22 +34,25 @@ impl IcrlPolicy {
     }
 
     /// Loads a policy from the bytes of an ONNX file; `name` labels errors.
+    /// A sealed file must match its digest; an unsealed one loads with
+    /// `info().digest == None`.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<IcrlPolicy> {
+        let digest = check_seal(bytes, name)?;
         let (proto, metadata) = read_proto(bytes, name)?;
-        let info = ModelInfo::from_metadata(name, metadata)?;
-        if info.kind != crate::info::ICRL_KIND {
+        let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
+        if info.kind != contract::ICRL_KIND {
             return Err(Error::Foreign { path: name.to_string(), reason: format!("a {} file, not an ICRL transformer: run it with `icrl-run maml`", info.kind) });
         }
         let inputs = input_names(&proto);
-        let mut wanted = vec!["image".to_string(), "token_features".into(), "token_is_image".into(), "token_image_embedding".into()];
+        let mut wanted: Vec<String> = [IMAGE, TOKEN_FEATURES, TOKEN_IS_IMAGE, TOKEN_IMAGE_EMBEDDING].map(String::from).to_vec();
         for i in 0..info.n_layer {
-            wanted.push(format!("past_key_values.{i}.key"));
-            wanted.push(format!("past_key_values.{i}.value"));
+            wanted.push(contract::past_key(i));
+            wanted.push(contract::past_value(i));
         }
         if let Some(missing) = wanted.iter().find(|w| !inputs.contains(w)) {
             return Err(Error::Foreign { path: name.to_string(), reason: format!("the graph has no input {missing:?}") });
         }
-        let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        let model = parse_model(&proto, name)?;
         let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
 
         // The encoder plan: image (1, 1, S, S) -> image_embedding; decoder inputs empty.
@@ -55,38 +61,38 @@ impl IcrlPolicy {
             &model,
             &inputs,
             |n| match n {
-                "image" => vec![1.into(), 1.into(), s.into(), s.into()],
-                "token_features" => vec![1.into(), t0.clone(), OBS_DIM.into()],
-                "token_is_image" => vec![1.into(), t0.clone(), 1.into()],
-                "token_image_embedding" => vec![1.into(), t0.clone(), c.into()],
+                IMAGE => vec![1.into(), 1.into(), s.into(), s.into()],
+                TOKEN_FEATURES => vec![1.into(), t0.clone(), OBS_DIM.into()],
+                TOKEN_IS_IMAGE => vec![1.into(), t0.clone(), 1.into()],
+                TOKEN_IMAGE_EMBEDDING => vec![1.into(), t0.clone(), c.into()],
                 _ => vec![1.into(), h.into(), 0.into(), hd.into()],
             },
-            &["image_embedding".to_string()],
+            &[IMAGE_EMBEDDING.to_string()],
             name,
         )?;
 
         // The decoder plan: T new tokens after P cached ones, both symbolic.
         let tt = model.sym("T");
         let pp = model.sym("P");
-        let mut dec_outputs = vec!["actions".to_string()];
+        let mut dec_outputs = vec![contract::ACTIONS.to_string()];
         for i in 0..info.n_layer {
-            dec_outputs.push(format!("present.{i}.key"));
-            dec_outputs.push(format!("present.{i}.value"));
+            dec_outputs.push(contract::present_key(i));
+            dec_outputs.push(contract::present_value(i));
         }
         let decoder = plan(
             &model,
             &inputs,
             |n| match n {
-                "image" => vec![0.into(), 1.into(), s.into(), s.into()],
-                "token_features" => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
-                "token_is_image" => vec![1.into(), tt.clone().into(), 1.into()],
-                "token_image_embedding" => vec![1.into(), tt.clone().into(), c.into()],
+                IMAGE => vec![0.into(), 1.into(), s.into(), s.into()],
+                TOKEN_FEATURES => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
+                TOKEN_IS_IMAGE => vec![1.into(), tt.clone().into(), 1.into()],
+                TOKEN_IMAGE_EMBEDDING => vec![1.into(), tt.clone().into(), c.into()],
                 _ => vec![1.into(), h.into(), pp.clone().into(), hd.into()],
             },
             &dec_outputs,
             name,
         )?;
-        Ok(IcrlPolicy { info, encoder, decoder, enc_inputs: inputs.clone(), dec_inputs: inputs, dec_outputs })
+        Ok(IcrlPolicy { info, file: name.to_string(), encoder, decoder, enc_inputs: inputs.clone(), dec_inputs: inputs, dec_outputs })
     }
 
     /// The model's metadata.
@@ -115,15 +121,15 @@ impl IcrlPolicy {
             .iter()
             .map(|n| -> Result<TValue> {
                 Ok(match n.as_str() {
-                    "image" => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
-                    "token_features" => zeros(&[1, 0, OBS_DIM]),
-                    "token_is_image" => zeros(&[1, 0, 1]),
-                    "token_image_embedding" => zeros(&[1, 0, c]),
+                    IMAGE => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
+                    TOKEN_FEATURES => zeros(&[1, 0, OBS_DIM]),
+                    TOKEN_IS_IMAGE => zeros(&[1, 0, 1]),
+                    TOKEN_IMAGE_EMBEDDING => zeros(&[1, 0, c]),
                     _ => zeros(&[1, h, 0, hd]),
                 })
             })
             .collect::<Result<_>>()?;
-        let out = self.encoder.run(inputs)?;
+        let out = run(&self.encoder, inputs, &self.file)?;
         Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
     }
 }
@@ -218,10 +224,10 @@ impl Session<'_> {
             .iter()
             .map(|n| -> Result<TValue> {
                 Ok(match n.as_str() {
-                    "image" => zeros(&[0, 1, s, s]),
-                    "token_features" => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
-                    "token_is_image" => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
-                    "token_image_embedding" => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
+                    IMAGE => zeros(&[0, 1, s, s]),
+                    TOKEN_FEATURES => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
+                    TOKEN_IS_IMAGE => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
+                    TOKEN_IMAGE_EMBEDDING => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
                     _ => {
                         // past_key_values in graph order = present outputs in our order
                         let v = match cache.as_mut() {
@@ -234,7 +240,7 @@ impl Session<'_> {
                 })
             })
             .collect::<Result<_>>()?;
-        let out = self.policy.decoder.run(inputs)?;
+        let out = run(&self.policy.decoder, inputs, &self.policy.file)?;
         let acts = out[0].to_plain_array_view::<f32>()?;
         let acts: Vec<f32> = acts.iter().copied().collect();
         debug_assert_eq!(self.policy.dec_outputs.len(), out.len());

@@ -6,15 +6,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 
-/// The format name every ICRL checkpoint carries.
-pub const FORMAT_NAME: &str = "icrl-onnx";
-/// The newest format version this runtime reads.
-pub const FORMAT_VERSION: u32 = 1;
-
-/// `metadata_props["kind"]` of an ICRL transformer.
-pub const ICRL_KIND: &str = "icrl-policy";
-/// `metadata_props["kind"]` of a MAML baseline.
-pub const MAML_KIND: &str = "maml-policy";
+pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION, ICRL_KIND, MAML_KIND};
 
 /// What an exported policy says about itself.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -42,6 +34,10 @@ pub struct ModelInfo {
     pub obs_layout: Vec<String>,
     /// Every metadata entry, raw (the training configuration is under `config`).
     pub metadata: BTreeMap<String, String>,
+    /// The SHA-256 the file is sealed with and matches (see
+    /// [`icrl_env::integrity`]); `None` for an unsealed export, which cannot be
+    /// checked for damage.
+    pub digest: Option<String>,
 }
 
 impl ModelInfo {
@@ -91,6 +87,7 @@ impl ModelInfo {
             block_size: decoder("block_size")?,
             obs_layout,
             metadata,
+            digest: None,
         };
         if info.kind != ICRL_KIND {
             return Ok(info);
@@ -102,6 +99,11 @@ impl ModelInfo {
             return Err(foreign(format!("block_size {} cannot hold a demonstration and a trial of horizon {}", info.block_size, info.horizon)));
         }
         Ok(info)
+    }
+
+    /// The same, with the digest its file was verified against.
+    pub fn with_digest(self, digest: Option<String>) -> ModelInfo {
+        ModelInfo { digest, ..self }
     }
 
     /// The training configuration, as JSON, when present.

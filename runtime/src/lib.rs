@@ -32,6 +32,7 @@ pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod gallery;
+pub mod guard;
 pub mod icrl;
 pub mod info;
 pub mod maml;

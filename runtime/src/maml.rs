@@ -11,7 +11,8 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::{ModelInfo, MAML_KIND};
-use crate::plan::{input_names, plan, read_file, read_proto, zeros, Plan};
+use icrl_env::contract::{self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS};
+use crate::plan::{check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan};
 
 /// How a MAML policy adapts to a task.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -34,6 +35,8 @@ impl Default for AdaptConfig {
 /// A loaded MAML policy: metadata, the meta-learned weights and four plans.
 pub struct MamlPolicy {
     info: ModelInfo,
+    /// The file's name, for errors.
+    file: String,
     /// `[E + 16, hidden.., 3]`.
     widths: Vec<usize>,
     embed_dim: usize,
@@ -82,8 +85,9 @@ impl MamlPolicy {
     /// Loads a MAML policy from the bytes of an ONNX file; `name` labels errors.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MamlPolicy> {
         let foreign = |reason: String| Error::Foreign { path: name.to_string(), reason };
+        let digest = check_seal(bytes, name)?;
         let (proto, metadata) = read_proto(bytes, name)?;
-        let info = ModelInfo::from_metadata(name, metadata)?;
+        let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
         if info.kind != MAML_KIND {
             return Err(foreign(format!("a {} file, not a MAML policy: run it with `icrl-run eval` or `--demo`", info.kind)));
         }
@@ -103,23 +107,23 @@ impl MamlPolicy {
         let inputs = input_names(&proto);
         let layers = widths.len() - 1;
         let names = weight_names(layers);
-        for w in ["image", "embedding", "history", "targets", "inner_lr"].into_iter().map(String::from).chain(names.iter().map(|n| format!("params.{n}"))) {
+        for w in [IMAGE, MAML_EMBEDDING, MAML_HISTORY, MAML_TARGETS, MAML_INNER_LR].into_iter().map(String::from).chain(names.iter().map(|n| contract::maml_param(n))) {
             if !inputs.contains(&w) {
                 return Err(foreign(format!("the graph has no input {w:?}")));
             }
         }
-        let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+        let model = parse_model(&proto, name)?;
         let s = info.image_size;
         let slots = inputs
             .iter()
             .map(|n| {
                 Ok(match n.as_str() {
-                    "image" => Slot::Image,
-                    "embedding" => Slot::Embedding,
-                    "history" => Slot::History,
-                    "targets" => Slot::Targets,
-                    "inner_lr" => Slot::InnerLr,
-                    other => match names.iter().position(|m| other.strip_prefix("params.") == Some(m.as_str())) {
+                    IMAGE => Slot::Image,
+                    MAML_EMBEDDING => Slot::Embedding,
+                    MAML_HISTORY => Slot::History,
+                    MAML_TARGETS => Slot::Targets,
+                    MAML_INNER_LR => Slot::InnerLr,
+                    other => match names.iter().position(|m| *other == contract::maml_param(m)) {
                         Some(i) => Slot::Weight(i),
                         None => return Err(foreign(format!("unexpected graph input {other:?}"))),
                     },
@@ -127,34 +131,34 @@ impl MamlPolicy {
             })
             .collect::<Result<Vec<_>>>()?;
         let param_shape = |n: &str| -> Vec<TDim> {
-            let i = names.iter().position(|m| n.strip_prefix("params.") == Some(m.as_str())).expect("checked above");
+            let i = names.iter().position(|m| n == contract::maml_param(m)).expect("checked above");
             weight_shape(&widths, i).into_iter().map(TDim::from).collect()
         };
         // rows: the row count of the parts that read embedding / history / targets.
         let facts = |images: usize, rows: TDim, target_rows: TDim| {
             move |n: &str| -> Vec<TDim> {
                 match n {
-                    "image" => vec![images.into(), 1.into(), s.into(), s.into()],
-                    "embedding" => vec![rows.clone(), embed_dim.into()],
-                    "history" => vec![rows.clone(), HISTORY_DIM.into()],
-                    "targets" => vec![target_rows.clone(), ACTION_DIM.into()],
-                    "inner_lr" => vec![1.into()],
+                    IMAGE => vec![images.into(), 1.into(), s.into(), s.into()],
+                    MAML_EMBEDDING => vec![rows.clone(), embed_dim.into()],
+                    MAML_HISTORY => vec![rows.clone(), HISTORY_DIM.into()],
+                    MAML_TARGETS => vec![target_rows.clone(), ACTION_DIM.into()],
+                    MAML_INNER_LR => vec![1.into()],
                     other => param_shape(other),
                 }
             }
         };
         let none = 0usize.to_dim();
         let r: TDim = model.sym("R").into();
-        let encoder = plan(&model, &inputs, facts(1, none.clone(), none.clone()), &["image_embedding".to_string()], name)?;
-        let mut meta_out: Vec<String> = names.iter().map(|n| format!("meta.{n}")).collect();
-        meta_out.push("meta.inner_lr".into());
+        let encoder = plan(&model, &inputs, facts(1, none.clone(), none.clone()), &[IMAGE_EMBEDDING.to_string()], name)?;
+        let mut meta_out: Vec<String> = names.iter().map(|n| contract::maml_meta(n)).collect();
+        meta_out.push(contract::maml_meta(MAML_INNER_LR));
         let meta_plan = plan(&model, &inputs, facts(0, none.clone(), none.clone()), &meta_out, name)?;
-        let policy = plan(&model, &inputs, facts(0, r.clone(), none), &["actions".to_string()], name)?;
-        let mut adapt_out = vec!["loss".to_string()];
-        adapt_out.extend(names.iter().map(|n| format!("adapted.{n}")));
+        let policy = plan(&model, &inputs, facts(0, r.clone(), none), &[contract::ACTIONS.to_string()], name)?;
+        let mut adapt_out = vec![contract::MAML_LOSS.to_string()];
+        adapt_out.extend(names.iter().map(|n| contract::maml_adapted(n)));
         let adapt = plan(&model, &inputs, facts(0, r.clone(), r), &adapt_out, name)?;
 
-        let mut me = MamlPolicy { info, widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, slots, encoder, policy, adapt };
+        let mut me = MamlPolicy { info, file: name.to_string(), widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, slots, encoder, policy, adapt };
         let feed = me.feed(&[], &[], &[], 0.0, None, 0)?;
         let mut out = me.run_plan(&meta_plan, feed)?;
         let lr_t = out.pop().expect("meta.inner_lr");
@@ -167,7 +171,7 @@ impl MamlPolicy {
     }
 
     fn run_plan(&self, p: &Plan, feed: TVec<TValue>) -> Result<Vec<TValue>> {
-        Ok(p.run(feed)?.into_iter().collect())
+        Ok(run(p, feed, &self.file)?.into_iter().collect())
     }
 
     /// The inputs in graph order: rows of embedding / history / targets,

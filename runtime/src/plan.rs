@@ -9,6 +9,7 @@ use tract_onnx::pb::ModelProto;
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::guard::{guarded, Stage};
 
 /// An optimised, runnable part.
 pub(crate) type Plan = Arc<TypedRunnableModel>;
@@ -25,16 +26,33 @@ pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
     Ok((bytes, name))
 }
 
+/// Checks the file's seal ([`icrl_env::integrity`]): its digest when it is
+/// sealed, `None` for an unsealed (older) export; a damaged file is an error.
+pub(crate) fn check_seal(bytes: &[u8], name: &str) -> Result<Option<String>> {
+    match icrl_env::integrity::verify(bytes) {
+        Ok(icrl_env::integrity::Integrity::Verified { digest }) => Ok(Some(digest)),
+        Ok(icrl_env::integrity::Integrity::Unsealed) => Ok(None),
+        Err(damage) => Err(Error::Damaged { path: name.to_string(), reason: damage.to_string() }),
+    }
+}
+
 /// The file's metadata, with a readable error when there is no graph.
 pub(crate) fn read_proto(bytes: &[u8], name: &str) -> Result<(ModelProto, BTreeMap<String, String>)> {
-    let proto = tract_onnx::onnx()
-        .proto_model_for_read(&mut &bytes[..])
-        .map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })?;
+    let proto = guarded(name, Stage::Load, || {
+        tract_onnx::onnx().proto_model_for_read(&mut &bytes[..]).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })
+    })?;
     if proto.graph.is_none() {
         return Err(Error::NotOnnx { path: name.to_string(), reason: "no graph (truncated or empty file)".into() });
     }
     let metadata = proto.metadata_props.iter().map(|e| (e.key.clone(), e.value.clone())).collect();
     Ok((proto, metadata))
+}
+
+/// tract's model of a parsed file.
+pub(crate) fn parse_model(proto: &ModelProto, name: &str) -> Result<InferenceModel> {
+    guarded(name, Stage::Load, || {
+        tract_onnx::onnx().model_for_proto_model(proto).map_err(|e| Error::Model { path: name.to_string(), stage: Stage::Load, reason: format!("{e:#}") })
+    })
 }
 
 /// The outlet of the graph output `name`.
@@ -49,13 +67,21 @@ pub(crate) fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> R
 
 /// A plan computing `outputs` with input `i` of shape `shape_of(inputs[i])`.
 pub(crate) fn plan(model: &InferenceModel, inputs: &[String], shape_of: impl Fn(&str) -> Vec<TDim>, outputs: &[String], file: &str) -> Result<Plan> {
-    let mut m = model.clone();
-    for (ix, n) in inputs.iter().enumerate() {
-        m.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape_of(n)))?;
-    }
-    let outs = outputs.iter().map(|o| output_outlet(&m, o, file)).collect::<Result<Vec<_>>>()?;
-    m.select_output_outlets(&outs)?;
-    Ok(m.into_optimized()?.into_runnable()?)
+    let failed = |e: TractError| Error::Model { path: file.to_string(), stage: Stage::Plan, reason: format!("{e:#}") };
+    guarded(file, Stage::Plan, || {
+        let mut m = model.clone();
+        for (ix, n) in inputs.iter().enumerate() {
+            m.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape_of(n))).map_err(failed)?;
+        }
+        let outs = outputs.iter().map(|o| output_outlet(&m, o, file)).collect::<Result<Vec<_>>>()?;
+        m.select_output_outlets(&outs).map_err(failed)?;
+        m.into_optimized().and_then(|m| m.into_runnable()).map_err(failed)
+    })
+}
+
+/// Runs a plan; a panic inside tract is an error naming `file`.
+pub(crate) fn run(plan: &Plan, inputs: TVec<TValue>, file: &str) -> Result<TVec<TValue>> {
+    guarded(file, Stage::Run, || Ok(plan.run(inputs)?))
 }
 
 /// An all-zero f32 tensor (the inputs a part does not read).

@@ -76,7 +76,9 @@ fn perturb(onnx: &Path, factor: f32) {
         changed += 1;
     }
     assert!(changed > 0, "no head initializer in {}: {:?}", onnx.display(), graph.initializer.iter().map(|t| &t.name).collect::<Vec<_>>());
-    std::fs::write(onnx, model.encode_to_vec()).unwrap();
+    // Another model, not a damaged one: sealed anew, as an export would be.
+    model.metadata_props.retain(|e| e.key != icrl_env::integrity::MARKER_KEY && e.key != icrl_env::integrity::DIGEST_KEY);
+    std::fs::write(onnx, icrl_env::integrity::seal(&model.encode_to_vec()).unwrap()).unwrap();
 }
 
 #[test]

@@ -156,7 +156,8 @@ impl Default for DataSection {
             n: PoolSize::All,
             pool_seed: 0,
             env: EnvConfig::default(),
-            sequence: SequenceConfig::default(),
+            // tiny.toml's: extra noise on executed actions against closed-loop drift.
+            sequence: SequenceConfig { input_noise_max: 0.1, ..SequenceConfig::default() },
             batch_size: 32,
             prefetch: 4,
         }
@@ -458,5 +459,11 @@ mod tests {
         assert_eq!(ok.data.n, PoolSize::Finite(16));
         assert_eq!(ok.optim.lr, 3e-4);
         assert_eq!(ok.name, "run");
+    }
+
+    #[test]
+    fn the_default_config_is_the_tiny_preset_file() {
+        let file = TrainConfig::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")).unwrap();
+        assert_eq!(TrainConfig::default(), file, "TrainConfig::default() is documented as configs/tiny.toml");
     }
 }

@@ -20,6 +20,14 @@ pub enum Error {
         /// The loss value.
         loss: f32,
     },
+    /// A parameter became NaN or infinite (found before a checkpoint).
+    #[error("parameter {name} is not finite at step {step}: training stopped, the checkpoint is not written, the last good one is kept")]
+    NonFiniteParameter {
+        /// The parameter.
+        name: String,
+        /// The optimiser step.
+        step: usize,
+    },
     /// Reading or writing a file.
     #[error("{path}: {reason}")]
     File {

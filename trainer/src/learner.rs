@@ -38,6 +38,14 @@ impl Learner {
         })
     }
 
+    /// Seeds dropout for one draw (an optimiser step's micro-batch) of the run
+    /// seeded `run_seed`; MAML has no dropout.
+    pub fn set_dropout_draw(&self, run_seed: u64, draw: u64) {
+        if let Learner::Icrl(m) = self {
+            m.set_dropout_draw(run_seed, draw);
+        }
+    }
+
     /// The goal-image encoder (the pretext stage trains it).
     pub fn encoder(&self) -> &crate::encoder::ImageEncoder {
         match self {

@@ -14,6 +14,9 @@ use candle_nn::{Init, VarBuilder};
 use icrl_env::{ACTION_DIM, OBS_DIM};
 
 use crate::config::{EncoderConfig, GptConfig};
+
+/// The additive mask value for future positions (the exported graph uses it too).
+pub const MASK_VALUE: f32 = -1e9;
 use crate::encoder::ImageEncoder;
 use crate::attention::causal_attention;
 use crate::ops::{fused, gelu, softmax_last, LayerNorm, Linear};
@@ -142,6 +145,9 @@ pub struct IcrlModel {
     head: Linear,
     enc: ImageEncoder,
     image_size: usize,
+    /// Dropout's random state: the seed of the current draw and the number of
+    /// masks drawn from it (see [`IcrlModel::set_dropout_draw`]).
+    dropout_state: std::sync::Mutex<(u64, u64)>,
 }
 
 impl IcrlModel {
@@ -160,6 +166,7 @@ impl IcrlModel {
             head: linear(c, ACTION_DIM * cfg.action_bins.max(1), 0.02, vb.pp("head"))?,
             enc: ImageEncoder::new(enc, image_size, c, vb.pp("enc"))?,
             image_size,
+            dropout_state: std::sync::Mutex::new((0, 0)),
         })
     }
 
@@ -232,7 +239,7 @@ impl IcrlModel {
         let pos = self.wpe.narrow(0, p, t)?; // (T, C)
         let mut x = if fused() { crate::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
-            x = candle_nn::ops::dropout(&x, self.cfg.dropout)?;
+            x = self.dropout(&x)?;
         }
         let dropout = train && self.cfg.dropout > 0.0;
         if !want_cache && past.is_none() && fused() && !dropout {
@@ -245,15 +252,40 @@ impl IcrlModel {
         let mut present = Vec::with_capacity(self.h.len());
         for (i, blk) in self.h.iter().enumerate() {
             let (a, kv) = blk.attn.forward(&blk.ln_1.forward(&x)?, &mask, past.and_then(|c| c.get(i)))?;
-            let a = if train && self.cfg.dropout > 0.0 { candle_nn::ops::dropout(&a, self.cfg.dropout)? } else { a };
+            let a = if dropout { self.dropout(&a)? } else { a };
             x = (x + a)?;
             let m = blk.mlp.forward(&blk.ln_2.forward(&x)?)?;
-            let m = if train && self.cfg.dropout > 0.0 { candle_nn::ops::dropout(&m, self.cfg.dropout)? } else { m };
+            let m = if dropout { self.dropout(&m)? } else { m };
             x = (x + m)?;
             present.push(kv);
         }
         let out = self.head.forward(&self.ln_f.forward(&x)?)?; // (B, T, 3) or (B, T, 3 N)
         Ok((out, present))
+    }
+
+    /// Seeds dropout for one draw of the run seeded `run_seed` (the trainer
+    /// calls it per optimiser step and micro-batch): the masks then depend on
+    /// the seed and the draw only, so the same seed gives the same run, and a
+    /// resumed run the masks of an uninterrupted one.
+    pub fn set_dropout_draw(&self, run_seed: u64, draw: u64) {
+        *self.dropout_state.lock().unwrap_or_else(|p| p.into_inner()) = (icrl_env::seed::DROPOUT.at(run_seed, draw), 0);
+    }
+
+    /// Inverted dropout with rate `cfg.dropout`, its mask drawn from the
+    /// model's seeded state (ChaCha8, one stream per mask).
+    fn dropout(&self, x: &Tensor) -> Result<Tensor> {
+        use rand::{Rng, SeedableRng};
+        let p = self.cfg.dropout;
+        let (seed, stream) = {
+            let mut st = self.dropout_state.lock().unwrap_or_else(|p| p.into_inner());
+            st.1 += 1;
+            (st.0, st.1)
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        let keep = 1.0 / (1.0 - p);
+        let mask: Vec<f32> = (0..x.elem_count()).map(|_| if rng.gen::<f32>() < p { 0.0 } else { keep }).collect();
+        x * Tensor::from_vec(mask, x.shape(), x.device())?
     }
 
     /// The bin centres of the discrete head, `(N)`.
@@ -365,6 +397,6 @@ impl IcrlModel {
 /// The additive causal mask `(T, P + T)`: query `i` (absolute position `P + i`)
 /// sees keys `j <= P + i`.
 pub fn causal_mask(t: usize, p: usize, dev: &Device) -> Result<Tensor> {
-    let data: Vec<f32> = (0..t).flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { crate::export::icrl::MASK_VALUE })).collect();
+    let data: Vec<f32> = (0..t).flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { MASK_VALUE })).collect();
     Tensor::from_vec(data, (t, p + t), dev)
 }

@@ -16,8 +16,8 @@
 
 /// Runs `f` on a worker thread of rayon's global pool and returns its
 /// result; the calling thread waits. From inside the pool, `f` runs on the
-/// calling thread. Set `RAYON_NUM_THREADS` (or the config's `threads`)
-/// before the first call: the pool starts with the first parallel work.
+/// calling thread. `RAYON_NUM_THREADS` sizes the global pool; a training run
+/// with the config's `threads` set runs on a pool of its own instead.
 pub fn on_workers<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if rayon::current_thread_index().is_some() {
         return f();

@@ -115,7 +115,7 @@ pub fn run(
     let p = &cfg.pretext;
     let h = cfg.env().horizon;
     let width = encoder.out_dim();
-    let head_params = Params::new(cfg.seed ^ 0x9E7E);
+    let head_params = Params::new(icrl_env::seed::PRETEXT_HEAD.of(cfg.seed));
     let vb = head_params.var_builder(&Device::Cpu).pp("pretext.head");
     let weight = vb.get_with_hints((h * POINT_DIM, width), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?;
     let bias = vb.get_with_hints(h * POINT_DIM, "bias", Init::Const(0.0))?;
@@ -126,7 +126,7 @@ pub fn run(
     let ocfg = OptimConfig { lr: p.lr, min_lr: p.lr / 10.0, warmup_steps: p.steps / 10, weight_decay: cfg.optim.weight_decay, ..OptimConfig::default() };
     let mut opt = AdamW::new(vars.clone(), ocfg.clone())?;
 
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x9E7E_DA7A);
+    let mut rng = ChaCha8Rng::seed_from_u64(icrl_env::seed::PRETEXT_DATA.of(cfg.seed));
     let held_out = test.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3))?;
     let reference = train.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 4))?;
     let evaluate = |m: &PointHead| -> Result<(f64, f64, Vec<f32>)> {

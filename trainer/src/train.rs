@@ -245,11 +245,16 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
 /// returns the final evaluation.
 pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
     cfg.validate()?;
-    if cfg.threads > 0 {
-        std::env::set_var("RAYON_NUM_THREADS", cfg.threads.to_string());
+    // The whole run on a worker of the pool its kernels use (crate::parallel):
+    // a pool of its own with `threads` workers, or rayon's global one.
+    if cfg.threads == 0 {
+        return crate::parallel::on_workers(|| train_on_workers(cfg, out, opts));
     }
-    // The whole run on a worker of the pool its kernels use (crate::parallel).
-    crate::parallel::on_workers(|| train_on_workers(cfg, out, opts))
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| Error::Config(format!("cannot start {} worker threads: {e}", cfg.threads)))?;
+    pool.install(|| train_on_workers(cfg, out, opts))
 }
 
 /// [`train`] after validation, on a rayon worker.
@@ -297,7 +302,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     if cfg.pretext.freeze_encoder {
         learner.encoder().freeze(); // after the pretext stage, which trains it
     }
-    let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, cfg.seed ^ 0xDA7A, batches);
+    let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, icrl_env::seed::TRAIN_DATA.of(cfg.seed), batches);
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -318,9 +323,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let lr = lr_at(&cfg.optim, step, cfg.steps);
         let mut grads: Option<Vec<Option<Tensor>>> = None;
         let mut loss_sum = 0.0f64;
-        for _ in 0..cfg.optim.accumulation {
+        for micro in 0..cfg.optim.accumulation {
             let b = stream.next_batch()?;
             batches += 1;
+            learner.set_dropout_draw(cfg.seed, (step * cfg.optim.accumulation + micro) as u64);
             let loss = learner.loss(&b, true)?;
             let lv = loss.to_scalar::<f32>()?;
             if !lv.is_finite() {
@@ -335,10 +341,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                     .into_iter()
                     .zip(these)
                     .map(|(a, b)| match (a, b) {
-                        (Some(a), Some(b)) => (a + b).ok(),
-                        (a, b) => a.or(b),
+                        (Some(a), Some(b)) => Ok(Some((a + b)?)),
+                        (a, b) => Ok(a.or(b)),
                     })
-                    .collect(),
+                    .collect::<Result<_>>()?,
             });
         }
         let grads = grads.expect("at least one micro-batch");
@@ -380,7 +386,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
             ));
             if let Some((name, _)) = params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
-                return Err(Error::Config(format!("parameter {name} is not finite at step {done}: checkpoint not written")));
+                return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
             }
             let onnx = write_checkpoint(out, cfg, &learner, &params, &opt, done, batches)?;
             last = Some((rec, onnx));

@@ -9,6 +9,8 @@
 //! - `icrl-run compare --icrl m.onnx --maml maml.onnx [--png plot.png]`: distance
 //!   against demonstrated episodes (MAML 0 to 256, ICRL 0 and 1).
 //! - `icrl-run info m.onnx`.
+//! - `icrl-run seal m.onnx ...`: adds the integrity seal (a SHA-256 digest) to
+//!   exports made before sealing, so that damage to them is detected at load.
 //!
 //! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure.
 
@@ -201,6 +203,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Seal exported models made before sealing: add the SHA-256 digest that
+    /// the runtime checks at load (every other byte is kept). A sealed file is
+    /// left as it is; a damaged or unloadable one is refused.
+    Seal {
+        /// The policies (.onnx).
+        #[arg(required = true)]
+        models: Vec<PathBuf>,
+    },
     /// Print a model's metadata and training configuration.
     Info {
         /// The policy (.onnx).
@@ -253,12 +263,58 @@ impl AdaptArgs {
 
 fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
     Ok(match model {
-        Some(p) => IcrlPolicy::load(p)?,
+        Some(p) => load_icrl(p)?,
         None => IcrlPolicy::from_bytes(DEFAULT_MODEL, "<shipped default model>")?,
     })
 }
 
+/// Says so when a model file carries no seal: damage to it cannot be detected.
+fn warn_unsealed(info: &icrl_runtime::ModelInfo, path: &Path) {
+    if info.digest.is_none() {
+        eprintln!("warning: {} carries no integrity seal (exported before sealing), so damage to it cannot be detected; `icrl-run seal {}` adds one", path.display(), path.display());
+    }
+}
+
+fn load_icrl(path: &Path) -> Result<IcrlPolicy> {
+    let p = IcrlPolicy::load(path)?;
+    warn_unsealed(p.info(), path);
+    Ok(p)
+}
+
+fn load_maml(path: &Path) -> Result<MamlPolicy> {
+    let p = MamlPolicy::load(path)?;
+    warn_unsealed(p.info(), path);
+    Ok(p)
+}
+
+/// Loads the bytes as either kind of policy and returns its metadata.
+fn load_any(bytes: &[u8], name: &str) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
+    match IcrlPolicy::from_bytes(bytes, name) {
+        Ok(p) => Ok(p.info().clone()),
+        Err(icrl_runtime::Error::Foreign { .. }) => Ok(MamlPolicy::from_bytes(bytes, name)?.info().clone()),
+        Err(e) => Err(e),
+    }
+}
+
+fn seal(models: &[PathBuf]) -> Result<()> {
+    for path in models {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
+        let sealed = icrl_env::integrity::seal(&bytes).map_err(|d| icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() })?;
+        // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
+        let info = load_any(&sealed, &name)?;
+        if sealed == bytes {
+            eprintln!("{name} is already sealed (sha256 {})", info.digest.unwrap_or_default());
+            continue;
+        }
+        icrl_env::io::write_atomic(path, &sealed)?;
+        eprintln!("sealed {name} (sha256 {})", info.digest.unwrap_or_default());
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
+    icrl_runtime::guard::silence_caught_panics();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -266,12 +322,7 @@ fn main() -> ExitCode {
             if let Some(Exit(code, _)) = e.downcast_ref::<Exit>() {
                 return ExitCode::from(*code);
             }
-            let bad_input = e.chain().any(|c| {
-                matches!(
-                    c.downcast_ref::<icrl_runtime::Error>(),
-                    Some(icrl_runtime::Error::BadInput(_) | icrl_runtime::Error::NotOnnx { .. } | icrl_runtime::Error::Foreign { .. } | icrl_runtime::Error::Io { .. } | icrl_runtime::Error::Env(_))
-                ) || c.downcast_ref::<icrl_env::Error>().is_some()
-            });
+            let bad_input = e.chain().any(|c| c.downcast_ref::<icrl_runtime::Error>().is_some_and(|e| e.is_bad_input()) || c.downcast_ref::<icrl_env::Error>().is_some());
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
@@ -280,7 +331,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Maml { model, tasks, steps, episodes, adapt, json }) => {
-            let maml = MamlPolicy::load(&model)?;
+            let maml = load_maml(&model)?;
             let spec = tasks.spec();
             let adapt = adapt.config(steps)?;
             let record = icrl_runtime::check::maml_record(&maml, &model.display().to_string(), &spec, episodes, adapt).context("while adapting")?;
@@ -299,7 +350,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Some(Command::Compare { icrl, maml, tasks, steps, max_episodes, adapt, png, json }) => {
             let icrl = load(&icrl)?;
-            let maml = MamlPolicy::load(&maml)?;
+            let maml = load_maml(&maml)?;
             let adapt = adapt.config(steps)?;
             if max_episodes > adapt.steps * adapt.batch_episodes {
                 eprintln!(
@@ -347,7 +398,7 @@ fn run(cli: Cli) -> Result<()> {
             let loaded = models
                 .iter()
                 .enumerate()
-                .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), IcrlPolicy::load(p)?)))
+                .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), load_icrl(p)?)))
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false };
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side).context("while drawing the gallery")?;
@@ -366,12 +417,8 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Info { model }) => {
             let bytes = std::fs::read(&model).map_err(|e| icrl_runtime::Error::Io { path: model.display().to_string(), reason: e.to_string() })?;
             let name = model.display().to_string();
-            let info = match IcrlPolicy::from_bytes(&bytes, &name) {
-                Ok(p) => p.info().clone(),
-                Err(icrl_runtime::Error::Foreign { .. }) => MamlPolicy::from_bytes(&bytes, &name)?.info().clone(),
-                Err(e) => return Err(e.into()),
-            };
-            let info = &info;
+            let info = &load_any(&bytes, &name)?;
+            warn_unsealed(info, &model);
             #[derive(Serialize)]
             struct Out<'a> {
                 info: &'a icrl_runtime::ModelInfo,
@@ -382,6 +429,7 @@ fn run(cli: Cli) -> Result<()> {
             icrl_env::say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
             Ok(())
         }
+        Some(Command::Seal { models }) => seal(&models),
         Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, closeness, json }) => {
             let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward };
             eval(&load(&model)?, &spec, closeness, json)

@@ -3,12 +3,16 @@
 //! model wrapper.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
 use candle_core::Tensor;
 use candle_onnx::onnx::{tensor_proto::DataType, GraphProto, ModelProto, OperatorSetIdProto, StringStringEntryProto};
 
+use icrl_env::contract::{ACTION_LAYOUT, FORMAT_NAME, FORMAT_VERSION};
+use prost::Message;
+
 use super::graph::{attr_i, attr_ints, Dim, GraphBuilder};
-use crate::config::EncoderConfig;
+use crate::config::{EncoderConfig, TrainConfig};
 use crate::error::{Error, Result};
 
 /// The ONNX opset the graphs use.
@@ -109,6 +113,45 @@ pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize
 /// A metadata entry.
 pub(crate) fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
     StringStringEntryProto { key: k.to_string(), value: v.to_string() }
+}
+
+/// The metadata of a policy of `kind` (the contract in
+/// [`icrl_env::contract`]): what every kind carries first, then the kind's own
+/// entries, then the provenance (data, seed, step, name and configuration).
+pub(crate) fn policy_metadata(cfg: &TrainConfig, kind: &str, step: usize, own: Vec<StringStringEntryProto>) -> Result<Vec<StringStringEntryProto>> {
+    let env = cfg.env();
+    let mut out = vec![
+        meta("format", FORMAT_NAME),
+        meta("format_version", FORMAT_VERSION),
+        meta("kind", kind),
+        meta("horizon", env.horizon),
+        meta("image_size", env.image_size),
+        meta("obs_layout", to_json(&icrl_env::OBS_LAYOUT)?),
+        meta("action_layout", to_json(&ACTION_LAYOUT)?),
+    ];
+    out.extend(own);
+    out.extend([
+        meta("source", to_json(&cfg.data.corpus.source)?.trim_matches('"')),
+        meta("n_tasks", cfg.data.n),
+        meta("seed", cfg.seed),
+        meta("step", step),
+        meta("name", &cfg.name),
+        meta("config", to_json(cfg)?),
+    ]);
+    Ok(out)
+}
+
+/// A metadata value as JSON.
+pub(crate) fn to_json<T: serde::Serialize + ?Sized>(v: &T) -> Result<String> {
+    serde_json::to_string(v).map_err(|e| Error::Export(e.to_string()))
+}
+
+/// Writes `proto` to `path` sealed with its digest ([`icrl_env::integrity`]),
+/// atomically.
+pub(crate) fn write_sealed(proto: &ModelProto, path: &Path) -> Result<()> {
+    let sealed = icrl_env::integrity::seal(&proto.encode_to_vec()).map_err(|e| Error::Export(format!("sealing {}: {e}", path.display())))?;
+    icrl_env::io::write_atomic(path, &sealed)?;
+    Ok(())
 }
 
 /// Wraps a graph as a model of [`OPSET`] with its metadata.

@@ -15,20 +15,17 @@
 use std::path::Path;
 
 use candle_onnx::onnx::ModelProto;
-use prost::Message;
 
-use super::common::{encoder_graph, meta, model_proto, Ctx, F};
+use super::common::{encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F};
 use super::graph::{attr_i, attr_ints, Dim};
 use crate::config::TrainConfig;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::params::Params;
 
-/// `metadata_props["format"]`.
-pub const FORMAT_NAME: &str = "icrl-onnx";
-/// `metadata_props["format_version"]`: bump on any change of inputs, outputs or meaning.
-pub const FORMAT_VERSION: u32 = 1;
-/// The additive mask value for future positions (also used by the candle model).
-pub const MASK_VALUE: f32 = -1e9;
+pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION};
+use icrl_env::contract::ICRL_KIND;
+
+use crate::model::MASK_VALUE;
 
 /// The ONNX model of the current parameters.
 pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {
@@ -143,17 +140,8 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     x.g.output(&actions, "actions", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::ACTION_DIM)]);
 
     let graph = x.g.finish("icrl_policy")?;
-    let env = cfg.env();
-    let config_json = serde_json::to_string(cfg).map_err(|e| Error::Export(e.to_string()))?;
-    let metadata_props = vec![
-        meta("format", FORMAT_NAME),
-        meta("format_version", FORMAT_VERSION),
-        meta("kind", "icrl-policy"),
-        meta("horizon", env.horizon),
-        meta("image_size", env.image_size),
+    let own = vec![
         meta("episodes", cfg.data.sequence.episodes),
-        meta("obs_layout", serde_json::to_string(&icrl_env::OBS_LAYOUT).expect("layout serialises")),
-        meta("action_layout", "[\"x\",\"y\",\"lift\"]"),
         meta("token_order", "per episode: IMG, o_1..o_H, END; step tokens o_t predict a_t"),
         meta("n_layer", m.n_layer),
         meta("n_head", nh),
@@ -161,20 +149,13 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         meta("head_dim", hd),
         meta("block_size", m.block_size),
         meta("action_head", if m.action_bins == 0 { "linear".to_string() } else { format!("discrete-{} expected-centre [{}, {}]", m.action_bins, m.bin_low, m.bin_high) }),
-        meta("source", serde_json::to_string(&cfg.data.corpus.source).expect("serialises").trim_matches('"')),
-        meta("n_tasks", cfg.data.n),
-        meta("pairing", serde_json::to_string(&cfg.data.sequence.pairing).expect("serialises").trim_matches('"')),
-        meta("seed", cfg.seed),
-        meta("step", step),
-        meta("name", &cfg.name),
-        meta("config", config_json),
+        meta("pairing", to_json(&cfg.data.sequence.pairing)?.trim_matches('"')),
     ];
+    let metadata_props = policy_metadata(cfg, ICRL_KIND, step, own)?;
     Ok(model_proto(graph, metadata_props, "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md"))
 }
 
 /// Writes the policy as `path` (atomically).
 pub fn export_onnx(params: &Params, cfg: &TrainConfig, step: usize, path: &Path) -> Result<()> {
-    let proto = icrl_model_proto(params, cfg, step)?;
-    icrl_env::io::write_atomic(path, &proto.encode_to_vec())?;
-    Ok(())
+    write_sealed(&icrl_model_proto(params, cfg, step)?, path)
 }

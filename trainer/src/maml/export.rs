@@ -15,18 +15,16 @@
 use std::path::Path;
 
 use candle_onnx::onnx::ModelProto;
-use prost::Message;
 
 use super::model::{layer_widths, weight_names};
 use crate::config::TrainConfig;
 use crate::error::Result;
-use crate::export::common::{encoder_graph, meta, model_proto, Ctx, F};
+use crate::export::common::{encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F};
 use crate::export::graph::{attr_i, attr_ints, Dim};
-use crate::export::{FORMAT_NAME, FORMAT_VERSION};
 use crate::params::Params;
 
 /// `metadata_props["kind"]` of a MAML policy.
-pub const KIND: &str = "maml-policy";
+pub const KIND: &str = icrl_env::contract::MAML_KIND;
 
 /// The ONNX model of the current parameters.
 pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {
@@ -114,38 +112,22 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     }
 
     let graph = x.g.finish("maml_policy")?;
-    let env = cfg.env();
-    let config_json = serde_json::to_string(cfg).map_err(|e| crate::Error::Export(e.to_string()))?;
     let lr0 = weights.get("maml.log_inner_lr").map(|t| t.flatten_all().and_then(|t| t.to_vec1::<f32>())).transpose()?.map_or(q.inner_lr, |v| (v[0] as f64).exp());
-    let metadata_props = vec![
-        meta("format", FORMAT_NAME),
-        meta("format_version", FORMAT_VERSION),
-        meta("kind", KIND),
-        meta("horizon", env.horizon),
-        meta("image_size", env.image_size),
-        meta("obs_layout", serde_json::to_string(&icrl_env::OBS_LAYOUT).expect("layout serialises")),
-        meta("history_layout", serde_json::to_string(&icrl_env::history::history_layout()).expect("layout serialises")),
-        meta("action_layout", "[\"x\",\"y\",\"lift\"]"),
+    let own = vec![
+        meta("history_layout", to_json(&icrl_env::history::history_layout())?),
         meta("embed_dim", e),
-        meta("mlp_widths", serde_json::to_string(&widths).expect("serialises")),
+        meta("mlp_widths", to_json(&widths)?),
         meta("inner_lr", lr0),
         meta("adapt_steps", q.eval_adapt_steps),
         meta("first_order", q.first_order),
-        meta("source", serde_json::to_string(&cfg.data.corpus.source).expect("serialises").trim_matches('"')),
-        meta("n_tasks", cfg.data.n),
-        meta("seed", cfg.seed),
-        meta("step", step),
-        meta("name", &cfg.name),
-        meta("config", config_json),
     ];
+    let metadata_props = policy_metadata(cfg, KIND, step, own)?;
     Ok(model_proto(graph, metadata_props, "MAML policy and its adaptation step for the Omniglot stroke environment; see docs/onnx-contract.md"))
 }
 
 /// Writes the policy as `path` (atomically).
 pub fn export_onnx(params: &Params, cfg: &TrainConfig, step: usize, path: &Path) -> Result<()> {
-    let proto = maml_model_proto(params, cfg, step)?;
-    icrl_env::io::write_atomic(path, &proto.encode_to_vec())?;
-    Ok(())
+    write_sealed(&maml_model_proto(params, cfg, step)?, path)
 }
 
 /// A deterministic input (a synthetic held-out episode: its goal image, its 50
