@@ -149,6 +149,15 @@ pub fn seal(bytes: &[u8]) -> Result<Vec<u8>, Damage> {
     }
 }
 
+/// The bytes of a correctly sealed file without its seal: the file as it was
+/// before [`seal`]. `None` when the file is not sealed or is damaged.
+pub fn unsealed_body(bytes: &[u8]) -> Option<&[u8]> {
+    match verify(bytes) {
+        Ok(Integrity::Verified { .. }) => Some(&bytes[marker().len()..bytes.len() - digest_len()]),
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,7 +174,8 @@ mod tests {
         assert_eq!(seal(&sealed).unwrap(), sealed);
         assert_eq!(verify(&body()), Ok(Integrity::Unsealed));
         // The original bytes are kept between the two entries.
-        assert_eq!(&sealed[marker().len()..sealed.len() - digest_len()], &body()[..]);
+        assert_eq!(unsealed_body(&sealed), Some(&body()[..]));
+        assert_eq!(unsealed_body(&body()), None);
     }
 
     #[test]

@@ -1,1 +1,8 @@
-//! Workspace-level tests live in `tests/tests/`.
+//! # icrl-tests
+//!
+//! The workspace's own tests (under `tests/`) and [`fuzz`], the seeded
+//! mutation fuzzer over every input the project reads, run briefly by the
+//! ordinary test run and at length by the `icrl-fuzz` binary.
+#![warn(missing_docs)]
+
+pub mod fuzz;

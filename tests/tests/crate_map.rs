@@ -1,5 +1,6 @@
 //! The crate map of the README holds: `env` has no ML dependency, `runtime` never
-//! depends on candle, and nothing depends on `trainer`.
+//! depends on candle, and only the sweep (and this unpublished test crate,
+//! whose fuzz harness feeds every crate) depends on `trainer`.
 
 use std::process::Command;
 
@@ -37,7 +38,7 @@ fn runtime_never_depends_on_candle_or_the_trainer() {
 }
 
 #[test]
-fn only_the_sweep_depends_on_the_trainer_and_nothing_on_the_sweep() {
+fn only_the_sweep_and_the_test_crate_depend_on_the_trainer_and_nothing_on_the_sweep() {
     let out = Command::new(env!("CARGO"))
         .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-i", "icrl-trainer", "--workspace"])
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
@@ -47,7 +48,16 @@ fn only_the_sweep_depends_on_the_trainer_and_nothing_on_the_sweep() {
     let mut users = names(&String::from_utf8(out.stdout).expect("utf-8"));
     users.sort();
     users.dedup();
-    assert_eq!(users, ["icrl-sweep", "icrl-trainer"], "who depends on the trainer");
+    assert_eq!(users, ["icrl-sweep", "icrl-tests", "icrl-trainer"], "who depends on the trainer");
+    let out = Command::new(env!("CARGO"))
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-i", "icrl-sweep", "--workspace"])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .expect("cargo tree runs");
+    let mut sweep_users = names(&String::from_utf8(out.stdout).expect("utf-8"));
+    sweep_users.sort();
+    sweep_users.dedup();
+    assert_eq!(sweep_users, ["icrl-sweep", "icrl-tests"], "who depends on the sweep");
     let sweep = names(&tree("icrl-sweep"));
     for needed in ["icrl-trainer", "icrl-runtime", "icrl-env"] {
         assert!(sweep.iter().any(|d| d == needed), "icrl-sweep uses {needed} as a library");

@@ -1,0 +1,70 @@
+//! `icrl-fuzz`: the long run of the fuzz harness (`icrl_tests::fuzz`).
+//!
+//! `cargo run -p icrl-tests --bin icrl-fuzz -- --cases 1000000 --seed 1`
+//! prints a table per target and exits 1 when any case panicked or a damaged
+//! sealed model was accepted (each failure with its seed and case index, which
+//! `--start I --cases 1` replays).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use clap::Parser;
+use icrl_tests::fuzz::{run, Corpus, Target};
+
+/// The fuzz harness's long run.
+#[derive(Parser)]
+#[command(name = "icrl-fuzz")]
+struct Cli {
+    /// Cases to run.
+    #[arg(long, default_value_t = 100_000)]
+    cases: u64,
+    /// The run's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The first case's index (to replay a failure).
+    #[arg(long, default_value_t = 0)]
+    start: u64,
+    /// Worker threads; default: the machine's cores.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// The repository root (where examples/, models/ and sweeps/ are).
+    #[arg(long, default_value = ".")]
+    root: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let corpus = match Corpus::load(&cli.root) {
+        Ok(c) => Arc::new(c),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let bar = indicatif::ProgressBar::new(cli.cases);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} cases  [{elapsed_precise} < {eta_precise}, {per_sec}]").expect("valid template"));
+    bar.set_draw_target(indicatif::ProgressDrawTarget::stderr_with_hz(2));
+    let ticker = bar.clone();
+    let t0 = std::time::Instant::now();
+    let tally = run(corpus, cli.seed, cli.start, cli.cases, threads, Arc::new(move || ticker.inc(1)));
+    bar.finish_and_clear();
+    println!("seed {}, cases {}..{}, {threads} threads, {:.0} s", cli.seed, cli.start, cli.start + cli.cases, t0.elapsed().as_secs_f64());
+    println!("{:<14} {:>10} {:>10} {:>10}", "target", "cases", "accepted", "refused");
+    for t in Target::ALL {
+        let (n, a, r) = tally.per_target.get(&t).copied().unwrap_or_default();
+        println!("{:<14} {n:>10} {a:>10} {r:>10}", format!("{t:?}"));
+    }
+    let panics = tally.failures.iter().filter(|f| matches!(f.2, icrl_tests::fuzz::Outcome::Panicked(_))).count();
+    let damaged = tally.failures.len() - panics;
+    println!("{} cases, {panics} panics, {damaged} damaged models accepted; {} panics inside tract caught at the boundary and refused", tally.cases, tally.caught_panics);
+    for (i, t, o) in tally.failures.iter().take(20) {
+        println!("FAIL case {i} ({t:?}, seed {}): {o:?}; replay: icrl-fuzz --seed {} --start {i} --cases 1", cli.seed, cli.seed);
+    }
+    if tally.failures.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}

@@ -1,0 +1,425 @@
+//! A seeded mutation fuzzer over everything a user feeds the project: demo
+//! files, stroke files, training configs and `--set` overrides, sweep files,
+//! and ONNX model bytes (the shipped model sealed, and the same model with its
+//! seal stripped, so that tract itself sees damaged graphs).
+//!
+//! Each case `i` of a run with seed `s` is a pure function of `(s, i)`: a
+//! failure prints both and replays alone. A case passes when the entry point
+//! returns (accepting or refusing the input with an error) and fails when it
+//! panics, or when a damaged sealed model is accepted.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::Value;
+
+/// What a case feeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Target {
+    /// A demo file, parsed and, when accepted, rolled out by the shipped model.
+    Demo,
+    /// An Omniglot stroke file, parsed and turned into a drawing.
+    Strokes,
+    /// A training config (TOML) and a `--set` override.
+    Config,
+    /// A sweep file, parsed and expanded into its points.
+    Sweep,
+    /// The sealed shipped model's bytes: any accepted mutant is damage let through.
+    SealedModel,
+    /// The shipped model with its seal stripped: tract parses and plans the
+    /// damage; a mutant that loads is rolled out once.
+    UnsealedModel,
+}
+
+impl Target {
+    /// Every target, in the order reports list them.
+    pub const ALL: [Target; 6] = [Target::Demo, Target::Strokes, Target::Config, Target::Sweep, Target::SealedModel, Target::UnsealedModel];
+
+    /// How often a case picks the target, per 1000: the cheap parsers most,
+    /// the model loads (tract planning, ~0.1 s) least.
+    fn weight(self) -> u32 {
+        match self {
+            Target::Demo => 100,
+            Target::Strokes => 250,
+            Target::Config => 250,
+            Target::Sweep => 200,
+            Target::SealedModel => 195,
+            Target::UnsealedModel => 5,
+        }
+    }
+
+    fn pick(rng: &mut ChaCha8Rng) -> Target {
+        let mut r = rng.gen_range(0..1000);
+        for t in Target::ALL {
+            if r < t.weight() {
+                return t;
+            }
+            r -= t.weight();
+        }
+        unreachable!("the weights sum to 1000")
+    }
+}
+
+/// How one case ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    /// The input was accepted (and, where it applies, run).
+    Accepted,
+    /// The input was refused with an error message.
+    Refused,
+    /// A panic inside a dependency (tract), caught at the runtime's boundary
+    /// and reported as an error naming the file and stage: a refusal.
+    CaughtPanic,
+    /// A panic escaped the entry point: a bug.
+    Panicked(String),
+    /// A damaged sealed model loaded: a bug.
+    DamageAccepted,
+}
+
+impl Outcome {
+    /// True for the outcomes that fail the fuzz run.
+    pub fn is_failure(&self) -> bool {
+        matches!(self, Outcome::Panicked(_) | Outcome::DamageAccepted)
+    }
+}
+
+/// The unmutated inputs, loaded once.
+pub struct Corpus {
+    demo: String,
+    strokes: String,
+    config: String,
+    sweep: String,
+    sealed: Vec<u8>,
+    unsealed: Vec<u8>,
+    policy: icrl_runtime::IcrlPolicy,
+    root: PathBuf,
+}
+
+/// A stroke file written out by hand (three strokes of a made-up character).
+const STROKES: &str = "START\n10.5,-20.25,0\n12,-22,16\n14.75,-25.5,33\n18,-27,50\nBREAK\n30,-10,66\n31,-40,83\n32,-70,100\nBREAK\n50,-50,116\n60,-50,133\n70,-52,150\n80,-55,166\nBREAK\n";
+
+/// The `--set` overrides a config case may apply.
+const OVERRIDES: [&str; 6] = ["optim.lr=3e-4", "data.n=16", "model.n_layer=1", "data.sequence.input_noise_max=0.05", "eval.tasks=10", "seed=3"];
+
+impl Corpus {
+    /// Reads the inputs from the repository at `root`.
+    pub fn load(root: &Path) -> anyhow::Result<Corpus> {
+        let read = |p: &str| std::fs::read_to_string(root.join(p)).map_err(|e| anyhow::anyhow!("{p}: {e}"));
+        let sealed = std::fs::read(root.join("models/tiny-synthetic/model.onnx"))?;
+        let unsealed = icrl_env::integrity::unsealed_body(&sealed).ok_or_else(|| anyhow::anyhow!("the shipped model is not sealed"))?.to_vec();
+        let policy = icrl_runtime::IcrlPolicy::from_bytes(&sealed, "shipped model")?;
+        Ok(Corpus {
+            demo: read("examples/demo.json")?,
+            strokes: STROKES.to_string(),
+            config: read("trainer/configs/tiny.toml")?,
+            sweep: read("sweeps/smoke.toml")?,
+            sealed,
+            unsealed,
+            policy,
+            root: root.to_path_buf(),
+        })
+    }
+}
+
+/// The RNG of case `index` of the run seeded `seed`.
+fn case_rng(seed: u64, index: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index);
+    rng
+}
+
+/// Byte-level damage: flips, overwrites, deletions, insertions, truncation.
+pub fn mutate_bytes(bytes: &mut Vec<u8>, rng: &mut ChaCha8Rng) {
+    let edits = 1 + rng.gen_range(0..3);
+    for _ in 0..edits {
+        let n = bytes.len();
+        match rng.gen_range(0..7) {
+            _ if n == 0 => bytes.push(rng.gen()),
+            0 => {
+                let i = rng.gen_range(0..n);
+                bytes[i] ^= 1 << rng.gen_range(0..8);
+            }
+            1 => {
+                let i = rng.gen_range(0..n);
+                bytes[i] = *[0u8, 0xff, 0x7f, 0x80, b'9', b'-', b'"', b'\n'].choose(rng).expect("non-empty");
+            }
+            2 => {
+                let i = rng.gen_range(0..n);
+                let len = rng.gen_range(1..=(n - i).min(64));
+                bytes.drain(i..i + len);
+            }
+            3 => {
+                let i = rng.gen_range(0..=n);
+                let extra: Vec<u8> = (0..rng.gen_range(1..16)).map(|_| rng.gen()).collect();
+                bytes.splice(i..i, extra);
+            }
+            4 => bytes.truncate(rng.gen_range(0..n)),
+            5 => {
+                let i = rng.gen_range(0..n);
+                let len = rng.gen_range(1..=(n - i).min(32));
+                let chunk = bytes[i..i + len].to_vec();
+                let j = rng.gen_range(0..=bytes.len());
+                bytes.splice(j..j, chunk);
+            }
+            _ => {
+                // A flip inside a float: sign, exponent or mantissa of a weight.
+                let i = rng.gen_range(0..n);
+                bytes[i] = bytes[i].wrapping_add(rng.gen_range(1..=255));
+            }
+        }
+    }
+}
+
+/// A strange value for a JSON or TOML field.
+fn odd_json(rng: &mut ChaCha8Rng) -> Value {
+    match rng.gen_range(0..10) {
+        0 => Value::Null,
+        1 => Value::Bool(rng.gen()),
+        2 => serde_json::json!(1e308),
+        3 => serde_json::json!(-1e308),
+        4 => serde_json::json!(u64::MAX),
+        5 => serde_json::json!(-1),
+        6 => serde_json::json!(0),
+        7 => Value::String(["", "NaN", "inf", "-inf", "1e999", "\u{0}"].choose(rng).expect("non-empty").to_string()),
+        8 => Value::Array(vec![]),
+        _ => serde_json::json!({}),
+    }
+}
+
+/// Visits a random node of `v` and mutates it: deletes a key or element,
+/// swaps its type, sets a strange value, or scales a number.
+fn mutate_json(v: &mut Value, rng: &mut ChaCha8Rng, depth: usize) {
+    let descend = depth < 6 && rng.gen_bool(0.7);
+    match v {
+        Value::Object(map) if !map.is_empty() => {
+            let keys: Vec<String> = map.keys().cloned().collect();
+            let k = keys.choose(rng).expect("non-empty").clone();
+            if descend {
+                mutate_json(map.get_mut(&k).expect("key exists"), rng, depth + 1);
+            } else if rng.gen_bool(0.5) {
+                map.remove(&k);
+            } else {
+                map.insert(k, odd_json(rng));
+            }
+        }
+        Value::Array(items) if !items.is_empty() => {
+            let i = rng.gen_range(0..items.len());
+            if descend {
+                mutate_json(&mut items[i], rng, depth + 1);
+            } else {
+                match rng.gen_range(0..3) {
+                    0 => {
+                        items.remove(i);
+                    }
+                    1 => items.truncate(i),
+                    _ => items[i] = odd_json(rng),
+                }
+            }
+        }
+        Value::Number(n) => {
+            let x = n.as_f64().unwrap_or(0.0);
+            *v = match rng.gen_range(0..3) {
+                0 => serde_json::json!(x * 1e6),
+                1 => serde_json::json!(-x),
+                _ => odd_json(rng),
+            };
+        }
+        _ => *v = odd_json(rng),
+    }
+}
+
+/// A mutant of a text input: structure-aware (JSON or TOML values) or bytes.
+fn mutate_text(text: &str, rng: &mut ChaCha8Rng, structured: impl Fn(&str, &mut ChaCha8Rng) -> Option<String>) -> String {
+    if rng.gen_bool(0.6) {
+        if let Some(s) = structured(text, rng) {
+            return s;
+        }
+    }
+    let mut b = text.as_bytes().to_vec();
+    mutate_bytes(&mut b, rng);
+    String::from_utf8_lossy(&b).into_owned()
+}
+
+fn json_mutant(text: &str, rng: &mut ChaCha8Rng) -> Option<String> {
+    let mut v: Value = serde_json::from_str(text).ok()?;
+    for _ in 0..rng.gen_range(1..4) {
+        mutate_json(&mut v, rng, 0);
+    }
+    Some(v.to_string())
+}
+
+fn toml_mutant(text: &str, rng: &mut ChaCha8Rng) -> Option<String> {
+    let t: toml::Value = toml::from_str(text).ok()?;
+    let mut v = serde_json::to_value(&t).ok()?;
+    for _ in 0..rng.gen_range(1..3) {
+        mutate_json(&mut v, rng, 0);
+    }
+    // Values TOML cannot hold (null, huge integers) make the mutant unwritable: use bytes then.
+    let back: toml::Value = serde_json::from_value(v).ok()?;
+    toml::to_string(&back).ok()
+}
+
+/// Runs `f`, reporting an escaped panic as [`Outcome::Panicked`].
+fn contained(f: impl FnOnce() -> Outcome) -> Outcome {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let msg = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_default();
+        Outcome::Panicked(msg)
+    })
+}
+
+fn verdict<T, E>(r: Result<T, E>) -> Outcome {
+    if r.is_ok() {
+        Outcome::Accepted
+    } else {
+        Outcome::Refused
+    }
+}
+
+/// A refusal by the runtime, telling caught panics apart.
+fn runtime_refusal(e: &icrl_runtime::Error) -> Outcome {
+    match e {
+        icrl_runtime::Error::Panicked { .. } => Outcome::CaughtPanic,
+        _ => Outcome::Refused,
+    }
+}
+
+fn runtime_verdict<T>(r: Result<T, icrl_runtime::Error>) -> Outcome {
+    match r {
+        Ok(_) => Outcome::Accepted,
+        Err(e) => runtime_refusal(&e),
+    }
+}
+
+/// Runs case `index` of the run seeded `seed` on a target of its own choosing.
+pub fn run_case(corpus: &Corpus, seed: u64, index: u64) -> (Target, Outcome) {
+    let mut rng = case_rng(seed, index);
+    let target = Target::pick(&mut rng);
+    (target, run_target(corpus, target, &mut rng))
+}
+
+/// Runs one mutant of `target`'s input.
+pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outcome {
+    match target {
+        Target::Demo => {
+            let text = mutate_text(&corpus.demo, rng, json_mutant);
+            contained(|| {
+                runtime_verdict(icrl_env::DemoFile::parse(&text, "fuzzed demo").map_err(icrl_runtime::Error::from).and_then(|d| icrl_runtime::run_demo(&corpus.policy, &d)))
+            })
+        }
+        Target::Strokes => {
+            let text = mutate_text(&corpus.strokes, rng, |_, _| None);
+            contained(|| verdict(icrl_env::stroke_file::parse(&text, "fuzzed strokes").and_then(|s| icrl_env::stroke_file::to_drawing(&s).validate().map(|_| ()))))
+        }
+        Target::Config => {
+            let text = mutate_text(&corpus.config, rng, toml_mutant);
+            let mut set = OVERRIDES.choose(rng).expect("non-empty").as_bytes().to_vec();
+            if rng.gen_bool(0.5) {
+                mutate_bytes(&mut set, rng);
+            }
+            let set = String::from_utf8_lossy(&set).into_owned();
+            contained(|| verdict(icrl_trainer::config::TrainConfig::from_toml(&text, "fuzzed config").and_then(|c| c.with_overrides(&[set]))))
+        }
+        Target::Sweep => {
+            let text = mutate_text(&corpus.sweep, rng, toml_mutant);
+            let file = corpus.root.join("sweeps/fuzzed.toml");
+            contained(|| verdict(icrl_sweep::spec::SweepFile::parse(&text, "fuzzed sweep").and_then(|s| icrl_sweep::Plan::expand(s, &file, &corpus.root))))
+        }
+        Target::SealedModel => {
+            let mut b = corpus.sealed.clone();
+            mutate_bytes(&mut b, rng);
+            while b == corpus.sealed {
+                mutate_bytes(&mut b, rng); // an edit that wrote the byte already there
+            }
+            contained(|| match icrl_runtime::IcrlPolicy::from_bytes(&b, "fuzzed sealed model") {
+                Ok(_) => Outcome::DamageAccepted,
+                Err(e) => runtime_refusal(&e),
+            })
+        }
+        Target::UnsealedModel => {
+            let mut b = corpus.unsealed.clone();
+            mutate_bytes(&mut b, rng);
+            contained(|| match icrl_runtime::IcrlPolicy::from_bytes(&b, "fuzzed unsealed model") {
+                Ok(p) => match icrl_env::DemoFile::parse(&corpus.demo, "demo") {
+                    Ok(d) => runtime_verdict(icrl_runtime::run_demo(&p, &d)),
+                    Err(_) => Outcome::Refused,
+                },
+                Err(e) => runtime_refusal(&e),
+            })
+        }
+    }
+}
+
+/// Counts of one run.
+#[derive(Debug, Clone, Default)]
+pub struct Tally {
+    /// Cases run.
+    pub cases: u64,
+    /// Per target: (cases, accepted, refused).
+    pub per_target: std::collections::BTreeMap<Target, (u64, u64, u64)>,
+    /// Refusals that were panics inside tract caught at the boundary.
+    pub caught_panics: u64,
+    /// The failing cases: (index, target, outcome).
+    pub failures: Vec<(u64, Target, Outcome)>,
+}
+
+impl Tally {
+    fn add(&mut self, index: u64, target: Target, outcome: Outcome) {
+        self.cases += 1;
+        let e = self.per_target.entry(target).or_default();
+        e.0 += 1;
+        match &outcome {
+            Outcome::Accepted => e.1 += 1,
+            Outcome::Refused => e.2 += 1,
+            Outcome::CaughtPanic => {
+                e.2 += 1;
+                self.caught_panics += 1;
+            }
+            _ => self.failures.push((index, target, outcome)),
+        }
+    }
+
+    fn merge(&mut self, other: Tally) {
+        self.cases += other.cases;
+        self.caught_panics += other.caught_panics;
+        for (t, (n, a, r)) in other.per_target {
+            let e = self.per_target.entry(t).or_default();
+            e.0 += n;
+            e.1 += a;
+            e.2 += r;
+        }
+        self.failures.extend(other.failures);
+        self.failures.sort_by_key(|f| f.0);
+    }
+}
+
+/// Runs cases `start..start + cases` on `threads` threads; `on_case` is called
+/// after each (for a progress bar).
+pub fn run(corpus: Arc<Corpus>, seed: u64, start: u64, cases: u64, threads: usize, on_case: Arc<dyn Fn() + Send + Sync>) -> Tally {
+    icrl_runtime::guard::silence_caught_panics();
+    let threads = threads.max(1) as u64;
+    let handles: Vec<_> = (0..threads)
+        .map(|w| {
+            let (corpus, on_case) = (corpus.clone(), on_case.clone());
+            std::thread::spawn(move || {
+                let mut tally = Tally::default();
+                let mut i = start + w;
+                while i < start + cases {
+                    let (t, o) = run_case(&corpus, seed, i);
+                    tally.add(i, t, o);
+                    on_case();
+                    i += threads;
+                }
+                tally
+            })
+        })
+        .collect();
+    let mut total = Tally::default();
+    for h in handles {
+        total.merge(h.join().expect("a fuzz worker panicked outside a case"));
+    }
+    total
+}
