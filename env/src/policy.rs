@@ -52,11 +52,30 @@ pub trait Policy {
     fn observe_task(&mut self, _task: &Task) {}
 }
 
+/// A fixed action sequence played from the start of every episode (past its
+/// end: the default action). Behind the expert and the mean policy.
+#[derive(Debug, Default, Clone)]
+struct Replay {
+    actions: Vec<Action>,
+    t: usize,
+}
+
+impl Replay {
+    fn restart(&mut self) {
+        self.t = 0;
+    }
+
+    fn next(&mut self) -> Action {
+        let a = self.actions.get(self.t).copied().unwrap_or_default();
+        self.t += 1;
+        a
+    }
+}
+
 /// The optimal policy: emits `a*_t` (an oracle; distance 0).
 #[derive(Debug, Default, Clone)]
 pub struct ExpertPolicy {
-    actions: Vec<Action>,
-    t: usize,
+    replay: Replay,
 }
 
 impl Policy for ExpertPolicy {
@@ -64,23 +83,21 @@ impl Policy for ExpertPolicy {
         "expert".into()
     }
     fn reset(&mut self) -> Result<()> {
-        self.t = 0;
+        self.replay.restart();
         Ok(())
     }
     fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
-        self.t = 0;
+        self.replay.restart();
         Ok(())
     }
     fn act(&mut self, _obs: &Observation) -> Result<Action> {
-        let a = self.actions.get(self.t).copied().unwrap_or_default();
-        self.t += 1;
-        Ok(a)
+        Ok(self.replay.next())
     }
     fn end_episode(&mut self, _last: &Observation) -> Result<()> {
         Ok(())
     }
     fn observe_task(&mut self, task: &Task) {
-        self.actions = task.expert_actions();
+        self.replay.actions = task.expert_actions();
     }
 }
 
@@ -130,8 +147,7 @@ impl Policy for CopyPolicy {
 /// of tasks (the training pool).
 #[derive(Debug, Clone)]
 pub struct MeanPolicy {
-    mean: Vec<Action>,
-    t: usize,
+    replay: Replay,
 }
 
 impl MeanPolicy {
@@ -153,12 +169,12 @@ impl MeanPolicy {
         }
         let n = n.max(1) as f64;
         let mean = sum.iter().map(|s| Action { x: (s[0] / n) as f32, y: (s[1] / n) as f32, lift: (s[2] / n) as f32 }).collect();
-        MeanPolicy { mean, t: 0 }
+        MeanPolicy { replay: Replay { actions: mean, t: 0 } }
     }
 
     /// The mean action per step.
     pub fn actions(&self) -> &[Action] {
-        &self.mean
+        &self.replay.actions
     }
 }
 
@@ -167,17 +183,15 @@ impl Policy for MeanPolicy {
         "mean".into()
     }
     fn reset(&mut self) -> Result<()> {
-        self.t = 0;
+        self.replay.restart();
         Ok(())
     }
     fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
-        self.t = 0;
+        self.replay.restart();
         Ok(())
     }
     fn act(&mut self, _obs: &Observation) -> Result<Action> {
-        let a = self.mean.get(self.t).copied().unwrap_or_default();
-        self.t += 1;
-        Ok(a)
+        Ok(self.replay.next())
     }
     fn end_episode(&mut self, _last: &Observation) -> Result<()> {
         Ok(())

@@ -27,16 +27,18 @@ use crate::maml::{AdaptConfig, MamlPolicy};
 pub const EVAL_FORMAT_VERSION: u32 = 1;
 /// Max relative error of a backend-test data set replayed in tract (DESIGN section 5).
 pub const DATA_SET_TOLERANCE: f64 = 1e-4;
-/// Default tolerance on a recorded mean distance (absolute). A re-evaluation
-/// on the same seeds is deterministic on one host (measured difference 0 on
-/// the shipped models); across hosts, kernels that round differently move
-/// closed-loop trajectories a little. 1e-3 is about half the smallest
-/// recorded half-width of a 95% interval (0.0020, `models/tiny-synthetic`'s
-/// one-shot), so a change the interval would hide still fails.
-pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+/// Default tolerance on a recorded mean distance (absolute), from the
+/// variation measured across the runtime's ISA paths: re-evaluating the four
+/// shipped models with tract on AVX-512, capped at AVX2+FMA and capped below
+/// AVX (`TRACT_CPU_ISA`, docs/HARDENING.md) moved no recorded mean by more
+/// than 1.95e-7 (MAML after 16 steps, no-AVX path) and no one-shot mean by
+/// more than 3.4e-9. 2e-5 is 100 times the largest shift, and 100 times
+/// smaller than the smallest 95% half-width recorded (0.0020), so a real
+/// change fails long before an interval would show it.
+pub const DEFAULT_TOLERANCE: f64 = 2e-5;
 /// Default tolerance on each step of the recorded one-shot curve (absolute):
-/// a per-step mean is over the tasks of one step only, so it moves more.
-pub const DEFAULT_CURVE_TOLERANCE: f64 = 5e-3;
+/// the same measurement moved no per-step mean by more than 2.5e-8.
+pub const DEFAULT_CURVE_TOLERANCE: f64 = 2e-5;
 
 /// Tolerances given on the command line (they override `eval.json`'s).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

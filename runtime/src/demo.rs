@@ -7,7 +7,7 @@ use icrl_env::{Action, DemoFile, EnvConfig, Observation, Policy, StrokeEnv};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::icrl::IcrlPolicy;
+use crate::icrl::{IcrlPolicy, Session};
 
 /// What a demo rollout produced.
 #[derive(Debug, Clone, Serialize)]
@@ -44,14 +44,19 @@ pub fn demo_observations(demo: &DemoFile) -> (Vec<Observation>, Observation) {
 /// Without a known target the rewards fed back are the demonstration's mean
 /// reward (what an expert-trained model expects; DESIGN section 6).
 pub fn run_demo(policy: &IcrlPolicy, demo: &DemoFile) -> Result<DemoRollout> {
-    let info = policy.info();
+    run_demo_in(policy.session(), demo)
+}
+
+/// [`run_demo`] in a given session (e.g. [`IcrlPolicy::session_without_cache`],
+/// which recomputes the whole context at every step).
+pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRollout> {
+    let info = session.policy().info();
     if demo.horizon != info.horizon {
         return Err(Error::BadInput(format!("the demo's horizon is {}, the model's {}", demo.horizon, info.horizon)));
     }
     if demo.image_size != info.image_size {
         return Err(Error::BadInput(format!("the demo's image size is {}, the model's {}", demo.image_size, info.image_size)));
     }
-    let mut session = policy.session();
     session.reset()?;
     let (steps, end) = demo_observations(demo);
     session.observe_episode(&demo.demo_goal(), &steps, &end)?;

@@ -20,10 +20,21 @@ pub struct IcrlPolicy {
     file: String,
     encoder: Plan,
     decoder: Plan,
-    /// Graph-input index of each named input, per plan.
-    enc_inputs: Vec<String>,
-    dec_inputs: Vec<String>,
+    /// What each graph input is, in graph order (resolved once at load).
+    slots: Vec<Slot>,
     dec_outputs: Vec<String>,
+}
+
+/// One graph input of an ICRL file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Slot {
+    Image,
+    TokenFeatures,
+    TokenIsImage,
+    TokenImageEmbedding,
+    /// A cached key or value: its index in the decoder's outputs
+    /// (`actions`, then `present.{i}.key`, `present.{i}.value` per layer).
+    Past(usize),
 }
 
 impl IcrlPolicy {
@@ -52,6 +63,29 @@ impl IcrlPolicy {
         if let Some(missing) = wanted.iter().find(|w| !inputs.contains(w)) {
             return Err(Error::Foreign { path: name.to_string(), reason: format!("the graph has no input {missing:?}") });
         }
+        let slots = inputs
+            .iter()
+            .map(|n| {
+                Ok(match n.as_str() {
+                    IMAGE => Slot::Image,
+                    TOKEN_FEATURES => Slot::TokenFeatures,
+                    TOKEN_IS_IMAGE => Slot::TokenIsImage,
+                    TOKEN_IMAGE_EMBEDDING => Slot::TokenImageEmbedding,
+                    other => match (0..info.n_layer).find_map(|i| {
+                        if other == contract::past_key(i) {
+                            Some(1 + 2 * i)
+                        } else if other == contract::past_value(i) {
+                            Some(2 + 2 * i)
+                        } else {
+                            None
+                        }
+                    }) {
+                        Some(k) => Slot::Past(k),
+                        None => return Err(Error::Foreign { path: name.to_string(), reason: format!("unexpected graph input {other:?}") }),
+                    },
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let model = parse_model(&proto, name)?;
         let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
 
@@ -92,7 +126,7 @@ impl IcrlPolicy {
             &dec_outputs,
             name,
         )?;
-        Ok(IcrlPolicy { info, file: name.to_string(), encoder, decoder, enc_inputs: inputs.clone(), dec_inputs: inputs, dec_outputs })
+        Ok(IcrlPolicy { info, file: name.to_string(), encoder, decoder, slots, dec_outputs })
     }
 
     /// The model's metadata.
@@ -117,15 +151,15 @@ impl IcrlPolicy {
         self.info.check_goal(goal)?;
         let (c, h, hd) = (self.info.n_embd, self.info.n_head, self.info.head_dim());
         let inputs: TVec<TValue> = self
-            .enc_inputs
+            .slots
             .iter()
-            .map(|n| -> Result<TValue> {
-                Ok(match n.as_str() {
-                    IMAGE => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
-                    TOKEN_FEATURES => zeros(&[1, 0, OBS_DIM]),
-                    TOKEN_IS_IMAGE => zeros(&[1, 0, 1]),
-                    TOKEN_IMAGE_EMBEDDING => zeros(&[1, 0, c]),
-                    _ => zeros(&[1, h, 0, hd]),
+            .map(|slot| -> Result<TValue> {
+                Ok(match slot {
+                    Slot::Image => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
+                    Slot::TokenFeatures => zeros(&[1, 0, OBS_DIM]),
+                    Slot::TokenIsImage => zeros(&[1, 0, 1]),
+                    Slot::TokenImageEmbedding => zeros(&[1, 0, c]),
+                    Slot::Past(_) => zeros(&[1, h, 0, hd]),
                 })
             })
             .collect::<Result<_>>()?;
@@ -159,7 +193,12 @@ pub struct Session<'p> {
     recompute: Option<Vec<OwnedToken>>,
 }
 
-impl Session<'_> {
+impl<'p> Session<'p> {
+    /// The policy this session runs.
+    pub fn policy(&self) -> &'p IcrlPolicy {
+        self.policy
+    }
+
     /// Tokens in the context so far.
     pub fn context_len(&self) -> usize {
         match &self.recompute {
@@ -216,27 +255,21 @@ impl Session<'_> {
                 }
             }
         }
-        let mut cache = self.cache.take();
-        let mut k = 0usize;
+        let cache = self.cache.take();
         let inputs: TVec<TValue> = self
             .policy
-            .dec_inputs
+            .slots
             .iter()
-            .map(|n| -> Result<TValue> {
-                Ok(match n.as_str() {
-                    IMAGE => zeros(&[0, 1, s, s]),
-                    TOKEN_FEATURES => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
-                    TOKEN_IS_IMAGE => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
-                    TOKEN_IMAGE_EMBEDDING => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
-                    _ => {
-                        // past_key_values in graph order = present outputs in our order
-                        let v = match cache.as_mut() {
-                            Some(cv) => cv[1 + k].clone(),
-                            None => zeros(&[1, h, 0, hd]),
-                        };
-                        k += 1;
-                        v
-                    }
+            .map(|slot| -> Result<TValue> {
+                Ok(match *slot {
+                    Slot::Image => zeros(&[0, 1, s, s]),
+                    Slot::TokenFeatures => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
+                    Slot::TokenIsImage => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
+                    Slot::TokenImageEmbedding => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
+                    Slot::Past(k) => match cache.as_ref() {
+                        Some(cv) => cv[k].clone(),
+                        None => zeros(&[1, h, 0, hd]),
+                    },
                 })
             })
             .collect::<Result<_>>()?;

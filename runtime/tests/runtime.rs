@@ -20,14 +20,26 @@ fn demo_path() -> PathBuf {
 fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
     let bytes = std::fs::read(model_path()).unwrap();
     let err = IcrlPolicy::from_bytes(&bytes[..bytes.len() / 3], "half.onnx").err().unwrap();
-    assert!(matches!(err, Error::NotOnnx { .. }), "{err}");
+    assert!(matches!(err, Error::Damaged { .. }), "a truncated sealed file is refused by its seal: {err}");
+    assert!(err.to_string().contains("half.onnx") && err.to_string().contains("truncated"), "{err}");
+    let unsealed = icrl_env::integrity::unsealed_body(&bytes).unwrap();
+    let err = IcrlPolicy::from_bytes(&unsealed[..unsealed.len() / 3], "half.onnx").err().unwrap();
+    assert!(matches!(err, Error::NotOnnx { .. }), "a truncated unsealed file fails to parse: {err}");
     assert!(err.to_string().contains("half.onnx"));
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x10;
+    let err = IcrlPolicy::from_bytes(&flipped, "flipped.onnx").err().unwrap();
+    assert!(matches!(err, Error::Damaged { .. }) && err.to_string().contains("do not match the digest"), "{err}");
+    let p = IcrlPolicy::from_bytes(unsealed, "old.onnx").unwrap();
+    assert_eq!(p.info().digest, None, "an unsealed export loads, without a digest");
+    assert_eq!(IcrlPolicy::from_bytes(&bytes, "m.onnx").unwrap().info().digest.as_ref().map(String::len), Some(64));
     let err = IcrlPolicy::from_bytes(b"definitely not protobuf \xff\xff\xff", "junk.onnx").err().unwrap();
     assert!(matches!(err, Error::NotOnnx { .. }), "{err}");
     let err = IcrlPolicy::load("/nonexistent/m.onnx").err().unwrap();
     assert!(err.to_string().contains("/nonexistent/m.onnx"));
 
-    let proto = tract_onnx::pb::ModelProto::decode(&bytes[..]).unwrap();
+    // Edited files are other files: edit the unsealed body (a sealed file re-encoded is refused by its seal).
+    let proto = tract_onnx::pb::ModelProto::decode(unsealed).unwrap();
     let edit = |f: &dyn Fn(&mut tract_onnx::pb::ModelProto)| {
         let mut p = proto.clone();
         f(&mut p);
@@ -43,6 +55,26 @@ fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
 
 #[test]
 fn the_cached_closed_loop_equals_a_full_recompute() {
+    // The whole closed loop of the demo: prefill, then 50 steps of the
+    // policy's own actions fed back, once with the KV cache and once
+    // recomputing the whole context from scratch at every step.
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let demo = DemoFile::read(demo_path()).unwrap();
+    let cached = icrl_runtime::demo::run_demo_in(policy.session(), &demo).unwrap();
+    let full = icrl_runtime::demo::run_demo_in(policy.session_without_cache(), &demo).unwrap();
+    assert_eq!(cached.actions.len(), demo.horizon);
+    assert_eq!(cached.context_tokens, full.context_tokens);
+    let mut worst = 0f32;
+    for (t, (a, b)) in cached.actions.iter().zip(&full.actions).enumerate() {
+        let d = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+        assert!(d < 1e-4, "step {t}: cached {a:?} vs full recompute {b:?}");
+        worst = worst.max(d);
+    }
+    assert!(worst > 0.0 || cached.actions == full.actions);
+}
+
+#[test]
+fn a_prefilled_demonstration_equals_token_by_token_decoding() {
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let demo = DemoFile::read(demo_path()).unwrap();
     let (steps, end) = icrl_runtime::demo::demo_observations(&demo);

@@ -4,6 +4,7 @@
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::thread::JoinHandle;
 
+use candle_core::{Device, Tensor};
 use icrl_env::{Batch, SequenceBuilder};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -49,4 +50,16 @@ impl BatchStream {
             Err(_) => Err(Error::Config("the data thread stopped".into())),
         }
     }
+}
+
+/// The batch as tensors: images `(B, K, S, S)`, steps `(B, K, H + 1, 7)`,
+/// targets `(B, K, H, 3)`, mask `(B, K, H)`.
+pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+    let (n, k, h, s) = (b.batch, b.episodes, b.horizon, b.image_size);
+    Ok((
+        Tensor::from_slice(&b.images, (n, k, s, s), dev)?,
+        Tensor::from_slice(&b.steps, (n, k, h + 1, icrl_env::OBS_DIM), dev)?,
+        Tensor::from_slice(&b.targets, (n, k, h, icrl_env::ACTION_DIM), dev)?,
+        Tensor::from_slice(&b.mask, (n, k, h), dev)?,
+    ))
 }

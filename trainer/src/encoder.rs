@@ -15,7 +15,7 @@ use crate::ops::{fused, Linear};
 use crate::config::EncoderConfig;
 
 /// A 3x3 convolution with padding 1 and its weight `(Cout, Cin, 3, 3)` (the
-/// layout [`crate::trunk`] packs and ONNX `Conv` reads).
+/// layout [`crate::kernels::trunk`] packs and ONNX `Conv` reads).
 struct Conv {
     weight: Tensor,
     bias: Tensor,
@@ -131,7 +131,7 @@ impl ImageEncoder {
     /// `images: (N, 1, S, S) -> (N, C)`
     ///
     /// With the fused ops on (the default) the convolution stack is one
-    /// custom op ([`crate::trunk`]); otherwise it is candle's conv2d layer by
+    /// custom op ([`crate::kernels::trunk`]); otherwise it is candle's conv2d layer by
     /// layer. Both flatten the final map in NCHW order, so `enc.proj` keeps
     /// its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
@@ -139,7 +139,7 @@ impl ImageEncoder {
         Ok(if self.frozen.load(std::sync::atomic::Ordering::Relaxed) { y.detach() } else { y })
     }
 
-    /// The convolutions' parameters packed in [`crate::trunk::Plan`] order.
+    /// The convolutions' parameters packed in [`crate::kernels::trunk::Plan`] order.
     fn packed_params(&self) -> Result<Tensor> {
         let mut parts = Vec::new();
         let convs = std::iter::once(&self.stem).chain(self.stages.iter().flat_map(|st| std::iter::once(&st.down).chain(st.blocks.iter().flat_map(|b| [&b.conv1, &b.conv2]))));
@@ -152,8 +152,8 @@ impl ImageEncoder {
 
     /// [`Self::forward`] through the one-op convolution stack.
     pub fn forward_fused(&self, images: &Tensor) -> Result<Tensor> {
-        let plan = crate::trunk::Plan::new(&self.cfg, images.dim(0)?, self.image_size)?;
-        let x = crate::trunk::trunk(images, &self.packed_params()?, plan)?;
+        let plan = crate::kernels::trunk::Plan::new(&self.cfg, images.dim(0)?, self.image_size)?;
+        let x = crate::kernels::trunk::trunk(images, &self.packed_params()?, plan)?;
         self.proj.forward(&x)
     }
 

@@ -60,7 +60,7 @@ impl Learner {
         let dev = Device::Cpu;
         Ok(match self {
             Learner::Icrl(m) => {
-                let (img, steps, tgt, mask) = crate::train::batch_tensors(b, &dev)?;
+                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, &dev)?;
                 m.objective(&img, &steps, &tgt, &mask, train)?
             }
             Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, &dev)?)?,

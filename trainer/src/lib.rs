@@ -13,28 +13,21 @@
 //! (curves). [`maml`] holds the MAML baseline, and [`learner`] lets the one
 //! training loop train either (`kind` in the config).
 //!
-//! The CPU kernels behind the training step (issue 5), each with a
-//! hand-written backward checked against candle's composite version:
-//! [`fused`] (softmax, layer norm, GELU), [`dense`] (linear layers),
-//! [`attention`] (causal self-attention), [`im2col`] and [`trunk`] (the
-//! encoder's convolution stack as one op), [`block`] (a decoder block as one
-//! op) and [`vector_math`] (AVX2 GELU and exponentials). [`parallel`] runs
+//! The CPU kernels behind the training step (issue 5) are in [`kernels`],
+//! each with a hand-written backward checked against candle's composite
+//! version. [`parallel`] runs
 //! a training on rayon's workers and [`process`] holds the process-wide
 //! settings (candle's pool, the allocator) that training programs apply first.
 
-pub mod block;
 pub mod config;
 pub mod data;
-pub mod dense;
 pub mod encoder;
 pub mod error;
 pub mod learner;
 pub mod maml;
+pub mod metrics;
 pub mod export;
-pub mod attention;
-pub mod fused;
-pub mod vector_math;
-pub mod im2col;
+pub mod kernels;
 pub mod model;
 pub mod ops;
 pub mod optim;
@@ -45,7 +38,6 @@ pub mod plot;
 pub mod policy;
 pub mod pretext;
 pub mod train;
-pub mod trunk;
 
 pub use config::TrainConfig;
 pub use error::{Error, Result};

@@ -18,7 +18,7 @@ use crate::config::{EncoderConfig, GptConfig};
 /// The additive mask value for future positions (the exported graph uses it too).
 pub const MASK_VALUE: f32 = -1e9;
 use crate::encoder::ImageEncoder;
-use crate::attention::causal_attention;
+use crate::kernels::attention::causal_attention;
 use crate::ops::{fused, gelu, softmax_last, LayerNorm, Linear};
 
 /// Cached keys and values per layer, each `(B, n_head, past, head_dim)`.
@@ -114,8 +114,8 @@ impl Block {
         })
     }
 
-    /// The block as one op ([`crate::block`]): its parameters packed in
-    /// [`crate::block::Layout`] order.
+    /// The block as one op ([`crate::kernels::block`]): its parameters packed in
+    /// [`crate::kernels::block::Layout`] order.
     fn forward_fused(&self, x: &Tensor) -> Result<Tensor> {
         let (w1, b1, eps) = self.ln_1.parts();
         let (w2, b2, _) = self.ln_2.parts();
@@ -131,7 +131,7 @@ impl Block {
             parts.push(w.flatten_all()?);
             parts.extend(b.cloned());
         }
-        crate::block::block(x, &Tensor::cat(&parts, 0)?, self.attn.n_head, eps)
+        crate::kernels::block::block(x, &Tensor::cat(&parts, 0)?, self.attn.n_head, eps)
     }
 }
 
@@ -226,7 +226,7 @@ impl IcrlModel {
 
     /// [`Self::decode_head`]; without `want_cache` (the teacher-forced pass)
     /// the returned cache is empty and, with the fused ops on and dropout
-    /// inactive, each block runs as one op ([`crate::block`]).
+    /// inactive, each block runs as one op ([`crate::kernels::block`]).
     pub(crate) fn decode_head_with(&self, x: &Tensor, past: Option<&KvCache>, train: bool, want_cache: bool) -> Result<(Tensor, KvCache)> {
         let (_, t, _) = x.dims3()?;
         let p = match past {
@@ -237,7 +237,7 @@ impl IcrlModel {
             candle_core::bail!("context of {} tokens exceeds block_size {}", p + t, self.cfg.block_size);
         }
         let pos = self.wpe.narrow(0, p, t)?; // (T, C)
-        let mut x = if fused() { crate::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
+        let mut x = if fused() { crate::kernels::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
             x = self.dropout(&x)?;
         }
@@ -399,4 +399,29 @@ impl IcrlModel {
 pub fn causal_mask(t: usize, p: usize, dev: &Device) -> Result<Tensor> {
     let data: Vec<f32> = (0..t).flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { MASK_VALUE })).collect();
     Tensor::from_vec(data, (t, p + t), dev)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Params;
+
+    #[test]
+    fn dropout_masks_follow_the_run_seed_and_draw() {
+        let cfg = GptConfig { dropout: 0.3, ..GptConfig::tiny() };
+        let params = Params::new(1);
+        let model = IcrlModel::new(&cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu)).unwrap();
+        let x = crate::kernels::testing::randn(0.0, 1.0, (2, 10, cfg.n_embd));
+        let run = |seed: u64, draw: u64| -> Vec<f32> {
+            model.set_dropout_draw(seed, draw);
+            model.decode_sequence(&x, true).unwrap().flatten_all().unwrap().to_vec1().unwrap()
+        };
+        assert_eq!(run(5, 3), run(5, 3), "the same seed and draw give the same masks");
+        assert_ne!(run(5, 3), run(5, 4), "another draw, other masks");
+        assert_ne!(run(5, 3), run(6, 3), "another seed, other masks");
+        let eval: Vec<f32> = model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        model.set_dropout_draw(9, 9);
+        let again: Vec<f32> = model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(eval, again, "no dropout outside training");
+    }
 }

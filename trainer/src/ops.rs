@@ -1,7 +1,7 @@
 //! Gradient-safe building blocks. candle-nn's `LayerNorm` module (on contiguous
 //! input) and `ops::softmax_last_dim` run through `apply_op*_no_bwd`, so in
 //! training they silently cut the gradient; these versions keep it. Each runs
-//! the fused op of [`crate::fused`] (one pass with a hand-written backward) or,
+//! the fused op of [`crate::kernels::fused`] (one pass with a hand-written backward) or,
 //! after `set_fused(false)`, the composite candle version (for benchmarks and
 //! checks: both compute the same function).
 
@@ -48,7 +48,7 @@ impl Module for Linear {
     /// `(.., in) -> (.., out)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         if fused() {
-            crate::fused::linear(x, &self.weight, self.bias.as_ref())
+            crate::kernels::fused::linear(x, &self.weight, self.bias.as_ref())
         } else {
             candle_nn::Linear::new(self.weight.clone(), self.bias.clone()).forward(x)
         }
@@ -83,7 +83,7 @@ impl Module for LayerNorm {
     /// `(.., C) -> (.., C)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         if fused() {
-            return crate::fused::layer_norm(x, &self.weight, &self.bias, self.eps);
+            return crate::kernels::fused::layer_norm(x, &self.weight, &self.bias, self.eps);
         }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
@@ -96,7 +96,7 @@ impl Module for LayerNorm {
 /// The exact (erf) GELU.
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
     if fused() {
-        crate::fused::gelu(x)
+        crate::kernels::fused::gelu(x)
     } else {
         x.gelu_erf()
     }
@@ -105,7 +105,7 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
 /// Softmax over the last dimension from differentiable ops.
 pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
     if fused() {
-        return crate::fused::softmax_last(x);
+        return crate::kernels::fused::softmax_last(x);
     }
     let max = x.max_keepdim(D::Minus1)?;
     let e = x.broadcast_sub(&max)?.exp()?;
@@ -121,10 +121,10 @@ mod tests {
     #[test]
     fn layer_norm_and_softmax_pass_gradients() {
         let dev = Device::Cpu;
-        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 8), &dev).unwrap()).unwrap();
+        let x = Var::from_tensor(&crate::kernels::testing::randn(0.0, 1.0, (3, 8))).unwrap();
         let vm = candle_nn::VarMap::new();
         let ln = LayerNorm::new(8, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
-        let w = Tensor::randn(0f32, 1.0, (3, 8), &dev).unwrap();
+        let w = crate::kernels::testing::randn(0.0, 1.0, (3, 8));
         let y = softmax_last(&ln.forward(x.as_tensor()).unwrap()).unwrap();
         let loss = (y * &w).unwrap().sum_all().unwrap();
         let grads = loss.backward().unwrap();
@@ -141,7 +141,7 @@ mod tests {
         let dev = Device::Cpu;
         let vm = candle_nn::VarMap::new();
         let ln = LayerNorm::new(16, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
-        let x = (Tensor::randn(0f32, 3.0, (4, 16), &dev).unwrap() + 5.0).unwrap();
+        let x = (crate::kernels::testing::randn(0.0, 3.0, (4, 16)) + 5.0).unwrap();
         let y = ln.forward(&x).unwrap();
         let m: Vec<f32> = y.mean(1).unwrap().to_vec1().unwrap();
         assert!(m.iter().all(|v| v.abs() < 1e-5));

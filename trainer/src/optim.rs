@@ -50,6 +50,16 @@ pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     Ok(total.sqrt())
 }
 
+/// The factor that clips a gradient of global norm `norm` to at most `max_norm`
+/// (1 when it is within, or when clipping is off: `max_norm <= 0`).
+pub fn clip_factor(norm: f64, max_norm: f64) -> f64 {
+    if max_norm > 0.0 && norm > max_norm {
+        max_norm / norm
+    } else {
+        1.0
+    }
+}
+
 /// One named parameter with its Adam moments.
 struct Slot {
     name: String,

@@ -1,6 +1,6 @@
 //! Where the trainer's work runs (issue 5).
 //!
-//! Every kernel of [`crate::dense`], [`crate::block`], [`crate::trunk`] and
+//! Every kernel of [`crate::kernels::dense`], [`crate::kernels::block`], [`crate::kernels::trunk`] and
 //! the optimizer splits its work with rayon. Called from a thread outside
 //! rayon's pool (the program's main thread), each of those hundreds of
 //! parallel sections per step hands its job to the pool and puts the caller

@@ -6,7 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::train::EvalRecord;
+use crate::metrics::EvalRecord;
 
 pub use icrl_env::plot::ensure_font;
 

@@ -136,11 +136,7 @@ pub fn run(
     };
     let (before, _, _) = evaluate(&model)?;
 
-    let bar = if progress { indicatif::ProgressBar::new(p.steps as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("pretext {bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise} < {eta_precise}, {per_sec}]")
-            .expect("valid template"),
-    );
+    let bar = crate::train::step_bar(progress, p.steps, "pretext ");
     let t0 = Instant::now();
     let tenth = (p.steps / 10).max(1);
     let (mut first, mut last) = ((0f64, 0usize), (0f64, 0usize));
@@ -154,7 +150,7 @@ pub fn run(
         let store = loss.backward()?;
         let grads: Vec<Option<Tensor>> = vars.iter().map(|(_, v)| store.get(v.as_tensor()).cloned()).collect();
         let norm = global_norm(&grads)?;
-        let clip = if ocfg.grad_clip > 0.0 && norm > ocfg.grad_clip { ocfg.grad_clip / norm } else { 1.0 };
+        let clip = crate::optim::clip_factor(norm, ocfg.grad_clip);
         opt.step_with(&grads, lr_at(&ocfg, step, p.steps), clip)?;
         if step < tenth {
             first = (first.0 + lv as f64, first.1 + 1);

@@ -27,29 +27,8 @@ use crate::model::IcrlModel;
 use crate::optim::{lr_at, AdamW};
 use crate::params::Params;
 use crate::learner::Learner;
-
-/// One evaluation's figures (closed loop unless named teacher-forced).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EvalRecord {
-    /// The optimiser step.
-    pub step: usize,
-    /// Training tasks, episode 1 (zero-shot), closed loop.
-    pub train_zero_shot: f64,
-    /// Training tasks, episode 2 after a demonstration, closed loop.
-    pub train_one_shot: f64,
-    /// Held-out tasks, zero-shot, closed loop.
-    pub test_zero_shot: f64,
-    /// Held-out tasks, one-shot, closed loop.
-    pub test_one_shot: f64,
-    /// 95% half-width of `test_one_shot`.
-    pub test_one_shot_ci: f64,
-    /// Teacher-forced MSE on held-out sequences (not a result; a learning signal).
-    pub test_loss_teacher_forced: f64,
-    /// Mean training loss since the previous evaluation.
-    pub train_loss: f64,
-    /// Seconds since the run started.
-    pub elapsed_s: f64,
-}
+pub use crate::data::batch_tensors;
+pub use crate::metrics::EvalRecord;
 
 /// What a finished run reports.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -100,16 +79,13 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch })
 }
 
-/// The batch as tensors: images `(B, K, S, S)`, steps `(B, K, H + 1, 7)`,
-/// targets `(B, K, H, 3)`, mask `(B, K, H)`.
-pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
-    let (n, k, h, s) = (b.batch, b.episodes, b.horizon, b.image_size);
-    Ok((
-        Tensor::from_slice(&b.images, (n, k, s, s), dev)?,
-        Tensor::from_slice(&b.steps, (n, k, h + 1, icrl_env::OBS_DIM), dev)?,
-        Tensor::from_slice(&b.targets, (n, k, h, icrl_env::ACTION_DIM), dev)?,
-        Tensor::from_slice(&b.mask, (n, k, h), dev)?,
-    ))
+/// A progress bar over `steps` optimiser steps with rate and ETA (hidden
+/// without `progress`); `label` goes first.
+pub(crate) fn step_bar(progress: bool, steps: usize, label: &str) -> indicatif::ProgressBar {
+    let bar = if progress { indicatif::ProgressBar::new(steps as u64) } else { indicatif::ProgressBar::hidden() };
+    let template = format!("{label}{{bar:30}} {{pos}}/{{len}} steps  {{msg}}  [{{elapsed_precise}} < {{eta_precise}}, {{per_sec}}]");
+    bar.set_style(indicatif::ProgressStyle::with_template(&template).expect("valid template"));
+    bar
 }
 
 /// Closed-loop figures on the evaluation task sets and the held-out loss.
@@ -308,11 +284,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         .append(true)
         .open(out.join("metrics.jsonl"))
         .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-    let bar = if progress { indicatif::ProgressBar::new(cfg.steps as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise} < {eta_precise}, {per_sec}]")
-            .expect("valid template"),
-    );
+    let bar = step_bar(progress, cfg.steps, "");
     bar.set_position(start as u64);
     eprintln!("{} ({:?}): {} parameters, {} tokens per sequence", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence());
 
@@ -353,7 +325,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         if !norm.is_finite() {
             return Err(Error::NonFinite { step, loss: norm as f32 });
         }
-        let clip = if cfg.optim.grad_clip > 0.0 && norm > cfg.optim.grad_clip { cfg.optim.grad_clip / norm } else { 1.0 };
+        let clip = crate::optim::clip_factor(norm, cfg.optim.grad_clip);
         opt.step_with(&grads, lr, clip / acc)?;
         let loss = loss_sum / acc;
         window.0 += loss;

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use candle_core::Device;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, SequenceConfig, Split, TaskSampler};
 use icrl_trainer::learner::Learner;
-use icrl_trainer::maml::MetaBatch;
+use icrl_trainer::maml::{MamlModel, MetaBatch};
 use icrl_trainer::optim::AdamW;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{train, TrainOptions};
@@ -91,6 +91,22 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
     assert_eq!(mb.history.dims(), &[8, 2, 50, icrl_env::HISTORY_DIM]);
     let lr: f32 = m.inner_lr().unwrap().to_scalar().unwrap();
     assert!(lr.is_finite() && lr > 0.0);
+    let (n, k, h, _) = mb.history.dims4().unwrap();
+    let e = m.encoder.forward(&mb.images).unwrap().reshape((n, k, m.config().embed_dim)).unwrap();
+    let x = MamlModel::inputs(&e, &mb.history).unwrap().narrow(1, 0, k - 1).unwrap();
+    let d = x.dim(3).unwrap();
+    let xs = x.reshape((n, (k - 1) * h, d)).unwrap();
+    let ys = mb.executed.narrow(1, 0, k - 1).unwrap().reshape((n, (k - 1) * h, icrl_env::ACTION_DIM)).unwrap();
+    let w0 = m.task_weights(n).unwrap();
+    let (_, adapted) = icrl_trainer::maml::mlp::inner_step(&w0, &xs, &ys, &m.inner_lr().unwrap(), true).unwrap();
+    let per_task = |w: &[candle_core::Tensor]| -> Vec<f32> {
+        icrl_trainer::maml::mlp::mse(&icrl_trainer::maml::mlp::forward(w, &xs).unwrap().out, &ys).unwrap().to_vec1().unwrap()
+    };
+    let (before, after) = (per_task(&w0), per_task(&adapted));
+    let lowered = before.iter().zip(&after).filter(|(b, a)| a < b).count();
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    assert!(mean(&after) < mean(&before), "one inner step: support loss {} -> {}", mean(&before), mean(&after));
+    assert!(lowered * 4 >= 3 * n, "the step lowers the support loss of most tasks: {lowered} of {n} ({before:?} -> {after:?})");
 }
 
 #[test]

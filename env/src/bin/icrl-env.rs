@@ -264,7 +264,7 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
 
 fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
     let pens = &demo.demonstration.pens;
-    let lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
+    let lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| icrl_env::Action::from_array(*a).is_lift()).collect();
     let mut panels = vec![panel(&demo.demo_goal(), side, Some((pens, &lifts))), panel(&demo.query_goal(), side, None)];
     if let Some(t) = &demo.query.target {
         panels.push(panel(&demo.query_goal(), side, Some((&t.points, &t.lifts))));

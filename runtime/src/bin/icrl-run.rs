@@ -530,8 +530,8 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Re
 fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
     use icrl_env::render::{panel, save_png, side_by_side};
     let side = 256u32;
-    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
-    let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || a[2] >= 0.5).collect();
+    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| icrl_env::Action::from_array(*a).is_lift()).collect();
+    let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
     let pic = side_by_side(&[
         panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
         panel(&demo.query_goal(), side, None),

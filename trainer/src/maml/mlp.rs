@@ -111,11 +111,10 @@ mod tests {
     use candle_core::{DType, Device, Var};
 
     fn weights(dims: &[usize], t: usize, dtype: DType) -> Vec<Var> {
-        let dev = Device::Cpu;
         dims.windows(2)
             .flat_map(|p| {
-                let w = Var::from_tensor(&(Tensor::randn(0f32, 1.0, (t, p[0], p[1]), &dev).unwrap() / (p[0] as f64).sqrt()).unwrap().to_dtype(dtype).unwrap()).unwrap();
-                let b = Var::from_tensor(&(Tensor::randn(0f32, 0.1, (t, 1, p[1]), &dev).unwrap()).to_dtype(dtype).unwrap()).unwrap();
+                let w = Var::from_tensor(&(crate::kernels::testing::randn(0.0, 1.0, (t, p[0], p[1])) / (p[0] as f64).sqrt()).unwrap().to_dtype(dtype).unwrap()).unwrap();
+                let b = Var::from_tensor(&(crate::kernels::testing::randn(0.0, 0.1, (t, 1, p[1]))).to_dtype(dtype).unwrap()).unwrap();
                 [w, b]
             })
             .collect()
@@ -146,14 +145,12 @@ mod tests {
         assert!(!right, "candle now differentiates its gradients exactly ({got:?}): second-order MAML could use autograd directly");
     }
 
-    #[test]
-    fn hand_written_gradient_matches_autograd() {
-        let dev = Device::Cpu;
-        for (dims, t, r) in [(vec![7usize, 16, 12, 3], 2usize, 9usize), (vec![5, 3], 1, 4), (vec![20, 32, 32, 32, 3], 3, 50)] {
-            let w = weights(&dims, t, DType::F32);
+    fn gradient_matches_autograd(dims: &[usize], t: usize, r: usize) {
+        {
+            let w = weights(dims, t, DType::F32);
             let ws: Vec<Tensor> = w.iter().map(|v| v.as_tensor().clone()).collect();
-            let x = Tensor::randn(0f32, 1.0, (t, r, dims[0]), &dev).unwrap();
-            let y = Tensor::randn(0f32, 1.0, (t, r, 3), &dev).unwrap();
+            let x = crate::kernels::testing::randn(0.0, 1.0, (t, r, dims[0]));
+            let y = crate::kernels::testing::randn(0.0, 1.0, (t, r, 3));
             let (loss, grads) = loss_and_grad(&ws, &x, &y).unwrap();
             let auto = mse(&forward(&ws, &x).unwrap().out, &y).unwrap();
             assert!(max_rel(&loss, &auto) < 1e-6);
@@ -167,15 +164,38 @@ mod tests {
     }
 
     #[test]
+    fn hand_written_gradient_matches_autograd() {
+        for (dims, t, r) in [(vec![7usize, 16, 12, 3], 2usize, 9usize), (vec![5, 3], 1, 4), (vec![20, 32, 32, 32, 3], 3, 50)] {
+            gradient_matches_autograd(&dims, t, r);
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+
+        /// Any depth (1 to 4 layers), width, task and row count.
+        #[test]
+        fn hand_written_gradient_matches_autograd_on_any_shape(
+            input in 1usize..24, hidden in proptest::collection::vec(1usize..40, 0..4), t in 1usize..4, r in 1usize..60, seed in proptest::prelude::any::<u64>(),
+        ) {
+            crate::kernels::testing::reseed(seed);
+            let mut dims = vec![input];
+            dims.extend(hidden);
+            dims.push(3);
+            gradient_matches_autograd(&dims, t, r);
+        }
+    }
+
+    #[test]
     fn second_order_meta_gradient_matches_finite_differences() {
         // Outer loss after two inner steps, in f64, against central differences.
         let dev = Device::Cpu;
         let dims = [6usize, 8, 3];
         let w = weights(&dims, 1, DType::F64);
-        let xs = Tensor::randn(0f64, 1.0, (1, 10, 6), &dev).unwrap();
-        let ys = Tensor::randn(0f64, 1.0, (1, 10, 3), &dev).unwrap();
-        let xq = Tensor::randn(0f64, 1.0, (1, 7, 6), &dev).unwrap();
-        let yq = Tensor::randn(0f64, 1.0, (1, 7, 3), &dev).unwrap();
+        let xs = crate::kernels::testing::randn_f64(0.0, 1.0, (1, 10, 6));
+        let ys = crate::kernels::testing::randn_f64(0.0, 1.0, (1, 10, 3));
+        let xq = crate::kernels::testing::randn_f64(0.0, 1.0, (1, 7, 6));
+        let yq = crate::kernels::testing::randn_f64(0.0, 1.0, (1, 7, 3));
         let lr = Tensor::new(0.3f64, &dev).unwrap();
         let outer = |ws: &[Tensor], first: bool| -> Tensor {
             let (adapted, _) = adapt(ws, &xs, &ys, &lr, 2, first).unwrap();

@@ -13,8 +13,8 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::dense::{gemm, View};
-use crate::fused::f32_slice;
+use crate::kernels::dense::{gemm, View};
+use crate::kernels::buffers::f32_slice;
 
 /// Causal softmax of each row of the `t x t` scores in place: row `i` keeps
 /// keys `0..=i`, the rest become 0.
@@ -22,7 +22,7 @@ fn causal_softmax(s: &mut [f32], t: usize) {
     for (i, row) in s.chunks_mut(t).enumerate() {
         let (live, masked) = row.split_at_mut(i + 1);
         let m = live.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let inv = 1.0 / crate::vector_math::exp_shifted(live, m);
+        let inv = 1.0 / crate::kernels::vector_math::exp_shifted(live, m);
         live.iter_mut().for_each(|v| *v *= inv);
         masked.fill(0.0);
     }
@@ -199,7 +199,7 @@ pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&
             }
             for (i, (pr, dr)) in p.chunks(t).zip(dp.chunks_mut(t)).enumerate() {
                 let (live, masked) = dr.split_at_mut(i + 1);
-                let dot = crate::vector_math::dot(&pr[..i + 1], live);
+                let dot = crate::kernels::vector_math::dot(&pr[..i + 1], live);
                 live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
                 masked.fill(0.0);
             }
@@ -231,7 +231,7 @@ pub fn causal_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check, var};
+    use crate::kernels::testing::{check, var};
     use candle_core::D;
     use proptest::prelude::*;
 
@@ -248,10 +248,11 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(24))]
+        #![proptest_config(ProptestConfig::with_cases(48))]
 
         #[test]
-        fn attention_matches_the_composite(b in 1usize..4, t in 1usize..40, heads in 1usize..5, hd in 1usize..12, scale in 0.1f32..3.0) {
+        fn attention_matches_the_composite(b in 1usize..4, t in 1usize..40, heads in 1usize..5, hd in 1usize..12, scale in 0.1f32..3.0, seed in any::<u64>()) {
+            crate::kernels::testing::reseed(seed);
             let qkv = var(&[b, t, 3 * heads * hd], scale);
             check(&[qkv], |x| causal_attention(&x[0], heads).unwrap(), |x| composite(&x[0], heads));
         }

@@ -23,9 +23,10 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::config::EncoderConfig;
-use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::{add_into, f32_slice};
-use crate::im2col::Geometry;
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients, View};
+use crate::kernels::buffers::f32_slice;
+use crate::kernels::fused::{add_into};
+use crate::kernels::im2col::Geometry;
 
 /// Kernel side of every convolution of the encoder.
 const K: usize = 3;
@@ -312,7 +313,7 @@ pub(crate) fn trunk(images: &Tensor, params: &Tensor, plan: Plan) -> Result<Tens
 mod tests {
     use super::*;
     use crate::encoder::ImageEncoder;
-    use crate::fused::testing::rel;
+    use crate::kernels::testing::rel;
     use crate::params::Params;
     use candle_core::Device;
     use proptest::prelude::*;
@@ -324,12 +325,12 @@ mod tests {
         let params = Params::new(seed);
         let enc = ImageEncoder::new(cfg, s, 8, params.var_builder(&Device::Cpu)).unwrap();
         for (_, v) in params.named() {
-            v.set(&Tensor::randn(0f32, 0.3, v.shape(), &Device::Cpu).unwrap()).unwrap();
+            v.set(&crate::kernels::testing::randn(0.0, 0.3, v.shape())).unwrap();
         }
         let images = Tensor::rand(0f32, 1.0, (n, 1, s, s), &Device::Cpu).unwrap();
         let (yf, yc) = (enc.forward_fused(&images).unwrap(), enc.forward_composite(&images).unwrap());
         assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
-        let up = Tensor::randn(0f32, 1.0, yc.shape(), &Device::Cpu).unwrap();
+        let up = crate::kernels::testing::randn(0.0, 1.0, yc.shape());
         let gf = (yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let gc = (yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
         for (name, v) in params.named() {
@@ -342,13 +343,14 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(12))]
+        #![proptest_config(ProptestConfig::with_cases(24))]
 
         #[test]
         fn the_fused_stack_matches_candle_conv2d(
             n in 1usize..4, s in 3usize..12, stem in 1usize..5, c1 in 1usize..5, c2 in 1usize..5,
             b1 in 0usize..3, b2 in 0usize..2, coords: bool, seed in 0u64..1000,
         ) {
+            crate::kernels::testing::reseed(seed);
             let cfg = EncoderConfig { stem_channels: stem, stage_channels: vec![c1, c2], blocks_per_stage: vec![b1, b2], coord_channels: coords };
             fused_matches_composite(&cfg, n, s, seed);
         }

@@ -3,7 +3,7 @@
 //!
 //! Per value the GELU needs an `exp` and a rational approximation of `erfc`
 //! (Abramowitz and Stegun 7.1.26, as the scalar version in
-//! [`crate::fused`]); with libm's `expf` a call per element keeps the loop
+//! [`crate::kernels::fused`]); with libm's `expf` a call per element keeps the loop
 //! scalar, and the GELU and its backward were a ninth of the small preset's
 //! decoder time. Here `exp` is computed in registers: `x = n ln 2 + r` (Cody-
 //! Waite in two parts), `e^r` by its degree-6 Taylor polynomial (relative

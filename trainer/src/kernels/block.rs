@@ -19,9 +19,10 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor};
 
-use crate::attention::{attention_backward, attention_forward, Dims};
-use crate::dense::{rows_times, weight_and_bias_gradients, View};
-use crate::fused::{add_into, add_residual_and_bias, f32_slice, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
+use crate::kernels::attention::{attention_backward, attention_forward, Dims};
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients, View};
+use crate::kernels::buffers::f32_slice;
+use crate::kernels::fused::{add_into, add_residual_and_bias, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
 
 /// Where each parameter sits in the packed vector, for width `C`:
 /// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
@@ -213,7 +214,7 @@ pub(crate) fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Resu
 mod tests {
     use super::*;
     use crate::config::{EncoderConfig, GptConfig};
-    use crate::fused::testing::rel;
+    use crate::kernels::testing::rel;
     use crate::model::IcrlModel;
     use crate::params::Params;
     use candle_core::{Device, Var};
@@ -226,12 +227,12 @@ mod tests {
         let params = Params::new(seed);
         let model = IcrlModel::new(cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu)).unwrap();
         for (_, v) in params.named() {
-            v.set(&Tensor::randn(0f32, 0.2, v.shape(), &Device::Cpu).unwrap()).unwrap();
+            v.set(&crate::kernels::testing::randn(0.0, 0.2, v.shape())).unwrap();
         }
-        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (b, t, cfg.n_embd), &Device::Cpu).unwrap()).unwrap();
+        let x = Var::from_tensor(&crate::kernels::testing::randn(0.0, 1.0, (b, t, cfg.n_embd))).unwrap();
         let (fused, per_op) = (model.decode_head_with(&x, None, true, false).unwrap().0, model.decode_head_with(&x, None, true, true).unwrap().0);
         assert!(rel(&fused, &per_op) < 1e-4, "forward differs by {}", rel(&fused, &per_op));
-        let up = Tensor::randn(0f32, 1.0, per_op.shape(), &Device::Cpu).unwrap();
+        let up = crate::kernels::testing::randn(0.0, 1.0, per_op.shape());
         let gf = (fused * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let gp = (per_op * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let mut checked = 0;
@@ -246,12 +247,13 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(12))]
+        #![proptest_config(ProptestConfig::with_cases(24))]
 
         #[test]
         fn the_one_op_block_matches_the_per_op_block(
             b in 1usize..4, t in 1usize..70, heads in 1usize..4, hd in 2usize..9, layers in 1usize..3, seed in 0u64..1000,
         ) {
+            crate::kernels::testing::reseed(seed);
             // Widths of at least 4: a layer norm over 1 or 2 features has an
             // input gradient of zero up to rounding, which no relative check can compare.
             prop_assume!(heads * hd >= 4);

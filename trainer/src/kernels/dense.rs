@@ -17,7 +17,7 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::fused::f32_slice;
+use crate::kernels::buffers::f32_slice;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
 /// `offset + r * rs + c * cs`.
@@ -298,16 +298,17 @@ pub fn dense(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check, var};
+    use crate::kernels::testing::{check, var};
     use proptest::prelude::*;
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(32))]
+        #![proptest_config(ProptestConfig::with_cases(64))]
 
         /// Forward and the three gradients match candle's matmul plus bias,
         /// from one row to several blocks of rows.
         #[test]
-        fn dense_matches_matmul_and_bias(rows in 1usize..1200, cin in 1usize..40, cout in 1usize..40) {
+        fn dense_matches_matmul_and_bias(rows in 1usize..1200, cin in 1usize..40, cout in 1usize..40, seed in any::<u64>()) {
+            crate::kernels::testing::reseed(seed);
             let (x, w, b) = (var(&[rows, cin], 1.0), var(&[cout, cin], 0.5), var(&[cout], 1.0));
             check(&[x.clone(), w.clone(), b], |t| dense(&t[0], &t[1], Some(&t[2])).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap().broadcast_add(&t[2]).unwrap());
             check(&[x, w], |t| dense(&t[0], &t[1], None).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap());

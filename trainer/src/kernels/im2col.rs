@@ -7,7 +7,7 @@
 //! then the bias. The product is one 2-D GEMM forward and one per gradient,
 //! the input gradient goes back through col2im (the adjoint scatter-add),
 //! and with channels last the output rows are already NHWC, so no transposes
-//! follow. [`crate::trunk`] runs the encoder's stack of them as one op; the
+//! follow. [`crate::kernels::trunk`] runs the encoder's stack of them as one op; the
 //! weight keeps the `(Cout, Cin, k, k)` layout of ONNX `Conv`, so the export
 //! does not change.
 
@@ -161,7 +161,7 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(32))]
+        #![proptest_config(ProptestConfig::with_cases(64))]
 
         /// On any geometry (non-square too), col2im is the adjoint of im2col:
         /// `<im2col(x), c> = <x, col2im(c)>`, which is what makes it im2col's
@@ -169,8 +169,9 @@ mod tests {
         #[test]
         fn col2im_is_the_adjoint_of_im2col(
             n in 1usize..3, h in 1usize..10, w in 1usize..10, c in 1usize..5,
-            k in 1usize..4, stride in 1usize..3, pad in 0usize..2,
+            k in 1usize..4, stride in 1usize..3, pad in 0usize..2, seed in any::<u64>(),
         ) {
+            crate::kernels::testing::reseed(seed);
             prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k);
             let g = Geometry::new(&[n, h, w, c], k, stride, pad).unwrap();
             let x: Vec<f32> = (0..n * h * w * c).map(|i| ((i * 7919) % 13) as f32 - 6.0).collect();
@@ -185,14 +186,15 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(32))]
+        #![proptest_config(ProptestConfig::with_cases(64))]
 
         /// For stride 1, `im2col'(dY) W_flip^T` (the transposed geometry)
         /// equals `col2im(dY W)`, the input gradient the adjoint gives.
         #[test]
         fn the_transposed_geometry_gives_the_input_gradient(
-            n in 1usize..3, h in 1usize..8, w in 1usize..8, cin in 1usize..4, cout in 1usize..4, k in 1usize..4, pad in 0usize..3,
+            n in 1usize..3, h in 1usize..8, w in 1usize..8, cin in 1usize..4, cout in 1usize..4, k in 1usize..4, pad in 0usize..3, seed in any::<u64>(),
         ) {
+            crate::kernels::testing::reseed(seed);
             prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k && pad < k);
             let g = Geometry::new(&[n, h, w, cin], k, 1, pad).unwrap();
             let gt = g.input_gradient(cout).unwrap();
