@@ -34,6 +34,7 @@ pub mod optim;
 pub mod parallel;
 pub mod params;
 pub mod process;
+pub(crate) mod progress;
 pub mod plot;
 pub mod policy;
 pub mod pretext;

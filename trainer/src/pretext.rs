@@ -136,7 +136,7 @@ pub fn run(
     };
     let (before, _, _) = evaluate(&model)?;
 
-    let bar = crate::train::step_bar(progress, p.steps, "pretext ");
+    let bar = crate::progress::step_bar(progress, p.steps, "pretext ");
     let t0 = Instant::now();
     let tenth = (p.steps / 10).max(1);
     let (mut first, mut last) = ((0f64, 0usize), (0f64, 0usize));

@@ -79,15 +79,6 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch })
 }
 
-/// A progress bar over `steps` optimiser steps with rate and ETA (hidden
-/// without `progress`); `label` goes first.
-pub(crate) fn step_bar(progress: bool, steps: usize, label: &str) -> indicatif::ProgressBar {
-    let bar = if progress { indicatif::ProgressBar::new(steps as u64) } else { indicatif::ProgressBar::hidden() };
-    let template = format!("{label}{{bar:30}} {{pos}}/{{len}} steps  {{msg}}  [{{elapsed_precise}} < {{eta_precise}}, {{per_sec}}]");
-    bar.set_style(indicatif::ProgressStyle::with_template(&template).expect("valid template"));
-    bar
-}
-
 /// Closed-loop figures on the evaluation task sets and the held-out loss.
 fn evaluate_model(learner: &Learner, s: &Setup, cfg: &TrainConfig, step: usize) -> Result<(Interval, Interval, Interval, Interval, f64)> {
     let tr = learner.evaluate(cfg, &s.train_eval, cfg.eval.seed)?;
@@ -284,7 +275,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         .append(true)
         .open(out.join("metrics.jsonl"))
         .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-    let bar = step_bar(progress, cfg.steps, "");
+    let bar = crate::progress::step_bar(progress, cfg.steps, "");
     bar.set_position(start as u64);
     eprintln!("{} ({:?}): {} parameters, {} tokens per sequence", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence());
 

@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use crate::config::EncoderConfig;
 use crate::kernels::dense::{rows_times, weight_and_bias_gradients, View};
 use crate::kernels::buffers::f32_slice;
-use crate::kernels::fused::{add_into};
+use crate::kernels::fused::add_into;
 use crate::kernels::im2col::Geometry;
 
 /// Kernel side of every convolution of the encoder.

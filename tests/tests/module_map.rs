@@ -1,0 +1,110 @@
+//! The trainer's room plan holds: its modules import each other without
+//! cycles (the CPU kernels in `kernels/`, batch building in `data`, evaluation
+//! records in `metrics`, slice helpers in `kernels::buffers`).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Module path (`kernels::fused`) of every source file under `src`.
+fn modules(src: &Path) -> BTreeMap<String, PathBuf> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![src.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                if p.file_name().unwrap() != "bin" {
+                    stack.push(p);
+                }
+                continue;
+            }
+            let rel = p.strip_prefix(src).unwrap().with_extension("");
+            let mut name = rel.to_string_lossy().replace('/', "::");
+            if name == "lib" {
+                continue;
+            }
+            if let Some(stripped) = name.strip_suffix("::mod") {
+                name = stripped.to_string();
+            }
+            out.insert(name, p);
+        }
+    }
+    out
+}
+
+/// The modules `file` (module `me`) imports, test code and comments aside.
+fn imports(me: &str, text: &str, known: &BTreeMap<String, PathBuf>) -> BTreeSet<String> {
+    let code = text.split("#[cfg(test)]\nmod tests").next().unwrap_or(text);
+    let parent = me.rsplit_once("::").map_or("", |(p, _)| p);
+    let mut out = BTreeSet::new();
+    for line in code.lines().map(str::trim).filter(|l| !l.starts_with("//")) {
+        for (prefix, base) in [("crate::", String::new()), ("super::", parent.to_string())] {
+            for (i, _) in line.match_indices(prefix) {
+                let rest: String = line[i + prefix.len()..].chars().take_while(|c| c.is_alphanumeric() || *c == '_' || *c == ':').collect();
+                let segs: Vec<&str> = rest.split("::").filter(|s| !s.is_empty()).collect();
+                // The longest prefix of the path that names a module.
+                for n in (1..=segs.len()).rev() {
+                    let mut cand = segs[..n].join("::");
+                    if !base.is_empty() {
+                        cand = format!("{base}::{cand}");
+                    }
+                    if known.contains_key(&cand) {
+                        if cand != me && !me.starts_with(&format!("{cand}::")) {
+                            out.insert(cand);
+                        }
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn trainer_modules_import_each_other_without_cycles() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/src");
+    let known = modules(&src);
+    assert!(known.contains_key("kernels::fused") && known.contains_key("kernels::buffers") && known.contains_key("metrics"));
+    let graph: BTreeMap<String, BTreeSet<String>> = known.iter().map(|(m, p)| (m.clone(), imports(m, &std::fs::read_to_string(p).unwrap(), &known))).collect();
+    // Depth-first search for a back edge; report the cycle it closes.
+    fn visit(m: &str, g: &BTreeMap<String, BTreeSet<String>>, state: &mut BTreeMap<String, u8>, path: &mut Vec<String>) -> Option<Vec<String>> {
+        state.insert(m.to_string(), 1);
+        path.push(m.to_string());
+        for d in &g[m] {
+            match state.get(d.as_str()).copied().unwrap_or(0) {
+                1 => {
+                    let start = path.iter().position(|p| p == d).unwrap();
+                    let mut cycle = path[start..].to_vec();
+                    cycle.push(d.clone());
+                    return Some(cycle);
+                }
+                0 => {
+                    if let Some(c) = visit(d, g, state, path) {
+                        return Some(c);
+                    }
+                }
+                _ => {}
+            }
+        }
+        path.pop();
+        state.insert(m.to_string(), 2);
+        None
+    }
+    let mut state = BTreeMap::new();
+    for m in graph.keys() {
+        if state.get(m.as_str()).copied().unwrap_or(0) == 0 {
+            if let Some(cycle) = visit(m, &graph, &mut state, &mut Vec::new()) {
+                panic!("import cycle in trainer/src: {}", cycle.join(" -> "));
+            }
+        }
+    }
+    // The kernels sit below the model: none of them imports the model, the loop or the config's users.
+    for (m, deps) in &graph {
+        if m.starts_with("kernels") {
+            for d in deps {
+                assert!(d.starts_with("kernels") || d == "config" || d == "params" || d == "error", "{m} imports {d}");
+            }
+        }
+    }
+}
