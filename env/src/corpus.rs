@@ -220,6 +220,14 @@ impl Corpus {
         }
     }
 
+    /// A random drawing of `split` of another character than `id`'s (the
+    /// `transfer` pairing). `None` when no other character shows up in 256
+    /// draws (a split of one character).
+    pub fn drawing_of_another_character(&self, split: Split, id: DrawingId, rng: &mut impl Rng) -> Option<DrawingId> {
+        let same = self.sibling_drawings(id);
+        (0..256).map(|_| self.random_drawing(split, rng)).find(|d| !same.contains(d))
+    }
+
     /// Another drawer's drawing of the same character (the `cross` pairing). The
     /// drawing itself when the character has a single drawing.
     pub fn other_drawing(&self, id: DrawingId, rng: &mut impl Rng) -> DrawingId {

@@ -44,6 +44,59 @@ impl std::fmt::Display for Interval {
     }
 }
 
+/// The thresholds of [`SuccessRate`]: an episode succeeds when its mean
+/// per-step distance is below the threshold (0.05 is about one pen width at
+/// S = 32, 0.1 a legible but wobbly character).
+pub const SUCCESS_THRESHOLDS: [f64; 2] = [0.05, 0.1];
+
+/// The share of episodes whose mean per-step distance is below `threshold`,
+/// with its 95% Wilson score interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SuccessRate {
+    /// The distance threshold.
+    pub threshold: f64,
+    /// The share of episodes below it.
+    pub rate: f64,
+    /// The Wilson interval's lower end.
+    pub low: f64,
+    /// The Wilson interval's upper end.
+    pub high: f64,
+    /// Number of episodes.
+    pub n: usize,
+}
+
+impl SuccessRate {
+    /// The rate of `distances` below `threshold`.
+    pub fn of(distances: &[f64], threshold: f64) -> SuccessRate {
+        let n = distances.len();
+        let k = distances.iter().filter(|&&d| d < threshold).count();
+        let (low, high) = wilson(k, n);
+        SuccessRate { threshold, rate: if n == 0 { f64::NAN } else { k as f64 / n as f64 }, low, high, n }
+    }
+
+    /// [`SuccessRate::of`] at every threshold of [`SUCCESS_THRESHOLDS`].
+    pub fn all(distances: &[f64]) -> Vec<SuccessRate> {
+        SUCCESS_THRESHOLDS.iter().map(|&t| SuccessRate::of(distances, t)).collect()
+    }
+}
+
+impl std::fmt::Display for SuccessRate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.0}% [{:.0}, {:.0}]", 100.0 * self.rate, 100.0 * self.low, 100.0 * self.high)
+    }
+}
+
+/// The 95% Wilson score interval of `k` successes in `n` trials.
+fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let (z, n, p) = (1.96f64, n as f64, k as f64 / n as f64);
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z / (1.0 + z * z / n) * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
 /// One policy's figures on one task set.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalResult {
@@ -55,6 +108,15 @@ pub struct EvalResult {
     pub one_shot: Option<Interval>,
     /// The one-shot distance at each step `t = 1..H`, averaged over tasks.
     pub one_shot_by_step: Vec<f64>,
+    /// Episode 1's success rates at [`SUCCESS_THRESHOLDS`] (empty for copy).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zero_shot_success: Vec<SuccessRate>,
+    /// Episode 2's success rates at [`SUCCESS_THRESHOLDS`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub one_shot_success: Vec<SuccessRate>,
+    /// Episode 2's total return (the sum of its rewards, `-H` times its distance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_shot_return: Option<Interval>,
 }
 
 /// `count` evaluation sequences (episode tasks) drawn from a sampler with `seed`.
@@ -74,6 +136,7 @@ pub fn sample_eval_tasks(sampler: &TaskSampler, pairing: Pairing, count: usize, 
 pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, seed: u64) -> Result<EvalResult> {
     let mut zero = Vec::new();
     let mut one = Vec::new();
+    let mut returns = Vec::new();
     let mut by_step = vec![0.0f64; cfg.horizon];
     for (i, seq) in tasks.iter().enumerate() {
         let s = seed.wrapping_add(i as u64);
@@ -83,6 +146,7 @@ pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, s
         }
         let r = rollout(&seq[..2], &[Actor::Demonstrator, Actor::Policy], policy, cfg, s)?;
         one.push(r[1].distance());
+        returns.push(r[1].rewards.iter().map(|&v| v as f64).sum::<f64>());
         for (acc, rew) in by_step.iter_mut().zip(&r[1].rewards) {
             *acc -= *rew as f64;
         }
@@ -94,6 +158,9 @@ pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, s
         zero_shot: (!zero.is_empty()).then(|| Interval::of(&zero)),
         one_shot: (!one.is_empty()).then(|| Interval::of(&one)),
         one_shot_by_step: by_step,
+        zero_shot_success: if zero.is_empty() { Vec::new() } else { SuccessRate::all(&zero) },
+        one_shot_success: if one.is_empty() { Vec::new() } else { SuccessRate::all(&one) },
+        one_shot_return: (!returns.is_empty()).then(|| Interval::of(&returns)),
     })
 }
 
@@ -133,7 +200,9 @@ pub const MEAN_POLICY_SAMPLE: usize = 2048;
 
 /// The reference policies for a training sampler: expert, copy, mean (over the
 /// pool, or over [`MEAN_POLICY_SAMPLE`] fresh training tasks when N = all) and,
-/// when the pool is finite, F-PS.
+/// when the pool is finite, F-PS (not under the `transfer` pairing: its
+/// posterior would range over every query character of the split, which this
+/// F-PS does not enumerate).
 pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig, seed: u64) -> Result<Vec<Box<dyn Policy>>> {
     let mean = match train.pool() {
         Some(pool) => MeanPolicy::from_tasks(pool),
@@ -144,7 +213,7 @@ pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig
         }
     };
     let mut out: Vec<Box<dyn Policy>> = vec![Box::new(ExpertPolicy::default()), Box::new(CopyPolicy::default()), Box::new(mean)];
-    if let Some(pool) = train.pool() {
+    if let (Some(pool), false) = (train.pool(), pairing == Pairing::Transfer) {
         out.push(Box::new(FpsPolicy::new(pool, pairing, train.corpus(), cfg)?));
     }
     Ok(out)
@@ -177,5 +246,19 @@ mod tests {
         assert_eq!(i.half_width, 0.0);
         let j = Interval::of(&[0.0, 1.0]);
         assert!((j.mean - 0.5).abs() < 1e-12 && (j.half_width - 1.96 * 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn success_rates_count_below_the_threshold_with_a_wilson_interval() {
+        let d = [0.01, 0.04, 0.06, 0.2, 0.09];
+        let r = SuccessRate::all(&d);
+        assert_eq!((r[0].threshold, r[0].rate), (0.05, 0.4));
+        assert_eq!((r[1].threshold, r[1].rate), (0.1, 0.8));
+        assert!(r[0].low < 0.4 && r[0].high > 0.4 && r[0].low >= 0.0 && r[0].high <= 1.0);
+        // Known value: 8 of 10, Wilson 95% [0.490, 0.943].
+        let (lo, hi) = wilson(8, 10);
+        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        assert_eq!(wilson(0, 20).0, 0.0);
+        assert!(SuccessRate::of(&[], 0.05).rate.is_nan());
     }
 }

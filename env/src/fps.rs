@@ -59,9 +59,12 @@ impl FpsPolicy {
         };
         let mut atoms: Vec<Atom> = pool.iter().cloned().map(atom).collect();
         let mut hyps = Vec::new();
+        if pairing == Pairing::Transfer {
+            return Err(Error::Config("F-PS is not defined for the transfer pairing (its query character is not in the pool)".into()));
+        }
         for (i, task) in pool.iter().enumerate() {
             match pairing {
-                Pairing::Same => hyps.push([i, i]),
+                Pairing::Same | Pairing::Transfer => hyps.push([i, i]),
                 Pairing::Cross => {
                     let siblings: Vec<_> = corpus.sibling_drawings(task.id).into_iter().filter(|&id| id != task.id).collect();
                     if siblings.is_empty() {

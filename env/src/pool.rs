@@ -78,6 +78,10 @@ pub enum Pairing {
     /// Later episodes are another drawer's drawing of the same character, with the
     /// same dynamics.
     Cross,
+    /// Later episodes are drawings of other characters (each drawn anew from the
+    /// split), with the same dynamics: copying the demonstration is useless,
+    /// only what it reveals about the dynamics helps.
+    Transfer,
 }
 
 impl std::fmt::Display for Pairing {
@@ -85,6 +89,7 @@ impl std::fmt::Display for Pairing {
         f.write_str(match self {
             Pairing::Same => "same",
             Pairing::Cross => "cross",
+            Pairing::Transfer => "transfer",
         })
     }
 }
@@ -95,7 +100,8 @@ impl std::str::FromStr for Pairing {
         match s {
             "same" => Ok(Pairing::Same),
             "cross" => Ok(Pairing::Cross),
-            _ => Err(Error::Config(format!("pairing must be same or cross, got {s:?}"))),
+            "transfer" => Ok(Pairing::Transfer),
+            _ => Err(Error::Config(format!("pairing must be same, cross or transfer, got {s:?}"))),
         }
     }
 }
@@ -176,6 +182,13 @@ impl TaskSampler {
                     let id = self.corpus.other_drawing(task.id, rng);
                     task.with_target(id, self.corpus.resampled(id)?)
                 }
+                Pairing::Transfer => {
+                    let id = self
+                        .corpus
+                        .drawing_of_another_character(self.split, task.id, rng)
+                        .ok_or_else(|| Error::Config(format!("the transfer pairing needs a {:?} split of at least two characters", self.split)))?;
+                    task.with_target(id, self.corpus.resampled(id)?)
+                }
             });
         }
         Ok(out)
@@ -234,5 +247,22 @@ mod tests {
         }
         let same = s.episode_tasks(&t, Pairing::Same, 3, &mut rng).unwrap();
         assert!(same.iter().all(|x| x == &t));
+    }
+
+    #[test]
+    fn transfer_keeps_the_dynamics_and_changes_the_character() {
+        let s = TaskSampler::new(corpus(), Split::Test, PoolSize::All, 0, AugmentConfig::default()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..20 {
+            let t = s.sample(&mut rng).unwrap();
+            let eps = s.episode_tasks(&t, Pairing::Transfer, 3, &mut rng).unwrap();
+            assert_eq!(eps[0], t);
+            for e in &eps[1..] {
+                assert_eq!(e.dynamics, t.dynamics, "the same hidden dynamics");
+                assert!(!s.corpus().sibling_drawings(t.id).contains(&e.id), "another character");
+            }
+        }
+        assert_eq!("transfer".parse::<Pairing>().unwrap(), Pairing::Transfer);
+        assert_eq!(Pairing::Transfer.to_string(), "transfer");
     }
 }

@@ -521,6 +521,13 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Re
     for row in &r.rows {
         icrl_env::say!("{:<24} {:>20} {:>20}", row.policy, fmt(&row.zero_shot), fmt(&row.one_shot));
     }
+    let [lo, hi] = icrl_env::SUCCESS_THRESHOLDS;
+    icrl_env::say!("success: share of episodes with mean distance < {lo} / < {hi} [95% Wilson]; episode-2 return (sum of rewards)");
+    icrl_env::say!("{:<24} {:>30} {:>30} {:>20}", "policy", "zero-shot", "one-shot", "one-shot return");
+    let rates = |v: &[icrl_env::SuccessRate]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(" / ");
+    for row in &r.rows {
+        icrl_env::say!("{:<24} {:>30} {:>30} {:>20}", row.policy, rates(&row.zero_shot_success), rates(&row.one_shot_success), fmt(&row.one_shot_return));
+    }
     for (name, c) in &r.closeness {
         icrl_env::say!("one-shot action distance to {name}: {c}");
     }
