@@ -104,7 +104,8 @@ pub struct EvalResult {
     pub policy: String,
     /// Episode-1 distance with no demonstration (`None` for copy).
     pub zero_shot: Option<Interval>,
-    /// Episode-2 distance after an expert demonstration, closed loop.
+    /// The trial's distance after the expert demonstration(s), closed loop:
+    /// episode 2 after one (n-shot sequences: the last after K).
     pub one_shot: Option<Interval>,
     /// The one-shot distance at each step `t = 1..H`, averaged over tasks.
     pub one_shot_by_step: Vec<f64>,
@@ -121,18 +122,31 @@ pub struct EvalResult {
 
 /// `count` evaluation sequences (episode tasks) drawn from a sampler with `seed`.
 pub fn sample_eval_tasks(sampler: &TaskSampler, pairing: Pairing, count: usize, seed: u64) -> Result<Vec<Vec<Task>>> {
+    sample_eval_sequences(sampler, pairing, 2, count, seed)
+}
+
+/// `count` evaluation sequences of `episodes` episode tasks each (K = episodes
+/// - 1 demonstrations, then the trial): n-shot prompting. With 2 episodes
+/// these are exactly [`sample_eval_tasks`]'s.
+pub fn sample_eval_sequences(sampler: &TaskSampler, pairing: Pairing, episodes: usize, count: usize, seed: u64) -> Result<Vec<Vec<Task>>> {
+    if episodes < 2 {
+        return Err(crate::Error::Config(format!("an evaluation sequence needs a demonstration and a trial: 2 episodes or more, got {episodes}")));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..count)
         .map(|_| {
             let t = sampler.sample(&mut rng)?;
-            sampler.episode_tasks(&t, pairing, 2, &mut rng)
+            sampler.episode_tasks(&t, pairing, episodes, &mut rng)
         })
         .collect()
 }
 
-/// Evaluates a policy on task sequences (each of at least 2 episode tasks).
-/// Rollout `i` uses seed `seed + i` for its noise, so policies compared with the
-/// same seed see the same goal images and demonstrations.
+/// Evaluates a policy on task sequences of at least 2 episode tasks: zero-shot
+/// on the first task alone, and "one-shot" on the last after expert
+/// demonstrations of all the others (one, for the usual two-episode
+/// sequences; K for n-shot sequences of K + 1). Rollout `i` uses seed
+/// `seed + i` for its noise, so policies compared with the same seed see the
+/// same goal images and demonstrations.
 pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, seed: u64) -> Result<EvalResult> {
     let mut zero = Vec::new();
     let mut one = Vec::new();
@@ -144,10 +158,16 @@ pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, s
             let r = rollout(&seq[..1], &[Actor::Policy], policy, cfg, s)?;
             zero.push(r[0].distance());
         }
-        let r = rollout(&seq[..2], &[Actor::Demonstrator, Actor::Policy], policy, cfg, s)?;
-        one.push(r[1].distance());
-        returns.push(r[1].rewards.iter().map(|&v| v as f64).sum::<f64>());
-        for (acc, rew) in by_step.iter_mut().zip(&r[1].rewards) {
+        if seq.len() < 2 {
+            return Err(crate::Error::ShapeMismatch { what: "episode tasks per evaluation sequence (at least)".into(), expected: 2, got: seq.len() });
+        }
+        let mut actors = vec![Actor::Demonstrator; seq.len() - 1];
+        actors.push(Actor::Policy);
+        let r = rollout(seq, &actors, policy, cfg, s)?;
+        let trial = &r[seq.len() - 1];
+        one.push(trial.distance());
+        returns.push(trial.rewards.iter().map(|&v| v as f64).sum::<f64>());
+        for (acc, rew) in by_step.iter_mut().zip(&trial.rewards) {
             *acc -= *rew as f64;
         }
     }
@@ -260,5 +280,22 @@ mod tests {
         assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
         assert_eq!(wilson(0, 20).0, 0.0);
         assert!(SuccessRate::of(&[], 0.05).rate.is_nan());
+    }
+
+    #[test]
+    fn n_shot_sequences_end_in_the_trial_and_transfer_defeats_copy() {
+        let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
+        let cfg = EnvConfig::default();
+        let s = TaskSampler::new(corpus, crate::Split::Test, crate::PoolSize::All, 4, cfg.augment.clone()).unwrap();
+        assert_eq!(sample_eval_sequences(&s, Pairing::Same, 2, 6, 9).unwrap(), sample_eval_tasks(&s, Pairing::Same, 6, 9).unwrap());
+        assert!(sample_eval_sequences(&s, Pairing::Same, 1, 6, 9).is_err());
+        let three = sample_eval_sequences(&s, Pairing::Transfer, 3, 30, 9).unwrap();
+        assert!(three.iter().all(|q| q.len() == 3));
+        let expert = evaluate(&mut ExpertPolicy::default(), &three, &cfg, 9).unwrap();
+        assert!(expert.one_shot.unwrap().mean < 1e-6, "the expert is scored on the trial's own task");
+        // Under transfer, replaying a demonstration draws another character: far from the trial's.
+        let same = evaluate(&mut CopyPolicy::default(), &sample_eval_sequences(&s, Pairing::Same, 3, 30, 9).unwrap(), &cfg, 9).unwrap();
+        let transfer = evaluate(&mut CopyPolicy::default(), &three, &cfg, 9).unwrap();
+        assert!(transfer.one_shot.unwrap().mean > 3.0 * same.one_shot.unwrap().mean, "{transfer:?} vs {same:?}");
     }
 }

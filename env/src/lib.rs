@@ -96,7 +96,7 @@ pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use error::{Error, Result};
-pub use eval::{evaluate, evaluate_demos, reference_policies, sample_eval_tasks, EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS};
+pub use eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks, EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS};
 pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point};
 pub use history::{history_at, HISTORY_DIM};

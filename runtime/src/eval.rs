@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_tasks};
+use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
 use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
@@ -100,7 +100,8 @@ pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
         Split::Train => train.clone(),
         Split::Test => TaskSampler::new(corpus, Split::Test, PoolSize::All, spec.seed, env.augment.clone())?,
     };
-    let tasks = sample_eval_tasks(&sampler, pairing, spec.tasks, spec.seed)?;
+    // A model trained on K + 1 episodes is evaluated after K demonstrations.
+    let tasks = sample_eval_sequences(&sampler, pairing, info.episodes.max(2), spec.tasks, spec.seed)?;
     Ok(TaskSet { tasks, env, train, source: corpus_cfg.source, n, pool_seed, pairing })
 }
 

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
-use icrl_env::{sample_eval_tasks, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler};
+use icrl_env::{sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -70,8 +70,9 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     let train = TaskSampler::new(corpus.clone(), Split::Train, cfg.data.n, cfg.data.pool_seed, env.augment.clone())?;
     let test = TaskSampler::new(corpus, Split::Test, PoolSize::All, cfg.eval.seed, env.augment.clone())?;
     let pairing = cfg.data.sequence.pairing;
-    let train_eval = sample_eval_tasks(&train, pairing, cfg.eval.tasks, cfg.eval.seed)?;
-    let test_eval = sample_eval_tasks(&test, pairing, cfg.eval.tasks, cfg.eval.seed + 1)?;
+    let episodes = cfg.data.sequence.episodes.max(2);
+    let train_eval = sample_eval_sequences(&train, pairing, episodes, cfg.eval.tasks, cfg.eval.seed)?;
+    let test_eval = sample_eval_sequences(&test, pairing, episodes, cfg.eval.tasks, cfg.eval.seed + 1)?;
     let test_builder = SequenceBuilder::new(test.clone(), env.clone(), cfg.data.sequence.clone())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
     let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
