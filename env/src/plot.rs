@@ -41,8 +41,7 @@ pub fn write_png(rgb: Vec<u8>, w: u32, h: u32, path: &Path) -> Result<()> {
 /// The Okabe-Ito palette, which colour-blind readers can tell apart, in the
 /// order plots use it for categories: blue, orange, bluish green, vermillion,
 /// reddish purple, sky blue, yellow, black.
-pub const OKABE_ITO: [(u8, u8, u8); 8] =
-    [(0, 114, 178), (230, 159, 0), (0, 158, 115), (213, 94, 0), (204, 121, 167), (86, 180, 233), (240, 228, 66), (0, 0, 0)];
+pub use crate::render::OKABE_ITO;
 
 /// The `i`-th category colour (the palette repeats).
 pub fn category_colour(i: usize) -> (u8, u8, u8) {

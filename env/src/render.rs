@@ -147,29 +147,20 @@ pub fn save_png(pic: &RgbImage, path: &std::path::Path) -> crate::Result<()> {
     crate::io::write_atomic(path, &bytes)
 }
 
-/// The colour of stroke `k` of `n`: a hue ramp from blue (first) to red (last).
-pub fn order_colour(k: usize, n: usize) -> Rgb<u8> {
-    let u = if n <= 1 { 0.0 } else { k as f32 / (n - 1) as f32 };
-    let hue = 240.0 * (1.0 - u); // 240 = blue, 0 = red
-    hsv(hue, 0.9, 0.85)
+/// Okabe and Ito's palette, which readers with any common colour-vision
+/// deficiency can tell apart: blue, orange, bluish green, vermillion, reddish
+/// purple, sky blue, yellow, black. Every plot and picture of the project uses it.
+pub const OKABE_ITO: [(u8, u8, u8); 8] =
+    [(0, 114, 178), (230, 159, 0), (0, 158, 115), (213, 94, 0), (204, 121, 167), (86, 180, 233), (240, 228, 66), (0, 0, 0)];
+
+/// The colour of stroke `k` of `n`: the first six colours of [`OKABE_ITO`] in
+/// order (yellow and black are left out: too faint on white, or the goal's
+/// ink), repeating after six strokes. `n` is kept for the callers' symmetry.
+pub fn order_colour(k: usize, _n: usize) -> Rgb<u8> {
+    let (r, g, b) = OKABE_ITO[k % 6];
+    Rgb([r, g, b])
 }
 
-fn hsv(h: f32, s: f32, v: f32) -> Rgb<u8> {
-    let c = v * s;
-    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
-    let (r, g, b) = match (h / 60.0) as u32 {
-        0 => (c, x, 0.0),
-        1 => (x, c, 0.0),
-        2 => (0.0, c, x),
-        3 => (0.0, x, c),
-        4 => (x, 0.0, c),
-        _ => (c, 0.0, x),
-    };
-    let m = v - c;
-    Rgb([((r + m) * 255.0) as u8, ((g + m) * 255.0) as u8, ((b + m) * 255.0) as u8])
-}
-
-/// Draws a trajectory over a picture: segments of stroke `k` in
 /// `order_colour(k, strokes)`, with a dot at each stroke start. Points are in
 /// canvas coordinates; the picture covers the unit square.
 pub fn draw_trajectory(pic: &mut RgbImage, points: &[Point], lifts: &[bool]) {
