@@ -154,13 +154,14 @@ fn train_and_evaluate(plan: &Plan, p: &Point, opts: &PointOptions) -> Result<Poi
             train(&cfg, &run, &topts)?.onnx
         }
     };
-    let train_s = t0.elapsed().as_secs_f64();
+    let curve = icrl_trainer::plot::read_records(&run.join("metrics.jsonl"))?;
+    // The run's own clock spans every resume; this process's alone may have trained nothing.
+    let train_s = curve.last().map_or(0.0, |r| r.elapsed_s).max(t0.elapsed().as_secs_f64());
     if opts.progress == Progress::Lines {
         line("phase evaluate");
     }
     let t1 = Instant::now();
     let evals = evaluate(plan, &onnx)?;
-    let curve = icrl_trainer::plot::read_records(&run.join("metrics.jsonl"))?;
     Ok(PointSummary {
         steps: cfg.steps,
         train_s,

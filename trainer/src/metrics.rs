@@ -22,6 +22,6 @@ pub struct EvalRecord {
     pub test_loss_teacher_forced: f64,
     /// Mean training loss since the previous evaluation.
     pub train_loss: f64,
-    /// Seconds since the run started.
+    /// Seconds of training since the run started, summed over resumes.
     pub elapsed_s: f64,
 }

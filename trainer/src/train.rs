@@ -240,6 +240,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let mut opt = AdamW::new(trained.clone(), cfg.optim.clone())?;
     let mut start = 0usize;
     let mut batches = 0usize;
+    let mut elapsed_before = 0f64;
     let latest = if resume { latest_checkpoint(out)? } else { None };
     if let Some(latest) = latest {
         let dir = latest.dir;
@@ -256,6 +257,8 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         start = state.step;
         batches = state.batches_drawn;
         truncate_metrics(&out.join("metrics.jsonl"), start)?;
+        // Training time carries over: the records after a resume count from the time already spent.
+        elapsed_before = crate::plot::read_records(&out.join("metrics.jsonl"))?.last().map_or(0.0, |r| r.elapsed_s);
         eprintln!("resuming {} from step {start}", out.display());
     } else {
         let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
@@ -341,7 +344,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 test_one_shot_ci: teo.half_width,
                 test_loss_teacher_forced: tl,
                 train_loss: window.0 / window.1.max(1) as f64,
-                elapsed_s: t0.elapsed().as_secs_f64(),
+                elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
             };
             window = (0.0, 0);
             writeln!(metrics, "{}", serde_json::to_string(&rec).expect("record serialises")).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
