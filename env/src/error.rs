@@ -78,6 +78,14 @@ pub enum Error {
     /// A policy failed or produced something unusable.
     #[error("policy error: {0}")]
     Policy(String),
+    /// A user's drawing file (stroke file, SVG, JSON strokes) that cannot be used.
+    #[error("bad drawing {path}: {reason}")]
+    BadDrawingFile {
+        /// The file (or the name given to text from memory).
+        path: String,
+        /// What was wrong with it.
+        reason: String,
+    },
     /// A demonstration file that cannot be used.
     #[error("bad demo file {path}: {reason}")]
     BadDemo {

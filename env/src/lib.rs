@@ -90,6 +90,7 @@ pub mod stroke_env;
 pub mod stroke_file;
 pub mod synthetic;
 pub mod task;
+pub mod user_drawing;
 
 pub use adaptive::{DemoEpisode, MamlAgent, MamlBackend};
 pub use corpus::{Corpus, DataConfig, SourceKind, Split};

@@ -70,3 +70,67 @@ fn stats_reports_the_omniglot_counts() {
     assert_eq!(v["test"]["characters"], 57);
     assert_eq!(v["test"]["drawings"], 1140);
 }
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/drawings").join(name)
+}
+
+#[test]
+fn a_users_stroke_file_svg_or_json_becomes_a_demo() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |strokes: &str, extra: &[&str]| {
+        let out_path = dir.path().join(format!("{strokes}.json"));
+        let out = icrl_env().args(["demo", "--strokes"]).arg(fixture(strokes)).args(extra).arg("--out").arg(&out_path).output().unwrap();
+        assert!(out.status.success(), "{strokes}: {}", String::from_utf8_lossy(&out.stderr));
+        icrl_env::DemoFile::read(&out_path).unwrap()
+    };
+    let spec = ["--dynamics", "rotation=20,zoom=1.1,shift=0.02:0", "--seed", "5"];
+    let from_txt = write("a.txt", &spec);
+    let from_svg = write("a.svg", &spec);
+    // The same letter typed as a stroke file and as an SVG (y flipped, moved by a
+    // group transform) is the same task.
+    assert_eq!(from_txt.query.target, from_svg.query.target);
+    assert_eq!(from_txt.demonstration.actions, from_svg.demonstration.actions);
+    assert!((from_txt.query.dynamics.rotation - 20f32.to_radians()).abs() < 1e-6);
+    let target = from_txt.query.target.as_ref().unwrap();
+    assert_eq!(target.points.len(), 50);
+    assert_eq!(target.lifts.iter().filter(|&&l| l).count(), 2, "two strokes");
+    // Normalised like an Omniglot drawing: the longer side (the height) spans 0.6,
+    // centred; the feet are kept exactly, the apex to within one resampling step.
+    let ys: Vec<f32> = target.points.iter().map(|p| p[1]).collect();
+    let (lo, hi) = ys.iter().fold((f32::MAX, f32::MIN), |(l, h), &y| (l.min(y), h.max(y)));
+    assert!((hi - 0.8).abs() < 1e-5 && (0.2..0.23).contains(&lo), "{lo}..{hi}");
+
+    // Another drawing as the query, under the same dynamics; dynamics drawn from the seed.
+    let cross = write("x.json", &["--query-strokes", fixture("s.svg").to_str().unwrap(), "--seed", "7"]);
+    assert_ne!(cross.query.target.as_ref().unwrap().points, cross.demonstration.pens);
+    assert_eq!(cross.query.target.as_ref().unwrap().lifts.iter().filter(|&&l| l).count(), 1, "the S is one stroke");
+    let again = write("x.json", &["--query-strokes", fixture("s.svg").to_str().unwrap(), "--seed", "7"]);
+    assert_eq!(cross, again, "same seed, same demo");
+}
+
+#[test]
+fn bad_drawings_exit_2_naming_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text, needle) in [
+        ("empty.json", "[]", "empty"),
+        ("point.txt", "START\n5,-5,0\nBREAK\n", "single point"),
+        ("junk.dat", "hello world", "nothing parseable"),
+        ("nan.svg", r#"<svg xmlns="http://www.w3.org/2000/svg"><polyline points="0,0 NaN,1"/></svg>"#, "not a finite number"),
+        ("huge.json", "[[[0, 0], [1e200, 1]]]", "absurdly large"),
+        ("arc.svg", r#"<svg xmlns="http://www.w3.org/2000/svg"><path d="M0 0 A 5 5 0 0 1 9 9"/></svg>"#, "arcs"),
+        ("bad.txt", "START\n1,2\nBREAK\n", "line 2"),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        let out_path = dir.path().join("d.json");
+        let out = icrl_env().args(["demo", "--strokes"]).arg(&path).arg("--out").arg(&out_path).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(needle) && err.contains(name), "{name}: {err}");
+        assert!(!out_path.exists(), "{name}: nothing is written");
+    }
+    let out = icrl_env().args(["demo", "--strokes"]).arg(fixture("a.txt")).args(["--dynamics", "zoom=-1", "--out"]).arg(dir.path().join("d.json")).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("zoom must be positive"));
+}

@@ -36,13 +36,29 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Write a demo file: an expert demonstration of a task and the same task as the query.
+    /// Write a demo file: an expert demonstration of a task and the same task as the query
+    /// (or, with --strokes, of your own drawing).
     Demo {
         #[command(flatten)]
         task: TaskArgs,
         /// Pairing of the query with the demonstration.
-        #[arg(long, default_value = "same")]
+        #[arg(long, default_value = "same", conflicts_with = "strokes")]
         pairing: Pairing,
+        /// Your own drawing instead of a corpus task: an Omniglot stroke file
+        /// (START, x,y,t lines with y upward, BREAK), an SVG file (paths, lines,
+        /// polylines; each subpath a stroke) or a JSON list of strokes
+        /// [[[x, y], ...], ...] with y downward. It is scaled and centred like an
+        /// Omniglot drawing and resampled to the horizon.
+        #[arg(long)]
+        strokes: Option<PathBuf>,
+        /// With --strokes: the query is this other drawing under the same dynamics.
+        #[arg(long, requires = "strokes")]
+        query_strokes: Option<PathBuf>,
+        /// With --strokes: the hidden dynamics, `rotation=DEG,shear=S,zoom=Z,shift=X:Y`
+        /// (degrees, shear factor, zoom factor, shift in canvas units; missing keys are
+        /// the identity's). Without it they are drawn from --seed like a task's.
+        #[arg(long, requires = "strokes")]
+        dynamics: Option<String>,
         /// Output JSON file.
         #[arg(long)]
         out: PathBuf,
@@ -159,7 +175,13 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Stats { data, test_alphabets, json } => stats(data, &test_alphabets, json),
-        Command::Demo { task, pairing, out } => {
+        Command::Demo { task, strokes: Some(strokes), query_strokes, dynamics, out, .. } => {
+            let demo = user_demo(&task, &strokes, query_strokes.as_deref(), dynamics.as_deref())?;
+            icrl_env::io::write_atomic(&out, demo.to_json().as_bytes())?;
+            eprintln!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Demo { task, pairing, out, .. } => {
             let (corpus, cfg, tasks) = task.tasks(pairing)?;
             let desc = format!(
                 "{} ({} split, index {}), dynamics seed {}, pairing {:?}; query: {}",
@@ -192,6 +214,26 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => baselines(&data, n, pairing, tasks, pool_seed, seed, json),
     }
+}
+
+/// A demo file from the user's drawing (and query drawing) files.
+fn user_demo(task: &TaskArgs, strokes: &std::path::Path, query: Option<&std::path::Path>, dynamics: Option<&str>) -> Result<DemoFile> {
+    use icrl_env::user_drawing::{demo_from_drawings, parse_dynamics, read_drawing};
+    use rand::SeedableRng;
+    let cfg = task.data.env_config();
+    let drawing = read_drawing(strokes)?;
+    let query_drawing = query.map(read_drawing).transpose()?;
+    let dynamics = match dynamics {
+        Some(spec) => parse_dynamics(spec)?,
+        None => cfg.augment.sample_dynamics(&mut rand_chacha::ChaCha8Rng::seed_from_u64(task.seed)),
+    };
+    let desc = format!(
+        "drawing {}{}, dynamics {dynamics:?}, noise seed {}",
+        strokes.display(),
+        query.map(|q| format!(", query drawing {}", q.display())).unwrap_or_default(),
+        task.seed
+    );
+    Ok(demo_from_drawings(&drawing, query_drawing.as_ref(), dynamics, &cfg, task.seed, desc)?)
 }
 
 fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result<()> {
