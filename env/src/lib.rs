@@ -64,6 +64,7 @@ macro_rules! say {
 }
 
 pub mod adaptive;
+pub mod caption;
 pub mod contract;
 pub mod corpus;
 pub mod demo;
@@ -90,6 +91,7 @@ pub mod stroke_env;
 pub mod stroke_file;
 pub mod synthetic;
 pub mod task;
+pub mod task_env;
 pub mod user_drawing;
 
 pub use adaptive::{DemoEpisode, MamlAgent, MamlBackend};
@@ -112,3 +114,4 @@ pub use shadow::Shadowed;
 pub use stroke_env::{EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT};
 pub use synthetic::{GlyphId, SyntheticConfig};
 pub use task::{Action, AugmentConfig, DrawingId, Task};
+pub use task_env::{NextTask, TaskEnv};

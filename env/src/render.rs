@@ -183,11 +183,11 @@ pub fn draw_trajectory(pic: &mut RgbImage, points: &[Point], lifts: &[bool]) {
     }
 }
 
-fn disc(pic: &mut RgbImage, cx: f32, cy: f32, r: f32, col: Rgb<u8>) {
+pub(crate) fn disc(pic: &mut RgbImage, cx: f32, cy: f32, r: f32, col: Rgb<u8>) {
     line(pic, cx, cy, cx, cy, r, col);
 }
 
-fn line(pic: &mut RgbImage, ax: f32, ay: f32, bx: f32, by: f32, r: f32, col: Rgb<u8>) {
+pub(crate) fn line(pic: &mut RgbImage, ax: f32, ay: f32, bx: f32, by: f32, r: f32, col: Rgb<u8>) {
     let (w, h) = (pic.width() as i64, pic.height() as i64);
     let x0 = ((ax.min(bx) - r).floor() as i64).max(0);
     let y0 = ((ay.min(by) - r).floor() as i64).max(0);

@@ -28,10 +28,16 @@ pub struct DemoRollout {
 
 /// The observations a policy reads for a demonstrated episode: `o_1..o_H` and END.
 pub fn demo_observations(demo: &DemoFile) -> (Vec<Observation>, Observation) {
-    let h = demo.horizon as f32;
-    let d = &demo.demonstration;
+    episode_observations(&demo.demonstration)
+}
+
+/// The observations of one demonstrated episode (its horizon is its number of
+/// actions; pens and rewards must be as long).
+pub fn episode_observations(d: &icrl_env::demo::DemoEpisode) -> (Vec<Observation>, Observation) {
+    let horizon = d.actions.len();
+    let h = horizon as f32;
     let mut obs = vec![Observation::default()];
-    for t in 0..demo.horizon {
+    for t in 0..horizon {
         let o = Observation { prev_action: Action::from_array(d.actions[t]), prev_pen: d.pens[t], prev_reward: d.rewards[t], time: (t + 1) as f32 / h };
         obs.push(o);
     }

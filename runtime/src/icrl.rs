@@ -3,6 +3,7 @@
 //! and a one-pass prefill of demonstrated episodes.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use icrl_env::contract::{self, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE};
 use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, OBS_DIM};
@@ -136,13 +137,25 @@ impl IcrlPolicy {
 
     /// A fresh rollout state (empty context).
     pub fn session(&self) -> Session<'_> {
-        Session { policy: self, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None }
+        self.session_of(PolicyRef::Borrowed(self))
+    }
+
+    /// A fresh rollout state that shares ownership of the policy, for callers
+    /// that cannot hold a borrow (an object handed to Python, a struct field).
+    pub fn shared_session(policy: &Arc<IcrlPolicy>) -> Session<'static> {
+        policy.session_of(PolicyRef::Shared(policy.clone()))
+    }
+
+    fn session_of<'p>(&self, policy: PolicyRef<'p>) -> Session<'p> {
+        Session { policy, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None }
     }
 
     /// A session without the KV cache: every call re-runs the decoder over the
     /// whole context (O(context^2) per rollout step). For benchmarks and checks.
     pub fn session_without_cache(&self) -> Session<'_> {
-        Session { recompute: Some(Vec::new()), ..self.session() }
+        let mut s = self.session();
+        s.recompute = Some(Vec::new());
+        s
     }
 
     /// Runs the encoder on one goal image: `(S * S) -> (C)`.
@@ -182,10 +195,26 @@ enum OwnedToken {
     Step([f32; OBS_DIM]),
 }
 
+/// How a session holds its policy: borrowed, or shared through an `Arc`.
+enum PolicyRef<'p> {
+    Borrowed(&'p IcrlPolicy),
+    Shared(Arc<IcrlPolicy>),
+}
+
+impl std::ops::Deref for PolicyRef<'_> {
+    type Target = IcrlPolicy;
+    fn deref(&self) -> &IcrlPolicy {
+        match self {
+            PolicyRef::Borrowed(p) => p,
+            PolicyRef::Shared(p) => p,
+        }
+    }
+}
+
 /// A rollout's state: the KV cache of the context so far. Implements
 /// [`icrl_env::Policy`], so the environment's evaluation drives it.
 pub struct Session<'p> {
-    policy: &'p IcrlPolicy,
+    policy: PolicyRef<'p>,
     cache: Option<TVec<TValue>>,
     past: usize,
     name: String,
@@ -195,8 +224,8 @@ pub struct Session<'p> {
 
 impl<'p> Session<'p> {
     /// The policy this session runs.
-    pub fn policy(&self) -> &'p IcrlPolicy {
-        self.policy
+    pub fn policy(&self) -> &IcrlPolicy {
+        &self.policy
     }
 
     /// Tokens in the context so far.

@@ -38,6 +38,7 @@ pub mod info;
 pub mod maml;
 mod plan;
 pub mod regress;
+pub mod shipped;
 
 pub use demo::{run_demo, DemoRollout};
 pub use error::{Error, Result};
@@ -45,3 +46,4 @@ pub use eval::{evaluate_policy, EvalReport, EvalSpec};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};
+pub use shipped::default_policy;

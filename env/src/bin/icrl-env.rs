@@ -9,7 +9,8 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
-use icrl_env::render::{panel, save_png, side_by_side};
+use icrl_env::caption::titled_row;
+use icrl_env::render::{panel, save_png};
 use icrl_env::{AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize, SourceKind, Split, StrokeEnv, TaskSampler};
 use image::RgbImage;
 use serde::Serialize;
@@ -76,6 +77,30 @@ enum Command {
         /// Output PNG file.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Episodes of the task environment (what Python's icrl/Strokes-v0 runs) with
+    /// the expert's actions, as JSON: the same seed gives the same episodes there.
+    Episodes {
+        #[command(flatten)]
+        data: DataArgs,
+        /// Which split the tasks come from.
+        #[arg(long, default_value = "test")]
+        split: Split,
+        /// Number of tasks N in the pool (a number or "all").
+        #[arg(long, default_value = "all")]
+        n: PoolSize,
+        /// Seed of the task pool (with a finite N).
+        #[arg(long, default_value_t = 0)]
+        pool_seed: u64,
+        /// Seed of the first reset.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 2)]
+        episodes: usize,
+        /// The task of every episode after the first: fresh, same, cross or transfer.
+        #[arg(long, default_value = "fresh")]
+        next: icrl_env::NextTask,
     },
     /// The reference policies' distances (expert, copy, mean, F-PS) on training and held-out tasks.
     Baselines {
@@ -205,28 +230,63 @@ fn run(cli: Cli) -> Result<()> {
                     let mut env = StrokeEnv::new(tasks[0].clone(), cfg)?;
                     let (start, _) = env.reset(task.seed);
                     let t = &tasks[0].target;
-                    side_by_side(&[panel(&start.goal, side, None), panel(&start.goal, side, Some((&t.points, &t.lifts)))])
+                    let strokes = t.lifts.iter().filter(|&&l| l).count();
+                    titled_row(&[(panel(&start.goal, side, None), "goal image"), (panel(&start.goal, side, Some((&t.points, &t.lifts))), "expert trajectory")], &[format!("{} split, drawing {}, dynamics seed {}", task.split, task.index, task.seed)], strokes)
                 }
             };
             save_png(&pic, &out)?;
             eprintln!("wrote {}", out.display());
             Ok(())
         }
+        Command::Episodes { data, split, n, pool_seed, seed, episodes, next } => print_episodes(&data, split, n, pool_seed, seed, episodes, next),
         Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => baselines(&data, n, pairing, tasks, pool_seed, seed, json),
     }
 }
 
+/// One episode as `icrl-env episodes` prints it.
+#[derive(Serialize)]
+struct EpisodeJson {
+    task: String,
+    dynamics: icrl_env::Dynamics,
+    goal_image: Vec<f32>,
+    actions: Vec<[f32; 3]>,
+    /// The observation after each step (the last is the END token).
+    observations: Vec<[f32; icrl_env::OBS_DIM]>,
+    rewards: Vec<f32>,
+}
+
+fn print_episodes(data: &DataArgs, split: Split, n: PoolSize, pool_seed: u64, seed: u64, episodes: usize, next: icrl_env::NextTask) -> Result<()> {
+    let cfg = data.env_config();
+    cfg.validate()?;
+    let corpus = data.corpus(cfg.horizon)?;
+    let sampler = TaskSampler::new(corpus.clone(), split, n, pool_seed, cfg.augment.clone())?;
+    let mut env = icrl_env::TaskEnv::new(sampler, cfg)?;
+    let mut out = Vec::with_capacity(episodes);
+    for k in 0..episodes {
+        let (start, _) = if k == 0 { env.reset(Some(seed), icrl_env::NextTask::Fresh)? } else { env.reset(None, next)? };
+        let stroke_env = env.current().expect("reset succeeded");
+        let (task, actions) = (stroke_env.task().clone(), stroke_env.expert_actions().to_vec());
+        let steps = actions.iter().map(|a| env.step(a)).collect::<icrl_env::Result<Vec<_>>>()?;
+        out.push(EpisodeJson {
+            task: corpus.describe(task.id),
+            dynamics: task.dynamics,
+            goal_image: start.goal.pixels,
+            actions: actions.iter().map(|a| a.to_array()).collect(),
+            observations: steps.iter().map(|s| s.obs.to_features()).collect(),
+            rewards: steps.iter().map(|s| s.reward).collect(),
+        });
+    }
+    icrl_env::say!("{}", serde_json::to_string(&out)?);
+    Ok(())
+}
+
 /// A demo file from the user's drawing (and query drawing) files.
 fn user_demo(task: &TaskArgs, strokes: &std::path::Path, query: Option<&std::path::Path>, dynamics: Option<&str>) -> Result<DemoFile> {
-    use icrl_env::user_drawing::{demo_from_drawings, parse_dynamics, read_drawing};
-    use rand::SeedableRng;
+    use icrl_env::user_drawing::{demo_from_drawings, dynamics_or_sampled, read_drawing};
     let cfg = task.data.env_config();
     let drawing = read_drawing(strokes)?;
     let query_drawing = query.map(read_drawing).transpose()?;
-    let dynamics = match dynamics {
-        Some(spec) => parse_dynamics(spec)?,
-        None => cfg.augment.sample_dynamics(&mut rand_chacha::ChaCha8Rng::seed_from_u64(task.seed)),
-    };
+    let dynamics = dynamics_or_sampled(dynamics, &cfg.augment, task.seed)?;
     let desc = format!(
         "drawing {}{}, dynamics {dynamics:?}, noise seed {}",
         strokes.display(),
@@ -306,10 +366,13 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
 
 fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
     let pens = &demo.demonstration.pens;
-    let lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| icrl_env::Action::from_array(*a).is_lift()).collect();
-    let mut panels = vec![panel(&demo.demo_goal(), side, Some((pens, &lifts))), panel(&demo.query_goal(), side, None)];
+    let lifts: Vec<bool> = demo.demonstration.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
+    let mut panels = vec![(panel(&demo.demo_goal(), side, Some((pens, &lifts))), "demonstration"), (panel(&demo.query_goal(), side, None), "query goal")];
+    let mut strokes = lifts.iter().filter(|&&l| l).count();
     if let Some(t) = &demo.query.target {
-        panels.push(panel(&demo.query_goal(), side, Some((&t.points, &t.lifts))));
+        panels.push((panel(&demo.query_goal(), side, Some((&t.points, &t.lifts))), "query target"));
+        strokes = strokes.max(t.lifts.iter().filter(|&&l| l).count());
     }
-    Ok(side_by_side(&panels))
+    let demo_distance = -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon.max(1) as f64;
+    Ok(titled_row(&panels, &[format!("demonstration: mean distance {demo_distance:.3} per step to the expert (its stroke noise)")], strokes))
 }

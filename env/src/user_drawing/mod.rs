@@ -190,6 +190,16 @@ pub fn parse_dynamics(spec: &str) -> Result<Dynamics> {
     Ok(d)
 }
 
+/// The dynamics of a user's demo: parsed from `spec` when given, else drawn
+/// from `seed` with `augment`'s ranges, as a task's are.
+pub fn dynamics_or_sampled(spec: Option<&str>, augment: &crate::task::AugmentConfig, seed: u64) -> Result<Dynamics> {
+    use rand::SeedableRng;
+    match spec {
+        Some(s) => parse_dynamics(s),
+        None => Ok(augment.sample_dynamics(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed))),
+    }
+}
+
 /// A demo file from a user's drawing: the expert demonstrates `demo` under
 /// `dynamics` (with the stroke noise of `cfg`), and the query is `query` (the
 /// same drawing when None) under the same dynamics, its target known. `seed`

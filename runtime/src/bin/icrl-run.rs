@@ -25,9 +25,6 @@ use icrl_runtime::compare::{compare, plot_comparison};
 use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
 use serde::Serialize;
 
-/// The default model, shipped inside the binary (see models/README.md).
-const DEFAULT_MODEL: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tiny-synthetic/model.onnx"));
-
 /// One-shot in-context RL on the Omniglot stroke environment with an exported policy.
 #[derive(Parser)]
 #[command(name = "icrl-run", version, args_conflicts_with_subcommands = true)]
@@ -264,7 +261,7 @@ impl AdaptArgs {
 fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
     Ok(match model {
         Some(p) => load_icrl(p)?,
-        None => IcrlPolicy::from_bytes(DEFAULT_MODEL, "<shipped default model>")?,
+        None => icrl_runtime::default_policy()?,
     })
 }
 
@@ -535,15 +532,27 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Re
 }
 
 fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
-    use icrl_env::render::{panel, save_png, side_by_side};
+    use icrl_env::caption::titled_row;
+    use icrl_env::render::{panel, save_png};
     let side = 256u32;
-    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| icrl_env::Action::from_array(*a).is_lift()).collect();
+    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
     let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
-    let pic = side_by_side(&[
-        panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
-        panel(&demo.query_goal(), side, None),
-        panel(&demo.query_goal(), side, Some((&out.pens, &lifts))),
-    ]);
+    let written = match out.distance {
+        Some(d) => format!("written: mean distance {d:.3} per step to the expert's actions"),
+        None => "written: the query's drawing is unknown, so no distance".to_string(),
+    };
+    let caption = [written, format!("demonstration: {:.3} (its own stroke noise)", out.demo_distance)];
+    let count = |l: &[bool]| l.iter().filter(|&&x| x).count();
+    let strokes = count(&lifts).max(count(&demo_lifts));
+    let pic = titled_row(
+        &[
+            (panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))), "demonstration"),
+            (panel(&demo.query_goal(), side, None), "goal"),
+            (panel(&demo.query_goal(), side, Some((&out.pens, &lifts))), "written"),
+        ],
+        &caption,
+        strokes,
+    );
     save_png(&pic, path)?;
     eprintln!("wrote {}", path.display());
     Ok(())

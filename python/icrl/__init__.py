@@ -1,0 +1,35 @@
+"""In-context reinforcement learning on the Omniglot stroke environment.
+
+- :class:`StrokeEnv`: the environment as a ``gymnasium.Env``, registered as
+  ``icrl/Strokes-v0`` (``gymnasium.make("icrl/Strokes-v0")``).
+- :class:`Policy`: an exported ICRL model run by the tract runtime (the shipped
+  default model when no path is given): whole demo rollouts, or step by step
+  inside your own loop.
+- :func:`make_demo`: a demo from your own drawing (stroke file, SVG, JSON or a
+  list of strokes), the same as ``icrl-env demo --strokes``.
+- :func:`evaluate`: the closed-loop evaluation of ``icrl-run eval --json``.
+
+Everything is computed by the project's Rust crates (the native module
+``icrl._icrl``); this package turns their values into numpy arrays and
+Gymnasium's types. Errors from Rust arrive as ``ValueError`` (bad input),
+``OSError`` / ``FileNotFoundError`` (files) or ``RuntimeError``, with the Rust
+message.
+"""
+
+from . import _icrl
+from .demo import make_demo
+from .env import StrokeEnv
+from .policy import Policy, evaluate
+
+__version__ = _icrl.VERSION
+__all__ = ["StrokeEnv", "Policy", "make_demo", "evaluate", "__version__"]
+
+
+def _register() -> None:
+    import gymnasium
+
+    if "icrl/Strokes-v0" not in gymnasium.registry:
+        gymnasium.register(id="icrl/Strokes-v0", entry_point="icrl.env:StrokeEnv")
+
+
+_register()

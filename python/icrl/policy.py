@@ -1,0 +1,133 @@
+"""An exported ICRL policy run by the tract runtime."""
+
+import json
+import os
+from typing import Any, Dict, Iterable, Mapping, Optional, Union
+
+import numpy as np
+
+from . import _icrl
+
+DemoLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
+
+
+def _demo_text(demo: DemoLike):
+    """A demo file's text and a name for errors, from a path or a dict."""
+    if isinstance(demo, Mapping):
+        return json.dumps(dict(demo)), "<demo dict>"
+    path = os.fspath(demo)
+    with open(path, encoding="utf-8") as f:
+        return f.read(), path
+
+
+def _token(obs) -> list:
+    """The 7-float step token from an observation dict of StrokeEnv or an array."""
+    if isinstance(obs, Mapping):
+        if "step_token" not in obs:
+            raise ValueError("an observation dict needs the key 'step_token' (as StrokeEnv returns)")
+        obs = obs["step_token"]
+    a = np.asarray(obs, dtype=np.float32).reshape(-1)
+    if a.shape != (len(_icrl.OBS_LAYOUT),):
+        raise ValueError(f"a step token has {len(_icrl.OBS_LAYOUT)} features {tuple(_icrl.OBS_LAYOUT)}, got shape {np.shape(obs)}")
+    return [float(v) for v in a]
+
+
+def _pixels(image) -> list:
+    return [float(v) for v in np.asarray(image, dtype=np.float32).reshape(-1)]
+
+
+class Policy:
+    """An exported ICRL model (``model.onnx`` written by ``icrl-train``).
+
+    ``Policy()`` loads the shipped default model (models/tiny-synthetic).
+
+    Whole rollouts: ``policy.rollout(demo)`` on a demo file or dict (see
+    :func:`icrl.make_demo`). Step by step, in your own loop::
+
+        env = icrl.StrokeEnv()
+        obs, info = env.reset(seed=0)
+        policy.reset(obs["goal_image"], demonstration)   # or None: zero-shot
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            if terminated:
+                break
+
+    where ``demonstration`` is a demo file's ``demonstration`` section (a dict
+    with ``goal_image``, ``actions``, ``pens``, ``rewards``) or a list of them.
+    The context lives in the policy: one policy object runs one rollout at a
+    time, from one thread.
+    """
+
+    def __init__(self, path: Optional[Union[str, "os.PathLike[str]"]] = None):
+        self._core = _icrl.PolicyCore(None if path is None else os.fspath(path))
+        self.info: Dict[str, Any] = json.loads(self._core.info_json())
+
+    @property
+    def horizon(self) -> int:
+        """Steps per episode H."""
+        return int(self.info["horizon"])
+
+    @property
+    def image_size(self) -> int:
+        """Goal-image side S."""
+        return int(self.info["image_size"])
+
+    def rollout(self, demo: DemoLike) -> Dict[str, Any]:
+        """One-shot ICRL on a demo: the policy reads the demonstration, then
+        writes the query closed loop. Returns what ``icrl-run --demo`` prints:
+        ``actions`` (H, 3), ``pens`` (H, 2), ``rewards`` (H,) and ``distance``
+        when the query's target is known (else None), ``demo_distance``,
+        ``context_tokens``."""
+        text, name = _demo_text(demo)
+        out = json.loads(self._core.rollout_json(text, name))
+        for key in ("actions", "pens", "rewards"):
+            if out.get(key) is not None:
+                out[key] = np.asarray(out[key], dtype=np.float32)
+        return out
+
+    def reset(self, goal_image, demonstration: Union[None, Mapping[str, Any], Iterable[Mapping[str, Any]]] = None) -> None:
+        """Starts a new context: reads the demonstrated episode(s), then begins
+        the episode whose goal image is ``goal_image`` (S x S)."""
+        self._core.reset()
+        if demonstration is not None:
+            demos = [demonstration] if isinstance(demonstration, Mapping) else list(demonstration)
+            for d in demos:
+                missing = [k for k in ("goal_image", "actions", "pens", "rewards") if k not in d]
+                if missing:
+                    raise ValueError(f"a demonstration needs goal_image, actions, pens and rewards; missing {missing}")
+                self._core.observe_demonstration(
+                    _pixels(d["goal_image"]),
+                    [[float(v) for v in a] for a in np.asarray(d["actions"], dtype=np.float32).reshape(-1, 3)],
+                    [[float(v) for v in p] for p in np.asarray(d["pens"], dtype=np.float32).reshape(-1, 2)],
+                    [float(r) for r in np.asarray(d["rewards"], dtype=np.float32).reshape(-1)],
+                )
+        self._core.begin_episode(_pixels(goal_image))
+
+    def act(self, obs) -> np.ndarray:
+        """The next action ``(x, y, lift)`` as float32, given the observation
+        (StrokeEnv's dict, or the 7-float step token)."""
+        return np.asarray(self._core.act(_token(obs)), dtype=np.float32)
+
+    def end_episode(self, obs) -> None:
+        """Feeds the END token (the observation after the last step), so that
+        another episode can follow in the same context with :meth:`begin_episode`."""
+        self._core.end_episode(_token(obs))
+
+    def begin_episode(self, goal_image) -> None:
+        """Starts another episode in the same context."""
+        self._core.begin_episode(_pixels(goal_image))
+
+    @property
+    def context_tokens(self) -> int:
+        """Tokens in the context so far."""
+        return self._core.context_len()
+
+
+def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False) -> Dict[str, Any]:
+    """Closed-loop evaluation of ``policy`` with the reference policies on the
+    same tasks: the dict ``icrl-run eval --json`` prints (``rows`` with each
+    policy's zero- and one-shot distances, intervals and success rates).
+    Unset settings default to those the model was trained with."""
+    if not isinstance(policy, Policy):
+        raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
+    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward)))

@@ -1,0 +1,23 @@
+//! The native part of the Python package `icrl` (module `icrl._icrl`). The
+//! Python files in `python/icrl/` build the Gymnasium environment and the
+//! numpy-facing API on these classes; everything they compute is computed here,
+//! by the project's Rust crates.
+
+mod demo;
+mod env;
+mod errors;
+mod policy;
+
+use pyo3::prelude::*;
+
+/// The native module.
+#[pymodule]
+fn _icrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    icrl_runtime::guard::silence_caught_panics();
+    m.add_class::<env::EnvCore>()?;
+    m.add_class::<policy::PolicyCore>()?;
+    m.add_function(wrap_pyfunction!(demo::make_demo_json, m)?)?;
+    m.add("OBS_LAYOUT", icrl_env::OBS_LAYOUT.to_vec())?;
+    m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,143 @@
+//! `PolicyCore`: an exported ICRL policy run by the tract runtime, behind
+//! `icrl.Policy`: whole demo rollouts, a step-wise interface for a user's own
+//! loop, and the evaluation of `icrl-run eval`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use icrl_env::demo::DemoEpisode;
+use icrl_env::{DemoFile, GoalImage, Observation, Policy as _, OBS_DIM};
+use icrl_runtime::{EvalSpec, IcrlPolicy, Session};
+use pyo3::prelude::*;
+
+use crate::errors::{env_error, guarded, runtime_error, value_error};
+
+/// A loaded policy and one rollout state (its context so far). Not shared
+/// between threads: the tract state it holds is single-threaded.
+#[pyclass(module = "icrl._icrl", unsendable)]
+pub struct PolicyCore {
+    policy: Arc<IcrlPolicy>,
+    session: Session<'static>,
+}
+
+fn json<T: serde::Serialize>(v: &T) -> PyResult<String> {
+    serde_json::to_string(v).map_err(|e| value_error(format!("serialising the result: {e}")))
+}
+
+impl PolicyCore {
+    fn goal(&self, pixels: Vec<f32>) -> PyResult<GoalImage> {
+        let s = self.policy.info().image_size;
+        if pixels.len() != s * s {
+            return Err(value_error(format!("the goal image has {} pixels; this model reads {s} x {s} = {}", pixels.len(), s * s)));
+        }
+        if pixels.iter().any(|v| !v.is_finite()) {
+            return Err(value_error("the goal image has a non-finite pixel"));
+        }
+        Ok(GoalImage { size: s, pixels })
+    }
+}
+
+#[pymethods]
+impl PolicyCore {
+    /// Loads an exported model; None loads the shipped default model.
+    #[new]
+    #[pyo3(signature = (path=None))]
+    fn new(path: Option<PathBuf>) -> PyResult<Self> {
+        guarded(|| {
+            let policy = match path {
+                Some(p) => IcrlPolicy::load(&p),
+                None => icrl_runtime::default_policy(),
+            }
+            .map_err(runtime_error)?;
+            let policy = Arc::new(policy);
+            let session = IcrlPolicy::shared_session(&policy);
+            Ok(PolicyCore { policy, session })
+        })
+    }
+
+    /// The model's metadata as JSON (what `icrl-run info --json` shows).
+    fn info_json(&self) -> PyResult<String> {
+        json(self.policy.info())
+    }
+
+    /// One-shot ICRL on a demo file's text (`name` labels errors): the
+    /// rollout as JSON (actions, pens, rewards, distance, ...), as `icrl-run
+    /// --demo` prints it. Uses a fresh context; the step-wise one is untouched.
+    fn rollout_json(&self, demo_text: &str, name: &str) -> PyResult<String> {
+        guarded(|| {
+            let demo = DemoFile::parse(demo_text, name).map_err(env_error)?;
+            let out = icrl_runtime::run_demo(&self.policy, &demo).map_err(runtime_error)?;
+            json(&out)
+        })
+    }
+
+    /// Forgets the context: a new task starts.
+    fn reset(&mut self) -> PyResult<()> {
+        guarded(|| self.session.reset().map_err(env_error))
+    }
+
+    /// Reads a demonstrated episode: its goal image, the H actions, the pen
+    /// positions after each, the H rewards (a demo file's `demonstration`).
+    fn observe_demonstration(&mut self, goal: Vec<f32>, actions: Vec<[f32; 3]>, pens: Vec<[f32; 2]>, rewards: Vec<f32>) -> PyResult<()> {
+        guarded(|| {
+            let h = self.policy.info().horizon;
+            for (what, n) in [("actions", actions.len()), ("pens", pens.len()), ("rewards", rewards.len())] {
+                if n != h {
+                    return Err(value_error(format!("the demonstration has {n} {what}; this model's episodes have {h} steps")));
+                }
+            }
+            let goal = self.goal(goal)?;
+            let episode = DemoEpisode { goal_image: goal.pixels.clone(), actions, pens, rewards };
+            if let Some(bad) = episode.actions.iter().flatten().chain(episode.pens.iter().flatten()).chain(&episode.rewards).find(|v| !v.is_finite()) {
+                return Err(value_error(format!("the demonstration holds a non-finite value ({bad})")));
+            }
+            let (steps, end) = icrl_runtime::demo::episode_observations(&episode);
+            self.session.observe_episode(&goal, &steps, &end).map_err(env_error)
+        })
+    }
+
+    /// An episode starts with this goal image.
+    fn begin_episode(&mut self, goal: Vec<f32>) -> PyResult<()> {
+        guarded(|| {
+            let goal = self.goal(goal)?;
+            self.session.begin_episode(&goal).map_err(env_error)
+        })
+    }
+
+    /// The next action `(x, y, lift)` given the step token `o_t`.
+    fn act(&mut self, obs: [f32; OBS_DIM]) -> PyResult<[f32; 3]> {
+        guarded(|| Ok(self.session.act(&Observation::from_features(obs)).map_err(env_error)?.to_array()))
+    }
+
+    /// The episode ends with its END token `(a_H, p_H, r_H, 1)`.
+    fn end_episode(&mut self, obs: [f32; OBS_DIM]) -> PyResult<()> {
+        guarded(|| self.session.end_episode(&Observation::from_features(obs)).map_err(env_error))
+    }
+
+    /// Tokens in the context so far.
+    fn context_len(&self) -> usize {
+        self.session.context_len()
+    }
+
+    /// Closed-loop evaluation as `icrl-run eval --json` prints it.
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false))]
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool) -> PyResult<String> {
+        guarded(|| {
+            if tasks == 0 {
+                return Err(value_error("tasks must be at least 1"));
+            }
+            let spec = EvalSpec {
+                split: split.parse().map_err(env_error)?,
+                tasks,
+                source: source.map(str::parse).transpose().map_err(env_error)?,
+                n: n.map(str::parse).transpose().map_err(env_error)?,
+                pairing: pairing.map(str::parse).transpose().map_err(env_error)?,
+                seed,
+                constant_reward,
+            };
+            let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
+            json(&report)
+        })
+    }
+}

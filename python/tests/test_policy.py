@@ -1,0 +1,98 @@
+import json
+
+import numpy as np
+import pytest
+
+import icrl
+from conftest import ROOT, cli, cli_json
+
+DEMO = ROOT / "examples" / "demo.json"
+
+
+def test_the_default_policy_rolls_out_the_example_demo_as_the_cli_does():
+    rust = json.loads(cli("icrl-run", "--demo", str(DEMO)))
+    out = icrl.Policy().rollout(DEMO)
+    assert out["actions"].shape == (50, 3) and out["actions"].dtype == np.float32
+    np.testing.assert_allclose(out["actions"], np.asarray(rust["actions"], np.float32), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(out["pens"], np.asarray(rust["pens"], np.float32), atol=1e-6, rtol=0)
+    assert abs(out["distance"] - rust["distance"]) <= 1e-6
+    # A dict works as well as a path.
+    again = icrl.Policy().rollout(json.loads(DEMO.read_text()))
+    np.testing.assert_array_equal(again["actions"], out["actions"])
+
+
+def test_the_step_interface_reproduces_the_rollout_token_for_token():
+    demo = json.loads(DEMO.read_text())
+    policy = icrl.Policy()
+    ref = policy.rollout(demo)
+    s = policy.image_size
+    policy.reset(np.asarray(demo["query"]["goal_image"]).reshape(s, s), demo["demonstration"])
+    assert policy.context_tokens == 1 + 50 + 1 + 1  # demo episode (image, 50 steps, END) and the query's image
+    obs = np.zeros(7, np.float32)
+    h = policy.horizon
+    for t in range(h):
+        a = policy.act({"step_token": obs})
+        np.testing.assert_allclose(a, ref["actions"][t], atol=1e-6, rtol=0)
+        # Feed back what the rollout executed: the same closed loop.
+        obs = np.array([*ref["actions"][t], *ref["pens"][t], ref["rewards"][t], (t + 1) / h], np.float32)
+
+
+def test_one_shot_in_a_gymnasium_loop_beats_zero_shot():
+    env = icrl.StrokeEnv(split="test", reveal_dynamics=True)
+    policy = icrl.Policy()
+    zero, one = [], []
+    for k in range(6):
+        # Episode 1: the expert demonstrates; the policy writes the same task zero-shot and then one-shot.
+        obs, _ = env.reset(seed=100 + k)
+        demo = {"goal_image": obs["goal_image"], "actions": [], "pens": [], "rewards": []}
+        for a in env.expert_actions():
+            obs, reward, _, _, info = env.step(a)
+            demo["actions"].append(a)
+            demo["pens"].append(info["pen"])
+            demo["rewards"].append(reward)
+        for demonstration, record in ((None, zero), (demo, one)):
+            obs, _ = env.reset(options={"task": "same"})
+            policy.reset(obs["goal_image"], demonstration)
+            total, terminated = 0.0, False
+            while not terminated:
+                obs, reward, terminated, _, info = env.step(policy.act(obs))
+                total += info["distance"]
+            record.append(total / env.horizon)
+    assert np.mean(one) < 0.5 * np.mean(zero), (one, zero)
+
+
+def test_evaluate_returns_what_icrl_run_eval_prints():
+    rust = cli_json("icrl-run", "eval", "--tasks", "8", "--seed", "3", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=8, seed=3)
+    assert ours["rows"][0]["policy"] == rust["rows"][0]["policy"]
+    assert [r["policy"] for r in ours["rows"]] == [r["policy"] for r in rust["rows"]]
+    for a, b in zip(ours["rows"], rust["rows"]):
+        for ep in ("zero_shot", "one_shot"):
+            if b[ep] is None:
+                assert a[ep] is None
+            else:
+                assert abs(a[ep]["mean"] - b[ep]["mean"]) <= 1e-9
+
+
+def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.onnx"):
+        icrl.Policy(tmp_path / "missing.onnx")
+    cut = tmp_path / "cut.onnx"
+    cut.write_bytes((ROOT / "models" / "tiny-synthetic" / "model.onnx").read_bytes()[:5000])
+    with pytest.raises(ValueError, match="cut.onnx"):
+        icrl.Policy(cut)
+    maml = ROOT / "models" / "maml-tiny-synthetic" / "model.onnx"
+    with pytest.raises(ValueError, match="icrl-run maml"):
+        icrl.Policy(maml)
+    policy = icrl.Policy()
+    with pytest.raises(ValueError, match="version"):
+        policy.rollout({"format": "icrl-demo", "version": 9})
+    with pytest.raises(ValueError, match="pixels"):
+        policy.reset(np.zeros((8, 8)))
+    policy.reset(np.zeros((32, 32)))
+    with pytest.raises(ValueError, match="step token"):
+        policy.act(np.zeros(5))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy.act(np.full(7, np.nan))
+    with pytest.raises(ValueError, match="missing"):
+        policy.reset(np.zeros((32, 32)), {"goal_image": np.zeros((32, 32))})
