@@ -47,7 +47,8 @@ pub fn draw_text(pic: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>
 }
 
 /// Panels side by side, each under its title, then the caption lines, then a
-/// legend of the first `legend_strokes` stroke colours (none when 0).
+/// legend of the first `legend_strokes` stroke colours (none when 0; at most
+/// six, the palette's length).
 pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_strokes: usize) -> RgbImage {
     let gap = 8;
     let panel_h = panels.iter().map(|(p, _)| p.height()).max().unwrap_or(0);
@@ -77,30 +78,27 @@ pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_stroke
     out
 }
 
-fn legend_labels(strokes: usize) -> Vec<String> {
-    (1..=strokes).map(|k| format!("stroke {k}")).collect()
-}
+const LEGEND_INTRO: &str = "stroke order:";
+const LEGEND_END: &str = "dot: stroke start";
+const LEGEND_ITEM: u32 = 18 + 4 + GLYPH + 10;
 
 fn legend_width(strokes: usize) -> u32 {
-    let intro = text_width("colours: ") + MARGIN;
-    let items: u32 = legend_labels(strokes).iter().map(|l| 30 + text_width(l) + 14).sum();
-    intro + items + text_width("dot = stroke start") + 3 * MARGIN
+    text_width(LEGEND_INTRO) + MARGIN + strokes as u32 * LEGEND_ITEM + 14 + text_width(LEGEND_END) + 2 * MARGIN
 }
 
-/// "colours: -- stroke 1  -- stroke 2 ...  . = stroke start" in the stroke palette.
+/// "stroke order: -1 -2 -3 ... (dot): stroke start", each in its stroke colour.
 fn draw_legend(pic: &mut RgbImage, x0: f32, y: f32, strokes: usize) {
     let mid = y + GLYPH as f32 / 2.0;
-    draw_text(pic, x0 as i64, y as i64, "colours:", INK);
-    let mut x = x0 + text_width("colours: ") as f32 + MARGIN as f32;
-    for (k, label) in legend_labels(strokes).iter().enumerate() {
+    draw_text(pic, x0 as i64, y as i64, LEGEND_INTRO, INK);
+    let mut x = x0 + (text_width(LEGEND_INTRO) + MARGIN) as f32;
+    for k in 0..strokes {
         let col = order_colour(k, strokes);
-        line(pic, x, mid, x + 22.0, mid, 2.0, col);
-        x += 30.0;
-        draw_text(pic, x as i64, y as i64, label, col);
-        x += text_width(label) as f32 + 14.0;
+        line(pic, x, mid, x + 18.0, mid, 2.0, col);
+        draw_text(pic, (x + 22.0) as i64, y as i64, &format!("{}", k + 1), col);
+        x += LEGEND_ITEM as f32;
     }
     disc(pic, x + 5.0, mid, 4.5, order_colour(0, strokes));
-    draw_text(pic, (x + 16.0) as i64, y as i64, "= stroke start", INK);
+    draw_text(pic, (x + 14.0) as i64, y as i64, &LEGEND_END[3..], INK);
 }
 
 #[cfg(test)]
@@ -115,7 +113,7 @@ mod tests {
     fn titles_captions_and_legend_are_drawn_in_their_rows() {
         let panel = RgbImage::from_pixel(100, 100, WHITE);
         let pic = titled_row(&[(panel.clone(), "demo"), (panel, "goal")], &["distance 0.05".into()], 3);
-        assert_eq!(pic.width(), (legend_width(3)).max(208));
+        assert_eq!(pic.width(), legend_width(3).max(208).max(text_width("distance 0.05") + 2 * MARGIN));
         assert_eq!(pic.height(), ROW + 100 + 2 * ROW + MARGIN);
         assert!(dark(&pic, 0, ROW) > 50, "titles");
         assert_eq!(dark(&pic, ROW, ROW + 100), 0, "the white panels stay white");

@@ -19,8 +19,13 @@ fn demo_render_and_baselines_work_on_synthetic_glyphs() {
     let png = dir.path().join("demo.png");
     let out = icrl_env().args(["render", "--demo"]).arg(&demo).arg("--out").arg(&png).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let img = image::open(&png).unwrap();
-    assert_eq!((img.width(), img.height()), (3 * 256 + 16, 256));
+    let img = image::open(&png).unwrap().to_rgb8();
+    // Three panels under their titles, a caption and the stroke-colour legend below.
+    assert_eq!(img.width(), 3 * 256 + 16);
+    assert!(img.height() > 256 + 3 * 20, "{}", img.height());
+    let dark_in_rows = |y0: u32, y1: u32| (y0..y1).flat_map(|y| (0..img.width()).map(move |x| (x, y))).filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 80)).count();
+    assert!(dark_in_rows(0, 20) > 100, "the title row has text");
+    assert!(dark_in_rows(img.height() - 60, img.height()) > 100, "the caption rows have text");
 
     let out = icrl_env().args(["baselines", "--n", "16", "--tasks", "20", "--json"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
