@@ -24,6 +24,8 @@ pub enum Target {
     Demo,
     /// An Omniglot stroke file, parsed and turned into a drawing.
     Strokes,
+    /// A user's drawing (SVG or JSON strokes), parsed, normalised and made into a demo.
+    Drawing,
     /// A training config (TOML) and a `--set` override.
     Config,
     /// A sweep file, parsed and expanded into its points.
@@ -37,14 +39,15 @@ pub enum Target {
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 6] = [Target::Demo, Target::Strokes, Target::Config, Target::Sweep, Target::SealedModel, Target::UnsealedModel];
+    pub const ALL: [Target; 7] = [Target::Demo, Target::Strokes, Target::Drawing, Target::Config, Target::Sweep, Target::SealedModel, Target::UnsealedModel];
 
     /// How often a case picks the target, per 1000: the cheap parsers most,
     /// the model loads (tract planning, ~0.1 s) least.
     fn weight(self) -> u32 {
         match self {
             Target::Demo => 100,
-            Target::Strokes => 250,
+            Target::Strokes => 150,
+            Target::Drawing => 100,
             Target::Config => 250,
             Target::Sweep => 200,
             Target::SealedModel => 195,
@@ -91,6 +94,8 @@ impl Outcome {
 pub struct Corpus {
     demo: String,
     strokes: String,
+    /// SVG and JSON drawings (the fixtures of env/tests/fixtures/drawings).
+    drawings: Vec<(String, icrl_env::user_drawing::DrawingFormat)>,
     config: String,
     sweep: String,
     sealed: Vec<u8>,
@@ -115,6 +120,11 @@ impl Corpus {
         Ok(Corpus {
             demo: read("examples/demo.json")?,
             strokes: STROKES.to_string(),
+            drawings: vec![
+                (read("env/tests/fixtures/drawings/a.svg")?, icrl_env::user_drawing::DrawingFormat::Svg),
+                (read("env/tests/fixtures/drawings/s.svg")?, icrl_env::user_drawing::DrawingFormat::Svg),
+                (read("env/tests/fixtures/drawings/x.json")?, icrl_env::user_drawing::DrawingFormat::Json),
+            ],
             config: read("trainer/configs/tiny.toml")?,
             sweep: read("sweeps/smoke.toml")?,
             sealed,
@@ -313,6 +323,15 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
         Target::Strokes => {
             let text = mutate_text(&corpus.strokes, rng, |_, _| None);
             contained(|| verdict(icrl_env::stroke_file::parse(&text, "fuzzed strokes").and_then(|s| icrl_env::stroke_file::to_drawing(&s).validate().map(|_| ()))))
+        }
+        Target::Drawing => {
+            let (original, format) = corpus.drawings.choose(rng).expect("non-empty");
+            let text = mutate_text(original, rng, |t, r| if *format == icrl_env::user_drawing::DrawingFormat::Json { json_mutant(t, r) } else { None });
+            contained(|| {
+                verdict(icrl_env::user_drawing::parse_drawing(&text, *format, "fuzzed drawing").and_then(|d| {
+                    icrl_env::user_drawing::demo_from_drawings(&d, None, icrl_env::Dynamics::IDENTITY, &icrl_env::EnvConfig::default(), 0, String::new()).map(|_| ())
+                }))
+            })
         }
         Target::Config => {
             let text = mutate_text(&corpus.config, rng, toml_mutant);

@@ -1,5 +1,5 @@
 //! The fuzz harness in the ordinary test run: a few thousand seeded cases over
-//! demo, stroke, config and sweep files and model bytes, with no panic and no
+//! demo, stroke, drawing (SVG, JSON), config and sweep files and model bytes, with no panic and no
 //! damaged model accepted. The long run is `icrl-fuzz` (docs/HARDENING.md).
 
 use std::path::Path;
