@@ -63,3 +63,14 @@ fn only_the_sweep_and_the_test_crate_depend_on_the_trainer_and_nothing_on_the_sw
         assert!(sweep.iter().any(|d| d == needed), "icrl-sweep uses {needed} as a library");
     }
 }
+
+#[test]
+fn the_python_package_builds_on_the_runtime_and_env_never_on_candle() {
+    let deps = names(&tree("icrl-python"));
+    for needed in ["icrl-runtime", "icrl-env", "pyo3"] {
+        assert!(deps.iter().any(|d| d == needed), "icrl-python uses {needed}");
+    }
+    for d in &deps {
+        assert!(!d.starts_with("candle") && d != "icrl-trainer" && d != "icrl-sweep", "icrl-python depends on {d}");
+    }
+}
