@@ -46,8 +46,8 @@ pub fn draw_text(pic: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>
     }
 }
 
-/// Panels side by side, each under its title, then the caption lines, then a
-/// legend of the first `legend_strokes` stroke colours (none when 0; at most
+/// Panels side by side, each under its title, then the caption lines (wrapped
+/// at word boundaries to the width of the row), then a legend of the first `legend_strokes` stroke colours (none when 0; at most
 /// six, the palette's length).
 pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_strokes: usize) -> RgbImage {
     let gap = 8;
@@ -55,8 +55,8 @@ pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_stroke
     let panels_w = panels.iter().map(|(p, _)| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
     let legend = legend_strokes.min(6);
     let legend_w = if legend > 0 { legend_width(legend) } else { 0 };
-    let caption_w = caption.iter().map(|c| text_width(c) + 2 * MARGIN).max().unwrap_or(0);
-    let w = panels_w.max(legend_w).max(caption_w);
+    let w = panels_w.max(legend_w).max(GLYPH * 16 + 2 * MARGIN);
+    let caption: Vec<String> = caption.iter().flat_map(|c| wrap(c, ((w - 2 * MARGIN) / GLYPH) as usize)).collect();
     let rows = caption.len() as u32 + u32::from(legend > 0);
     let h = ROW + panel_h + rows * ROW + if rows > 0 { MARGIN } else { 0 };
     let mut out = RgbImage::from_pixel(w, h, WHITE);
@@ -68,7 +68,7 @@ pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_stroke
         x += p.width() + gap;
     }
     let mut y = ROW + panel_h + MARGIN;
-    for c in caption {
+    for c in &caption {
         draw_text(&mut out, MARGIN as i64, y as i64, c, INK);
         y += ROW;
     }
@@ -76,6 +76,35 @@ pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_stroke
         draw_legend(&mut out, MARGIN as f32, y as f32, legend);
     }
     out
+}
+
+/// Splits `text` into lines of at most `width` characters at spaces (a word
+/// longer than a line is cut).
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let width = width.max(1);
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    for word in text.split_whitespace() {
+        let mut word: Vec<char> = word.chars().collect();
+        while word.len() > width {
+            if !line.is_empty() {
+                lines.push(std::mem::take(&mut line));
+            }
+            lines.push(word.drain(..width).collect());
+        }
+        let word: String = word.into_iter().collect();
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width {
+            lines.push(std::mem::take(&mut line));
+        }
+        if !line.is_empty() {
+            line.push(' ');
+        }
+        line.push_str(&word);
+    }
+    if !line.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 const LEGEND_INTRO: &str = "stroke order:";
@@ -113,7 +142,7 @@ mod tests {
     fn titles_captions_and_legend_are_drawn_in_their_rows() {
         let panel = RgbImage::from_pixel(100, 100, WHITE);
         let pic = titled_row(&[(panel.clone(), "demo"), (panel, "goal")], &["distance 0.05".into()], 3);
-        assert_eq!(pic.width(), legend_width(3).max(208).max(text_width("distance 0.05") + 2 * MARGIN));
+        assert_eq!(pic.width(), legend_width(3).max(208).max(GLYPH * 16 + 2 * MARGIN));
         assert_eq!(pic.height(), ROW + 100 + 2 * ROW + MARGIN);
         assert!(dark(&pic, 0, ROW) > 50, "titles");
         assert_eq!(dark(&pic, ROW, ROW + 100), 0, "the white panels stay white");
@@ -122,6 +151,11 @@ mod tests {
         let orange = order_colour(1, 3);
         let legend_y = ROW + 100 + MARGIN + ROW;
         assert!((legend_y..pic.height()).any(|y| (0..pic.width()).any(|x| *pic.get_pixel(x, y) == orange)));
+        // Long captions wrap at spaces to the row's width.
+        assert_eq!(wrap("aa bb cc", 5), ["aa bb", "cc"]);
+        assert_eq!(wrap("abcdefg h", 3), ["abc", "def", "g h"]);
+        let wide = titled_row(&[(RgbImage::from_pixel(300, 50, WHITE), "x")], &["word ".repeat(40)], 0);
+        assert!(wide.width() == 300 && wide.height() > ROW + 50 + 3 * ROW, "{}x{}", wide.width(), wide.height());
         // Text is clipped, never out of bounds; non-ASCII becomes '?'.
         let mut small = RgbImage::from_pixel(10, 10, WHITE);
         draw_text(&mut small, -5, -5, "héllo", INK);

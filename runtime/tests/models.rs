@@ -13,31 +13,63 @@ use std::path::Path;
 
 use icrl_runtime::check::{check_model, CheckOptions, Status};
 
-#[test]
-fn every_shipped_model_replays_its_test_data_and_its_figures() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
-    let mut checked = 0;
-    for entry in std::fs::read_dir(&root).unwrap() {
-        let dir = entry.unwrap().path();
-        if !dir.join("model.onnx").exists() {
-            continue;
-        }
-        let bytes = std::fs::read(dir.join("model.onnx")).unwrap();
-        assert!(
-            matches!(icrl_env::integrity::verify(&bytes), Ok(icrl_env::integrity::Integrity::Verified { .. })),
-            "{}: a shipped model must carry a valid seal (`icrl-run seal`)",
-            dir.display()
-        );
-        let c = check_model(&dir, &CheckOptions::default());
-        for f in &c.figures {
-            eprintln!("{} {}: {:.6} now, {:.6} recorded (tolerance {:.0e})", dir.display(), f.figure, f.now, f.recorded, f.tolerance);
-        }
-        match c.status {
-            Status::Pass => {}
-            Status::Skipped => eprintln!("NOTICE: {}: {}", dir.display(), c.message.unwrap_or_default()),
-            _ => panic!("{}: {:?} {:?}\n{:#?}", dir.display(), c.status, c.message, c.figures.iter().filter(|f| !f.pass).collect::<Vec<_>>()),
-        }
-        checked += 1;
+/// The shipped model folders, one test each so that the test harness checks
+/// them in parallel (each check is one sequential closed-loop evaluation).
+const SHIPPED: [&str; 4] = ["tiny-synthetic", "tiny-omniglot", "maml-tiny-synthetic", "maml-tiny-omniglot"];
+
+fn models_root() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
+}
+
+fn check_shipped(name: &str) {
+    let dir = models_root().join(name);
+    let bytes = std::fs::read(dir.join("model.onnx")).unwrap();
+    assert!(
+        matches!(icrl_env::integrity::verify(&bytes), Ok(icrl_env::integrity::Integrity::Verified { .. })),
+        "{}: a shipped model must carry a valid seal (`icrl-run seal`)",
+        dir.display()
+    );
+    let c = check_model(&dir, &CheckOptions::default());
+    for f in &c.figures {
+        eprintln!("{} {}: {:.6} now, {:.6} recorded (tolerance {:.0e})", dir.display(), f.figure, f.now, f.recorded, f.tolerance);
     }
-    assert!(checked >= 4, "the four shipped models in {}", root.display());
+    match c.status {
+        Status::Pass => {}
+        Status::Skipped => eprintln!("NOTICE: {}: {}", dir.display(), c.message.unwrap_or_default()),
+        _ => panic!("{}: {:?} {:?}\n{:#?}", dir.display(), c.status, c.message, c.figures.iter().filter(|f| !f.pass).collect::<Vec<_>>()),
+    }
+}
+
+#[test]
+fn every_model_folder_is_checked() {
+    let mut found: Vec<String> = std::fs::read_dir(models_root())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|d| d.join("model.onnx").exists())
+        .map(|d| d.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    found.sort();
+    let mut listed: Vec<String> = SHIPPED.iter().map(|s| s.to_string()).collect();
+    listed.sort();
+    assert_eq!(found, listed, "a model folder in models/ without its test here (add it to SHIPPED and a #[test])");
+}
+
+#[test]
+fn tiny_synthetic_replays_its_test_data_and_its_figures() {
+    check_shipped(SHIPPED[0]);
+}
+
+#[test]
+fn tiny_omniglot_replays_its_test_data_and_its_figures() {
+    check_shipped(SHIPPED[1]);
+}
+
+#[test]
+fn maml_tiny_synthetic_replays_its_test_data_and_its_curve() {
+    check_shipped(SHIPPED[2]);
+}
+
+#[test]
+fn maml_tiny_omniglot_replays_its_test_data_and_its_curve() {
+    check_shipped(SHIPPED[3]);
 }
