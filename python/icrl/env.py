@@ -88,7 +88,8 @@ class StrokeEnv(gymnasium.Env):
         self._last_expert: Optional[np.ndarray] = None
 
     def _obs(self, token) -> Dict[str, np.ndarray]:
-        return {"goal_image": self._goal, "step_token": np.asarray(token, dtype=np.float32)}
+        # A new array every call: users keep what an env returns (Gymnasium checks it).
+        return {"goal_image": self._goal.copy(), "step_token": np.asarray(token, dtype=np.float32)}
 
     def _info(self, t: int, pen, distance: Optional[float]) -> Dict[str, Any]:
         info: Dict[str, Any] = {"t": t, "pen": np.asarray(pen, dtype=np.float32), "task": self._core.task_description()}
@@ -114,7 +115,6 @@ class StrokeEnv(gymnasium.Env):
         pixels, token = self._core.reset(None if seed is None else int(seed), next_task)
         s = self._core.image_size
         self._goal = np.asarray(pixels, dtype=np.float32).reshape(s, s)
-        self._goal.setflags(write=False)
         self._expert = np.asarray(self._core.expert_actions(), dtype=np.float32) if self.reveal_dynamics else None
         self._last_expert = None
         return self._obs(token), self._info(0, (0.0, 0.0), None)
@@ -125,7 +125,7 @@ class StrokeEnv(gymnasium.Env):
             raise ValueError(f"an action is (x, y, lift): 3 numbers, got shape {np.shape(action)}")
         token, reward, terminated, truncated, t, pen = self._core.step([float(v) for v in a])
         if self._expert is not None:
-            self._last_expert = self._expert[t - 1]
+            self._last_expert = self._expert[t - 1].copy()
         return self._obs(token), float(reward), bool(terminated), bool(truncated), self._info(t, pen, -float(reward))
 
     def expert_actions(self) -> np.ndarray:

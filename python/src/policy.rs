@@ -37,6 +37,14 @@ impl PolicyCore {
     }
 }
 
+/// A step token, refused (`ValueError`) when a feature is not finite.
+fn finite_token(obs: [f32; OBS_DIM]) -> PyResult<Observation> {
+    if obs.iter().any(|v| !v.is_finite()) {
+        return Err(value_error(format!("the step token {obs:?} has a non-finite value")));
+    }
+    Ok(Observation::from_features(obs))
+}
+
 #[pymethods]
 impl PolicyCore {
     /// Loads an exported model; None loads the shipped default model.
@@ -106,12 +114,12 @@ impl PolicyCore {
 
     /// The next action `(x, y, lift)` given the step token `o_t`.
     fn act(&mut self, obs: [f32; OBS_DIM]) -> PyResult<[f32; 3]> {
-        guarded(|| Ok(self.session.act(&Observation::from_features(obs)).map_err(env_error)?.to_array()))
+        guarded(|| Ok(self.session.act(&finite_token(obs)?).map_err(env_error)?.to_array()))
     }
 
     /// The episode ends with its END token `(a_H, p_H, r_H, 1)`.
     fn end_episode(&mut self, obs: [f32; OBS_DIM]) -> PyResult<()> {
-        guarded(|| self.session.end_episode(&Observation::from_features(obs)).map_err(env_error))
+        guarded(|| self.session.end_episode(&finite_token(obs)?).map_err(env_error))
     }
 
     /// Tokens in the context so far.
