@@ -104,7 +104,7 @@ pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point};
 pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
-pub use policy::{ConstantReward, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+pub use policy::{BlankGoal, ConstantReward, GoalBlanking, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
 pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use render::GoalImage;

@@ -6,6 +6,7 @@ use crate::error::Result;
 use crate::render::GoalImage;
 use crate::stroke_env::Observation;
 use crate::task::{Action, Task};
+use serde::{Deserialize, Serialize};
 
 /// An agent that reads a sequence token by token: for each episode the goal
 /// image, then one observation per step (answering each with an action), then
@@ -256,6 +257,82 @@ impl<P: Policy> Policy for ConstantReward<P> {
     }
 }
 
+/// Which goal images [`BlankGoal`] hides from the policy (the no-goal-image
+/// ablation of issue 14, section 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GoalBlanking {
+    /// The episodes the policy writes (the trial, and the zero-shot rollout);
+    /// demonstrations keep theirs. Does the model read the trial's image, or
+    /// only the demonstration?
+    Trial,
+    /// Every episode, demonstrations included: the model sees no image at all.
+    All,
+}
+
+impl GoalBlanking {
+    /// The name used in tables and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GoalBlanking::Trial => "trial",
+            GoalBlanking::All => "all",
+        }
+    }
+}
+
+impl std::str::FromStr for GoalBlanking {
+    type Err = crate::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "trial" => Ok(GoalBlanking::Trial),
+            "all" => Ok(GoalBlanking::All),
+            other => Err(crate::Error::Config(format!("goal blanking `{other}`: expected `trial` or `all`"))),
+        }
+    }
+}
+
+/// Wraps a policy so that it reads a blank goal image (all zeros, as the
+/// renderer's empty canvas) in place of the true one, in the episodes that
+/// `which` names. The episodes the policy acts in start with
+/// [`Policy::begin_episode`]; demonstrations are read with
+/// [`Policy::observe_episode`] (see [`crate::rollout::run_episode`]).
+pub struct BlankGoal<P> {
+    /// The wrapped policy.
+    pub inner: P,
+    /// Which episodes lose their image.
+    pub which: GoalBlanking,
+}
+
+impl<P: Policy> Policy for BlankGoal<P> {
+    fn name(&self) -> String {
+        format!("{} (goal image blanked: {})", self.inner.name(), self.which.as_str())
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.inner.reset()
+    }
+    fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
+        self.inner.begin_episode(&GoalImage::blank(goal.size))
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Action> {
+        self.inner.act(obs)
+    }
+    fn end_episode(&mut self, last: &Observation) -> Result<()> {
+        self.inner.end_episode(last)
+    }
+    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+        match self.which {
+            GoalBlanking::Trial => self.inner.observe_episode(goal, steps, end),
+            GoalBlanking::All => self.inner.observe_episode(&GoalImage::blank(goal.size), steps, end),
+        }
+    }
+    fn needs_demonstration(&self) -> bool {
+        self.inner.needs_demonstration()
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.inner.observe_task(task)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -278,6 +355,42 @@ mod tests {
         fn end_episode(&mut self, _: &Observation) -> Result<()> {
             Ok(())
         }
+    }
+
+    /// Records the ink of every goal image it is shown, in order.
+    #[derive(Default)]
+    struct GoalRecorder(Vec<f32>);
+    impl Policy for GoalRecorder {
+        fn name(&self) -> String {
+            "goals".into()
+        }
+        fn reset(&mut self) -> Result<()> {
+            Ok(())
+        }
+        fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
+            self.0.push(goal.pixels.iter().sum());
+            Ok(())
+        }
+        fn act(&mut self, _: &Observation) -> Result<Action> {
+            Ok(Action::default())
+        }
+        fn end_episode(&mut self, _: &Observation) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn blank_goal_hides_the_trial_image_or_every_image() {
+        let inked = GoalImage { size: 4, pixels: vec![0.5; 16] };
+        let end = Observation::default();
+        for (which, expected) in [(GoalBlanking::Trial, vec![8.0, 0.0]), (GoalBlanking::All, vec![0.0, 0.0])] {
+            let mut p = BlankGoal { inner: GoalRecorder::default(), which };
+            p.observe_episode(&inked, &[], &end).unwrap(); // a demonstration
+            p.begin_episode(&inked).unwrap(); // the trial
+            assert_eq!(p.inner.0, expected, "{which:?}");
+        }
+        assert_eq!("trial".parse::<GoalBlanking>().unwrap(), GoalBlanking::Trial);
+        assert!("none".parse::<GoalBlanking>().unwrap_err().to_string().contains("expected `trial` or `all`"));
     }
 
     #[test]

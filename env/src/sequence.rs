@@ -17,6 +17,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::policy::GoalBlanking;
 use crate::pool::{Pairing, TaskSampler};
 use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::task::Action;
@@ -39,11 +40,17 @@ pub struct SequenceConfig {
     /// expert's action from them. Default 0 (off; the batch is then the same,
     /// seed for seed, as without this option).
     pub input_noise_max: f32,
+    /// Train without goal images (the no-goal-image ablation of issue 14,
+    /// section 6): `"all"` blanks every episode's image, `"trial"` the last
+    /// episode's only, so the model must write it from the demonstrations.
+    /// The random stream is unchanged, so the batches are otherwise the same
+    /// seed for seed. Default none.
+    pub blank_goal: Option<GoalBlanking>,
 }
 
 impl Default for SequenceConfig {
     fn default() -> Self {
-        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0 }
+        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None }
     }
 }
 
@@ -152,7 +159,12 @@ impl SequenceBuilder {
                 let env = env.as_mut().expect("set just above");
                 let seq_ep = b * k + e;
                 let (start, _) = env.reset(rng.gen());
-                out.images[seq_ep * s * s..(seq_ep + 1) * s * s].copy_from_slice(&start.goal.pixels);
+                let image = &mut out.images[seq_ep * s * s..(seq_ep + 1) * s * s];
+                match self.seq.blank_goal {
+                    Some(GoalBlanking::All) => image.fill(0.0),
+                    Some(GoalBlanking::Trial) if e + 1 == k => image.fill(0.0),
+                    _ => image.copy_from_slice(&start.goal.pixels),
+                }
                 let steps = &mut out.steps[seq_ep * (h + 1) * OBS_DIM..(seq_ep + 1) * (h + 1) * OBS_DIM];
                 let targets = &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
                 let mut obs = start.obs;
@@ -194,6 +206,27 @@ mod tests {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
         SequenceBuilder::new(sampler, EnvConfig::default(), seq).unwrap()
+    }
+
+    #[test]
+    fn blank_goal_empties_the_images_it_names_and_nothing_else() {
+        let build = |blank_goal| {
+            let b = builder_with(SequenceConfig { episodes: 3, blank_goal, ..Default::default() });
+            b.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap()
+        };
+        let (full, trial, all) = (build(None), build(Some(GoalBlanking::Trial)), build(Some(GoalBlanking::All)));
+        let ink = |b: &Batch, seq: usize, ep: usize| b.images[(seq * 3 + ep) * 1024..(seq * 3 + ep + 1) * 1024].iter().sum::<f32>();
+        for seq in 0..2 {
+            for ep in 0..3 {
+                assert!(ink(&full, seq, ep) > 1.0);
+                assert_eq!(ink(&trial, seq, ep) == 0.0, ep == 2, "trial blanks the last episode only");
+                assert_eq!(ink(&all, seq, ep), 0.0);
+            }
+        }
+        assert_eq!((&trial.steps, &trial.targets), (&full.steps, &full.targets), "the rest of the batch is unchanged");
+        assert_eq!(full.images[..2048], trial.images[..2048]);
+        let cfg: SequenceConfig = serde_json::from_str(r#"{"blank_goal": "all"}"#).unwrap();
+        assert_eq!(cfg.blank_goal, Some(GoalBlanking::All));
     }
 
     #[test]

@@ -128,9 +128,9 @@ impl PolicyCore {
     }
 
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false))]
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None))]
     #[allow(clippy::too_many_arguments)]
-    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool) -> PyResult<String> {
+    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool, blank_goal: Option<&str>) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
                 return Err(value_error("tasks must be at least 1"));
@@ -143,6 +143,7 @@ impl PolicyCore {
                 pairing: pairing.map(str::parse).transpose().map_err(env_error)?,
                 seed,
                 constant_reward,
+                blank_goal: blank_goal.map(str::parse).transpose().map_err(env_error)?,
             };
             let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
             json(&report)

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
-use icrl_env::{Corpus, DataConfig, EnvConfig, EvalResult, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
+use icrl_env::{BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -30,6 +30,10 @@ pub struct EvalSpec {
     /// expert's expected reward ([`icrl_env::ConstantReward`]).
     #[serde(default)]
     pub constant_reward: bool,
+    /// Also evaluate the model with goal images blanked (the no-goal-image
+    /// ablation: [`icrl_env::BlankGoal`]).
+    #[serde(default)]
+    pub blank_goal: Option<GoalBlanking>,
 }
 
 /// The evaluation table: the model's row first, then the references.
@@ -113,6 +117,9 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
     if spec.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
         rows.push(evaluate(&mut icrl_env::ConstantReward { inner: policy.session(), value }, &set, &env, spec.seed)?);
+    }
+    if let Some(which) = spec.blank_goal {
+        rows.push(evaluate(&mut BlankGoal { inner: policy.session(), which }, &set, &env, spec.seed)?);
     }
     if references {
         for mut r in reference_policies(&train, pairing, &env, pool_seed)? {

@@ -173,7 +173,7 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
     // Copy is within 0.007 of the expert, so the model's distance to copy's
     // actions must be close to its one-shot distance to the expert's.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 12, source: None, n: Some(icrl_env::PoolSize::Finite(8)), pairing: None, seed: 5, constant_reward: false };
+    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 12, source: None, n: Some(icrl_env::PoolSize::Finite(8)), pairing: None, seed: 5, constant_reward: false, blank_goal: None };
     let one = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
     let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
     let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
@@ -186,7 +186,7 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
 fn the_gallery_shows_every_model_on_the_same_tasks() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
     let models = vec![("a".to_string(), IcrlPolicy::load(&shipped).unwrap()), ("b".to_string(), IcrlPolicy::load(&shipped).unwrap())];
-    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 2, source: None, n: None, pairing: None, seed: 5, constant_reward: false };
+    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 2, source: None, n: None, pairing: None, seed: 5, constant_reward: false, blank_goal: None };
     let (g, pic) = icrl_runtime::gallery::gallery(&models, &spec, 64).unwrap();
     assert_eq!(pic.dimensions(), (4 * 64, 24 + 2 * (64 + 24)), "demonstration, goal and a column per model; a row per task");
     assert_eq!(g.models, ["a", "b"]);
@@ -218,4 +218,19 @@ fn the_gallery_shows_every_model_on_the_same_tasks() {
     assert_eq!(image::open(&png).unwrap().to_rgb8().dimensions(), (3 * 48, 24 + 48 + 24));
     let o = run(&["--label", "x", "--label", "y"]);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn a_blanked_goal_image_is_an_extra_row_and_all_blank_zero_shot_loses_the_character() {
+    // Without any image the model cannot know which character to write
+    // before a demonstration: its zero-shot distance is at least as bad as
+    // with the image, and the row is named after the ablation.
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 16, source: None, n: None, pairing: None, seed: 5, constant_reward: false, blank_goal: Some(icrl_env::GoalBlanking::All) };
+    let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
+    assert_eq!(rows.len(), 2);
+    assert!(rows[1].policy.ends_with("(goal image blanked: all)"), "{}", rows[1].policy);
+    let (seen, blind) = (rows[0].zero_shot.unwrap(), rows[1].zero_shot.unwrap());
+    assert_ne!(seen.mean, blind.mean, "the image must reach the model");
+    assert!(blind.mean > seen.mean - 0.01, "zero-shot without an image {blind} vs with {seen}");
 }

@@ -180,9 +180,13 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for &split in &e.splits {
         for &pairing in &e.pairings {
-            let spec = EvalSpec { split, tasks: e.tasks, source: None, n: None, pairing: Some(pairing), seed: e.seed, constant_reward: false };
+            let spec = EvalSpec { split, tasks: e.tasks, source: None, n: None, pairing: Some(pairing), seed: e.seed, constant_reward: false, blank_goal: e.blank_goal };
             let report = evaluate_policy(&policy, &spec, true)?;
-            let (model, refs) = report.rows.split_first().expect("the model's row comes first");
+            // With blanking, the blanked row (second) is the model's figure.
+            let (model, refs) = match e.blank_goal {
+                None => (&report.rows[0], &report.rows[1..]),
+                Some(_) => (&report.rows[1], &report.rows[2..]),
+            };
             let missing = || Error::Point { id: onnx.display().to_string(), reason: "the evaluation produced no figure".into() };
             let near = if e.closeness { closeness(&policy, &spec)? } else { Vec::new() };
             let find = |name: &str| near.iter().find(|(n, _)| n == name).map(|(_, i)| *i);
@@ -197,6 +201,9 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 references: refs.iter().map(|r| Reference { policy: r.policy.clone(), zero_shot: r.zero_shot, one_shot: r.one_shot }).collect(),
                 closeness_fps: find("F-PS"),
                 closeness_copy: find("copy"),
+                one_shot_success: model.one_shot_success.clone(),
+                one_shot_return: model.one_shot_return,
+                blank_goal: e.blank_goal,
             });
         }
     }

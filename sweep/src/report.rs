@@ -50,6 +50,12 @@ pub struct Row {
     pub closeness_fps: Option<f64>,
     /// Mean distance of the model's one-shot actions to copy's.
     pub closeness_copy: Option<f64>,
+    /// Share of one-shot trials with mean distance below 0.05.
+    pub success_05: Option<f64>,
+    /// Share of one-shot trials with mean distance below 0.1.
+    pub success_10: Option<f64>,
+    /// The model's mean one-shot return.
+    pub one_shot_return: Option<f64>,
     /// Optimiser steps.
     pub steps: Option<usize>,
     /// Training seconds (of the process that finished it).
@@ -83,6 +89,10 @@ pub struct Group {
     pub closeness_fps: Option<SeedStat>,
     /// Closeness to copy across seeds.
     pub closeness_copy: Option<SeedStat>,
+    /// One-shot success below 0.05 across seeds.
+    pub success_05: Option<SeedStat>,
+    /// One-shot success below 0.1 across seeds.
+    pub success_10: Option<SeedStat>,
     /// Copy's one-shot distance (the mean over the group's points).
     pub copy_one_shot: Option<f64>,
     /// The mean policy's one-shot distance (the mean over the group's points).
@@ -132,6 +142,9 @@ fn empty_row(index: usize, id: &str, status: &str, coords: &[(String, String)], 
         copy_one_shot: None,
         mean_one_shot: None,
         fps_one_shot: None,
+        success_05: None,
+        success_10: None,
+        one_shot_return: None,
         closeness_fps: None,
         closeness_copy: None,
         steps: None,
@@ -158,6 +171,9 @@ fn eval_row(index: usize, s: &PointSummary, e: &Evaluation) -> Row {
         fps_one_shot: e.reference_one_shot("F-PS"),
         closeness_fps: e.closeness_fps.map(|i| i.mean),
         closeness_copy: e.closeness_copy.map(|i| i.mean),
+        success_05: e.success_below(0.05),
+        success_10: e.success_below(0.1),
+        one_shot_return: e.one_shot_return.map(|i| i.mean),
         steps: Some(s.steps),
         train_s: Some(s.train_s),
         eval_s: Some(s.eval_s),
@@ -227,6 +243,8 @@ pub fn groups(rows: &[Row]) -> Vec<Group> {
                 train_one_shot: stat(&members, |r| r.train_one_shot),
                 closeness_fps: stat(&members, |r| r.closeness_fps),
                 closeness_copy: stat(&members, |r| r.closeness_copy),
+                success_05: stat(&members, |r| r.success_05),
+                success_10: stat(&members, |r| r.success_10),
                 copy_one_shot: mean_of(|r| r.copy_one_shot),
                 mean_one_shot: mean_of(|r| r.mean_one_shot),
                 train_s: stat(&members, |r| r.train_s).expect("finished rows have a training time"),
@@ -259,7 +277,7 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
     header.extend(
         [
             "split", "pairing", "tasks", "zero_shot", "zero_shot_ci", "one_shot", "one_shot_ci", "train_one_shot", "copy_one_shot", "mean_one_shot",
-            "fps_one_shot", "closeness_fps", "closeness_copy", "steps", "train_s", "eval_s", "git_rev", "error",
+            "fps_one_shot", "closeness_fps", "closeness_copy", "success_05", "success_10", "one_shot_return", "steps", "train_s", "eval_s", "git_rev", "error",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -271,7 +289,7 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
         rec.push(r.split.map_or(String::new(), |s| s.to_string()));
         rec.push(r.pairing.map_or(String::new(), |p| p.to_string()));
         rec.push(r.tasks.map_or(String::new(), |t| t.to_string()));
-        for v in [r.zero_shot, r.zero_shot_ci, r.one_shot, r.one_shot_ci, r.train_one_shot, r.copy_one_shot, r.mean_one_shot, r.fps_one_shot, r.closeness_fps, r.closeness_copy] {
+        for v in [r.zero_shot, r.zero_shot_ci, r.one_shot, r.one_shot_ci, r.train_one_shot, r.copy_one_shot, r.mean_one_shot, r.fps_one_shot, r.closeness_fps, r.closeness_copy, r.success_05, r.success_10, r.one_shot_return] {
             rec.push(fmt(v));
         }
         rec.push(r.steps.map_or(String::new(), |s| s.to_string()));

@@ -19,11 +19,12 @@
 //! splits = ["test", "train"]
 //! pairings = ["same"]
 //! closeness = true
+//! # blank_goal = "all"                    # score the model without goal images
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use icrl_env::{Pairing, Split};
+use icrl_env::{GoalBlanking, Pairing, Split};
 use serde::de::{MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -73,11 +74,16 @@ pub struct EvalPlan {
     /// Also measure how close the model's one-shot actions are to F-PS's (finite
     /// pools) and copy's. Default true.
     pub closeness: bool,
+    /// Score the model with goal images blanked (`"trial"`: the episodes it
+    /// writes; `"all"`: every episode), as for a model trained with
+    /// `data.sequence.blank_goal`. The references are unchanged (none reads
+    /// the image). Not with `closeness`. Default none.
+    pub blank_goal: Option<GoalBlanking>,
 }
 
 impl Default for EvalPlan {
     fn default() -> Self {
-        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true }
+        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None }
     }
 }
 
@@ -148,6 +154,9 @@ impl SweepFile {
         let e = &sweep.eval;
         if e.tasks == 0 || e.splits.is_empty() || e.pairings.is_empty() {
             return Err(bad("eval.tasks must be positive and eval.splits and eval.pairings non-empty".into()));
+        }
+        if e.closeness && e.blank_goal.is_some() {
+            return Err(bad("eval.closeness is measured with the goal images shown: set it to false with eval.blank_goal".into()));
         }
         Ok(sweep)
     }
@@ -221,5 +230,9 @@ mod tests {
         assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nsplits = [\"valid\"]\n").contains("valid"));
         assert!(err("name = \"x\"\n[grid\n").contains("bad.toml"));
         assert!(err("name = \"x\"\n[grid]\nthreads = [1, 2]\n").contains("threads cannot be an axis"));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"all\"\n").contains("closeness"));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"some\"\ncloseness = false\n").contains("some"));
+        let ok = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"trial\"\ncloseness = false\n", "ok.toml").unwrap();
+        assert_eq!(ok.eval.blank_goal, Some(GoalBlanking::Trial));
     }
 }

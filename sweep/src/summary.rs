@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use icrl_env::{Interval, Pairing, Split};
+use icrl_env::{GoalBlanking, Interval, Pairing, Split, SuccessRate};
 use icrl_trainer::train::EvalRecord;
 use serde::{Deserialize, Serialize};
 
@@ -62,9 +62,25 @@ pub struct Evaluation {
     pub closeness_fps: Option<Interval>,
     /// Mean distance between the model's one-shot actions and copy's.
     pub closeness_copy: Option<Interval>,
+    /// The model's one-shot success rates: the share of trials whose mean
+    /// per-step distance is below each of [`icrl_env::SUCCESS_THRESHOLDS`].
+    /// Empty in summaries written before it was recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub one_shot_success: Vec<SuccessRate>,
+    /// The model's one-shot return (the sum of the trial's rewards).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_shot_return: Option<Interval>,
+    /// The model's figures were measured with these goal images blanked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blank_goal: Option<GoalBlanking>,
 }
 
 impl Evaluation {
+    /// The one-shot success rate below `threshold`, if it was recorded.
+    pub fn success_below(&self, threshold: f64) -> Option<f64> {
+        self.one_shot_success.iter().find(|s| (s.threshold - threshold).abs() < 1e-12).map(|s| s.rate)
+    }
+
     /// A reference policy's one-shot mean, if it was evaluated.
     pub fn reference_one_shot(&self, policy: &str) -> Option<f64> {
         self.references.iter().find(|r| r.policy == policy).and_then(|r| r.one_shot).map(|i| i.mean)

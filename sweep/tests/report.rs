@@ -2,7 +2,7 @@
 //! Student-t intervals computed by hand, missing and failed points listed,
 //! one CSV row per point and evaluation.
 
-use icrl_env::{Interval, Pairing, Split};
+use icrl_env::{Interval, Pairing, Split, SuccessRate};
 use icrl_sweep::summary::{self, Evaluation, PointSummary, Reference, Status};
 use icrl_sweep::Plan;
 
@@ -19,6 +19,9 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
         references: vec![Reference { policy: "copy".into(), zero_shot: None, one_shot: Some(i(0.006)) }, Reference { policy: "mean".into(), zero_shot: Some(i(0.24)), one_shot: Some(i(0.24)) }],
         closeness_fps: None,
         closeness_copy: Some(i(one_shot / 2.0)),
+        one_shot_success: vec![SuccessRate { threshold: 0.05, rate: 1.0 - one_shot, low: 0.0, high: 1.0, n: 10 }, SuccessRate { threshold: 0.1, rate: 1.0, low: 0.7, high: 1.0, n: 10 }],
+        one_shot_return: Some(i(-50.0 * one_shot)),
+        blank_goal: None,
     }
 }
 
@@ -58,6 +61,8 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
     assert_eq!(t16.one_shot.n, 3);
     assert!((t16.train_one_shot.unwrap().mean - 0.02).abs() < 1e-12);
     assert!((t16.closeness_copy.unwrap().mean - 0.125).abs() < 1e-12);
+    assert!((t16.success_05.unwrap().mean - 0.75).abs() < 1e-12, "{:?}", t16.success_05);
+    assert!((t16.success_10.unwrap().mean - 1.0).abs() < 1e-12);
     assert!((t16.copy_one_shot.unwrap() - 0.006).abs() < 1e-12);
     assert!((t16.train_s.mean - 20.0).abs() < 1e-12);
     // 0.05, 0.07: mean 0.06, sd 0.014142, t(1) = 12.7062, half-width 12.7062 * 0.01 = 0.127062.
@@ -102,4 +107,15 @@ fn two_crossed_axes_get_a_heatmap() {
     // The lowest value is drawn in viridis's dark purple, the highest in its yellow.
     let has = |c: [u8; 3]| img.pixels().any(|p| p.0.iter().zip(c).all(|(a, b)| a.abs_diff(b) < 12));
     assert!(has([68, 1, 84]) && has([254, 232, 37]), "viridis ends missing from the heatmap");
+}
+
+#[test]
+fn summaries_written_before_success_rates_were_recorded_still_read() {
+    let mut v = serde_json::to_value(eval(Split::Test, 0.2)).unwrap();
+    let fields = v.as_object_mut().unwrap();
+    assert!(fields.remove("one_shot_success").is_some() && fields.remove("one_shot_return").is_some());
+    let old: Evaluation = serde_json::from_value(v).unwrap();
+    assert!(old.one_shot_success.is_empty() && old.one_shot_return.is_none());
+    assert_eq!(old.success_below(0.05), None);
+    assert_eq!(eval(Split::Test, 0.2).success_below(0.05), Some(0.8));
 }

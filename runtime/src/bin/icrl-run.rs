@@ -76,6 +76,10 @@ enum Command {
         /// Also evaluate with every fed-back reward replaced by the expert's expected reward.
         #[arg(long)]
         constant_reward: bool,
+        /// Also evaluate with blank goal images: `trial` (the episodes the
+        /// model writes; demonstrations keep theirs) or `all`.
+        #[arg(long, value_name = "trial|all")]
+        blank_goal: Option<icrl_env::GoalBlanking>,
         /// Also measure how close the model's one-shot actions are to F-PS's and copy's.
         #[arg(long)]
         closeness: bool,
@@ -234,7 +238,7 @@ struct TaskArgs {
 
 impl TaskArgs {
     fn spec(&self) -> EvalSpec {
-        EvalSpec { split: self.split, tasks: self.tasks, source: self.source, n: None, pairing: None, seed: self.seed, constant_reward: false }
+        EvalSpec { split: self.split, tasks: self.tasks, source: self.source, n: None, pairing: None, seed: self.seed, constant_reward: false, blank_goal: None }
     }
 }
 
@@ -397,7 +401,7 @@ fn run(cli: Cli) -> Result<()> {
                 .enumerate()
                 .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), load_icrl(p)?)))
                 .collect::<Result<Vec<_>>>()?;
-            let spec = EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false };
+            let spec = EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None };
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side).context("while drawing the gallery")?;
             icrl_env::render::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
@@ -427,8 +431,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Seal { models }) => seal(&models),
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, closeness, json }) => {
-            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward };
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, closeness, json }) => {
+            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal };
             eval(&load(&model)?, &spec, closeness, json)
         }
         None => {
