@@ -74,6 +74,15 @@ def test_evaluate_returns_what_icrl_run_eval_prints():
                 assert abs(a[ep]["mean"] - b[ep]["mean"]) <= 1e-9
 
 
+def test_evaluate_adds_the_no_goal_image_row_and_refuses_unknown_blanking():
+    rust = cli_json("icrl-run", "eval", "--tasks", "4", "--seed", "3", "--blank-goal", "trial", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=4, seed=3, blank_goal="trial")
+    assert ours["rows"][1]["policy"].endswith("(goal image blanked: trial)")
+    assert abs(ours["rows"][1]["one_shot"]["mean"] - rust["rows"][1]["one_shot"]["mean"]) <= 1e-9
+    with pytest.raises(ValueError, match="expected `trial` or `all`"):
+        icrl.evaluate(icrl.Policy(), tasks=4, blank_goal="half")
+
+
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.onnx"):
         icrl.Policy(tmp_path / "missing.onnx")
