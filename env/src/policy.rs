@@ -337,7 +337,13 @@ impl<P: Policy> Policy for BlankGoal<P> {
 mod tests {
     use super::*;
 
-    struct Recorder(Vec<f32>);
+    /// Records every reward it reads and the ink of every goal image it is
+    /// shown (at the start of the episodes it writes), in order.
+    #[derive(Default)]
+    struct Recorder {
+        rewards: Vec<f32>,
+        goals: Vec<f32>,
+    }
     impl Policy for Recorder {
         fn name(&self) -> String {
             "rec".into()
@@ -345,33 +351,12 @@ mod tests {
         fn reset(&mut self) -> Result<()> {
             Ok(())
         }
-        fn begin_episode(&mut self, _: &GoalImage) -> Result<()> {
+        fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
+            self.goals.push(goal.pixels.iter().sum());
             Ok(())
         }
         fn act(&mut self, obs: &Observation) -> Result<Action> {
-            self.0.push(obs.prev_reward);
-            Ok(Action::default())
-        }
-        fn end_episode(&mut self, _: &Observation) -> Result<()> {
-            Ok(())
-        }
-    }
-
-    /// Records the ink of every goal image it is shown, in order.
-    #[derive(Default)]
-    struct GoalRecorder(Vec<f32>);
-    impl Policy for GoalRecorder {
-        fn name(&self) -> String {
-            "goals".into()
-        }
-        fn reset(&mut self) -> Result<()> {
-            Ok(())
-        }
-        fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
-            self.0.push(goal.pixels.iter().sum());
-            Ok(())
-        }
-        fn act(&mut self, _: &Observation) -> Result<Action> {
+            self.rewards.push(obs.prev_reward);
             Ok(Action::default())
         }
         fn end_episode(&mut self, _: &Observation) -> Result<()> {
@@ -384,10 +369,10 @@ mod tests {
         let inked = GoalImage { size: 4, pixels: vec![0.5; 16] };
         let end = Observation::default();
         for (which, expected) in [(GoalBlanking::Trial, vec![8.0, 0.0]), (GoalBlanking::All, vec![0.0, 0.0])] {
-            let mut p = BlankGoal { inner: GoalRecorder::default(), which };
+            let mut p = BlankGoal { inner: Recorder::default(), which };
             p.observe_episode(&inked, &[], &end).unwrap(); // a demonstration
             p.begin_episode(&inked).unwrap(); // the trial
-            assert_eq!(p.inner.0, expected, "{which:?}");
+            assert_eq!(p.inner.goals, expected, "{which:?}");
         }
         assert_eq!("trial".parse::<GoalBlanking>().unwrap(), GoalBlanking::Trial);
         assert!("none".parse::<GoalBlanking>().unwrap_err().to_string().contains("expected `trial` or `all`"));
@@ -395,10 +380,10 @@ mod tests {
 
     #[test]
     fn constant_reward_replaces_every_reward_but_keeps_the_empty_first_token() {
-        let mut p = ConstantReward { inner: Recorder(vec![]), value: -0.006 };
+        let mut p = ConstantReward { inner: Recorder::default(), value: -0.006 };
         p.act(&Observation::default()).unwrap();
         p.act(&Observation { prev_reward: -0.4, time: 0.02, ..Default::default() }).unwrap();
-        assert_eq!(p.inner.0, vec![0.0, -0.006]);
+        assert_eq!(p.inner.rewards, vec![0.0, -0.006]);
         assert!((ConstantReward::<Recorder>::expert_value(0.005) + 0.006267).abs() < 1e-5);
     }
 }
