@@ -18,6 +18,7 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::kernels::buffers::f32_slice;
+use crate::kernels::isa::Isa;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
 /// `offset + r * rs + c * cs`.
@@ -89,31 +90,55 @@ unsafe fn gemm_raw(m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: &[
         return;
     }
     // SAFETY: the asserts keep every index the product touches inside its
-    // buffer (non-negative strides over m x n, m x k and k x n elements), the
-    // caller vouches for `dst`, and `Parallelism::None` runs on this thread only.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.add(d.offset),
-            d.cs as isize,
-            d.rs as isize,
-            accumulate,
-            lhs.as_ptr().add(l.offset),
-            l.cs as isize,
-            l.rs as isize,
-            rhs.as_ptr().add(r.offset),
-            r.cs as isize,
-            r.rs as isize,
-            1.0,
-            scale,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        )
+    // buffer (non-negative strides over m x n, m x k and k x n elements), and
+    // the caller vouches for `dst`.
+    unsafe { gemm_on(Isa::active(), m, n, k, dst.add(d.offset), d, lhs.as_ptr().add(l.offset), l, rhs.as_ptr().add(r.offset), r, scale, accumulate) }
+}
+
+/// The `gemm` crate's product on this thread with `isa`'s micro-kernels: its
+/// own dispatch (AVX-512 where the CPU has it, the crate's `x86-v4` feature)
+/// at [`Isa::Avx512`], and its AVX2 + FMA or scalar kernels, named directly
+/// through `gemm-common`'s generic driver, at the levels below (so that
+/// `ICRL_MAX_ISA` caps the products too). `dst`, `lhs` and `rhs` point at
+/// each view's first element.
+///
+/// # Safety
+/// As [`gemm_raw`], with `k > 0`, and the CPU must have `isa`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_on(isa: Isa, m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: *const f32, l: View, rhs: *const f32, r: View, scale: f32, accumulate: bool) {
+    let (dcs, drs, lcs, lrs, rcs, rrs) = (d.cs as isize, d.rs as isize, l.cs as isize, l.rs as isize, r.cs as isize, r.rs as isize);
+    #[cfg(target_arch = "x86_64")]
+    {
+        // As `gemm::gemm` does before its dispatch: the kernels prefer a
+        // column-major destination, so a row-major one is computed as
+        // `C^T = B^T A^T` (the strides are non-negative here).
+        let (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs) =
+            if dcs < drs { (n, m, drs, dcs, rhs, rrs, rcs, lhs, lrs, lcs) } else { (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs) };
+        /// gemm-f32's kernels for one `gemm-common` SIMD type (as `gemm_def!` instantiates them).
+        macro_rules! with_kernels {
+            ($simd:ty, $kernels:path, $lanes:expr) => {{
+                use $kernels::{H_M, H_N, H_UKR, MR_DIV_N, NR, UKR};
+                let simd = <$simd as gemm_common::simd::MixedSimd<f32, f32, f32, f32>>::try_new().expect("the CPU has this ISA");
+                // SAFETY: as this function's contract; `Parallelism::None` runs on this thread only.
+                unsafe {
+                    gemm_common::gemm::gemm_basic_generic::<_, f32, { $lanes }, { MR_DIV_N * $lanes }, NR, MR_DIV_N, H_M, H_N>(
+                        simd, m, n, k, dst, dcs, drs, accumulate, lhs, lcs, lrs, rhs, rcs, rrs, 1.0, scale, false, false, false,
+                        |a, b, c| a * b + c, &UKR, &H_UKR, false, ::gemm::Parallelism::None,
+                    )
+                }
+                return;
+            }};
+        }
+        match isa {
+            Isa::Avx512 => {}
+            Isa::Avx2 => with_kernels!(gemm_common::simd::V3, gemm_f32::microkernel::fma::f32, 8),
+            Isa::Portable => with_kernels!(gemm_common::simd::Scalar, gemm_f32::microkernel::scalar::f32, 1),
+        }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = isa;
+    // SAFETY: as this function's contract; `Parallelism::None` runs on this thread only.
+    unsafe { ::gemm::gemm(m, n, k, dst, dcs, drs, accumulate, lhs, lcs, lrs, rhs, rcs, rrs, 1.0, scale, false, false, false, ::gemm::Parallelism::None) }
 }
 
 /// Rows per parallel block: one block per thread, but no block under this.

@@ -13,6 +13,7 @@ pub(crate) mod buffers;
 pub mod dense;
 pub mod fused;
 pub mod im2col;
+pub mod isa;
 #[cfg(test)]
 pub(crate) mod testing;
 pub mod trunk;

@@ -1,5 +1,6 @@
-//! The exact GELU, its derivative and the softmax's exponentials, eight
-//! values at a time with AVX2 and FMA when the CPU has them (issue 5).
+//! The exact GELU, its derivative and the softmax's exponentials, sixteen
+//! values at a time with AVX-512 or eight with AVX2 and FMA, whichever
+//! [`Isa::active`] names (issues 5 and 15).
 //!
 //! Per value the GELU needs an `exp` and a rational approximation of `erfc`
 //! (Abramowitz and Stegun 7.1.26, as the scalar version in
@@ -12,10 +13,12 @@
 
 use std::mem::MaybeUninit;
 
-/// Lanes of the reductions below: sums kept in eight independent partial
+use crate::kernels::isa::Isa;
+
+/// Lanes of the reductions below: sums kept in sixteen independent partial
 /// sums, which the compiler turns into vector adds (a single running `f32`
 /// sum is a chain of dependent adds that cannot be reordered).
-const LANES: usize = 8;
+const LANES: usize = 16;
 
 /// `sum_i f(a_i, b_i)` over two equally long slices, in [`LANES`] partial sums.
 #[inline(always)]
@@ -33,20 +36,51 @@ fn reduce_pairs(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// The sum of `a`.
-pub(crate) fn sum(a: &[f32]) -> f32 {
-    reduce_pairs(a, a, |x, _| x)
+/// Defines a reduction compiled three times (portable, AVX2, AVX-512: the
+/// same lane-split loop, which the compiler vectorises for each), dispatched
+/// on [`Isa::active`].
+macro_rules! reduction {
+    ($(#[$doc:meta])* $name:ident($($arg:ident: $ty:ty),*) = $a:expr, $b:expr, $f:expr) => {
+        $(#[$doc])*
+        pub(crate) fn $name($($arg: $ty),*) -> f32 {
+            #[inline(always)]
+            fn body($($arg: $ty),*) -> f32 {
+                reduce_pairs($a, $b, $f)
+            }
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+                unsafe fn wide($($arg: $ty),*) -> f32 {
+                    body($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn narrow($($arg: $ty),*) -> f32 {
+                    body($($arg),*)
+                }
+                // SAFETY: `Isa::active` only names levels the CPU has.
+                match Isa::active() {
+                    Isa::Avx512 => return unsafe { wide($($arg),*) },
+                    Isa::Avx2 => return unsafe { narrow($($arg),*) },
+                    Isa::Portable => {}
+                }
+            }
+            body($($arg),*)
+        }
+    };
 }
 
-/// The dot product of two equally long slices.
-pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
-    reduce_pairs(a, b, |x, y| x * y)
-}
-
-/// `sum_i (a_i - m)^2`.
-pub(crate) fn sum_sq_dev(a: &[f32], m: f32) -> f32 {
-    reduce_pairs(a, a, |x, _| (x - m) * (x - m))
-}
+reduction!(
+    /// The sum of `a`.
+    sum(a: &[f32]) = a, a, |x, _| x
+);
+reduction!(
+    /// The dot product of two equally long slices.
+    dot(a: &[f32], b: &[f32]) = a, b, |x, y| x * y
+);
+reduction!(
+    /// `sum_i (a_i - m)^2`.
+    sum_sq_dev(a: &[f32], m: f32) = a, a, |x, _| (x - m) * (x - m)
+);
 
 /// `(Phi(x), phi(x))` for one value: the scalar reference (libm `exp`).
 #[inline]
@@ -67,14 +101,20 @@ const INV_SQRT_2PI: f32 = 0.398_942_3;
 /// `out[i] = x[i] Phi(x[i])` (the GELU), or with `g`, `out[i] = g[i] (Phi(x[i])
 /// + x[i] phi(x[i]))` (its gradient). The slices must be equally long.
 pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+    gelu_into_on(Isa::active(), x, g, out)
+}
+
+/// [`gelu_into`] with `isa`'s loop (a level the CPU has, or `Portable`).
+fn gelu_into_on(isa: Isa, x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+    assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     assert!(out.len() == x.len() && g.is_none_or(|g| g.len() == x.len()), "gelu: slices of different lengths");
     #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above), and the
-            // lengths were checked.
-            unsafe { avx2::gelu_into(x, g, out) };
-            return;
+    // SAFETY: the CPU has `isa` (asserted above), and the lengths were checked.
+    unsafe {
+        match isa {
+            Isa::Avx512 => return avx512::gelu_into(x, g, out),
+            Isa::Avx2 => return avx2::gelu_into(x, g, out),
+            Isa::Portable => {}
         }
     }
     scalar(x, g, out, 0);
@@ -86,14 +126,20 @@ pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
 /// be equally long; every value of `y` and `slope` is written (they need not
 /// be initialised).
 pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+    gelu_and_slope_into_on(Isa::active(), x, y, slope)
+}
+
+/// [`gelu_and_slope_into`] with `isa`'s loop.
+fn gelu_and_slope_into_on(isa: Isa, x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+    assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     assert!(y.len() == x.len() && slope.len() == x.len(), "gelu: slices of different lengths");
     #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above), and the
-            // lengths were checked.
-            unsafe { avx2::gelu_and_slope_into(x, y, slope) };
-            return;
+    // SAFETY: the CPU has `isa` (asserted above), and the lengths were checked.
+    unsafe {
+        match isa {
+            Isa::Avx512 => return avx512::gelu_and_slope_into(x, y, slope),
+            Isa::Avx2 => return avx2::gelu_and_slope_into(x, y, slope),
+            Isa::Portable => {}
         }
     }
     scalar_with_slope(x, y, slope, 0);
@@ -103,11 +149,19 @@ pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: 
 /// must be at least every value (the row's maximum), so each exponent is at
 /// most 0.
 pub(crate) fn exp_shifted(row: &mut [f32], m: f32) -> f32 {
+    exp_shifted_on(Isa::active(), row, m)
+}
+
+/// [`exp_shifted`] with `isa`'s loop.
+fn exp_shifted_on(isa: Isa, row: &mut [f32], m: f32) -> f32 {
+    assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { avx2::exp_shifted(row, m) };
+    // SAFETY: the CPU has `isa` (asserted above).
+    unsafe {
+        match isa {
+            Isa::Avx512 => return avx512::exp_shifted(row, m),
+            Isa::Avx2 => return avx2::exp_shifted(row, m),
+            Isa::Portable => {}
         }
     }
     exp_shifted_scalar(row, m, 0)
@@ -243,6 +297,112 @@ mod avx2 {
     }
 }
 
+/// The AVX-512 versions of [`avx2`]'s loops: sixteen values at a time, the
+/// same polynomials, masks in place of blends.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+
+    use super::{A, INV_SQRT_2PI, P};
+
+    /// `e^a` for `a <= 0` (0 below -87).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512dq")]
+    fn exp_nonpositive(a: __m512) -> __m512 {
+        let floor = _mm512_set1_ps(-87.0);
+        let under = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, floor);
+        let a = _mm512_max_ps(a, floor);
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(a, _mm512_set1_ps(std::f32::consts::LOG2_E)));
+        let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693_145_75), a);
+        let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm512_set1_ps(1.0 / 720.0);
+        for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        let scale = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127))));
+        _mm512_maskz_mul_ps(!under, p, scale)
+    }
+
+    /// See [`super::exp_shifted`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and DQ.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub(super) unsafe fn exp_shifted(row: &mut [f32], m: f32) -> f32 {
+        let n16 = row.len() / 16 * 16;
+        let (mv, mut acc) = (_mm512_set1_ps(m), _mm512_setzero_ps());
+        for i in (0..n16).step_by(16) {
+            // SAFETY: i + 16 <= n16 <= row.len().
+            unsafe {
+                let p = row.as_mut_ptr().add(i);
+                let e = exp_nonpositive(_mm512_sub_ps(_mm512_loadu_ps(p), mv));
+                _mm512_storeu_ps(p, e);
+                acc = _mm512_add_ps(acc, e);
+            }
+        }
+        _mm512_reduce_add_ps(acc) + super::exp_shifted_scalar(row, m, n16)
+    }
+
+    /// `(Phi(x), phi(x))` of sixteen values (see [`super::normal_cdf_pdf`]).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512dq")]
+    fn cdf_pdf(xv: __m512) -> (__m512, __m512) {
+        let z = _mm512_mul_ps(_mm512_abs_ps(xv), _mm512_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        let t = _mm512_div_ps(_mm512_set1_ps(1.0), _mm512_fmadd_ps(_mm512_set1_ps(P), z, _mm512_set1_ps(1.0)));
+        let e = exp_nonpositive(_mm512_sub_ps(_mm512_setzero_ps(), _mm512_mul_ps(z, z)));
+        let mut poly = _mm512_set1_ps(A[4]);
+        for c in [A[3], A[2], A[1], A[0]] {
+            poly = _mm512_fmadd_ps(poly, t, _mm512_set1_ps(c));
+        }
+        let half_erfc = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5), _mm512_mul_ps(poly, t)), e);
+        let positive = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(xv, _mm512_setzero_ps());
+        let cdf = _mm512_mask_blend_ps(positive, half_erfc, _mm512_sub_ps(_mm512_set1_ps(1.0), half_erfc));
+        (cdf, _mm512_mul_ps(e, _mm512_set1_ps(INV_SQRT_2PI)))
+    }
+
+    /// See [`super::gelu_into`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and DQ; `out` and `g` (when given) must be as long as `x`.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub(super) unsafe fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+        let n16 = x.len() / 16 * 16;
+        for i in (0..n16).step_by(16) {
+            // SAFETY (loads and stores): i + 16 <= n16 <= every slice's length.
+            unsafe {
+                let xv = _mm512_loadu_ps(x.as_ptr().add(i));
+                let (cdf, pdf) = cdf_pdf(xv);
+                let y = match g {
+                    None => _mm512_mul_ps(xv, cdf),
+                    Some(g) => _mm512_mul_ps(_mm512_loadu_ps(g.as_ptr().add(i)), _mm512_fmadd_ps(xv, pdf, cdf)),
+                };
+                _mm512_storeu_ps(out.as_mut_ptr().add(i), y);
+            }
+        }
+        super::scalar(x, g, out, n16);
+    }
+
+    /// See [`super::gelu_and_slope_into`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and DQ; `y` and `slope` must be as long as `x`.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+        let n16 = x.len() / 16 * 16;
+        for i in (0..n16).step_by(16) {
+            // SAFETY (loads and stores): i + 16 <= n16 <= every slice's length.
+            unsafe {
+                let xv = _mm512_loadu_ps(x.as_ptr().add(i));
+                let (cdf, pdf) = cdf_pdf(xv);
+                _mm512_storeu_ps(y.as_mut_ptr().add(i).cast(), _mm512_mul_ps(xv, cdf));
+                _mm512_storeu_ps(slope.as_mut_ptr().add(i).cast(), _mm512_fmadd_ps(xv, pdf, cdf));
+            }
+        }
+        super::scalar_with_slope(x, y, slope, n16);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,37 +437,40 @@ mod tests {
             }
         };
         let ones = vec![1f32; x.len()];
-        let mut slopes = Vec::new();
-        for grad in [None, Some(g.as_slice()), Some(ones.as_slice())] {
-            let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
-            gelu_into(&x, grad, &mut fast);
-            scalar(&x, grad, &mut slow, 0);
-            close(&fast, &slow);
-            slopes.push(slow);
-        }
-        // Values and slopes in one pass: the same as the two passes above.
         let init = |v: Vec<MaybeUninit<f32>>| v.into_iter().map(|u| unsafe { u.assume_init() }).collect::<Vec<f32>>();
-        let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
-        gelu_and_slope_into(&x, &mut y, &mut slope);
-        close(&init(y), &slopes[0]);
-        close(&init(slope), &slopes[2]);
+        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
+            let mut slopes = Vec::new();
+            for grad in [None, Some(g.as_slice()), Some(ones.as_slice())] {
+                let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
+                gelu_into_on(isa, &x, grad, &mut fast);
+                scalar(&x, grad, &mut slow, 0);
+                close(&fast, &slow);
+                slopes.push(slow);
+            }
+            // Values and slopes in one pass: the same as the two passes above.
+            let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
+            gelu_and_slope_into_on(isa, &x, &mut y, &mut slope);
+            close(&init(y), &slopes[0]);
+            close(&init(slope), &slopes[2]);
+            // The softmax's exponentials.
+            let mut row: Vec<f32> = (0..203).map(|i| -100.0 + i as f32 * 0.5).collect();
+            let m = 1.0;
+            let want: Vec<f64> = row.iter().map(|&v| ((v - m) as f64).exp()).collect();
+            let sum = exp_shifted_on(isa, &mut row, m);
+            for (a, b) in row.iter().zip(&want) {
+                assert!(((*a as f64) - b).abs() <= 1e-6 * b.max(1e-30) || (*b < 1e-37 && *a == 0.0), "{isa:?}: {a} vs {b}");
+            }
+            assert!(((sum as f64) - want.iter().sum::<f64>()).abs() < 1e-5);
+            let mut masked = [f32::NEG_INFINITY, 0.0];
+            assert_eq!(exp_shifted_on(isa, &mut masked, 0.0), 1.0);
+            let mut nan = [0f32; 17];
+            gelu_into_on(isa, &[f32::NAN; 17], None, &mut nan);
+            assert!(nan.iter().all(|v| v.is_nan()), "{isa:?}");
+        }
         let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
         scalar_with_slope(&x, &mut y, &mut slope, 0);
-        close(&init(y), &slopes[0]);
-        close(&init(slope), &slopes[2]);
-        // The softmax's exponentials.
-        let mut row: Vec<f32> = (0..203).map(|i| -100.0 + i as f32 * 0.5).collect();
-        let m = 1.0;
-        let want: Vec<f64> = row.iter().map(|&v| ((v - m) as f64).exp()).collect();
-        let sum = exp_shifted(&mut row, m);
-        for (a, b) in row.iter().zip(&want) {
-            assert!(((*a as f64) - b).abs() <= 1e-6 * b.max(1e-30) || (*b < 1e-37 && *a == 0.0), "{a} vs {b}");
-        }
-        assert!(((sum as f64) - want.iter().sum::<f64>()).abs() < 1e-5);
-        let mut masked = [f32::NEG_INFINITY, 0.0];
-        assert_eq!(exp_shifted(&mut masked, 0.0), 1.0);
-        let mut nan = [0f32; 9];
-        gelu_into(&[f32::NAN; 9], None, &mut nan);
-        assert!(nan.iter().all(|v| v.is_nan()));
+        let mut slow = vec![0f32; x.len()];
+        scalar(&x, None, &mut slow, 0);
+        close(&init(y), &slow);
     }
 }
