@@ -8,8 +8,18 @@
 # temporary worktree) and runs it beside the current one, preset by preset,
 # so a before/after pair is measured in the same run. ROUNDS=n repeats the
 # whole sequence n times (default 1).
+# ISA=avx2 emulates an AVX2-only host on an AVX-512 one: it caps the trainer's
+# kernels (ICRL_MAX_ISA), PyTorch's ATen kernels (ATEN_CPU_CAPABILITY), oneDNN
+# (ONEDNN_MAX_CPU_ISA) and MKL (MKL_ENABLE_INSTRUCTIONS) alike. Both sides print
+# the ISA they used ("RESULT isa ...").
 set -euo pipefail
 cd "$(dirname "$0")/.."
+if [ "${ISA:-}" = avx2 ]; then
+  export ICRL_MAX_ISA=avx2 ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2
+elif [ -n "${ISA:-}" ]; then
+  echo "ISA=$ISA: only ISA=avx2 (or unset, the host's best) is known"; exit 1
+fi
+echo "CPU: $(sed -n 's/^model name\s*: //p' /proc/cpuinfo | head -n 1)"
 py="${TORCH_PYTHON:-/tmp/torchenv/bin/python}"
 presets=("${@:-tiny}")
 [ $# -eq 0 ] && presets=(tiny small)
@@ -47,6 +57,8 @@ done
 echo
 echo "| preset | PyTorch (best of manual / SDPA attention) | candle composite | candle fused | fused / PyTorch | FLOP floor | fused / floor |${BASELINE_REV:+ baseline ($BASELINE_REV) |}"
 echo "|---|---|---|---|---|---|---|${BASELINE_REV:+---|}"
+echo
+grep '^RESULT isa' "$out/log" | sort -u | sed 's/^RESULT isa /ISA used: /'
 for p in "${presets[@]}"; do
   # Medians over the rounds of each figure (one value per round).
   awk -v p="$p" -v base="${BASELINE_REV:-}" '

@@ -19,6 +19,7 @@ Prints one `RESULT <preset> <mode> <median ms> ...` line per attention mode.
 """
 
 import argparse
+import os
 import math
 import statistics
 import time
@@ -185,6 +186,11 @@ def main():
     ap.add_argument("--parts", action="store_true", help="time the encoder and the decoder separately (as step_parts.rs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+    # The ISA PyTorch's kernels dispatch to (ATEN_CPU_CAPABILITY caps it; oneDNN's
+    # convolutions and GEMMs follow ONEDNN_MAX_CPU_ISA).
+    cap = torch.backends.cpu.get_cpu_capability()
+    print(f"torch {torch.__version__}: ATen CPU capability {cap}, ONEDNN_MAX_CPU_ISA={os.environ.get('ONEDNN_MAX_CPU_ISA', 'unset')}")
+    print(f"RESULT isa torch {cap}")
     with open(a.config, "rb") as f:
         cfg = tomllib.load(f)
     if a.parts:

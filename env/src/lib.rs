@@ -74,6 +74,7 @@ pub mod eval;
 pub mod fps;
 pub mod geometry;
 pub mod history;
+pub mod host;
 pub mod integrity;
 pub mod io;
 pub mod omniglot;

@@ -26,6 +26,8 @@ fn main() {
         })
         .collect();
     let h = env.horizon as f64;
+    let isa = tract_onnx::prelude::tract_linalg::isa::native();
+    println!("CPU: {}; tract kernels: {} ({isa:?}; TRACT_CPU_ISA edits it)", icrl_env::host::cpu_model(), isa.nickname());
     println!("tract, {} ({} layers x {}), one two-episode rollout = prefill 52 tokens + 51 single-token steps", model.display(), policy.info().n_layer, policy.info().n_embd);
     let report = |name: &str, cached: bool| -> f64 {
         let mut times: Vec<f64> = tasks
@@ -47,3 +49,4 @@ fn main() {
     let full = report("full recompute", false);
     println!("cache speed-up: {:.1}x", full / cached);
 }
+

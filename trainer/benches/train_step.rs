@@ -23,6 +23,8 @@ use std::time::Instant;
 use candle_core::Device;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
 use icrl_trainer::optim::AdamW;
+use icrl_env::host::cpu_model;
+use icrl_trainer::kernels::isa::Isa;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model};
 use icrl_trainer::TrainConfig;
@@ -155,6 +157,10 @@ fn main() {
 fn run() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     println!("training step, median of 7 per mode, {} threads", candle_core::utils::get_num_threads());
+    let (active, detected) = (Isa::active(), Isa::detected());
+    let cap = std::env::var(icrl_trainer::kernels::isa::MAX_ISA_VAR).unwrap_or_else(|_| "unset".into());
+    println!("CPU: {}; trainer kernels: {} (the CPU has {}, ICRL_MAX_ISA={cap}); candle's composite ops: its own dispatch", cpu_model(), active.name(), detected.name());
+    println!("RESULT isa trainer {}", active.name());
     let rate = gemm_rate();
     println!("GEMM rate (candle, 1024^3, median of 5): {rate:.1} GFLOP/s");
     for p in ["tiny", "small"] {
