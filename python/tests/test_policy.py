@@ -83,6 +83,14 @@ def test_evaluate_adds_the_no_goal_image_row_and_refuses_unknown_blanking():
         icrl.evaluate(icrl.Policy(), tasks=4, blank_goal="half")
 
 
+def test_evaluate_can_draw_held_out_tasks_under_the_standard_augmentations():
+    rust = cli_json("icrl-run", "eval", "--tasks", "4", "--seed", "3", "--standard-augment", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=4, seed=3, standard_augment=True)
+    assert ours["augment"] == rust["augment"]
+    assert ours["augment"]["rotation_deg"] == 360.0 and ours["augment"]["shear"] == 0.4
+    assert abs(ours["rows"][0]["one_shot"]["mean"] - rust["rows"][0]["one_shot"]["mean"]) <= 1e-9
+
+
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.onnx"):
         icrl.Policy(tmp_path / "missing.onnx")

@@ -256,7 +256,7 @@ fn rerun_icrl(policy: &IcrlPolicy, recorded: &serde_json::Value, path: &Path, to
         _ => return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot")),
     };
     let n = r.n.parse().map_err(|e| malformed(path, e))?;
-    let spec = EvalSpec { split: r.split, tasks: r.tasks, source: Some(r.source), n: Some(n), pairing: Some(r.pairing), seed: r.seed, constant_reward: false, blank_goal: None };
+    let spec = EvalSpec { source: Some(r.source), n: Some(n), pairing: Some(r.pairing), ..EvalSpec::new(r.split, r.tasks, r.seed) };
     let now = evaluate_policy(policy, &spec, false)?;
     let got = &now.rows[0];
     let missing = || Error::BadInput("the evaluation produced no figure".into());
@@ -323,12 +323,12 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     let name = onnx.display().to_string();
     let mut record = match IcrlPolicy::from_bytes(&bytes, &name) {
         Ok(policy) => {
-            let eval = EvalSpec { split: spec.split, tasks: spec.tasks.unwrap_or(200), source: None, n: None, pairing: None, seed: spec.seed, constant_reward: false, blank_goal: None };
+            let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed);
             serde_json::to_value(evaluate_policy(&policy, &eval, true)?).expect("a report serialises")
         }
         Err(Error::Foreign { .. }) => {
             let maml = MamlPolicy::from_bytes(&bytes, &name)?;
-            let eval = EvalSpec { split: spec.split, tasks: spec.tasks.unwrap_or(50), source: None, n: None, pairing: None, seed: spec.seed, constant_reward: false, blank_goal: None };
+            let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(50), spec.seed);
             let adapt = AdaptConfig { steps: spec.maml_steps, ..AdaptConfig::default() };
             serde_json::to_value(maml_record(&maml, &name, &eval, spec.maml_episodes, adapt)?).expect("a record serialises")
         }

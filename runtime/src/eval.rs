@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
-use icrl_env::{BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
+use icrl_env::{AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -34,6 +34,22 @@ pub struct EvalSpec {
     /// ablation: [`icrl_env::BlankGoal`]).
     #[serde(default)]
     pub blank_goal: Option<GoalBlanking>,
+    /// The held-out split's augmentations (its tasks' dynamics and the
+    /// image and stroke noise of its episodes) instead of the model's trained
+    /// ones: an ablation trained without, say, rotation is scored on the
+    /// standard held-out tasks (`Some(AugmentConfig::default())`). The
+    /// training split and the references' training pool keep the trained
+    /// augmentations (they are what the model saw).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentConfig>,
+}
+
+impl EvalSpec {
+    /// `tasks` tasks of `split` drawn with `seed`, every other setting the
+    /// model's own (no reward replacement, goal images shown).
+    pub fn new(split: Split, tasks: usize, seed: u64) -> EvalSpec {
+        EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None, augment: None }
+    }
 }
 
 /// The evaluation table: the model's row first, then the references.
@@ -51,6 +67,8 @@ pub struct EvalReport {
     pub pairing: Pairing,
     /// Seed.
     pub seed: u64,
+    /// The augmentations the evaluated tasks were drawn with.
+    pub augment: AugmentConfig,
     /// One row per policy.
     pub rows: Vec<EvalResult>,
     /// With `--closeness`: the mean (x, y) distance per step between the model's
@@ -75,7 +93,8 @@ pub fn trained_on(info: &ModelInfo) -> (DataConfig, EnvConfig, PoolSize, u64, Pa
 pub struct TaskSet {
     /// Evaluation sequences (demonstration task, trial task).
     pub tasks: Vec<Vec<Task>>,
-    /// The environment the model was trained in.
+    /// The environment the tasks are played in: the model's training
+    /// environment, with the spec's augmentations on the held-out split.
     pub env: EnvConfig,
     /// The training pool's sampler (for the reference policies).
     pub train: TaskSampler,
@@ -91,7 +110,7 @@ pub struct TaskSet {
 
 /// Resolves `spec` against the training settings in `info` and draws the tasks.
 pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
-    let (mut corpus_cfg, env, model_n, pool_seed, model_pairing) = trained_on(info);
+    let (mut corpus_cfg, mut env, model_n, pool_seed, model_pairing) = trained_on(info);
     if let Some(s) = spec.source {
         corpus_cfg.source = s;
     }
@@ -102,7 +121,12 @@ pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
     let train = TaskSampler::new(corpus.clone(), Split::Train, n, pool_seed, env.augment.clone())?;
     let sampler = match spec.split {
         Split::Train => train.clone(),
-        Split::Test => TaskSampler::new(corpus, Split::Test, PoolSize::All, spec.seed, env.augment.clone())?,
+        Split::Test => {
+            if let Some(augment) = &spec.augment {
+                env.augment = augment.clone();
+            }
+            TaskSampler::new(corpus, Split::Test, PoolSize::All, spec.seed, env.augment.clone())?
+        }
     };
     // A model trained on K + 1 episodes is evaluated after K demonstrations.
     let tasks = sample_eval_sequences(&sampler, pairing, info.episodes.max(2), spec.tasks, spec.seed)?;
@@ -126,7 +150,7 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
         }
     }
-    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, rows, closeness: Vec::new() })
+    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, augment: env.augment, rows, closeness: Vec::new() })
 }
 
 /// How close the model's one-shot actions are to those of F-PS (when the pool

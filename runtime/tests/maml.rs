@@ -20,7 +20,7 @@ fn icrl_path() -> PathBuf {
 }
 
 fn spec(tasks: usize) -> EvalSpec {
-    EvalSpec { split: icrl_env::Split::Test, tasks, source: None, n: None, pairing: None, seed: 3, constant_reward: false, blank_goal: None }
+    EvalSpec::new(icrl_env::Split::Test, tasks, 3)
 }
 
 #[test]

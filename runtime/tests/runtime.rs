@@ -173,7 +173,7 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
     // Copy is within 0.007 of the expert, so the model's distance to copy's
     // actions must be close to its one-shot distance to the expert's.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 12, source: None, n: Some(icrl_env::PoolSize::Finite(8)), pairing: None, seed: 5, constant_reward: false, blank_goal: None };
+    let spec = icrl_runtime::EvalSpec { n: Some(icrl_env::PoolSize::Finite(8)), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5) };
     let one = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
     let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
     let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
@@ -186,7 +186,7 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
 fn the_gallery_shows_every_model_on_the_same_tasks() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
     let models = vec![("a".to_string(), IcrlPolicy::load(&shipped).unwrap()), ("b".to_string(), IcrlPolicy::load(&shipped).unwrap())];
-    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 2, source: None, n: None, pairing: None, seed: 5, constant_reward: false, blank_goal: None };
+    let spec = icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 2, 5);
     let (g, pic) = icrl_runtime::gallery::gallery(&models, &spec, 64).unwrap();
     assert_eq!(pic.dimensions(), (4 * 64, 24 + 2 * (64 + 24)), "demonstration, goal and a column per model; a row per task");
     assert_eq!(g.models, ["a", "b"]);
@@ -226,11 +226,33 @@ fn a_blanked_goal_image_is_an_extra_row_that_changes_what_the_model_reads() {
     // model: its figures move (the shipped models barely read the image:
     // docs/RESULTS.md, so by little), while staying a valid evaluation.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let spec = icrl_runtime::EvalSpec { split: icrl_env::Split::Test, tasks: 16, source: None, n: None, pairing: None, seed: 5, constant_reward: false, blank_goal: Some(icrl_env::GoalBlanking::All) };
+    let spec = icrl_runtime::EvalSpec { blank_goal: Some(icrl_env::GoalBlanking::All), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 16, 5) };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
     assert_eq!(rows.len(), 2);
     assert!(rows[1].policy.ends_with("(goal image blanked: all)"), "{}", rows[1].policy);
     let (seen, blind) = (rows[0].one_shot.unwrap(), rows[1].one_shot.unwrap());
     assert_ne!(seen.mean, blind.mean, "the blank image must reach the model");
     assert!(blind.mean > 0.0 && blind.mean < 0.2, "one-shot without images {blind} (with them {seen})");
+}
+
+#[test]
+fn an_augmentation_override_redraws_the_held_out_tasks_only() {
+    // The shipped model was trained with the standard augmentations. Scored
+    // with every augmentation off, its held-out tasks have identity dynamics
+    // and the report says so; the training split keeps the trained pool.
+    use icrl_env::{AugmentConfig, Dynamics, Split};
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let none = |split| icrl_runtime::EvalSpec { augment: Some(AugmentConfig::none()), n: Some(icrl_env::PoolSize::Finite(8)), ..icrl_runtime::EvalSpec::new(split, 6, 5) };
+    let held_out = icrl_runtime::eval::task_set(policy.info(), &none(Split::Test)).unwrap();
+    assert!(held_out.tasks.iter().flatten().all(|t| t.dynamics == Dynamics::default()), "every held-out task drawn without augmentations");
+    assert_eq!(held_out.env.augment, AugmentConfig::none());
+    let trained = icrl_runtime::eval::task_set(policy.info(), &icrl_runtime::EvalSpec { augment: None, ..none(Split::Test) }).unwrap();
+    assert!(trained.tasks.iter().flatten().any(|t| t.dynamics != Dynamics::default()), "by default the model's own augmentations");
+    let train = icrl_runtime::eval::task_set(policy.info(), &none(Split::Train)).unwrap();
+    assert!(train.tasks.iter().flatten().all(|t| t.dynamics != Dynamics::default()), "the training pool keeps its dynamics");
+    assert_eq!(train.env.augment, AugmentConfig::default());
+    let report = icrl_runtime::evaluate_policy(&policy, &none(Split::Test), false).unwrap();
+    assert_eq!(report.augment, AugmentConfig::none());
+    let one = report.rows[0].one_shot.unwrap().mean;
+    assert!(one > 0.0 && one < 0.2, "one-shot on undistorted tasks {one}");
 }

@@ -7,7 +7,11 @@
 //!   distance over the last two (viridis, the value written in each cell), one
 //!   panel per combination of the others;
 //! - `curves.png`: every point's training curve (held-out and training-task
-//!   one-shot against step), coloured by the first axis.
+//!   one-shot against step), coloured by the first axis;
+//! - `bars.png`: for sweeps of listed points (an ablation), the held-out
+//!   one-shot distance per point as bars with their 95% interval across
+//!   seeds, one colour per combination of the grid's other axes, and the point
+//!   named [`BASE_POINT`] (nothing removed) drawn as a dashed line instead.
 //!
 //! Categories use the Okabe-Ito palette ([`icrl_env::plot::OKABE_ITO`]).
 
@@ -20,10 +24,13 @@ use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 
 use crate::error::{Error, Result};
-use crate::plan::{Plan, SEED_AXIS};
+use crate::plan::{Plan, POINT_AXIS, SEED_AXIS};
 use crate::report::{Finished, Group, Report};
 
 type Coords = Vec<(String, String)>;
+
+/// The `[[point]]` id that `bars.png` draws as the reference line.
+pub const BASE_POINT: &str = "base";
 
 fn rgb(c: (u8, u8, u8)) -> RGBColor {
     RGBColor(c.0, c.1, c.2)
@@ -83,10 +90,92 @@ pub fn draw_all(plan: &Plan, report: &Report, finished: &Finished, dir: &Path) -
         heatmap(plan, report, pairing, &path)?;
         out.push(path);
     }
+    if plan.plot_axes().first().map(String::as_str) == Some(POINT_AXIS) {
+        let path = dir.join("bars.png");
+        bars(plan, report, pairing, &path)?;
+        out.push(path);
+    }
     let path = dir.join("curves.png");
     curves(plan, finished, &path)?;
     out.push(path);
     Ok(out)
+}
+
+/// Held-out one-shot per listed point, as grouped bars with their interval
+/// across seeds; the base point as a dashed line per series.
+fn bars(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<()> {
+    let variants: Vec<String> = axis_values(plan, POINT_AXIS).into_iter().filter(|v| v != BASE_POINT).collect();
+    let series = combinations(plan, &plan.plot_axes()[1..]);
+    let series: Vec<Coords> = series.into_iter().take(8).collect();
+    let groups: Vec<&Group> = report.groups.iter().filter(|g| g.split == Split::Test && g.pairing == pairing).collect();
+    let find = |variant: &str, sc: &Coords| groups.iter().copied().find(|g| value_of(&g.coords, POINT_AXIS) == Some(variant) && matches(g, sc));
+    let ymax = groups.iter().map(|g| g.one_shot.mean + g.one_shot.half_width.unwrap_or(0.0)).fold(0.01f64, f64::max) * 1.15;
+    let err = plot_err(path);
+    let (w, h) = ((160 * variants.len().max(1) as u32 + 160).max(900), 520u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let text = ensure_font();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut b = ChartBuilder::on(&root);
+        b.margin(14).x_label_area_size(if text { 50 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
+        if text {
+            b.caption(format!("{}: held-out one-shot distance per point ({} pairing)", plan.sweep.name, pairing), ("sans-serif", 18));
+        }
+        let n = variants.len().max(1) as f64;
+        let mut chart = b.build_cartesian_2d(-0.5f64..n - 0.5, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.disable_x_mesh().x_labels(0);
+        if text {
+            mesh.y_desc("closed-loop mean per-step distance");
+        } else {
+            mesh.disable_x_axis().disable_y_axis();
+        }
+        mesh.draw().map_err(|e| err(e.to_string()))?;
+        let width = 0.8 / series.len().max(1) as f64;
+        for (si, sc) in series.iter().enumerate() {
+            let colour = rgb(category_colour(si));
+            let mut labelled = false;
+            for (vi, v) in variants.iter().enumerate() {
+                let Some(g) = find(v, sc) else { continue };
+                let x0 = vi as f64 - 0.4 + si as f64 * width;
+                let (x1, y) = (x0 + width * 0.9, g.one_shot.mean);
+                let s = chart.draw_series(std::iter::once(Rectangle::new([(x0, 0.0), (x1, y)], colour.filled()))).map_err(|e| err(e.to_string()))?;
+                if text && !labelled {
+                    labelled = true;
+                    s.label(label(sc)).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+                }
+                if let Some(hw) = g.one_shot.half_width {
+                    let xm = (x0 + x1) / 2.0;
+                    let whisker = |y: f64| PathElement::new(vec![(xm - width * 0.2, y), (xm + width * 0.2, y)], BLACK.stroke_width(1));
+                    chart
+                        .draw_series([PathElement::new(vec![(xm, (y - hw).max(0.0)), (xm, y + hw)], BLACK.stroke_width(1)), whisker((y - hw).max(0.0)), whisker(y + hw)])
+                        .map_err(|e| err(e.to_string()))?;
+                }
+            }
+            if let Some(base) = find(BASE_POINT, sc) {
+                let y = base.one_shot.mean;
+                let line = DashedLineSeries::new([(-0.5, y), (n - 0.5, y)], 10, 6, colour.stroke_width(2));
+                let s = chart.draw_series(line).map_err(|e| err(e.to_string()))?;
+                if text {
+                    let seeds = base.one_shot.n;
+                    s.label(format!("{BASE_POINT}, {}: {y:.4} ({seeds} seed{})", label(sc), if seeds == 1 { "" } else { "s" }))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                }
+            }
+        }
+        if text {
+            for (vi, v) in variants.iter().enumerate() {
+                let (px, py) = chart.backend_coord(&(vi as f64, 0.0));
+                let style = ("sans-serif", 15).into_font().color(&BLACK).pos(plotters::style::text_anchor::Pos::new(plotters::style::text_anchor::HPos::Center, plotters::style::text_anchor::VPos::Top));
+                root.draw(&Text::new(v.clone(), (px, py + 8), style)).map_err(|e| err(e.to_string()))?;
+            }
+            chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    write_png(buf, w, h, path)?;
+    Ok(())
 }
 
 fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<()> {
@@ -230,7 +319,7 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
                                 plotters::style::text_anchor::VPos::Center,
                             ));
                             let (px, py) = chart.backend_coord(&(SegmentValue::CenterOf(ci), SegmentValue::CenterOf(ri)));
-                            panel.draw(&Text::new(line.to_string(), (px, py + 16 * li as i32 - 8 * (caption.lines().count() as i32 - 1)), style)).map_err(|e| err(e.to_string()))?;
+                            root.draw(&Text::new(line.to_string(), (px, py + 16 * li as i32 - 8 * (caption.lines().count() as i32 - 1)), style)).map_err(|e| err(e.to_string()))?;
                         }
                     }
                 }

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use icrl_runtime::eval::closeness;
+use icrl_env::Split;
 use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
 use icrl_trainer::train::{latest_checkpoint, train, StepCallback, TrainOptions};
 
@@ -180,7 +181,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for &split in &e.splits {
         for &pairing in &e.pairings {
-            let spec = EvalSpec { split, tasks: e.tasks, source: None, n: None, pairing: Some(pairing), seed: e.seed, constant_reward: false, blank_goal: e.blank_goal };
+            let spec = EvalSpec { pairing: Some(pairing), blank_goal: e.blank_goal, augment: e.augment.clone(), ..EvalSpec::new(split, e.tasks, e.seed) };
             let report = evaluate_policy(&policy, &spec, true)?;
             // With blanking, the blanked row (second) is the model's figure.
             let (model, refs) = match e.blank_goal {
@@ -204,6 +205,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 one_shot_success: model.one_shot_success.clone(),
                 one_shot_return: model.one_shot_return,
                 blank_goal: e.blank_goal,
+                augment: if split == Split::Test { e.augment.clone() } else { None },
             });
         }
     }

@@ -20,11 +20,12 @@
 //! pairings = ["same"]
 //! closeness = true
 //! # blank_goal = "all"                    # score the model without goal images
+//! # [eval.augment]                        # held-out tasks under the standard augmentations
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use icrl_env::{GoalBlanking, Pairing, Split};
+use icrl_env::{AugmentConfig, GoalBlanking, Pairing, Split};
 use serde::de::{MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -79,11 +80,17 @@ pub struct EvalPlan {
     /// `data.sequence.blank_goal`. The references are unchanged (none reads
     /// the image). Not with `closeness`. Default none.
     pub blank_goal: Option<GoalBlanking>,
+    /// Draw the held-out tasks with these augmentations instead of each
+    /// point's trained ones, so that an augmentation ablation is scored on the
+    /// same standard tasks at every point (`[eval.augment]` with no keys: the
+    /// standard augmentations; a key changes one of them). The training split
+    /// keeps the trained ones. Default none.
+    pub augment: Option<AugmentConfig>,
 }
 
 impl Default for EvalPlan {
     fn default() -> Self {
-        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None }
+        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None, augment: None }
     }
 }
 
@@ -154,6 +161,9 @@ impl SweepFile {
         let e = &sweep.eval;
         if e.tasks == 0 || e.splits.is_empty() || e.pairings.is_empty() {
             return Err(bad("eval.tasks must be positive and eval.splits and eval.pairings non-empty".into()));
+        }
+        if let Some(augment) = &e.augment {
+            augment.validate().map_err(|err| bad(format!("eval.augment: {err}")))?;
         }
         if e.closeness && e.blank_goal.is_some() {
             return Err(bad("eval.closeness is measured with the goal images shown: set it to false with eval.blank_goal".into()));
@@ -234,5 +244,12 @@ mod tests {
         assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"some\"\ncloseness = false\n").contains("some"));
         let ok = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"trial\"\ncloseness = false\n", "ok.toml").unwrap();
         assert_eq!(ok.eval.blank_goal, Some(GoalBlanking::Trial));
+        assert_eq!(ok.eval.augment, None);
+        let standard = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\n", "ok.toml").unwrap();
+        assert_eq!(standard.eval.augment, Some(AugmentConfig::default()));
+        let no_shear = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshear = 0.0\n", "ok.toml").unwrap();
+        assert_eq!(no_shear.eval.augment, Some(AugmentConfig { shear: 0.0, ..AugmentConfig::default() }));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshaer = 0.0\n").contains("shaer"));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nzoom = 1.5\n").contains("zoom"));
     }
 }

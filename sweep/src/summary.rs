@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use icrl_env::{GoalBlanking, Interval, Pairing, Split, SuccessRate};
+use icrl_env::{AugmentConfig, GoalBlanking, Interval, Pairing, Split, SuccessRate};
 use icrl_trainer::train::EvalRecord;
 use serde::{Deserialize, Serialize};
 
@@ -73,6 +73,10 @@ pub struct Evaluation {
     /// The model's figures were measured with these goal images blanked.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub blank_goal: Option<GoalBlanking>,
+    /// The held-out tasks were drawn with these augmentations instead of the
+    /// model's trained ones (`eval.augment`; test split only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentConfig>,
 }
 
 impl Evaluation {

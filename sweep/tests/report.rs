@@ -22,6 +22,7 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
         one_shot_success: vec![SuccessRate { threshold: 0.05, rate: 1.0 - one_shot, low: 0.0, high: 1.0, n: 10 }, SuccessRate { threshold: 0.1, rate: 1.0, low: 0.7, high: 1.0, n: 10 }],
         one_shot_return: Some(i(-50.0 * one_shot)),
         blank_goal: None,
+        augment: None,
     }
 }
 
@@ -107,6 +108,39 @@ fn two_crossed_axes_get_a_heatmap() {
     // The lowest value is drawn in viridis's dark purple, the highest in its yellow.
     let has = |c: [u8; 3]| img.pixels().any(|p| p.0.iter().zip(c).all(|(a, b)| a.abs_diff(b) < 12));
     assert!(has([68, 1, 84]) && has([254, 232, 37]), "viridis ends missing from the heatmap");
+}
+
+#[test]
+fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
+    let root = tempfile::tempdir().unwrap();
+    let file = root.path().join("abl.toml");
+    let text = "name = \"abl\"\npoints_mode = \"cross\"\n[grid]\n\"data.n\" = [16, 64]\nseed = [0, 1]\n[[point]]\nid = \"base\"\n[[point]]\nid = \"no-shear\"\nset = { \"data.env.augment.shear\" = 0.0 }\n[[point]]\nid = \"no-zoom\"\nset = { \"data.env.augment.zoom\" = 0.0 }\n";
+    std::fs::write(&file, text).unwrap();
+    let plan = Plan::load(&file, root.path()).unwrap();
+    assert_eq!(plan.points.len(), 12);
+    for (i, p) in plan.points.iter().enumerate() {
+        let mut s = icrl_sweep::point::failed_summary(&plan, p, 2, "");
+        s.status = Status::Done;
+        s.error = None;
+        s.evals = vec![eval(Split::Test, 0.05 + 0.01 * i as f64), eval(Split::Train, 0.01)];
+        summary::write(&plan, p, &s).unwrap();
+    }
+    let (r, files) = icrl_sweep::report::write(&plan).unwrap();
+    assert_eq!(r.groups.iter().filter(|g| g.split == Split::Test).count(), 6, "3 points x 2 N, seeds averaged");
+    let bars = files.iter().find(|f| f.ends_with("bars.png")).expect("a bar chart");
+    let img = image::open(bars).unwrap().to_rgb8();
+    let has = |c: (u8, u8, u8)| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
+    assert!(has(icrl_env::plot::category_colour(0)) && has(icrl_env::plot::category_colour(1)), "a bar colour per N");
+    // A grid alone gets no bar chart.
+    let file = root.path().join("grid.toml");
+    std::fs::write(&file, "name = \"grid\"\n[grid]\n\"data.n\" = [16]\n").unwrap();
+    let plan = Plan::load(&file, root.path()).unwrap();
+    let mut s = icrl_sweep::point::failed_summary(&plan, &plan.points[0], 2, "");
+    s.status = Status::Done;
+    s.evals = vec![eval(Split::Test, 0.1)];
+    summary::write(&plan, &plan.points[0], &s).unwrap();
+    let (_, files) = icrl_sweep::report::write(&plan).unwrap();
+    assert!(!files.iter().any(|f| f.ends_with("bars.png")));
 }
 
 #[test]

@@ -202,3 +202,34 @@ fn the_command_line_rejects_bad_sweeps_with_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o).contains("/nonexistent/sweep.toml"), "{}", text(&o));
 }
+
+#[test]
+fn an_evaluation_augmentation_override_is_recorded_for_the_held_out_split() {
+    let root = tempfile::tempdir().unwrap();
+    let none = "[eval.augment]\nimage_noise = 0.0\nstroke_noise = 0.0\nshift_px = 0.0\nzoom = 0.0\nrotation_deg = 0.0\nshear = 0.0\n";
+    let file = write_sweep(root.path(), "augmented", &format!("[grid]\nseed = [0]\n{none}"));
+    let plan = Plan::load(&file, root.path()).unwrap();
+    assert_eq!(plan.sweep.eval.augment, Some(icrl_env::AugmentConfig::none()));
+    run_all(&plan, &local(1)).unwrap();
+    let s = summary::read(&plan, &plan.points[0]).unwrap().expect("a summary");
+    assert_eq!(s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap().augment, Some(icrl_env::AugmentConfig::none()));
+    assert_eq!(s.eval(icrl_env::Split::Train, icrl_env::Pairing::Same).unwrap().augment, None, "the training split keeps the trained augmentations");
+}
+
+#[test]
+fn every_committed_sweep_file_plans() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(root.join("sweeps")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let plan = Plan::load(&path, &root).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(!plan.points.is_empty(), "{}", path.display());
+            seen += 1;
+        }
+    }
+    assert!(seen >= 7, "found {seen} sweep files");
+    let augment = Plan::load(&root.join("sweeps/augment-synthetic.toml"), &root).unwrap();
+    assert_eq!(augment.points.len(), 32);
+    assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
+}

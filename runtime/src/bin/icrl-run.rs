@@ -80,6 +80,12 @@ enum Command {
         /// model writes; demonstrations keep theirs) or `all`.
         #[arg(long, value_name = "trial|all")]
         blank_goal: Option<icrl_env::GoalBlanking>,
+        /// Draw the held-out tasks with the standard augmentations (the
+        /// paper's Table 1, DESIGN section 1) instead of the model's trained
+        /// ones: scores a model trained with an augmentation removed on the
+        /// standard held-out tasks.
+        #[arg(long)]
+        standard_augment: bool,
         /// Also measure how close the model's one-shot actions are to F-PS's and copy's.
         #[arg(long)]
         closeness: bool,
@@ -238,7 +244,7 @@ struct TaskArgs {
 
 impl TaskArgs {
     fn spec(&self) -> EvalSpec {
-        EvalSpec { split: self.split, tasks: self.tasks, source: self.source, n: None, pairing: None, seed: self.seed, constant_reward: false, blank_goal: None }
+        EvalSpec { source: self.source, ..EvalSpec::new(self.split, self.tasks, self.seed) }
     }
 }
 
@@ -401,7 +407,7 @@ fn run(cli: Cli) -> Result<()> {
                 .enumerate()
                 .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), load_icrl(p)?)))
                 .collect::<Result<Vec<_>>>()?;
-            let spec = EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None };
+            let spec = EvalSpec::new(split, tasks, seed);
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side).context("while drawing the gallery")?;
             icrl_env::render::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
@@ -431,8 +437,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Seal { models }) => seal(&models),
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, closeness, json }) => {
-            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal };
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, standard_augment, closeness, json }) => {
+            let augment = standard_augment.then(icrl_env::AugmentConfig::default);
+            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal, augment };
             eval(&load(&model)?, &spec, closeness, json)
         }
         None => {
