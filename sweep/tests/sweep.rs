@@ -223,12 +223,16 @@ fn every_committed_sweep_file_plans() {
     for entry in std::fs::read_dir(root.join("sweeps")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
+            if std::env::var_os("OMNIGLOT_DIR").is_none() && std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"") {
+                eprintln!("skipping {}: OMNIGLOT_DIR is not set", path.display());
+                continue;
+            }
             let plan = Plan::load(&path, &root).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!plan.points.is_empty(), "{}", path.display());
             seen += 1;
         }
     }
-    assert!(seen >= 7, "found {seen} sweep files");
+    assert!(seen >= 8, "found {seen} sweep files");
     let augment = Plan::load(&root.join("sweeps/augment-synthetic.toml"), &root).unwrap();
     assert_eq!(augment.points.len(), 32);
     assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
