@@ -33,6 +33,9 @@ impl Default for Dynamics {
     }
 }
 
+/// Length of [`Dynamics::features`].
+pub const DYNAMICS_DIM: usize = 6;
+
 impl Dynamics {
     /// The identity map.
     pub const IDENTITY: Dynamics = Dynamics { rotation: 0.0, shear: 0.0, zoom: 1.0, shift: [0.0, 0.0] };
@@ -45,6 +48,15 @@ impl Dynamics {
         let z = self.zoom;
         let m = [[z * c, z * (c * k - s)], [z * s, z * (s * k + c)]];
         Affine::about_centre(m, self.shift)
+    }
+
+    /// The dynamics as the [`DYNAMICS_DIM`] numbers a model reads when it is
+    /// given them (the ceiling reference of `model.dynamics_input`): the
+    /// forward map's linear part row by row, then its offset, `[m00, m01,
+    /// m10, m11, b0, b1]` (continuous in every parameter, unlike the angle).
+    pub fn features(&self) -> [f32; DYNAMICS_DIM] {
+        let a = self.affine();
+        [a.m[0][0], a.m[0][1], a.m[1][0], a.m[1][1], a.b[0], a.b[1]]
     }
 
     /// Whether every parameter is finite and the zoom is positive.
@@ -113,6 +125,17 @@ pub fn distance(a: Point, b: Point) -> f32 {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn dynamics_features_are_the_forward_map() {
+        assert_eq!(Dynamics::IDENTITY.features(), [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+        let d = Dynamics { rotation: 0.3, shear: 0.2, zoom: 1.1, shift: [0.05, -0.02] };
+        let (f, a) = (d.features(), d.affine());
+        let p = [0.3f32, 0.7];
+        let mapped = a.apply(p);
+        let by_features = [f[0] * p[0] + f[1] * p[1] + f[4], f[2] * p[0] + f[3] * p[1] + f[5]];
+        assert!((mapped[0] - by_features[0]).abs() < 1e-6 && (mapped[1] - by_features[1]).abs() < 1e-6);
+    }
 
     proptest! {
         #[test]

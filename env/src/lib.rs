@@ -102,7 +102,7 @@ pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use error::{Error, Result};
 pub use eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks, EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS};
 pub use fps::FpsPolicy;
-pub use geometry::{Dynamics, Point};
+pub use geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
 pub use policy::{BlankGoal, ConstantReward, GoalBlanking, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};

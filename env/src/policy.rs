@@ -49,7 +49,9 @@ pub trait Policy {
     }
 
     /// Oracle hook: the evaluation passes each episode's true task here before the
-    /// episode starts. Only the expert uses it; learned policies must ignore it.
+    /// episode starts. Only the expert and the ceiling models that are given
+    /// the true dynamics (`model.dynamics_input`) use it; other learned
+    /// policies must ignore it.
     fn observe_task(&mut self, _task: &Task) {}
 }
 

@@ -8,6 +8,8 @@
 //!   [`crate::stroke_env::OBS_LAYOUT`] order.
 //! - `targets`: `(B, K, H, ACTION_DIM)`: the clean expert actions `a*_1..a*_H`.
 //! - `mask`:    `(B, K, H)`: 1 where a target exists (every step of expert data).
+//! - `dynamics`: `(B, K, DYNAMICS_DIM)`: episode `k`'s true dynamics
+//!   ([`crate::Dynamics::features`]), read only by ceiling models.
 //!
 //! The model's token order is `[IMG_1, o_1..o_H, END_1, IMG_2, ..., END_K]`:
 //! `K (H + 2)` tokens, of which the `o_t` tokens predict `a*_t`.
@@ -19,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::policy::GoalBlanking;
 use crate::pool::{Pairing, TaskSampler};
+use crate::geometry::DYNAMICS_DIM;
 use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::task::Action;
 
@@ -86,6 +89,8 @@ pub struct Batch {
     pub targets: Vec<f32>,
     /// `(B, K, H)`.
     pub mask: Vec<f32>,
+    /// `(B, K, DYNAMICS_DIM)`.
+    pub dynamics: Vec<f32>,
 }
 
 /// Builds batches of expert sequences from a task sampler.
@@ -146,6 +151,7 @@ impl SequenceBuilder {
         out.targets.resize(batch * k * h * ACTION_DIM, 0.0);
         out.mask.clear();
         out.mask.resize(batch * k * h, 1.0);
+        out.dynamics.resize(batch * k * DYNAMICS_DIM, 0.0);
         let sigma = self.env.augment.stroke_noise;
         for b in 0..batch {
             let task = self.sampler.sample(rng)?;
@@ -158,6 +164,7 @@ impl SequenceBuilder {
                 }
                 let env = env.as_mut().expect("set just above");
                 let seq_ep = b * k + e;
+                out.dynamics[seq_ep * DYNAMICS_DIM..(seq_ep + 1) * DYNAMICS_DIM].copy_from_slice(&env.task().dynamics.features());
                 let (start, _) = env.reset(rng.gen());
                 let image = &mut out.images[seq_ep * s * s..(seq_ep + 1) * s * s];
                 match self.seq.blank_goal {
@@ -281,6 +288,12 @@ mod tests {
         // Same pairing: equal targets in both episodes, different image noise.
         assert_eq!(tgt(2, 0, 7), tgt(2, 1, 7));
         assert_ne!(b.images[4 * 1024..5 * 1024], b.images[5 * 1024..6 * 1024]);
+        // Each episode's true dynamics: shared by a sequence's episodes, a new draw per sequence.
+        assert_eq!(b.dynamics.len(), 3 * 2 * DYNAMICS_DIM);
+        let dynamics = |seq: usize, ep: usize| &b.dynamics[(seq * 2 + ep) * DYNAMICS_DIM..][..DYNAMICS_DIM];
+        assert_eq!(dynamics(1, 0), dynamics(1, 1));
+        assert_ne!(dynamics(0, 0), dynamics(1, 0));
+        assert!(b.dynamics.iter().all(|v| v.is_finite()));
     }
 
     #[test]

@@ -5,8 +5,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_env::contract::{self, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE};
-use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, OBS_DIM};
+use icrl_env::contract::{self, DYNAMICS, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE};
+use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, DYNAMICS_DIM, OBS_DIM};
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
@@ -30,6 +30,8 @@ pub struct IcrlPolicy {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Slot {
     Image,
+    /// The true dynamics (ceiling models only).
+    Dynamics,
     TokenFeatures,
     TokenIsImage,
     TokenImageEmbedding,
@@ -69,6 +71,7 @@ impl IcrlPolicy {
             .map(|n| {
                 Ok(match n.as_str() {
                     IMAGE => Slot::Image,
+                    DYNAMICS => Slot::Dynamics,
                     TOKEN_FEATURES => Slot::TokenFeatures,
                     TOKEN_IS_IMAGE => Slot::TokenIsImage,
                     TOKEN_IMAGE_EMBEDDING => Slot::TokenImageEmbedding,
@@ -87,6 +90,10 @@ impl IcrlPolicy {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
+        if slots.contains(&Slot::Dynamics) != info.reads_dynamics() {
+            let why = if info.reads_dynamics() { "its metadata says it reads the true dynamics, but the graph has no input \"dynamics\"" } else { "the graph has an input \"dynamics\" that its metadata does not declare (dynamics_input)" };
+            return Err(Error::Foreign { path: name.to_string(), reason: why.into() });
+        }
         let model = parse_model(&proto, name)?;
         let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
 
@@ -97,6 +104,7 @@ impl IcrlPolicy {
             &inputs,
             |n| match n {
                 IMAGE => vec![1.into(), 1.into(), s.into(), s.into()],
+                DYNAMICS => vec![1.into(), DYNAMICS_DIM.into()],
                 TOKEN_FEATURES => vec![1.into(), t0.clone(), OBS_DIM.into()],
                 TOKEN_IS_IMAGE => vec![1.into(), t0.clone(), 1.into()],
                 TOKEN_IMAGE_EMBEDDING => vec![1.into(), t0.clone(), c.into()],
@@ -119,6 +127,7 @@ impl IcrlPolicy {
             &inputs,
             |n| match n {
                 IMAGE => vec![0.into(), 1.into(), s.into(), s.into()],
+                DYNAMICS => vec![0.into(), DYNAMICS_DIM.into()],
                 TOKEN_FEATURES => vec![1.into(), tt.clone().into(), OBS_DIM.into()],
                 TOKEN_IS_IMAGE => vec![1.into(), tt.clone().into(), 1.into()],
                 TOKEN_IMAGE_EMBEDDING => vec![1.into(), tt.clone().into(), c.into()],
@@ -147,7 +156,7 @@ impl IcrlPolicy {
     }
 
     fn session_of<'p>(&self, policy: PolicyRef<'p>) -> Session<'p> {
-        Session { policy, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None }
+        Session { policy, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None, dynamics: None }
     }
 
     /// A session without the KV cache: every call re-runs the decoder over the
@@ -160,8 +169,26 @@ impl IcrlPolicy {
 
     /// Runs the encoder on one goal image: `(S * S) -> (C)`.
     pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
+        self.encode_with(goal, None)
+    }
+
+    /// As [`Self::encode`], with the task's true dynamics
+    /// ([`icrl_env::Dynamics::features`]) for a model that reads them
+    /// ([`ModelInfo::reads_dynamics`]; required there, ignored elsewhere).
+    pub fn encode_with(&self, goal: &GoalImage, dynamics: Option<&[f32; DYNAMICS_DIM]>) -> Result<Vec<f32>> {
         let s = self.info.image_size;
         self.info.check_goal(goal)?;
+        let dynamics = match (self.info.reads_dynamics(), dynamics) {
+            (false, _) => None,
+            (true, Some(d)) if d.iter().all(|v| v.is_finite()) => Some(d),
+            (true, Some(d)) => return Err(Error::BadInput(format!("dynamics {d:?} have a non-finite value"))),
+            (true, None) => {
+                return Err(Error::BadInput(format!(
+                    "{} reads the true dynamics of its task (a ceiling reference, model.dynamics_input): it runs only in evaluation, where the task is known",
+                    self.file
+                )))
+            }
+        };
         let (c, h, hd) = (self.info.n_embd, self.info.n_head, self.info.head_dim());
         let inputs: TVec<TValue> = self
             .slots
@@ -169,6 +196,7 @@ impl IcrlPolicy {
             .map(|slot| -> Result<TValue> {
                 Ok(match slot {
                     Slot::Image => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
+                    Slot::Dynamics => Tensor::from_shape(&[1, DYNAMICS_DIM], dynamics.map_or(&[0.0; DYNAMICS_DIM][..], |d| &d[..]))?.into_tvalue(),
                     Slot::TokenFeatures => zeros(&[1, 0, OBS_DIM]),
                     Slot::TokenIsImage => zeros(&[1, 0, 1]),
                     Slot::TokenImageEmbedding => zeros(&[1, 0, c]),
@@ -220,6 +248,8 @@ pub struct Session<'p> {
     name: String,
     /// Without a cache: every token so far.
     recompute: Option<Vec<OwnedToken>>,
+    /// The current task's dynamics (`observe_task`), for a model that reads them.
+    dynamics: Option<[f32; DYNAMICS_DIM]>,
 }
 
 impl<'p> Session<'p> {
@@ -292,6 +322,7 @@ impl<'p> Session<'p> {
             .map(|slot| -> Result<TValue> {
                 Ok(match *slot {
                     Slot::Image => zeros(&[0, 1, s, s]),
+                    Slot::Dynamics => zeros(&[0, DYNAMICS_DIM]),
                     Slot::TokenFeatures => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
                     Slot::TokenIsImage => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
                     Slot::TokenImageEmbedding => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
@@ -330,11 +361,18 @@ impl icrl_env::Policy for Session<'_> {
         if let Some(h) = self.recompute.as_mut() {
             h.clear();
         }
+        self.dynamics = None;
         Ok(())
     }
 
+    fn observe_task(&mut self, task: &icrl_env::Task) {
+        if self.policy.info.reads_dynamics() {
+            self.dynamics = Some(task.dynamics.features());
+        }
+    }
+
     fn begin_episode(&mut self, goal: &GoalImage) -> icrl_env::Result<()> {
-        let e = self.policy.encode(goal).map_err(env_err)?;
+        let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
         self.feed(&[Token::Image(&e)]).map(|_| ()).map_err(env_err)
     }
 
@@ -349,7 +387,7 @@ impl icrl_env::Policy for Session<'_> {
 
     /// Prefill: the whole demonstrated episode in one decoder call.
     fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> icrl_env::Result<()> {
-        let e = self.policy.encode(goal).map_err(env_err)?;
+        let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
         let mut toks = vec![Token::Image(&e)];
         toks.extend(steps.iter().map(|o| Token::Step(o.to_features())));
         toks.push(Token::Step(end.to_features()));

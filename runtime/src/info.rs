@@ -41,6 +41,12 @@ pub struct ModelInfo {
 }
 
 impl ModelInfo {
+    /// Whether the model reads its task's true dynamics (a ceiling reference
+    /// trained with `model.dynamics_input`; its graph has the input `dynamics`).
+    pub fn reads_dynamics(&self) -> bool {
+        self.metadata.get("dynamics_input").is_some_and(|v| v == "true")
+    }
+
     /// Validates the metadata of `path`: format name, version, kind, and the
     /// observation layout this build of the environment produces.
     pub fn from_metadata(path: &str, metadata: BTreeMap<String, String>) -> Result<ModelInfo> {

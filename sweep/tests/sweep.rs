@@ -237,3 +237,37 @@ fn every_committed_sweep_file_plans() {
     assert_eq!(augment.points.len(), 32);
     assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
 }
+
+#[test]
+fn a_model_given_the_true_dynamics_trains_exports_and_runs_only_where_the_task_is_known() {
+    // The ceiling reference (model.dynamics_input): training exports a file
+    // whose encoder reads `dynamics` (the export check runs tract and
+    // candle-onnx on it), the runtime scores it with each task's dynamics
+    // through observe_task, the dynamics reach the embedding, and without
+    // them it refuses with a message that says why.
+    let root = tempfile::tempdir().unwrap();
+    let file = write_sweep(root.path(), "ceiling", "points_mode = \"cross\"\n[grid]\nseed = [0]\n[[point]]\nid = \"dyn\"\nset = { \"model.dynamics_input\" = true, \"data.sequence.pairing\" = \"transfer\" }\n");
+    let plan = Plan::load(&file, root.path()).unwrap();
+    assert_eq!(plan.points.len(), 1);
+    let report = run_all(&plan, &local(1)).unwrap();
+    assert!(report.failed.is_empty(), "{report:?}");
+    let s = summary::read(&plan, &plan.points[0]).unwrap().expect("a summary");
+    let test = s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap();
+    assert!(test.one_shot.mean.is_finite() && test.one_shot.mean > 0.0);
+    let latest = icrl_trainer::train::latest_checkpoint(&plan.run_dir(&plan.points[0])).unwrap().unwrap();
+    let policy = icrl_runtime::IcrlPolicy::load(latest.dir.join("model.onnx")).unwrap();
+    assert!(policy.info().reads_dynamics());
+    let goal = icrl_env::GoalImage { size: policy.info().image_size, pixels: vec![0.0; policy.info().image_size.pow(2)] };
+    let err = policy.encode(&goal).unwrap_err().to_string();
+    assert!(err.contains("reads the true dynamics"), "{err}");
+    let turned = icrl_env::Dynamics { rotation: 1.0, ..icrl_env::Dynamics::IDENTITY }.features();
+    let (a, b) = (policy.encode_with(&goal, Some(&icrl_env::Dynamics::IDENTITY.features())).unwrap(), policy.encode_with(&goal, Some(&turned)).unwrap());
+    assert!(a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6), "the dynamics must reach the image embedding");
+    let err = policy.encode_with(&goal, Some(&[f32::NAN; icrl_env::DYNAMICS_DIM])).unwrap_err().to_string();
+    assert!(err.contains("non-finite"), "{err}");
+    // A model without the input ignores dynamics and needs none.
+    let shipped = icrl_runtime::IcrlPolicy::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx")).unwrap();
+    assert!(!shipped.info().reads_dynamics());
+    let goal = icrl_env::GoalImage { size: shipped.info().image_size, pixels: vec![0.0; shipped.info().image_size.pow(2)] };
+    assert_eq!(shipped.encode(&goal).unwrap(), shipped.encode_with(&goal, Some(&turned)).unwrap());
+}

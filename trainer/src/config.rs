@@ -34,6 +34,12 @@ pub struct GptConfig {
     pub bin_low: f32,
     /// Upper edge of the last bin (discrete head). Default 2.
     pub bin_high: f32,
+    /// The ceiling reference of issue 14 (section 5): the model is given each
+    /// episode's true dynamics ([`icrl_env::Dynamics::features`]), projected
+    /// and added to the episode's image token, so it need not infer them.
+    /// Its ONNX file takes them as the input `dynamics`; it runs only where
+    /// the task is known (evaluation). Default false.
+    pub dynamics_input: bool,
 }
 
 impl Default for GptConfig {
@@ -45,15 +51,15 @@ impl Default for GptConfig {
 impl GptConfig {
     /// 2 layers x 64 wide, 4 heads: trains on 2 CPU cores in minutes.
     pub fn tiny() -> Self {
-        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
+        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
     }
     /// 4 layers x 128, 4 heads: the PyTorch prototype's size.
     pub fn small() -> Self {
-        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
+        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
     }
     /// The paper's 8 layers x 512, 8 heads.
     pub fn paper() -> Self {
-        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0 }
+        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
     }
 }
 

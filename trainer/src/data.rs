@@ -63,3 +63,8 @@ pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor,
         Tensor::from_slice(&b.mask, (n, k, h), dev)?,
     ))
 }
+
+/// Each episode's true dynamics `(B, K, DYNAMICS_DIM)` (for models that read them).
+pub fn dynamics_tensor(b: &Batch, dev: &Device) -> Result<Tensor> {
+    Ok(Tensor::from_slice(&b.dynamics, (b.batch, b.episodes, icrl_env::DYNAMICS_DIM), dev)?)
+}

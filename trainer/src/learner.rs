@@ -61,7 +61,8 @@ impl Learner {
         Ok(match self {
             Learner::Icrl(m) => {
                 let (img, steps, tgt, mask) = crate::data::batch_tensors(b, &dev)?;
-                m.objective(&img, &steps, &tgt, &mask, train)?
+                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, &dev)?) } else { None };
+                m.objective_with(&img, &steps, dynamics.as_ref(), &tgt, &mask, train)?
             }
             Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, &dev)?)?,
         })

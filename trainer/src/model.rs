@@ -144,6 +144,9 @@ pub struct IcrlModel {
     ln_f: LayerNorm,
     head: Linear,
     enc: ImageEncoder,
+    /// The projection of the true dynamics onto the image token
+    /// (`dynamics_input` models only).
+    dyn_proj: Option<Linear>,
     image_size: usize,
     /// Dropout's random state: the seed of the current draw and the number of
     /// masks drawn from it (see [`IcrlModel::set_dropout_draw`]).
@@ -165,6 +168,7 @@ impl IcrlModel {
             ln_f: LayerNorm::new(c, vb.pp("ln_f"))?,
             head: linear(c, ACTION_DIM * cfg.action_bins.max(1), 0.02, vb.pp("head"))?,
             enc: ImageEncoder::new(enc, image_size, c, vb.pp("enc"))?,
+            dyn_proj: if cfg.dynamics_input { Some(linear(icrl_env::DYNAMICS_DIM, c, 0.02, vb.pp("dyn"))?) } else { None },
             image_size,
             dropout_state: std::sync::Mutex::new((0, 0)),
         })
@@ -188,7 +192,26 @@ impl IcrlModel {
     /// # Shapes
     /// `images: (N, 1, S, S) -> (N, C)`
     pub fn encode_images(&self, images: &Tensor) -> Result<Tensor> {
-        self.enc.forward(images)
+        self.encode_images_with(images, None)
+    }
+
+    /// Whether the model reads the true dynamics (`dynamics_input`).
+    pub fn reads_dynamics(&self) -> bool {
+        self.dyn_proj.is_some()
+    }
+
+    /// The image tokens' embeddings: the encoder's output, plus the projected
+    /// true dynamics for a model that reads them (then `dynamics` is required).
+    ///
+    /// # Shapes
+    /// `images: (N, 1, S, S)`, `dynamics: (N, DYNAMICS_DIM) -> (N, C)`
+    pub fn encode_images_with(&self, images: &Tensor, dynamics: Option<&Tensor>) -> Result<Tensor> {
+        let emb = self.enc.forward(images)?;
+        match (&self.dyn_proj, dynamics) {
+            (None, _) => Ok(emb),
+            (Some(proj), Some(d)) => emb + proj.forward(d)?,
+            (Some(_), None) => candle_core::bail!("this model reads the true dynamics (model.dynamics_input): pass them with the images"),
+        }
     }
 
     /// # Shapes
@@ -322,16 +345,18 @@ impl IcrlModel {
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)` ->
     /// predicted actions for the step tokens `(B, K, H, ACTION_DIM)`.
     pub fn forward_sequences(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
-        self.actions(&self.forward_sequences_head(images, steps, train)?)
+        self.actions(&self.forward_sequences_head(images, steps, None, train)?)
     }
 
     /// As [`Self::forward_sequences`], with the head's raw output
-    /// `(B, K, H, ACTION_DIM * max(N, 1))`.
-    pub fn forward_sequences_head(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
+    /// `(B, K, H, ACTION_DIM * max(N, 1))`; `dynamics: (B, K, DYNAMICS_DIM)`
+    /// for a model that reads them.
+    pub fn forward_sequences_head(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, train: bool) -> Result<Tensor> {
         let (b, k, s, _) = images.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
         let c = self.cfg.n_embd;
-        let img = self.encode_images(&images.reshape((b * k, 1, s, s))?)?.reshape((b, k, 1, c))?; // (B, K, 1, C)
+        let dynamics = dynamics.map(|d| d.reshape((b * k, icrl_env::DYNAMICS_DIM))).transpose()?;
+        let img = self.encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((b, k, 1, c))?; // (B, K, 1, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
         let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + 1), c))?; // (B, T, C)
         let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
@@ -346,7 +371,13 @@ impl IcrlModel {
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)`,
     /// `targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
     pub fn objective(&self, images: &Tensor, steps: &Tensor, targets: &Tensor, mask: &Tensor, train: bool) -> Result<Tensor> {
-        let raw = self.forward_sequences_head(images, steps, train)?;
+        self.objective_with(images, steps, None, targets, mask, train)
+    }
+
+    /// As [`Self::objective`], with each episode's true dynamics
+    /// `(B, K, DYNAMICS_DIM)` for a model that reads them.
+    pub fn objective_with(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, targets: &Tensor, mask: &Tensor, train: bool) -> Result<Tensor> {
+        let raw = self.forward_sequences_head(images, steps, dynamics, train)?;
         if self.cfg.action_bins == 0 {
             Self::mse(&raw, targets, mask)
         } else {

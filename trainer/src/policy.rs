@@ -13,6 +13,8 @@ pub struct CandlePolicy<'a> {
     dev: Device,
     cache: Option<KvCache>,
     name: String,
+    /// The current task's dynamics, for a model that reads them.
+    dynamics: Option<[f32; icrl_env::DYNAMICS_DIM]>,
 }
 
 fn policy_err(e: candle_core::Error) -> icrl_env::Error {
@@ -22,7 +24,7 @@ fn policy_err(e: candle_core::Error) -> icrl_env::Error {
 impl<'a> CandlePolicy<'a> {
     /// Wraps a model.
     pub fn new(model: &'a IcrlModel, name: impl Into<String>) -> Self {
-        Self { model, dev: Device::Cpu, cache: None, name: name.into() }
+        Self { model, dev: Device::Cpu, cache: None, name: name.into(), dynamics: None }
     }
 
     /// Feeds one token embedding `(1, 1, C)` and returns the model's action for it.
@@ -47,6 +49,7 @@ impl Policy for CandlePolicy<'_> {
 
     fn reset(&mut self) -> icrl_env::Result<()> {
         self.cache = None;
+        self.dynamics = None;
         Ok(())
     }
 
@@ -54,7 +57,12 @@ impl Policy for CandlePolicy<'_> {
         let s = goal.size;
         let mut run = || -> candle_core::Result<()> {
             let img = Tensor::from_vec(goal.pixels.clone(), (1, 1, s, s), &self.dev)?;
-            let emb = self.model.encode_images(&img)?.unsqueeze(1)?; // (1, 1, C)
+            let dynamics = match (self.model.reads_dynamics(), self.dynamics) {
+                (false, _) => None,
+                (true, Some(d)) => Some(Tensor::from_slice(&d, (1, icrl_env::DYNAMICS_DIM), &self.dev)?),
+                (true, None) => candle_core::bail!("this model reads the true dynamics: it runs only where the task is known (observe_task)"),
+            };
+            let emb = self.model.encode_images_with(&img, dynamics.as_ref())?.unsqueeze(1)?; // (1, 1, C)
             self.feed(&emb).map(|_| ())
         };
         run().map_err(policy_err)
@@ -66,5 +74,11 @@ impl Policy for CandlePolicy<'_> {
 
     fn end_episode(&mut self, last: &Observation) -> icrl_env::Result<()> {
         self.feed_obs(last).map(|_| ()).map_err(policy_err)
+    }
+
+    fn observe_task(&mut self, task: &icrl_env::Task) {
+        if self.model.reads_dynamics() {
+            self.dynamics = Some(task.dynamics.features());
+        }
     }
 }

@@ -73,8 +73,10 @@ impl<'a> Ctx<'a> {
 }
 
 /// Adds the goal-image encoder: input `image (N, 1, S, S)`, output
-/// `image_embedding (N, C)`, parameters under `enc.`.
-pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize) -> Result<String> {
+/// `image_embedding (N, C)`, parameters under `enc.`. With `dynamics`, the
+/// input `dynamics (N, DYNAMICS_DIM)` projected by `dyn.` is added to the
+/// embedding (the ceiling models of `model.dynamics_input`).
+pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize, dynamics: bool) -> Result<String> {
     // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C)
     let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
     let mut h = image.clone();
@@ -104,7 +106,12 @@ pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize
         }
     }
     let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
-    let emb = x.linear(&flat, "enc.proj")?;
+    let mut emb = x.linear(&flat, "enc.proj")?;
+    if dynamics {
+        let d = x.g.input(icrl_env::contract::DYNAMICS, F, &[Dim::Named("n_images"), Dim::Fixed(icrl_env::DYNAMICS_DIM)]);
+        let projected = x.linear(&d, "dyn")?;
+        emb = x.g.op("Add", &[&emb, &projected], vec![]);
+    }
     x.g.output(&emb, "image_embedding", F, &[Dim::Named("n_images"), Dim::Fixed(c)]);
 
     Ok(emb)

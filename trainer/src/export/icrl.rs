@@ -1,7 +1,8 @@
 //! The ICRL policy as an ONNX graph with two disconnected parts (DESIGN
 //! section 7, option 2):
 //!
-//! - image encoder: `image (N, 1, S, S) -> image_embedding (N, C)`;
+//! - image encoder: `image (N, 1, S, S) -> image_embedding (N, C)` (a
+//!   ceiling model, `model.dynamics_input`, also reads `dynamics (N, 6)`);
 //! - decoder with cached keys and values: `token_features (B, T, 7)`,
 //!   `token_is_image (B, T, 1)`, `token_image_embedding (B, T, C)`,
 //!   `past_key_values.{i}.key|value (B, h, P, hd)` -> `actions (B, T, 3)`,
@@ -36,7 +37,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     let s = cfg.env().image_size;
     let mut x = Ctx::new(&weights);
 
-    encoder_graph(&mut x, &cfg.encoder, s, c)?;
+    encoder_graph(&mut x, &cfg.encoder, s, c, m.dynamics_input)?;
 
     // ---- decoder with KV cache
     let feats = x.g.input("token_features", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::OBS_DIM)]);
@@ -150,6 +151,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         meta("block_size", m.block_size),
         meta("action_head", if m.action_bins == 0 { "linear".to_string() } else { format!("discrete-{} expected-centre [{}, {}]", m.action_bins, m.bin_low, m.bin_high) }),
         meta("pairing", to_json(&cfg.data.sequence.pairing)?.trim_matches('"')),
+        meta("dynamics_input", m.dynamics_input),
     ];
     let metadata_props = policy_metadata(cfg, ICRL_KIND, step, own)?;
     Ok(model_proto(graph, metadata_props, "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md"))

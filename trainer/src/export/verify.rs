@@ -103,7 +103,9 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
     let b = reference_episode(cfg)?;
     let (s, c, h) = (b.image_size, cfg.model.n_embd, b.horizon);
     let image = Tensor::from_slice(&b.images[..s * s], (1, 1, s, s), &dev)?;
-    let emb = model.encode_images(&image)?; // (1, C)
+    let dynamics = &b.dynamics[..icrl_env::DYNAMICS_DIM];
+    let dynamics_t = if model.reads_dynamics() { Some(Tensor::from_slice(dynamics, (1, icrl_env::DYNAMICS_DIM), &dev)?) } else { None };
+    let emb = model.encode_images_with(&image, dynamics_t.as_ref())?; // (1, C)
     // Episode tokens: IMG then o_1..o_H, END; features zero on the IMG token.
     let t_all = h + 2;
     let mut feats = vec![0f32; t_all * icrl_env::OBS_DIM];
@@ -127,6 +129,9 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
         ("token_is_image".into(), vec![1, t, 1], flat(&it.narrow(1, p, t)?)?),
         ("token_image_embedding".into(), vec![1, t, c], flat(&et.narrow(1, p, t)?)?),
     ];
+    if model.reads_dynamics() {
+        inputs.insert(1, (icrl_env::contract::DYNAMICS.into(), vec![1, icrl_env::DYNAMICS_DIM], dynamics.to_vec()));
+    }
     let mut outputs: Named = vec![("image_embedding".into(), vec![1, c], emb_v)];
     for (i, ((pk, pv), (k, v))) in past.iter().zip(&present).enumerate() {
         inputs.push((format!("past_key_values.{i}.key"), pk.dims().to_vec(), flat(pk)?));

@@ -35,7 +35,7 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     let (s, e, hd) = (cfg.env().image_size, q.embed_dim, icrl_env::HISTORY_DIM);
     let mut x = Ctx::new(&weights);
 
-    encoder_graph(&mut x, &cfg.encoder, s, e)?;
+    encoder_graph(&mut x, &cfg.encoder, s, e, false)?;
     let rows = Dim::Named("rows");
     let emb = x.g.input("embedding", F, &[rows.clone(), Dim::Fixed(e)]);
     let hist = x.g.input("history", F, &[rows.clone(), Dim::Fixed(hd)]);
