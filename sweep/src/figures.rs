@@ -8,6 +8,10 @@
 //!   panel per combination of the others;
 //! - `curves.png`: every point's training curve (held-out and training-task
 //!   one-shot against step), coloured by the first axis;
+//! - `losses.png`: the teacher-forced loss of each episode position against
+//!   step (held-out sequences left, training-task ones right; episode 1
+//!   solid, later episodes dashed), coloured by the first axis: the paper's
+//!   loss curves (points that recorded them);
 //! - `bars.png`: for sweeps of listed points (an ablation), the held-out
 //!   one-shot distance per point as bars with their 95% interval across
 //!   seeds, one colour per combination of the grid's other axes, and the point
@@ -98,7 +102,72 @@ pub fn draw_all(plan: &Plan, report: &Report, finished: &Finished, dir: &Path) -
     let path = dir.join("curves.png");
     curves(plan, finished, &path)?;
     out.push(path);
+    if finished.iter().any(|(_, s)| s.curve.iter().any(|r| !r.test_loss_by_episode.is_empty())) {
+        let path = dir.join("losses.png");
+        losses(plan, finished, &path)?;
+        out.push(path);
+    }
     Ok(out)
+}
+
+/// Teacher-forced loss per episode position against step, log scale.
+fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
+    let axes = plan.plot_axes();
+    let colour_axis = axes.first();
+    let values = colour_axis.map_or_else(Vec::new, |a| axis_values(plan, a));
+    let err = plot_err(path);
+    let (w, h) = (1200u32, 480u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let text = ensure_font();
+    let max_step = finished.iter().flat_map(|(_, s)| s.curve.iter().map(|r| r.step)).max().unwrap_or(1).max(1) as f64;
+    let all = || finished.iter().flat_map(|(_, s)| s.curve.iter().flat_map(|r| r.test_loss_by_episode.iter().chain(&r.train_loss_by_episode).copied()));
+    let (lo, hi) = all().filter(|v| v.is_finite() && *v > 0.0).fold((f64::INFINITY, 0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = if hi > lo { (lo * 0.8, hi * 1.25) } else { (1e-4, 1.0) };
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let panels = root.split_evenly((1, 2));
+        for (pi, panel) in panels.iter().enumerate() {
+            let mut b = ChartBuilder::on(panel);
+            b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 70 } else { 5 });
+            if text {
+                let what = if pi == 0 { "held-out" } else { "training-task" };
+                b.caption(format!("{what} sequences: teacher-forced loss per episode"), ("sans-serif", 17));
+            }
+            let mut chart = b.build_cartesian_2d(0f64..max_step, (lo..hi).log_scale()).map_err(|e| err(e.to_string()))?;
+            let mut mesh = chart.configure_mesh();
+            if text {
+                mesh.x_desc("step").y_desc("loss (episode 1 solid, later dashed)");
+            }
+            mesh.draw().map_err(|e| err(e.to_string()))?;
+            let mut labelled = vec![false; values.len().max(1)];
+            for (_, s) in finished {
+                let ci = colour_axis.and_then(|a| value_of(&s.coords, a)).and_then(|v| values.iter().position(|x| x == v)).unwrap_or(0);
+                let colour = rgb(category_colour(ci));
+                let by = |r: &icrl_trainer::train::EvalRecord| if pi == 0 { r.test_loss_by_episode.clone() } else { r.train_loss_by_episode.clone() };
+                let k = s.curve.iter().map(|r| by(r).len()).max().unwrap_or(0);
+                for e in 0..k {
+                    let pts: Vec<(f64, f64)> = s.curve.iter().filter_map(|r| by(r).get(e).filter(|v| v.is_finite() && **v > 0.0).map(|v| (r.step as f64, *v))).collect();
+                    if e == 0 {
+                        let series = chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                        if text && !labelled[ci] {
+                            labelled[ci] = true;
+                            let name = colour_axis.map_or_else(|| "points".to_string(), |a| format!("{a}={}", values[ci]));
+                            series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                        }
+                    } else {
+                        chart.draw_series(DashedLineSeries::new(pts, 8, 5, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                    }
+                }
+            }
+            if text {
+                chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    write_png(buf, w, h, path)?;
+    Ok(())
 }
 
 /// Held-out one-shot per listed point, as grouped bars with their interval

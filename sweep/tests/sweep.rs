@@ -31,6 +31,10 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
         assert_eq!(s.status, Status::Done);
         assert_eq!((s.sweep.as_str(), s.id.as_str(), s.steps, s.threads), ("micro", p.id.as_str(), 20, 1));
         assert_eq!(s.curve.iter().map(|r| r.step).collect::<Vec<_>>(), [10, 20]);
+        for r in &s.curve {
+            assert_eq!((r.test_loss_by_episode.len(), r.train_loss_by_episode.len()), (2, 2), "a teacher-forced loss per episode");
+            assert!(r.test_loss_by_episode.iter().chain(&r.train_loss_by_episode).all(|v| v.is_finite() && *v > 0.0));
+        }
         assert_eq!(s.evals.len(), 2);
         let test = s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap();
         assert_eq!(test.tasks, 4);
@@ -46,7 +50,7 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
     let (r, files) = icrl_sweep::report::write(&plan).unwrap();
     assert_eq!((r.done, r.rows.len(), r.groups.len()), (2, 4, 4));
     assert!(r.missing.is_empty() && r.failed.is_empty());
-    for f in ["summary.csv", "summary.json", "one_shot.png", "curves.png"] {
+    for f in ["summary.csv", "summary.json", "one_shot.png", "curves.png", "losses.png"] {
         assert!(files.iter().any(|p| p.ends_with(f)), "{f} not written: {files:?}");
     }
     let csv = std::fs::read_to_string(plan.results_dir().join("summary.csv")).unwrap();

@@ -68,6 +68,20 @@ impl Learner {
         })
     }
 
+    /// The teacher-forced objective per episode position (episode 1, 2, ...)
+    /// of the ICRL model; empty for MAML, whose meta-loss has no episodes.
+    pub fn loss_by_episode(&self, b: &Batch) -> Result<Vec<f64>> {
+        let dev = Device::Cpu;
+        Ok(match self {
+            Learner::Icrl(m) => {
+                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, &dev)?;
+                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, &dev)?) } else { None };
+                m.objective_by_episode(&img, &steps, dynamics.as_ref(), &tgt, &mask)?
+            }
+            Learner::Maml(_) => Vec::new(),
+        })
+    }
+
     /// Closed-loop zero-shot and one-shot figures on a task set.
     pub fn evaluate(&self, cfg: &TrainConfig, tasks: &[Vec<Task>], seed: u64) -> Result<EvalResult> {
         let env = cfg.env();

@@ -22,6 +22,14 @@ pub struct EvalRecord {
     pub test_loss_teacher_forced: f64,
     /// Mean training loss since the previous evaluation.
     pub train_loss: f64,
+    /// Teacher-forced loss per episode position (1, 2, ...) on held-out
+    /// sequences: the paper's test-loss curves. Empty in records written
+    /// before it was recorded, and for MAML.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub test_loss_by_episode: Vec<f64>,
+    /// The same on sequences of training tasks (a fixed batch).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub train_loss_by_episode: Vec<f64>,
     /// Seconds of training since the run started, summed over resumes.
     pub elapsed_s: f64,
 }

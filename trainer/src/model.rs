@@ -385,6 +385,23 @@ impl IcrlModel {
         }
     }
 
+    /// The objective of each episode position apart (episode 1, then 2, ...):
+    /// the paper's per-episode loss curves. One forward pass, no gradient.
+    ///
+    /// # Shapes
+    /// as [`Self::objective_with`] -> K values
+    pub fn objective_by_episode(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, targets: &Tensor, mask: &Tensor) -> Result<Vec<f64>> {
+        let raw = self.forward_sequences_head(images, steps, dynamics, false)?;
+        let k = mask.dim(1)?;
+        (0..k)
+            .map(|e| {
+                let (raw, targets, mask) = (raw.narrow(1, e, 1)?, targets.narrow(1, e, 1)?, mask.narrow(1, e, 1)?);
+                let loss = if self.cfg.action_bins == 0 { Self::mse(&raw, &targets, &mask)? } else { self.bin_cross_entropy(&raw, &targets, &mask)? };
+                Ok(loss.to_scalar::<f32>()? as f64)
+            })
+            .collect()
+    }
+
     /// Masked MSE of `forward_sequences` against the targets.
     ///
     /// # Shapes

@@ -62,6 +62,8 @@ struct Setup {
     train_eval: Vec<Vec<Task>>,
     test_eval: Vec<Vec<Task>>,
     test_loss_batch: Batch,
+    /// A fixed batch of training-task sequences for the per-episode loss.
+    train_loss_batch: Batch,
 }
 
 fn setup(cfg: &TrainConfig) -> Result<Setup> {
@@ -77,7 +79,8 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
     let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
     let builder = SequenceBuilder::new(train, env, cfg.data.sequence.clone())?;
-    Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch })
+    let train_loss_batch = builder.build(cfg.eval.loss_sequences.max(1), &mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3))?;
+    Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch, train_loss_batch })
 }
 
 /// Closed-loop figures on the evaluation task sets and the held-out loss.
@@ -344,6 +347,8 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 test_one_shot_ci: teo.half_width,
                 test_loss_teacher_forced: tl,
                 train_loss: window.0 / window.1.max(1) as f64,
+                test_loss_by_episode: learner.loss_by_episode(&s.test_loss_batch)?,
+                train_loss_by_episode: learner.loss_by_episode(&s.train_loss_batch)?,
                 elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
             };
             window = (0.0, 0);

@@ -27,8 +27,35 @@ fn batch(cfg: &TrainConfig, n: usize, seed: u64) -> icrl_env::Batch {
 
 fn loss_and_grads(model: &IcrlModel, b: &icrl_env::Batch) -> (f32, candle_core::backprop::GradStore) {
     let (img, steps, tgt, mask) = batch_tensors(b, &Device::Cpu).unwrap();
-    let loss = model.objective(&img, &steps, &tgt, &mask, true).unwrap();
+    let dynamics = model.reads_dynamics().then(|| icrl_trainer::data::dynamics_tensor(b, &Device::Cpu).unwrap());
+    let loss = model.objective_with(&img, &steps, dynamics.as_ref(), &tgt, &mask, true).unwrap();
     (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
+}
+
+#[test]
+fn every_parameter_learns_when_given_the_true_dynamics() {
+    every_parameter_learns(small_cfg(&["model.dynamics_input=true"]));
+    // Without the dynamics such a model refuses to run.
+    let cfg = small_cfg(&["model.dynamics_input=true"]);
+    let model = build_model(&cfg, &Params::new(1)).unwrap();
+    let (img, steps, tgt, mask) = batch_tensors(&batch(&cfg, 2, 0), &Device::Cpu).unwrap();
+    let err = model.objective(&img, &steps, &tgt, &mask, false).unwrap_err().to_string();
+    assert!(err.contains("true dynamics"), "{err}");
+}
+
+#[test]
+fn the_per_episode_losses_average_to_the_objective() {
+    // Every episode has H masked steps, so the mean of the per-episode
+    // losses is the objective over the whole sequence.
+    let cfg = small_cfg(&[]);
+    let model = build_model(&cfg, &Params::new(3)).unwrap();
+    let (img, steps, tgt, mask) = batch_tensors(&batch(&cfg, 3, 1), &Device::Cpu).unwrap();
+    let whole: f32 = model.objective(&img, &steps, &tgt, &mask, false).unwrap().to_scalar().unwrap();
+    let by = model.objective_by_episode(&img, &steps, None, &tgt, &mask).unwrap();
+    assert_eq!(by.len(), 2);
+    let mean = by.iter().sum::<f64>() / 2.0;
+    assert!((mean - whole as f64).abs() < 1e-6 * whole.max(1e-3) as f64 * 10.0, "{by:?} vs {whole}");
+    assert_ne!(by[0], by[1]);
 }
 
 #[test]
