@@ -14,7 +14,7 @@
 //!   loss curves (points that recorded them);
 //! - `bars.png`: for sweeps of listed points (an ablation), the held-out
 //!   one-shot distance per point as bars with their 95% interval across
-//!   seeds, one colour per combination of the grid's other axes, and the point
+//!   seeds (over tasks when a point has one seed), one colour per combination of the grid's other axes, and the point
 //!   named [`BASE_POINT`] (nothing removed) drawn as a dashed line instead.
 //!
 //! Categories use the Okabe-Ito palette ([`icrl_env::plot::OKABE_ITO`]).
@@ -96,7 +96,7 @@ pub fn draw_all(plan: &Plan, report: &Report, finished: &Finished, dir: &Path) -
     }
     if plan.plot_axes().first().map(String::as_str) == Some(POINT_AXIS) {
         let path = dir.join("bars.png");
-        bars(plan, report, pairing, &path)?;
+        bars(plan, report, finished, pairing, &path)?;
         out.push(path);
     }
     let path = dir.join("curves.png");
@@ -171,8 +171,9 @@ fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
 }
 
 /// Held-out one-shot per listed point, as grouped bars with their interval
-/// across seeds; the base point as a dashed line per series.
-fn bars(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<()> {
+/// across seeds (with one seed, the point's interval over tasks); the base
+/// point as a dashed line per series.
+fn bars(plan: &Plan, report: &Report, finished: &Finished, pairing: Pairing, path: &Path) -> Result<()> {
     let variants: Vec<String> = axis_values(plan, POINT_AXIS).into_iter().filter(|v| v != BASE_POINT).collect();
     let series = combinations(plan, &plan.plot_axes()[1..]);
     let series: Vec<Coords> = series.into_iter().take(8).collect();
@@ -214,7 +215,11 @@ fn bars(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Result<(
                     labelled = true;
                     s.label(label(sc)).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
                 }
-                if let Some(hw) = g.one_shot.half_width {
+                let over_tasks = || {
+                    let (_, only) = finished.iter().find(|(_, s)| g.points.first() == Some(&s.id))?;
+                    Some(only.eval(Split::Test, pairing)?.one_shot.half_width)
+                };
+                if let Some(hw) = g.one_shot.half_width.or_else(over_tasks) {
                     let xm = (x0 + x1) / 2.0;
                     let whisker = |y: f64| PathElement::new(vec![(xm - width * 0.2, y), (xm + width * 0.2, y)], BLACK.stroke_width(1));
                     chart
