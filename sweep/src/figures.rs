@@ -110,64 +110,108 @@ pub fn draw_all(plan: &Plan, report: &Report, finished: &Finished, dir: &Path) -
     Ok(out)
 }
 
-/// Teacher-forced loss per episode position against step, log scale.
-fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
-    let axes = plan.plot_axes();
-    let colour_axis = axes.first();
-    let values = colour_axis.map_or_else(Vec::new, |a| axis_values(plan, a));
+/// Colours of the per-point curves: by the point's value on the first
+/// plotted axis, each colour named in the legend once per panel.
+struct PointColours {
+    axis: Option<String>,
+    values: Vec<String>,
+    named: Vec<bool>,
+}
+
+impl PointColours {
+    fn new(plan: &Plan) -> Self {
+        let axis = plan.plot_axes().first().cloned();
+        let values = axis.as_ref().map_or_else(Vec::new, |a| axis_values(plan, a));
+        let named = vec![false; values.len().max(1)];
+        PointColours { axis, values, named }
+    }
+
+    /// Starts a panel: every colour is named again.
+    fn new_panel(&mut self) {
+        self.named.iter_mut().for_each(|n| *n = false);
+    }
+
+    /// The colour of a point's curves, and its legend name the first time
+    /// the panel draws that colour.
+    fn of(&mut self, coords: &Coords) -> (RGBColor, Option<String>) {
+        let ci = self.axis.as_ref().and_then(|a| value_of(coords, a)).and_then(|v| self.values.iter().position(|x| x == v)).unwrap_or(0);
+        let name = (!std::mem::replace(&mut self.named[ci], true)).then(|| self.axis.as_ref().map_or_else(|| "points".to_string(), |a| format!("{a}={}", self.values[ci])));
+        (rgb(category_colour(ci)), name)
+    }
+}
+
+/// The last step any finished point recorded (at least 1).
+fn max_step(finished: &Finished) -> f64 {
+    finished.iter().flat_map(|(_, s)| s.curve.iter().map(|r| r.step)).max().unwrap_or(1).max(1) as f64
+}
+
+/// A legend entry: a short line in `colour`.
+fn legend_line(colour: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+}
+
+/// A 1200 x 480 figure of two panels, held-out (0) then training tasks (1):
+/// `draw(panel, builder, text)` builds and fills each panel's chart from a
+/// builder that has the margins and the caption `caption(what)`.
+fn two_panels(path: &Path, caption: impl Fn(&str) -> String, mut draw: impl FnMut(usize, &mut ChartBuilder<BitMapBackend>, bool) -> Result<()>) -> Result<()> {
     let err = plot_err(path);
     let (w, h) = (1200u32, 480u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
     let text = ensure_font();
-    let max_step = finished.iter().flat_map(|(_, s)| s.curve.iter().map(|r| r.step)).max().unwrap_or(1).max(1) as f64;
-    let all = || finished.iter().flat_map(|(_, s)| s.curve.iter().flat_map(|r| r.test_loss_by_episode.iter().chain(&r.train_loss_by_episode).copied()));
-    let (lo, hi) = all().filter(|v| v.is_finite() && *v > 0.0).fold((f64::INFINITY, 0f64), |(a, b), v| (a.min(v), b.max(v)));
-    let (lo, hi) = if hi > lo { (lo * 0.8, hi * 1.25) } else { (1e-4, 1.0) };
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let panels = root.split_evenly((1, 2));
-        for (pi, panel) in panels.iter().enumerate() {
+        for (pi, panel) in root.split_evenly((1, 2)).iter().enumerate() {
             let mut b = ChartBuilder::on(panel);
             b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 70 } else { 5 });
             if text {
-                let what = if pi == 0 { "held-out" } else { "training-task" };
-                b.caption(format!("{what} sequences: teacher-forced loss per episode"), ("sans-serif", 17));
+                b.caption(caption(if pi == 0 { "held-out" } else { "training-task" }), ("sans-serif", 17));
             }
-            let mut chart = b.build_cartesian_2d(0f64..max_step, (lo..hi).log_scale()).map_err(|e| err(e.to_string()))?;
-            let mut mesh = chart.configure_mesh();
-            if text {
-                mesh.x_desc("step").y_desc("loss (episode 1 solid, later dashed)");
-            }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
-            let mut labelled = vec![false; values.len().max(1)];
-            for (_, s) in finished {
-                let ci = colour_axis.and_then(|a| value_of(&s.coords, a)).and_then(|v| values.iter().position(|x| x == v)).unwrap_or(0);
-                let colour = rgb(category_colour(ci));
-                let by = |r: &icrl_trainer::train::EvalRecord| if pi == 0 { r.test_loss_by_episode.clone() } else { r.train_loss_by_episode.clone() };
-                let k = s.curve.iter().map(|r| by(r).len()).max().unwrap_or(0);
-                for e in 0..k {
-                    let pts: Vec<(f64, f64)> = s.curve.iter().filter_map(|r| by(r).get(e).filter(|v| v.is_finite() && **v > 0.0).map(|v| (r.step as f64, *v))).collect();
-                    if e == 0 {
-                        let series = chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
-                        if text && !labelled[ci] {
-                            labelled[ci] = true;
-                            let name = colour_axis.map_or_else(|| "points".to_string(), |a| format!("{a}={}", values[ci]));
-                            series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-                        }
-                    } else {
-                        chart.draw_series(DashedLineSeries::new(pts, 8, 5, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
-                    }
-                }
-            }
-            if text {
-                chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
-            }
+            draw(pi, &mut b, text)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
     write_png(buf, w, h, path)?;
     Ok(())
+}
+
+/// Teacher-forced loss per episode position against step, log scale.
+fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
+    let mut colours = PointColours::new(plan);
+    let err = plot_err(path);
+    let max_step = max_step(finished);
+    let all = || finished.iter().flat_map(|(_, s)| s.curve.iter().flat_map(|r| r.test_loss_by_episode.iter().chain(&r.train_loss_by_episode).copied()));
+    let (lo, hi) = all().filter(|v| v.is_finite() && *v > 0.0).fold((f64::INFINITY, 0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = if hi > lo { (lo * 0.8, hi * 1.25) } else { (1e-4, 1.0) };
+    two_panels(path, |what| format!("{what} sequences: teacher-forced loss per episode"), |pi, b, text| {
+        let mut chart = b.build_cartesian_2d(0f64..max_step, (lo..hi).log_scale()).map_err(|e| err(e.to_string()))?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc("step").y_desc("loss (episode 1 solid, later dashed)");
+        }
+        mesh.draw().map_err(|e| err(e.to_string()))?;
+        colours.new_panel();
+        for (_, s) in finished {
+            let (colour, name) = colours.of(&s.coords);
+            let by = |r: &icrl_trainer::train::EvalRecord| if pi == 0 { r.test_loss_by_episode.clone() } else { r.train_loss_by_episode.clone() };
+            let k = s.curve.iter().map(|r| by(r).len()).max().unwrap_or(0);
+            for e in 0..k {
+                let pts: Vec<(f64, f64)> = s.curve.iter().filter_map(|r| by(r).get(e).filter(|v| v.is_finite() && **v > 0.0).map(|v| (r.step as f64, *v))).collect();
+                if e == 0 {
+                    let series = chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                    if let (true, Some(name)) = (text, &name) {
+                        series.label(name).legend(legend_line(colour));
+                    }
+                } else {
+                    chart.draw_series(DashedLineSeries::new(pts, 8, 5, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                }
+            }
+        }
+        if text {
+            chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+        }
+        Ok(())
+    })
 }
 
 /// Held-out one-shot per listed point, as grouped bars with their interval
@@ -234,7 +278,7 @@ fn bars(plan: &Plan, report: &Report, finished: &Finished, pairing: Pairing, pat
                 if text {
                     let seeds = base.one_shot.n;
                     s.label(format!("{BASE_POINT}, {}: {y:.4} ({seeds} seed{})", label(sc), if seeds == 1 { "" } else { "s" }))
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                        .legend(legend_line(colour));
                 }
             }
         }
@@ -300,7 +344,7 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                     .draw_series(LineSeries::new([(SegmentValue::Exact(0), y), (SegmentValue::Last, y)], colour.stroke_width(2)))
                     .map_err(|e| err(e.to_string()))?;
                 if text {
-                    s.label(format!("{name} {y:.3}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                    s.label(format!("{name} {y:.3}")).legend(legend_line(colour));
                 }
             }
             for (si, sc) in series.iter().enumerate() {
@@ -322,7 +366,7 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                 if text {
                     let seeds = pts.iter().map(|(_, g)| g.one_shot.n).max().unwrap_or(1);
                     s.label(format!("{} ({seeds} seed{})", label(sc), if seeds == 1 { "" } else { "s" }))
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                        .legend(legend_line(colour));
                 }
                 chart.draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled()))).map_err(|e| err(e.to_string()))?;
             }
@@ -406,51 +450,30 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
 }
 
 fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
-    let axes = plan.plot_axes();
-    let colour_axis = axes.first();
-    let values = colour_axis.map_or_else(Vec::new, |a| axis_values(plan, a));
+    let mut colours = PointColours::new(plan);
     let err = plot_err(path);
-    let (w, h) = (1200u32, 480u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let text = ensure_font();
-    let max_step = finished.iter().flat_map(|(_, s)| s.curve.iter().map(|r| r.step)).max().unwrap_or(1).max(1) as f64;
+    let max_step = max_step(finished);
     let ymax = finished.iter().flat_map(|(_, s)| s.curve.iter().flat_map(|r| [r.test_one_shot, r.train_one_shot])).fold(0.01f64, f64::max).min(1.0) * 1.1;
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let panels = root.split_evenly((1, 2));
-        for (pi, panel) in panels.iter().enumerate() {
-            let mut b = ChartBuilder::on(panel);
-            b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 60 } else { 5 });
-            if text {
-                let what = if pi == 0 { "held-out" } else { "training-task" };
-                b.caption(format!("{what} one-shot during training (closed loop)"), ("sans-serif", 17));
-            }
-            let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
-            let mut mesh = chart.configure_mesh();
-            if text {
-                mesh.x_desc("step").y_desc("mean per-step distance");
-            }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
-            let mut labelled = vec![false; values.len().max(1)];
-            for (_, s) in finished {
-                let ci = colour_axis.and_then(|a| value_of(&s.coords, a)).and_then(|v| values.iter().position(|x| x == v)).unwrap_or(0);
-                let colour = rgb(category_colour(ci));
-                let seed_offset = value_of(&s.coords, SEED_AXIS).is_some();
-                let pts = s.curve.iter().map(|r| (r.step as f64, if pi == 0 { r.test_one_shot } else { r.train_one_shot }));
-                let series = chart.draw_series(LineSeries::new(pts, colour.mix(if seed_offset { 0.8 } else { 1.0 }).stroke_width(2))).map_err(|e| err(e.to_string()))?;
-                if text && !labelled[ci] {
-                    labelled[ci] = true;
-                    let name = colour_axis.map_or_else(|| "points".to_string(), |a| format!("{a}={}", values[ci]));
-                    series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-                }
-            }
-            if text {
-                chart.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+    two_panels(path, |what| format!("{what} one-shot during training (closed loop)"), |pi, b, text| {
+        let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc("step").y_desc("mean per-step distance");
+        }
+        mesh.draw().map_err(|e| err(e.to_string()))?;
+        colours.new_panel();
+        for (_, s) in finished {
+            let (colour, name) = colours.of(&s.coords);
+            let seed_offset = value_of(&s.coords, SEED_AXIS).is_some();
+            let pts = s.curve.iter().map(|r| (r.step as f64, if pi == 0 { r.test_one_shot } else { r.train_one_shot }));
+            let series = chart.draw_series(LineSeries::new(pts, colour.mix(if seed_offset { 0.8 } else { 1.0 }).stroke_width(2))).map_err(|e| err(e.to_string()))?;
+            if let (true, Some(name)) = (text, name) {
+                series.label(name).legend(legend_line(colour));
             }
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    write_png(buf, w, h, path)?;
-    Ok(())
+        if text {
+            chart.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+        }
+        Ok(())
+    })
 }
