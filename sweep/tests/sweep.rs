@@ -236,7 +236,7 @@ fn every_committed_sweep_file_plans() {
             seen += 1;
         }
     }
-    assert!(seen >= 10, "found {seen} sweep files");
+    assert!(seen >= 10, "found {seen} sweep files (those reading Omniglot are skipped without OMNIGLOT_DIR)");
     let augment = Plan::load(&root.join("sweeps/augment-synthetic.toml"), &root).unwrap();
     assert_eq!(augment.points.len(), 32);
     assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
