@@ -12,8 +12,16 @@
 # kernels (ICRL_MAX_ISA), PyTorch's ATen kernels (ATEN_CPU_CAPABILITY), oneDNN
 # (ONEDNN_MAX_CPU_ISA) and MKL (MKL_ENABLE_INSTRUCTIONS) alike. Both sides print
 # the ISA they used ("RESULT isa ...").
+# DEVICE=cuda runs both sides on the GPU (the bench built with --features
+# cuda; PyTorch with CUDA in TORCH_PYTHON); presets may include paper.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+device="${DEVICE:-cpu}"
+features=()
+if [ "$device" != cpu ]; then
+  export ICRL_DEVICE="$device"
+  features=(--features cuda)
+fi
 if [ "${ISA:-}" = avx2 ]; then
   export ICRL_MAX_ISA=avx2 ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2
 elif [ -n "${ISA:-}" ]; then
@@ -27,7 +35,7 @@ rounds="${ROUNDS:-1}"
 "$py" -c "import torch" 2>/dev/null || { echo "no PyTorch at $py (set TORCH_PYTHON)"; exit 1; }
 out=$(mktemp -d)
 bench_binary() { # the train_step bench binary cargo builds in the current directory
-  cargo bench --profile dev -p icrl-trainer --bench train_step --no-run --message-format=json 2>/dev/null |
+  cargo bench --profile dev -p icrl-trainer "${features[@]}" --bench train_step --no-run --message-format=json 2>/dev/null |
     sed -n 's/.*"executable":"\([^"]*train_step[^"]*\)".*/\1/p' | tail -n 1
 }
 if [ -n "${BASELINE_REV:-}" ]; then
@@ -51,7 +59,7 @@ for _ in $(seq "$rounds"); do
       "$out/train_step_baseline" "$p" | sed -n 's/^RESULT \([a-z]*\) candle-fused /RESULT \1 baseline-fused /p' | tee -a "$out/log"
     fi
     "$current" "$p" | tee -a "$out/log"
-    "$py" bench/torch_step.py --config "$out/$p.toml" --threads 2 2>/dev/null | tee -a "$out/log"
+    "$py" bench/torch_step.py --config "$out/$p.toml" --threads 2 --device "$device" 2>/dev/null | tee -a "$out/log"
   done
 done
 echo
@@ -71,7 +79,8 @@ for p in "${presets[@]}"; do
     END {
       t = median("torch-manual"); s = median("torch-sdpa"); if (s < t) t = s
       f = median("candle-fused"); fl = median("floor")
-      printf "| %s | %.0f ms | %.0f ms | %.0f ms | %.2fx | %.0f ms | %.2fx |", p, t, median("candle-composite"), f, f / t, fl, f / fl
+      c = vals["candle-composite"] == "" ? "n/a (GPU: one mode)" : sprintf("%.0f ms", median("candle-composite"))
+      printf "| %s | %.0f ms | %s | %.0f ms | %.2fx | %.0f ms | %.2fx |", p, t, c, f, f / t, fl, f / fl
       if (base != "") printf " %.0f ms (%.2fx PyTorch) |", median("baseline-fused"), median("baseline-fused") / t
       printf "\n"
     }' "$out/log"

@@ -114,18 +114,25 @@ class Icrl(nn.Module):
         return out[:, :, 1:h1]
 
 
-def bench(cfg, sdpa, rounds):
+def sync(device):
+    """Waits for the device's queued work (a no-op on the CPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def bench(cfg, sdpa, rounds, device):
     torch.manual_seed(0)
-    model = Icrl(cfg, sdpa)
+    model = Icrl(cfg, sdpa).to(device)
     o = cfg["optim"]
     opt = torch.optim.AdamW(model.parameters(), lr=o["lr"], weight_decay=o["weight_decay"])
     d = cfg["data"]
     b, k, h, s = d["batch_size"], d["sequence"]["episodes"], d["env"]["horizon"], d["env"]["image_size"]
-    images = torch.rand(b, k, s, s)
-    steps = torch.randn(b, k, h + 1, OBS_DIM)
-    targets, mask = torch.randn(b, k, h, ACTION_DIM), torch.ones(b, k, h)
+    images = torch.rand(b, k, s, s, device=device)
+    steps = torch.randn(b, k, h + 1, OBS_DIM, device=device)
+    targets, mask = torch.randn(b, k, h, ACTION_DIM, device=device), torch.ones(b, k, h, device=device)
     times = []
     for r in range(rounds + 1):
+        sync(device)
         t0 = time.perf_counter()
         pred = model(images, steps)
         loss = (((pred - targets) ** 2) * mask.unsqueeze(-1)).sum() / (mask.sum() * ACTION_DIM)
@@ -136,6 +143,7 @@ def bench(cfg, sdpa, rounds):
         t2 = time.perf_counter()
         torch.nn.utils.clip_grad_norm_(model.parameters(), o["grad_clip"])
         opt.step()
+        sync(device)
         t3 = time.perf_counter()
         if r > 0:  # round 0 warms up
             times.append((t3 - t0, t1 - t0, t2 - t1, t3 - t2))
@@ -184,7 +192,9 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--parts", action="store_true", help="time the encoder and the decoder separately (as step_parts.rs)")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda[:N] (the training step only)")
     a = ap.parse_args()
+    device = torch.device(a.device)
     torch.set_num_threads(a.threads)
     # The ISA PyTorch's kernels dispatch to (ATEN_CPU_CAPABILITY caps it; oneDNN's
     # convolutions and GEMMs follow ONEDNN_MAX_CPU_ISA).
@@ -197,11 +207,11 @@ def main():
         parts(cfg, a.rounds)
         return
     for sdpa in (False, True):
-        (total, fwd, bwd, opt), n = bench(cfg, sdpa, a.rounds)
+        (total, fwd, bwd, opt), n = bench(cfg, sdpa, a.rounds, device)
         mode = "torch-sdpa" if sdpa else "torch-manual"
         print(
             f"RESULT {cfg['name']} {mode} {total * 1e3:.1f} forward {fwd * 1e3:.1f} backward {bwd * 1e3:.1f} "
-            f"optimizer {opt * 1e3:.1f} parameters {n} (torch {torch.__version__}, {torch.get_num_threads()} threads)"
+            f"optimizer {opt * 1e3:.1f} parameters {n} (torch {torch.__version__}, {torch.get_num_threads()} threads, {device})"
         )
 
 

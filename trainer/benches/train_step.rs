@@ -8,7 +8,11 @@
 //! It also measures candle's GEMM rate (1024^3) and prints each step against
 //! its FLOP floor at that rate. `bench/step_vs_torch.sh` runs this and the
 //! PyTorch reference (bench/torch_step.py) side by side.
-//! Run: cargo bench --profile dev -p icrl-trainer --bench train_step [-- tiny|small]
+//! `ICRL_DEVICE=cuda` (a trainer built with `--features cuda`) runs it on a
+//! GPU: there the composite ops are what `icrl-train` runs (the fused
+//! kernels are CPU code), so one mode is timed, reported as the fused one,
+//! and the GEMM rate is the GPU's.
+//! Run: cargo bench --profile dev -p icrl-trainer --bench train_step [-- tiny|small|paper]
 
 /// mimalloc keeps freed pages for reuse: with the system allocator every
 /// large tensor of a step is a fresh mmap whose pages fault in again, which
@@ -27,6 +31,7 @@ use icrl_env::host::cpu_model;
 use icrl_trainer::kernels::isa::Isa;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model};
+use icrl_trainer::device::DeviceChoice;
 use icrl_trainer::TrainConfig;
 use rand::SeedableRng;
 
@@ -57,9 +62,8 @@ fn forward_flops(cfg: &TrainConfig) -> f64 {
 /// The GEMM rate of this machine through candle: median of 5 products of
 /// 1024 x 1024 matrices, in GFLOP/s. The FLOP floor of a step is its FLOPs at
 /// this rate.
-fn gemm_rate() -> f64 {
-    let dev = Device::Cpu;
-    let a = candle_core::Tensor::randn(0f32, 1.0, (1024, 1024), &dev).expect("matrix");
+fn gemm_rate(dev: &Device) -> f64 {
+    let a = candle_core::Tensor::randn(0f32, 1.0, (1024, 1024), dev).expect("matrix");
     let mut times: Vec<f64> = (0..6)
         .map(|_| {
             let t = Instant::now();
@@ -73,9 +77,18 @@ fn gemm_rate() -> f64 {
     2.0 * 1024f64.powi(3) / times[times.len() / 2] / 1e9
 }
 
-fn bench(preset: &str, rate: f64) -> f64 {
+/// The device `ICRL_DEVICE` names (the CPU when unset).
+fn device_choice() -> DeviceChoice {
+    match std::env::var("ICRL_DEVICE") {
+        Ok(text) => text.parse().unwrap_or_else(|e| panic!("ICRL_DEVICE: {e}")),
+        Err(_) => DeviceChoice::Cpu,
+    }
+}
+
+fn bench(preset: &str, rate: f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{preset}.toml"));
-    let cfg = TrainConfig::read(&path).expect("preset");
+    let mut cfg = TrainConfig::read(&path).expect("preset");
+    cfg.device = device_choice();
     let params = Params::new(0);
     let model = build_model(&cfg, &params).expect("model");
     let mut opt = AdamW::new(params.named(), cfg.optim.clone()).expect("optimizer");
@@ -86,7 +99,7 @@ fn bench(preset: &str, rate: f64) -> f64 {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let bs = cfg.data.batch_size;
     let batch = builder.build(bs, &mut rng).expect("batch");
-    let dev = Device::Cpu;
+    let dev = model.device().clone();
     let mut step = || {
         let (img, steps, tgt, mask) = batch_tensors(&batch, &dev).expect("tensors");
         let t0 = Instant::now();
@@ -96,6 +109,7 @@ fn bench(preset: &str, rate: f64) -> f64 {
         let g = loss.backward().expect("backward");
         let t2 = Instant::now();
         opt.step(&g, 1e-4, 1.0).expect("step");
+        dev.synchronize().expect("device synchronised");
         let t3 = Instant::now();
         (t1 - t0, t2 - t1, t3 - t2, t3 - t0)
     };
@@ -105,7 +119,10 @@ fn bench(preset: &str, rate: f64) -> f64 {
     // allocator handing fresh (page-faulting) memory to the next step, made
     // the fused step look about 25% slower than it runs in a training.
     let mut by_mode: [Vec<_>; 2] = [Vec::new(), Vec::new()];
-    for (m, fused) in [false, true].into_iter().enumerate() {
+    // On a GPU both modes would run the same composite ops: time one.
+    let modes: &[bool] = if dev.is_cpu() { &[false, true] } else { &[true] };
+    for &fused in modes {
+        let m = fused as usize;
         icrl_trainer::ops::set_fused(fused);
         for round in 0..8 {
             let t = step();
@@ -114,15 +131,15 @@ fn bench(preset: &str, rate: f64) -> f64 {
             }
         }
     }
-    let mut medians = [0f64; 2];
-    for (m, times) in by_mode.iter_mut().enumerate() {
+    let mut medians = [f64::NAN; 2];
+    for (m, times) in by_mode.iter_mut().enumerate().filter(|(_, t)| !t.is_empty()) {
         times.sort_by_key(|t| t.3);
         let (f, b, o, total) = times[times.len() / 2];
         let secs = total.as_secs_f64();
         medians[m] = secs;
         println!(
             "{preset:<6} {:<9} batch {bs}: step {:.0} ms (forward {:.0}, backward {:.0}, optimizer {:.0}), {:.1} sequences/s, {:.2} GFLOP/s ({} parameters, {:.2} GFLOP per step)",
-            if m == 0 { "composite" } else { "fused" },
+            if !dev.is_cpu() { "gpu" } else if m == 0 { "composite" } else { "fused" },
             secs * 1e3,
         f.as_secs_f64() * 1e3,
         b.as_secs_f64() * 1e3,
@@ -133,19 +150,22 @@ fn bench(preset: &str, rate: f64) -> f64 {
             flops / 1e9
         );
     }
-    let ratio = medians[0] / medians[1];
-    println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 steps each)");
     let floor = flops / (rate * 1e9);
-    println!(
-        "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor, composite = {:.2}x",
-        floor * 1e3,
-        medians[1] / floor,
-        medians[0] / floor
-    );
-    println!("RESULT {preset} candle-composite {:.1}", medians[0] * 1e3);
+    if dev.is_cpu() {
+        let ratio = medians[0] / medians[1];
+        println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 steps each)");
+        println!(
+            "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor, composite = {:.2}x",
+            floor * 1e3,
+            medians[1] / floor,
+            medians[0] / floor
+        );
+        println!("RESULT {preset} candle-composite {:.1}", medians[0] * 1e3);
+    } else {
+        println!("{preset:<6} on {}: FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; step = {:.2}x the floor", cfg.device, floor * 1e3, medians[1] / floor);
+    }
     println!("RESULT {preset} candle-fused {:.1}", medians[1] * 1e3);
     println!("RESULT {preset} floor {:.1}", floor * 1e3);
-    ratio
 }
 
 fn main() {
@@ -161,11 +181,15 @@ fn run() {
     let cap = std::env::var(icrl_trainer::kernels::isa::MAX_ISA_VAR).unwrap_or_else(|_| "unset".into());
     println!("CPU: {}; trainer kernels: {} (the CPU has {}, ICRL_MAX_ISA={cap}); candle's composite ops: its own dispatch", cpu_model(), active.name(), detected.name());
     println!("RESULT isa trainer {}", active.name());
-    let rate = gemm_rate();
-    println!("GEMM rate (candle, 1024^3, median of 5): {rate:.1} GFLOP/s");
-    for p in ["tiny", "small"] {
-        if which.is_empty() || which.iter().any(|w| w == p) {
-            let _ = bench(p, rate);
+    let device = device_choice();
+    let dev = device.open().unwrap_or_else(|e| panic!("{e}"));
+    println!("RESULT device {device}");
+    let rate = gemm_rate(&dev);
+    println!("GEMM rate (candle on {device}, 1024^3, median of 5): {rate:.1} GFLOP/s");
+    // The paper preset only when named (too large for a CPU's default run).
+    for p in ["tiny", "small", "paper"] {
+        if (which.is_empty() && p != "paper") || which.iter().any(|w| w == p) {
+            bench(p, rate);
         }
     }
 }

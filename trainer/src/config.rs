@@ -9,6 +9,7 @@ use icrl_env::{DataConfig, EnvConfig, PoolSize, SequenceConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::device::DeviceChoice;
 
 /// The GPT-2 style decoder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -275,6 +276,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Worker threads for candle's kernels (0 = all cores). Default 0.
     pub threads: usize,
+    /// Where the model trains: `"cpu"` (default), `"cuda"` or `"cuda:N"`
+    /// (a GPU, in a trainer built with the `cuda` feature; evaluation and
+    /// export read the weights back to the host).
+    pub device: DeviceChoice,
     /// The policy trained: `icrl` (default) or `maml`.
     pub kind: ModelKind,
     /// The decoder (ICRL).
@@ -300,6 +305,7 @@ impl Default for TrainConfig {
             steps: 2000,
             seed: 0,
             threads: 0,
+            device: DeviceChoice::Cpu,
             kind: ModelKind::Icrl,
             model: GptConfig::tiny(),
             maml: MamlConfig::default(),
@@ -364,6 +370,7 @@ impl TrainConfig {
     /// Rejects impossible values with a message naming the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
+        self.device.check_built()?;
         let m = &self.model;
         if m.n_layer == 0 || m.n_head == 0 || m.n_embd == 0 {
             return bad(format!("model.n_layer, n_head and n_embd must be positive (got {}, {}, {})", m.n_layer, m.n_head, m.n_embd));
@@ -383,6 +390,9 @@ impl TrainConfig {
         let tokens = self.data.sequence.episodes * (self.data.env.horizon + 2);
         if self.kind == ModelKind::Icrl && m.block_size < tokens {
             return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
+        }
+        if self.kind == ModelKind::Maml && self.device != DeviceChoice::Cpu {
+            return bad(format!("kind = \"maml\" trains on the CPU only (device = \"{}\"); the GPU path is the ICRL transformer's", self.device));
         }
         let q = &self.maml;
         if q.embed_dim == 0 || q.hidden.contains(&0) || q.inner_steps == 0 || !(q.inner_lr > 0.0 && q.inner_lr.is_finite()) {
@@ -461,6 +471,12 @@ mod tests {
         assert!(err(&["pretext.nonsense=1"]).contains("unknown field"));
         assert!(err(&["model.action_bins=256", "model.bin_low=3.0"]).contains("bin_low < bin_high"));
         assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
+        assert!(err(&["device=\"tpu\""]).contains("cuda:N"));
+        if !DeviceChoice::CUDA_BUILT {
+            assert!(err(&["device=\"cuda:1\""]).contains("`cuda` feature"));
+        }
+        assert!(err(&["kind=\"maml\"", "device=\"cuda\""]).contains(if DeviceChoice::CUDA_BUILT { "CPU only" } else { "`cuda` feature" }));
+        assert_eq!(base.with_overrides(&["device=\"cpu\"".into()]).unwrap().device, DeviceChoice::Cpu);
         let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();
         assert_eq!(ok.data.n, PoolSize::Finite(16));
         assert_eq!(ok.optim.lr, 3e-4);

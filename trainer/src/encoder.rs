@@ -10,7 +10,7 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::ops::{fused, Linear};
+use crate::ops::{fused_on, Linear};
 
 use crate::config::EncoderConfig;
 
@@ -127,6 +127,11 @@ impl ImageEncoder {
         self.out_dim
     }
 
+    /// The device its parameters live on.
+    pub fn device(&self) -> &candle_core::Device {
+        self.proj.parts().0.device()
+    }
+
     /// # Shapes
     /// `images: (N, 1, S, S) -> (N, C)`
     ///
@@ -135,7 +140,7 @@ impl ImageEncoder {
     /// layer. Both flatten the final map in NCHW order, so `enc.proj` keeps
     /// its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
-        let y = if fused() { self.forward_fused(images)? } else { self.forward_composite(images)? };
+        let y = if fused_on(images) { self.forward_fused(images)? } else { self.forward_composite(images)? };
         Ok(if self.frozen.load(std::sync::atomic::Ordering::Relaxed) { y.detach() } else { y })
     }
 

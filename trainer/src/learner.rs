@@ -28,9 +28,15 @@ pub enum Learner {
 }
 
 impl Learner {
-    /// Builds the model `cfg.kind` names with its parameters in `params`.
+    /// Builds the model `cfg.kind` names with its parameters in `params`, on
+    /// the config's device.
     pub fn build(cfg: &TrainConfig, params: &Params) -> Result<Learner> {
-        let vb = params.var_builder(&Device::Cpu);
+        Self::build_on(cfg, params, &cfg.device.open()?)
+    }
+
+    /// [`Learner::build`] on `dev`.
+    pub fn build_on(cfg: &TrainConfig, params: &Params, dev: &Device) -> Result<Learner> {
+        let vb = params.var_builder(dev);
         let s = cfg.env().image_size;
         Ok(match cfg.kind {
             ModelKind::Icrl => Learner::Icrl(IcrlModel::new(&cfg.model, &cfg.encoder, s, vb)?),
@@ -46,6 +52,21 @@ impl Learner {
         }
     }
 
+    /// The device its parameters live on.
+    pub fn device(&self) -> &Device {
+        self.encoder().device()
+    }
+
+    /// The same model on the host, with a host copy of `params`: `None` when
+    /// it already is there. Evaluation and export run on the host.
+    pub fn host_copy(&self, cfg: &TrainConfig, params: &Params) -> Result<Option<(Learner, Params)>> {
+        if self.device().is_cpu() {
+            return Ok(None);
+        }
+        let host = params.to_device(&Device::Cpu)?;
+        Ok(Some((Learner::build_on(cfg, &host, &Device::Cpu)?, host)))
+    }
+
     /// The goal-image encoder (the pretext stage trains it).
     pub fn encoder(&self) -> &crate::encoder::ImageEncoder {
         match self {
@@ -57,25 +78,25 @@ impl Learner {
     /// The training objective on a batch: the teacher-forced MSE (or, with
     /// the discrete head, the bins' cross-entropy) of the ICRL model, the meta-loss (query MSE after adaptation) of MAML.
     pub fn loss(&self, b: &Batch, train: bool) -> Result<Tensor> {
-        let dev = Device::Cpu;
+        let dev = self.device();
         Ok(match self {
             Learner::Icrl(m) => {
-                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, &dev)?;
-                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, &dev)?) } else { None };
+                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
+                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, dev)?) } else { None };
                 m.objective_with(&img, &steps, dynamics.as_ref(), &tgt, &mask, train)?
             }
-            Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, &dev)?)?,
+            Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, dev)?)?,
         })
     }
 
     /// The teacher-forced objective per episode position (episode 1, 2, ...)
     /// of the ICRL model; empty for MAML, whose meta-loss has no episodes.
     pub fn loss_by_episode(&self, b: &Batch) -> Result<Vec<f64>> {
-        let dev = Device::Cpu;
+        let dev = self.device();
         Ok(match self {
             Learner::Icrl(m) => {
-                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, &dev)?;
-                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, &dev)?) } else { None };
+                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
+                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, dev)?) } else { None };
                 m.objective_by_episode(&img, &steps, dynamics.as_ref(), &tgt, &mask)?
             }
             Learner::Maml(_) => Vec::new(),

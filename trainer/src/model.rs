@@ -19,7 +19,7 @@ use crate::config::{EncoderConfig, GptConfig};
 pub const MASK_VALUE: f32 = -1e9;
 use crate::encoder::ImageEncoder;
 use crate::kernels::attention::causal_attention;
-use crate::ops::{fused, gelu, softmax_last, LayerNorm, Linear};
+use crate::ops::{fused_on, gelu, softmax_last, LayerNorm, Linear};
 
 /// Cached keys and values per layer, each `(B, n_head, past, head_dim)`.
 pub type KvCache = Vec<(Tensor, Tensor)>;
@@ -58,7 +58,7 @@ impl Attention {
         let split = |i: usize| -> Result<Tensor> {
             qkv.narrow(D::Minus1, i * c, c)?.reshape((b, t, self.n_head, self.head_dim))?.transpose(1, 2)?.contiguous()
         }; // (B, h, T, hd)
-        if past.is_none() && fused() {
+        if past.is_none() && fused_on(x) {
             // Full sequence: the fused causal attention (the mask is causal by
             // construction here, P = 0); keys and values still feed the cache.
             let y = causal_attention(&qkv, self.n_head)?;
@@ -184,6 +184,11 @@ impl IcrlModel {
         self.image_size
     }
 
+    /// The device its parameters live on.
+    pub fn device(&self) -> &Device {
+        self.wpe.device()
+    }
+
     /// The encoder.
     pub fn encoder(&self) -> &ImageEncoder {
         &self.enc
@@ -260,12 +265,12 @@ impl IcrlModel {
             candle_core::bail!("context of {} tokens exceeds block_size {}", p + t, self.cfg.block_size);
         }
         let pos = self.wpe.narrow(0, p, t)?; // (T, C)
-        let mut x = if fused() { crate::kernels::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
+        let mut x = if fused_on(x) { crate::kernels::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
             x = self.dropout(&x)?;
         }
         let dropout = train && self.cfg.dropout > 0.0;
-        if !want_cache && past.is_none() && fused() && !dropout {
+        if !want_cache && past.is_none() && fused_on(&x) && !dropout {
             for blk in &self.h {
                 x = blk.forward_fused(&x)?;
             }

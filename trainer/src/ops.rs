@@ -23,6 +23,12 @@ pub fn fused() -> bool {
     FUSED.load(Ordering::Relaxed)
 }
 
+/// Whether the fused ops run on `x`: they are on and `x` is on the CPU (the
+/// fused kernels are CPU code; on a GPU the composite ops run).
+pub fn fused_on(x: &Tensor) -> bool {
+    fused() && x.device().is_cpu()
+}
+
 /// A linear layer `x W^T + b`, W stored `(out, in)` (candle-nn's layout and
 /// GPT-2's parameter names `weight`, `bias`).
 #[derive(Debug, Clone)]
@@ -47,7 +53,7 @@ impl Module for Linear {
     /// # Shapes
     /// `(.., in) -> (.., out)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if fused() {
+        if fused_on(x) {
             crate::kernels::fused::linear(x, &self.weight, self.bias.as_ref())
         } else {
             candle_nn::Linear::new(self.weight.clone(), self.bias.clone()).forward(x)
@@ -82,7 +88,7 @@ impl Module for LayerNorm {
     /// # Shapes
     /// `(.., C) -> (.., C)`
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if fused() {
+        if fused_on(x) {
             return crate::kernels::fused::layer_norm(x, &self.weight, &self.bias, self.eps);
         }
         let mean = x.mean_keepdim(D::Minus1)?;
@@ -95,7 +101,7 @@ impl Module for LayerNorm {
 
 /// The exact (erf) GELU.
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
-    if fused() {
+    if fused_on(x) {
         crate::kernels::fused::gelu(x)
     } else {
         x.gelu_erf()
@@ -104,7 +110,7 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
 
 /// Softmax over the last dimension from differentiable ops.
 pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
-    if fused() {
+    if fused_on(x) {
         return crate::kernels::fused::softmax_last(x);
     }
     let max = x.max_keepdim(D::Minus1)?;

@@ -2,9 +2,11 @@
 //! warmup-then-cosine learning-rate schedule. Its moments can be saved and
 //! restored, so a resumed run continues the same curve.
 //!
-//! The update runs as one pass over each parameter's values (weight,
-//! gradient and both moments together, split across threads) rather than
-//! a dozen tensor ops that each allocate and traverse the whole parameter.
+//! On the CPU the update runs as one pass over each parameter's values
+//! (weight, gradient and both moments together, split across threads) rather
+//! than a dozen tensor ops that each allocate and traverse the whole
+//! parameter. A parameter on a GPU keeps its moments there and is updated by
+//! the same formula in tensor ops (no copy to the host).
 
 use std::collections::HashMap;
 
@@ -45,7 +47,11 @@ const CHUNK: usize = 16 * 1024;
 pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     let mut total = 0f64;
     for g in grads.iter().flatten() {
-        total += with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?;
+        total += if g.device().is_cpu() {
+            with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?
+        } else {
+            g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64
+        };
     }
     Ok(total.sqrt())
 }
@@ -60,13 +66,87 @@ pub fn clip_factor(norm: f64, max_norm: f64) -> f64 {
     }
 }
 
+/// A parameter's Adam moments: host vectors for a CPU parameter (updated in
+/// the one-pass loop), tensors on the parameter's device otherwise.
+enum Moments {
+    Host { m: Vec<f32>, v: Vec<f32> },
+    Device { m: Tensor, v: Tensor },
+}
+
+impl Moments {
+    /// Zero moments for `var`, kept where it lives.
+    fn zeros(var: &Var) -> Result<Moments> {
+        Ok(if var.device().is_cpu() {
+            let n = var.elem_count();
+            Moments::Host { m: vec![0.0; n], v: vec![0.0; n] }
+        } else {
+            Moments::Device { m: var.as_tensor().zeros_like()?, v: var.as_tensor().zeros_like()? }
+        })
+    }
+
+    /// Zero moments as device tensors, whatever the device (to test the GPU
+    /// path's arithmetic on the CPU).
+    #[cfg(test)]
+    fn zeros_as_tensors(var: &Var) -> Result<Moments> {
+        Ok(Moments::Device { m: var.as_tensor().zeros_like()?, v: var.as_tensor().zeros_like()? })
+    }
+}
+
 /// One named parameter with its Adam moments.
 struct Slot {
     name: String,
     var: Var,
-    m: Vec<f32>,
-    v: Vec<f32>,
+    moments: Moments,
     decay: bool,
+}
+
+/// The scalars of one AdamW step.
+#[derive(Clone, Copy)]
+struct StepScalars {
+    b1: f32,
+    b2: f32,
+    bc1: f32,
+    bc2: f32,
+    eps: f32,
+    lr: f32,
+    scale: f32,
+}
+
+/// The update of a CPU parameter in one pass over its values.
+fn step_host(var: &Var, name: &str, (m, v): (&mut [f32], &mut [f32]), g: &Tensor, k: StepScalars, shrink: f32) -> Result<()> {
+    let StepScalars { b1, b2, bc1, bc2, eps, lr, scale } = k;
+    let mut w = with_values(var.as_tensor(), <[f32]>::to_vec)?;
+    with_values(g, |g| {
+        if g.len() != w.len() {
+            return Err(candle_core::Error::Msg(format!("optimizer: {name} has {} values but {} gradients", w.len(), g.len())));
+        }
+        w.par_chunks_mut(CHUNK).zip(m.par_chunks_mut(CHUNK)).zip(v.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|((w, m), (v, g))| {
+            for i in 0..w.len() {
+                let gi = g[i] * scale;
+                m[i] = b1 * m[i] + (1.0 - b1) * gi;
+                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+                let update = (m[i] / bc1) / ((v[i] / bc2).sqrt() + eps);
+                w[i] = w[i] * shrink - lr * update;
+            }
+        });
+        Ok(())
+    })??;
+    var.set(&Tensor::from_vec(w, var.shape(), &Device::Cpu)?)
+}
+
+/// The same update in tensor ops on the parameter's device.
+fn step_device(var: &Var, name: &str, (m, v): (&mut Tensor, &mut Tensor), g: &Tensor, k: StepScalars, shrink: f32) -> Result<()> {
+    if g.dims() != var.dims() {
+        candle_core::bail!("optimizer: {name} has shape {:?} but its gradient {:?}", var.dims(), g.dims());
+    }
+    let f = |x: f32| x as f64;
+    let g = g.affine(f(k.scale), 0.0)?;
+    *m = (m.affine(f(k.b1), 0.0)? + g.affine(f(1.0 - k.b1), 0.0)?)?;
+    *v = (v.affine(f(k.b2), 0.0)? + g.sqr()?.affine(f(1.0 - k.b2), 0.0)?)?;
+    let denom = v.affine(1.0 / f(k.bc2), 0.0)?.sqrt()?.affine(1.0, f(k.eps))?;
+    let update = m.affine(1.0 / f(k.bc1), 0.0)?.div(&denom)?;
+    let w = (var.as_tensor().affine(f(shrink), 0.0)? - update.affine(f(k.lr), 0.0)?)?;
+    var.set(&w)
 }
 
 /// AdamW over named variables.
@@ -85,8 +165,7 @@ impl AdamW {
             .into_iter()
             .map(|(name, var)| {
                 let decay = name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
-                let n = var.elem_count();
-                Ok(Slot { m: vec![0.0; n], v: vec![0.0; n], name, var, decay })
+                Ok(Slot { moments: Moments::zeros(&var)?, name, var, decay })
             })
             .collect::<Result<_>>()?;
         Ok(Self { slots, cfg, t: 0 })
@@ -106,43 +185,33 @@ impl AdamW {
         let (b1, b2) = (self.cfg.beta1, self.cfg.beta2);
         let bc1 = 1.0 - b1.powi(self.t as i32);
         let bc2 = 1.0 - b2.powi(self.t as i32);
-        let (b1, b2, bc1, bc2, eps, lr, scale) = (b1 as f32, b2 as f32, bc1 as f32, bc2 as f32, self.cfg.eps as f32, lr as f32, scale as f32);
+        let k = StepScalars { b1: b1 as f32, b2: b2 as f32, bc1: bc1 as f32, bc2: bc2 as f32, eps: self.cfg.eps as f32, lr: lr as f32, scale: scale as f32 };
         for (s, g) in self.slots.iter_mut().zip(grads) {
             let Some(g) = g else { continue };
-            let shrink = if s.decay && self.cfg.weight_decay > 0.0 { 1.0 - lr * self.cfg.weight_decay as f32 } else { 1.0 };
-            let mut w = with_values(s.var.as_tensor(), <[f32]>::to_vec)?;
-            let (m, v) = (&mut s.m, &mut s.v);
-            let name = &s.name;
-            with_values(g, |g| {
-                if g.len() != w.len() {
-                    return Err(candle_core::Error::Msg(format!("optimizer: {name} has {} values but {} gradients", w.len(), g.len())));
-                }
-                w.par_chunks_mut(CHUNK).zip(m.par_chunks_mut(CHUNK)).zip(v.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|((w, m), (v, g))| {
-                    for i in 0..w.len() {
-                        let gi = g[i] * scale;
-                        m[i] = b1 * m[i] + (1.0 - b1) * gi;
-                        v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-                        let update = (m[i] / bc1) / ((v[i] / bc2).sqrt() + eps);
-                        w[i] = w[i] * shrink - lr * update;
-                    }
-                });
-                Ok(())
-            })??;
-            s.var.set(&Tensor::from_vec(w, s.var.shape(), &Device::Cpu)?)?;
+            let shrink = if s.decay && self.cfg.weight_decay > 0.0 { 1.0 - k.lr * self.cfg.weight_decay as f32 } else { 1.0 };
+            match &mut s.moments {
+                Moments::Host { m, v } => step_host(&s.var, &s.name, (m, v), g, k, shrink)?,
+                Moments::Device { m, v } => step_device(&s.var, &s.name, (m, v), g, k, shrink)?,
+            }
         }
         Ok(())
     }
 
-    /// The moments as named tensors (`{name}.m`, `{name}.v`) for a checkpoint.
-    pub fn state(&self) -> HashMap<String, Tensor> {
+    /// The moments as named host tensors (`{name}.m`, `{name}.v`) for a checkpoint.
+    pub fn state(&self) -> Result<HashMap<String, Tensor>> {
         let mut out = HashMap::new();
         for s in &self.slots {
-            for (suffix, values) in [("m", &s.m), ("v", &s.v)] {
-                let t = Tensor::from_slice(values, s.var.shape(), &Device::Cpu).expect("moments match their parameter's shape");
-                out.insert(format!("{}.{suffix}", s.name), t);
-            }
+            let (m, v) = match &s.moments {
+                Moments::Host { m, v } => {
+                    let host = |x: &[f32]| Tensor::from_slice(x, s.var.shape(), &Device::Cpu);
+                    (host(m)?, host(v)?)
+                }
+                Moments::Device { m, v } => (m.to_device(&Device::Cpu)?, v.to_device(&Device::Cpu)?),
+            };
+            out.insert(format!("{}.m", s.name), m);
+            out.insert(format!("{}.v", s.name), v);
         }
-        out
+        Ok(out)
     }
 
     /// Restores moments saved by [`AdamW::state`].
@@ -154,8 +223,10 @@ impl AdamW {
             if m.dims() != s.var.dims() || v.dims() != s.var.dims() {
                 candle_core::bail!("optimizer state of {}: moments {:?} / {:?}, parameter {:?}", s.name, m.dims(), v.dims(), s.var.dims());
             }
-            s.m = with_values(m, <[f32]>::to_vec)?;
-            s.v = with_values(v, <[f32]>::to_vec)?;
+            s.moments = match s.moments {
+                Moments::Host { .. } => Moments::Host { m: with_values(m, <[f32]>::to_vec)?, v: with_values(v, <[f32]>::to_vec)? },
+                Moments::Device { .. } => Moments::Device { m: m.to_device(s.var.device())?, v: v.to_device(s.var.device())? },
+            };
         }
         self.t = t;
         Ok(())
@@ -174,6 +245,36 @@ mod tests {
         assert!((lr_at(&cfg, 10, 100) - 1.0).abs() < 1e-12);
         assert!((lr_at(&cfg, 55, 100) - 0.55).abs() < 1e-9);
         assert!((lr_at(&cfg, 100, 100) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_tensor_update_matches_the_host_one() {
+        // The GPU path's arithmetic, run on the CPU, against the one-pass loop.
+        let init = crate::kernels::testing::randn(0.0, 1.0, (7, 33));
+        let (a, b) = (Var::from_tensor(&init).unwrap(), Var::from_tensor(&init.copy().unwrap()).unwrap());
+        let cfg = OptimConfig { weight_decay: 0.1, ..Default::default() };
+        let mut host = AdamW::new(vec![("w.weight".into(), a.clone())], cfg.clone()).unwrap();
+        let mut tensor = AdamW::new(vec![("w.weight".into(), b.clone())], cfg).unwrap();
+        tensor.slots[0].moments = Moments::zeros_as_tensors(&b).unwrap();
+        for step in 0..5 {
+            let g = crate::kernels::testing::randn(0.0, 1.0 + step as f32, (7, 33));
+            host.step_with(&[Some(g.clone())], 1e-2, 0.7).unwrap();
+            tensor.step_with(&[Some(g)], 1e-2, 0.7).unwrap();
+        }
+        let diff = (a.as_tensor() - b.as_tensor()).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(diff < 1e-5, "max difference {diff}");
+        let (hs, ts) = (host.state().unwrap(), tensor.state().unwrap());
+        for key in ["w.weight.m", "w.weight.v"] {
+            let d = (&hs[key] - &ts[key]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(d < 1e-5, "{key}: {d}");
+            assert!(ts[key].device().is_cpu());
+        }
+        // A restored state lands where the moments live.
+        tensor.load_state(&hs, host.t).unwrap();
+        assert!(matches!(tensor.slots[0].moments, Moments::Device { .. }));
+        let wrong = Tensor::zeros((3, 3), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let e = tensor.step_with(&[Some(wrong)], 1e-2, 1.0).unwrap_err().to_string();
+        assert!(e.contains("w.weight"), "{e}");
     }
 
     #[test]

@@ -46,14 +46,24 @@ impl Params {
         self.named().into_iter().map(|(k, v)| (k, v.as_tensor().clone())).collect()
     }
 
-    /// Overwrites every parameter from `values` (names and shapes must match).
+    /// A copy of every parameter on `dev` (the same seed and names, storage
+    /// of its own), e.g. a GPU run's weights on the host for evaluation and
+    /// export.
+    pub fn to_device(&self, dev: &Device) -> Result<Params> {
+        let copy = |t: &Tensor| if t.device().same_device(dev) { t.copy() } else { t.to_device(dev) };
+        let vars = self.named().into_iter().map(|(name, var)| Ok((name, Var::from_tensor(&copy(var.as_tensor())?)?))).collect::<Result<_>>()?;
+        Ok(Params { seed: self.seed, vars: Arc::new(Mutex::new(vars)) })
+    }
+
+    /// Overwrites every parameter from `values` (names and shapes must match;
+    /// the values move to the parameter's device).
     pub fn load(&self, values: &std::collections::HashMap<String, Tensor>) -> Result<()> {
         for (name, var) in self.named() {
             let t = values.get(&name).ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks parameter {name}")))?;
             if t.dims() != var.dims() {
                 candle_core::bail!("parameter {name}: checkpoint shape {:?}, model shape {:?}", t.dims(), var.dims());
             }
-            var.set(t)?;
+            var.set(&t.to_device(var.device())?)?;
         }
         Ok(())
     }
@@ -129,5 +139,28 @@ impl candle_nn::var_builder::SimpleBackend for Params {
 
     fn contains_tensor(&self, name: &str) -> bool {
         self.vars.lock().expect("parameter lock").contains_key(name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_device_copy_has_the_same_values_and_its_own_storage() {
+        let params = Params::new(3);
+        let vb = params.var_builder(&Device::Cpu);
+        vb.get_with_hints((4, 5), "a.weight", Init::Randn { mean: 0.0, stdev: 1.0 }).unwrap();
+        vb.get_with_hints(5, "a.bias", Init::Const(0.5)).unwrap();
+        let copy = params.to_device(&Device::Cpu).unwrap();
+        let (orig, copied) = (params.tensors(), copy.tensors());
+        assert_eq!(orig.keys().collect::<Vec<_>>(), copied.keys().collect::<Vec<_>>());
+        for (name, t) in &orig {
+            assert_eq!(t.flatten_all().unwrap().to_vec1::<f32>().unwrap(), copied[name].flatten_all().unwrap().to_vec1::<f32>().unwrap(), "{name}");
+        }
+        // Writing the copy leaves the original alone.
+        let (_, var) = copy.named().into_iter().find(|(n, _)| n == "a.bias").unwrap();
+        var.set(&Tensor::zeros(5, DType::F32, &Device::Cpu).unwrap()).unwrap();
+        assert_eq!(params.tensors()["a.bias"].to_vec1::<f32>().unwrap(), vec![0.5; 5]);
     }
 }

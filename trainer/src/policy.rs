@@ -24,7 +24,7 @@ fn policy_err(e: candle_core::Error) -> icrl_env::Error {
 impl<'a> CandlePolicy<'a> {
     /// Wraps a model.
     pub fn new(model: &'a IcrlModel, name: impl Into<String>) -> Self {
-        Self { model, dev: Device::Cpu, cache: None, name: name.into(), dynamics: None }
+        Self { model, dev: model.device().clone(), cache: None, name: name.into(), dynamics: None }
     }
 
     /// Feeds one token embedding `(1, 1, C)` and returns the model's action for it.

@@ -70,14 +70,14 @@ impl PointHead<'_> {
     /// images `(B, S, S)` -> points `(B, H, POINT_DIM)`
     fn forward(&self, b: &PretextBatch) -> Result<Tensor> {
         let s = b.image_size;
-        let img = Tensor::from_slice(&b.images, (b.batch, 1, s, s), &Device::Cpu)?;
+        let img = Tensor::from_slice(&b.images, (b.batch, 1, s, s), self.encoder.device())?;
         let e = self.encoder.forward(&img)?;
         Ok(self.head.forward(&e)?.reshape((b.batch, self.horizon, POINT_DIM))?)
     }
 }
 
-fn targets(b: &PretextBatch) -> Result<Tensor> {
-    Ok(Tensor::from_slice(&b.points, (b.batch, b.horizon, POINT_DIM), &Device::Cpu)?)
+fn targets(b: &PretextBatch, dev: &Device) -> Result<Tensor> {
+    Ok(Tensor::from_slice(&b.points, (b.batch, b.horizon, POINT_DIM), dev)?)
 }
 
 /// Mean canvas distance between predicted and true points, and the share of
@@ -116,7 +116,7 @@ pub fn run(
     let h = cfg.env().horizon;
     let width = encoder.out_dim();
     let head_params = Params::new(icrl_env::seed::PRETEXT_HEAD.of(cfg.seed));
-    let vb = head_params.var_builder(&Device::Cpu).pp("pretext.head");
+    let vb = head_params.var_builder(encoder.device()).pp("pretext.head");
     let weight = vb.get_with_hints((h * POINT_DIM, width), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?;
     let bias = vb.get_with_hints(h * POINT_DIM, "bias", Init::Const(0.0))?;
     let model = PointHead { encoder, head: Linear::new(weight, Some(bias)), horizon: h };
@@ -142,7 +142,7 @@ pub fn run(
     let (mut first, mut last) = ((0f64, 0usize), (0f64, 0usize));
     for step in 0..p.steps {
         let b = train.build(p.batch_size, &mut rng)?;
-        let loss = (model.forward(&b)? - targets(&b)?)?.sqr()?.mean_all()?;
+        let loss = (model.forward(&b)? - targets(&b, encoder.device())?)?.sqr()?.mean_all()?;
         let lv = loss.to_scalar::<f32>()?;
         if !lv.is_finite() {
             return Err(Error::NonFinite { step, loss: lv });

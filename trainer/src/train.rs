@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use icrl_env::{sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -92,9 +92,9 @@ fn evaluate_model(learner: &Learner, s: &Setup, cfg: &TrainConfig, step: usize) 
     Ok((get(tr.zero_shot)?, get(tr.one_shot)?, get(te.zero_shot)?, get(te.one_shot)?, loss))
 }
 
-/// Builds a model whose parameters live in `params`.
+/// Builds a model whose parameters live in `params`, on the config's device.
 pub fn build_model(cfg: &TrainConfig, params: &Params) -> Result<IcrlModel> {
-    let vb = params.var_builder(&Device::Cpu);
+    let vb = params.var_builder(&cfg.device.open()?);
     Ok(IcrlModel::new(&cfg.model, &cfg.encoder, cfg.env().image_size, vb)?)
 }
 
@@ -115,7 +115,7 @@ fn write_checkpoint(out: &Path, cfg: &TrainConfig, learner: &Learner, params: &P
     let onnx = learner.export_verified(params, cfg, step, &dir)?;
     let weights: HashMap<String, Tensor> = params.tensors().into_iter().collect();
     save_tensors(&weights, &dir.join("weights.safetensors"))?;
-    save_tensors(&opt.state(), &dir.join("optimizer.safetensors"))?;
+    save_tensors(&opt.state()?, &dir.join("optimizer.safetensors"))?;
     let state = StateFile { step, optimizer_t: opt.t, batches_drawn: batches, config: cfg.clone() };
     icrl_env::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(&state).expect("state serialises").as_bytes())?;
     // Only now does the checkpoint become the one to resume from.
@@ -236,9 +236,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     std::fs::write(&probe, b"").map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
     let _ = std::fs::remove_file(&probe);
 
-    let dev = Device::Cpu;
     let params = Params::new(cfg.seed);
     let learner = Learner::build(cfg, &params)?;
+    let dev = learner.device().clone();
     let trained = trainable(&params, cfg);
     let mut opt = AdamW::new(trained.clone(), cfg.optim.clone())?;
     let mut start = 0usize;
@@ -284,7 +284,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
     let bar = crate::progress::step_bar(progress, cfg.steps, "");
     bar.set_position(start as u64);
-    eprintln!("{} ({:?}): {} parameters, {} tokens per sequence", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence());
+    eprintln!("{} ({:?}): {} parameters, {} tokens per sequence, on {}", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence(), cfg.device);
 
     let t0 = Instant::now();
     let mut window = (0.0f64, 0usize);
@@ -337,7 +337,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let done = step + 1;
         let due = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
         if due {
-            let (trz, tro, tez, teo, tl) = evaluate_model(&learner, &s, cfg, done)?;
+            // Evaluation and export on the host (a copy of a GPU's weights).
+            let copy = learner.host_copy(cfg, &params)?;
+            let (host, host_params) = copy.as_ref().map_or((&learner, &params), |(l, p)| (l, p));
+            let (trz, tro, tez, teo, tl) = evaluate_model(host, &s, cfg, done)?;
             let rec = EvalRecord {
                 step: done,
                 train_zero_shot: trz.mean,
@@ -347,8 +350,8 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 test_one_shot_ci: teo.half_width,
                 test_loss_teacher_forced: tl,
                 train_loss: window.0 / window.1.max(1) as f64,
-                test_loss_by_episode: learner.loss_by_episode(&s.test_loss_batch)?,
-                train_loss_by_episode: learner.loss_by_episode(&s.train_loss_batch)?,
+                test_loss_by_episode: host.loss_by_episode(&s.test_loss_batch)?,
+                train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
                 elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
             };
             window = (0.0, 0);
@@ -357,10 +360,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
                 rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
             ));
-            if let Some((name, _)) = params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
+            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
                 return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
             }
-            let onnx = write_checkpoint(out, cfg, &learner, &params, &opt, done, batches)?;
+            let onnx = write_checkpoint(out, cfg, host, host_params, &opt, done, batches)?;
             last = Some((rec, onnx));
             if opts.stop_after.is_some_and(|n| done >= n) {
                 break;
