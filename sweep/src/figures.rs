@@ -175,6 +175,15 @@ fn two_panels(path: &Path, caption: impl Fn(&str) -> String, mut draw: impl FnMu
     Ok(())
 }
 
+/// A record's teacher-forced loss per episode, on held-out or training sequences.
+fn episode_losses(r: &icrl_trainer::train::EvalRecord, held_out: bool) -> &[f64] {
+    if held_out {
+        &r.test_loss_by_episode
+    } else {
+        &r.train_loss_by_episode
+    }
+}
+
 /// Teacher-forced loss per episode position against step, log scale.
 fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
     let mut colours = PointColours::new(plan);
@@ -193,10 +202,9 @@ fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
         colours.new_panel();
         for (_, s) in finished {
             let (colour, name) = colours.of(&s.coords);
-            let by = |r: &icrl_trainer::train::EvalRecord| if pi == 0 { r.test_loss_by_episode.clone() } else { r.train_loss_by_episode.clone() };
-            let k = s.curve.iter().map(|r| by(r).len()).max().unwrap_or(0);
+            let k = s.curve.iter().map(|r| episode_losses(r, pi == 0).len()).max().unwrap_or(0);
             for e in 0..k {
-                let pts: Vec<(f64, f64)> = s.curve.iter().filter_map(|r| by(r).get(e).filter(|v| v.is_finite() && **v > 0.0).map(|v| (r.step as f64, *v))).collect();
+                let pts: Vec<(f64, f64)> = s.curve.iter().filter_map(|r| episode_losses(r, pi == 0).get(e).filter(|v| v.is_finite() && **v > 0.0).map(|v| (r.step as f64, *v))).collect();
                 if e == 0 {
                     let series = chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(|e| err(e.to_string()))?;
                     if let (true, Some(name)) = (text, &name) {

@@ -11,7 +11,8 @@
 //! evaluation with a KV cache), [`pretext`] (the optional encoder
 //! pretraining), [`train`] (the loop), [`export`] (ONNX) and [`plot`]
 //! (curves). [`maml`] holds the MAML baseline, and [`learner`] lets the one
-//! training loop train either (`kind` in the config).
+//! training loop train either (`kind` in the config); [`device`] says where
+//! it runs (the CPU, or a CUDA GPU with the `cuda` feature).
 //!
 //! The CPU kernels behind the training step (issue 5) are in [`kernels`],
 //! each with a hand-written backward checked against candle's composite

@@ -123,15 +123,17 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
     let (_, past) = model.decode(&tok.narrow(1, 0, p)?, None, false)?;
     let (actions, present) = model.decode(&tok.narrow(1, p, t)?, Some(&past), false)?;
     let flat = |x: &Tensor| -> Result<Vec<f32>> { Ok(x.flatten_all()?.to_vec1()?) };
-    let mut inputs: Named = vec![
-        ("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec()),
+    // In the graph's input order: the image, the dynamics where the model
+    // reads them, then the new tokens.
+    let mut inputs: Named = vec![("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec())];
+    if model.reads_dynamics() {
+        inputs.push((icrl_env::contract::DYNAMICS.into(), vec![1, icrl_env::DYNAMICS_DIM], dynamics.to_vec()));
+    }
+    inputs.extend([
         ("token_features".into(), vec![1, t, icrl_env::OBS_DIM], flat(&ft.narrow(1, p, t)?)?),
         ("token_is_image".into(), vec![1, t, 1], flat(&it.narrow(1, p, t)?)?),
         ("token_image_embedding".into(), vec![1, t, c], flat(&et.narrow(1, p, t)?)?),
-    ];
-    if model.reads_dynamics() {
-        inputs.insert(1, (icrl_env::contract::DYNAMICS.into(), vec![1, icrl_env::DYNAMICS_DIM], dynamics.to_vec()));
-    }
+    ]);
     let mut outputs: Named = vec![("image_embedding".into(), vec![1, c], emb_v)];
     for (i, ((pk, pv), (k, v))) in past.iter().zip(&present).enumerate() {
         inputs.push((format!("past_key_values.{i}.key"), pk.dims().to_vec(), flat(pk)?));
