@@ -259,12 +259,9 @@ impl CustomOp1 for TrunkBackward {
         for (i, l) in p.layers.iter().enumerate().rev() {
             let Some(mut d) = d_acts[i + 1].take() else { candle_core::bail!("{}: activation {} has no gradient", self.name(), i + 1) };
             // Through the ReLU: only where the output was positive.
+            // A select, not a conditional store, so that it vectorises.
             d.par_chunks_mut(16 * 1024).zip(saved.acts[i + 1].par_chunks(16 * 1024)).for_each(|(g, y)| {
-                g.iter_mut().zip(y).for_each(|(gv, yv)| {
-                    if *yv <= 0.0 {
-                        *gv = 0.0
-                    }
-                })
+                g.iter_mut().zip(y).for_each(|(gv, yv)| *gv = if *yv > 0.0 { *gv } else { 0.0 })
             });
             if let Some(r) = l.residual {
                 match &mut d_acts[r] {
