@@ -61,6 +61,16 @@ const TAIL_LINES: usize = 12;
 /// How often the running points' progress is printed when stderr is not a terminal.
 const STATUS_EVERY: Duration = Duration::from_secs(30);
 
+/// An ETA as text; "unknown" when it is beyond any real run (the rate
+/// estimate after the sweep was paused, or before any progress).
+fn eta_text(eta: Duration) -> String {
+    if eta > Duration::from_secs(30 * 24 * 3600) {
+        "unknown (no recent progress)".into()
+    } else {
+        indicatif::HumanDuration(eta).to_string()
+    }
+}
+
 fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -128,7 +138,7 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
             for r in &running {
                 eprintln!("  {}: {}/{} steps, {:.1} steps/s", plan.points[r.point].id, r.bar.position(), r.bar.length().unwrap_or(0), r.bar.per_sec());
             }
-            eprintln!("  sweep: {ended}/{to_run} points, {}/{total_steps} steps, ETA {}", overall.position(), indicatif::HumanDuration(overall.eta()));
+            eprintln!("  sweep: {ended}/{to_run} points, {}/{total_steps} steps, ETA {}", overall.position(), eta_text(overall.eta()));
         }
         let mut i = 0;
         while i < running.len() {
@@ -243,4 +253,16 @@ fn spawn(plan: &Plan, p: &Point, threads: usize, exe: &Path, bar: ProgressBar) -
         }
     });
     Ok(Running { point: p.index, child, reader, tail, bar, started: Instant::now() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_eta_beyond_any_run_reads_unknown() {
+        assert_eq!(eta_text(Duration::from_secs(u64::MAX / 4)), "unknown (no recent progress)");
+        let soon = eta_text(Duration::from_secs(125));
+        assert!(soon.contains("minute"), "{soon}");
+    }
 }
