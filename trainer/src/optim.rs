@@ -46,12 +46,17 @@ const CHUNK: usize = 16 * 1024;
 /// The global L2 norm of a list of gradients.
 pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     let mut total = 0f64;
+    // A GPU's sums stay there until one read at the end (one device sync, not one per parameter).
+    let mut on_device = Vec::new();
     for g in grads.iter().flatten() {
-        total += if g.device().is_cpu() {
-            with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?
+        if g.device().is_cpu() {
+            total += with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?;
         } else {
-            g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64
-        };
+            on_device.push(g.sqr()?.sum_all()?);
+        }
+    }
+    if !on_device.is_empty() {
+        total += Tensor::stack(&on_device, 0)?.sum_all()?.to_scalar::<f32>()? as f64;
     }
     Ok(total.sqrt())
 }
