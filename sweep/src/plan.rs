@@ -77,15 +77,34 @@ fn override_arg(key: &str, v: &toml::Value) -> String {
     format!("{key}={v}")
 }
 
+/// Whether expanding a plan checks that the points' data folder exists.
+#[derive(Debug, Clone, Copy)]
+enum DataFolder {
+    Required,
+    NotNeeded,
+}
+
 impl Plan {
     /// Reads and expands `file`; relative paths in it start from `root`.
+    /// Every point's configuration is validated, its data folder included.
     pub fn load(file: &Path, root: &Path) -> Result<Plan> {
-        let sweep = SweepFile::read(file)?;
-        Plan::expand(sweep, file, root)
+        Plan::expand(SweepFile::read(file)?, file, root)
+    }
+
+    /// [`Plan::load`] for commands that only read finished results (`plan`,
+    /// `report`): the points' settings are validated, but an Omniglot
+    /// sweep's data folder need not be there.
+    pub fn load_for_reading(file: &Path, root: &Path) -> Result<Plan> {
+        Plan::expand_checking(SweepFile::read(file)?, file, root, DataFolder::NotNeeded)
     }
 
     /// Expands a parsed sweep file and validates every point's configuration.
     pub fn expand(sweep: SweepFile, file: &Path, root: &Path) -> Result<Plan> {
+        Plan::expand_checking(sweep, file, root, DataFolder::Required)
+    }
+
+    /// [`Plan::expand`], checking the data folder or not.
+    fn expand_checking(sweep: SweepFile, file: &Path, root: &Path, data: DataFolder) -> Result<Plan> {
         let origin = file.display().to_string();
         let bad = |reason: String| Error::Sweep { file: origin.clone(), reason };
         let base = match &sweep.base {
@@ -171,7 +190,14 @@ impl Plan {
                 return Err(bad(format!("points {other} and {index} have the same id {id}: give the [[point]] entries distinct ids or the axes distinct values")));
             }
             let args: Vec<String> = overrides.iter().map(|(k, v)| override_arg(k, v)).collect();
-            let config = base.with_overrides(&args).map_err(|e| bad(format!("point {index} ({id}): {e}")))?;
+            let config = base
+                .with_overrides_unvalidated(&args)
+                .and_then(|c| match data {
+                    DataFolder::Required => c.validate(),
+                    DataFolder::NotNeeded => c.validate_settings(),
+                }
+                .map(|()| c))
+                .map_err(|e| bad(format!("point {index} ({id}): {e}")))?;
             if config.kind != ModelKind::Icrl {
                 return Err(bad(format!("point {index} ({id}): kind = maml; a sweep evaluates ICRL policies (MAML: icrl-run maml)")));
             }
@@ -233,6 +259,21 @@ mod tests {
 
     fn plan(text: &str) -> Result<Plan> {
         Plan::expand(SweepFile::parse(text, "t.toml")?, Path::new("t.toml"), Path::new("."))
+    }
+
+    #[test]
+    fn reading_results_needs_no_data_folder() {
+        let sweep = |extra: &str| format!("name = \"t\"\n[set]\n\"data.corpus.source\" = \"omniglot\"\n\"data.corpus.omniglot_dir\" = \"/nonexistent/omniglot\"\n{extra}[grid]\nseed = [0]\n");
+        let text = sweep("");
+        let text = text.as_str();
+        let err = plan(text).unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/omniglot"), "{err}");
+        let p = Plan::expand_checking(SweepFile::parse(text, "t.toml").unwrap(), Path::new("t.toml"), Path::new("."), DataFolder::NotNeeded).unwrap();
+        assert_eq!(p.points.len(), 1);
+        // Settings are still judged.
+        let bad = sweep("\"model.n_embd\" = 65\n");
+        let err = Plan::expand_checking(SweepFile::parse(&bad, "t.toml").unwrap(), Path::new("t.toml"), Path::new("."), DataFolder::NotNeeded).unwrap_err().to_string();
+        assert!(err.contains("not divisible"), "{err}");
     }
 
     #[test]

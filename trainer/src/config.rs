@@ -367,8 +367,16 @@ impl TrainConfig {
         toml::from_str(&text).map_err(|e| Error::Config(format!("overrides: {e}")))
     }
 
-    /// Rejects impossible values with a message naming the field.
+    /// Rejects impossible values with a message naming the field, and an
+    /// Omniglot source whose data folder is not there.
     pub fn validate(&self) -> Result<()> {
+        self.validate_settings()?;
+        self.check_data_folder()
+    }
+
+    /// [`TrainConfig::validate`] without looking for the data folder: what a
+    /// program that only reads finished results (a sweep's report) needs.
+    pub fn validate_settings(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
         self.device.check_built()?;
         let m = &self.model;
@@ -427,10 +435,16 @@ impl TrainConfig {
         }
         self.data.env.validate().map_err(Error::from)?;
         self.data.sequence.validate().map_err(Error::from)?;
+        Ok(())
+    }
+
+    /// An Omniglot source must name a folder that exists (`OMNIGLOT_DIR` or
+    /// `data.corpus.omniglot_dir`); the synthetic source needs none.
+    fn check_data_folder(&self) -> Result<()> {
         if self.data.corpus.source == icrl_env::SourceKind::Omniglot {
             let dir = self.data.corpus.omniglot_path().map_err(Error::from)?;
             if !dir.is_dir() {
-                return bad(format!("the Omniglot folder {} does not exist", dir.display()));
+                return Err(Error::Config(format!("the Omniglot folder {} does not exist", dir.display())));
             }
         }
         Ok(())
@@ -463,6 +477,10 @@ mod tests {
         assert!(err(&["data.n=0"]).contains("at least 1"));
         assert!(err(&["model.unknown=1"]).contains("unknown field"));
         assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""]).contains("/nonexistent"));
+        // Reading results needs the settings only, not the data folder.
+        let cfg = TrainConfig::default().with_overrides_unvalidated(&["data.corpus.source=omniglot".into(), "data.corpus.omniglot_dir=\"/nonexistent\"".into()]).unwrap();
+        cfg.validate_settings().unwrap();
+        assert!(cfg.validate().unwrap_err().to_string().contains("/nonexistent"));
         assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
         assert!(err(&["data.sequence.input_noise_max=2.0"]).contains("input_noise_max"));
         assert!(err(&["model.action_bins=1"]).contains("action_bins"));

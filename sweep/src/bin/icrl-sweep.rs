@@ -124,6 +124,11 @@ fn load(c: &Common) -> anyhow::Result<Plan> {
     Ok(Plan::load(&c.file, &c.root)?)
 }
 
+/// [`load`] for the commands that only read results: no data folder needed.
+fn load_for_reading(c: &Common) -> anyhow::Result<Plan> {
+    Ok(Plan::load_for_reading(&c.file, &c.root)?)
+}
+
 fn main() -> ExitCode {
     icrl_trainer::process::configure(); // before any thread starts
     match run(Cli::parse()) {
@@ -139,7 +144,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Cmd::Plan { common, json } => {
-            let plan = load(&common)?;
+            let plan = load_for_reading(&common)?;
             let mut rows = Vec::new();
             for p in &plan.points {
                 let status = match icrl_sweep::summary::read(&plan, p) {
@@ -235,7 +240,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Report { common } => {
-            let plan = load(&common)?;
+            let plan = load_for_reading(&common)?;
             let (report, files) = icrl_sweep::report::write(&plan)?;
             eprintln!("{}: {} of {} points finished, {} failed, {} missing", report.sweep, report.done, report.points, report.failed.len(), report.missing.len());
             for (id, e) in &report.failed {
