@@ -4,7 +4,8 @@
 //!
 //! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both|step] [rounds]`
 //! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`;
-//! `step` times the whole objective instead). Set `STEP_PARTS_MAIN_THREAD=1`
+//! `step` times the whole objective instead; `attention` times one layer's
+//! fused causal attention on the decoder's shapes). Set `STEP_PARTS_MAIN_THREAD=1`
 //! to call the kernels from the main thread rather than from a rayon worker,
 //! and `CANDLE_BARRIER_POOL_SPIN_LIMIT` or `MIMALLOC_PURGE_DELAY` to override
 //! `icrl_trainer::process::configure`.
@@ -76,6 +77,20 @@ fn run() -> anyhow::Result<()> {
         let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
         let both = median_ms(v.iter().map(|t| t.0 + t.1).collect());
         println!("{preset}: whole objective forward {f:.1} ms, backward {bw:.1} ms, both {both:.1} ms (median of {rounds})");
+        return Ok(());
+    }
+    if part == "attention" {
+        // One layer's fused causal attention, forward and backward, on the batch's packed qkv.
+        let qkv = candle_core::Var::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), 3 * cfg.model.n_embd), &dev)?;
+        let mut v = Vec::new();
+        for round in 0..=rounds {
+            let t = time_pass(|| icrl_trainer::kernels::attention::causal_attention(qkv.as_tensor(), cfg.model.n_head))?;
+            if round > 0 {
+                v.push(t);
+            }
+        }
+        let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+        println!("{preset}: attention of one layer forward {f:.2} ms, backward {bw:.2} ms (median of {rounds}; x {} layers)", cfg.model.n_layer);
         return Ok(());
     }
     let (mut enc, mut dec) = (Vec::new(), Vec::new());

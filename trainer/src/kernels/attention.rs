@@ -1,32 +1,31 @@
 //! Fused causal self-attention for the full-sequence (training) pass
-//! (issue 5): `qkv (B, T, 3C) -> y (B, T, C)` in one custom op.
+//! (issues 5 and 15): `qkv (B, T, 3C) -> y (B, T, C)` in one custom op.
 //!
 //! candle's composite version splits the heads into contiguous copies, runs
 //! the two batched products, scales, adds the mask, takes the softmax and
 //! transposes back, each a separate node with its own allocation and backward
-//! pass. Here every (sequence, head) pair runs its products as strided GEMMs
-//! straight on the packed `qkv` rows, the causal mask and softmax in place,
-//! and writes `y` in its final `(B, T, C)` layout. The backward pass
-//! recomputes the attention weights (as flash attention does) instead of
-//! keeping a `(B, h, T, T)` tensor alive between the passes.
+//! pass. Here every (sequence, head) pair is one task on one thread: its
+//! queries, keys and values are gathered into small zero-padded matrices
+//! (`T` rounded up to 16 rows, the head width to 16 columns, so that they sit
+//! in L1/L2), and three register-tiled kernels ([`scores`], [`weights_times`],
+//! [`weights_t_times`]) compute every product of the forward and backward
+//! pass, each tile skipping the keys its queries cannot see. The tiles are
+//! `R` rows by 16 lanes, one body compiled for AVX-512 (8 rows: eight zmm
+//! accumulators), AVX2 + FMA (4 rows: eight ymm) and portable code, chosen
+//! by [`Isa::active`]. On the decoder's shapes (head width 16 or 32, about
+//! 100 tokens) the `gemm` crate's general products spent more time packing
+//! and dispatching than multiplying (docs/PERFORMANCE.md). The backward uses
+//! the weights the forward kept, or recomputes them (as flash attention
+//! does) instead of keeping a `(B, h, T, T)` tensor alive.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::kernels::dense::{gemm, View};
 use crate::kernels::buffers::f32_slice;
+use crate::kernels::isa::Isa;
 
-/// Causal softmax of each row of the `t x t` scores in place: row `i` keeps
-/// keys `0..=i`, the rest become 0.
-fn causal_softmax(s: &mut [f32], t: usize) {
-    for (i, row) in s.chunks_mut(t).enumerate() {
-        let (live, masked) = row.split_at_mut(i + 1);
-        let m = live.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let inv = 1.0 / crate::kernels::vector_math::exp_shifted(live, m);
-        live.iter_mut().for_each(|v| *v *= inv);
-        masked.fill(0.0);
-    }
-}
+/// Lanes of a tile row: one AVX-512 register, two AVX2 ones.
+const W: usize = 16;
 
 /// Shapes of one call: `B` sequences of `T` tokens, `h` heads of `hd` each.
 #[derive(Debug, Clone, Copy)]
@@ -52,49 +51,422 @@ impl Dims {
         if heads == 0 || *c3 % (3 * heads) != 0 {
             candle_core::bail!("causal attention: {c3} packed features are not 3 x {heads} heads");
         }
-        let c = c3 / 3;
-        let hd = c / heads;
-        Ok((*b, Self { t: *t, c, heads, hd, scale: 1.0 / (hd as f32).sqrt() }))
+        Self::new(*t, c3 / 3, heads).map(|d| (*b, d))
     }
 
-    fn q(&self, head: usize) -> View {
-        View::rows(head * self.hd, 3 * self.c)
+    /// Tokens rounded up to whole tiles (a multiple of 16, so of every `R`).
+    fn tp(&self) -> usize {
+        self.t.div_ceil(W) * W
     }
 
-    fn k(&self, head: usize) -> View {
-        View::rows(self.c + head * self.hd, 3 * self.c)
+    /// The head width rounded up to whole lanes.
+    fn hp(&self) -> usize {
+        self.hd.div_ceil(W) * W
     }
 
-    fn v(&self, head: usize) -> View {
-        View::rows(2 * self.c + head * self.hd, 3 * self.c)
-    }
-
-    /// The head's columns of a `(T, C)` output or gradient.
-    fn out(&self, head: usize) -> View {
-        View::rows(head * self.hd, self.c)
-    }
-
-    /// The attention weights `P = softmax(scale Q K^T + mask)` of one head,
-    /// 0 right of the diagonal. Only the scores a query block can see are
-    /// computed (see [`causal_blocks`]).
-    fn weights(&self, qkv: &[f32], head: usize, p: &mut [f32]) {
-        let (t, sq) = (self.t, View::rows(0, self.t));
-        for (r0, r1) in causal_blocks(t) {
-            gemm(r1 - r0, r1, self.hd, p, sq.at(r0, 0), qkv, self.q(head).at(r0, 0), qkv, self.k(head).t(), self.scale, false);
-        }
-        causal_softmax(p, t);
+    /// Values of one head's kept weights: `tp x tp`.
+    fn weights_len(&self) -> usize {
+        self.tp() * self.tp()
     }
 }
 
-/// Query rows per block of the causal products.
-const CAUSAL_BLOCK: usize = 32;
+/// One (sequence, head) task's padded matrices, zero outside the head's
+/// `T x hd` values (the padding is never written, so it stays zero across
+/// the heads and sequences a thread runs).
+struct Scratch {
+    /// Queries times the scale, `tp x hp`.
+    q: Vec<f32>,
+    /// Keys, `tp x hp`, and transposed, `hp x tp`.
+    k: Vec<f32>,
+    kt: Vec<f32>,
+    /// Values, `tp x hp`, and transposed, `hp x tp`.
+    v: Vec<f32>,
+    vt: Vec<f32>,
+    /// The head's output gradient, `tp x hp`.
+    g: Vec<f32>,
+    /// Weights (when not kept) and their gradient, `tp x tp`.
+    p: Vec<f32>,
+    dp: Vec<f32>,
+    /// A product's output, `tp x hp`.
+    out: Vec<f32>,
+}
 
-/// The query blocks `[r0, r1)` of a `t`-token sequence. Block `[r0, r1)`
-/// sees keys `0..r1` only, so its products skip the masked columns `r1..t`
-/// (and, transposed, a key block `[c0, c1)` is seen by queries `c0..t`
-/// only): about 64% of the full products at 104 tokens.
-fn causal_blocks(t: usize) -> impl Iterator<Item = (usize, usize)> {
-    (0..t).step_by(CAUSAL_BLOCK).map(move |r0| (r0, (r0 + CAUSAL_BLOCK).min(t)))
+impl Scratch {
+    fn new(d: Dims) -> Self {
+        let (th, tt) = (d.tp() * d.hp(), d.tp() * d.tp());
+        let z = |n: usize| vec![0f32; n];
+        Self { q: z(th), k: z(th), kt: z(th), v: z(th), vt: z(th), g: z(th), p: z(tt), dp: z(tt), out: z(th) }
+    }
+}
+
+/// Sixteen `f32` lanes: one AVX-512 register, two AVX2 ones, or an array
+/// (portable code). Every method is `unsafe`: the CPU must have the level
+/// the implementation is for.
+trait Lanes: Copy {
+    unsafe fn zero() -> Self;
+    unsafe fn splat(x: f32) -> Self;
+    /// Loads 16 values from `p`.
+    unsafe fn load(p: *const f32) -> Self;
+    /// Stores the 16 values at `p`.
+    unsafe fn store(self, p: *mut f32);
+    /// `self + a * b`, fused where the level has FMA.
+    unsafe fn fma(self, a: Self, b: Self) -> Self;
+}
+
+#[derive(Clone, Copy)]
+struct Portable([f32; W]);
+
+impl Lanes for Portable {
+    #[inline(always)]
+    unsafe fn zero() -> Self {
+        Self([0.0; W])
+    }
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> Self {
+        Self([x; W])
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        Self(unsafe { p.cast::<[f32; W]>().read_unaligned() })
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        unsafe { p.cast::<[f32; W]>().write_unaligned(self.0) }
+    }
+    #[inline(always)]
+    unsafe fn fma(self, a: Self, b: Self) -> Self {
+        Self(std::array::from_fn(|l| self.0[l] + a.0[l] * b.0[l]))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx512(__m512);
+
+    impl Lanes for Avx512 {
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn zero() -> Self {
+            Self(_mm512_setzero_ps())
+        }
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn splat(x: f32) -> Self {
+            Self(_mm512_set1_ps(x))
+        }
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn load(p: *const f32) -> Self {
+            Self(unsafe { _mm512_loadu_ps(p) })
+        }
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm512_storeu_ps(p, self.0) }
+        }
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn fma(self, a: Self, b: Self) -> Self {
+            Self(_mm512_fmadd_ps(a.0, b.0, self.0))
+        }
+    }
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx2(__m256, __m256);
+
+    impl Lanes for Avx2 {
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn zero() -> Self {
+            Self(_mm256_setzero_ps(), _mm256_setzero_ps())
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn splat(x: f32) -> Self {
+            Self(_mm256_set1_ps(x), _mm256_set1_ps(x))
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { Self(_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))) }
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe {
+                _mm256_storeu_ps(p, self.0);
+                _mm256_storeu_ps(p.add(8), self.1);
+            }
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fma(self, a: Self, b: Self) -> Self {
+            Self(_mm256_fmadd_ps(a.0, b.0, self.0), _mm256_fmadd_ps(a.1, b.1, self.1))
+        }
+    }
+}
+
+/// `out[i][j] = a[i] . bt[:, j]` (`a: tp x hp`, `bt: hp x tp`, `out: tp x tp`)
+/// for the keys each block of `R` queries can see: `j` below the block's
+/// last row + 1, rounded up to 16. Other entries are left as they are.
+///
+/// # Safety
+/// The CPU must have `S`'s level.
+#[inline(always)]
+unsafe fn scores<S: Lanes, const R: usize>(a: &[f32], bt: &[f32], out: &mut [f32], d: Dims) {
+    let (tp, hp) = (d.tp(), d.hp());
+    assert!(a.len() >= tp * hp && bt.len() >= hp * tp && out.len() >= tp * tp);
+    let (a, bt, out) = (a.as_ptr(), bt.as_ptr(), out.as_mut_ptr());
+    for i0 in (0..d.t).step_by(R) {
+        for jc in (0..(i0 + R).min(d.t)).step_by(W) {
+            // SAFETY: rows i0 + r < tp (tp is a multiple of 16, so of R),
+            // columns jc + 16 <= tp and k < hp stay inside the asserted lengths.
+            unsafe {
+                let mut acc = [S::zero(); R];
+                for k in 0..hp {
+                    let b = S::load(bt.add(k * tp + jc));
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        *acc = acc.fma(S::splat(*a.add((i0 + r) * hp + k)), b);
+                    }
+                }
+                for (r, acc) in acc.iter().enumerate() {
+                    acc.store(out.add((i0 + r) * tp + jc));
+                }
+            }
+        }
+    }
+}
+
+/// `out[i] = sum_j w[i][j] b[j]` (`w: tp x tp`, zero right of the diagonal;
+/// `b, out: tp x hp`) over the keys `j` each block of `R` queries can see.
+///
+/// # Safety
+/// The CPU must have `S`'s level.
+#[inline(always)]
+unsafe fn weights_times<S: Lanes, const R: usize>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
+    let (tp, hp) = (d.tp(), d.hp());
+    assert!(w.len() >= tp * tp && b.len() >= tp * hp && out.len() >= tp * hp);
+    let (w, b, out) = (w.as_ptr(), b.as_ptr(), out.as_mut_ptr());
+    for i0 in (0..d.t).step_by(R) {
+        for hc in (0..hp).step_by(W) {
+            // SAFETY: rows i0 + r < tp, keys j < t and columns hc + 16 <= hp.
+            unsafe {
+                let mut acc = [S::zero(); R];
+                for j in 0..(i0 + R).min(d.t) {
+                    let bv = S::load(b.add(j * hp + hc));
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        *acc = acc.fma(S::splat(*w.add((i0 + r) * tp + j)), bv);
+                    }
+                }
+                for (r, acc) in acc.iter().enumerate() {
+                    acc.store(out.add((i0 + r) * hp + hc));
+                }
+            }
+        }
+    }
+}
+
+/// `out[j] = sum_i w[i][j] b[i]` (`w^T b`; `w: tp x tp`, zero right of the
+/// diagonal; `b, out: tp x hp`) over the queries `i >= j` that see key `j`.
+///
+/// # Safety
+/// The CPU must have `S`'s level.
+#[inline(always)]
+unsafe fn weights_t_times<S: Lanes, const R: usize>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
+    let (tp, hp) = (d.tp(), d.hp());
+    assert!(w.len() >= tp * tp && b.len() >= tp * hp && out.len() >= tp * hp);
+    let (w, b, out) = (w.as_ptr(), b.as_ptr(), out.as_mut_ptr());
+    for j0 in (0..d.t).step_by(R) {
+        for hc in (0..hp).step_by(W) {
+            // SAFETY: queries i < t, keys j0 + r < tp and columns hc + 16 <= hp.
+            unsafe {
+                let mut acc = [S::zero(); R];
+                for i in j0..d.t {
+                    let bv = S::load(b.add(i * hp + hc));
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        *acc = acc.fma(S::splat(*w.add(i * tp + j0 + r)), bv);
+                    }
+                }
+                for (r, acc) in acc.iter().enumerate() {
+                    acc.store(out.add((j0 + r) * hp + hc));
+                }
+            }
+        }
+    }
+}
+
+/// Copies the `T x hd` head matrix at column `col` of rows of `stride`
+/// values into `dst` (`tp x hp`), times `scale`.
+#[inline(always)]
+fn gather(src: &[f32], col: usize, stride: usize, d: Dims, dst: &mut [f32], scale: f32) {
+    for (row, out) in src.chunks_exact(stride).take(d.t).zip(dst.chunks_exact_mut(d.hp())) {
+        for (o, &v) in out[..d.hd].iter_mut().zip(&row[col..col + d.hd]) {
+            *o = v * scale;
+        }
+    }
+}
+
+/// As [`gather`], transposed: into `dst` (`hp x tp`), unscaled. Kept out
+/// of line, in the baseline instruction set: where AVX-512 is enabled the
+/// compiler turns the strided stores (or loads) into scatters (gathers),
+/// which on these cores are slower than the scalar moves.
+#[inline(never)]
+fn gather_transposed(src: &[f32], col: usize, stride: usize, d: Dims, dst: &mut [f32]) {
+    for (k, out) in dst.chunks_exact_mut(d.tp()).take(d.hd).enumerate() {
+        for (o, row) in out[..d.t].iter_mut().zip(src.chunks_exact(stride)) {
+            *o = row[col + k];
+        }
+    }
+}
+
+/// Writes the first `T x hd` values of `src` (`tp x hp`) times `scale` to
+/// column `col` of rows of `stride` values in `dst`.
+#[inline(always)]
+fn scatter(src: &[f32], d: Dims, dst: &mut [f32], col: usize, stride: usize, scale: f32) {
+    for (i, row) in dst.chunks_exact_mut(stride).take(d.t).enumerate() {
+        for (o, &v) in row[col..col + d.hd].iter_mut().zip(&src[i * d.hp()..][..d.hd]) {
+            *o = v * scale;
+        }
+    }
+}
+
+/// Causal softmax of the first `T` rows of `tp x tp` scores in place:
+/// row `i` keeps keys `0..=i`, the rest of the row becomes 0. The masked
+/// keys up to the next multiple of 16 enter the exponentials as `-inf`
+/// (so as 0), which keeps every row on whole vectors.
+#[inline(always)]
+fn causal_softmax(isa: Isa, s: &mut [f32], d: Dims) {
+    for (i, row) in s.chunks_exact_mut(d.tp()).take(d.t).enumerate() {
+        let (live, whole) = (i + 1, (i + 1).div_ceil(W) * W);
+        let m = crate::kernels::vector_math::max_lanes(&row[..live]);
+        row[live..whole].fill(f32::NEG_INFINITY);
+        let (vectors, masked) = row.split_at_mut(whole);
+        let inv = 1.0 / crate::kernels::vector_math::exp_shifted_on(isa, vectors, m);
+        vectors.iter_mut().for_each(|v| *v *= inv);
+        masked.fill(0.0);
+    }
+}
+
+/// The weights `P = softmax(scale Q K^T + mask)` of one head into `p`
+/// (`tp x tp`), from the scaled queries `q` and the transposed keys `kt`.
+///
+/// # Safety
+/// The CPU must have `S`'s level (as for the bodies below).
+#[inline(always)]
+unsafe fn head_weights<S: Lanes, const R: usize>(isa: Isa, q: &[f32], kt: &[f32], p: &mut [f32], d: Dims) {
+    unsafe { scores::<S, R>(q, kt, p, d) };
+    causal_softmax(isa, p, d);
+}
+
+/// The forward pass of one sequence: `y (T, C)` from `x (T, 3C)`, the
+/// weights of head `h` kept at `kept[h * tp * tp..]` when given.
+#[inline(always)]
+unsafe fn forward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], y: &mut [f32], mut kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+    let (c3, n) = (3 * d.c, d.weights_len());
+    for head in 0..d.heads {
+        let col = head * d.hd;
+        gather(x, col, c3, d, &mut scr.q, d.scale);
+        gather_transposed(x, d.c + col, c3, d, &mut scr.kt);
+        gather(x, 2 * d.c + col, c3, d, &mut scr.v, 1.0);
+        let p = match kept.as_deref_mut() {
+            Some(k) => &mut k[head * n..][..n],
+            None => &mut scr.p[..],
+        };
+        unsafe { head_weights::<S, R>(isa, &scr.q, &scr.kt, p, d) };
+        unsafe { weights_times::<S, R>(p, &scr.v, &mut scr.out, d) };
+        scatter(&scr.out, d, y, col, d.c, 1.0);
+    }
+}
+
+/// The backward pass of one sequence: `dx (T, 3C)` from `x (T, 3C)` and
+/// `g (T, C)`, with the heads' kept weights or recomputing them. With
+/// `P`, `G = dY`: `dV = P^T G`, `dP = G V^T`, `dS = P * (dP - rowsum(dP * P))`,
+/// `dQ = scale dS K`, `dK = dS^T (scale Q)`.
+#[inline(always)]
+unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+    let (c3, n, tp) = (3 * d.c, d.weights_len(), d.tp());
+    for head in 0..d.heads {
+        let col = head * d.hd;
+        gather(x, col, c3, d, &mut scr.q, d.scale);
+        gather(x, d.c + col, c3, d, &mut scr.k, 1.0);
+        gather_transposed(x, 2 * d.c + col, c3, d, &mut scr.vt);
+        gather(g, col, d.c, d, &mut scr.g, 1.0);
+        let p: &[f32] = match kept {
+            Some(k) => &k[head * n..][..n],
+            None => {
+                gather_transposed(x, d.c + col, c3, d, &mut scr.kt);
+                unsafe { head_weights::<S, R>(isa, &scr.q, &scr.kt, &mut scr.p, d) };
+                &scr.p
+            }
+        };
+        unsafe { weights_t_times::<S, R>(p, &scr.g, &mut scr.out, d) };
+        scatter(&scr.out, d, dx, 2 * d.c + col, c3, 1.0);
+        unsafe { scores::<S, R>(&scr.g, &scr.vt, &mut scr.dp, d) };
+        for (i, (pr, dr)) in p.chunks_exact(tp).zip(scr.dp.chunks_exact_mut(tp)).take(d.t).enumerate() {
+            let (live, masked) = dr.split_at_mut(i + 1);
+            let dot = crate::kernels::vector_math::dot_lanes(&pr[..i + 1], live);
+            live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
+            masked.fill(0.0);
+        }
+        unsafe { weights_times::<S, R>(&scr.dp, &scr.k, &mut scr.out, d) };
+        scatter(&scr.out, d, dx, col, c3, d.scale);
+        unsafe { weights_t_times::<S, R>(&scr.dp, &scr.q, &mut scr.out, d) };
+        scatter(&scr.out, d, dx, d.c + col, c3, 1.0);
+    }
+}
+
+/// [`forward_body`] compiled for `isa` (a level the CPU has).
+fn forward_seq(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+        unsafe fn wide(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+            // SAFETY: this function runs only where the CPU has the level.
+            unsafe { forward_body::<x86::Avx512, 8>(isa, x, y, kept, scr, d) }
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn narrow(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+            // SAFETY: this function runs only where the CPU has the level.
+            unsafe { forward_body::<x86::Avx2, 4>(isa, x, y, kept, scr, d) }
+        }
+        // SAFETY: the caller names a level the CPU has.
+        match isa {
+            Isa::Avx512 => return unsafe { wide(isa, x, y, kept, scr, d) },
+            Isa::Avx2 => return unsafe { narrow(isa, x, y, kept, scr, d) },
+            Isa::Portable => {}
+        }
+    }
+    // SAFETY: portable code runs on every CPU.
+    unsafe { forward_body::<Portable, 4>(isa, x, y, kept, scr, d) }
+}
+
+/// [`backward_body`] compiled for `isa` (a level the CPU has).
+fn backward_seq(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+        unsafe fn wide(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+            // SAFETY: this function runs only where the CPU has the level.
+            unsafe { backward_body::<x86::Avx512, 8>(isa, x, g, dx, kept, scr, d) }
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn narrow(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+            // SAFETY: this function runs only where the CPU has the level.
+            unsafe { backward_body::<x86::Avx2, 4>(isa, x, g, dx, kept, scr, d) }
+        }
+        // SAFETY: the caller names a level the CPU has.
+        match isa {
+            Isa::Avx512 => return unsafe { wide(isa, x, g, dx, kept, scr, d) },
+            Isa::Avx2 => return unsafe { narrow(isa, x, g, dx, kept, scr, d) },
+            Isa::Portable => {}
+        }
+    }
+    // SAFETY: portable code runs on every CPU.
+    unsafe { backward_body::<Portable, 4>(isa, x, g, dx, kept, scr, d) }
 }
 
 struct CausalAttention {
@@ -126,8 +498,6 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
         "fused-causal-attention-backward"
     }
 
-    /// With `P` recomputed and `G = dY`: `dV = P^T G`, `dP = G V^T`,
-    /// `dS = P * (dP - rowsum(dP * P))`, `dQ = scale dS K`, `dK = scale dS^T Q`.
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (qkv, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let (b, d) = Dims::of(l1, self.heads)?;
@@ -139,81 +509,52 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
 }
 
 /// `y (B, T, C)` from packed `qkv (B, T, 3C)`, one sequence per task; with
-/// `keep`, also the attention weights `(B, h, T, T)` for
-/// [`attention_backward`].
+/// `keep`, also the attention weights for [`attention_backward`]
+/// (`(B, h, tp, tp)`, `T` padded to a multiple of 16, zero outside the
+/// causal `T x T` triangle).
 pub(crate) fn attention_forward(qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, Option<Vec<f32>>) {
-    let (t, sq) = (d.t, View::rows(0, d.t));
-    if t * d.c == 0 {
+    attention_forward_on(Isa::active(), qkv, d, keep)
+}
+
+fn attention_forward_on(isa: Isa, qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, Option<Vec<f32>>) {
+    assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
+    if d.t * d.c == 0 {
         return (Vec::new(), keep.then(Vec::new));
     }
-    let b = qkv.len() / (t * 3 * d.c);
-    let mut y = vec![0f32; qkv.len() / 3];
-    let mut kept = keep.then(|| vec![0f32; b * d.heads * t * t]);
-    // `p` holds the weights of every head at `head * stride` (kept), or of one
-    // head at a time (stride 0, a scratch buffer reused across heads).
-    let work = |y: &mut [f32], x: &[f32], p: &mut [f32], stride: usize| {
-        for head in 0..d.heads {
-            let p = &mut p[head * stride..][..t * t];
-            d.weights(x, head, p);
-            for (r0, r1) in causal_blocks(t) {
-                gemm(r1 - r0, d.hd, r1, y, d.out(head).at(r0, 0), p, sq.at(r0, 0), x, d.v(head), 1.0, false);
-            }
-        }
-    };
-    let chunks = y.par_chunks_mut(t * d.c).zip(qkv.par_chunks(t * 3 * d.c));
+    let b = qkv.len() / (d.t * 3 * d.c);
+    let per_seq = d.heads * d.weights_len();
+    let mut y = vec![0f32; b * d.t * d.c];
+    let mut kept = keep.then(|| vec![0f32; b * per_seq]);
+    // One split per thread: each split builds its own scratch.
+    let per_thread = b.div_ceil(rayon::current_num_threads());
+    let chunks = y.par_chunks_mut(d.t * d.c).zip(qkv.par_chunks(d.t * 3 * d.c)).with_min_len(per_thread);
+    let init = || Scratch::new(d);
     match kept.as_mut() {
-        Some(k) => chunks.zip(k.par_chunks_mut(d.heads * t * t)).for_each(|((y, x), p)| work(y, x, p, t * t)),
-        None => chunks.for_each(|(y, x)| work(y, x, &mut vec![0f32; t * t], 0)),
+        Some(k) => chunks.zip(k.par_chunks_mut(per_seq)).for_each_init(init, |scr, ((y, x), k)| forward_seq(isa, x, y, Some(k), scr, d)),
+        None => chunks.for_each_init(init, |scr, (y, x)| forward_seq(isa, x, y, None, scr, d)),
     }
     (y, kept)
 }
 
 /// `dqkv (B, T, 3C)` from `qkv` and the output gradient `g (B, T, C)`, with
-/// the weights the forward kept, or recomputed when `kept` is `None` (see
-/// [`CausalAttentionBackward`]).
+/// the weights [`attention_forward`] kept, or recomputed when `kept` is `None`.
 pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&[f32]>) -> Vec<f32> {
-    let t = d.t;
-    let per_seq = d.heads * t * t;
+    attention_backward_on(Isa::active(), qkv, g, d, kept)
+}
+
+fn attention_backward_on(isa: Isa, qkv: &[f32], g: &[f32], d: Dims, kept: Option<&[f32]>) -> Vec<f32> {
+    assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     let mut dx = vec![0f32; qkv.len()];
-    if t * d.c == 0 {
+    if d.t * d.c == 0 {
         return dx;
     }
-    let work = |dx: &mut [f32], x: &[f32], g: &[f32], kept: Option<&[f32]>| {
-        let (mut p, mut dp) = (vec![0f32; if kept.is_some() { 0 } else { t * t }], vec![0f32; t * t]);
-        let sq = View::rows(0, t);
-        for head in 0..d.heads {
-            let p: &[f32] = match kept {
-                Some(k) => &k[head * t * t..(head + 1) * t * t],
-                None => {
-                    d.weights(x, head, &mut p);
-                    &p
-                }
-            };
-            // dV = P^T G: key block [c0, c1) gathers from queries c0..t.
-            for (c0, c1) in causal_blocks(t) {
-                gemm(c1 - c0, d.hd, t - c0, dx, d.v(head).at(c0, 0), p, sq.t().at(c0, c0), g, d.out(head).at(c0, 0), 1.0, false);
-            }
-            // dP = G V^T on the visible scores, then dS = P (dP - rowsum(dP P)).
-            for (r0, r1) in causal_blocks(t) {
-                gemm(r1 - r0, r1, d.hd, &mut dp, sq.at(r0, 0), g, d.out(head).at(r0, 0), x, d.v(head).t(), 1.0, false);
-            }
-            for (i, (pr, dr)) in p.chunks(t).zip(dp.chunks_mut(t)).enumerate() {
-                let (live, masked) = dr.split_at_mut(i + 1);
-                let dot = crate::kernels::vector_math::dot(&pr[..i + 1], live);
-                live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
-                masked.fill(0.0);
-            }
-            // dQ = scale dS K and dK = scale dS^T Q, over the visible blocks.
-            for (r0, r1) in causal_blocks(t) {
-                gemm(r1 - r0, d.hd, r1, dx, d.q(head).at(r0, 0), &dp, sq.at(r0, 0), x, d.k(head), d.scale, false);
-                gemm(r1 - r0, d.hd, t - r0, dx, d.k(head).at(r0, 0), &dp, sq.t().at(r0, r0), x, d.q(head).at(r0, 0), d.scale, false);
-            }
-        }
-    };
-    let chunks = dx.par_chunks_mut(t * 3 * d.c).zip(qkv.par_chunks(t * 3 * d.c).zip(g.par_chunks(t * d.c)));
+    let per_seq = d.heads * d.weights_len();
+    let per_thread = (qkv.len() / (d.t * 3 * d.c)).div_ceil(rayon::current_num_threads());
+    let chunks = dx.par_chunks_mut(d.t * 3 * d.c).zip(qkv.par_chunks(d.t * 3 * d.c).zip(g.par_chunks(d.t * d.c))).with_min_len(per_thread);
+    let init = || Scratch::new(d);
     match kept {
-        Some(k) => chunks.zip(k.par_chunks(per_seq)).for_each(|((dx, (x, g)), k)| work(dx, x, g, Some(k))),
-        None => chunks.for_each(|(dx, (x, g))| work(dx, x, g, None)),
+        Some(k) => chunks.zip(k.par_chunks(per_seq)).for_each_init(init, |scr, ((dx, (x, g)), k)| backward_seq(isa, x, g, dx, Some(k), scr, d)),
+        None => chunks.for_each_init(init, |scr, (dx, (x, g))| backward_seq(isa, x, g, dx, None, scr, d)),
     }
     dx
 }
@@ -255,6 +596,33 @@ mod tests {
             crate::kernels::testing::reseed(seed);
             let qkv = var(&[b, t, 3 * heads * hd], scale);
             check(&[qkv], |x| causal_attention(&x[0], heads).unwrap(), |x| composite(&x[0], heads));
+        }
+    }
+
+    /// Every level the CPU has computes the portable code's output, kept
+    /// weights and gradient (with kept and with recomputed weights) within 1e-5.
+    #[test]
+    fn every_instruction_set_level_agrees_with_the_portable_code() {
+        for (b, t, heads, hd) in [(3, 104, 4, 32), (2, 104, 4, 16), (2, 37, 3, 5), (1, 1, 1, 1), (2, 17, 2, 20)] {
+            let d = Dims::new(t, heads * hd, heads).unwrap();
+            crate::kernels::testing::reseed(t as u64);
+            let qkv: Vec<f32> = crate::kernels::testing::randn(0.0, 1.0, (b * t * 3 * d.c,)).to_vec1().unwrap();
+            let g: Vec<f32> = crate::kernels::testing::randn(0.0, 1.0, (b * t * d.c,)).to_vec1().unwrap();
+            let close = |a: &[f32], r: &[f32], what: &str, isa: Isa| {
+                let scale = r.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
+                let err = a.iter().zip(r).fold(0f32, |m, (x, y)| m.max((x - y).abs())) / scale;
+                assert!(a.len() == r.len() && err < 1e-5, "{what} at {isa:?} ({b}, {t}, {heads}, {hd}) differs by {err:.2e}");
+            };
+            let (y0, k0) = attention_forward_on(Isa::Portable, &qkv, d, true);
+            let (k0, dx0) = (k0.unwrap(), attention_backward_on(Isa::Portable, &qkv, &g, d, None));
+            close(&attention_backward_on(Isa::Portable, &qkv, &g, d, Some(&k0)), &dx0, "kept against recomputed", Isa::Portable);
+            for isa in [Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
+                let (y, k) = attention_forward_on(isa, &qkv, d, true);
+                close(&y, &y0, "output", isa);
+                close(k.as_deref().unwrap(), &k0, "kept weights", isa);
+                close(&attention_backward_on(isa, &qkv, &g, d, k.as_deref()), &dx0, "gradient (kept weights)", isa);
+                close(&attention_backward_on(isa, &qkv, &g, d, None), &dx0, "gradient (recomputed)", isa);
+            }
         }
     }
 

@@ -40,11 +40,6 @@ impl View {
         Self { offset: self.offset, rs: self.cs, cs: self.rs }
     }
 
-    /// The sub-matrix whose first element is this view's `(r, c)`.
-    pub fn at(self, r: usize, c: usize) -> Self {
-        Self { offset: self.offset + r * self.rs + c * self.cs, ..self }
-    }
-
     /// One past the largest index an `r x c` matrix reads.
     fn end(&self, r: usize, c: usize) -> usize {
         if r == 0 || c == 0 {

@@ -41,8 +41,13 @@ impl Isa {
         [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().find(|i| i.name().eq_ignore_ascii_case(s.trim()))
     }
 
-    /// The best level this CPU supports.
+    /// The best level this CPU supports (detected once).
     pub fn detected() -> Isa {
+        static DETECTED: OnceLock<Isa> = OnceLock::new();
+        *DETECTED.get_or_init(Self::detect)
+    }
+
+    fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if is_x86_feature_detected!("avx512f")

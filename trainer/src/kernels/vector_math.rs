@@ -82,6 +82,29 @@ reduction!(
     sum_sq_dev(a: &[f32], m: f32) = a, a, |x, _| (x - m) * (x - m)
 );
 
+/// The largest value of `a` (`-inf` when empty; NaN values are skipped),
+/// in [`LANES`] partial maxima: inlined, so vectorised for the caller's
+/// instruction set.
+#[inline(always)]
+pub(crate) fn max_lanes(a: &[f32]) -> f32 {
+    let larger = |m: f32, v: f32| if v > m { v } else { m };
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let chunks = a.chunks_exact(LANES);
+    let tail = chunks.remainder().iter().copied().fold(f32::NEG_INFINITY, larger);
+    for x in chunks {
+        for i in 0..LANES {
+            acc[i] = larger(acc[i], x[i]);
+        }
+    }
+    acc.iter().copied().fold(tail, larger)
+}
+
+/// The dot product of two equally long slices, inlined (see [`max_lanes`]).
+#[inline(always)]
+pub(crate) fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
+    reduce_pairs(a, b, |x, y| x * y)
+}
+
 /// `(Phi(x), phi(x))` for one value: the scalar reference (libm `exp`).
 #[inline]
 pub(crate) fn normal_cdf_pdf(x: f32) -> (f32, f32) {
@@ -147,13 +170,8 @@ fn gelu_and_slope_into_on(isa: Isa, x: &[f32], y: &mut [MaybeUninit<f32>], slope
 
 /// Replaces every `v` of `row` by `e^(v - m)` and returns their sum; `m`
 /// must be at least every value (the row's maximum), so each exponent is at
-/// most 0.
-pub(crate) fn exp_shifted(row: &mut [f32], m: f32) -> f32 {
-    exp_shifted_on(Isa::active(), row, m)
-}
-
-/// [`exp_shifted`] with `isa`'s loop.
-fn exp_shifted_on(isa: Isa, row: &mut [f32], m: f32) -> f32 {
+/// most 0. `isa` is a level the CPU has (or `Portable`).
+pub(crate) fn exp_shifted_on(isa: Isa, row: &mut [f32], m: f32) -> f32 {
     assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has `isa` (asserted above).
@@ -221,7 +239,7 @@ mod avx2 {
         _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
     }
 
-    /// See [`super::exp_shifted`].
+    /// See [`super::exp_shifted_on`].
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA.
@@ -324,7 +342,7 @@ mod avx512 {
         _mm512_maskz_mul_ps(!under, p, scale)
     }
 
-    /// See [`super::exp_shifted`].
+    /// See [`super::exp_shifted_on`].
     ///
     /// # Safety
     /// The CPU must have AVX-512 F and DQ.
@@ -420,6 +438,26 @@ mod tests {
             );
             for (got, want) in [(sum(&a), want.0), (dot(&a, &b), want.1), (sum_sq_dev(&a, m), want.2)] {
                 assert!((got as f64 - want).abs() <= 1e-5 * want.abs().max(1.0), "n = {n}: {got} vs {want}");
+            }
+        }
+    }
+
+    /// The lane maxima, and the shifted exponentials at every level the CPU
+    /// has, every tail length; `-inf` (the softmax's masked keys) gives 0.
+    #[test]
+    fn maxima_and_shifted_exponentials_match_at_every_level() {
+        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
+            assert_eq!(max_lanes(&[]), f32::NEG_INFINITY);
+            for n in [1usize, 7, 15, 16, 17, 33, 104] {
+                let mut a: Vec<f32> = (0..n).map(|i| ((i * 37) % 19) as f32 / 7.0 - 1.3).collect();
+                let m = a.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                assert_eq!(max_lanes(&a), m, "n = {n}");
+                a.extend([f32::NEG_INFINITY; 3]);
+                let want: Vec<f32> = a.iter().map(|&v| (v - m).exp()).collect();
+                let sum = exp_shifted_on(isa, &mut a, m);
+                assert!((sum - want.iter().sum::<f32>()).abs() <= 1e-5 * n as f32, "{isa:?}, n = {n}: sum {sum}");
+                assert!(a.iter().zip(&want).all(|(x, y)| (x - y).abs() <= 1e-6), "{isa:?}, n = {n}");
+                assert!(a[n..].iter().all(|&v| v == 0.0), "{isa:?}: -inf must give 0");
             }
         }
     }
