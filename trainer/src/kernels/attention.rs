@@ -7,8 +7,8 @@
 //! pass. Here every (sequence, head) pair is one task on one thread: its
 //! queries, keys and values are gathered into small zero-padded matrices
 //! (`T` rounded up to 16 rows, the head width to 16 columns, so that they sit
-//! in L1/L2), and three register-tiled kernels ([`scores`], [`weights_times`],
-//! [`weights_t_times`]) compute every product of the forward and backward
+//! in L1/L2), and two register-tiled kernels ([`scores`], [`weighted_rows`], the
+//! latter also transposed) compute every product of the forward and backward
 //! pass, each tile skipping the keys its queries cannot see. The tiles are
 //! `R` rows by 16 lanes, one body compiled for AVX-512 (8 rows: eight zmm
 //! accumulators), AVX2 + FMA (4 rows: eight ymm) and portable code, chosen
@@ -241,58 +241,34 @@ unsafe fn scores<S: Lanes, const R: usize>(a: &[f32], bt: &[f32], out: &mut [f32
     }
 }
 
-/// `out[i] = sum_j w[i][j] b[j]` (`w: tp x tp`, zero right of the diagonal;
-/// `b, out: tp x hp`) over the keys `j` each block of `R` queries can see.
+/// With `TRANSPOSED` false, `out[i] = sum_j w[i][j] b[j]` (`w b`) over the
+/// keys `j` each block of `R` queries can see; with it true, `out[j] =
+/// sum_i w[i][j] b[i]` (`w^T b`) over the queries `i >= j` that see key `j`
+/// (`w: tp x tp`, zero right of the diagonal; `b, out: tp x hp`).
 ///
 /// # Safety
 /// The CPU must have `S`'s level.
 #[inline(always)]
-unsafe fn weights_times<S: Lanes, const R: usize>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
+unsafe fn weighted_rows<S: Lanes, const R: usize, const TRANSPOSED: bool>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
     let (tp, hp) = (d.tp(), d.hp());
     assert!(w.len() >= tp * tp && b.len() >= tp * hp && out.len() >= tp * hp);
     let (w, b, out) = (w.as_ptr(), b.as_ptr(), out.as_mut_ptr());
-    for i0 in (0..d.t).step_by(R) {
+    for o0 in (0..d.t).step_by(R) {
+        let rows = if TRANSPOSED { o0..d.t } else { 0..(o0 + R).min(d.t) };
         for hc in (0..hp).step_by(W) {
-            // SAFETY: rows i0 + r < tp, keys j < t and columns hc + 16 <= hp.
+            // SAFETY: output rows o0 + r < tp (tp is a multiple of 16, so of
+            // R), summed rows j < t and columns hc + 16 <= hp.
             unsafe {
                 let mut acc = [S::zero(); R];
-                for j in 0..(i0 + R).min(d.t) {
+                for j in rows.clone() {
                     let bv = S::load(b.add(j * hp + hc));
                     for (r, acc) in acc.iter_mut().enumerate() {
-                        *acc = acc.fma(S::splat(*w.add((i0 + r) * tp + j)), bv);
+                        let x = if TRANSPOSED { *w.add(j * tp + o0 + r) } else { *w.add((o0 + r) * tp + j) };
+                        *acc = acc.fma(S::splat(x), bv);
                     }
                 }
                 for (r, acc) in acc.iter().enumerate() {
-                    acc.store(out.add((i0 + r) * hp + hc));
-                }
-            }
-        }
-    }
-}
-
-/// `out[j] = sum_i w[i][j] b[i]` (`w^T b`; `w: tp x tp`, zero right of the
-/// diagonal; `b, out: tp x hp`) over the queries `i >= j` that see key `j`.
-///
-/// # Safety
-/// The CPU must have `S`'s level.
-#[inline(always)]
-unsafe fn weights_t_times<S: Lanes, const R: usize>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
-    let (tp, hp) = (d.tp(), d.hp());
-    assert!(w.len() >= tp * tp && b.len() >= tp * hp && out.len() >= tp * hp);
-    let (w, b, out) = (w.as_ptr(), b.as_ptr(), out.as_mut_ptr());
-    for j0 in (0..d.t).step_by(R) {
-        for hc in (0..hp).step_by(W) {
-            // SAFETY: queries i < t, keys j0 + r < tp and columns hc + 16 <= hp.
-            unsafe {
-                let mut acc = [S::zero(); R];
-                for i in j0..d.t {
-                    let bv = S::load(b.add(i * hp + hc));
-                    for (r, acc) in acc.iter_mut().enumerate() {
-                        *acc = acc.fma(S::splat(*w.add(i * tp + j0 + r)), bv);
-                    }
-                }
-                for (r, acc) in acc.iter().enumerate() {
-                    acc.store(out.add((j0 + r) * hp + hc));
+                    acc.store(out.add((o0 + r) * hp + hc));
                 }
             }
         }
@@ -377,7 +353,7 @@ unsafe fn forward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], y: &mut [f
             None => &mut scr.p[..],
         };
         unsafe { head_weights::<S, R>(isa, &scr.q, &scr.kt, p, d) };
-        unsafe { weights_times::<S, R>(p, &scr.v, &mut scr.out, d) };
+        unsafe { weighted_rows::<S, R, false>(p, &scr.v, &mut scr.out, d) };
         scatter(&scr.out, d, y, col, d.c, 1.0);
     }
 }
@@ -403,7 +379,7 @@ unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32]
                 &scr.p
             }
         };
-        unsafe { weights_t_times::<S, R>(p, &scr.g, &mut scr.out, d) };
+        unsafe { weighted_rows::<S, R, true>(p, &scr.g, &mut scr.out, d) };
         scatter(&scr.out, d, dx, 2 * d.c + col, c3, 1.0);
         unsafe { scores::<S, R>(&scr.g, &scr.vt, &mut scr.dp, d) };
         for (i, (pr, dr)) in p.chunks_exact(tp).zip(scr.dp.chunks_exact_mut(tp)).take(d.t).enumerate() {
@@ -412,9 +388,9 @@ unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32]
             live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
             masked.fill(0.0);
         }
-        unsafe { weights_times::<S, R>(&scr.dp, &scr.k, &mut scr.out, d) };
+        unsafe { weighted_rows::<S, R, false>(&scr.dp, &scr.k, &mut scr.out, d) };
         scatter(&scr.out, d, dx, col, c3, d.scale);
-        unsafe { weights_t_times::<S, R>(&scr.dp, &scr.q, &mut scr.out, d) };
+        unsafe { weighted_rows::<S, R, true>(&scr.dp, &scr.q, &mut scr.out, d) };
         scatter(&scr.out, d, dx, d.c + col, c3, 1.0);
     }
 }
