@@ -186,12 +186,42 @@ def parts(cfg, rounds):
     print(f"{cfg['name']} (torch): encoder forward {ef:.1f} ms, backward {eb:.1f} ms | decoder forward {df:.1f} ms, backward {db:.1f} ms (median of {rounds})")
 
 
+def dense(cfg, rounds):
+    """The decoder block's four linear layers, forward and backward, as step_parts.rs's `dense` part times them."""
+    torch.manual_seed(0)
+    d, c = cfg["data"], cfg["model"]["n_embd"]
+    rows = d["batch_size"] * d["sequence"]["episodes"] * (d["env"]["horizon"] + 2)
+    for name, cin, cout in (("qkv", c, 3 * c), ("proj", c, c), ("fc", c, 4 * c), ("fc-proj", 4 * c, c)):
+        x = torch.randn(rows, cin, requires_grad=True)
+        w = (0.1 * torch.randn(cout, cin)).requires_grad_()
+        b = torch.zeros(cout, requires_grad=True)
+        times = []
+        for r in range(rounds + 1):
+            t0 = time.perf_counter()
+            loss = (torch.nn.functional.linear(x, w, b) ** 2).sum()
+            loss.item()
+            t1 = time.perf_counter()
+            x.grad = w.grad = b.grad = None
+            loss.backward()
+            t2 = time.perf_counter()
+            if r > 0:
+                times.append((t1 - t0, t2 - t1))
+        fw = sorted(t[0] for t in times)[len(times) // 2]
+        bw = sorted(t[1] for t in times)[len(times) // 2]
+        flop = 2.0 * rows * cin * cout
+        print(
+            f"{cfg['name']} (torch): dense {name} {rows}x{cin} -> {cout}: forward {fw * 1e3:.2f} ms ({flop / fw / 1e9:.0f} GFLOP/s), "
+            f"backward {bw * 1e3:.2f} ms ({2 * flop / bw / 1e9:.0f} GFLOP/s) (median of {rounds})"
+        )
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", required=True, help="resolved TOML from icrl-train --print-config")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--parts", action="store_true", help="time the encoder and the decoder separately (as step_parts.rs)")
+    ap.add_argument("--dense", action="store_true", help="time the decoder block's linear layers (as step_parts.rs's `dense`)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda[:N] (the training step only)")
     a = ap.parse_args()
     device = torch.device(a.device)
@@ -205,6 +235,9 @@ def main():
         cfg = tomllib.load(f)
     if a.parts:
         parts(cfg, a.rounds)
+        return
+    if a.dense:
+        dense(cfg, a.rounds)
         return
     for sdpa in (False, True):
         (total, fwd, bwd, opt), n = bench(cfg, sdpa, a.rounds, device)

@@ -5,7 +5,8 @@
 //! `cargo run --profile dev -p icrl-trainer --example step_parts -- tiny [encoder|decoder|both|step] [rounds]`
 //! (with `encoder` or `decoder` it runs only that part, e.g. under `perf record`;
 //! `step` times the whole objective instead; `attention` times one layer's
-//! fused causal attention on the decoder's shapes). Set `STEP_PARTS_MAIN_THREAD=1`
+//! fused causal attention on the decoder's shapes; `dense` times the decoder
+//! block's four linear layers, forward and backward, one at a time). Set `STEP_PARTS_MAIN_THREAD=1`
 //! to call the kernels from the main thread rather than from a rayon worker,
 //! and `CANDLE_BARRIER_POOL_SPIN_LIMIT` or `MIMALLOC_PURGE_DELAY` to override
 //! `icrl_trainer::process::configure`.
@@ -91,6 +92,30 @@ fn run() -> anyhow::Result<()> {
         }
         let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
         println!("{preset}: attention of one layer forward {f:.2} ms, backward {bw:.2} ms (median of {rounds}; x {} layers)", cfg.model.n_layer);
+        return Ok(());
+    }
+    if part == "dense" {
+        // The decoder block's linear layers on the batch's rows: qkv, attention output, MLP up and down.
+        let (rows, c) = (b * k * (cfg.env().horizon + 2), cfg.model.n_embd);
+        for (name, cin, cout) in [("qkv", c, 3 * c), ("proj", c, c), ("fc", c, 4 * c), ("fc-proj", 4 * c, c)] {
+            let x = candle_core::Var::randn(0f32, 1.0, (rows, cin), &dev)?;
+            let w = candle_core::Var::randn(0f32, 0.1, (cout, cin), &dev)?;
+            let bias = candle_core::Var::zeros(cout, candle_core::DType::F32, &dev)?;
+            let mut v = Vec::new();
+            for round in 0..=rounds {
+                let t = time_pass(|| icrl_trainer::kernels::dense::dense(x.as_tensor(), w.as_tensor(), Some(bias.as_tensor())))?;
+                if round > 0 {
+                    v.push(t);
+                }
+            }
+            let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+            let flop = 2.0 * (rows * cin * cout) as f64;
+            println!(
+                "{preset}: dense {name} {rows}x{cin} -> {cout}: forward {f:.2} ms ({:.0} GFLOP/s), backward {bw:.2} ms ({:.0} GFLOP/s) (median of {rounds}; the loss's square and sum included)",
+                flop / f / 1e6,
+                2.0 * flop / bw / 1e6
+            );
+        }
         return Ok(());
     }
     let (mut enc, mut dec) = (Vec::new(), Vec::new());

@@ -20,7 +20,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor};
 
 use crate::kernels::attention::{attention_backward, attention_forward, Dims};
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients, View};
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
 use crate::kernels::buffers::f32_slice;
 use crate::kernels::fused::{add_into, add_residual_and_bias, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
 
@@ -143,15 +143,6 @@ impl CustomOp2 for Block {
     }
 }
 
-/// Writes `[dW | db]` (rows of `cin + 1`, from [`weight_and_bias_gradients`])
-/// into the packed gradient's weight `w` and bias `b` parts.
-fn scatter(wb: &[f32], cin: usize, w: &mut [f32], b: &mut [f32]) {
-    for (o, row) in wb.chunks(cin + 1).enumerate() {
-        w[o * cin..(o + 1) * cin].copy_from_slice(&row[..cin]);
-        b[o] = row[cin];
-    }
-}
-
 impl CustomOp3 for BlockBackward {
     fn name(&self) -> &'static str {
         "decoder-block-backward"
@@ -171,16 +162,17 @@ impl CustomOp3 for BlockBackward {
         let dims = Dims::new(sh.t, c, sh.heads)?;
         let mut out = vec![0f32; r * c + lay.len()];
         let (dx, dp) = out.split_at_mut(r * c);
-        // The weight (part i) and bias (part i + 1) gradients of one dense layer.
-        let grads_of = |i: usize, cin: usize, wb: &[f32], dp: &mut [f32]| {
-            let (w, rest) = dp[lay.offsets[i]..lay.offsets[i + 2]].split_at_mut(lay.offsets[i + 1] - lay.offsets[i]);
-            scatter(wb, cin, w, rest);
+        // The weight (part i) and bias (part i + 1) gradients of one dense
+        // layer `y = x W^T + b` with gradient `g`, written in place.
+        let grads_of = |i: usize, g: &[f32], x: &[f32], cout: usize, cin: usize, dp: &mut [f32]| {
+            let (w, b) = dp[lay.offsets[i]..lay.offsets[i + 2]].split_at_mut(lay.offsets[i + 1] - lay.offsets[i]);
+            weight_and_bias_gradients_into(g, x, r, cout, cin, w, b);
         };
         // MLP: out = x1 + c_proj(gelu(c_fc(ln_2(x1)))).
-        grads_of(10, 4 * c, &weight_and_bias_gradients(dout, &s.g, r, c, 4 * c), dp);
+        grads_of(10, dout, &s.g, c, 4 * c, dp);
         let mut du = rows_times(r, 4 * c, c, dout, lay.part(p, 10), View::rows(0, 4 * c), None);
         mul_into(&mut du, &s.slope);
-        grads_of(8, c, &weight_and_bias_gradients(&du, &s.h2, r, 4 * c, c), dp);
+        grads_of(8, &du, &s.h2, 4 * c, c, dp);
         let dh2 = rows_times(r, c, 4 * c, &du, lay.part(p, 8), View::rows(0, c), None);
         let ln2 = layer_norm_backward_rows(&s.x1, lay.part(p, 6), &dh2, sh.eps);
         dp[lay.offsets[6]..lay.offsets[8]].copy_from_slice(&ln2[r * c..]);
@@ -188,10 +180,10 @@ impl CustomOp3 for BlockBackward {
         dx1.truncate(r * c);
         add_into(&mut dx1, dout);
         // Attention: x1 = x + c_proj(attn(c_attn(ln_1(x)))).
-        grads_of(4, c, &weight_and_bias_gradients(&dx1, &s.y, r, c, c), dp);
+        grads_of(4, &dx1, &s.y, c, c, dp);
         let dy = rows_times(r, c, c, &dx1, lay.part(p, 4), View::rows(0, c), None);
         let dqkv = attention_backward(&s.qkv, &dy, dims, Some(&s.att));
-        grads_of(2, c, &weight_and_bias_gradients(&dqkv, &s.h1, r, 3 * c, c), dp);
+        grads_of(2, &dqkv, &s.h1, 3 * c, c, dp);
         let dh1 = rows_times(r, c, 3 * c, &dqkv, lay.part(p, 2), View::rows(0, c), None);
         let ln1 = layer_norm_backward_rows(x, lay.part(p, 0), &dh1, sh.eps);
         dp[..lay.offsets[2]].copy_from_slice(&ln1[r * c..]);

@@ -18,6 +18,7 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::kernels::buffers::f32_slice;
+use crate::kernels::fused::add_into;
 use crate::kernels::isa::Isa;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
@@ -212,7 +213,7 @@ fn dense_bwd(x: &Tensor, w: &Tensor, g: &Tensor) -> Result<(Tensor, Tensor, Tens
     let (cout, cin) = w.dims2()?;
     let dx = g.apply_op2_no_bwd(w, &InputGradient)?;
     let dwb = g.apply_op2_no_bwd(x, &DenseGradients)?;
-    Ok((dx, dwb.narrow(1, 0, cin)?.contiguous()?, dwb.narrow(1, cin, 1)?.reshape(cout)?))
+    Ok((dx, dwb.narrow(0, 0, cout * cin)?.reshape((cout, cin))?, dwb.narrow(0, cout * cin, cout)?))
 }
 
 impl CustomOp3 for Dense {
@@ -268,42 +269,71 @@ impl CustomOp2 for DenseGradients {
         "dense-weight-gradient"
     }
 
-    /// `dY (rows, out), X (rows, in) -> [dY^T X | colsum(dY)] (out, in + 1)`.
+    /// `dY (rows, out), X (rows, in) -> [dY^T X (out x in, row-major) | colsum(dY) (out)]`, flat.
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let (g, x) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let ((rows, cout), (xrows, cin)) = (dims2(l1, self.name())?, dims2(l2, self.name())?);
         if xrows != rows {
             candle_core::bail!("{}: gradient has {rows} rows, input {xrows}", self.name());
         }
-        Ok((CpuStorage::F32(weight_and_bias_gradients(g, x, rows, cout, cin)), Shape::from((cout, cin + 1))))
+        let mut out = vec![0f32; cout * (cin + 1)];
+        let (dw, db) = out.split_at_mut(cout * cin);
+        weight_and_bias_gradients_into(g, x, rows, cout, cin, dw, db);
+        Ok((CpuStorage::F32(out), Shape::from(cout * (cin + 1))))
     }
 }
 
-/// `[dY^T X | colsum(dY)]` `(out, in + 1)` for `dY (rows, out)`, `X (rows, in)`:
-/// each thread reduces one block of rows into a partial, summed once at the end.
-pub(crate) fn weight_and_bias_gradients(g: &[f32], x: &[f32], rows: usize, cout: usize, cin: usize) -> Vec<f32> {
+/// `dW = dY^T X` `(out, in)`, row-major, into `dw` and `db = colsum(dY)`
+/// `(out)` into `db`, for `dY (rows, out)`, `X (rows, in)`: each thread
+/// reduces one block of rows into a partial, and the partials are summed once.
+///
+/// A partial is computed in whichever orientation makes the larger of `out`
+/// and `in` the product's unit-stride side (the `gemm` crate's kernels run a
+/// 128 x 512 destination 1.3x faster that way round than the other), and the
+/// sum is written transposed when it was computed as `dW^T`.
+pub(crate) fn weight_and_bias_gradients_into(g: &[f32], x: &[f32], rows: usize, cout: usize, cin: usize, dw: &mut [f32], db: &mut [f32]) {
     assert!(g.len() >= rows * cout && x.len() >= rows * cin, "weight gradients: inputs shorter than {rows} rows");
-    let partials: Vec<Vec<f32>> = row_blocks(rows)
+    assert!(dw.len() == cout * cin && db.len() == cout, "weight gradients: outputs are not {cout}x{cin} and {cout}");
+    let transposed = cout > cin;
+    // A partial's `(out, in)` view: row-major, or the rows of `dW^T`.
+    let pv = if transposed { View { offset: 0, rs: 1, cs: cout } } else { View::rows(0, cin) };
+    let mut partials: Vec<(Vec<f32>, Vec<f32>)> = row_blocks(rows)
         .into_par_iter()
         .map(|(r0, m)| {
-            let mut p = vec![0f32; cout * (cin + 1)];
+            let mut p = Vec::with_capacity(cout * cin);
             let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
-            gemm(cout, cin, m, &mut p, View::rows(0, cin + 1), g, dy, x, View::rows(r0 * cin, cin), 1.0, false);
-            // The bias gradient as a contiguous running row sum (vectorised),
-            // written into its strided column once.
-            let mut db = vec![0f32; cout];
+            gemm_into(cout, cin, m, &mut p.spare_capacity_mut()[..cout * cin], pv, g, dy, x, View::rows(r0 * cin, cin));
+            // SAFETY: the product wrote every element of the `cout x cin` view, which covers the buffer.
+            unsafe { p.set_len(cout * cin) };
+            // The bias gradient as a contiguous running row sum (vectorised).
+            let mut b = vec![0f32; cout];
             for row in g[r0 * cout..(r0 + m) * cout].chunks(cout) {
-                db.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+                b.iter_mut().zip(row).for_each(|(s, v)| *s += v);
             }
-            db.iter().enumerate().for_each(|(o, v)| p[o * (cin + 1) + cin] = *v);
-            p
+            (p, b)
         })
         .collect();
-    let mut out = vec![0f32; cout * (cin + 1)];
-    for p in partials {
-        out.iter_mut().zip(&p).for_each(|(o, v)| *o += v);
+    let (mut sum, mut bias) = partials.pop().unwrap_or_else(|| (vec![0f32; cout * cin], vec![0f32; cout]));
+    for (p, b) in &partials {
+        add_into(&mut sum, p);
+        add_into(&mut bias, b);
     }
-    out
+    db.copy_from_slice(&bias);
+    if transposed {
+        // `sum` holds dW^T (in, out): write it back transposed, in tiles that stay in cache.
+        const TILE: usize = 32;
+        for i0 in (0..cin).step_by(TILE) {
+            for o0 in (0..cout).step_by(TILE) {
+                for i in i0..(i0 + TILE).min(cin) {
+                    for o in o0..(o0 + TILE).min(cout) {
+                        dw[o * cin + i] = sum[i * cout + o];
+                    }
+                }
+            }
+        }
+    } else {
+        dw.copy_from_slice(&sum);
+    }
 }
 
 /// `x W^T + b` on rows: `x (rows, in)`, `W (out, in)`, `b (out)` or none -> `(rows, out)`.

@@ -23,7 +23,7 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::config::EncoderConfig;
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients, View};
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
 use crate::kernels::buffers::f32_slice;
 use crate::kernels::fused::add_into;
 use crate::kernels::im2col::Geometry;
@@ -270,14 +270,15 @@ impl CustomOp1 for TrunkBackward {
                 }
             }
             let (rows, patch, cin) = (l.rows(), l.g.patch(), l.g.c);
-            let wb = weight_and_bias_gradients(&d, &saved.cols[i], rows, l.cout, patch);
+            // dW over the patch's (tap, channel) order, permuted into the weight's (channel, tap) one.
+            let mut dw = vec![0f32; l.cout * patch];
+            weight_and_bias_gradients_into(&d, &saved.cols[i], rows, l.cout, patch, &mut dw, &mut dp[l.b_off..l.b_off + l.cout]);
             for co in 0..l.cout {
                 for ci in 0..cin {
                     for t in 0..K * K {
-                        dp[l.w_off + (co * cin + ci) * K * K + t] = wb[co * (patch + 1) + t * cin + ci];
+                        dp[l.w_off + (co * cin + ci) * K * K + t] = dw[co * patch + t * cin + ci];
                     }
                 }
-                dp[l.b_off + co] = wb[co * (patch + 1) + patch];
             }
             if l.input > 0 {
                 let dx = match l.g.input_gradient(l.cout) {
