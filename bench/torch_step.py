@@ -151,6 +151,22 @@ def bench(cfg, sdpa, rounds, device):
     return times[len(times) // 2], sum(p.numel() for p in model.parameters())
 
 
+def forward_backward_medians(f, clear_grads, rounds):
+    """Median forward (loss sum(f()^2) read back) and backward seconds of `rounds` passes after one warm-up."""
+    times = []
+    for r in range(rounds + 1):
+        t0 = time.perf_counter()
+        loss = (f() ** 2).sum()
+        loss.item()
+        t1 = time.perf_counter()
+        clear_grads()
+        loss.backward()
+        t2 = time.perf_counter()
+        if r > 0:
+            times.append((t1 - t0, t2 - t1))
+    return sorted(t[0] for t in times)[len(times) // 2], sorted(t[1] for t in times)[len(times) // 2]
+
+
 def parts(cfg, rounds):
     """Encoder and decoder forward / backward medians, as trainer/examples/step_parts.rs times them."""
     torch.manual_seed(0)
@@ -168,19 +184,7 @@ def parts(cfg, rounds):
 
     out = {}
     for name, f in (("encoder", lambda: model.enc(images)), ("decoder", lambda: decoder(tokens))):
-        times = []
-        for r in range(rounds + 1):
-            t0 = time.perf_counter()
-            loss = (f() ** 2).sum()
-            loss.item()
-            t1 = time.perf_counter()
-            model.zero_grad(set_to_none=True)
-            loss.backward()
-            t2 = time.perf_counter()
-            if r > 0:
-                times.append((t1 - t0, t2 - t1))
-        fw = sorted(t[0] for t in times)[len(times) // 2]
-        bw = sorted(t[1] for t in times)[len(times) // 2]
+        fw, bw = forward_backward_medians(f, lambda: model.zero_grad(set_to_none=True), rounds)
         out[name] = (fw * 1e3, bw * 1e3)
     (ef, eb), (df, db) = out["encoder"], out["decoder"]
     print(f"{cfg['name']} (torch): encoder forward {ef:.1f} ms, backward {eb:.1f} ms | decoder forward {df:.1f} ms, backward {db:.1f} ms (median of {rounds})")
@@ -195,19 +199,10 @@ def dense(cfg, rounds):
         x = torch.randn(rows, cin, requires_grad=True)
         w = (0.1 * torch.randn(cout, cin)).requires_grad_()
         b = torch.zeros(cout, requires_grad=True)
-        times = []
-        for r in range(rounds + 1):
-            t0 = time.perf_counter()
-            loss = (torch.nn.functional.linear(x, w, b) ** 2).sum()
-            loss.item()
-            t1 = time.perf_counter()
+        def clear(x=x, w=w, b=b):
             x.grad = w.grad = b.grad = None
-            loss.backward()
-            t2 = time.perf_counter()
-            if r > 0:
-                times.append((t1 - t0, t2 - t1))
-        fw = sorted(t[0] for t in times)[len(times) // 2]
-        bw = sorted(t[1] for t in times)[len(times) // 2]
+
+        fw, bw = forward_backward_medians(lambda: torch.nn.functional.linear(x, w, b), clear, rounds)
         flop = 2.0 * rows * cin * cout
         print(
             f"{cfg['name']} (torch): dense {name} {rows}x{cin} -> {cout}: forward {fw * 1e3:.2f} ms ({flop / fw / 1e9:.0f} GFLOP/s), "
