@@ -18,7 +18,6 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::kernels::buffers::f32_slice;
-use crate::kernels::fused::add_into;
 use crate::kernels::isa::Isa;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
@@ -314,9 +313,11 @@ pub(crate) fn weight_and_bias_gradients_into(g: &[f32], x: &[f32], rows: usize, 
         })
         .collect();
     let (mut sum, mut bias) = partials.pop().unwrap_or_else(|| (vec![0f32; cout * cin], vec![0f32; cout]));
+    // A thread's partials are small (out x in): summed here on this thread.
+    let add = |acc: &mut [f32], v: &[f32]| acc.iter_mut().zip(v).for_each(|(a, b)| *a += b);
     for (p, b) in &partials {
-        add_into(&mut sum, p);
-        add_into(&mut bias, b);
+        add(&mut sum, p);
+        add(&mut bias, b);
     }
     db.copy_from_slice(&bias);
     if transposed {
