@@ -38,6 +38,23 @@ fn time_pass(f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<(f64
     Ok(((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64()))
 }
 
+/// `(forward, backward)` seconds of `rounds` passes of `f`, after one warm-up pass.
+fn timed_rounds(rounds: usize, f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<Vec<(f64, f64)>> {
+    let mut v = Vec::with_capacity(rounds);
+    for round in 0..=rounds {
+        let t = time_pass(&f)?;
+        if round > 0 {
+            v.push(t);
+        }
+    }
+    Ok(v)
+}
+
+/// Median forward and backward milliseconds of [`timed_rounds`]' passes.
+fn split_medians(v: &[(f64, f64)]) -> (f64, f64) {
+    (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()))
+}
+
 fn main() -> anyhow::Result<()> {
     icrl_trainer::process::configure();
     // As icrl-train runs: on a worker of rayon's pool (icrl_trainer::parallel);
@@ -68,14 +85,8 @@ fn run() -> anyhow::Result<()> {
         let steps = Tensor::randn(0f32, 1.0, (b, k, h + 1, icrl_env::OBS_DIM), &dev)?;
         let tgt = Tensor::randn(0f32, 1.0, (b, k, h, icrl_env::ACTION_DIM), &dev)?;
         let mask = Tensor::ones((b, k, h), candle_core::DType::F32, &dev)?;
-        let mut v = Vec::new();
-        for round in 0..=rounds {
-            let t = time_pass(|| model.objective(&img, &steps, &tgt, &mask, true))?;
-            if round > 0 {
-                v.push(t);
-            }
-        }
-        let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+        let v = timed_rounds(rounds, || model.objective(&img, &steps, &tgt, &mask, true))?;
+        let (f, bw) = split_medians(&v);
         let both = median_ms(v.iter().map(|t| t.0 + t.1).collect());
         println!("{preset}: whole objective forward {f:.1} ms, backward {bw:.1} ms, both {both:.1} ms (median of {rounds})");
         return Ok(());
@@ -83,14 +94,8 @@ fn run() -> anyhow::Result<()> {
     if part == "attention" {
         // One layer's fused causal attention, forward and backward, on the batch's packed qkv.
         let qkv = candle_core::Var::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), 3 * cfg.model.n_embd), &dev)?;
-        let mut v = Vec::new();
-        for round in 0..=rounds {
-            let t = time_pass(|| icrl_trainer::kernels::attention::causal_attention(qkv.as_tensor(), cfg.model.n_head))?;
-            if round > 0 {
-                v.push(t);
-            }
-        }
-        let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+        let v = timed_rounds(rounds, || icrl_trainer::kernels::attention::causal_attention(qkv.as_tensor(), cfg.model.n_head))?;
+        let (f, bw) = split_medians(&v);
         println!("{preset}: attention of one layer forward {f:.2} ms, backward {bw:.2} ms (median of {rounds}; x {} layers)", cfg.model.n_layer);
         return Ok(());
     }
@@ -101,14 +106,8 @@ fn run() -> anyhow::Result<()> {
             let x = candle_core::Var::randn(0f32, 1.0, (rows, cin), &dev)?;
             let w = candle_core::Var::randn(0f32, 0.1, (cout, cin), &dev)?;
             let bias = candle_core::Var::zeros(cout, candle_core::DType::F32, &dev)?;
-            let mut v = Vec::new();
-            for round in 0..=rounds {
-                let t = time_pass(|| icrl_trainer::kernels::dense::dense(x.as_tensor(), w.as_tensor(), Some(bias.as_tensor())))?;
-                if round > 0 {
-                    v.push(t);
-                }
-            }
-            let (f, bw) = (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
+            let v = timed_rounds(rounds, || icrl_trainer::kernels::dense::dense(x.as_tensor(), w.as_tensor(), Some(bias.as_tensor())))?;
+            let (f, bw) = split_medians(&v);
             let flop = 2.0 * (rows * cin * cout) as f64;
             println!(
                 "{preset}: dense {name} {rows}x{cin} -> {cout}: forward {f:.2} ms ({:.0} GFLOP/s), backward {bw:.2} ms ({:.0} GFLOP/s) (median of {rounds}; the loss's square and sum included)",
@@ -127,8 +126,7 @@ fn run() -> anyhow::Result<()> {
             dec.extend(d);
         }
     }
-    let split = |v: &[(f64, f64)]| (median_ms(v.iter().map(|t| t.0).collect()), median_ms(v.iter().map(|t| t.1).collect()));
-    let ((ef, eb), (df, db)) = (split(&enc), split(&dec));
+    let ((ef, eb), (df, db)) = (split_medians(&enc), split_medians(&dec));
     println!("{preset}: encoder forward {ef:.1} ms, backward {eb:.1} ms | decoder forward {df:.1} ms, backward {db:.1} ms (median of {rounds})");
     Ok(())
 }
