@@ -78,6 +78,7 @@ pub mod host;
 pub mod integrity;
 pub mod io;
 pub mod omniglot;
+pub mod order_oracle;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod policy;
@@ -105,6 +106,7 @@ pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
+pub use order_oracle::OrderOracle;
 pub use policy::{BlankGoal, ConstantReward, GoalBlanking, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
 pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};

@@ -40,6 +40,10 @@ fn demo_render_and_baselines_work_on_synthetic_glyphs() {
     assert!(get("F-PS", "train", "zero_shot") < 0.01);
     assert!(get("F-PS", "test", "one_shot") > 0.1);
     assert!(rows.iter().any(|r| r["policy"] == "copy" && r["zero_shot"].is_null()));
+    // The drawing-order oracles know the ink: far better than the mean, and
+    // searching by reward better than the blind median.
+    assert!(get("order-blind", "test", "one_shot") < get("mean", "test", "one_shot"));
+    assert!(get("order-search", "test", "one_shot") < get("order-blind", "test", "one_shot"));
 }
 
 #[test]

@@ -123,7 +123,7 @@ class Policy:
         return self._core.context_len()
 
 
-def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False) -> Dict[str, Any]:
+def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False) -> Dict[str, Any]:
     """Closed-loop evaluation of ``policy`` with the reference policies on the
     same tasks: the dict ``icrl-run eval --json`` prints (``rows`` with each
     policy's zero- and one-shot distances, intervals and success rates).
@@ -132,7 +132,9 @@ def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 
     expert's; ``blank_goal`` (``"trial"`` or ``"all"``) adds a row with the
     goal images of the written episodes (or of every episode) blanked;
     ``standard_augment`` draws held-out tasks with the standard augmentations
-    instead of the model's trained ones (``augment`` in the result says which)."""
+    instead of the model's trained ones (``augment`` in the result says which);
+    ``oracles`` adds the drawing-order oracles' rows (``order-blind``,
+    ``order-mean``, ``order-demo``, ``order-search``: told each trial's dynamics and ink, not its order)."""
     if not isinstance(policy, Policy):
         raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
-    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment)))
+    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles)))

@@ -128,9 +128,9 @@ impl PolicyCore {
     }
 
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false))]
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false))]
     #[allow(clippy::too_many_arguments)]
-    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool, blank_goal: Option<&str>, standard_augment: bool) -> PyResult<String> {
+    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool, blank_goal: Option<&str>, standard_augment: bool, oracles: bool) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
                 return Err(value_error("tasks must be at least 1"));
@@ -145,6 +145,7 @@ impl PolicyCore {
                 constant_reward,
                 blank_goal: blank_goal.map(str::parse).transpose().map_err(env_error)?,
                 augment: standard_augment.then(icrl_env::AugmentConfig::default),
+                oracles,
             };
             let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
             json(&report)

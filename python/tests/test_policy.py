@@ -91,6 +91,17 @@ def test_evaluate_can_draw_held_out_tasks_under_the_standard_augmentations():
     assert abs(ours["rows"][0]["one_shot"]["mean"] - rust["rows"][0]["one_shot"]["mean"]) <= 1e-9
 
 
+def test_evaluate_adds_the_drawing_order_oracles_as_the_cli_does():
+    rust = cli_json("icrl-run", "eval", "--tasks", "4", "--seed", "3", "--pairing", "transfer", "--oracles", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=4, seed=3, pairing="transfer", oracles=True)
+    names = [r["policy"] for r in ours["rows"]]
+    assert names[-4:] == ["order-blind", "order-mean", "order-demo", "order-search"]
+    for a, b in zip(ours["rows"], rust["rows"]):
+        assert a["policy"] == b["policy"] and abs(a["one_shot"]["mean"] - b["one_shot"]["mean"]) <= 1e-9
+    # Told the trial's ink and dynamics, searching by reward beats the blind median.
+    assert ours["rows"][-1]["one_shot"]["mean"] < ours["rows"][-4]["one_shot"]["mean"]
+
+
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.onnx"):
         icrl.Policy(tmp_path / "missing.onnx")

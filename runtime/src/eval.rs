@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
-use icrl_env::{AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
+use icrl_env::{AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -42,13 +42,17 @@ pub struct EvalSpec {
     /// augmentations (they are what the model saw).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub augment: Option<AugmentConfig>,
+    /// Also evaluate the drawing-order oracles ([`icrl_env::OrderOracle`]:
+    /// told the trial's dynamics and ink, not its order) on the same tasks.
+    #[serde(default)]
+    pub oracles: bool,
 }
 
 impl EvalSpec {
     /// `tasks` tasks of `split` drawn with `seed`, every other setting the
     /// model's own (no reward replacement, goal images shown).
     pub fn new(split: Split, tasks: usize, seed: u64) -> EvalSpec {
-        EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None, augment: None }
+        EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None, augment: None, oracles: false }
     }
 }
 
@@ -148,6 +152,11 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
     if references {
         for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
+        }
+    }
+    if spec.oracles {
+        for mut oracle in [OrderOracle::blind(spec.seed), OrderOracle::mean(spec.seed), OrderOracle::demo_order(spec.seed), OrderOracle::search(spec.seed)] {
+            rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }
     Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, augment: env.augment, rows, closeness: Vec::new() })

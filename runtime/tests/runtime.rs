@@ -236,6 +236,22 @@ fn a_blanked_goal_image_is_an_extra_row_that_changes_what_the_model_reads() {
 }
 
 #[test]
+fn the_drawing_order_oracles_are_extra_rows_on_the_same_tasks() {
+    // Told the trial's ink and dynamics, the blind median beats the model
+    // under `transfer` (it copies the wrong character), and searching by
+    // reward beats the median; the model's own row is unchanged.
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let plain = icrl_runtime::EvalSpec { pairing: Some(icrl_env::Pairing::Transfer), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5) };
+    let spec = icrl_runtime::EvalSpec { oracles: true, ..plain.clone() };
+    let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
+    let names: Vec<&str> = rows.iter().map(|r| r.policy.as_str()).collect();
+    assert_eq!(names[1..], ["order-blind", "order-mean", "order-demo", "order-search"]);
+    assert_eq!(rows[0], icrl_runtime::evaluate_policy(&policy, &plain, false).unwrap().rows[0]);
+    let one = |i: usize| rows[i].one_shot.unwrap().mean;
+    assert!(one(1) < one(0) && one(4) < one(1), "model {} blind {} search {}", one(0), one(1), one(4));
+}
+
+#[test]
 fn an_augmentation_override_redraws_the_held_out_tasks_only() {
     // The shipped model was trained with the standard augmentations. Scored
     // with every augmentation off, its held-out tasks have identity dynamics

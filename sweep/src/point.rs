@@ -181,7 +181,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for &split in &e.splits {
         for &pairing in &e.pairings {
-            let spec = EvalSpec { pairing: Some(pairing), blank_goal: e.blank_goal, augment: e.augment.clone(), ..EvalSpec::new(split, e.tasks, e.seed) };
+            let spec = EvalSpec { pairing: Some(pairing), blank_goal: e.blank_goal, augment: e.augment.clone(), oracles: e.oracles, ..EvalSpec::new(split, e.tasks, e.seed) };
             let report = evaluate_policy(&policy, &spec, true)?;
             // With blanking, the blanked row (second) is the model's figure.
             let (model, refs) = match e.blank_goal {

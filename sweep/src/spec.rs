@@ -20,6 +20,7 @@
 //! pairings = ["same"]
 //! closeness = true
 //! # blank_goal = "all"                    # score the model without goal images
+//! # oracles = true                        # also the drawing-order oracles
 //! # [eval.augment]                        # held-out tasks under the standard augmentations
 //! ```
 
@@ -86,11 +87,15 @@ pub struct EvalPlan {
     /// standard augmentations; a key changes one of them). The training split
     /// keeps the trained ones. Default none.
     pub augment: Option<AugmentConfig>,
+    /// Also score the drawing-order oracles (`icrl_env::OrderOracle`: told
+    /// each trial's dynamics and ink, not its order) among the references.
+    /// Default false.
+    pub oracles: bool,
 }
 
 impl Default for EvalPlan {
     fn default() -> Self {
-        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None, augment: None }
+        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None, augment: None, oracles: false }
     }
 }
 

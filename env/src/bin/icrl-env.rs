@@ -102,7 +102,8 @@ enum Command {
         #[arg(long, default_value = "fresh")]
         next: icrl_env::NextTask,
     },
-    /// The reference policies' distances (expert, copy, mean, F-PS) on training and held-out tasks.
+    /// The reference policies' distances (expert, copy, mean, F-PS, and the drawing-order
+    /// oracles order-blind, order-mean, order-demo and order-search) on training and held-out tasks.
     Baselines {
         #[command(flatten)]
         data: DataArgs,
@@ -338,7 +339,12 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
         result: EvalResult,
     }
     let mut rows = Vec::new();
-    for mut policy in reference_policies(&train, pairing, &cfg, pool_seed)? {
+    let mut policies = reference_policies(&train, pairing, &cfg, pool_seed)?;
+    policies.push(Box::new(icrl_env::OrderOracle::blind(seed)));
+    policies.push(Box::new(icrl_env::OrderOracle::mean(seed)));
+    policies.push(Box::new(icrl_env::OrderOracle::demo_order(seed)));
+    policies.push(Box::new(icrl_env::OrderOracle::search(seed)));
+    for mut policy in policies {
         for (split, set) in [("train", &train_tasks), ("test", &test_tasks)] {
             rows.push(Row { split, result: evaluate(policy.as_mut(), set, &cfg, seed)? });
         }
@@ -356,10 +362,10 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
         return Ok(());
     }
     icrl_env::say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
-    icrl_env::say!("{:<8} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!("{:<12} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for r in &rows {
-        icrl_env::say!("{:<8} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+        icrl_env::say!("{:<12} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
     }
     Ok(())
 }

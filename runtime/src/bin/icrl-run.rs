@@ -89,6 +89,14 @@ enum Command {
         /// Also measure how close the model's one-shot actions are to F-PS's and copy's.
         #[arg(long)]
         closeness: bool,
+        /// Also evaluate the drawing-order oracles, told each trial's dynamics
+        /// and ink but not its stroke order: `order-blind` (the geometric
+        /// median over all orders, open loop), `order-mean` (their mean, the
+        /// squared-error optimum), `order-demo` (in the order the
+        /// demonstration suggests) and `order-search` (posterior
+        /// sampling over orders, updated by the rewards).
+        #[arg(long)]
+        oracles: bool,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -437,9 +445,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Seal { models }) => seal(&models),
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, standard_augment, closeness, json }) => {
+        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, standard_augment, closeness, oracles, json }) => {
             let augment = standard_augment.then(icrl_env::AugmentConfig::default);
-            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal, augment };
+            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal, augment, oracles };
             eval(&load(&model)?, &spec, closeness, json)
         }
         None => {
