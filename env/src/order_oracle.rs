@@ -36,6 +36,13 @@
 //!   this environment), and plays the action of a candidate drawn from it
 //!   (posterior sampling). What in-episode reinforcement learning over the
 //!   drawing order could reach once image and dynamics are known.
+//! - [`OrderOracle::canonical`] (closed loop): the same posterior, but
+//!   deterministic: it plays the point the most candidates still agree on,
+//!   ties broken by the smallest `x + y` (top left first), then `x`. A
+//!   wrong guess at a stroke's start costs one step and its reward tells
+//!   where the stroke is; its choices depend only on the ink, the dynamics
+//!   and the rewards, so a model can learn to imitate it (the `order-search`
+//!   trial policy of [`crate::SequenceConfig::trial_policy`]).
 
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -68,6 +75,7 @@ enum Mode {
     Mean,
     Demo,
     Search,
+    Canonical,
 }
 
 /// An oracle that knows the task but not the drawing order (module docs).
@@ -101,6 +109,11 @@ impl OrderOracle {
     /// demonstration.
     pub fn demo_order(seed: u64) -> OrderOracle {
         OrderOracle::new(Mode::Demo, seed)
+    }
+
+    /// The closed-loop oracle that searches deterministically (module docs).
+    pub fn canonical(seed: u64) -> OrderOracle {
+        OrderOracle::new(Mode::Canonical, seed)
     }
 
     /// The closed-loop oracle: posterior sampling over drawing orders, updated
@@ -162,7 +175,7 @@ fn permutations(k: usize) -> Vec<Vec<usize>> {
         }
         for i in 0..n - 1 {
             heap(n - 1, a, out);
-            let j = if n % 2 == 0 { i } else { 0 };
+            let j = if n.is_multiple_of(2) { i } else { 0 };
             a.swap(j, n - 1);
         }
         heap(n - 1, a, out);
@@ -243,6 +256,26 @@ fn demo_ordered(task: &Task, demo: &[Action]) -> Vec<Action> {
     task.with_target(task.id, reordered(&task.target, &ranges, &order, &reversed)).expert_actions()
 }
 
+/// The action the most posterior mass agrees on (points within 1e-5 are one),
+/// ties (equal mass to 1e-9) broken by the smallest `x + y`, then `x`.
+fn most_agreed(at: &[Action], weights: &[f64]) -> Action {
+    let mut groups: Vec<(Action, f64)> = Vec::new();
+    for (a, &w) in at.iter().zip(weights) {
+        if w < 1e-12 {
+            continue;
+        }
+        match groups.iter_mut().find(|(b, _)| b.xy_distance(a) < 1e-5) {
+            Some(g) => g.1 += w,
+            None => groups.push((*a, w)),
+        }
+    }
+    let mass = |w: f64| (w * 1e9).round() as i64;
+    groups
+        .into_iter()
+        .max_by(|(a, wa), (b, wb)| mass(*wa).cmp(&mass(*wb)).then_with(|| (b.x + b.y).total_cmp(&(a.x + a.y))).then_with(|| b.x.total_cmp(&a.x)))
+        .map_or_else(Action::default, |(a, _)| a)
+}
+
 /// The weighted mean of `points`.
 fn weighted_mean(points: &[[f64; 2]], weights: &[f64]) -> [f64; 2] {
     let total: f64 = weights.iter().sum();
@@ -277,6 +310,7 @@ impl Policy for OrderOracle {
             Mode::Mean => "order-mean",
             Mode::Demo => "order-demo",
             Mode::Search => "order-search",
+            Mode::Canonical => "order-canonical",
         }
         .into()
     }
@@ -299,7 +333,7 @@ impl Policy for OrderOracle {
         if self.t > 0 {
             self.current.push(obs.prev_action);
         }
-        if self.mode == Mode::Search && self.t > 0 {
+        if matches!(self.mode, Mode::Search | Mode::Canonical) && self.t > 0 {
             self.update(obs);
         }
         let t = self.t;
@@ -318,6 +352,9 @@ impl Policy for OrderOracle {
                 }
             }
             return Ok(*at.last().expect("non-empty candidates"));
+        }
+        if self.mode == Mode::Canonical {
+            return Ok(most_agreed(&at, &weights));
         }
         let xy: Vec<[f64; 2]> = at.iter().map(|a| [a.x as f64, a.y as f64]).collect();
         let m = match self.mode {
@@ -422,6 +459,10 @@ mod tests {
         let demo = evaluate(&mut OrderOracle::demo_order(1), &same, &cfg, 5).unwrap();
         assert!(demo.one_shot.unwrap().mean < 0.2 * blind.mean, "{demo:?}");
         assert!((demo.zero_shot.unwrap().mean - evaluate(&mut OrderOracle::blind(1), &same, &cfg, 5).unwrap().zero_shot.unwrap().mean).abs() < 1e-9);
+        // The deterministic search does about as well as posterior sampling.
+        let canonical = evaluate(&mut OrderOracle::canonical(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        assert!(canonical.mean < 0.25 * blind.mean, "canonical {canonical} blind {blind}");
+        assert_eq!(canonical, evaluate(&mut OrderOracle::canonical(9), &tasks, &cfg, 5).unwrap().one_shot.unwrap(), "deterministic");
         // The median minimises the mean distance, the mean does not.
         assert!(blind.mean < squared.mean && squared.mean < mean.mean, "blind {blind} squared {squared} mean {mean}");
     }

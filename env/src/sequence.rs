@@ -6,7 +6,8 @@
 //! - `steps`:   `(B, K, H + 1, OBS_DIM)`: episode `k`'s step tokens `o_1..o_H`,
 //!   then its END token `(a_H, p_H, r_H, 1)`, features in
 //!   [`crate::stroke_env::OBS_LAYOUT`] order.
-//! - `targets`: `(B, K, H, ACTION_DIM)`: the clean expert actions `a*_1..a*_H`.
+//! - `targets`: `(B, K, H, ACTION_DIM)`: the clean expert actions `a*_1..a*_H`
+//!   (in the trial, the [`TrialPolicy`]'s actions).
 //! - `mask`:    `(B, K, H)`: 1 where a target exists (every step of expert data).
 //! - `dynamics`: `(B, K, DYNAMICS_DIM)`: episode `k`'s true dynamics
 //!   ([`crate::Dynamics::features`]), read only by ceiling models.
@@ -23,6 +24,8 @@ use crate::policy::GoalBlanking;
 use crate::pool::{Pairing, TaskSampler};
 use crate::geometry::DYNAMICS_DIM;
 use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
+use crate::order_oracle::OrderOracle;
+use crate::policy::Policy;
 use crate::task::Action;
 
 /// How sequences are assembled.
@@ -49,11 +52,31 @@ pub struct SequenceConfig {
     /// The random stream is unchanged, so the batches are otherwise the same
     /// seed for seed. Default none.
     pub blank_goal: Option<GoalBlanking>,
+    /// Who acts in the last episode (the trial): the expert, or a policy
+    /// that searches the drawing order by reward (issue 14, section 5). The
+    /// trial's targets are then that policy's actions and its executed
+    /// actions (with the noise above) and rewards fill the step tokens, so
+    /// the model learns to commit to a stroke, read the reward, and correct.
+    /// Earlier episodes stay expert demonstrations. Default `expert`.
+    pub trial_policy: TrialPolicy,
+}
+
+/// Who acts in a training sequence's last episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrialPolicy {
+    /// The expert: the trial is a demonstration like the others.
+    #[default]
+    Expert,
+    /// [`crate::OrderOracle::canonical`]: told the trial's ink and dynamics,
+    /// it searches the stroke order by reward, deterministically; a model can
+    /// learn it from the image, the demonstrations and its rewards.
+    OrderSearch,
 }
 
 impl Default for SequenceConfig {
     fn default() -> Self {
-        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None }
+        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None, trial_policy: TrialPolicy::Expert }
     }
 }
 
@@ -176,11 +199,23 @@ impl SequenceBuilder {
                 let targets = &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
                 let mut obs = start.obs;
                 let extra = if self.seq.input_noise_max > 0.0 { rng.gen_range(0.0..=self.seq.input_noise_max) } else { 0.0 };
+                let mut teacher = match self.seq.trial_policy {
+                    TrialPolicy::OrderSearch if e + 1 == k => {
+                        let mut o = OrderOracle::canonical(rng.gen());
+                        o.observe_task(env.task());
+                        o.begin_episode(&start.goal)?;
+                        Some(o)
+                    }
+                    _ => None,
+                };
                 for t in 0..h {
                     steps[t * OBS_DIM..(t + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
-                    let expert = env.expert_actions()[t];
-                    targets[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(&expert.to_array());
-                    let mut action = expert;
+                    let target = match teacher.as_mut() {
+                        Some(o) => o.act(&obs)?,
+                        None => env.expert_actions()[t],
+                    };
+                    targets[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(&target.to_array());
+                    let mut action = target;
                     for sd in [sigma, extra] {
                         if sd > 0.0 {
                             let nx: f32 = StandardNormal.sample(rng);
@@ -213,6 +248,40 @@ mod tests {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
         SequenceBuilder::new(sampler, EnvConfig::default(), seq).unwrap()
+    }
+
+    #[test]
+    fn an_order_search_trial_targets_the_teacher_and_leaves_the_expert_only_at_guesses() {
+        use rand::SeedableRng;
+        let build = |trial_policy| {
+            let b = builder_with(SequenceConfig { episodes: 2, pairing: Pairing::Transfer, trial_policy, ..Default::default() });
+            b.build(16, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap()
+        };
+        let (expert, search) = (build(TrialPolicy::Expert), build(TrialPolicy::OrderSearch));
+        let (h, a) = (expert.horizon, ACTION_DIM);
+        let ep = |b: &Batch, seq: usize, e: usize| b.targets[(seq * 2 + e) * h * a..(seq * 2 + e + 1) * h * a].to_vec();
+        let (mut differ, mut steps) = (0, 0);
+        for seq in 0..16 {
+            // The demonstration's targets are the expert's; the random stream
+            // differs after the trial's teacher seed, so compare within a batch.
+            let (demo, trial) = (ep(&search, seq, 0), ep(&search, seq, 1));
+            assert!(demo.iter().all(|v| v.is_finite()) && trial.iter().all(|v| v.is_finite()));
+            // The trial's targets are the teacher's actions: their rewards in
+            // the next step tokens are those of the executed (noisy) actions.
+            let obs = &search.steps[(seq * 2 + 1) * (h + 1) * OBS_DIM..(seq * 2 + 2) * (h + 1) * OBS_DIM];
+            for t in 0..h {
+                let (x, y) = (trial[t * a], trial[t * a + 1]);
+                let (ax, ay, r) = (obs[(t + 1) * OBS_DIM], obs[(t + 1) * OBS_DIM + 1], obs[(t + 1) * OBS_DIM + 5]);
+                assert!(((ax - x).powi(2) + (ay - y).powi(2)).sqrt() < 0.05, "the executed action is the target plus noise");
+                if r < -0.05 {
+                    differ += 1;
+                }
+                steps += 1;
+            }
+        }
+        // A wrong guess happens at stroke starts only, a few steps in a hundred.
+        assert!(differ > 0 && differ * 10 < steps, "{differ} of {steps} steps off the expert");
+        assert_eq!(expert.targets.len(), search.targets.len());
     }
 
     #[test]

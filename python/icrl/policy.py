@@ -134,7 +134,7 @@ def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 
     ``standard_augment`` draws held-out tasks with the standard augmentations
     instead of the model's trained ones (``augment`` in the result says which);
     ``oracles`` adds the drawing-order oracles' rows (``order-blind``,
-    ``order-mean``, ``order-demo``, ``order-search``: told each trial's dynamics and ink, not its order)."""
+    ``order-mean``, ``order-demo``, ``order-search``, ``order-canonical``: told each trial's dynamics and ink, not its order)."""
     if not isinstance(policy, Policy):
         raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
     return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles)))

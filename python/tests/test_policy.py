@@ -95,11 +95,11 @@ def test_evaluate_adds_the_drawing_order_oracles_as_the_cli_does():
     rust = cli_json("icrl-run", "eval", "--tasks", "4", "--seed", "3", "--pairing", "transfer", "--oracles", "--json")
     ours = icrl.evaluate(icrl.Policy(), tasks=4, seed=3, pairing="transfer", oracles=True)
     names = [r["policy"] for r in ours["rows"]]
-    assert names[-4:] == ["order-blind", "order-mean", "order-demo", "order-search"]
+    assert names[-5:] == ["order-blind", "order-mean", "order-demo", "order-search", "order-canonical"]
     for a, b in zip(ours["rows"], rust["rows"]):
         assert a["policy"] == b["policy"] and abs(a["one_shot"]["mean"] - b["one_shot"]["mean"]) <= 1e-9
     # Told the trial's ink and dynamics, searching by reward beats the blind median.
-    assert ours["rows"][-1]["one_shot"]["mean"] < ours["rows"][-4]["one_shot"]["mean"]
+    assert ours["rows"][-2]["one_shot"]["mean"] < ours["rows"][-5]["one_shot"]["mean"]
 
 
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):

@@ -245,7 +245,7 @@ fn the_drawing_order_oracles_are_extra_rows_on_the_same_tasks() {
     let spec = icrl_runtime::EvalSpec { oracles: true, ..plain.clone() };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
     let names: Vec<&str> = rows.iter().map(|r| r.policy.as_str()).collect();
-    assert_eq!(names[1..], ["order-blind", "order-mean", "order-demo", "order-search"]);
+    assert_eq!(names[1..], ["order-blind", "order-mean", "order-demo", "order-search", "order-canonical"]);
     assert_eq!(rows[0], icrl_runtime::evaluate_policy(&policy, &plain, false).unwrap().rows[0]);
     let one = |i: usize| rows[i].one_shot.unwrap().mean;
     assert!(one(1) < one(0) && one(4) < one(1), "model {} blind {} search {}", one(0), one(1), one(4));

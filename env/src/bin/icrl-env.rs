@@ -103,7 +103,8 @@ enum Command {
         next: icrl_env::NextTask,
     },
     /// The reference policies' distances (expert, copy, mean, F-PS, and the drawing-order
-    /// oracles order-blind, order-mean, order-demo and order-search) on training and held-out tasks.
+    /// oracles order-blind, order-mean, order-demo, order-search and
+    /// order-canonical) on training and held-out tasks.
     Baselines {
         #[command(flatten)]
         data: DataArgs,
@@ -344,6 +345,7 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
     policies.push(Box::new(icrl_env::OrderOracle::mean(seed)));
     policies.push(Box::new(icrl_env::OrderOracle::demo_order(seed)));
     policies.push(Box::new(icrl_env::OrderOracle::search(seed)));
+    policies.push(Box::new(icrl_env::OrderOracle::canonical(seed)));
     for mut policy in policies {
         for (split, set) in [("train", &train_tasks), ("test", &test_tasks)] {
             rows.push(Row { split, result: evaluate(policy.as_mut(), set, &cfg, seed)? });

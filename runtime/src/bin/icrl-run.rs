@@ -93,8 +93,9 @@ enum Command {
         /// and ink but not its stroke order: `order-blind` (the geometric
         /// median over all orders, open loop), `order-mean` (their mean, the
         /// squared-error optimum), `order-demo` (in the order the
-        /// demonstration suggests) and `order-search` (posterior
-        /// sampling over orders, updated by the rewards).
+        /// demonstration suggests), `order-search` (posterior
+        /// sampling over orders, updated by the rewards) and `order-canonical`
+        /// (the same search, deterministic).
         #[arg(long)]
         oracles: bool,
         /// Print JSON instead of a table.
