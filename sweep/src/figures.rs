@@ -225,15 +225,19 @@ fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
     })
 }
 
-/// Held-out one-shot per listed point, as grouped bars with their interval
-/// across seeds (with one seed, the point's interval over tasks); the base
-/// point as a dashed line per series.
 /// The top of `bars.png`'s axis for groups of (mean, each seed's mean and
 /// interval over tasks): 15% above the tallest seed's interval or mean.
 fn bars_axis_top(groups: impl Iterator<Item = (f64, Vec<(f64, f64)>)>) -> f64 {
     groups.flat_map(|(mean, seeds)| seeds.into_iter().map(|(m, hw)| m + hw).chain([mean])).fold(0.01f64, f64::max) * 1.15
 }
 
+/// The drawing-order oracles `bars.png` marks on each bar when a sweep scores
+/// them (`eval.oracles`): the open-loop floor and the search by reward.
+const ORACLE_MARKS: [(&str, RGBColor); 2] = [("order-blind", RGBColor(200, 30, 30)), ("order-search", RGBColor(20, 150, 60))];
+
+/// Held-out one-shot per listed point, as grouped bars with their interval
+/// across seeds (with one seed, the point's interval over tasks); the base
+/// point as a dashed line per series; with `eval.oracles`, the [`ORACLE_MARKS`] on each bar.
 fn bars(plan: &Plan, report: &Report, finished: &Finished, pairing: Pairing, path: &Path) -> Result<()> {
     let variants: Vec<String> = axis_values(plan, POINT_AXIS).into_iter().filter(|v| v != BASE_POINT).collect();
     let series = combinations(plan, &plan.plot_axes()[1..]);
@@ -252,6 +256,17 @@ fn bars(plan: &Plan, report: &Report, finished: &Finished, pairing: Pairing, pat
     // across-seed interval: with two seeds that interval is 12.7 standard errors wide and would
     // squash every bar; a whisker that runs past the axis is cut there, its end left open.
     let ymax = bars_axis_top(groups.iter().map(|g| (g.one_shot.mean, seeds_of(g))));
+    // With `eval.oracles`: the open-loop floor and the search, averaged over the group's seeds.
+    let oracle_of = |g: &Group, name: &str| -> Option<f64> {
+        let v: Vec<f64> = g
+            .points
+            .iter()
+            .filter_map(|id| finished.iter().find(|(_, s)| &s.id == id))
+            .filter_map(|(_, s)| s.eval(Split::Test, pairing)?.references.iter().find(|r| r.policy == name)?.one_shot.map(|i| i.mean))
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let mut oracle_labelled = [false; ORACLE_MARKS.len()];
     let err = plot_err(path);
     let (w, h) = ((160 * variants.len().max(1) as u32 + 160).max(900), 520u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -300,6 +315,16 @@ fn bars(plan: &Plan, report: &Report, finished: &Finished, pairing: Pairing, pat
                         parts.push(whisker(high));
                     }
                     chart.draw_series(parts).map_err(|e| err(e.to_string()))?;
+                }
+                for (oi, (name, colour)) in ORACLE_MARKS.iter().enumerate() {
+                    let Some(y) = oracle_of(g, name).filter(|&y| y <= ymax) else { continue };
+                    let mark = PathElement::new(vec![(x0, y), (x1, y)], colour.stroke_width(3));
+                    let s = chart.draw_series(std::iter::once(mark)).map_err(|e| err(e.to_string()))?;
+                    if text && !oracle_labelled[oi] {
+                        oracle_labelled[oi] = true;
+                        let colour = *colour;
+                        s.label(format!("{name} (same tasks)")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
+                    }
                 }
                 let seeds = seeds_of(g);
                 if seeds.len() > 1 {
