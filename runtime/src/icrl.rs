@@ -167,7 +167,8 @@ impl IcrlPolicy {
         s
     }
 
-    /// Runs the encoder on one goal image: `(S * S) -> (C)`.
+    /// Runs the encoder on one goal image: `(S * S) -> (P * C)`, the
+    /// embeddings of the episode's `P` image tokens ([`ModelInfo::image_tokens`]).
     pub fn encode(&self, goal: &GoalImage) -> Result<Vec<f32>> {
         self.encode_with(goal, None)
     }
@@ -205,7 +206,11 @@ impl IcrlPolicy {
             })
             .collect::<Result<_>>()?;
         let out = run(&self.encoder, inputs, &self.file)?;
-        Ok(out[0].to_plain_array_view::<f32>()?.iter().copied().collect())
+        let emb: Vec<f32> = out[0].to_plain_array_view::<f32>()?.iter().copied().collect();
+        if emb.len() != self.info.image_tokens * c {
+            return Err(Error::Foreign { path: self.file.clone(), reason: format!("the encoder gave {} values, not image_tokens x n_embd = {} x {c}", emb.len(), self.info.image_tokens) });
+        }
+        Ok(emb)
     }
 }
 
@@ -373,7 +378,8 @@ impl icrl_env::Policy for Session<'_> {
 
     fn begin_episode(&mut self, goal: &GoalImage) -> icrl_env::Result<()> {
         let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
-        self.feed(&[Token::Image(&e)]).map(|_| ()).map_err(env_err)
+        let toks: Vec<Token> = e.chunks(self.policy.info.n_embd).map(Token::Image).collect();
+        self.feed(&toks).map(|_| ()).map_err(env_err)
     }
 
     fn act(&mut self, obs: &Observation) -> icrl_env::Result<Action> {
@@ -388,7 +394,7 @@ impl icrl_env::Policy for Session<'_> {
     /// Prefill: the whole demonstrated episode in one decoder call.
     fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> icrl_env::Result<()> {
         let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
-        let mut toks = vec![Token::Image(&e)];
+        let mut toks: Vec<Token> = e.chunks(self.policy.info.n_embd).map(Token::Image).collect();
         toks.extend(steps.iter().map(|o| Token::Step(o.to_features())));
         toks.push(Token::Step(end.to_features()));
         self.feed(&toks).map(|_| ()).map_err(env_err)

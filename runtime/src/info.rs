@@ -30,6 +30,10 @@ pub struct ModelInfo {
     pub n_embd: usize,
     /// Most tokens in a context.
     pub block_size: usize,
+    /// Image tokens per episode: 1, or the encoder's cells for a model
+    /// trained with `encoder.spatial_tokens` (metadata `image_tokens`; files
+    /// without it have 1).
+    pub image_tokens: usize,
     /// Step-token feature names, in order.
     pub obs_layout: Vec<String>,
     /// Every metadata entry, raw (the training configuration is under `config`).
@@ -91,6 +95,7 @@ impl ModelInfo {
             n_head: decoder("n_head")?,
             n_embd: decoder("n_embd")?,
             block_size: decoder("block_size")?,
+            image_tokens: if metadata.contains_key("image_tokens") { num("image_tokens")? } else { 1 },
             obs_layout,
             metadata,
             digest: None,
@@ -101,7 +106,10 @@ impl ModelInfo {
         if info.n_head == 0 || info.n_embd % info.n_head != 0 || info.n_layer == 0 {
             return Err(foreign(format!("impossible decoder shape: {} layers, {} heads, width {}", info.n_layer, info.n_head, info.n_embd)));
         }
-        if info.block_size < 2 * (info.horizon + 2) {
+        if info.image_tokens == 0 || info.image_tokens > info.block_size {
+            return Err(foreign(format!("image_tokens {} is not a possible number of image tokens per episode", info.image_tokens)));
+        }
+        if info.block_size < 2 * (info.horizon + 1 + info.image_tokens) {
             return Err(foreign(format!("block_size {} cannot hold a demonstration and a trial of horizon {}", info.block_size, info.horizon)));
         }
         Ok(info)

@@ -78,6 +78,12 @@ pub struct EncoderConfig {
     pub blocks_per_stage: Vec<usize>,
     /// Add x and y coordinate channels to the input. Default true.
     pub coord_channels: bool,
+    /// Give the decoder each cell of the final map as its own image token
+    /// (`final_side^2` of them: 16 at S = 32, in row-major order), its
+    /// channels projected by `enc.proj` plus a learned cell embedding
+    /// `enc.cell`, so that attention can look up the ink near the pen; instead
+    /// of one token of the flattened map. Default false (one token).
+    pub spatial_tokens: bool,
 }
 
 impl Default for EncoderConfig {
@@ -89,20 +95,30 @@ impl Default for EncoderConfig {
 impl EncoderConfig {
     /// Three stages of one block: 32 x 32 -> 4 x 4 x 32.
     pub fn tiny() -> Self {
-        Self { stem_channels: 16, stage_channels: vec![16, 32, 32], blocks_per_stage: vec![1, 1, 1], coord_channels: true }
+        Self { stem_channels: 16, stage_channels: vec![16, 32, 32], blocks_per_stage: vec![1, 1, 1], coord_channels: true, spatial_tokens: false }
     }
     /// The ResNet-18 layout (2, 2, 2, 2 blocks of 64, 128, 256, 512 channels).
     pub fn resnet18() -> Self {
-        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![2, 2, 2, 2], coord_channels: true }
+        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![2, 2, 2, 2], coord_channels: true, spatial_tokens: false }
     }
     /// The ResNet-34 layout (3, 4, 6, 3 blocks).
     pub fn resnet34() -> Self {
-        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![3, 4, 6, 3], coord_channels: true }
+        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![3, 4, 6, 3], coord_channels: true, spatial_tokens: false }
     }
 
     /// Side of the final feature map for an input of side `s`.
     pub fn final_side(&self, s: usize) -> usize {
         self.stage_channels.iter().fold(s, |side, _| side.div_ceil(2))
+    }
+
+    /// Image tokens per episode for an input of side `s`: 1, or the final
+    /// map's cells with [`Self::spatial_tokens`].
+    pub fn image_tokens(&self, s: usize) -> usize {
+        if self.spatial_tokens {
+            self.final_side(s).pow(2)
+        } else {
+            1
+        }
     }
 }
 
@@ -395,9 +411,12 @@ impl TrainConfig {
                 m.action_bins, m.bin_low, m.bin_high
             ));
         }
-        let tokens = self.data.sequence.episodes * (self.data.env.horizon + 2);
+        let tokens = self.data.sequence.episodes * (self.data.env.horizon + 1 + self.encoder.image_tokens(self.data.env.image_size));
         if self.kind == ModelKind::Icrl && m.block_size < tokens {
             return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
+        }
+        if self.kind == ModelKind::Maml && self.encoder.spatial_tokens {
+            return bad("encoder.spatial_tokens is for the ICRL transformer; the MAML policy reads one image embedding".into());
         }
         if self.kind == ModelKind::Maml && self.device != DeviceChoice::Cpu {
             return bad(format!("kind = \"maml\" trains on the CPU only (device = \"{}\"); the GPU path is the ICRL transformer's", self.device));

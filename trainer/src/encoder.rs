@@ -1,7 +1,9 @@
 //! The goal-image encoder: a small ResNet trained from scratch.
 //!
 //! `[image, x, y] -> stem conv 3x3 -> ReLU -> per stage: conv 3x3 stride 2 ->
-//! ReLU -> residual blocks -> flatten -> enc.proj -> (N, C)`.
+//! ReLU -> residual blocks -> flatten -> enc.proj -> (N, C)`; with
+//! `spatial_tokens`, `-> cells (N, P, C_map) -> enc.proj + enc.cell -> (N, P, C)`,
+//! one token per cell of the final map (`P = side^2`, row-major).
 //! Residual blocks are `relu(x + conv2(relu(conv1(x))))` with `conv2` zero at
 //! init, so every block starts as the identity and no normalisation layer is
 //! needed (nothing to keep in sync between training and export). Flattening the
@@ -86,6 +88,8 @@ pub struct ImageEncoder {
     stem: Conv,
     stages: Vec<Stage>,
     proj: Linear,
+    /// The cells' learned embeddings `(P, C)` (`spatial_tokens` only).
+    cell: Option<Tensor>,
 }
 
 impl ImageEncoder {
@@ -103,11 +107,12 @@ impl ImageEncoder {
             c = cout;
         }
         let side = cfg.final_side(image_size);
-        let flat = c * side * side;
+        let flat = if cfg.spatial_tokens { c } else { c * side * side };
         let w = vb.pp("proj").get_with_hints((n_embd, flat), "weight", Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() })?;
         let b = vb.pp("proj").get_with_hints(n_embd, "bias", Init::Const(0.0))?;
+        let cell = if cfg.spatial_tokens { Some(vb.pp("cell").get_with_hints((side * side, n_embd), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?) } else { None };
         let coords = if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
-        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, frozen: Default::default(), coords, stem, stages, proj: Linear::new(w, Some(b)) })
+        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, frozen: Default::default(), coords, stem, stages, proj: Linear::new(w, Some(b)), cell })
     }
 
     /// The configuration.
@@ -127,13 +132,18 @@ impl ImageEncoder {
         self.out_dim
     }
 
+    /// Tokens per image: 1, or the final map's cells with `spatial_tokens`.
+    pub fn tokens(&self) -> usize {
+        self.cfg.image_tokens(self.image_size)
+    }
+
     /// The device its parameters live on.
     pub fn device(&self) -> &candle_core::Device {
         self.proj.parts().0.device()
     }
 
     /// # Shapes
-    /// `images: (N, 1, S, S) -> (N, C)`
+    /// `images: (N, 1, S, S) -> (N, C)`, or `(N, P, C)` with `spatial_tokens`
     ///
     /// With the fused ops on (the default) the convolution stack is one
     /// custom op ([`crate::kernels::trunk`]); otherwise it is candle's conv2d layer by
@@ -159,7 +169,16 @@ impl ImageEncoder {
     pub fn forward_fused(&self, images: &Tensor) -> Result<Tensor> {
         let plan = crate::kernels::trunk::Plan::new(&self.cfg, images.dim(0)?, self.image_size)?;
         let x = crate::kernels::trunk::trunk(images, &self.packed_params()?, plan)?;
-        self.proj.forward(&x)
+        self.project(&x)
+    }
+
+    /// `enc.proj` of the flattened final map `(N, C_map * P)` (NCHW order):
+    /// one embedding, or one per cell plus its cell embedding.
+    fn project(&self, flat: &Tensor) -> Result<Tensor> {
+        let Some(cell) = &self.cell else { return self.proj.forward(flat) };
+        let (n, p) = (flat.dim(0)?, cell.dim(0)?);
+        let cells = flat.reshape((n, flat.dim(1)? / p, p))?.transpose(1, 2)?.contiguous()?; // (N, P, C_map)
+        self.proj.forward(&cells)?.broadcast_add(cell) // (N, P, C)
     }
 
     /// [`Self::forward`] through candle's conv2d, layer by layer (NCHW).
@@ -177,6 +196,6 @@ impl ImageEncoder {
                 x = b.forward(&x)?;
             }
         }
-        self.proj.forward(&x.flatten_from(1)?.to_dtype(DType::F32)?)
+        self.project(&x.flatten_from(1)?.to_dtype(DType::F32)?)
     }
 }

@@ -195,9 +195,16 @@ impl IcrlModel {
     }
 
     /// # Shapes
-    /// `images: (N, 1, S, S) -> (N, C)`
+    /// `images: (N, 1, S, S) -> (N, C)`, or `(N, P, C)` with
+    /// `encoder.spatial_tokens` ([`Self::image_tokens`] = P)
     pub fn encode_images(&self, images: &Tensor) -> Result<Tensor> {
         self.encode_images_with(images, None)
+    }
+
+    /// Image tokens per episode: 1, or the encoder's cells with
+    /// `encoder.spatial_tokens`.
+    pub fn image_tokens(&self) -> usize {
+        self.enc.tokens()
     }
 
     /// Whether the model reads the true dynamics (`dynamics_input`).
@@ -209,11 +216,13 @@ impl IcrlModel {
     /// true dynamics for a model that reads them (then `dynamics` is required).
     ///
     /// # Shapes
-    /// `images: (N, 1, S, S)`, `dynamics: (N, DYNAMICS_DIM) -> (N, C)`
+    /// `images: (N, 1, S, S)`, `dynamics: (N, DYNAMICS_DIM) -> (N, C)`, or
+    /// `(N, P, C)` with spatial tokens (the dynamics added to each)
     pub fn encode_images_with(&self, images: &Tensor, dynamics: Option<&Tensor>) -> Result<Tensor> {
         let emb = self.enc.forward(images)?;
         match (&self.dyn_proj, dynamics) {
             (None, _) => Ok(emb),
+            (Some(proj), Some(d)) if emb.rank() == 3 => emb.broadcast_add(&proj.forward(d)?.unsqueeze(1)?),
             (Some(proj), Some(d)) => emb + proj.forward(d)?,
             (Some(_), None) => candle_core::bail!("this model reads the true dynamics (model.dynamics_input): pass them with the images"),
         }
@@ -361,12 +370,13 @@ impl IcrlModel {
         let (_, _, h1, _) = steps.dims4()?;
         let c = self.cfg.n_embd;
         let dynamics = dynamics.map(|d| d.reshape((b * k, icrl_env::DYNAMICS_DIM))).transpose()?;
-        let img = self.encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((b, k, 1, c))?; // (B, K, 1, C)
+        let p = self.image_tokens();
+        let img = self.encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((b, k, p, c))?; // (B, K, P, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
-        let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + 1), c))?; // (B, T, C)
+        let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + p), c))?; // (B, T, C)
         let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
         let width = out.dim(2)?;
-        out.reshape((b, k, h1 + 1, width))?.narrow(2, 1, h1 - 1) // (B, K, H, ..)
+        out.reshape((b, k, h1 + p, width))?.narrow(2, p, h1 - 1) // (B, K, H, ..)
     }
 
     /// The training objective on a batch: masked MSE of the actions (linear

@@ -62,7 +62,8 @@ impl Policy for CandlePolicy<'_> {
                 (true, Some(d)) => Some(Tensor::from_slice(&d, (1, icrl_env::DYNAMICS_DIM), &self.dev)?),
                 (true, None) => candle_core::bail!("this model reads the true dynamics: it runs only where the task is known (observe_task)"),
             };
-            let emb = self.model.encode_images_with(&img, dynamics.as_ref())?.unsqueeze(1)?; // (1, 1, C)
+            let (p, c) = (self.model.image_tokens(), self.model.config().n_embd);
+            let emb = self.model.encode_images_with(&img, dynamics.as_ref())?.reshape((1, p, c))?; // (1, P, C)
             self.feed(&emb).map(|_| ())
         };
         run().map_err(policy_err)

@@ -71,7 +71,7 @@ impl PointHead<'_> {
     fn forward(&self, b: &PretextBatch) -> Result<Tensor> {
         let s = b.image_size;
         let img = Tensor::from_slice(&b.images, (b.batch, 1, s, s), self.encoder.device())?;
-        let e = self.encoder.forward(&img)?;
+        let e = self.encoder.forward(&img)?.flatten_from(1)?; // (B, C) or, with spatial tokens, (B, P C)
         Ok(self.head.forward(&e)?.reshape((b.batch, self.horizon, POINT_DIM))?)
     }
 }
@@ -114,7 +114,7 @@ pub fn run(
 ) -> Result<(PretextReport, PretextSample)> {
     let p = &cfg.pretext;
     let h = cfg.env().horizon;
-    let width = encoder.out_dim();
+    let width = encoder.out_dim() * encoder.tokens();
     let head_params = Params::new(icrl_env::seed::PRETEXT_HEAD.of(cfg.seed));
     let vb = head_params.var_builder(encoder.device()).pp("pretext.head");
     let weight = vb.get_with_hints((h * POINT_DIM, width), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?;

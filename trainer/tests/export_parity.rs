@@ -120,7 +120,29 @@ fn incremental_step_agrees((cfg, params, model): (TrainConfig, Params, icrl_trai
 
 #[test]
 fn teacher_forced_pass_over_a_real_sequence_agrees() {
-    let (cfg, params, model) = setup();
+    teacher_forced_agrees(setup());
+}
+
+#[test]
+fn spatial_image_tokens_export_one_token_per_cell() {
+    // 16 image tokens per episode (the 4 x 4 map's cells): 2 x (16 + 51) tokens.
+    let spatial = || TrainConfig::default().with_overrides(&["encoder.spatial_tokens=true".to_string(), "model.block_size=134".to_string()]).unwrap();
+    let (cfg, params, model) = setup_with(spatial());
+    assert_eq!(model.image_tokens(), 16);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.onnx");
+    icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
+    let (inputs, want) = icrl_trainer::export::verify::reference_io(&model, &cfg).unwrap();
+    assert_eq!(want[0].1, vec![1, 16, cfg.model.n_embd], "image_embedding is (N, P, C)");
+    let worst = icrl_trainer::export::verify::verify_export(&path, &inputs, &want, TOL).unwrap();
+    assert!(worst < TOL, "{worst}");
+    teacher_forced_agrees((cfg, params, model));
+    // A block too short for the image tokens is refused by name.
+    let short = TrainConfig::default().with_overrides(&["encoder.spatial_tokens=true".to_string()]).unwrap_err();
+    assert!(short.to_string().contains("block_size"), "the 104-token default is too short for 134: {short}");
+}
+
+fn teacher_forced_agrees((cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel)) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.onnx");
     icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
@@ -135,23 +157,25 @@ fn teacher_forced_pass_over_a_real_sequence_agrees() {
     let (img, steps, _, _) = icrl_trainer::train::batch_tensors(&b, &dev).unwrap();
     let want = model.forward_sequences(&img, &steps, false).unwrap(); // (1, K, H, 3)
 
-    // The ONNX way: encoder once per image, then the decoder over all 104 tokens.
+    // The ONNX way: encoder once per image, then the decoder over all K (P + H + 1) tokens.
     let (k, h, s, c) = (b.episodes, b.horizon, b.image_size, cfg.model.n_embd);
+    let p = model.image_tokens();
+    let per = p + h + 1;
     let enc_in: Named = inputs_for(&cfg, &b.images, &Tensor::zeros((1, 1, OBS_DIM), candle_core::DType::F32, &dev).unwrap(),
         &Tensor::zeros((1, 1, 1), candle_core::DType::F32, &dev).unwrap(), &Tensor::zeros((1, 1, c), candle_core::DType::F32, &dev).unwrap(), None);
     let enc_out = run_tract(&path, &enc_in).unwrap();
-    let embs = enc_out.iter().find(|(n, _, _)| n == "image_embedding").unwrap().2.clone(); // (K, C)
-    let t = k * (h + 2);
+    let embs = enc_out.iter().find(|(n, _, _)| n == "image_embedding").unwrap().2.clone(); // (K, P, C)
+    let t = k * per;
     let mut feats = vec![0f32; t * OBS_DIM];
     let mut is_img = vec![0f32; t];
     let mut img_emb = vec![0f32; t * c];
     for e in 0..k {
-        let base = e * (h + 2);
-        is_img[base] = 1.0;
-        img_emb[base * c..(base + 1) * c].copy_from_slice(&embs[e * c..(e + 1) * c]);
+        let base = e * per;
+        is_img[base..base + p].fill(1.0);
+        img_emb[base * c..(base + p) * c].copy_from_slice(&embs[e * p * c..(e + 1) * p * c]);
         for j in 0..h + 1 {
             let src = &b.steps[(e * (h + 1) + j) * OBS_DIM..][..OBS_DIM];
-            feats[(base + 1 + j) * OBS_DIM..][..OBS_DIM].copy_from_slice(src);
+            feats[(base + p + j) * OBS_DIM..][..OBS_DIM].copy_from_slice(src);
         }
     }
     let ft = Tensor::from_slice(&feats, (1, t, OBS_DIM), &dev).unwrap();
@@ -159,9 +183,9 @@ fn teacher_forced_pass_over_a_real_sequence_agrees() {
     let et = Tensor::from_slice(&img_emb, (1, t, c), &dev).unwrap();
     let inputs = inputs_for(&cfg, &b.images[..s * s], &ft, &it, &et, None);
     let tract = run_tract(&path, &inputs).unwrap();
-    // The step-token predictions: positions 1..=H of each episode of (1, T, 3).
+    // The step-token predictions: positions P..P+H of each episode of (1, T, 3).
     let step_predictions = |acts: &[f32]| -> Vec<f32> {
-        (0..k).flat_map(|e| (1..=h).flat_map(move |j| acts[(e * (h + 2) + j) * 3..][..3].to_vec())).collect()
+        (0..k).flat_map(|e| (p..p + h).flat_map(move |j| acts[(e * per + j) * 3..][..3].to_vec())).collect()
     };
     let acts = &tract.iter().find(|(n, _, _)| n == "actions").unwrap().2;
     let err = relative_error(&step_predictions(acts), &flat(&want));

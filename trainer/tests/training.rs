@@ -64,6 +64,13 @@ fn every_parameter_receives_a_finite_nonzero_gradient() {
 }
 
 #[test]
+fn every_parameter_learns_with_spatial_image_tokens() {
+    // The cell embeddings and the per-cell projection, with the true
+    // dynamics added to every image token.
+    every_parameter_learns(small_cfg(&["encoder.spatial_tokens=true", "model.block_size=134", "model.dynamics_input=true"]));
+}
+
+#[test]
 fn every_parameter_learns_with_the_discrete_head() {
     every_parameter_learns(small_cfg(&["model.action_bins=64"]));
 }

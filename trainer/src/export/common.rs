@@ -77,7 +77,7 @@ impl<'a> Ctx<'a> {
 /// input `dynamics (N, DYNAMICS_DIM)` projected by `dyn.` is added to the
 /// embedding (the ceiling models of `model.dynamics_input`).
 pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize, dynamics: bool) -> Result<String> {
-    // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C)
+    // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C), or (N, P, C) with spatial tokens
     let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
     let mut h = image.clone();
     if cfg.coord_channels {
@@ -105,14 +105,31 @@ pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize
             h = x.g.op("Relu", &[&sum], vec![]);
         }
     }
-    let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
-    let mut emb = x.linear(&flat, "enc.proj")?;
+    let cells = cfg.image_tokens(s);
+    let mut emb = if cfg.spatial_tokens {
+        // (N, C_map, side, side) -> (N, C_map, P) -> (N, P, C_map): one token per cell, row-major
+        let map_channels = *cfg.stage_channels.last().unwrap_or(&cfg.stem_channels) as i64;
+        let shape = x.g.const_i64("cells_shape", &[3], &[0, map_channels, cells as i64]);
+        let r = x.g.op("Reshape", &[&h, &shape], vec![]);
+        let t = x.g.op("Transpose", &[&r], vec![attr_ints("perm", &[0, 2, 1])]);
+        let projected = x.linear(&t, "enc.proj")?;
+        let cell = x.p("enc.cell.weight")?; // (P, C)
+        x.g.op("Add", &[&projected, &cell], vec![])
+    } else {
+        let flat = x.g.op("Flatten", &[&h], vec![attr_i("axis", 1)]);
+        x.linear(&flat, "enc.proj")?
+    };
     if dynamics {
         let d = x.g.input(icrl_env::contract::DYNAMICS, F, &[Dim::Named("n_images"), Dim::Fixed(icrl_env::DYNAMICS_DIM)]);
-        let projected = x.linear(&d, "dyn")?;
+        let mut projected = x.linear(&d, "dyn")?;
+        if cfg.spatial_tokens {
+            let ax = x.g.const_i64("cells_axis", &[1], &[1]);
+            projected = x.g.op("Unsqueeze", &[&projected, &ax], vec![]);
+        }
         emb = x.g.op("Add", &[&emb, &projected], vec![]);
     }
-    x.g.output(&emb, "image_embedding", F, &[Dim::Named("n_images"), Dim::Fixed(c)]);
+    let dims: Vec<Dim> = if cfg.spatial_tokens { vec![Dim::Named("n_images"), Dim::Fixed(cells), Dim::Fixed(c)] } else { vec![Dim::Named("n_images"), Dim::Fixed(c)] };
+    x.g.output(&emb, "image_embedding", F, &dims);
 
     Ok(emb)
 }

@@ -1,8 +1,10 @@
 //! The ICRL policy as an ONNX graph with two disconnected parts (DESIGN
 //! section 7, option 2):
 //!
-//! - image encoder: `image (N, 1, S, S) -> image_embedding (N, C)` (a
-//!   ceiling model, `model.dynamics_input`, also reads `dynamics (N, 6)`);
+//! - image encoder: `image (N, 1, S, S) -> image_embedding (N, C)`, or
+//!   `(N, P, C)` with `encoder.spatial_tokens` (metadata `image_tokens` = P;
+//!   each row is one image token) (a ceiling model, `model.dynamics_input`,
+//!   also reads `dynamics (N, 6)`);
 //! - decoder with cached keys and values: `token_features (B, T, 7)`,
 //!   `token_is_image (B, T, 1)`, `token_image_embedding (B, T, C)`,
 //!   `past_key_values.{i}.key|value (B, h, P, hd)` -> `actions (B, T, 3)`,
@@ -143,7 +145,8 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     let graph = x.g.finish("icrl_policy")?;
     let own = vec![
         meta("episodes", cfg.data.sequence.episodes),
-        meta("token_order", "per episode: IMG, o_1..o_H, END; step tokens o_t predict a_t"),
+        meta("token_order", "per episode: IMG (image_tokens of them), o_1..o_H, END; step tokens o_t predict a_t"),
+        meta("image_tokens", cfg.encoder.image_tokens(s)),
         meta("n_layer", m.n_layer),
         meta("n_head", nh),
         meta("n_embd", c),

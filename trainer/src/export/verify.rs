@@ -105,21 +105,24 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
     let image = Tensor::from_slice(&b.images[..s * s], (1, 1, s, s), &dev)?;
     let dynamics = &b.dynamics[..icrl_env::DYNAMICS_DIM];
     let dynamics_t = if model.reads_dynamics() { Some(Tensor::from_slice(dynamics, (1, icrl_env::DYNAMICS_DIM), &dev)?) } else { None };
-    let emb = model.encode_images_with(&image, dynamics_t.as_ref())?; // (1, C)
-    // Episode tokens: IMG then o_1..o_H, END; features zero on the IMG token.
-    let t_all = h + 2;
+    let emb = model.encode_images_with(&image, dynamics_t.as_ref())?; // (1, C) or (1, P, C)
+    // Episode tokens: the P image tokens, then o_1..o_H, END; features zero on the image tokens.
+    let n_img = model.image_tokens();
+    let t_all = n_img + h + 1;
     let mut feats = vec![0f32; t_all * icrl_env::OBS_DIM];
-    feats[icrl_env::OBS_DIM..].copy_from_slice(&b.steps[..(h + 1) * icrl_env::OBS_DIM]);
+    feats[n_img * icrl_env::OBS_DIM..].copy_from_slice(&b.steps[..(h + 1) * icrl_env::OBS_DIM]);
     let mut is_img = vec![0f32; t_all];
-    is_img[0] = 1.0;
+    is_img[..n_img].fill(1.0);
     let emb_v: Vec<f32> = emb.flatten_all()?.to_vec1()?;
     let mut img_emb = vec![0f32; t_all * c];
-    img_emb[..c].copy_from_slice(&emb_v);
+    img_emb[..n_img * c].copy_from_slice(&emb_v);
     let ft = Tensor::from_vec(feats, (1, t_all, icrl_env::OBS_DIM), &dev)?;
     let it = Tensor::from_vec(is_img, (1, t_all, 1), &dev)?;
     let et = Tensor::from_vec(img_emb, (1, t_all, c), &dev)?;
     let tok = (et.broadcast_mul(&it)? + model.embed_steps(&ft)?.broadcast_mul(&(1.0 - &it)?)?)?;
-    let (p, t) = (10, 3);
+    // The cache ends inside the episode's steps; with spatial tokens the new
+    // tokens start after the image's.
+    let (p, t) = (10 + n_img - 1, 3);
     let (_, past) = model.decode(&tok.narrow(1, 0, p)?, None, false)?;
     let (actions, present) = model.decode(&tok.narrow(1, p, t)?, Some(&past), false)?;
     let flat = |x: &Tensor| -> Result<Vec<f32>> { Ok(x.flatten_all()?.to_vec1()?) };
@@ -134,7 +137,7 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
         ("token_is_image".into(), vec![1, t, 1], flat(&it.narrow(1, p, t)?)?),
         ("token_image_embedding".into(), vec![1, t, c], flat(&et.narrow(1, p, t)?)?),
     ]);
-    let mut outputs: Named = vec![("image_embedding".into(), vec![1, c], emb_v)];
+    let mut outputs: Named = vec![("image_embedding".into(), emb.dims().to_vec(), emb_v)];
     for (i, ((pk, pv), (k, v))) in past.iter().zip(&present).enumerate() {
         inputs.push((format!("past_key_values.{i}.key"), pk.dims().to_vec(), flat(pk)?));
         inputs.push((format!("past_key_values.{i}.value"), pv.dims().to_vec(), flat(pv)?));

@@ -349,7 +349,7 @@ mod tests {
             b1 in 0usize..3, b2 in 0usize..2, coords: bool, seed in 0u64..1000,
         ) {
             crate::kernels::testing::reseed(seed);
-            let cfg = EncoderConfig { stem_channels: stem, stage_channels: vec![c1, c2], blocks_per_stage: vec![b1, b2], coord_channels: coords };
+            let cfg = EncoderConfig { stem_channels: stem, stage_channels: vec![c1, c2], blocks_per_stage: vec![b1, b2], coord_channels: coords, spatial_tokens: false };
             fused_matches_composite(&cfg, n, s, seed);
         }
     }
