@@ -135,9 +135,10 @@ impl OrderOracle {
         }
     }
 
-    /// The candidate orders of the current task (their expert actions).
-    pub fn candidates(&self) -> &[Vec<Action>] {
-        &self.candidates
+    /// Every oracle of the module, in the order the reference tables list
+    /// them: blind, mean, demo order, search, canonical.
+    pub fn all(seed: u64) -> Vec<OrderOracle> {
+        vec![OrderOracle::blind(seed), OrderOracle::mean(seed), OrderOracle::demo_order(seed), OrderOracle::search(seed), OrderOracle::canonical(seed)]
     }
 
     fn posterior(&self) -> Vec<f64> {

@@ -155,7 +155,7 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
         }
     }
     if spec.oracles {
-        for mut oracle in [OrderOracle::blind(spec.seed), OrderOracle::mean(spec.seed), OrderOracle::demo_order(spec.seed), OrderOracle::search(spec.seed), OrderOracle::canonical(spec.seed)] {
+        for mut oracle in OrderOracle::all(spec.seed) {
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }

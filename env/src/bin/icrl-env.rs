@@ -341,11 +341,7 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
     }
     let mut rows = Vec::new();
     let mut policies = reference_policies(&train, pairing, &cfg, pool_seed)?;
-    policies.push(Box::new(icrl_env::OrderOracle::blind(seed)));
-    policies.push(Box::new(icrl_env::OrderOracle::mean(seed)));
-    policies.push(Box::new(icrl_env::OrderOracle::demo_order(seed)));
-    policies.push(Box::new(icrl_env::OrderOracle::search(seed)));
-    policies.push(Box::new(icrl_env::OrderOracle::canonical(seed)));
+    policies.extend(icrl_env::OrderOracle::all(seed).into_iter().map(|o| Box::new(o) as Box<dyn icrl_env::Policy>));
     for mut policy in policies {
         for (split, set) in [("train", &train_tasks), ("test", &test_tasks)] {
             rows.push(Row { split, result: evaluate(policy.as_mut(), set, &cfg, seed)? });
@@ -364,10 +360,10 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
         return Ok(());
     }
     icrl_env::say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
-    icrl_env::say!("{:<12} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!("{:<16} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for r in &rows {
-        icrl_env::say!("{:<12} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+        icrl_env::say!("{:<16} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
     }
     Ok(())
 }
