@@ -112,7 +112,7 @@ pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use render::GoalImage;
 pub use rollout::{rollout, Actor, EpisodeRecord};
-pub use sequence::{Batch, SequenceBuilder, SequenceConfig, TrialPolicy};
+pub use sequence::{Batch, SequenceBuilder, SequenceConfig, TrialPolicy, TrialSetup};
 pub use shadow::Shadowed;
 pub use stroke_env::{EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT};
 pub use synthetic::{GlyphId, SyntheticConfig};

@@ -26,7 +26,8 @@ use crate::geometry::DYNAMICS_DIM;
 use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::order_oracle::OrderOracle;
 use crate::policy::Policy;
-use crate::task::Action;
+use crate::stroke_env::Observation;
+use crate::task::{Action, Task};
 
 /// How sequences are assembled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,6 +60,10 @@ pub struct SequenceConfig {
     /// the model learns to commit to a stroke, read the reward, and correct.
     /// Earlier episodes stay expert demonstrations. Default `expert`.
     pub trial_policy: TrialPolicy,
+    /// With `trial_policy = "model"`: the share of each batch's sequences
+    /// (the first `round(share B)`) whose trial the model plays; the others
+    /// keep the expert's. In `[0, 1]`, default 1.
+    pub model_trial_share: f32,
 }
 
 /// Who acts in a training sequence's last episode.
@@ -72,11 +77,30 @@ pub enum TrialPolicy {
     /// it searches the stroke order by reward, deterministically; a model can
     /// learn it from the image, the demonstrations and its rewards.
     OrderSearch,
+    /// The model being trained (on-policy training, issue 14 section 5): the
+    /// trainer plays each batch's trials with the current weights, closed
+    /// loop, its actions executed as they are, and the targets are the
+    /// expert's actions, the points the rewards measure
+    /// ([`SequenceBuilder::replay_trials`]). The squared-error optimum on
+    /// the model's own histories is the best guess given what its own
+    /// actions and rewards have revealed, so the rewards of its mistakes are
+    /// in its training data. The builder alone writes the expert's trial.
+    Model,
+}
+
+/// What a sequence's trial episode was built from, so that another actor can
+/// play it again ([`SequenceBuilder::replay_trials`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialSetup {
+    /// The trial's task.
+    pub task: Task,
+    /// The seed its episode was reset with (the goal image's noise).
+    pub reset_seed: u64,
 }
 
 impl Default for SequenceConfig {
     fn default() -> Self {
-        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None, trial_policy: TrialPolicy::Expert }
+        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None, trial_policy: TrialPolicy::Expert, model_trial_share: 1.0 }
     }
 }
 
@@ -88,6 +112,9 @@ impl SequenceConfig {
         }
         if !(self.input_noise_max.is_finite() && (0.0..=1.0).contains(&self.input_noise_max)) {
             return Err(Error::Config(format!("input_noise_max must be in [0, 1], got {}", self.input_noise_max)));
+        }
+        if !(self.model_trial_share.is_finite() && (0.0..=1.0).contains(&self.model_trial_share)) {
+            return Err(Error::Config(format!("model_trial_share must be in [0, 1], got {}", self.model_trial_share)));
         }
         Ok(())
     }
@@ -114,6 +141,8 @@ pub struct Batch {
     pub mask: Vec<f32>,
     /// `(B, K, DYNAMICS_DIM)`.
     pub dynamics: Vec<f32>,
+    /// Each sequence's trial (its last episode), `B` of them.
+    pub trials: Vec<TrialSetup>,
 }
 
 /// Builds batches of expert sequences from a task sampler.
@@ -175,6 +204,7 @@ impl SequenceBuilder {
         out.mask.clear();
         out.mask.resize(batch * k * h, 1.0);
         out.dynamics.resize(batch * k * DYNAMICS_DIM, 0.0);
+        out.trials.clear();
         let sigma = self.env.augment.stroke_noise;
         for b in 0..batch {
             let task = self.sampler.sample(rng)?;
@@ -188,7 +218,11 @@ impl SequenceBuilder {
                 let env = env.as_mut().expect("set just above");
                 let seq_ep = b * k + e;
                 out.dynamics[seq_ep * DYNAMICS_DIM..(seq_ep + 1) * DYNAMICS_DIM].copy_from_slice(&env.task().dynamics.features());
-                let (start, _) = env.reset(rng.gen());
+                let reset_seed = rng.gen();
+                if e + 1 == k {
+                    out.trials.push(TrialSetup { task: env.task().clone(), reset_seed });
+                }
+                let (start, _) = env.reset(reset_seed);
                 let image = &mut out.images[seq_ep * s * s..(seq_ep + 1) * s * s];
                 match self.seq.blank_goal {
                     Some(GoalBlanking::All) => image.fill(0.0),
@@ -227,6 +261,54 @@ impl SequenceBuilder {
                 }
                 steps[h * OBS_DIM..(h + 1) * OBS_DIM].copy_from_slice(&obs.to_features());
             }
+        }
+        Ok(())
+    }
+
+    /// Plays the trials of the sequences `seqs` of `batch` again with `act`
+    /// choosing the executed actions, all of them a step at a time
+    /// ([`TrialPolicy::Model`]): `act(t, obs)` gets the observation of step
+    /// `t` of each listed sequence, in order, and returns their actions,
+    /// executed as they are (no noise added: the closed loop of an
+    /// evaluation). The trial's step tokens then hold those actions, their
+    /// pen positions and rewards, and its targets are the expert's actions
+    /// (the points the rewards measure); images, mask and the earlier
+    /// episodes are unchanged.
+    pub fn replay_trials(&self, batch: &mut Batch, seqs: &[usize], act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>) -> Result<()> {
+        let (k, h) = (batch.episodes, batch.horizon);
+        if batch.trials.len() != batch.batch {
+            return Err(Error::ShapeMismatch { what: "trial setups in the batch".into(), expected: batch.batch, got: batch.trials.len() });
+        }
+        if let Some(&bad) = seqs.iter().find(|&&b| b >= batch.batch) {
+            return Err(Error::Config(format!("sequence {bad} is not in a batch of {}", batch.batch)));
+        }
+        let mut envs = Vec::with_capacity(seqs.len());
+        let mut obs = Vec::with_capacity(seqs.len());
+        for &b in seqs {
+            let setup = &batch.trials[b];
+            let mut env = StrokeEnv::new(setup.task.clone(), self.env.clone())?;
+            obs.push(env.reset(setup.reset_seed).0.obs);
+            envs.push(env);
+        }
+        let episode = |b: usize| b * k + k - 1;
+        for t in 0..h {
+            for (&b, o) in seqs.iter().zip(&obs) {
+                let at = (episode(b) * (h + 1) + t) * OBS_DIM;
+                batch.steps[at..at + OBS_DIM].copy_from_slice(&o.to_features());
+            }
+            let actions = act(t, &obs)?;
+            if actions.len() != seqs.len() {
+                return Err(Error::ShapeMismatch { what: "actions for the replayed trials".into(), expected: seqs.len(), got: actions.len() });
+            }
+            for (i, (&b, action)) in seqs.iter().zip(&actions).enumerate() {
+                let at = (episode(b) * h + t) * ACTION_DIM;
+                batch.targets[at..at + ACTION_DIM].copy_from_slice(&envs[i].expert_actions()[t].to_array());
+                obs[i] = envs[i].step(action)?.obs;
+            }
+        }
+        for (&b, o) in seqs.iter().zip(&obs) {
+            let at = (episode(b) * (h + 1) + h) * OBS_DIM;
+            batch.steps[at..at + OBS_DIM].copy_from_slice(&o.to_features());
         }
         Ok(())
     }
@@ -282,6 +364,53 @@ mod tests {
         // A wrong guess happens at stroke starts only, a few steps in a hundred.
         assert!(differ > 0 && differ * 10 < steps, "{differ} of {steps} steps off the expert");
         assert_eq!(expert.targets.len(), search.targets.len());
+    }
+
+    #[test]
+    fn a_replayed_trial_holds_the_actors_actions_and_the_experts_targets() {
+        let b = builder_with(SequenceConfig { episodes: 2, pairing: Pairing::Transfer, input_noise_max: 0.1, ..Default::default() });
+        let original = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(9)).unwrap();
+        assert_eq!(original.trials.len(), 3);
+        let (h, hs, ha) = (original.horizon, (original.horizon + 1) * OBS_DIM, original.horizon * ACTION_DIM);
+        let mut replayed = original.clone();
+        let constant = Action { x: 0.5, y: 0.4, lift: 0.0 };
+        let mut calls = 0;
+        b.replay_trials(&mut replayed, &[0, 2], &mut |t, obs| {
+            assert_eq!((t, obs.len()), (calls, 2));
+            calls += 1;
+            Ok(vec![constant; obs.len()])
+        })
+        .unwrap();
+        assert_eq!(calls, h);
+        for seq in [0, 2] {
+            let ep = seq * 2 + 1;
+            let expert = StrokeEnv::new(original.trials[seq].task.clone(), b.env_config().clone()).unwrap().expert_actions().to_vec();
+            let steps = &replayed.steps[ep * hs..(ep + 1) * hs];
+            for t in 0..h {
+                let o = &steps[(t + 1) * OBS_DIM..(t + 2) * OBS_DIM];
+                assert_eq!(o[..3], [0.5, 0.4, 0.0], "the actor's action, executed as it is");
+                assert!((o[5] + constant.xy_distance(&expert[t])).abs() < 1e-6, "its reward measures it against the expert's point");
+                assert_eq!(replayed.targets[ep * ha + t * ACTION_DIM..][..ACTION_DIM], expert[t].to_array());
+            }
+            assert_eq!(steps[..OBS_DIM], [0.0; OBS_DIM], "o_1 is all zeros");
+            // The demonstration is untouched.
+            assert_eq!(replayed.steps[(ep - 1) * hs..ep * hs], original.steps[(ep - 1) * hs..ep * hs]);
+        }
+        // Sequence 1 keeps its trial, and the images are the same.
+        assert_eq!(replayed.steps[3 * hs..4 * hs], original.steps[3 * hs..4 * hs]);
+        assert_eq!((&replayed.images, &replayed.mask), (&original.images, &original.mask));
+        // The expert's own clean actions score 0 and are their own targets.
+        let mut by_expert = original.clone();
+        let experts: Vec<Vec<Action>> = by_expert.trials.iter().map(|s| StrokeEnv::new(s.task.clone(), b.env_config().clone()).unwrap().expert_actions().to_vec()).collect();
+        b.replay_trials(&mut by_expert, &[0, 1, 2], &mut |t, _| Ok(experts.iter().map(|e| e[t]).collect())).unwrap();
+        assert!((0..3).all(|seq| (1..=h).all(|t| by_expert.steps[(seq * 2 + 1) * hs + t * OBS_DIM + 5] == 0.0)));
+        // Bad replays are errors, not panics.
+        let mut c = original.clone();
+        assert!(b.replay_trials(&mut c, &[3], &mut |_, o| Ok(vec![constant; o.len()])).is_err(), "no sequence 3");
+        assert!(b.replay_trials(&mut c, &[0], &mut |_, _| Ok(vec![])).is_err(), "too few actions");
+        let nan = Action { x: f32::NAN, ..constant };
+        assert!(matches!(b.replay_trials(&mut c, &[0], &mut |_, _| Ok(vec![nan])), Err(Error::InvalidAction { .. })));
+        assert!(SequenceConfig { model_trial_share: 1.5, ..Default::default() }.validate().is_err());
     }
 
     #[test]

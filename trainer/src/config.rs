@@ -418,6 +418,9 @@ impl TrainConfig {
         if self.kind == ModelKind::Maml && self.encoder.spatial_tokens {
             return bad("encoder.spatial_tokens is for the ICRL transformer; the MAML policy reads one image embedding".into());
         }
+        if self.kind == ModelKind::Maml && self.data.sequence.trial_policy == icrl_env::TrialPolicy::Model {
+            return bad("data.sequence.trial_policy = \"model\" is for the ICRL transformer; MAML adapts on demonstrations".into());
+        }
         if self.kind == ModelKind::Maml && self.device != DeviceChoice::Cpu {
             return bad(format!("kind = \"maml\" trains on the CPU only (device = \"{}\"); the GPU path is the ICRL transformer's", self.device));
         }

@@ -31,6 +31,7 @@ pub mod metrics;
 pub mod export;
 pub mod kernels;
 pub mod model;
+pub mod on_policy;
 pub mod ops;
 pub mod optim;
 pub mod parallel;

@@ -366,6 +366,22 @@ impl IcrlModel {
     /// `(B, K, H, ACTION_DIM * max(N, 1))`; `dynamics: (B, K, DYNAMICS_DIM)`
     /// for a model that reads them.
     pub fn forward_sequences_head(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, train: bool) -> Result<Tensor> {
+        let (b, k, _, _) = images.dims4()?;
+        let (_, _, h1, _) = steps.dims4()?;
+        let p = self.image_tokens();
+        let tokens = self.sequence_tokens(images, steps, dynamics)?; // (B, T, C)
+        let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
+        let width = out.dim(2)?;
+        out.reshape((b, k, h1 + p, width))?.narrow(2, p, h1 - 1) // (B, K, H, ..)
+    }
+
+    /// The token embeddings of whole sequences, in the model's order
+    /// `[IMG_1 (P tokens), o_1..o_H, END_1, IMG_2, ...]`, before positions.
+    ///
+    /// # Shapes
+    /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)`,
+    /// `dynamics: (B, K, DYNAMICS_DIM)` -> `(B, K (P + H + 1), C)`
+    pub fn sequence_tokens(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>) -> Result<Tensor> {
         let (b, k, s, _) = images.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
         let c = self.cfg.n_embd;
@@ -373,10 +389,7 @@ impl IcrlModel {
         let p = self.image_tokens();
         let img = self.encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((b, k, p, c))?; // (B, K, P, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
-        let tokens = Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + p), c))?; // (B, T, C)
-        let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
-        let width = out.dim(2)?;
-        out.reshape((b, k, h1 + p, width))?.narrow(2, p, h1 - 1) // (B, K, H, ..)
+        Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + p), c))
     }
 
     /// The training objective on a batch: masked MSE of the actions (linear

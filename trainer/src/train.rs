@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Tensor;
-use icrl_env::{sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler};
+use icrl_env::{sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler, TrialPolicy};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -294,8 +294,11 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let mut grads: Option<Vec<Option<Tensor>>> = None;
         let mut loss_sum = 0.0f64;
         for micro in 0..cfg.optim.accumulation {
-            let b = stream.next_batch()?;
+            let mut b = stream.next_batch()?;
             batches += 1;
+            if let (TrialPolicy::Model, Learner::Icrl(m)) = (cfg.data.sequence.trial_policy, &learner) {
+                crate::on_policy::play_trials(m, &s.builder, &mut b, cfg.data.sequence.model_trial_share)?;
+            }
             learner.set_dropout_draw(cfg.seed, (step * cfg.optim.accumulation + micro) as u64);
             let loss = learner.loss(&b, true)?;
             let lv = loss.to_scalar::<f32>()?;
