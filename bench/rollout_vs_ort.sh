@@ -9,10 +9,15 @@
 # uncapped peer.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The runtime itself runs tract's AVX2 + FMA kernels by default
+# (icrl_runtime::kernels); ISA=host gives tract its own choice
+# (ICRL_TRACT_KERNELS=host: AVX-512 where the CPU has it).
 if [ "${ISA:-}" = avx2 ]; then
   export TRACT_CPU_ISA=-avx512f,-avx512vnni,-avx512fp16
+elif [ "${ISA:-}" = host ]; then
+  export ICRL_TRACT_KERNELS=host
 elif [ -n "${ISA:-}" ]; then
-  echo "ISA=$ISA: only ISA=avx2 (or unset, the host's best) is known"; exit 1
+  echo "ISA=$ISA: only ISA=avx2, ISA=host (or unset, the runtime's default) are known"; exit 1
 fi
 PY=${PY:-/tmp/ortenv/bin/python}
 cargo bench --profile dev -q -p icrl-runtime --bench rollout

@@ -35,6 +35,7 @@ pub mod gallery;
 pub mod guard;
 pub mod icrl;
 pub mod info;
+pub mod kernels;
 pub mod maml;
 mod plan;
 pub mod regress;

@@ -50,6 +50,7 @@ pub(crate) fn read_proto(bytes: &[u8], name: &str) -> Result<(ModelProto, BTreeM
 
 /// tract's model of a parsed file.
 pub(crate) fn parse_model(proto: &ModelProto, name: &str) -> Result<InferenceModel> {
+    crate::kernels::apply()?;
     guarded(name, Stage::Load, || {
         tract_onnx::onnx().model_for_proto_model(proto).map_err(|e| Error::Model { path: name.to_string(), stage: Stage::Load, reason: format!("{e:#}") })
     })
@@ -68,6 +69,7 @@ pub(crate) fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> R
 /// A plan computing `outputs` with input `i` of shape `shape_of(inputs[i])`.
 pub(crate) fn plan(model: &InferenceModel, inputs: &[String], shape_of: impl Fn(&str) -> Vec<TDim>, outputs: &[String], file: &str) -> Result<Plan> {
     let failed = |e: TractError| Error::Model { path: file.to_string(), stage: Stage::Plan, reason: format!("{e:#}") };
+    crate::kernels::apply()?;
     guarded(file, Stage::Plan, || {
         let mut m = model.clone();
         for (ix, n) in inputs.iter().enumerate() {

@@ -48,6 +48,7 @@ pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
 
 /// Runs every output of `onnx` in tract on `inputs` (in graph-input order).
 fn run_inputs(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
+    crate::kernels::apply()?;
     let mut model = tract_onnx::onnx().model_for_path(onnx)?;
     for (i, (_, dims, _)) in inputs.iter().enumerate() {
         model.set_input_fact(i, f32::fact(dims).into())?;
