@@ -4,15 +4,15 @@
 //! For the exported policies (64-wide products, one token per step) its AVX2 +
 //! FMA kernels were as fast as or faster than its AVX-512 ones on both AVX-512
 //! hosts measured (an Intel Xeon, Skylake-SP, and an AMD EPYC, Zen 4:
-//! docs/PERFORMANCE.md), so the runtime asks for them by default: before its
-//! first plan it installs a process-wide tract setting that removes the
+//! docs/PERFORMANCE.md), so the runtime asks for them by default: before it
+//! first parses a model it installs a process-wide tract setting that removes the
 //! AVX-512 features from what tract dispatches on. `ICRL_TRACT_KERNELS=host`
 //! keeps tract's own choice; tract's `TRACT_CPU_ISA`, where set, takes
 //! precedence over both; a program that has configured tract's
 //! `TRACT_CPU_ISA` itself keeps its own setting. Elsewhere than on x86-64
 //! nothing is changed.
 
-use std::sync::OnceLock;
+use std::sync::Once;
 
 use crate::error::{Error, Result};
 
@@ -48,17 +48,17 @@ impl TractKernels {
 }
 
 /// Installs the requested family once per process, before tract first looks
-/// at the CPU; the plans call it. A bad [`KERNELS_VAR`] is an error each time.
+/// at the CPU (model parsing calls it). A bad [`KERNELS_VAR`] is an error
+/// each time.
 pub(crate) fn apply() -> Result<()> {
-    static APPLIED: OnceLock<TractKernels> = OnceLock::new();
+    static APPLIED: Once = Once::new();
     let kernels = TractKernels::requested()?;
-    APPLIED.get_or_init(|| {
+    APPLIED.call_once(|| {
         if kernels == TractKernels::Fma && cfg!(target_arch = "x86_64") {
             // Refused only when the embedding program set TRACT_CPU_ISA
             // globally itself: its setting then stands.
             let _ = tract_onnx::tract_core::knobs::set_config_global("TRACT_CPU_ISA", FMA_ONLY);
         }
-        kernels
     });
     Ok(())
 }

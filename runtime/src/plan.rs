@@ -69,7 +69,6 @@ pub(crate) fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> R
 /// A plan computing `outputs` with input `i` of shape `shape_of(inputs[i])`.
 pub(crate) fn plan(model: &InferenceModel, inputs: &[String], shape_of: impl Fn(&str) -> Vec<TDim>, outputs: &[String], file: &str) -> Result<Plan> {
     let failed = |e: TractError| Error::Model { path: file.to_string(), stage: Stage::Plan, reason: format!("{e:#}") };
-    crate::kernels::apply()?;
     guarded(file, Stage::Plan, || {
         let mut m = model.clone();
         for (ix, n) in inputs.iter().enumerate() {
