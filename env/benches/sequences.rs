@@ -6,12 +6,16 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use icrl_env::{Corpus, DataConfig, EnvConfig, PoolSize, SequenceBuilder, SequenceConfig, SourceKind, Split, TaskSampler};
+use icrl_env::{
+    Corpus, DataConfig, EnvConfig, PoolSize, SequenceBuilder, SequenceConfig, SourceKind, Split,
+    TaskSampler,
+};
 use rand::SeedableRng;
 
 fn measure(name: &str, corpus: Arc<Corpus>, n: PoolSize) {
     let env = EnvConfig::default();
-    let sampler = TaskSampler::new(corpus, Split::Train, n, 0, env.augment.clone()).expect("sampler");
+    let sampler =
+        TaskSampler::new(corpus, Split::Train, n, 0, env.augment.clone()).expect("sampler");
     let builder = SequenceBuilder::new(sampler, env, SequenceConfig::default()).expect("builder");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut batch = builder.build(32, &mut rng).expect("warm-up batch");
@@ -25,7 +29,13 @@ fn measure(name: &str, corpus: Arc<Corpus>, n: PoolSize) {
         })
         .collect();
     rates.sort_by(f64::total_cmp);
-    println!("{name:<28} median {:>8.0} sequences/s  (min {:.0}, max {:.0}; {:.1} us per sequence)", rates[3], rates[0], rates[6], 1e6 / rates[3]);
+    println!(
+        "{name:<28} median {:>8.0} sequences/s  (min {:.0}, max {:.0}; {:.1} us per sequence)",
+        rates[3],
+        rates[0],
+        rates[6],
+        1e6 / rates[3]
+    );
 }
 
 fn main() {

@@ -26,10 +26,16 @@ pub struct DemoEpisode {
 
 impl DemoEpisode {
     /// The rows of an episode given its step tokens `o_1..o_H` and END token.
-    pub fn from_tokens(embedding: Vec<f32>, steps: &[Observation], end: &Observation) -> DemoEpisode {
+    pub fn from_tokens(
+        embedding: Vec<f32>,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> DemoEpisode {
         let h = steps.len();
-        let tokens: Vec<f32> = steps.iter().chain(std::iter::once(end)).flat_map(|o| o.to_features()).collect();
-        let (mut history, mut actions) = (Vec::with_capacity(h * HISTORY_DIM), Vec::with_capacity(h * 3));
+        let tokens: Vec<f32> =
+            steps.iter().chain(std::iter::once(end)).flat_map(|o| o.to_features()).collect();
+        let (mut history, mut actions) =
+            (Vec::with_capacity(h * HISTORY_DIM), Vec::with_capacity(h * 3));
         episode_history(&tokens, h, &mut history);
         executed_actions(&tokens, h, &mut actions);
         DemoEpisode { embedding, history, actions }
@@ -119,7 +125,12 @@ impl<B: MamlBackend> Policy for MamlAgent<B> {
         Ok(())
     }
 
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
         let embedding = self.backend.encode(goal)?;
         self.demos.push(DemoEpisode::from_tokens(embedding, steps, end));
         self.stale = true;
@@ -160,7 +171,11 @@ mod tests {
         }
         fn act(&mut self, _e: &[f32], history: &[f32; HISTORY_DIM]) -> Result<Action> {
             let t = (history[HISTORY_DIM - 1] * 50.0).round() as usize;
-            Ok(self.table.get(t).map(|a| Action::from_array(*a)).unwrap_or(Action { x: 0.5, y: 0.5, lift: 1.0 }))
+            Ok(self.table.get(t).map(|a| Action::from_array(*a)).unwrap_or(Action {
+                x: 0.5,
+                y: 0.5,
+                lift: 1.0,
+            }))
         }
     }
 
@@ -168,7 +183,8 @@ mod tests {
     fn the_agent_adapts_once_per_demonstrated_task_and_copies_well() {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
+        let s =
+            TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
         let tasks = sample_eval_tasks(&s, Pairing::Same, 6, 3).unwrap();
         let mut agent = MamlAgent::new(Lookup::default());
         let r = evaluate(&mut agent, &tasks, &cfg, 3).unwrap();

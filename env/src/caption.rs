@@ -36,7 +36,11 @@ pub fn draw_text(pic: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>
                     for dx in 0..s {
                         let px = x + (k as i64 * 8 + col) * s + dx;
                         let py = y + row as i64 * s + dy;
-                        if px >= 0 && py >= 0 && (px as u32) < pic.width() && (py as u32) < pic.height() {
+                        if px >= 0
+                            && py >= 0
+                            && (px as u32) < pic.width()
+                            && (py as u32) < pic.height()
+                        {
                             pic.put_pixel(px as u32, py as u32, colour);
                         }
                     }
@@ -49,14 +53,20 @@ pub fn draw_text(pic: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>
 /// Panels side by side, each under its title, then the caption lines (wrapped
 /// at word boundaries to the width of the row), then a legend of the first `legend_strokes` stroke colours (none when 0; at most
 /// six, the palette's length).
-pub fn titled_row(panels: &[(RgbImage, &str)], caption: &[String], legend_strokes: usize) -> RgbImage {
+pub fn titled_row(
+    panels: &[(RgbImage, &str)],
+    caption: &[String],
+    legend_strokes: usize,
+) -> RgbImage {
     let gap = 8;
     let panel_h = panels.iter().map(|(p, _)| p.height()).max().unwrap_or(0);
-    let panels_w = panels.iter().map(|(p, _)| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
+    let panels_w = panels.iter().map(|(p, _)| p.width()).sum::<u32>()
+        + gap * (panels.len().saturating_sub(1) as u32);
     let legend = legend_strokes.min(6);
     let legend_w = if legend > 0 { legend_width(legend) } else { 0 };
     let w = panels_w.max(legend_w).max(GLYPH * 16 + 2 * MARGIN);
-    let caption: Vec<String> = caption.iter().flat_map(|c| wrap(c, ((w - 2 * MARGIN) / GLYPH) as usize)).collect();
+    let caption: Vec<String> =
+        caption.iter().flat_map(|c| wrap(c, ((w - 2 * MARGIN) / GLYPH) as usize)).collect();
     let rows = caption.len() as u32 + u32::from(legend > 0);
     let h = ROW + panel_h + rows * ROW + if rows > 0 { MARGIN } else { 0 };
     let mut out = RgbImage::from_pixel(w, h, WHITE);
@@ -112,7 +122,12 @@ const LEGEND_END: &str = "dot: stroke start";
 const LEGEND_ITEM: u32 = 18 + 4 + GLYPH + 10;
 
 fn legend_width(strokes: usize) -> u32 {
-    text_width(LEGEND_INTRO) + MARGIN + strokes as u32 * LEGEND_ITEM + 14 + text_width(LEGEND_END) + 2 * MARGIN
+    text_width(LEGEND_INTRO)
+        + MARGIN
+        + strokes as u32 * LEGEND_ITEM
+        + 14
+        + text_width(LEGEND_END)
+        + 2 * MARGIN
 }
 
 /// "stroke order: -1 -2 -3 ... (dot): stroke start", each in its stroke colour.
@@ -135,13 +150,17 @@ mod tests {
     use super::*;
 
     fn dark(pic: &RgbImage, y0: u32, y1: u32) -> usize {
-        (y0..y1).flat_map(|y| (0..pic.width()).map(move |x| (x, y))).filter(|&(x, y)| pic.get_pixel(x, y).0.iter().all(|&c| c < 100)).count()
+        (y0..y1)
+            .flat_map(|y| (0..pic.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| pic.get_pixel(x, y).0.iter().all(|&c| c < 100))
+            .count()
     }
 
     #[test]
     fn titles_captions_and_legend_are_drawn_in_their_rows() {
         let panel = RgbImage::from_pixel(100, 100, WHITE);
-        let pic = titled_row(&[(panel.clone(), "demo"), (panel, "goal")], &["distance 0.05".into()], 3);
+        let pic =
+            titled_row(&[(panel.clone(), "demo"), (panel, "goal")], &["distance 0.05".into()], 3);
         assert_eq!(pic.width(), legend_width(3).max(208).max(GLYPH * 16 + 2 * MARGIN));
         assert_eq!(pic.height(), ROW + 100 + 2 * ROW + MARGIN);
         assert!(dark(&pic, 0, ROW) > 50, "titles");
@@ -150,12 +169,19 @@ mod tests {
         // The legend row holds the stroke colours.
         let orange = order_colour(1, 3);
         let legend_y = ROW + 100 + MARGIN + ROW;
-        assert!((legend_y..pic.height()).any(|y| (0..pic.width()).any(|x| *pic.get_pixel(x, y) == orange)));
+        assert!((legend_y..pic.height())
+            .any(|y| (0..pic.width()).any(|x| *pic.get_pixel(x, y) == orange)));
         // Long captions wrap at spaces to the row's width.
         assert_eq!(wrap("aa bb cc", 5), ["aa bb", "cc"]);
         assert_eq!(wrap("abcdefg h", 3), ["abc", "def", "g h"]);
-        let wide = titled_row(&[(RgbImage::from_pixel(300, 50, WHITE), "x")], &["word ".repeat(40)], 0);
-        assert!(wide.width() == 300 && wide.height() > ROW + 50 + 3 * ROW, "{}x{}", wide.width(), wide.height());
+        let wide =
+            titled_row(&[(RgbImage::from_pixel(300, 50, WHITE), "x")], &["word ".repeat(40)], 0);
+        assert!(
+            wide.width() == 300 && wide.height() > ROW + 50 + 3 * ROW,
+            "{}x{}",
+            wide.width(),
+            wide.height()
+        );
         // Text is clipped, never out of bounds; non-ASCII becomes '?'.
         let mut small = RgbImage::from_pixel(10, 10, WHITE);
         draw_text(&mut small, -5, -5, "héllo", INK);

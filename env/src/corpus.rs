@@ -135,7 +135,11 @@ impl Corpus {
     }
 
     /// Omniglot drawings, `test_alphabets` held out.
-    pub fn omniglot(data: Arc<Omniglot>, test_alphabets: &[String], horizon: usize) -> Result<Corpus> {
+    pub fn omniglot(
+        data: Arc<Omniglot>,
+        test_alphabets: &[String],
+        horizon: usize,
+    ) -> Result<Corpus> {
         check_horizon(horizon)?;
         let (train, test) = data.split(test_alphabets)?;
         if train.is_empty() || test.is_empty() {
@@ -148,7 +152,11 @@ impl Corpus {
         let resampled = data
             .drawings
             .iter()
-            .map(|d| d.drawing.resample(horizon).map_err(|e| Error::InvalidDrawing(format!("{}: {e}", d.strokes_at))))
+            .map(|d| {
+                d.drawing
+                    .resample(horizon)
+                    .map_err(|e| Error::InvalidDrawing(format!("{}: {e}", d.strokes_at)))
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(Corpus { horizon, kind: Kind::Omniglot { data, train, test, resampled } })
     }
@@ -169,21 +177,30 @@ impl Corpus {
     /// Number of drawings in a split; `None` when unbounded (synthetic).
     pub fn split_size(&self, split: Split) -> Option<usize> {
         match &self.kind {
-            Kind::Omniglot { train, test, .. } => Some(if split == Split::Train { train.len() } else { test.len() }),
+            Kind::Omniglot { train, test, .. } => {
+                Some(if split == Split::Train { train.len() } else { test.len() })
+            }
             Kind::Synthetic(_) => None,
         }
     }
 
     /// The drawings of a split in a seeded random order, `count` of them: distinct
     /// while `count` is at most the split size, then cycling.
-    pub fn shuffled_drawings(&self, split: Split, count: usize, rng: &mut impl Rng) -> Vec<DrawingId> {
+    pub fn shuffled_drawings(
+        &self,
+        split: Split,
+        count: usize,
+        rng: &mut impl Rng,
+    ) -> Vec<DrawingId> {
         match &self.kind {
             Kind::Omniglot { train, test, .. } => {
                 let mut order = if split == Split::Train { train.clone() } else { test.clone() };
                 order.shuffle(rng);
                 (0..count).map(|i| DrawingId::Omniglot(order[i % order.len()])).collect()
             }
-            Kind::Synthetic(cfg) => (0..count).map(|_| DrawingId::Synthetic(cfg.random_id(split == Split::Test, rng))).collect(),
+            Kind::Synthetic(cfg) => (0..count)
+                .map(|_| DrawingId::Synthetic(cfg.random_id(split == Split::Test, rng)))
+                .collect(),
         }
     }
 
@@ -195,14 +212,19 @@ impl Corpus {
             Kind::Omniglot { train, test, .. } => {
                 let list = if split == Split::Train { train } else { test };
                 list.get(index).map(|&i| DrawingId::Omniglot(i)).ok_or_else(|| {
-                    Error::Config(format!("drawing index {index} is out of range: the {split} split has {}", list.len()))
+                    Error::Config(format!(
+                        "drawing index {index} is out of range: the {split} split has {}",
+                        list.len()
+                    ))
                 })
             }
             Kind::Synthetic(_) => {
                 let start = if split == Split::Train { 0 } else { TEST_SEED_START };
                 let limit = TEST_SEED_START;
                 if index as u64 >= limit {
-                    return Err(Error::Config(format!("synthetic index {index} is out of range (< {limit})")));
+                    return Err(Error::Config(format!(
+                        "synthetic index {index} is out of range (< {limit})"
+                    )));
                 }
                 Ok(DrawingId::Synthetic(GlyphId { seed: start + index as u64, drawer: 0 }))
             }
@@ -223,7 +245,12 @@ impl Corpus {
     /// A random drawing of `split` of another character than `id`'s (the
     /// `transfer` pairing). `None` when no other character shows up in 256
     /// draws (a split of one character).
-    pub fn drawing_of_another_character(&self, split: Split, id: DrawingId, rng: &mut impl Rng) -> Option<DrawingId> {
+    pub fn drawing_of_another_character(
+        &self,
+        split: Split,
+        id: DrawingId,
+        rng: &mut impl Rng,
+    ) -> Option<DrawingId> {
         let same = self.sibling_drawings(id);
         (0..256).map(|_| self.random_drawing(split, rng)).find(|d| !same.contains(d))
     }
@@ -252,12 +279,15 @@ impl Corpus {
     /// F-PS enumerates cross-pairing hypotheses. Synthetic: every drawer.
     pub fn sibling_drawings(&self, id: DrawingId) -> Vec<DrawingId> {
         match (&self.kind, id) {
-            (Kind::Omniglot { data, .. }, DrawingId::Omniglot(i)) => {
-                data.characters[data.drawings[i].character].drawings.iter().map(|&j| DrawingId::Omniglot(j)).collect()
-            }
-            (Kind::Synthetic(cfg), DrawingId::Synthetic(g)) => {
-                (0..cfg.drawers).map(|drawer| DrawingId::Synthetic(GlyphId { seed: g.seed, drawer })).collect()
-            }
+            (Kind::Omniglot { data, .. }, DrawingId::Omniglot(i)) => data.characters
+                [data.drawings[i].character]
+                .drawings
+                .iter()
+                .map(|&j| DrawingId::Omniglot(j))
+                .collect(),
+            (Kind::Synthetic(cfg), DrawingId::Synthetic(g)) => (0..cfg.drawers)
+                .map(|drawer| DrawingId::Synthetic(GlyphId { seed: g.seed, drawer }))
+                .collect(),
             _ => vec![id],
         }
     }
@@ -278,9 +308,10 @@ impl Corpus {
     /// The drawing behind an id, resampled to the horizon.
     pub fn resampled(&self, id: DrawingId) -> Result<Resampled> {
         match (&self.kind, id) {
-            (Kind::Omniglot { resampled, .. }, DrawingId::Omniglot(i)) => {
-                resampled.get(i).cloned().ok_or_else(|| Error::Config(format!("no Omniglot drawing {i}")))
-            }
+            (Kind::Omniglot { resampled, .. }, DrawingId::Omniglot(i)) => resampled
+                .get(i)
+                .cloned()
+                .ok_or_else(|| Error::Config(format!("no Omniglot drawing {i}"))),
             _ => self.drawing(id)?.resample(self.horizon),
         }
     }

@@ -6,11 +6,11 @@ use serde::{Deserialize, Serialize};
 use crate::drawing::Resampled;
 use crate::error::{Error, Result};
 use crate::geometry::Dynamics;
+use crate::policy::ExpertPolicy;
 use crate::render::GoalImage;
+use crate::rollout::episode_seed;
 use crate::rollout::{rollout, Actor};
 use crate::stroke_env::{EnvConfig, StrokeEnv};
-use crate::policy::ExpertPolicy;
-use crate::rollout::episode_seed;
 use crate::task::{Action, DrawingId, Task};
 
 /// The `format` field of every demo file.
@@ -81,8 +81,15 @@ pub struct Target {
 impl DemoFile {
     /// Makes a demo file from two episode tasks: the expert demonstrates `tasks[0]`
     /// (with stroke noise), and `tasks[1]` is the query.
-    pub fn from_tasks(tasks: &[Task; 2], cfg: &EnvConfig, seed: u64, description: String) -> Result<DemoFile> {
-        let rec = rollout(&tasks[..1], &[Actor::Demonstrator], &mut ExpertPolicy::default(), cfg, seed)?.remove(0);
+    pub fn from_tasks(
+        tasks: &[Task; 2],
+        cfg: &EnvConfig,
+        seed: u64,
+        description: String,
+    ) -> Result<DemoFile> {
+        let rec =
+            rollout(&tasks[..1], &[Actor::Demonstrator], &mut ExpertPolicy::default(), cfg, seed)?
+                .remove(0);
         // The query's image: what episode 2 of the same rollout would show.
         let mut env = StrokeEnv::new(tasks[1].clone(), cfg.clone())?;
         let (start, _) = env.reset(episode_seed(seed, 1));
@@ -101,7 +108,10 @@ impl DemoFile {
             query: Query {
                 goal_image: start.goal.pixels,
                 dynamics: tasks[1].dynamics,
-                target: Some(Target { points: tasks[1].target.points.clone(), lifts: tasks[1].target.lifts.clone() }),
+                target: Some(Target {
+                    points: tasks[1].target.points.clone(),
+                    lifts: tasks[1].target.lifts.clone(),
+                }),
             },
         })
     }
@@ -109,15 +119,26 @@ impl DemoFile {
     /// Parses and validates a demo file's text. `path` names it in errors.
     pub fn parse(text: &str, path: &str) -> Result<DemoFile> {
         let bad = |reason: String| Error::BadDemo { path: path.to_string(), reason };
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not valid JSON: {e}")))?;
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| bad(format!("not valid JSON: {e}")))?;
         match value.get("format").and_then(|f| f.as_str()) {
             Some(DEMO_FORMAT) => {}
-            Some(other) => return Err(bad(format!("format is {other:?}, expected {DEMO_FORMAT:?}"))),
-            None => return Err(bad(format!("no \"format\": \"{DEMO_FORMAT}\" field (not a demo file)"))),
+            Some(other) => {
+                return Err(bad(format!("format is {other:?}, expected {DEMO_FORMAT:?}")))
+            }
+            None => {
+                return Err(bad(format!(
+                    "no \"format\": \"{DEMO_FORMAT}\" field (not a demo file)"
+                )))
+            }
         }
         match value.get("version").and_then(|v| v.as_u64()) {
             Some(v) if v == DEMO_VERSION as u64 => {}
-            Some(v) => return Err(bad(format!("unsupported version {v} (this build reads version {DEMO_VERSION})"))),
+            Some(v) => {
+                return Err(bad(format!(
+                    "unsupported version {v} (this build reads version {DEMO_VERSION})"
+                )))
+            }
             None => return Err(bad("no integer \"version\" field".into())),
         }
         let demo: DemoFile = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
@@ -149,9 +170,13 @@ impl DemoFile {
         check_image(&self.demonstration.goal_image, s, "demonstration.goal_image")?;
         check_image(&self.query.goal_image, s, "query.goal_image")?;
         let d = &self.demonstration;
-        for (name, len) in [("actions", d.actions.len()), ("pens", d.pens.len()), ("rewards", d.rewards.len())] {
+        for (name, len) in
+            [("actions", d.actions.len()), ("pens", d.pens.len()), ("rewards", d.rewards.len())]
+        {
             if len != h {
-                return Err(format!("demonstration.{name} has {len} entries, expected horizon {h}"));
+                return Err(format!(
+                    "demonstration.{name} has {len} entries, expected horizon {h}"
+                ));
             }
         }
         for (t, a) in d.actions.iter().enumerate() {
@@ -161,10 +186,16 @@ impl DemoFile {
             check_coords(p, &format!("demonstration.pens[{t}]"))?;
         }
         if let Some(t) = d.rewards.iter().position(|r| !r.is_finite() || *r > 0.0) {
-            return Err(format!("demonstration.rewards[{t}] = {} is not a finite value <= 0", d.rewards[t]));
+            return Err(format!(
+                "demonstration.rewards[{t}] = {} is not a finite value <= 0",
+                d.rewards[t]
+            ));
         }
         if !self.query.dynamics.is_valid() {
-            return Err(format!("query.dynamics {:?} are not finite with a positive zoom", self.query.dynamics));
+            return Err(format!(
+                "query.dynamics {:?} are not finite with a positive zoom",
+                self.query.dynamics
+            ));
         }
         if let Some(target) = &self.query.target {
             if target.points.is_empty() {
@@ -181,7 +212,9 @@ impl DemoFile {
                 check_coords(p, &format!("query.target.points[{t}]"))?;
             }
             if !target.lifts[0] {
-                return Err("query.target.lifts[0] must be true (the first point starts a stroke)".into());
+                return Err(
+                    "query.target.lifts[0] must be true (the first point starts a stroke)".into()
+                );
             }
         }
         Ok(())
@@ -236,7 +269,8 @@ mod tests {
 
     fn demo() -> DemoFile {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::Finite(1), 3, Default::default()).unwrap();
+        let s = TaskSampler::new(corpus, Split::Test, PoolSize::Finite(1), 3, Default::default())
+            .unwrap();
         let t = s.pool().unwrap()[0].clone();
         DemoFile::from_tasks(&[t.clone(), t], &EnvConfig::default(), 0, "test".into()).unwrap()
     }

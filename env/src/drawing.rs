@@ -47,7 +47,9 @@ impl Resampled {
 
     /// The pen-down segments `(g_{t-1}, g_t)` for every `t` that is not a lift.
     pub fn segments(&self) -> impl Iterator<Item = (Point, Point)> + '_ {
-        (1..self.points.len()).filter(|&t| !self.lifts[t]).map(move |t| (self.points[t - 1], self.points[t]))
+        (1..self.points.len())
+            .filter(|&t| !self.lifts[t])
+            .map(move |t| (self.points[t - 1], self.points[t]))
     }
 
     /// Checks the invariants: equal lengths, finite points, a lift at t = 0.
@@ -161,7 +163,9 @@ fn allocate(lengths: &[f32], horizon: usize) -> Vec<usize> {
         given += f;
     }
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| (quotas[b] - quotas[b].floor()).total_cmp(&(quotas[a] - quotas[a].floor())));
+    order.sort_by(|&a, &b| {
+        (quotas[b] - quotas[b].floor()).total_cmp(&(quotas[a] - quotas[a].floor()))
+    });
     for &i in order.iter().take(extra - given) {
         counts[i] += 1;
     }
@@ -236,9 +240,16 @@ mod tests {
 
     #[test]
     fn longer_strokes_get_more_points() {
-        let d = Drawing { strokes: vec![vec![[0.0, 0.0], [0.1, 0.0]], vec![[0.0, 0.5], [0.9, 0.5]], vec![[0.5, 0.5]]] };
+        let d = Drawing {
+            strokes: vec![
+                vec![[0.0, 0.0], [0.1, 0.0]],
+                vec![[0.0, 0.5], [0.9, 0.5]],
+                vec![[0.5, 0.5]],
+            ],
+        };
         let r = d.resample(50).unwrap();
-        let starts: Vec<usize> = r.lifts.iter().enumerate().filter(|(_, &l)| l).map(|(i, _)| i).collect();
+        let starts: Vec<usize> =
+            r.lifts.iter().enumerate().filter(|(_, &l)| l).map(|(i, _)| i).collect();
         assert_eq!(starts.len(), 3);
         let n0 = starts[1] - starts[0];
         let n1 = starts[2] - starts[1];

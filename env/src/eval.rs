@@ -33,7 +33,11 @@ impl Interval {
             return Interval { mean: f64::NAN, half_width: f64::NAN, n };
         }
         let mean = values.iter().sum::<f64>() / n as f64;
-        let var = if n > 1 { values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+        let var = if n > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64
+        } else {
+            0.0
+        };
         Interval { mean, half_width: 1.96 * (var / n as f64).sqrt(), n }
     }
 }
@@ -71,7 +75,13 @@ impl SuccessRate {
         let n = distances.len();
         let k = distances.iter().filter(|&&d| d < threshold).count();
         let (low, high) = wilson(k, n);
-        SuccessRate { threshold, rate: if n == 0 { f64::NAN } else { k as f64 / n as f64 }, low, high, n }
+        SuccessRate {
+            threshold,
+            rate: if n == 0 { f64::NAN } else { k as f64 / n as f64 },
+            low,
+            high,
+            n,
+        }
     }
 
     /// [`SuccessRate::of`] at every threshold of [`SUCCESS_THRESHOLDS`].
@@ -121,14 +131,25 @@ pub struct EvalResult {
 }
 
 /// `count` evaluation sequences (episode tasks) drawn from a sampler with `seed`.
-pub fn sample_eval_tasks(sampler: &TaskSampler, pairing: Pairing, count: usize, seed: u64) -> Result<Vec<Vec<Task>>> {
+pub fn sample_eval_tasks(
+    sampler: &TaskSampler,
+    pairing: Pairing,
+    count: usize,
+    seed: u64,
+) -> Result<Vec<Vec<Task>>> {
     sample_eval_sequences(sampler, pairing, 2, count, seed)
 }
 
 /// `count` evaluation sequences of `episodes` episode tasks each (K = episodes
 /// - 1 demonstrations, then the trial): n-shot prompting. With 2 episodes
 /// these are exactly [`sample_eval_tasks`]'s.
-pub fn sample_eval_sequences(sampler: &TaskSampler, pairing: Pairing, episodes: usize, count: usize, seed: u64) -> Result<Vec<Vec<Task>>> {
+pub fn sample_eval_sequences(
+    sampler: &TaskSampler,
+    pairing: Pairing,
+    episodes: usize,
+    count: usize,
+    seed: u64,
+) -> Result<Vec<Vec<Task>>> {
     if episodes < 2 {
         return Err(crate::Error::Config(format!("an evaluation sequence needs a demonstration and a trial: 2 episodes or more, got {episodes}")));
     }
@@ -147,7 +168,12 @@ pub fn sample_eval_sequences(sampler: &TaskSampler, pairing: Pairing, episodes: 
 /// sequences; K for n-shot sequences of K + 1). Rollout `i` uses seed
 /// `seed + i` for its noise, so policies compared with the same seed see the
 /// same goal images and demonstrations.
-pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, seed: u64) -> Result<EvalResult> {
+pub fn evaluate(
+    policy: &mut dyn Policy,
+    tasks: &[Vec<Task>],
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<EvalResult> {
     let mut zero = Vec::new();
     let mut one = Vec::new();
     let mut returns = Vec::new();
@@ -159,7 +185,11 @@ pub fn evaluate(policy: &mut dyn Policy, tasks: &[Vec<Task>], cfg: &EnvConfig, s
             zero.push(r[0].distance());
         }
         if seq.len() < 2 {
-            return Err(crate::Error::ShapeMismatch { what: "episode tasks per evaluation sequence (at least)".into(), expected: 2, got: seq.len() });
+            return Err(crate::Error::ShapeMismatch {
+                what: "episode tasks per evaluation sequence (at least)".into(),
+                expected: 2,
+                got: seq.len(),
+            });
         }
         let mut actors = vec![Actor::Demonstrator; seq.len() - 1];
         actors.push(Actor::Policy);
@@ -196,13 +226,25 @@ fn demo_seed(seed: u64, j: usize) -> u64 {
 /// expert demonstrations of episode 1's task, each with its own noise:
 /// `demos = 1` is [`evaluate`]'s one-shot figure, `demos = 0` the trial with
 /// no context. Rollout `i` uses seed `seed + i`, as in [`evaluate`].
-pub fn evaluate_demos(policy: &mut dyn Policy, tasks: &[Vec<Task>], demos: usize, cfg: &EnvConfig, seed: u64) -> Result<Interval> {
+pub fn evaluate_demos(
+    policy: &mut dyn Policy,
+    tasks: &[Vec<Task>],
+    demos: usize,
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<Interval> {
     let mut trial = Vec::with_capacity(tasks.len());
     for (i, seq) in tasks.iter().enumerate() {
         let s = seed.wrapping_add(i as u64);
         let (demo_task, trial_task) = match seq.as_slice() {
             [a, b, ..] => (a, b),
-            _ => return Err(crate::Error::ShapeMismatch { what: "episode tasks per evaluation sequence".into(), expected: 2, got: seq.len() }),
+            _ => {
+                return Err(crate::Error::ShapeMismatch {
+                    what: "episode tasks per evaluation sequence".into(),
+                    expected: 2,
+                    got: seq.len(),
+                })
+            }
         };
         policy.reset()?;
         let mut env = StrokeEnv::new(demo_task.clone(), cfg.clone())?;
@@ -210,7 +252,10 @@ pub fn evaluate_demos(policy: &mut dyn Policy, tasks: &[Vec<Task>], demos: usize
             run_episode(&mut env, policy, Actor::Demonstrator, demo_seed(s, j))?;
         }
         let mut env = StrokeEnv::new(trial_task.clone(), cfg.clone())?;
-        trial.push(run_episode(&mut env, policy, Actor::Policy, crate::rollout::episode_seed(s, 1))?.distance());
+        trial.push(
+            run_episode(&mut env, policy, Actor::Policy, crate::rollout::episode_seed(s, 1))?
+                .distance(),
+        );
     }
     Ok(Interval::of(&trial))
 }
@@ -223,16 +268,24 @@ pub const MEAN_POLICY_SAMPLE: usize = 2048;
 /// when the pool is finite, F-PS (not under the `transfer` pairing: its
 /// posterior would range over every query character of the split, which this
 /// F-PS does not enumerate).
-pub fn reference_policies(train: &TaskSampler, pairing: Pairing, cfg: &EnvConfig, seed: u64) -> Result<Vec<Box<dyn Policy>>> {
+pub fn reference_policies(
+    train: &TaskSampler,
+    pairing: Pairing,
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<Vec<Box<dyn Policy>>> {
     let mean = match train.pool() {
         Some(pool) => MeanPolicy::from_tasks(pool),
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(crate::seed::MEAN_POLICY_TASKS.of(seed));
-            let sample = (0..MEAN_POLICY_SAMPLE).map(|_| train.fresh_task(&mut rng)).collect::<Result<Vec<_>>>()?;
+            let sample = (0..MEAN_POLICY_SAMPLE)
+                .map(|_| train.fresh_task(&mut rng))
+                .collect::<Result<Vec<_>>>()?;
             MeanPolicy::from_tasks(&sample)
         }
     };
-    let mut out: Vec<Box<dyn Policy>> = vec![Box::new(ExpertPolicy::default()), Box::new(CopyPolicy::default()), Box::new(mean)];
+    let mut out: Vec<Box<dyn Policy>> =
+        vec![Box::new(ExpertPolicy::default()), Box::new(CopyPolicy::default()), Box::new(mean)];
     if let (Some(pool), false) = (train.pool(), pairing == Pairing::Transfer) {
         out.push(Box::new(FpsPolicy::new(pool, pairing, train.corpus(), cfg)?));
     }
@@ -247,7 +300,14 @@ mod tests {
     fn one_demonstration_reproduces_the_one_shot_figure() {
         let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
         let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, crate::Split::Test, crate::PoolSize::All, 4, cfg.augment.clone()).unwrap();
+        let s = TaskSampler::new(
+            corpus,
+            crate::Split::Test,
+            crate::PoolSize::All,
+            4,
+            cfg.augment.clone(),
+        )
+        .unwrap();
         let tasks = sample_eval_tasks(&s, Pairing::Same, 5, 4).unwrap();
         let mut copy = CopyPolicy::default();
         let one = evaluate(&mut copy, &tasks, &cfg, 4).unwrap().one_shot.unwrap();
@@ -255,7 +315,10 @@ mod tests {
         // Copy replays the first demonstration only: more demonstrations change nothing.
         assert_eq!(evaluate_demos(&mut copy, &tasks, 3, &cfg, 4).unwrap(), one);
         let mut mean = MeanPolicy::from_tasks(tasks.iter().map(|t| &t[0]));
-        assert_eq!(evaluate_demos(&mut mean, &tasks, 0, &cfg, 4).unwrap(), evaluate_demos(&mut mean, &tasks, 2, &cfg, 4).unwrap());
+        assert_eq!(
+            evaluate_demos(&mut mean, &tasks, 0, &cfg, 4).unwrap(),
+            evaluate_demos(&mut mean, &tasks, 2, &cfg, 4).unwrap()
+        );
         assert!(evaluate_demos(&mut copy, &tasks[..0], 1, &cfg, 4).unwrap().n == 0);
     }
 
@@ -286,16 +349,38 @@ mod tests {
     fn n_shot_sequences_end_in_the_trial_and_transfer_defeats_copy() {
         let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
         let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, crate::Split::Test, crate::PoolSize::All, 4, cfg.augment.clone()).unwrap();
-        assert_eq!(sample_eval_sequences(&s, Pairing::Same, 2, 6, 9).unwrap(), sample_eval_tasks(&s, Pairing::Same, 6, 9).unwrap());
+        let s = TaskSampler::new(
+            corpus,
+            crate::Split::Test,
+            crate::PoolSize::All,
+            4,
+            cfg.augment.clone(),
+        )
+        .unwrap();
+        assert_eq!(
+            sample_eval_sequences(&s, Pairing::Same, 2, 6, 9).unwrap(),
+            sample_eval_tasks(&s, Pairing::Same, 6, 9).unwrap()
+        );
         assert!(sample_eval_sequences(&s, Pairing::Same, 1, 6, 9).is_err());
         let three = sample_eval_sequences(&s, Pairing::Transfer, 3, 30, 9).unwrap();
         assert!(three.iter().all(|q| q.len() == 3));
         let expert = evaluate(&mut ExpertPolicy::default(), &three, &cfg, 9).unwrap();
-        assert!(expert.one_shot.unwrap().mean < 1e-6, "the expert is scored on the trial's own task");
+        assert!(
+            expert.one_shot.unwrap().mean < 1e-6,
+            "the expert is scored on the trial's own task"
+        );
         // Under transfer, replaying a demonstration draws another character: far from the trial's.
-        let same = evaluate(&mut CopyPolicy::default(), &sample_eval_sequences(&s, Pairing::Same, 3, 30, 9).unwrap(), &cfg, 9).unwrap();
+        let same = evaluate(
+            &mut CopyPolicy::default(),
+            &sample_eval_sequences(&s, Pairing::Same, 3, 30, 9).unwrap(),
+            &cfg,
+            9,
+        )
+        .unwrap();
         let transfer = evaluate(&mut CopyPolicy::default(), &three, &cfg, 9).unwrap();
-        assert!(transfer.one_shot.unwrap().mean > 3.0 * same.one_shot.unwrap().mean, "{transfer:?} vs {same:?}");
+        assert!(
+            transfer.one_shot.unwrap().mean > 3.0 * same.one_shot.unwrap().mean,
+            "{transfer:?} vs {same:?}"
+        );
     }
 }

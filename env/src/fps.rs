@@ -48,7 +48,12 @@ pub struct FpsPolicy {
 impl FpsPolicy {
     /// F-PS over `pool`. Under `Pairing::Cross`, `corpus` supplies each task's
     /// sibling drawings.
-    pub fn new(pool: &[Task], pairing: Pairing, corpus: &Corpus, cfg: &EnvConfig) -> Result<FpsPolicy> {
+    pub fn new(
+        pool: &[Task],
+        pairing: Pairing,
+        corpus: &Corpus,
+        cfg: &EnvConfig,
+    ) -> Result<FpsPolicy> {
         if pool.is_empty() {
             return Err(Error::Config("F-PS needs a finite, non-empty task pool".into()));
         }
@@ -66,7 +71,11 @@ impl FpsPolicy {
             match pairing {
                 Pairing::Same | Pairing::Transfer => hyps.push([i, i]),
                 Pairing::Cross => {
-                    let siblings: Vec<_> = corpus.sibling_drawings(task.id).into_iter().filter(|&id| id != task.id).collect();
+                    let siblings: Vec<_> = corpus
+                        .sibling_drawings(task.id)
+                        .into_iter()
+                        .filter(|&id| id != task.id)
+                        .collect();
                     if siblings.is_empty() {
                         hyps.push([i, i]);
                     }
@@ -127,7 +136,8 @@ impl FpsPolicy {
             let e = atom.actions[t];
             let d2 = ((a.x - e.x) as f64).powi(2) + ((a.y - e.y) as f64).powi(2);
             let pen = atom.task.pen_for(&a);
-            let p2 = ((obs.prev_pen[0] - pen[0]) as f64).powi(2) + ((obs.prev_pen[1] - pen[1]) as f64).powi(2);
+            let p2 = ((obs.prev_pen[0] - pen[0]) as f64).powi(2)
+                + ((obs.prev_pen[1] - pen[1]) as f64).powi(2);
             let r2 = (obs.prev_reward as f64 + d2.sqrt()).powi(2);
             let l2 = ((a.lift - e.lift) as f64).powi(2);
             self.logw[h] -= (d2 + p2 + r2) * self.inv2_act + l2 * self.inv2_lift;
@@ -152,7 +162,11 @@ impl Policy for FpsPolicy {
     fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
         let g = &goal.pixels;
         if g.len() != self.atoms[0].image.len() {
-            return Err(Error::ShapeMismatch { what: "F-PS goal image".into(), expected: self.atoms[0].image.len(), got: g.len() });
+            return Err(Error::ShapeMismatch {
+                what: "F-PS goal image".into(),
+                expected: self.atoms[0].image.len(),
+                got: g.len(),
+            });
         }
         let g_sq: f64 = g.iter().map(|&v| (v as f64).powi(2)).sum();
         for h in 0..self.hyps.len() {

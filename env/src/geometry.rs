@@ -38,7 +38,8 @@ pub const DYNAMICS_DIM: usize = 6;
 
 impl Dynamics {
     /// The identity map.
-    pub const IDENTITY: Dynamics = Dynamics { rotation: 0.0, shear: 0.0, zoom: 1.0, shift: [0.0, 0.0] };
+    pub const IDENTITY: Dynamics =
+        Dynamics { rotation: 0.0, shear: 0.0, zoom: 1.0, shift: [0.0, 0.0] };
 
     /// The affine map these parameters describe.
     pub fn affine(&self) -> Affine {
@@ -61,7 +62,9 @@ impl Dynamics {
 
     /// Whether every parameter is finite and the zoom is positive.
     pub fn is_valid(&self) -> bool {
-        [self.rotation, self.shear, self.zoom, self.shift[0], self.shift[1]].iter().all(|v| v.is_finite())
+        [self.rotation, self.shear, self.zoom, self.shift[0], self.shift[1]]
+            .iter()
+            .all(|v| v.is_finite())
             && self.zoom > 0.0
     }
 }
@@ -134,7 +137,9 @@ mod tests {
         let p = [0.3f32, 0.7];
         let mapped = a.apply(p);
         let by_features = [f[0] * p[0] + f[1] * p[1] + f[4], f[2] * p[0] + f[3] * p[1] + f[5]];
-        assert!((mapped[0] - by_features[0]).abs() < 1e-6 && (mapped[1] - by_features[1]).abs() < 1e-6);
+        assert!(
+            (mapped[0] - by_features[0]).abs() < 1e-6 && (mapped[1] - by_features[1]).abs() < 1e-6
+        );
     }
 
     proptest! {

@@ -64,7 +64,9 @@ mod tests {
 
     fn tokens(h: usize) -> Vec<f32> {
         // token j holds a_{j} = (j, 10 j, 0) as its previous action (a_0 = 0), time j / h
-        (0..=h).flat_map(|j| [j as f32, 10.0 * j as f32, 0.0, 0.5, 0.5, -0.1, j as f32 / h as f32]).collect()
+        (0..=h)
+            .flat_map(|j| [j as f32, 10.0 * j as f32, 0.0, 0.5, 0.5, -0.1, j as f32 / h as f32])
+            .collect()
     }
 
     #[test]
@@ -81,7 +83,11 @@ mod tests {
         assert_eq!(f[1], 70.0);
         assert!((f[HISTORY_DIM - 1] - 7.0 / 50.0).abs() < 1e-7);
         let early = history_at(&tokens(50), 2);
-        assert_eq!(&early[2 * ACTION_DIM..HISTORY_DIM - 1], &[0.0; HISTORY_DIM - 2 * ACTION_DIM - 1][..], "{early:?}");
+        assert_eq!(
+            &early[2 * ACTION_DIM..HISTORY_DIM - 1],
+            &[0.0; HISTORY_DIM - 2 * ACTION_DIM - 1][..],
+            "{early:?}"
+        );
         assert_eq!(history_layout().len(), HISTORY_DIM);
     }
 

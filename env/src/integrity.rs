@@ -122,7 +122,8 @@ pub fn verify(bytes: &[u8]) -> Result<Integrity, Damage> {
             if !recorded.iter().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(b)) {
                 return Err(Damage::MalformedDigest);
             }
-            let recorded = String::from_utf8(recorded.to_vec()).map_err(|_| Damage::MalformedDigest)?;
+            let recorded =
+                String::from_utf8(recorded.to_vec()).map_err(|_| Damage::MalformedDigest)?;
             let computed = sha256_hex(body);
             if computed == recorded {
                 Ok(Integrity::Verified { digest: computed })

@@ -101,20 +101,27 @@ pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use error::{Error, Result};
-pub use eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks, EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS};
+pub use eval::{
+    evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks,
+    EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS,
+};
 pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
 pub use order_oracle::OrderOracle;
-pub use policy::{BlankGoal, ConstantReward, GoalBlanking, CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+pub use policy::{
+    BlankGoal, ConstantReward, CopyPolicy, ExpertPolicy, GoalBlanking, MeanPolicy, Policy,
+};
 pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use render::GoalImage;
 pub use rollout::{rollout, Actor, EpisodeRecord};
 pub use sequence::{Batch, SequenceBuilder, SequenceConfig, TrialPolicy, TrialSetup};
 pub use shadow::Shadowed;
-pub use stroke_env::{EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT};
+pub use stroke_env::{
+    EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT,
+};
 pub use synthetic::{GlyphId, SyntheticConfig};
 pub use task::{Action, AugmentConfig, DrawingId, Task};
 pub use task_env::{NextTask, TaskEnv};

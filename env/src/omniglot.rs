@@ -108,7 +108,8 @@ impl Omniglot {
     pub fn load(root: impl AsRef<Path>) -> Result<Omniglot> {
         let root = root.as_ref().to_path_buf();
         let data_err = |reason: String| Error::Data { path: root.clone(), reason };
-        let listing = std::fs::read_dir(&root).map_err(|e| data_err(format!("cannot read the folder: {e}")))?;
+        let listing = std::fs::read_dir(&root)
+            .map_err(|e| data_err(format!("cannot read the folder: {e}")))?;
         let mut stroke_sources = Vec::new();
         let mut image_sources = Vec::new();
         for item in listing {
@@ -123,15 +124,20 @@ impl Omniglot {
         stroke_sources.sort();
         image_sources.sort();
         if stroke_sources.is_empty() {
-            return Err(data_err("no strokes_* archive or folder found (is OMNIGLOT_DIR right?)".into()));
+            return Err(data_err(
+                "no strokes_* archive or folder found (is OMNIGLOT_DIR right?)".into(),
+            ));
         }
 
         // (id, drawer) -> (entry, text location, strokes)
         let mut found: BTreeMap<(String, u32), (Entry, Location, Drawing)> = BTreeMap::new();
         for src in &stroke_sources {
             for_each_file(src, "txt", |entry, loc, bytes| {
-                let text = std::str::from_utf8(bytes)
-                    .map_err(|_| Error::BadStrokeFile { path: loc.to_string(), line: 1, reason: "not UTF-8 text".into() })?;
+                let text = std::str::from_utf8(bytes).map_err(|_| Error::BadStrokeFile {
+                    path: loc.to_string(),
+                    line: 1,
+                    reason: "not UTF-8 text".into(),
+                })?;
                 let strokes = stroke_file::parse(text, &loc.to_string())?;
                 let drawing = stroke_file::to_drawing(&strokes);
                 // Duplicates across archives (Greek, Latin) are the same file: keep the first.
@@ -148,9 +154,13 @@ impl Omniglot {
         }
 
         // Group by (alphabet, character folder).
-        let mut by_char: BTreeMap<(String, String), Vec<(String, u32, Location, Drawing)>> = BTreeMap::new();
+        let mut by_char: BTreeMap<(String, String), Vec<(String, u32, Location, Drawing)>> =
+            BTreeMap::new();
         for ((id, drawer), (entry, loc, drawing)) in found {
-            by_char.entry((entry.alphabet, entry.character)).or_default().push((id, drawer, loc, drawing));
+            by_char
+                .entry((entry.alphabet, entry.character))
+                .or_default()
+                .push((id, drawer, loc, drawing));
         }
         let mut characters = Vec::new();
         let mut drawings = Vec::new();
@@ -172,7 +182,13 @@ impl Omniglot {
                     });
                 }
                 indices.push(drawings.len());
-                drawings.push(OmniglotDrawing { character: char_index, drawer, drawing, strokes_at: loc, image_at });
+                drawings.push(OmniglotDrawing {
+                    character: char_index,
+                    drawer,
+                    drawing,
+                    strokes_at: loc,
+                    image_at,
+                });
             }
             characters.push(Character { alphabet, name, id, drawings: indices });
         }
@@ -192,11 +208,14 @@ impl Omniglot {
         let known = self.alphabets();
         for a in test_alphabets {
             if !known.contains(a) {
-                return Err(Error::Config(format!("unknown test alphabet {a:?}; known: {known:?}")));
+                return Err(Error::Config(format!(
+                    "unknown test alphabet {a:?}; known: {known:?}"
+                )));
             }
         }
-        let (test, train): (Vec<usize>, Vec<usize>) = (0..self.drawings.len())
-            .partition(|&i| test_alphabets.contains(&self.characters[self.drawings[i].character].alphabet));
+        let (test, train): (Vec<usize>, Vec<usize>) = (0..self.drawings.len()).partition(|&i| {
+            test_alphabets.contains(&self.characters[self.drawings[i].character].alphabet)
+        });
         Ok((train, test))
     }
 
@@ -247,7 +266,10 @@ impl Omniglot {
             .into_iter()
             .enumerate()
             .map(|(i, m)| {
-                m.ok_or_else(|| Error::Data { path: self.root.clone(), reason: format!("image of drawing {i} not found") })
+                m.ok_or_else(|| Error::Data {
+                    path: self.root.clone(),
+                    reason: format!("image of drawing {i} not found"),
+                })
             })
             .collect()
     }
@@ -261,7 +283,11 @@ pub fn decode_ink(bytes: &[u8], path: &str) -> Result<Vec<bool>> {
     if img.width() as usize != IMAGE_PIXELS || img.height() as usize != IMAGE_PIXELS {
         return Err(Error::BadImage {
             path: path.to_string(),
-            reason: format!("expected {IMAGE_PIXELS}x{IMAGE_PIXELS}, got {}x{}", img.width(), img.height()),
+            reason: format!(
+                "expected {IMAGE_PIXELS}x{IMAGE_PIXELS}, got {}x{}",
+                img.width(),
+                img.height()
+            ),
         });
     }
     Ok(img.as_raw().iter().map(|&v| v < 128).collect())
@@ -284,11 +310,20 @@ fn parse_entry(path: &str, ext: &str) -> Option<Entry> {
     let stem = file.strip_suffix(&format!(".{ext}"))?;
     let (id, drawer) = stem.split_once('_')?;
     let drawer = drawer.parse().ok()?;
-    Some(Entry { alphabet: parts[parts.len() - 3].to_string(), character: parts[parts.len() - 2].to_string(), id: id.to_string(), drawer })
+    Some(Entry {
+        alphabet: parts[parts.len() - 3].to_string(),
+        character: parts[parts.len() - 2].to_string(),
+        id: id.to_string(),
+        drawer,
+    })
 }
 
 /// Calls `f` with the location of every `*.ext` file of a source (archive or folder).
-fn for_each_file_location(src: &Path, ext: &str, mut f: impl FnMut(Entry, Location) -> Result<()>) -> Result<()> {
+fn for_each_file_location(
+    src: &Path,
+    ext: &str,
+    mut f: impl FnMut(Entry, Location) -> Result<()>,
+) -> Result<()> {
     if src.is_dir() {
         for path in walk(src)? {
             let rel = path.strip_prefix(src).unwrap_or(&path).to_string_lossy().to_string();
@@ -309,7 +344,11 @@ fn for_each_file_location(src: &Path, ext: &str, mut f: impl FnMut(Entry, Locati
 }
 
 /// Calls `f` with the contents of every `*.ext` file of a source.
-fn for_each_file(src: &Path, ext: &str, mut f: impl FnMut(Entry, Location, &[u8]) -> Result<()>) -> Result<()> {
+fn for_each_file(
+    src: &Path,
+    ext: &str,
+    mut f: impl FnMut(Entry, Location, &[u8]) -> Result<()>,
+) -> Result<()> {
     if src.is_dir() {
         return for_each_file_location(src, ext, |e, loc| {
             let Location::File(p) = &loc else { unreachable!("folders yield file locations") };
@@ -320,7 +359,9 @@ fn for_each_file(src: &Path, ext: &str, mut f: impl FnMut(Entry, Location, &[u8]
     let mut archive = open_zip(src)?;
     let mut buf = Vec::new();
     for i in 0..archive.len() {
-        let mut file = archive.by_index(i).map_err(|source| Error::Archive { path: src.to_path_buf(), source })?;
+        let mut file = archive
+            .by_index(i)
+            .map_err(|source| Error::Archive { path: src.to_path_buf(), source })?;
         let name = file.name().to_string();
         let Some(entry) = parse_entry(&name, ext) else { continue };
         buf.clear();
@@ -365,8 +406,12 @@ mod tests {
         assert!(parse_entry("__MACOSX/s/Greek/character01/._0394_01.txt", "txt").is_none());
         assert!(parse_entry("s/Greek/.DS_Store", "txt").is_none());
         assert!(parse_entry("s/Greek/character01/readme.md", "txt").is_none());
-        let e = parse_entry("strokes_background_small1/Greek/character01/0394_07.txt", "txt").unwrap();
-        assert_eq!((e.alphabet.as_str(), e.character.as_str(), e.id.as_str(), e.drawer), ("Greek", "character01", "0394", 7));
+        let e =
+            parse_entry("strokes_background_small1/Greek/character01/0394_07.txt", "txt").unwrap();
+        assert_eq!(
+            (e.alphabet.as_str(), e.character.as_str(), e.id.as_str(), e.drawer),
+            ("Greek", "character01", "0394", 7)
+        );
     }
 
     fn write_zip(path: &Path, files: &[(&str, &[u8])]) {
@@ -382,15 +427,21 @@ mod tests {
     fn loads_archives_merges_duplicates_and_names_bad_files() {
         let dir = tempfile::tempdir().unwrap();
         let good = b"START\n10,-10,0\n20,-20,5\nBREAK\n";
-        write_zip(&dir.path().join("strokes_a.zip"), &[
-            ("strokes_a/Greek/character01/0001_01.txt", good),
-            ("strokes_a/Greek/character01/0001_02.txt", good),
-            ("__MACOSX/strokes_a/Greek/character01/._0001_01.txt", b"junk"),
-        ]);
-        write_zip(&dir.path().join("strokes_b.zip"), &[
-            ("strokes_b/Greek/character01/0001_01.txt", good),
-            ("strokes_b/Korean/character01/0002_01.txt", good),
-        ]);
+        write_zip(
+            &dir.path().join("strokes_a.zip"),
+            &[
+                ("strokes_a/Greek/character01/0001_01.txt", good),
+                ("strokes_a/Greek/character01/0001_02.txt", good),
+                ("__MACOSX/strokes_a/Greek/character01/._0001_01.txt", b"junk"),
+            ],
+        );
+        write_zip(
+            &dir.path().join("strokes_b.zip"),
+            &[
+                ("strokes_b/Greek/character01/0001_01.txt", good),
+                ("strokes_b/Korean/character01/0002_01.txt", good),
+            ],
+        );
         let o = Omniglot::load(dir.path()).unwrap();
         assert_eq!(o.characters.len(), 2);
         assert_eq!(o.drawings.len(), 3);
@@ -400,9 +451,16 @@ mod tests {
         assert!(o.split(&["Klingon".to_string()]).is_err());
 
         // A bad line names the archive entry and the line.
-        write_zip(&dir.path().join("strokes_c.zip"), &[("strokes_c/Latin/character01/0003_01.txt", b"START\n1,2,x\nBREAK\n")]);
+        write_zip(
+            &dir.path().join("strokes_c.zip"),
+            &[("strokes_c/Latin/character01/0003_01.txt", b"START\n1,2,x\nBREAK\n")],
+        );
         let err = Omniglot::load(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("strokes_c.zip!strokes_c/Latin/character01/0003_01.txt") && err.contains("line 2"), "{err}");
+        assert!(
+            err.contains("strokes_c.zip!strokes_c/Latin/character01/0003_01.txt")
+                && err.contains("line 2"),
+            "{err}"
+        );
 
         // A corrupt archive names the archive.
         std::fs::write(dir.path().join("strokes_c.zip"), b"PK\x03\x04 truncated").unwrap();

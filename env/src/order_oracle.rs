@@ -138,7 +138,13 @@ impl OrderOracle {
     /// Every oracle of the module, in the order the reference tables list
     /// them: blind, mean, demo order, search, canonical.
     pub fn all(seed: u64) -> Vec<OrderOracle> {
-        vec![OrderOracle::blind(seed), OrderOracle::mean(seed), OrderOracle::demo_order(seed), OrderOracle::search(seed), OrderOracle::canonical(seed)]
+        vec![
+            OrderOracle::blind(seed),
+            OrderOracle::mean(seed),
+            OrderOracle::demo_order(seed),
+            OrderOracle::search(seed),
+            OrderOracle::canonical(seed),
+        ]
     }
 
     fn posterior(&self) -> Vec<f64> {
@@ -188,12 +194,19 @@ fn permutations(k: usize) -> Vec<Vec<usize>> {
 
 /// `k! 2^k`, saturating.
 fn order_count(k: usize) -> usize {
-    (1..=k).fold(1usize, |acc, i| acc.saturating_mul(i)).saturating_mul(1usize.checked_shl(k as u32).unwrap_or(usize::MAX))
+    (1..=k)
+        .fold(1usize, |acc, i| acc.saturating_mul(i))
+        .saturating_mul(1usize.checked_shl(k as u32).unwrap_or(usize::MAX))
 }
 
 /// The target drawn in stroke order `order`, stroke `i` reversed when bit `i`
 /// of `reversed` is set.
-fn reordered(target: &Resampled, ranges: &[std::ops::Range<usize>], order: &[usize], reversed: &[bool]) -> Resampled {
+fn reordered(
+    target: &Resampled,
+    ranges: &[std::ops::Range<usize>],
+    order: &[usize],
+    reversed: &[bool],
+) -> Resampled {
     let mut points = Vec::with_capacity(target.len());
     let mut lifts = Vec::with_capacity(target.len());
     for &s in order {
@@ -229,7 +242,13 @@ pub fn candidate_orders(task: &Task, rng: &mut impl Rng) -> Vec<Vec<Action>> {
             orders.push((perm, (0..k).map(|_| rng.gen_bool(0.5)).collect()));
         }
     }
-    orders.into_iter().map(|(perm, rev)| task.with_target(task.id, reordered(&task.target, &ranges, &perm, &rev)).expert_actions()).collect()
+    orders
+        .into_iter()
+        .map(|(perm, rev)| {
+            task.with_target(task.id, reordered(&task.target, &ranges, &perm, &rev))
+                .expert_actions()
+        })
+        .collect()
 }
 
 /// The task's ink drawn in the order the demonstration's actions suggest:
@@ -250,10 +269,14 @@ fn demo_ordered(task: &Task, demo: &[Action]) -> Vec<Action> {
         }
         best.1 as f64
     };
-    let when: Vec<f64> = ranges.iter().map(|r| expert[r.clone()].iter().map(nearest).sum::<f64>() / r.len() as f64).collect();
+    let when: Vec<f64> = ranges
+        .iter()
+        .map(|r| expert[r.clone()].iter().map(nearest).sum::<f64>() / r.len() as f64)
+        .collect();
     let mut order: Vec<usize> = (0..ranges.len()).collect();
     order.sort_by(|&a, &b| when[a].total_cmp(&when[b]));
-    let reversed: Vec<bool> = ranges.iter().map(|r| nearest(&expert[r.end - 1]) < nearest(&expert[r.start])).collect();
+    let reversed: Vec<bool> =
+        ranges.iter().map(|r| nearest(&expert[r.end - 1]) < nearest(&expert[r.start])).collect();
     task.with_target(task.id, reordered(&task.target, &ranges, &order, &reversed)).expert_actions()
 }
 
@@ -273,7 +296,12 @@ fn most_agreed(at: &[Action], weights: &[f64]) -> Action {
     let mass = |w: f64| (w * 1e9).round() as i64;
     groups
         .into_iter()
-        .max_by(|(a, wa), (b, wb)| mass(*wa).cmp(&mass(*wb)).then_with(|| (b.x + b.y).total_cmp(&(a.x + a.y))).then_with(|| b.x.total_cmp(&a.x)))
+        .max_by(|(a, wa), (b, wb)| {
+            mass(*wa)
+                .cmp(&mass(*wb))
+                .then_with(|| (b.x + b.y).total_cmp(&(a.x + a.y)))
+                .then_with(|| b.x.total_cmp(&a.x))
+        })
         .map_or_else(Action::default, |(a, _)| a)
 }
 
@@ -324,7 +352,8 @@ impl Policy for OrderOracle {
     fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
         self.t = 0;
         self.current.clear();
-        if let (Mode::Demo, Some(demo), Some(task)) = (self.mode, self.episodes.first(), &self.task) {
+        if let (Mode::Demo, Some(demo), Some(task)) = (self.mode, self.episodes.first(), &self.task)
+        {
             self.candidates = vec![demo_ordered(task, demo)];
         }
         self.log_weights = vec![0.0; self.candidates.len()];
@@ -340,7 +369,8 @@ impl Policy for OrderOracle {
         let t = self.t;
         self.t += 1;
         let weights = self.posterior();
-        let at: Vec<Action> = self.candidates.iter().map(|c| c.get(t).copied().unwrap_or_default()).collect();
+        let at: Vec<Action> =
+            self.candidates.iter().map(|c| c.get(t).copied().unwrap_or_default()).collect();
         if at.is_empty() {
             return Ok(Action::default());
         }
@@ -390,7 +420,12 @@ mod tests {
 
     fn task_of(strokes: Vec<Vec<[f32; 2]>>) -> Task {
         let target = Drawing { strokes }.resample(50).unwrap();
-        Task::new(DrawingId::Synthetic(crate::GlyphId { seed: 1, drawer: 0 }), target, Dynamics::default()).unwrap()
+        Task::new(
+            DrawingId::Synthetic(crate::GlyphId { seed: 1, drawer: 0 }),
+            target,
+            Dynamics::default(),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -401,7 +436,11 @@ mod tests {
             sorted.sort();
             sorted.dedup();
             assert_eq!(sorted.len(), (1..=k).product::<usize>().max(1));
-            assert!(p.iter().all(|o| { let mut s = o.clone(); s.sort(); s == (0..k).collect::<Vec<_>>() }));
+            assert!(p.iter().all(|o| {
+                let mut s = o.clone();
+                s.sort();
+                s == (0..k).collect::<Vec<_>>()
+            }));
         }
         assert_eq!(order_count(4), 384);
         assert_eq!(order_count(40), usize::MAX);
@@ -444,27 +483,57 @@ mod tests {
     }
 
     #[test]
-    fn searching_by_reward_beats_the_blind_median_which_beats_the_candidates_mean_and_the_mean_policy() {
+    fn searching_by_reward_beats_the_blind_median_which_beats_the_candidates_mean_and_the_mean_policy(
+    ) {
         let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
+        let s =
+            TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
         let tasks = sample_eval_tasks(&s, Pairing::Transfer, 40, 5).unwrap();
-        let blind = evaluate(&mut OrderOracle::blind(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let search = evaluate(&mut OrderOracle::search(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let squared = evaluate(&mut OrderOracle::mean(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let mean = evaluate(&mut crate::MeanPolicy::from_tasks(tasks.iter().map(|t| &t[1])), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        let blind =
+            evaluate(&mut OrderOracle::blind(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        let search =
+            evaluate(&mut OrderOracle::search(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        let squared =
+            evaluate(&mut OrderOracle::mean(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        let mean = evaluate(
+            &mut crate::MeanPolicy::from_tasks(tasks.iter().map(|t| &t[1])),
+            &tasks,
+            &cfg,
+            5,
+        )
+        .unwrap()
+        .one_shot
+        .unwrap();
         assert!(blind.mean > 0.0 && blind.mean < mean.mean, "blind {blind} mean {mean}");
         assert!(search.mean < blind.mean, "search {search} blind {blind}");
         // Under `same` the demonstration gives the expert's order back.
         let same = sample_eval_tasks(&s, Pairing::Same, 40, 5).unwrap();
         let demo = evaluate(&mut OrderOracle::demo_order(1), &same, &cfg, 5).unwrap();
         assert!(demo.one_shot.unwrap().mean < 0.2 * blind.mean, "{demo:?}");
-        assert!((demo.zero_shot.unwrap().mean - evaluate(&mut OrderOracle::blind(1), &same, &cfg, 5).unwrap().zero_shot.unwrap().mean).abs() < 1e-9);
+        assert!(
+            (demo.zero_shot.unwrap().mean
+                - evaluate(&mut OrderOracle::blind(1), &same, &cfg, 5)
+                    .unwrap()
+                    .zero_shot
+                    .unwrap()
+                    .mean)
+                .abs()
+                < 1e-9
+        );
         // The deterministic search does about as well as posterior sampling.
-        let canonical = evaluate(&mut OrderOracle::canonical(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
+        let canonical =
+            evaluate(&mut OrderOracle::canonical(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
         assert!(canonical.mean < 0.25 * blind.mean, "canonical {canonical} blind {blind}");
-        assert_eq!(canonical, evaluate(&mut OrderOracle::canonical(9), &tasks, &cfg, 5).unwrap().one_shot.unwrap(), "deterministic");
+        assert_eq!(
+            canonical,
+            evaluate(&mut OrderOracle::canonical(9), &tasks, &cfg, 5).unwrap().one_shot.unwrap(),
+            "deterministic"
+        );
         // The median minimises the mean distance, the mean does not.
-        assert!(blind.mean < squared.mean && squared.mean < mean.mean, "blind {blind} squared {squared} mean {mean}");
+        assert!(
+            blind.mean < squared.mean && squared.mean < mean.mean,
+            "blind {blind} squared {squared} mean {mean}"
+        );
     }
 }

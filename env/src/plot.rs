@@ -32,9 +32,11 @@ pub fn ensure_font() -> bool {
 
 /// Writes an RGB bitmap of `w x h` pixels as a PNG at `path` (atomically).
 pub fn write_png(rgb: Vec<u8>, w: u32, h: u32, path: &Path) -> Result<()> {
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| Error::Config(format!("plot buffer is not {w}x{h} RGB")))?;
+    let img = image::RgbImage::from_raw(w, h, rgb)
+        .ok_or_else(|| Error::Config(format!("plot buffer is not {w}x{h} RGB")))?;
     let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| Error::Config(format!("PNG encoding: {e}")))?;
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| Error::Config(format!("PNG encoding: {e}")))?;
     crate::io::write_atomic(path, &png)
 }
 

@@ -34,7 +34,12 @@ pub trait Policy {
     /// Reads a whole demonstrated episode (goal image, step tokens `o_1..o_H`, END
     /// token). The default feeds the tokens one by one; a model runtime may
     /// override it to process the episode in one pass (prefill).
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
         self.begin_episode(goal)?;
         for o in steps {
             self.act(o)?;
@@ -132,7 +137,12 @@ impl Policy for CopyPolicy {
         if self.t > 0 {
             self.current.push(obs.prev_action);
         }
-        let a = self.episodes.first().and_then(|demo| demo.get(self.t)).copied().unwrap_or(Action { x: 0.5, y: 0.5, lift: 1.0 });
+        let a = self
+            .episodes
+            .first()
+            .and_then(|demo| demo.get(self.t))
+            .copied()
+            .unwrap_or(Action { x: 0.5, y: 0.5, lift: 1.0 });
         self.t += 1;
         Ok(a)
     }
@@ -171,7 +181,10 @@ impl MeanPolicy {
             n += 1;
         }
         let n = n.max(1) as f64;
-        let mean = sum.iter().map(|s| Action { x: (s[0] / n) as f32, y: (s[1] / n) as f32, lift: (s[2] / n) as f32 }).collect();
+        let mean = sum
+            .iter()
+            .map(|s| Action { x: (s[0] / n) as f32, y: (s[1] / n) as f32, lift: (s[2] / n) as f32 })
+            .collect();
         MeanPolicy { replay: Replay { actions: mean, t: 0 } }
     }
 
@@ -246,7 +259,12 @@ impl<P: Policy> Policy for ConstantReward<P> {
         let o = self.fix(last);
         self.inner.end_episode(&o)
     }
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
         let steps: Vec<Observation> = steps.iter().map(|o| self.fix(o)).collect();
         let end = self.fix(end);
         self.inner.observe_episode(goal, &steps, &end)
@@ -288,7 +306,9 @@ impl std::str::FromStr for GoalBlanking {
         match s {
             "trial" => Ok(GoalBlanking::Trial),
             "all" => Ok(GoalBlanking::All),
-            other => Err(crate::Error::Config(format!("goal blanking `{other}`: expected `trial` or `all`"))),
+            other => Err(crate::Error::Config(format!(
+                "goal blanking `{other}`: expected `trial` or `all`"
+            ))),
         }
     }
 }
@@ -321,10 +341,17 @@ impl<P: Policy> Policy for BlankGoal<P> {
     fn end_episode(&mut self, last: &Observation) -> Result<()> {
         self.inner.end_episode(last)
     }
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
         match self.which {
             GoalBlanking::Trial => self.inner.observe_episode(goal, steps, end),
-            GoalBlanking::All => self.inner.observe_episode(&GoalImage::blank(goal.size), steps, end),
+            GoalBlanking::All => {
+                self.inner.observe_episode(&GoalImage::blank(goal.size), steps, end)
+            }
         }
     }
     fn needs_demonstration(&self) -> bool {
@@ -370,14 +397,20 @@ mod tests {
     fn blank_goal_hides_the_trial_image_or_every_image() {
         let inked = GoalImage { size: 4, pixels: vec![0.5; 16] };
         let end = Observation::default();
-        for (which, expected) in [(GoalBlanking::Trial, vec![8.0, 0.0]), (GoalBlanking::All, vec![0.0, 0.0])] {
+        for (which, expected) in
+            [(GoalBlanking::Trial, vec![8.0, 0.0]), (GoalBlanking::All, vec![0.0, 0.0])]
+        {
             let mut p = BlankGoal { inner: Recorder::default(), which };
             p.observe_episode(&inked, &[], &end).unwrap(); // a demonstration
             p.begin_episode(&inked).unwrap(); // the trial
             assert_eq!(p.inner.goals, expected, "{which:?}");
         }
         assert_eq!("trial".parse::<GoalBlanking>().unwrap(), GoalBlanking::Trial);
-        assert!("none".parse::<GoalBlanking>().unwrap_err().to_string().contains("expected `trial` or `all`"));
+        assert!("none"
+            .parse::<GoalBlanking>()
+            .unwrap_err()
+            .to_string()
+            .contains("expected `trial` or `all`"));
     }
 
     #[test]

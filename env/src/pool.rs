@@ -27,9 +27,13 @@ impl std::str::FromStr for PoolSize {
             return Ok(PoolSize::All);
         }
         match s.parse::<usize>() {
-            Ok(0) => Err(Error::Config("the number of tasks N must be at least 1 (or \"all\")".into())),
+            Ok(0) => {
+                Err(Error::Config("the number of tasks N must be at least 1 (or \"all\")".into()))
+            }
             Ok(n) => Ok(PoolSize::Finite(n)),
-            Err(_) => Err(Error::Config(format!("N must be a positive number or \"all\", got {s:?}"))),
+            Err(_) => {
+                Err(Error::Config(format!("N must be a positive number or \"all\", got {s:?}")))
+            }
         }
     }
 }
@@ -61,7 +65,9 @@ impl<'de> Deserialize<'de> for PoolSize {
             S(String),
         }
         match Repr::deserialize(d)? {
-            Repr::N(0) => Err(serde::de::Error::custom("the number of tasks N must be at least 1 (or \"all\")")),
+            Repr::N(0) => Err(serde::de::Error::custom(
+                "the number of tasks N must be at least 1 (or \"all\")",
+            )),
             Repr::N(n) => Ok(PoolSize::Finite(n as usize)),
             Repr::S(s) => s.parse().map_err(serde::de::Error::custom),
         }
@@ -119,17 +125,27 @@ impl TaskSampler {
     /// A sampler over `split`. With `PoolSize::Finite(n)` the pool is the fixed
     /// list drawn from `seed`: distinct drawings while `n` is at most the split
     /// size, then the drawings again with fresh dynamics.
-    pub fn new(corpus: Arc<Corpus>, split: Split, size: PoolSize, seed: u64, augment: AugmentConfig) -> Result<Self> {
+    pub fn new(
+        corpus: Arc<Corpus>,
+        split: Split,
+        size: PoolSize,
+        seed: u64,
+        augment: AugmentConfig,
+    ) -> Result<Self> {
         augment.validate()?;
         let pool = match size {
             PoolSize::All => None,
-            PoolSize::Finite(0) => return Err(Error::Config("the number of tasks N must be at least 1".into())),
+            PoolSize::Finite(0) => {
+                return Err(Error::Config("the number of tasks N must be at least 1".into()))
+            }
             PoolSize::Finite(n) => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 let ids = corpus.shuffled_drawings(split, n, &mut rng);
                 Some(
                     ids.into_iter()
-                        .map(|id| Task::new(id, corpus.resampled(id)?, augment.sample_dynamics(&mut rng)))
+                        .map(|id| {
+                            Task::new(id, corpus.resampled(id)?, augment.sample_dynamics(&mut rng))
+                        })
                         .collect::<Result<Vec<_>>>()?,
                 )
             }
@@ -172,7 +188,13 @@ impl TaskSampler {
     }
 
     /// The tasks of a sequence's `episodes` episodes, starting with `task`.
-    pub fn episode_tasks(&self, task: &Task, pairing: Pairing, episodes: usize, rng: &mut impl Rng) -> Result<Vec<Task>> {
+    pub fn episode_tasks(
+        &self,
+        task: &Task,
+        pairing: Pairing,
+        episodes: usize,
+        rng: &mut impl Rng,
+    ) -> Result<Vec<Task>> {
         let mut out = Vec::with_capacity(episodes);
         out.push(task.clone());
         for _ in 1..episodes {
@@ -206,9 +228,30 @@ mod tests {
 
     #[test]
     fn pools_are_fixed_by_their_seed() {
-        let a = TaskSampler::new(corpus(), Split::Train, PoolSize::Finite(16), 5, AugmentConfig::default()).unwrap();
-        let b = TaskSampler::new(corpus(), Split::Train, PoolSize::Finite(16), 5, AugmentConfig::default()).unwrap();
-        let c = TaskSampler::new(corpus(), Split::Train, PoolSize::Finite(16), 6, AugmentConfig::default()).unwrap();
+        let a = TaskSampler::new(
+            corpus(),
+            Split::Train,
+            PoolSize::Finite(16),
+            5,
+            AugmentConfig::default(),
+        )
+        .unwrap();
+        let b = TaskSampler::new(
+            corpus(),
+            Split::Train,
+            PoolSize::Finite(16),
+            5,
+            AugmentConfig::default(),
+        )
+        .unwrap();
+        let c = TaskSampler::new(
+            corpus(),
+            Split::Train,
+            PoolSize::Finite(16),
+            6,
+            AugmentConfig::default(),
+        )
+        .unwrap();
         assert_eq!(a.pool().unwrap(), b.pool().unwrap());
         assert_ne!(a.pool().unwrap(), c.pool().unwrap());
         let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -226,12 +269,20 @@ mod tests {
         assert!("x".parse::<PoolSize>().is_err());
         assert!(serde_json::from_str::<PoolSize>("0").is_err());
         assert_eq!(serde_json::from_str::<PoolSize>("\"all\"").unwrap(), PoolSize::All);
-        assert!(TaskSampler::new(corpus(), Split::Train, PoolSize::Finite(0), 0, AugmentConfig::default()).is_err());
+        assert!(TaskSampler::new(
+            corpus(),
+            Split::Train,
+            PoolSize::Finite(0),
+            0,
+            AugmentConfig::default()
+        )
+        .is_err());
     }
 
     #[test]
     fn cross_pairing_keeps_dynamics_and_character() {
-        let s = TaskSampler::new(corpus(), Split::Test, PoolSize::All, 0, AugmentConfig::default()).unwrap();
+        let s = TaskSampler::new(corpus(), Split::Test, PoolSize::All, 0, AugmentConfig::default())
+            .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let t = s.sample(&mut rng).unwrap();
         let eps = s.episode_tasks(&t, Pairing::Cross, 2, &mut rng).unwrap();
@@ -251,7 +302,8 @@ mod tests {
 
     #[test]
     fn transfer_keeps_the_dynamics_and_changes_the_character() {
-        let s = TaskSampler::new(corpus(), Split::Test, PoolSize::All, 0, AugmentConfig::default()).unwrap();
+        let s = TaskSampler::new(corpus(), Split::Test, PoolSize::All, 0, AugmentConfig::default())
+            .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for _ in 0..20 {
             let t = s.sample(&mut rng).unwrap();

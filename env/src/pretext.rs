@@ -64,7 +64,11 @@ impl PretextBuilder {
     pub fn new(sampler: TaskSampler, env: EnvConfig) -> Result<PretextBuilder> {
         env.validate()?;
         if sampler.corpus().horizon() != env.horizon {
-            return Err(crate::Error::ShapeMismatch { what: "corpus horizon".into(), expected: env.horizon, got: sampler.corpus().horizon() });
+            return Err(crate::Error::ShapeMismatch {
+                what: "corpus horizon".into(),
+                expected: env.horizon,
+                got: sampler.corpus().horizon(),
+            });
         }
         Ok(PretextBuilder { sampler, env })
     }
@@ -72,8 +76,13 @@ impl PretextBuilder {
     /// A new batch of `batch` samples.
     pub fn build(&self, batch: usize, rng: &mut impl Rng) -> Result<PretextBatch> {
         let (h, s) = (self.env.horizon, self.env.image_size);
-        let mut out =
-            PretextBatch { batch, horizon: h, image_size: s, images: Vec::with_capacity(batch * s * s), points: Vec::with_capacity(batch * h * POINT_DIM) };
+        let mut out = PretextBatch {
+            batch,
+            horizon: h,
+            image_size: s,
+            images: Vec::with_capacity(batch * s * s),
+            points: Vec::with_capacity(batch * h * POINT_DIM),
+        };
         for _ in 0..batch {
             let task = self.sampler.sample(rng)?;
             for (p, &lift) in task.target.points.iter().zip(&task.target.lifts) {
@@ -98,14 +107,17 @@ mod tests {
 
     fn builder(augment: AugmentConfig) -> PretextBuilder {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, augment.clone()).unwrap();
+        let sampler =
+            TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, augment.clone()).unwrap();
         PretextBuilder::new(sampler, EnvConfig { augment, ..Default::default() }).unwrap()
     }
 
     #[test]
     fn points_are_where_the_image_has_ink() {
         // No image noise, so ink is exactly the rendered drawing.
-        let b = builder(AugmentConfig { image_noise: 0.0, ..Default::default() }).build(6, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let b = builder(AugmentConfig { image_noise: 0.0, ..Default::default() })
+            .build(6, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3))
+            .unwrap();
         assert_eq!(b.images.len(), 6 * 32 * 32);
         assert_eq!(b.points.len(), 6 * 50 * POINT_DIM);
         for i in 0..b.batch {
@@ -114,13 +126,22 @@ mod tests {
             let mut inked = 0;
             for t in 0..b.horizon {
                 let [x, y] = [pts[t * 3], pts[t * 3 + 1]];
-                let (px, py) = ((x * 32.0).floor().clamp(0.0, 31.0) as usize, (y * 32.0).floor().clamp(0.0, 31.0) as usize);
+                let (px, py) = (
+                    (x * 32.0).floor().clamp(0.0, 31.0) as usize,
+                    (y * 32.0).floor().clamp(0.0, 31.0) as usize,
+                );
                 // Ink within one pixel of every point on a segment's end.
-                let near = (py.saturating_sub(1)..=(py + 1).min(31)).any(|r| (px.saturating_sub(1)..=(px + 1).min(31)).any(|c| img[r * 32 + c] > 0.2));
+                let near = (py.saturating_sub(1)..=(py + 1).min(31)).any(|r| {
+                    (px.saturating_sub(1)..=(px + 1).min(31)).any(|c| img[r * 32 + c] > 0.2)
+                });
                 inked += near as usize;
             }
             // Single-point strokes draw no segment; everything else is inked.
-            assert!(inked >= b.horizon - 4, "sample {i}: only {inked} of {} points on ink", b.horizon);
+            assert!(
+                inked >= b.horizon - 4,
+                "sample {i}: only {inked} of {} points on ink",
+                b.horizon
+            );
         }
     }
 
@@ -138,11 +159,17 @@ mod tests {
             let _: u64 = rng.gen();
             let pts = a.points_of(i);
             for (t, (p, &lift)) in task.target.points.iter().zip(&task.target.lifts).enumerate() {
-                assert_eq!([pts[t * 3], pts[t * 3 + 1], pts[t * 3 + 2]], [p[0], p[1], lift as u8 as f32]);
+                assert_eq!(
+                    [pts[t * 3], pts[t * 3 + 1], pts[t * 3 + 2]],
+                    [p[0], p[1], lift as u8 as f32]
+                );
                 let e = task.expert_action(t);
                 action_gap += (e.x - p[0]).abs() + (e.y - p[1]).abs();
             }
         }
-        assert!(action_gap / 200.0 > 0.01, "with dynamics, actions differ from canvas points ({action_gap})");
+        assert!(
+            action_gap / 200.0 > 0.01,
+            "with dynamics, actions differ from canvas points ({action_gap})"
+        );
     }
 }

@@ -47,7 +47,11 @@ impl GoalImage {
 ///
 /// The pen width is `max(pen_width * size, 1)` pixels, so that thin strokes stay
 /// visible at small sizes.
-pub fn render_segments(segments: impl IntoIterator<Item = (Point, Point)>, size: usize, pen_width: f32) -> GoalImage {
+pub fn render_segments(
+    segments: impl IntoIterator<Item = (Point, Point)>,
+    size: usize,
+    pen_width: f32,
+) -> GoalImage {
     let mut img = GoalImage::blank(size);
     let s = size as f32;
     let half = (pen_width * s).max(1.0) * 0.5 + 0.5; // reach of the ramp, in pixels
@@ -64,7 +68,11 @@ pub fn render_segments(segments: impl IntoIterator<Item = (Point, Point)>, size:
             let row = &mut img.pixels[y * size..(y + 1) * size];
             for (x, px) in row.iter_mut().enumerate().take(x1).skip(x0) {
                 let cx = x as f32 + 0.5;
-                let u = if len2 > 0.0 { (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+                let u = if len2 > 0.0 {
+                    (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 let (ex, ey) = (ax + u * dx - cx, ay + u * dy - cy);
                 let ink = (half - (ex * ex + ey * ey).sqrt()).clamp(0.0, 1.0);
                 if ink > *px {
@@ -129,7 +137,8 @@ pub fn panel(goal: &GoalImage, side: u32, trajectory: Option<(&[Point], &[bool])
 pub fn side_by_side(panels: &[RgbImage]) -> RgbImage {
     let gap = 8;
     let h = panels.iter().map(|p| p.height()).max().unwrap_or(0);
-    let w = panels.iter().map(|p| p.width()).sum::<u32>() + gap * (panels.len().saturating_sub(1) as u32);
+    let w = panels.iter().map(|p| p.width()).sum::<u32>()
+        + gap * (panels.len().saturating_sub(1) as u32);
     let mut out = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     let mut x = 0;
     for p in panels {
@@ -142,16 +151,25 @@ pub fn side_by_side(panels: &[RgbImage]) -> RgbImage {
 /// Writes a picture as PNG, atomically.
 pub fn save_png(pic: &RgbImage, path: &std::path::Path) -> crate::Result<()> {
     let mut bytes = Vec::new();
-    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| crate::Error::BadImage { path: path.display().to_string(), reason: e.to_string() })?;
+    pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| {
+        crate::Error::BadImage { path: path.display().to_string(), reason: e.to_string() }
+    })?;
     crate::io::write_atomic(path, &bytes)
 }
 
 /// Okabe and Ito's palette, which readers with any common colour-vision
 /// deficiency can tell apart: blue, orange, bluish green, vermillion, reddish
 /// purple, sky blue, yellow, black. Every plot and picture of the project uses it.
-pub const OKABE_ITO: [(u8, u8, u8); 8] =
-    [(0, 114, 178), (230, 159, 0), (0, 158, 115), (213, 94, 0), (204, 121, 167), (86, 180, 233), (240, 228, 66), (0, 0, 0)];
+pub const OKABE_ITO: [(u8, u8, u8); 8] = [
+    (0, 114, 178),
+    (230, 159, 0),
+    (0, 158, 115),
+    (213, 94, 0),
+    (204, 121, 167),
+    (86, 180, 233),
+    (240, 228, 66),
+    (0, 0, 0),
+];
 
 /// The colour of stroke `k` of `n`: the first six colours of [`OKABE_ITO`] in
 /// order (yellow and black are left out: too faint on white, or the goal's
@@ -198,7 +216,11 @@ pub(crate) fn line(pic: &mut RgbImage, ax: f32, ay: f32, bx: f32, by: f32, r: f3
     for y in y0..y1 {
         for x in x0..x1 {
             let (cx, cy) = (x as f32 + 0.5, y as f32 + 0.5);
-            let u = if len2 > 0.0 { (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            let u = if len2 > 0.0 {
+                (((cx - ax) * dx + (cy - ay) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let (ex, ey) = (ax + u * dx - cx, ay + u * dy - cy);
             let a = (r + 0.5 - (ex * ex + ey * ey).sqrt()).clamp(0.0, 1.0);
             if a > 0.0 {

@@ -49,16 +49,23 @@ impl EpisodeRecord {
 
 /// The seed of episode `e` of the rollout with seed `seed`.
 pub fn episode_seed(seed: u64, e: usize) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add((e as u64).wrapping_mul(0xD1B5_4A32_D192_ED03).wrapping_add(1))
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add((e as u64).wrapping_mul(0xD1B5_4A32_D192_ED03).wrapping_add(1))
 }
 
 /// Runs one episode of `env` (already holding its task) with `policy` reading.
-pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, seed: u64) -> Result<EpisodeRecord> {
+pub fn run_episode(
+    env: &mut StrokeEnv,
+    policy: &mut dyn Policy,
+    actor: Actor,
+    seed: u64,
+) -> Result<EpisodeRecord> {
     let h = env.config().horizon;
     let (start, _) = env.reset(seed);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(crate::seed::ROLLOUT_NOISE.of(seed));
     let sigma = env.config().augment.stroke_noise;
-    let noise = Normal::new(0.0f32, sigma.max(0.0)).map_err(|e| Error::Config(format!("stroke noise: {e}")))?;
+    let noise = Normal::new(0.0f32, sigma.max(0.0))
+        .map_err(|e| Error::Config(format!("stroke noise: {e}")))?;
     policy.observe_task(env.task());
     let mut rec = EpisodeRecord {
         goal: start.goal,
@@ -75,7 +82,11 @@ pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, s
         for t in 0..h {
             let e = env.expert_actions()[t];
             let action = if sigma > 0.0 {
-                Action { x: e.x + noise.sample(&mut noise_rng), y: e.y + noise.sample(&mut noise_rng), lift: e.lift }
+                Action {
+                    x: e.x + noise.sample(&mut noise_rng),
+                    y: e.y + noise.sample(&mut noise_rng),
+                    lift: e.lift,
+                }
             } else {
                 e
             };
@@ -94,7 +105,11 @@ pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, s
     for t in 0..h {
         let action = policy.act(&obs)?;
         let step = env.step(&action).map_err(|e| match e {
-            Error::InvalidAction { action } => Error::Policy(format!("{} emitted a non-finite action {action:?} at step {}", policy.name(), t + 1)),
+            Error::InvalidAction { action } => Error::Policy(format!(
+                "{} emitted a non-finite action {action:?} at step {}",
+                policy.name(),
+                t + 1
+            )),
             other => other,
         })?;
         rec.actions.push(action);
@@ -109,9 +124,19 @@ pub fn run_episode(env: &mut StrokeEnv, policy: &mut dyn Policy, actor: Actor, s
 
 /// Runs a sequence: episode `e` on `tasks[e]` with `actors[e]` acting, the policy's
 /// context growing across episodes (it is reset once, at the start).
-pub fn rollout(tasks: &[Task], actors: &[Actor], policy: &mut dyn Policy, cfg: &EnvConfig, seed: u64) -> Result<Vec<EpisodeRecord>> {
+pub fn rollout(
+    tasks: &[Task],
+    actors: &[Actor],
+    policy: &mut dyn Policy,
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<Vec<EpisodeRecord>> {
     if tasks.len() != actors.len() {
-        return Err(Error::ShapeMismatch { what: "actors per task".into(), expected: tasks.len(), got: actors.len() });
+        return Err(Error::ShapeMismatch {
+            what: "actors per task".into(),
+            expected: tasks.len(),
+            got: actors.len(),
+        });
     }
     policy.reset()?;
     tasks
@@ -135,25 +160,45 @@ mod tests {
 
     fn tasks() -> Vec<Task> {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::Finite(1), 9, Default::default()).unwrap();
+        let s = TaskSampler::new(corpus, Split::Test, PoolSize::Finite(1), 9, Default::default())
+            .unwrap();
         vec![s.pool().unwrap()[0].clone(); 2]
     }
 
     #[test]
     fn copy_after_a_demonstration_scores_the_stroke_noise() {
         let cfg = EnvConfig::default();
-        let recs = rollout(&tasks(), &[Actor::Demonstrator, Actor::Policy], &mut CopyPolicy::default(), &cfg, 1).unwrap();
+        let recs = rollout(
+            &tasks(),
+            &[Actor::Demonstrator, Actor::Policy],
+            &mut CopyPolicy::default(),
+            &cfg,
+            1,
+        )
+        .unwrap();
         let d_demo = recs[0].distance();
         let d_copy = recs[1].distance();
         // E||N(0, s^2 I_2)|| = s sqrt(pi / 2) ~ 0.0063 for s = 0.005.
         assert!(d_demo > 0.003 && d_demo < 0.01, "{d_demo}");
-        assert!((d_copy - d_demo).abs() < 1e-6, "copy replays the demo exactly: {d_copy} vs {d_demo}");
+        assert!(
+            (d_copy - d_demo).abs() < 1e-6,
+            "copy replays the demo exactly: {d_copy} vs {d_demo}"
+        );
     }
 
     #[test]
     fn the_expert_acting_scores_zero_and_rollouts_are_deterministic() {
         let cfg = EnvConfig::default();
-        let run = || rollout(&tasks(), &[Actor::Policy, Actor::Policy], &mut ExpertPolicy::default(), &cfg, 4).unwrap();
+        let run = || {
+            rollout(
+                &tasks(),
+                &[Actor::Policy, Actor::Policy],
+                &mut ExpertPolicy::default(),
+                &cfg,
+                4,
+            )
+            .unwrap()
+        };
         let a = run();
         assert!(a.iter().all(|r| r.distance() < 1e-6));
         assert_eq!(a, run());

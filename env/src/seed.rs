@@ -25,7 +25,8 @@ impl SeedStream {
     /// The seed of the `index`-th draw of this stream (a step, a call):
     /// decorrelated across indices by a SplitMix64 finaliser.
     pub const fn at(&self, seed: u64, index: u64) -> u64 {
-        let mut z = self.of(seed).wrapping_add(index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let mut z =
+            self.of(seed).wrapping_add(index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
@@ -33,7 +34,8 @@ impl SeedStream {
 }
 
 /// The stroke noise of a closed-loop rollout, per episode seed.
-pub const ROLLOUT_NOISE: SeedStream = SeedStream::new("rollout stroke noise", 0x5DEE_CE66_D1CE_4E5B);
+pub const ROLLOUT_NOISE: SeedStream =
+    SeedStream::new("rollout stroke noise", 0x5DEE_CE66_D1CE_4E5B);
 /// The training tasks sampled for the mean policy when N = all.
 pub const MEAN_POLICY_TASKS: SeedStream = SeedStream::new("mean-policy tasks", 0xA5A5);
 /// The trainer's stream of pretraining batches.
@@ -52,7 +54,8 @@ mod tests {
     #[test]
     fn streams_keep_their_historical_seeds_and_differ_from_each_other() {
         assert_eq!(TRAIN_DATA.of(3), 3 ^ 0xDA7A);
-        let all = [ROLLOUT_NOISE, MEAN_POLICY_TASKS, TRAIN_DATA, PRETEXT_HEAD, PRETEXT_DATA, DROPOUT];
+        let all =
+            [ROLLOUT_NOISE, MEAN_POLICY_TASKS, TRAIN_DATA, PRETEXT_HEAD, PRETEXT_DATA, DROPOUT];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {
                 assert_ne!(a.of(0), b.of(0), "{} and {} collide", a.name, b.name);

@@ -20,13 +20,13 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::policy::GoalBlanking;
-use crate::pool::{Pairing, TaskSampler};
 use crate::geometry::DYNAMICS_DIM;
-use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::order_oracle::OrderOracle;
+use crate::policy::GoalBlanking;
 use crate::policy::Policy;
+use crate::pool::{Pairing, TaskSampler};
 use crate::stroke_env::Observation;
+use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::task::{Action, Task};
 
 /// How sequences are assembled.
@@ -100,7 +100,14 @@ pub struct TrialSetup {
 
 impl Default for SequenceConfig {
     fn default() -> Self {
-        Self { episodes: 2, pairing: Pairing::Same, input_noise_max: 0.0, blank_goal: None, trial_policy: TrialPolicy::Expert, model_trial_share: 1.0 }
+        Self {
+            episodes: 2,
+            pairing: Pairing::Same,
+            input_noise_max: 0.0,
+            blank_goal: None,
+            trial_policy: TrialPolicy::Expert,
+            model_trial_share: 1.0,
+        }
     }
 }
 
@@ -108,13 +115,22 @@ impl SequenceConfig {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<()> {
         if self.episodes == 0 || self.episodes > 16 {
-            return Err(Error::Config(format!("episodes per sequence must be in 1..=16, got {}", self.episodes)));
+            return Err(Error::Config(format!(
+                "episodes per sequence must be in 1..=16, got {}",
+                self.episodes
+            )));
         }
         if !(self.input_noise_max.is_finite() && (0.0..=1.0).contains(&self.input_noise_max)) {
-            return Err(Error::Config(format!("input_noise_max must be in [0, 1], got {}", self.input_noise_max)));
+            return Err(Error::Config(format!(
+                "input_noise_max must be in [0, 1], got {}",
+                self.input_noise_max
+            )));
         }
         if !(self.model_trial_share.is_finite() && (0.0..=1.0).contains(&self.model_trial_share)) {
-            return Err(Error::Config(format!("model_trial_share must be in [0, 1], got {}", self.model_trial_share)));
+            return Err(Error::Config(format!(
+                "model_trial_share must be in [0, 1], got {}",
+                self.model_trial_share
+            )));
         }
         Ok(())
     }
@@ -155,11 +171,19 @@ pub struct SequenceBuilder {
 
 impl SequenceBuilder {
     /// A builder; checks that the configs agree.
-    pub fn new(sampler: TaskSampler, env: EnvConfig, seq: SequenceConfig) -> Result<SequenceBuilder> {
+    pub fn new(
+        sampler: TaskSampler,
+        env: EnvConfig,
+        seq: SequenceConfig,
+    ) -> Result<SequenceBuilder> {
         env.validate()?;
         seq.validate()?;
         if sampler.corpus().horizon() != env.horizon {
-            return Err(Error::ShapeMismatch { what: "corpus horizon".into(), expected: env.horizon, got: sampler.corpus().horizon() });
+            return Err(Error::ShapeMismatch {
+                what: "corpus horizon".into(),
+                expected: env.horizon,
+                got: sampler.corpus().horizon(),
+            });
         }
         Ok(SequenceBuilder { sampler, env, seq })
     }
@@ -217,7 +241,8 @@ impl SequenceBuilder {
                 }
                 let env = env.as_mut().expect("set just above");
                 let seq_ep = b * k + e;
-                out.dynamics[seq_ep * DYNAMICS_DIM..(seq_ep + 1) * DYNAMICS_DIM].copy_from_slice(&env.task().dynamics.features());
+                out.dynamics[seq_ep * DYNAMICS_DIM..(seq_ep + 1) * DYNAMICS_DIM]
+                    .copy_from_slice(&env.task().dynamics.features());
                 let reset_seed = rng.gen();
                 if e + 1 == k {
                     out.trials.push(TrialSetup { task: env.task().clone(), reset_seed });
@@ -229,10 +254,16 @@ impl SequenceBuilder {
                     Some(GoalBlanking::Trial) if e + 1 == k => image.fill(0.0),
                     _ => image.copy_from_slice(&start.goal.pixels),
                 }
-                let steps = &mut out.steps[seq_ep * (h + 1) * OBS_DIM..(seq_ep + 1) * (h + 1) * OBS_DIM];
-                let targets = &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
+                let steps =
+                    &mut out.steps[seq_ep * (h + 1) * OBS_DIM..(seq_ep + 1) * (h + 1) * OBS_DIM];
+                let targets =
+                    &mut out.targets[seq_ep * h * ACTION_DIM..(seq_ep + 1) * h * ACTION_DIM];
                 let mut obs = start.obs;
-                let extra = if self.seq.input_noise_max > 0.0 { rng.gen_range(0.0..=self.seq.input_noise_max) } else { 0.0 };
+                let extra = if self.seq.input_noise_max > 0.0 {
+                    rng.gen_range(0.0..=self.seq.input_noise_max)
+                } else {
+                    0.0
+                };
                 let mut teacher = match self.seq.trial_policy {
                     TrialPolicy::OrderSearch if e + 1 == k => {
                         let mut o = OrderOracle::canonical(rng.gen());
@@ -248,13 +279,18 @@ impl SequenceBuilder {
                         Some(o) => o.act(&obs)?,
                         None => env.expert_actions()[t],
                     };
-                    targets[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(&target.to_array());
+                    targets[t * ACTION_DIM..(t + 1) * ACTION_DIM]
+                        .copy_from_slice(&target.to_array());
                     let mut action = target;
                     for sd in [sigma, extra] {
                         if sd > 0.0 {
                             let nx: f32 = StandardNormal.sample(rng);
                             let ny: f32 = StandardNormal.sample(rng);
-                            action = Action { x: action.x + sd * nx, y: action.y + sd * ny, lift: action.lift };
+                            action = Action {
+                                x: action.x + sd * nx,
+                                y: action.y + sd * ny,
+                                lift: action.lift,
+                            };
                         }
                     }
                     obs = env.step(&action)?.obs;
@@ -274,13 +310,25 @@ impl SequenceBuilder {
     /// pen positions and rewards, and its targets are the expert's actions
     /// (the points the rewards measure); images, mask and the earlier
     /// episodes are unchanged.
-    pub fn replay_trials(&self, batch: &mut Batch, seqs: &[usize], act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>) -> Result<()> {
+    pub fn replay_trials(
+        &self,
+        batch: &mut Batch,
+        seqs: &[usize],
+        act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>,
+    ) -> Result<()> {
         let (k, h) = (batch.episodes, batch.horizon);
         if batch.trials.len() != batch.batch {
-            return Err(Error::ShapeMismatch { what: "trial setups in the batch".into(), expected: batch.batch, got: batch.trials.len() });
+            return Err(Error::ShapeMismatch {
+                what: "trial setups in the batch".into(),
+                expected: batch.batch,
+                got: batch.trials.len(),
+            });
         }
         if let Some(&bad) = seqs.iter().find(|&&b| b >= batch.batch) {
-            return Err(Error::Config(format!("sequence {bad} is not in a batch of {}", batch.batch)));
+            return Err(Error::Config(format!(
+                "sequence {bad} is not in a batch of {}",
+                batch.batch
+            )));
         }
         let mut envs = Vec::with_capacity(seqs.len());
         let mut obs = Vec::with_capacity(seqs.len());
@@ -298,11 +346,16 @@ impl SequenceBuilder {
             }
             let actions = act(t, &obs)?;
             if actions.len() != seqs.len() {
-                return Err(Error::ShapeMismatch { what: "actions for the replayed trials".into(), expected: seqs.len(), got: actions.len() });
+                return Err(Error::ShapeMismatch {
+                    what: "actions for the replayed trials".into(),
+                    expected: seqs.len(),
+                    got: actions.len(),
+                });
             }
             for (i, (&b, action)) in seqs.iter().zip(&actions).enumerate() {
                 let at = (episode(b) * h + t) * ACTION_DIM;
-                batch.targets[at..at + ACTION_DIM].copy_from_slice(&envs[i].expert_actions()[t].to_array());
+                batch.targets[at..at + ACTION_DIM]
+                    .copy_from_slice(&envs[i].expert_actions()[t].to_array());
                 obs[i] = envs[i].step(action)?.obs;
             }
         }
@@ -328,7 +381,8 @@ mod tests {
 
     fn builder_with(seq: SequenceConfig) -> SequenceBuilder {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
+        let sampler =
+            TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, Default::default()).unwrap();
         SequenceBuilder::new(sampler, EnvConfig::default(), seq).unwrap()
     }
 
@@ -336,12 +390,19 @@ mod tests {
     fn an_order_search_trial_targets_the_teacher_and_leaves_the_expert_only_at_guesses() {
         use rand::SeedableRng;
         let build = |trial_policy| {
-            let b = builder_with(SequenceConfig { episodes: 2, pairing: Pairing::Transfer, trial_policy, ..Default::default() });
+            let b = builder_with(SequenceConfig {
+                episodes: 2,
+                pairing: Pairing::Transfer,
+                trial_policy,
+                ..Default::default()
+            });
             b.build(16, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap()
         };
         let (expert, search) = (build(TrialPolicy::Expert), build(TrialPolicy::OrderSearch));
         let (h, a) = (expert.horizon, ACTION_DIM);
-        let ep = |b: &Batch, seq: usize, e: usize| b.targets[(seq * 2 + e) * h * a..(seq * 2 + e + 1) * h * a].to_vec();
+        let ep = |b: &Batch, seq: usize, e: usize| {
+            b.targets[(seq * 2 + e) * h * a..(seq * 2 + e + 1) * h * a].to_vec()
+        };
         let (mut differ, mut steps) = (0, 0);
         for seq in 0..16 {
             // The demonstration's targets are the expert's; the random stream
@@ -350,11 +411,19 @@ mod tests {
             assert!(demo.iter().all(|v| v.is_finite()) && trial.iter().all(|v| v.is_finite()));
             // The trial's targets are the teacher's actions: their rewards in
             // the next step tokens are those of the executed (noisy) actions.
-            let obs = &search.steps[(seq * 2 + 1) * (h + 1) * OBS_DIM..(seq * 2 + 2) * (h + 1) * OBS_DIM];
+            let obs =
+                &search.steps[(seq * 2 + 1) * (h + 1) * OBS_DIM..(seq * 2 + 2) * (h + 1) * OBS_DIM];
             for t in 0..h {
                 let (x, y) = (trial[t * a], trial[t * a + 1]);
-                let (ax, ay, r) = (obs[(t + 1) * OBS_DIM], obs[(t + 1) * OBS_DIM + 1], obs[(t + 1) * OBS_DIM + 5]);
-                assert!(((ax - x).powi(2) + (ay - y).powi(2)).sqrt() < 0.05, "the executed action is the target plus noise");
+                let (ax, ay, r) = (
+                    obs[(t + 1) * OBS_DIM],
+                    obs[(t + 1) * OBS_DIM + 1],
+                    obs[(t + 1) * OBS_DIM + 5],
+                );
+                assert!(
+                    ((ax - x).powi(2) + (ay - y).powi(2)).sqrt() < 0.05,
+                    "the executed action is the target plus noise"
+                );
                 if r < -0.05 {
                     differ += 1;
                 }
@@ -368,10 +437,16 @@ mod tests {
 
     #[test]
     fn a_replayed_trial_holds_the_actors_actions_and_the_experts_targets() {
-        let b = builder_with(SequenceConfig { episodes: 2, pairing: Pairing::Transfer, input_noise_max: 0.1, ..Default::default() });
+        let b = builder_with(SequenceConfig {
+            episodes: 2,
+            pairing: Pairing::Transfer,
+            input_noise_max: 0.1,
+            ..Default::default()
+        });
         let original = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(9)).unwrap();
         assert_eq!(original.trials.len(), 3);
-        let (h, hs, ha) = (original.horizon, (original.horizon + 1) * OBS_DIM, original.horizon * ACTION_DIM);
+        let (h, hs, ha) =
+            (original.horizon, (original.horizon + 1) * OBS_DIM, original.horizon * ACTION_DIM);
         let mut replayed = original.clone();
         let constant = Action { x: 0.5, y: 0.4, lift: 0.0 };
         let mut calls = 0;
@@ -384,33 +459,67 @@ mod tests {
         assert_eq!(calls, h);
         for seq in [0, 2] {
             let ep = seq * 2 + 1;
-            let expert = StrokeEnv::new(original.trials[seq].task.clone(), b.env_config().clone()).unwrap().expert_actions().to_vec();
+            let expert = StrokeEnv::new(original.trials[seq].task.clone(), b.env_config().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
             let steps = &replayed.steps[ep * hs..(ep + 1) * hs];
             for t in 0..h {
                 let o = &steps[(t + 1) * OBS_DIM..(t + 2) * OBS_DIM];
                 assert_eq!(o[..3], [0.5, 0.4, 0.0], "the actor's action, executed as it is");
-                assert!((o[5] + constant.xy_distance(&expert[t])).abs() < 1e-6, "its reward measures it against the expert's point");
-                assert_eq!(replayed.targets[ep * ha + t * ACTION_DIM..][..ACTION_DIM], expert[t].to_array());
+                assert!(
+                    (o[5] + constant.xy_distance(&expert[t])).abs() < 1e-6,
+                    "its reward measures it against the expert's point"
+                );
+                assert_eq!(
+                    replayed.targets[ep * ha + t * ACTION_DIM..][..ACTION_DIM],
+                    expert[t].to_array()
+                );
             }
             assert_eq!(steps[..OBS_DIM], [0.0; OBS_DIM], "o_1 is all zeros");
             // The demonstration is untouched.
-            assert_eq!(replayed.steps[(ep - 1) * hs..ep * hs], original.steps[(ep - 1) * hs..ep * hs]);
+            assert_eq!(
+                replayed.steps[(ep - 1) * hs..ep * hs],
+                original.steps[(ep - 1) * hs..ep * hs]
+            );
         }
         // Sequence 1 keeps its trial, and the images are the same.
         assert_eq!(replayed.steps[3 * hs..4 * hs], original.steps[3 * hs..4 * hs]);
         assert_eq!((&replayed.images, &replayed.mask), (&original.images, &original.mask));
         // The expert's own clean actions score 0 and are their own targets.
         let mut by_expert = original.clone();
-        let experts: Vec<Vec<Action>> = by_expert.trials.iter().map(|s| StrokeEnv::new(s.task.clone(), b.env_config().clone()).unwrap().expert_actions().to_vec()).collect();
-        b.replay_trials(&mut by_expert, &[0, 1, 2], &mut |t, _| Ok(experts.iter().map(|e| e[t]).collect())).unwrap();
-        assert!((0..3).all(|seq| (1..=h).all(|t| by_expert.steps[(seq * 2 + 1) * hs + t * OBS_DIM + 5] == 0.0)));
+        let experts: Vec<Vec<Action>> = by_expert
+            .trials
+            .iter()
+            .map(|s| {
+                StrokeEnv::new(s.task.clone(), b.env_config().clone())
+                    .unwrap()
+                    .expert_actions()
+                    .to_vec()
+            })
+            .collect();
+        b.replay_trials(&mut by_expert, &[0, 1, 2], &mut |t, _| {
+            Ok(experts.iter().map(|e| e[t]).collect())
+        })
+        .unwrap();
+        assert!((0..3).all(
+            |seq| (1..=h).all(|t| by_expert.steps[(seq * 2 + 1) * hs + t * OBS_DIM + 5] == 0.0)
+        ));
         // Bad replays are errors, not panics.
         let mut c = original.clone();
-        assert!(b.replay_trials(&mut c, &[3], &mut |_, o| Ok(vec![constant; o.len()])).is_err(), "no sequence 3");
+        assert!(
+            b.replay_trials(&mut c, &[3], &mut |_, o| Ok(vec![constant; o.len()])).is_err(),
+            "no sequence 3"
+        );
         assert!(b.replay_trials(&mut c, &[0], &mut |_, _| Ok(vec![])).is_err(), "too few actions");
         let nan = Action { x: f32::NAN, ..constant };
-        assert!(matches!(b.replay_trials(&mut c, &[0], &mut |_, _| Ok(vec![nan])), Err(Error::InvalidAction { .. })));
-        assert!(SequenceConfig { model_trial_share: 1.5, ..Default::default() }.validate().is_err());
+        assert!(matches!(
+            b.replay_trials(&mut c, &[0], &mut |_, _| Ok(vec![nan])),
+            Err(Error::InvalidAction { .. })
+        ));
+        assert!(SequenceConfig { model_trial_share: 1.5, ..Default::default() }
+            .validate()
+            .is_err());
     }
 
     #[test]
@@ -419,16 +528,27 @@ mod tests {
             let b = builder_with(SequenceConfig { episodes: 3, blank_goal, ..Default::default() });
             b.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap()
         };
-        let (full, trial, all) = (build(None), build(Some(GoalBlanking::Trial)), build(Some(GoalBlanking::All)));
-        let ink = |b: &Batch, seq: usize, ep: usize| b.images[(seq * 3 + ep) * 1024..(seq * 3 + ep + 1) * 1024].iter().sum::<f32>();
+        let (full, trial, all) =
+            (build(None), build(Some(GoalBlanking::Trial)), build(Some(GoalBlanking::All)));
+        let ink = |b: &Batch, seq: usize, ep: usize| {
+            b.images[(seq * 3 + ep) * 1024..(seq * 3 + ep + 1) * 1024].iter().sum::<f32>()
+        };
         for seq in 0..2 {
             for ep in 0..3 {
                 assert!(ink(&full, seq, ep) > 1.0);
-                assert_eq!(ink(&trial, seq, ep) == 0.0, ep == 2, "trial blanks the last episode only");
+                assert_eq!(
+                    ink(&trial, seq, ep) == 0.0,
+                    ep == 2,
+                    "trial blanks the last episode only"
+                );
                 assert_eq!(ink(&all, seq, ep), 0.0);
             }
         }
-        assert_eq!((&trial.steps, &trial.targets), (&full.steps, &full.targets), "the rest of the batch is unchanged");
+        assert_eq!(
+            (&trial.steps, &trial.targets),
+            (&full.steps, &full.targets),
+            "the rest of the batch is unchanged"
+        );
         assert_eq!(full.images[..2048], trial.images[..2048]);
         let cfg: SequenceConfig = serde_json::from_str(r#"{"blank_goal": "all"}"#).unwrap();
         assert_eq!(cfg.blank_goal, Some(GoalBlanking::All));
@@ -436,7 +556,9 @@ mod tests {
 
     #[test]
     fn input_noise_moves_the_inputs_not_the_targets() {
-        let clean = builder(Pairing::Same).build(8, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2)).unwrap();
+        let clean = builder(Pairing::Same)
+            .build(8, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2))
+            .unwrap();
         let noisy = builder_with(SequenceConfig { input_noise_max: 0.2, ..Default::default() });
         let b = noisy.build(8, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2)).unwrap();
         // Executed actions (o_{t+1}[0..2]) sit further from the clean targets, and
@@ -457,23 +579,33 @@ mod tests {
         };
         let ((dc, rc), (dn, rn)) = (spread(&clean), spread(&b));
         assert!(dc < 0.01 && dn > 0.04, "mean action error clean {dc}, noisy {dn}");
-        assert!((rn + dn).abs() < 1e-4 && rn < rc, "rewards follow the executed actions: {rn} vs {dn}");
+        assert!(
+            (rn + dn).abs() < 1e-4 && rn < rc,
+            "rewards follow the executed actions: {rn} vs {dn}"
+        );
         // The targets are the clean expert actions either way: same tasks, same targets
         // up to the sampler, so every target is finite and the batch shapes agree.
         assert!(b.targets.iter().all(|v| v.is_finite()) && b.targets.len() == clean.targets.len());
-        assert!(SequenceConfig { input_noise_max: f32::NAN, ..Default::default() }.validate().is_err());
+        assert!(SequenceConfig { input_noise_max: f32::NAN, ..Default::default() }
+            .validate()
+            .is_err());
         assert!(SequenceConfig { input_noise_max: -0.1, ..Default::default() }.validate().is_err());
     }
 
     #[test]
     fn shapes_and_token_contents_follow_the_design() {
-        let b = builder(Pairing::Same).build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).unwrap();
+        let b = builder(Pairing::Same)
+            .build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
         assert_eq!(b.images.len(), 3 * 2 * 32 * 32);
         assert_eq!(b.steps.len(), 3 * 2 * 51 * OBS_DIM);
         assert_eq!(b.targets.len(), 3 * 2 * 50 * 3);
         assert_eq!(b.mask.len(), 3 * 2 * 50);
-        let tok = |seq: usize, ep: usize, t: usize| &b.steps[((seq * 2 + ep) * 51 + t) * OBS_DIM..][..OBS_DIM];
-        let tgt = |seq: usize, ep: usize, t: usize| &b.targets[((seq * 2 + ep) * 50 + t) * 3..][..3];
+        let tok = |seq: usize, ep: usize, t: usize| {
+            &b.steps[((seq * 2 + ep) * 51 + t) * OBS_DIM..][..OBS_DIM]
+        };
+        let tgt =
+            |seq: usize, ep: usize, t: usize| &b.targets[((seq * 2 + ep) * 50 + t) * 3..][..3];
         assert!(tok(0, 0, 0).iter().all(|&v| v == 0.0), "o_1 is all zeros");
         // o_{t+1} holds the noisy a_t: close to the clean target, not equal.
         for t in 0..50 {
@@ -488,7 +620,8 @@ mod tests {
         assert_ne!(b.images[4 * 1024..5 * 1024], b.images[5 * 1024..6 * 1024]);
         // Each episode's true dynamics: shared by a sequence's episodes, a new draw per sequence.
         assert_eq!(b.dynamics.len(), 3 * 2 * DYNAMICS_DIM);
-        let dynamics = |seq: usize, ep: usize| &b.dynamics[(seq * 2 + ep) * DYNAMICS_DIM..][..DYNAMICS_DIM];
+        let dynamics =
+            |seq: usize, ep: usize| &b.dynamics[(seq * 2 + ep) * DYNAMICS_DIM..][..DYNAMICS_DIM];
         assert_eq!(dynamics(1, 0), dynamics(1, 1));
         assert_ne!(dynamics(0, 0), dynamics(1, 0));
         assert!(b.dynamics.iter().all(|v| v.is_finite()));

@@ -59,7 +59,12 @@ impl Policy for Shadowed<'_> {
         self.shadow.end_episode(last)
     }
 
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
         self.main.observe_episode(goal, steps, end)?;
         self.shadow.observe_episode(goal, steps, end)
     }
@@ -85,7 +90,8 @@ mod tests {
     fn a_policy_is_at_distance_zero_from_itself_and_not_from_another() {
         let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
         let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, cfg.augment.clone()).unwrap();
+        let s =
+            TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, cfg.augment.clone()).unwrap();
         let tasks = sample_eval_tasks(&s, Pairing::Same, 4, 2).unwrap();
         let (mut a, mut b) = (CopyPolicy::default(), CopyPolicy::default());
         let alone = evaluate_demos(&mut CopyPolicy::default(), &tasks, 1, &cfg, 2).unwrap();

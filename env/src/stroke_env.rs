@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 use crate::drawing::DEFAULT_HORIZON;
 use crate::error::{Error, Result};
 use crate::geometry::Point;
-use crate::render::{add_noise, render_segments, GoalImage, DEFAULT_IMAGE_SIZE, DEFAULT_PEN_WIDTH, MAX_IMAGE_SIZE};
+use crate::render::{
+    add_noise, render_segments, GoalImage, DEFAULT_IMAGE_SIZE, DEFAULT_PEN_WIDTH, MAX_IMAGE_SIZE,
+};
 use crate::task::{Action, AugmentConfig, Task};
 
 /// Floats per step token: `[a_x, a_y, a_lift, p_x, p_y, r, time]`.
@@ -16,7 +18,15 @@ pub const OBS_DIM: usize = 7;
 /// Floats per action: `[x, y, lift]`.
 pub const ACTION_DIM: usize = 3;
 /// The names of the step-token features, in order (recorded in model metadata).
-pub const OBS_LAYOUT: [&str; OBS_DIM] = ["prev_action_x", "prev_action_y", "prev_action_lift", "prev_pen_x", "prev_pen_y", "prev_reward", "time"];
+pub const OBS_LAYOUT: [&str; OBS_DIM] = [
+    "prev_action_x",
+    "prev_action_y",
+    "prev_action_lift",
+    "prev_pen_x",
+    "prev_pen_y",
+    "prev_reward",
+    "time",
+];
 
 /// Environment settings shared by every task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,7 +44,12 @@ pub struct EnvConfig {
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        Self { horizon: DEFAULT_HORIZON, image_size: DEFAULT_IMAGE_SIZE, pen_width: DEFAULT_PEN_WIDTH, augment: AugmentConfig::default() }
+        Self {
+            horizon: DEFAULT_HORIZON,
+            image_size: DEFAULT_IMAGE_SIZE,
+            pen_width: DEFAULT_PEN_WIDTH,
+            augment: AugmentConfig::default(),
+        }
     }
 }
 
@@ -42,13 +57,22 @@ impl EnvConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         if self.horizon == 0 || self.horizon > 1000 {
-            return Err(Error::Config(format!("horizon must be in 1..=1000, got {}", self.horizon)));
+            return Err(Error::Config(format!(
+                "horizon must be in 1..=1000, got {}",
+                self.horizon
+            )));
         }
         if self.image_size == 0 || self.image_size > MAX_IMAGE_SIZE {
-            return Err(Error::Config(format!("image_size must be in 1..={MAX_IMAGE_SIZE}, got {}", self.image_size)));
+            return Err(Error::Config(format!(
+                "image_size must be in 1..={MAX_IMAGE_SIZE}, got {}",
+                self.image_size
+            )));
         }
         if !(self.pen_width.is_finite() && self.pen_width > 0.0 && self.pen_width < 0.5) {
-            return Err(Error::Config(format!("pen_width must be in (0, 0.5), got {}", self.pen_width)));
+            return Err(Error::Config(format!(
+                "pen_width must be in (0, 0.5), got {}",
+                self.pen_width
+            )));
         }
         self.augment.validate()
     }
@@ -78,7 +102,12 @@ impl Observation {
 
     /// From token features in [`OBS_LAYOUT`] order.
     pub fn from_features(f: [f32; OBS_DIM]) -> Self {
-        Observation { prev_action: Action::from_array([f[0], f[1], f[2]]), prev_pen: [f[3], f[4]], prev_reward: f[5], time: f[6] }
+        Observation {
+            prev_action: Action::from_array([f[0], f[1], f[2]]),
+            prev_pen: [f[3], f[4]],
+            prev_reward: f[5],
+            time: f[6],
+        }
     }
 }
 
@@ -138,11 +167,25 @@ impl StrokeEnv {
     pub fn new(task: Task, cfg: EnvConfig) -> Result<StrokeEnv> {
         cfg.validate()?;
         if task.horizon() != cfg.horizon {
-            return Err(Error::ShapeMismatch { what: "task horizon".into(), expected: cfg.horizon, got: task.horizon() });
+            return Err(Error::ShapeMismatch {
+                what: "task horizon".into(),
+                expected: cfg.horizon,
+                got: task.horizon(),
+            });
         }
         let clean_goal = clean_goal_image(&task, &cfg);
         let expert = task.expert_actions();
-        Ok(StrokeEnv { cfg, task, expert, clean_goal, rng: ChaCha8Rng::seed_from_u64(0), t: 0, started: false, pen: [0.0; 2], ink: Vec::new() })
+        Ok(StrokeEnv {
+            cfg,
+            task,
+            expert,
+            clean_goal,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            t: 0,
+            started: false,
+            pen: [0.0; 2],
+            ink: Vec::new(),
+        })
     }
 
     /// The task.
@@ -179,7 +222,10 @@ impl StrokeEnv {
         self.ink.clear();
         let mut goal = self.clean_goal.clone();
         add_noise(&mut goal, self.cfg.augment.image_noise, &mut self.rng);
-        (EpisodeStart { goal, obs: Observation::default() }, Info { t: 0, pen: self.pen, expert_action: self.expert[0] })
+        (
+            EpisodeStart { goal, obs: Observation::default() },
+            Info { t: 0, pen: self.pen, expert_action: self.expert[0] },
+        )
     }
 
     /// Executes an action: the pen moves to `A_T(x, y)`, inking a segment from the
@@ -199,9 +245,20 @@ impl StrokeEnv {
         self.pen = pen;
         let reward = -action.xy_distance(&expert);
         self.t += 1;
-        let obs = Observation { prev_action: *action, prev_pen: pen, prev_reward: reward, time: self.t as f32 / self.cfg.horizon as f32 };
+        let obs = Observation {
+            prev_action: *action,
+            prev_pen: pen,
+            prev_reward: reward,
+            time: self.t as f32 / self.cfg.horizon as f32,
+        };
         let terminated = self.t == self.cfg.horizon;
-        Ok(Step { obs, reward, terminated, truncated: false, info: Info { t: self.t, pen, expert_action: expert } })
+        Ok(Step {
+            obs,
+            reward,
+            terminated,
+            truncated: false,
+            info: Info { t: self.t, pen, expert_action: expert },
+        })
     }
 }
 
@@ -219,7 +276,14 @@ mod tests {
 
     fn env() -> StrokeEnv {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let s = TaskSampler::new(corpus, Split::Train, PoolSize::Finite(4), 0, AugmentConfig::default()).unwrap();
+        let s = TaskSampler::new(
+            corpus,
+            Split::Train,
+            PoolSize::Finite(4),
+            0,
+            AugmentConfig::default(),
+        )
+        .unwrap();
         StrokeEnv::new(s.pool().unwrap()[1].clone(), EnvConfig::default()).unwrap()
     }
 
@@ -248,7 +312,8 @@ mod tests {
             let (s, _) = e.reset(seed);
             let mut obs = vec![s.obs];
             for t in 0..50 {
-                let a = Action { x: 0.3 + t as f32 * 0.01, y: 0.5, lift: (t % 7 == 0) as u8 as f32 };
+                let a =
+                    Action { x: 0.3 + t as f32 * 0.01, y: 0.5, lift: (t % 7 == 0) as u8 as f32 };
                 obs.push(e.step(&a).unwrap().obs);
             }
             (s.goal, obs)
@@ -262,10 +327,15 @@ mod tests {
         let mut e = env();
         assert!(matches!(e.step(&Action::default()), Err(Error::EpisodeOver)));
         e.reset(0);
-        assert!(matches!(e.step(&Action { x: f32::NAN, y: 0.0, lift: 0.0 }), Err(Error::InvalidAction { .. })));
+        assert!(matches!(
+            e.step(&Action { x: f32::NAN, y: 0.0, lift: 0.0 }),
+            Err(Error::InvalidAction { .. })
+        ));
         let task = e.task().clone();
-        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 0, ..Default::default() }).is_err());
-        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 106, ..Default::default() }).is_err());
+        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 0, ..Default::default() })
+            .is_err());
+        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 106, ..Default::default() })
+            .is_err());
         assert!(StrokeEnv::new(task, EnvConfig { horizon: 40, ..Default::default() }).is_err());
     }
 }

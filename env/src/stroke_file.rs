@@ -28,7 +28,8 @@ pub type MotorStrokes = Vec<Vec<MotorPoint>>;
 
 /// Parses the text of a stroke file. `path` names the file in errors.
 pub fn parse(text: &str, path: &str) -> Result<MotorStrokes> {
-    let bad = |line: usize, reason: String| Error::BadStrokeFile { path: path.to_string(), line, reason };
+    let bad =
+        |line: usize, reason: String| Error::BadStrokeFile { path: path.to_string(), line, reason };
     let mut strokes = Vec::new();
     let mut current: Vec<MotorPoint> = Vec::new();
     let mut started = false;
@@ -104,7 +105,16 @@ pub fn to_drawing(strokes: &MotorStrokes) -> Drawing {
     Drawing {
         strokes: strokes
             .iter()
-            .map(|s| s.iter().map(|p| [(p.x / OMNIGLOT_PIXELS as f64) as f32, (-p.y / OMNIGLOT_PIXELS as f64) as f32]).collect())
+            .map(|s| {
+                s.iter()
+                    .map(|p| {
+                        [
+                            (p.x / OMNIGLOT_PIXELS as f64) as f32,
+                            (-p.y / OMNIGLOT_PIXELS as f64) as f32,
+                        ]
+                    })
+                    .collect()
+            })
             .collect(),
     }
 }
@@ -115,7 +125,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn arb_strokes() -> impl Strategy<Value = MotorStrokes> {
-        let p = (-20.0f64..130.0, -130.0f64..20.0, 0.0f64..1e5).prop_map(|(x, y, t)| MotorPoint { x, y, t });
+        let p = (-20.0f64..130.0, -130.0f64..20.0, 0.0f64..1e5).prop_map(|(x, y, t)| MotorPoint {
+            x,
+            y,
+            t,
+        });
         prop::collection::vec(prop::collection::vec(p, 1..20), 1..8)
     }
 

@@ -42,7 +42,15 @@ pub struct SyntheticConfig {
 
 impl Default for SyntheticConfig {
     fn default() -> Self {
-        Self { max_strokes: 4, min_control_points: 2, max_control_points: 5, margin: 0.15, drawer_jitter: 0.02, drawers: 20, samples_per_span: 12 }
+        Self {
+            max_strokes: 4,
+            min_control_points: 2,
+            max_control_points: 5,
+            margin: 0.15,
+            drawer_jitter: 0.02,
+            drawers: 20,
+            samples_per_span: 12,
+        }
     }
 }
 
@@ -85,14 +93,23 @@ impl SyntheticConfig {
             })
             .collect();
         // The drawer's jitter has its own stream, so drawers share the character.
-        let mut jrng = ChaCha8Rng::seed_from_u64(id.seed ^ 0x9E37_79B9_7F4A_7C15u64.wrapping_mul(id.drawer as u64 + 1));
-        let jitter = Normal::new(0.0, self.drawer_jitter.max(0.0)).expect("jitter is a finite non-negative deviation");
+        let mut jrng = ChaCha8Rng::seed_from_u64(
+            id.seed ^ 0x9E37_79B9_7F4A_7C15u64.wrapping_mul(id.drawer as u64 + 1),
+        );
+        let jitter = Normal::new(0.0, self.drawer_jitter.max(0.0))
+            .expect("jitter is a finite non-negative deviation");
         let strokes = controls
             .into_iter()
             .map(|cps| {
                 let cps: Vec<Point> = cps
                     .into_iter()
-                    .map(|p| if id.drawer == 0 { p } else { [p[0] + jitter.sample(&mut jrng), p[1] + jitter.sample(&mut jrng)] })
+                    .map(|p| {
+                        if id.drawer == 0 {
+                            p
+                        } else {
+                            [p[0] + jitter.sample(&mut jrng), p[1] + jitter.sample(&mut jrng)]
+                        }
+                    })
                     .collect();
                 catmull_rom(&cps, self.samples_per_span)
             })
@@ -102,7 +119,11 @@ impl SyntheticConfig {
 
     /// A uniformly random training (`held_out = false`) or held-out character.
     pub fn random_id(&self, held_out: bool, rng: &mut impl Rng) -> GlyphId {
-        let seed = if held_out { rng.gen_range(TEST_SEED_START..TEST_SEED_END) } else { rng.gen_range(0..TEST_SEED_START) };
+        let seed = if held_out {
+            rng.gen_range(TEST_SEED_START..TEST_SEED_END)
+        } else {
+            rng.gen_range(0..TEST_SEED_START)
+        };
         GlyphId { seed, drawer: rng.gen_range(0..self.drawers) }
     }
 }
@@ -123,7 +144,10 @@ fn catmull_rom(cps: &[Point], per_span: usize) -> Vec<Point> {
             let u = k as f32 / per_span as f32;
             let (u2, u3) = (u * u, u * u * u);
             let f = |a: f32, b: f32, c: f32, d: f32| {
-                0.5 * (2.0 * b + (-a + c) * u + (2.0 * a - 5.0 * b + 4.0 * c - d) * u2 + (-a + 3.0 * b - 3.0 * c + d) * u3)
+                0.5 * (2.0 * b
+                    + (-a + c) * u
+                    + (2.0 * a - 5.0 * b + 4.0 * c - d) * u2
+                    + (-a + 3.0 * b - 3.0 * c + d) * u3)
             };
             out.push([f(p0[0], p1[0], p2[0], p3[0]), f(p0[1], p1[1], p2[1], p3[1])]);
         }
@@ -160,7 +184,11 @@ mod tests {
         let c = cfg.glyph(GlyphId { seed: 8, drawer: 0 });
         assert_eq!(a.strokes.len(), b.strokes.len());
         assert_ne!(a, b);
-        let da: f32 = a.strokes[0].iter().zip(&b.strokes[0]).map(|(p, q)| crate::geometry::distance(*p, *q)).sum::<f32>()
+        let da: f32 = a.strokes[0]
+            .iter()
+            .zip(&b.strokes[0])
+            .map(|(p, q)| crate::geometry::distance(*p, *q))
+            .sum::<f32>()
             / a.strokes[0].len() as f32;
         assert!(da < 0.1, "drawer jitter moved points by {da} on average");
         assert_ne!(a, c);

@@ -70,21 +70,44 @@ pub struct AugmentConfig {
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { image_noise: 0.1, stroke_noise: 0.005, shift_px: 10.0, zoom: 0.3, rotation_deg: 360.0, shear: 0.4 }
+        Self {
+            image_noise: 0.1,
+            stroke_noise: 0.005,
+            shift_px: 10.0,
+            zoom: 0.3,
+            rotation_deg: 360.0,
+            shear: 0.4,
+        }
     }
 }
 
 impl AugmentConfig {
     /// Every augmentation off: identity dynamics, clean images and actions.
     pub fn none() -> Self {
-        Self { image_noise: 0.0, stroke_noise: 0.0, shift_px: 0.0, zoom: 0.0, rotation_deg: 0.0, shear: 0.0 }
+        Self {
+            image_noise: 0.0,
+            stroke_noise: 0.0,
+            shift_px: 0.0,
+            zoom: 0.0,
+            rotation_deg: 0.0,
+            shear: 0.0,
+        }
     }
 
     /// Checks the ranges (finite, non-negative, zoom below 1, shear below 1).
     pub fn validate(&self) -> Result<()> {
-        let all = [self.image_noise, self.stroke_noise, self.shift_px, self.zoom, self.rotation_deg, self.shear];
+        let all = [
+            self.image_noise,
+            self.stroke_noise,
+            self.shift_px,
+            self.zoom,
+            self.rotation_deg,
+            self.shear,
+        ];
         if all.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(Error::Config(format!("augmentations must be finite and non-negative: {self:?}")));
+            return Err(Error::Config(format!(
+                "augmentations must be finite and non-negative: {self:?}"
+            )));
         }
         if self.zoom >= 1.0 {
             return Err(Error::Config(format!("zoom must be below 1 (got {})", self.zoom)));
@@ -97,7 +120,8 @@ impl AugmentConfig {
 
     /// Draws one task's dynamics.
     pub fn sample_dynamics(&self, rng: &mut impl Rng) -> Dynamics {
-        let sym = |rng: &mut dyn rand::RngCore, r: f32| if r > 0.0 { rng.gen_range(-r..=r) } else { 0.0 };
+        let sym =
+            |rng: &mut dyn rand::RngCore, r: f32| if r > 0.0 { rng.gen_range(-r..=r) } else { 0.0 };
         let half_rot = (self.rotation_deg * 0.5).to_radians();
         let shift = self.shift_px / OMNIGLOT_PIXELS;
         Dynamics {
@@ -141,7 +165,9 @@ impl Task {
             return Err(Error::Config(format!("invalid dynamics {dynamics:?}")));
         }
         let forward = dynamics.affine();
-        let inverse = forward.inverse().ok_or_else(|| Error::Config(format!("dynamics {dynamics:?} are not invertible")))?;
+        let inverse = forward
+            .inverse()
+            .ok_or_else(|| Error::Config(format!("dynamics {dynamics:?} are not invertible")))?;
         Ok(Task { id, target, dynamics, forward, inverse })
     }
 
@@ -180,9 +206,11 @@ mod tests {
 
     #[test]
     fn expert_pen_lands_on_the_drawing() {
-        let target = crate::drawing::Drawing { strokes: vec![vec![[0.1, 0.2], [0.9, 0.7]], vec![[0.4, 0.4], [0.5, 0.9]]] }
-            .resample(50)
-            .unwrap();
+        let target = crate::drawing::Drawing {
+            strokes: vec![vec![[0.1, 0.2], [0.9, 0.7]], vec![[0.4, 0.4], [0.5, 0.9]]],
+        }
+        .resample(50)
+        .unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for _ in 0..20 {
             let dynamics = AugmentConfig::default().sample_dynamics(&mut rng);
@@ -207,6 +235,8 @@ mod tests {
         }
         assert_eq!(AugmentConfig::none().sample_dynamics(&mut rng), Dynamics::IDENTITY);
         assert!(AugmentConfig { zoom: 1.0, ..AugmentConfig::default() }.validate().is_err());
-        assert!(AugmentConfig { image_noise: f32::NAN, ..AugmentConfig::default() }.validate().is_err());
+        assert!(AugmentConfig { image_noise: f32::NAN, ..AugmentConfig::default() }
+            .validate()
+            .is_err());
     }
 }

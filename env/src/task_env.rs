@@ -37,7 +37,9 @@ impl std::str::FromStr for NextTask {
             "same" => Ok(NextTask::Same),
             "cross" => Ok(NextTask::Paired(Pairing::Cross)),
             "transfer" => Ok(NextTask::Paired(Pairing::Transfer)),
-            _ => Err(Error::Config(format!("the next task must be fresh, same, cross or transfer, got {s:?}"))),
+            _ => Err(Error::Config(format!(
+                "the next task must be fresh, same, cross or transfer, got {s:?}"
+            ))),
         }
     }
 }
@@ -57,7 +59,11 @@ impl TaskEnv {
     pub fn new(sampler: TaskSampler, cfg: EnvConfig) -> Result<TaskEnv> {
         cfg.validate()?;
         if sampler.corpus().horizon() != cfg.horizon {
-            return Err(Error::ShapeMismatch { what: "corpus horizon".into(), expected: cfg.horizon, got: sampler.corpus().horizon() });
+            return Err(Error::ShapeMismatch {
+                what: "corpus horizon".into(),
+                expected: cfg.horizon,
+                got: sampler.corpus().horizon(),
+            });
         }
         Ok(TaskEnv { sampler, cfg, rng: ChaCha8Rng::from_entropy(), env: None })
     }
@@ -71,8 +77,14 @@ impl TaskEnv {
         let task = match (next, self.env.as_ref()) {
             (NextTask::Fresh, _) => self.sampler.sample(&mut self.rng)?,
             (NextTask::Same, Some(env)) => env.task().clone(),
-            (NextTask::Paired(p), Some(env)) => self.sampler.episode_tasks(env.task(), p, 2, &mut self.rng)?.remove(1),
-            (_, None) => return Err(Error::Config(format!("the next task {next:?} needs a previous episode: reset with the fresh task first"))),
+            (NextTask::Paired(p), Some(env)) => {
+                self.sampler.episode_tasks(env.task(), p, 2, &mut self.rng)?.remove(1)
+            }
+            (_, None) => {
+                return Err(Error::Config(format!(
+                "the next task {next:?} needs a previous episode: reset with the fresh task first"
+            )))
+            }
         };
         let noise_seed = self.rng.gen::<u64>();
         let mut env = StrokeEnv::new(task, self.cfg.clone())?;
@@ -116,7 +128,8 @@ mod tests {
 
     fn task_env() -> TaskEnv {
         let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, Default::default()).unwrap();
+        let sampler =
+            TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, Default::default()).unwrap();
         TaskEnv::new(sampler, EnvConfig::default()).unwrap()
     }
 
@@ -131,8 +144,14 @@ mod tests {
     fn a_seed_fixes_every_later_episode_and_same_repeats_the_task() {
         let mut a = task_env();
         let mut b = task_env();
-        let ea: Vec<_> = [Some(7), None, None].into_iter().map(|s| episode(&mut a, s, NextTask::Fresh)).collect();
-        let eb: Vec<_> = [Some(7), None, None].into_iter().map(|s| episode(&mut b, s, NextTask::Fresh)).collect();
+        let ea: Vec<_> = [Some(7), None, None]
+            .into_iter()
+            .map(|s| episode(&mut a, s, NextTask::Fresh))
+            .collect();
+        let eb: Vec<_> = [Some(7), None, None]
+            .into_iter()
+            .map(|s| episode(&mut b, s, NextTask::Fresh))
+            .collect();
         assert_eq!(ea, eb);
         assert_ne!(ea[0].0, ea[1].0, "a fresh task each reset");
         let task = a.task().unwrap().clone();

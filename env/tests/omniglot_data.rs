@@ -1,7 +1,9 @@
 //! Tests on the real Omniglot archives. They read OMNIGLOT_DIR and skip, with a
 //! printed notice, when it is unset.
 
-use icrl_env::render::{ink_mask, iou, render_segments, DEFAULT_PEN_WIDTH, OMNIGLOT_PIXEL_CENTRE_OFFSET};
+use icrl_env::render::{
+    ink_mask, iou, render_segments, DEFAULT_PEN_WIDTH, OMNIGLOT_PIXEL_CENTRE_OFFSET,
+};
 use icrl_env::{Corpus, Omniglot, Split};
 
 fn data() -> Option<Omniglot> {
@@ -24,7 +26,8 @@ fn counts_match_the_published_archives() {
     assert_eq!((tr.characters, tr.drawings, tr.alphabets.len()), (185, 3700, 6));
     assert!(o.characters.iter().all(|c| c.drawings.len() == 20), "20 drawers per character");
     // Every drawing resamples, and the corpus splits like the data.
-    let corpus = Corpus::omniglot(std::sync::Arc::new(o), &["Korean".into(), "Tagalog".into()], 50).unwrap();
+    let corpus =
+        Corpus::omniglot(std::sync::Arc::new(o), &["Korean".into(), "Tagalog".into()], 50).unwrap();
     assert_eq!(corpus.split_size(Split::Test), Some(1140));
 }
 
@@ -42,7 +45,11 @@ fn rendered_ink_agrees_with_the_official_images() {
     let mut worst = 1.0f64;
     for (d, m) in o.drawings.iter().zip(&masks) {
         let r = d.drawing.resample(50).unwrap();
-        let img = render_segments(r.segments().map(|(a, b)| ([a[0] + o_, a[1] + o_], [b[0] + o_, b[1] + o_])), 105, DEFAULT_PEN_WIDTH);
+        let img = render_segments(
+            r.segments().map(|(a, b)| ([a[0] + o_, a[1] + o_], [b[0] + o_, b[1] + o_])),
+            105,
+            DEFAULT_PEN_WIDTH,
+        );
         let v = iou(&ink_mask(&img), m);
         worst = worst.min(v);
         total += v;

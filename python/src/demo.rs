@@ -28,15 +28,24 @@ fn drawing(source: DrawingSource, name: &str) -> PyResult<Drawing> {
 /// shift=X:Y`); None draws them from `seed` with `config_json`'s augmentations.
 #[pyfunction]
 #[pyo3(signature = (strokes, config_json, seed, dynamics=None, query=None))]
-pub fn make_demo_json(strokes: DrawingSource, config_json: &str, seed: u64, dynamics: Option<&str>, query: Option<DrawingSource>) -> PyResult<String> {
+pub fn make_demo_json(
+    strokes: DrawingSource,
+    config_json: &str,
+    seed: u64,
+    dynamics: Option<&str>,
+    query: Option<DrawingSource>,
+) -> PyResult<String> {
     guarded(|| {
-        let cfg: EnvConfig = serde_json::from_str(config_json).map_err(|e| value_error(format!("environment settings: {e}")))?;
+        let cfg: EnvConfig = serde_json::from_str(config_json)
+            .map_err(|e| value_error(format!("environment settings: {e}")))?;
         cfg.validate().map_err(env_error)?;
         let demo = drawing(strokes, "the strokes")?;
         let query = query.map(|q| drawing(q, "the query strokes")).transpose()?;
         let dynamics = dynamics_or_sampled(dynamics, &cfg.augment, seed).map_err(env_error)?;
-        let description = format!("a drawing given from Python, dynamics {dynamics:?}, noise seed {seed}");
-        let file = demo_from_drawings(&demo, query.as_ref(), dynamics, &cfg, seed, description).map_err(env_error)?;
+        let description =
+            format!("a drawing given from Python, dynamics {dynamics:?}, noise seed {seed}");
+        let file = demo_from_drawings(&demo, query.as_ref(), dynamics, &cfg, seed, description)
+            .map_err(env_error)?;
         Ok(file.to_json())
     })
 }

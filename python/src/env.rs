@@ -6,7 +6,10 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use icrl_env::render::{panel, GoalImage};
-use icrl_env::{Action, Corpus, DataConfig, EnvConfig, NextTask, PoolSize, SourceKind, Split, TaskEnv, TaskSampler, OBS_DIM};
+use icrl_env::{
+    Action, Corpus, DataConfig, EnvConfig, NextTask, PoolSize, SourceKind, Split, TaskEnv,
+    TaskSampler, OBS_DIM,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
@@ -34,13 +37,32 @@ impl EnvCore {
     /// (None: `$OMNIGLOT_DIR`).
     #[new]
     #[pyo3(signature = (source, split, config_json, n, pool_seed, data=None))]
-    fn new(source: &str, split: &str, config_json: &str, n: &str, pool_seed: u64, data: Option<PathBuf>) -> PyResult<Self> {
+    fn new(
+        source: &str,
+        split: &str,
+        config_json: &str,
+        n: &str,
+        pool_seed: u64,
+        data: Option<PathBuf>,
+    ) -> PyResult<Self> {
         guarded(|| {
-            let cfg: EnvConfig = serde_json::from_str(config_json).map_err(|e| value_error(format!("environment settings: {e}")))?;
+            let cfg: EnvConfig = serde_json::from_str(config_json)
+                .map_err(|e| value_error(format!("environment settings: {e}")))?;
             cfg.validate().map_err(env_error)?;
-            let data_cfg = DataConfig { source: parse::<SourceKind>(source)?, omniglot_dir: data, ..DataConfig::default() };
+            let data_cfg = DataConfig {
+                source: parse::<SourceKind>(source)?,
+                omniglot_dir: data,
+                ..DataConfig::default()
+            };
             let corpus = Arc::new(Corpus::from_config(&data_cfg, cfg.horizon).map_err(env_error)?);
-            let sampler = TaskSampler::new(corpus.clone(), parse::<Split>(split)?, parse::<PoolSize>(n)?, pool_seed, cfg.augment.clone()).map_err(env_error)?;
+            let sampler = TaskSampler::new(
+                corpus.clone(),
+                parse::<Split>(split)?,
+                parse::<PoolSize>(n)?,
+                pool_seed,
+                cfg.augment.clone(),
+            )
+            .map_err(env_error)?;
             let env = TaskEnv::new(sampler, cfg).map_err(env_error)?;
             Ok(EnvCore { env, corpus, goal: None, pens: Vec::new(), lifts: Vec::new() })
         })
@@ -62,7 +84,10 @@ impl EnvCore {
     }
 
     /// One step: `(observation, reward, terminated, truncated, t, pen)`.
-    fn step(&mut self, action: [f32; 3]) -> PyResult<([f32; OBS_DIM], f32, bool, bool, usize, [f32; 2])> {
+    fn step(
+        &mut self,
+        action: [f32; 3],
+    ) -> PyResult<([f32; OBS_DIM], f32, bool, bool, usize, [f32; 2])> {
         guarded(|| {
             let a = Action::from_array(action);
             let s = self.env.step(&a).map_err(env_error)?;
@@ -74,7 +99,8 @@ impl EnvCore {
 
     /// The expert's actions for the current episode (hidden from the agent).
     fn expert_actions(&self) -> PyResult<Vec<[f32; 3]>> {
-        let env = self.env.current().ok_or_else(|| value_error("no episode yet: call reset first"))?;
+        let env =
+            self.env.current().ok_or_else(|| value_error("no episode yet: call reset first"))?;
         Ok(env.expert_actions().iter().map(|a| a.to_array()).collect())
     }
 
@@ -95,9 +121,14 @@ impl EnvCore {
     /// bytes of a `side x side` picture.
     fn render<'py>(&self, py: Python<'py>, side: u32) -> PyResult<Bound<'py, PyBytes>> {
         guarded(|| {
-            let goal = self.goal.as_ref().ok_or_else(|| value_error("no episode yet: call reset first"))?;
+            let goal = self
+                .goal
+                .as_ref()
+                .ok_or_else(|| value_error("no episode yet: call reset first"))?;
             if !(16..=4096).contains(&side) {
-                return Err(value_error(format!("render side must be in 16..=4096 pixels, got {side}")));
+                return Err(value_error(format!(
+                    "render side must be in 16..=4096 pixels, got {side}"
+                )));
             }
             let pic = panel(goal, side, Some((&self.pens, &self.lifts)));
             Ok(PyBytes::new(py, pic.as_raw()))

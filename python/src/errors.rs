@@ -10,9 +10,13 @@ use pyo3::PyErr;
 /// An environment error as a Python exception.
 pub fn env_error(e: icrl_env::Error) -> PyErr {
     match &e {
-        icrl_env::Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(e.to_string()),
+        icrl_env::Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
         icrl_env::Error::Io { .. } => PyOSError::new_err(e.to_string()),
-        icrl_env::Error::Data { path, .. } if !path.exists() => PyFileNotFoundError::new_err(e.to_string()),
+        icrl_env::Error::Data { path, .. } if !path.exists() => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
         icrl_env::Error::Policy(_) => PyRuntimeError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
     }
@@ -22,7 +26,9 @@ pub fn env_error(e: icrl_env::Error) -> PyErr {
 pub fn runtime_error(e: icrl_runtime::Error) -> PyErr {
     match e {
         icrl_runtime::Error::Env(inner) => env_error(inner),
-        icrl_runtime::Error::Io { ref path, .. } if !std::path::Path::new(path).exists() => PyFileNotFoundError::new_err(e.to_string()),
+        icrl_runtime::Error::Io { ref path, .. } if !std::path::Path::new(path).exists() => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
         icrl_runtime::Error::Io { .. } => PyOSError::new_err(e.to_string()),
         ref other if other.is_bad_input() => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),

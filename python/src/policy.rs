@@ -28,7 +28,11 @@ impl PolicyCore {
     fn goal(&self, pixels: Vec<f32>) -> PyResult<GoalImage> {
         let s = self.policy.info().image_size;
         if pixels.len() != s * s {
-            return Err(value_error(format!("the goal image has {} pixels; this model reads {s} x {s} = {}", pixels.len(), s * s)));
+            return Err(value_error(format!(
+                "the goal image has {} pixels; this model reads {s} x {s} = {}",
+                pixels.len(),
+                s * s
+            )));
         }
         if pixels.iter().any(|v| !v.is_finite()) {
             return Err(value_error("the goal image has a non-finite pixel"));
@@ -86,18 +90,37 @@ impl PolicyCore {
 
     /// Reads a demonstrated episode: its goal image, the H actions, the pen
     /// positions after each, the H rewards (a demo file's `demonstration`).
-    fn observe_demonstration(&mut self, goal: Vec<f32>, actions: Vec<[f32; 3]>, pens: Vec<[f32; 2]>, rewards: Vec<f32>) -> PyResult<()> {
+    fn observe_demonstration(
+        &mut self,
+        goal: Vec<f32>,
+        actions: Vec<[f32; 3]>,
+        pens: Vec<[f32; 2]>,
+        rewards: Vec<f32>,
+    ) -> PyResult<()> {
         guarded(|| {
             let h = self.policy.info().horizon;
-            for (what, n) in [("actions", actions.len()), ("pens", pens.len()), ("rewards", rewards.len())] {
+            for (what, n) in
+                [("actions", actions.len()), ("pens", pens.len()), ("rewards", rewards.len())]
+            {
                 if n != h {
-                    return Err(value_error(format!("the demonstration has {n} {what}; this model's episodes have {h} steps")));
+                    return Err(value_error(format!(
+                        "the demonstration has {n} {what}; this model's episodes have {h} steps"
+                    )));
                 }
             }
             let goal = self.goal(goal)?;
             let episode = DemoEpisode { goal_image: goal.pixels.clone(), actions, pens, rewards };
-            if let Some(bad) = episode.actions.iter().flatten().chain(episode.pens.iter().flatten()).chain(&episode.rewards).find(|v| !v.is_finite()) {
-                return Err(value_error(format!("the demonstration holds a non-finite value ({bad})")));
+            if let Some(bad) = episode
+                .actions
+                .iter()
+                .flatten()
+                .chain(episode.pens.iter().flatten())
+                .chain(&episode.rewards)
+                .find(|v| !v.is_finite())
+            {
+                return Err(value_error(format!(
+                    "the demonstration holds a non-finite value ({bad})"
+                )));
             }
             let (steps, end) = icrl_runtime::demo::episode_observations(&episode);
             self.session.observe_episode(&goal, &steps, &end).map_err(env_error)
@@ -130,7 +153,19 @@ impl PolicyCore {
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
     #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false))]
     #[allow(clippy::too_many_arguments)]
-    fn evaluate_json(&self, split: &str, tasks: usize, seed: u64, source: Option<&str>, n: Option<&str>, pairing: Option<&str>, constant_reward: bool, blank_goal: Option<&str>, standard_augment: bool, oracles: bool) -> PyResult<String> {
+    fn evaluate_json(
+        &self,
+        split: &str,
+        tasks: usize,
+        seed: u64,
+        source: Option<&str>,
+        n: Option<&str>,
+        pairing: Option<&str>,
+        constant_reward: bool,
+        blank_goal: Option<&str>,
+        standard_augment: bool,
+        oracles: bool,
+    ) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
                 return Err(value_error("tasks must be at least 1"));
@@ -147,7 +182,8 @@ impl PolicyCore {
                 augment: standard_augment.then(icrl_env::AugmentConfig::default),
                 oracles,
             };
-            let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
+            let report =
+                icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
             json(&report)
         })
     }

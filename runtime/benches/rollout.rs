@@ -16,8 +16,10 @@ fn main() {
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
     let policy = IcrlPolicy::load(&model).expect("shipped model");
     let env = EnvConfig::default();
-    let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), env.horizon).expect("corpus"));
-    let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, env.augment.clone()).expect("sampler");
+    let corpus =
+        std::sync::Arc::new(Corpus::synthetic(Default::default(), env.horizon).expect("corpus"));
+    let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, env.augment.clone())
+        .expect("sampler");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let tasks: Vec<Vec<icrl_env::Task>> = (0..15)
         .map(|_| {
@@ -26,7 +28,8 @@ fn main() {
         })
         .collect();
     let h = env.horizon as f64;
-    let asked = std::env::var(icrl_runtime::kernels::KERNELS_VAR).unwrap_or_else(|_| "unset".into());
+    let asked =
+        std::env::var(icrl_runtime::kernels::KERNELS_VAR).unwrap_or_else(|_| "unset".into());
     println!(
         "CPU: {}; tract kernels: {} ({}={asked}; TRACT_CPU_ISA edits it)",
         icrl_env::host::cpu_model(),
@@ -41,17 +44,21 @@ fn main() {
             .map(|(i, seq)| {
                 let mut s = if cached { policy.session() } else { policy.session_without_cache() };
                 let t0 = Instant::now();
-                rollout(seq, &[Actor::Demonstrator, Actor::Policy], &mut s, &env, i as u64).expect("rollout");
+                rollout(seq, &[Actor::Demonstrator, Actor::Policy], &mut s, &env, i as u64)
+                    .expect("rollout");
                 t0.elapsed().as_secs_f64()
             })
             .collect();
         times.sort_by(f64::total_cmp);
         let med = times[times.len() / 2];
-        println!("{name:<22} rollout median {:>8.2} ms   ({:.3} ms per closed-loop step)", med * 1e3, med * 1e3 / h);
+        println!(
+            "{name:<22} rollout median {:>8.2} ms   ({:.3} ms per closed-loop step)",
+            med * 1e3,
+            med * 1e3 / h
+        );
         med
     };
     let cached = report("with KV cache", true);
     let full = report("full recompute", false);
     println!("cache speed-up: {:.1}x", full / cached);
 }
-

@@ -14,7 +14,11 @@ use rand::SeedableRng;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tiny-synthetic/model.onnx");
     let policy = IcrlPolicy::load(path)?;
-    let env = EnvConfig { horizon: policy.info().horizon, image_size: policy.info().image_size, ..EnvConfig::default() };
+    let env = EnvConfig {
+        horizon: policy.info().horizon,
+        image_size: policy.info().image_size,
+        ..EnvConfig::default()
+    };
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon)?);
     let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, env.augment.clone())?;
     let task = sampler.fresh_task(&mut rand_chacha::ChaCha8Rng::seed_from_u64(7))?;
@@ -25,6 +29,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let one = rollout(&tasks, &[Actor::Demonstrator, Actor::Policy], &mut session, &env, 0)?;
     println!("zero-shot distance {:.3}", zero[0].distance());
     println!("demonstration      {:.3} (the expert's stroke noise)", one[0].distance());
-    println!("one-shot distance  {:.3} after {} context tokens", one[1].distance(), session.context_len());
+    println!(
+        "one-shot distance  {:.3} after {} context tokens",
+        one[1].distance(),
+        session.context_len()
+    );
     Ok(())
 }

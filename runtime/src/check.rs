@@ -162,12 +162,29 @@ pub fn data_sets(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(sets.into_iter().map(|(_, p)| p).collect())
 }
 
-fn bad(dir: &Path, kind: Option<String>, figures: Vec<FigureCheck>, e: impl std::fmt::Display) -> ModelCheck {
-    ModelCheck { dir: dir.display().to_string(), kind, status: Status::BadInput, message: Some(e.to_string()), figures }
+fn bad(
+    dir: &Path,
+    kind: Option<String>,
+    figures: Vec<FigureCheck>,
+    e: impl std::fmt::Display,
+) -> ModelCheck {
+    ModelCheck {
+        dir: dir.display().to_string(),
+        kind,
+        status: Status::BadInput,
+        message: Some(e.to_string()),
+        figures,
+    }
 }
 
 fn compare(figure: impl Into<String>, now: f64, recorded: f64, tolerance: f64) -> FigureCheck {
-    FigureCheck { figure: figure.into(), now, recorded, tolerance, pass: (now - recorded).abs() <= tolerance }
+    FigureCheck {
+        figure: figure.into(),
+        now,
+        recorded,
+        tolerance,
+        pass: (now - recorded).abs() <= tolerance,
+    }
 }
 
 /// Checks one model folder.
@@ -204,7 +221,10 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     for set in &sets {
         match crate::regress::replay_data_set(&onnx, set) {
             Ok(err) => figures.push(FigureCheck {
-                figure: set.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                figure: set
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
                 now: err,
                 recorded: 0.0,
                 tolerance: DATA_SET_TOLERANCE,
@@ -214,23 +234,34 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         }
     }
     let eval_path = dir.join("eval.json");
-    let recorded: serde_json::Value = match std::fs::read_to_string(&eval_path).map_err(|e| io(&eval_path, e)).and_then(|t| {
-        serde_json::from_str(&t).map_err(|e| Error::BadInput(format!("{} is not valid JSON: {e}", eval_path.display())))
-    }) {
-        Ok(v) => v,
-        Err(e) => return bad(dir, kind, figures, e),
-    };
+    let recorded: serde_json::Value =
+        match std::fs::read_to_string(&eval_path).map_err(|e| io(&eval_path, e)).and_then(|t| {
+            serde_json::from_str(&t).map_err(|e| {
+                Error::BadInput(format!("{} is not valid JSON: {e}", eval_path.display()))
+            })
+        }) {
+            Ok(v) => v,
+            Err(e) => return bad(dir, kind, figures, e),
+        };
     let gate: Gate = serde_json::from_value(recorded.clone()).unwrap_or_default();
     let version = gate.format_version.unwrap_or(1);
     if version == 0 || version > EVAL_FORMAT_VERSION as u64 {
         return bad(dir, kind, figures, format!("{}: format_version {version} is newer than this runtime reads ({EVAL_FORMAT_VERSION})", eval_path.display()));
     }
     let tol = opts.tolerance.or(gate.tolerance).unwrap_or(DEFAULT_TOLERANCE);
-    let curve_tol = opts.curve_tolerance.or(gate.curve_tolerance).unwrap_or(DEFAULT_CURVE_TOLERANCE);
+    let curve_tol =
+        opts.curve_tolerance.or(gate.curve_tolerance).unwrap_or(DEFAULT_CURVE_TOLERANCE);
     let source = recorded.get("source").and_then(|s| s.as_str()).unwrap_or("synthetic");
     if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
-        let status = if figures.iter().all(|f| f.pass) { Status::Skipped } else { Status::Regressed };
-        return ModelCheck { dir: dir.display().to_string(), kind, status, message: Some("OMNIGLOT_DIR is unset: the recorded figures were not re-run".into()), figures };
+        let status =
+            if figures.iter().all(|f| f.pass) { Status::Skipped } else { Status::Regressed };
+        return ModelCheck {
+            dir: dir.display().to_string(),
+            kind,
+            status,
+            message: Some("OMNIGLOT_DIR is unset: the recorded figures were not re-run".into()),
+            figures,
+        };
     }
     let rerun = match &policy {
         Ok(p) => rerun_icrl(p, &recorded, &eval_path, tol, curve_tol),
@@ -248,15 +279,29 @@ fn malformed(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::BadInput(format!("{}: {e}", path.display()))
 }
 
-fn rerun_icrl(policy: &IcrlPolicy, recorded: &serde_json::Value, path: &Path, tol: f64, curve_tol: f64) -> Result<Vec<FigureCheck>> {
-    let r: IcrlRecord = serde_json::from_value(recorded.clone()).map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
+fn rerun_icrl(
+    policy: &IcrlPolicy,
+    recorded: &serde_json::Value,
+    path: &Path,
+    tol: f64,
+    curve_tol: f64,
+) -> Result<Vec<FigureCheck>> {
+    let r: IcrlRecord = serde_json::from_value(recorded.clone())
+        .map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
     let want = r.rows.first().ok_or_else(|| malformed(path, "no rows"))?;
     let (want_zero, want_one) = match (want.zero_shot, want.one_shot) {
         (Some(z), Some(o)) => (z, o),
-        _ => return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot")),
+        _ => {
+            return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot"))
+        }
     };
     let n = r.n.parse().map_err(|e| malformed(path, e))?;
-    let spec = EvalSpec { source: Some(r.source), n: Some(n), pairing: Some(r.pairing), ..EvalSpec::new(r.split, r.tasks, r.seed) };
+    let spec = EvalSpec {
+        source: Some(r.source),
+        n: Some(n),
+        pairing: Some(r.pairing),
+        ..EvalSpec::new(r.split, r.tasks, r.seed)
+    };
     let now = evaluate_policy(policy, &spec, false)?;
     let got = &now.rows[0];
     let missing = || Error::BadInput("the evaluation produced no figure".into());
@@ -266,21 +311,47 @@ fn rerun_icrl(policy: &IcrlPolicy, recorded: &serde_json::Value, path: &Path, to
     ];
     if !want.one_shot_by_step.is_empty() {
         if want.one_shot_by_step.len() != got.one_shot_by_step.len() {
-            return Err(malformed(path, format!("one_shot_by_step has {} steps, the model's horizon {}", want.one_shot_by_step.len(), got.one_shot_by_step.len())));
+            return Err(malformed(
+                path,
+                format!(
+                    "one_shot_by_step has {} steps, the model's horizon {}",
+                    want.one_shot_by_step.len(),
+                    got.one_shot_by_step.len()
+                ),
+            ));
         }
         // The curve as one figure: its worst step.
         let diff = |t: usize| (got.one_shot_by_step[t] - want.one_shot_by_step[t]).abs();
-        let step = (0..want.one_shot_by_step.len()).max_by(|&a, &b| diff(a).total_cmp(&diff(b))).unwrap_or(0);
-        out.push(compare(format!("one_shot_step_{}", step + 1), got.one_shot_by_step[step], want.one_shot_by_step[step], curve_tol));
+        let step = (0..want.one_shot_by_step.len())
+            .max_by(|&a, &b| diff(a).total_cmp(&diff(b)))
+            .unwrap_or(0);
+        out.push(compare(
+            format!("one_shot_step_{}", step + 1),
+            got.one_shot_by_step[step],
+            want.one_shot_by_step[step],
+            curve_tol,
+        ));
     }
     Ok(out)
 }
 
-fn rerun_maml(policy: &MamlPolicy, recorded: &serde_json::Value, path: &Path, tol: f64) -> Result<Vec<FigureCheck>> {
-    let r: MamlRecord = serde_json::from_value(recorded.clone()).map_err(|e| malformed(path, format!("not an `icrl-run maml --json` record ({e})")))?;
+fn rerun_maml(
+    policy: &MamlPolicy,
+    recorded: &serde_json::Value,
+    path: &Path,
+    tol: f64,
+) -> Result<Vec<FigureCheck>> {
+    let r: MamlRecord = serde_json::from_value(recorded.clone())
+        .map_err(|e| malformed(path, format!("not an `icrl-run maml --json` record ({e})")))?;
     let steps: Vec<usize> = r.by_steps.iter().map(|p| p.x).collect();
     let now = adaptation_curve(policy, &r.spec, r.episodes, &steps, r.adapt)?;
-    Ok(now.iter().zip(&r.by_steps).map(|(g, w)| compare(format!("after_{}_steps", w.x), g.distance.mean, w.distance.mean, tol)).collect())
+    Ok(now
+        .iter()
+        .zip(&r.by_steps)
+        .map(|(g, w)| {
+            compare(format!("after_{}_steps", w.x), g.distance.mean, w.distance.mean, tol)
+        })
+        .collect())
 }
 
 /// What `bless` evaluates.
@@ -308,14 +379,27 @@ pub struct BlessSpec {
 
 impl Default for BlessSpec {
     fn default() -> Self {
-        Self { split: icrl_env::Split::Test, tasks: None, seed: 1, tolerance: DEFAULT_TOLERANCE, curve_tolerance: DEFAULT_CURVE_TOLERANCE, maml_steps: 16, maml_episodes: 16, data_set: false }
+        Self {
+            split: icrl_env::Split::Test,
+            tasks: None,
+            seed: 1,
+            tolerance: DEFAULT_TOLERANCE,
+            curve_tolerance: DEFAULT_CURVE_TOLERANCE,
+            maml_steps: 16,
+            maml_episodes: 16,
+            data_set: false,
+        }
     }
 }
 
 /// Records `dir/eval.json` from the runtime's own evaluation, atomically
 /// (and with `spec.data_set` a new backend-test data set). Returns the files written.
 pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
-    if !(spec.tolerance.is_finite() && spec.tolerance >= 0.0 && spec.curve_tolerance.is_finite() && spec.curve_tolerance >= 0.0) {
+    if !(spec.tolerance.is_finite()
+        && spec.tolerance >= 0.0
+        && spec.curve_tolerance.is_finite()
+        && spec.curve_tolerance >= 0.0)
+    {
         return Err(Error::BadInput("tolerances must be finite and non-negative".into()));
     }
     let onnx = dir.join("model.onnx");
@@ -324,13 +408,15 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     let mut record = match IcrlPolicy::from_bytes(&bytes, &name) {
         Ok(policy) => {
             let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed);
-            serde_json::to_value(evaluate_policy(&policy, &eval, true)?).expect("a report serialises")
+            serde_json::to_value(evaluate_policy(&policy, &eval, true)?)
+                .expect("a report serialises")
         }
         Err(Error::Foreign { .. }) => {
             let maml = MamlPolicy::from_bytes(&bytes, &name)?;
             let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(50), spec.seed);
             let adapt = AdaptConfig { steps: spec.maml_steps, ..AdaptConfig::default() };
-            serde_json::to_value(maml_record(&maml, &name, &eval, spec.maml_episodes, adapt)?).expect("a record serialises")
+            serde_json::to_value(maml_record(&maml, &name, &eval, spec.maml_episodes, adapt)?)
+                .expect("a record serialises")
         }
         Err(e) => return Err(e),
     };
@@ -342,9 +428,15 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     if spec.data_set {
         let first = dir.join("test_data_set_0");
         if !first.is_dir() {
-            return Err(Error::BadInput(format!("--data-set takes its inputs from {}, which does not exist", first.display())));
+            return Err(Error::BadInput(format!(
+                "--data-set takes its inputs from {}, which does not exist",
+                first.display()
+            )));
         }
-        let next = (1..).map(|i| dir.join(format!("test_data_set_{i}"))).find(|p| !p.exists()).expect("a free index");
+        let next = (1..)
+            .map(|i| dir.join(format!("test_data_set_{i}")))
+            .find(|p| !p.exists())
+            .expect("a free index");
         crate::regress::record_data_set(&onnx, &first, &next)?;
         written.push(next);
     }
@@ -356,8 +448,22 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
 }
 
 /// A MAML policy's adaptation curve as `eval.json` records it.
-pub fn maml_record(maml: &MamlPolicy, model: &str, spec: &EvalSpec, episodes: usize, adapt: AdaptConfig) -> Result<MamlRecord> {
+pub fn maml_record(
+    maml: &MamlPolicy,
+    model: &str,
+    spec: &EvalSpec,
+    episodes: usize,
+    adapt: AdaptConfig,
+) -> Result<MamlRecord> {
     let by_steps = adaptation_curve(maml, spec, episodes, &doubling(adapt.steps), adapt)?;
     let source = spec.source.unwrap_or(crate::eval::trained_on(maml.info()).0.source);
-    Ok(MamlRecord { model: model.to_string(), source, spec: spec.clone(), episodes, adapt, meta_inner_lr: maml.meta_inner_lr(), by_steps })
+    Ok(MamlRecord {
+        model: model.to_string(),
+        source,
+        spec: spec.clone(),
+        episodes,
+        adapt,
+        meta_inner_lr: maml.meta_inner_lr(),
+        by_steps,
+    })
 }

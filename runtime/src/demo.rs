@@ -38,7 +38,12 @@ pub fn episode_observations(d: &icrl_env::demo::DemoEpisode) -> (Vec<Observation
     let h = horizon as f32;
     let mut obs = vec![Observation::default()];
     for t in 0..horizon {
-        let o = Observation { prev_action: Action::from_array(d.actions[t]), prev_pen: d.pens[t], prev_reward: d.rewards[t], time: (t + 1) as f32 / h };
+        let o = Observation {
+            prev_action: Action::from_array(d.actions[t]),
+            prev_pen: d.pens[t],
+            prev_reward: d.rewards[t],
+            time: (t + 1) as f32 / h,
+        };
         obs.push(o);
     }
     let end = obs.pop().expect("horizon >= 1");
@@ -58,15 +63,22 @@ pub fn run_demo(policy: &IcrlPolicy, demo: &DemoFile) -> Result<DemoRollout> {
 pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRollout> {
     let info = session.policy().info();
     if demo.horizon != info.horizon {
-        return Err(Error::BadInput(format!("the demo's horizon is {}, the model's {}", demo.horizon, info.horizon)));
+        return Err(Error::BadInput(format!(
+            "the demo's horizon is {}, the model's {}",
+            demo.horizon, info.horizon
+        )));
     }
     if demo.image_size != info.image_size {
-        return Err(Error::BadInput(format!("the demo's image size is {}, the model's {}", demo.image_size, info.image_size)));
+        return Err(Error::BadInput(format!(
+            "the demo's image size is {}, the model's {}",
+            demo.image_size, info.image_size
+        )));
     }
     session.reset()?;
     let (steps, end) = demo_observations(demo);
     session.observe_episode(&demo.demo_goal(), &steps, &end)?;
-    let demo_distance = -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
+    let demo_distance =
+        -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
     session.begin_episode(&demo.query_goal())?;
     let h = demo.horizon;
     let mut actions = Vec::with_capacity(h);
@@ -80,7 +92,9 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
             env.reset(0);
             for _ in 0..h {
                 let a = session.act(&obs)?;
-                let step = env.step(&a).map_err(|e| Error::BadInput(format!("the policy's action {:?}: {e}", a.to_array())))?;
+                let step = env.step(&a).map_err(|e| {
+                    Error::BadInput(format!("the policy's action {:?}: {e}", a.to_array()))
+                })?;
                 actions.push(a.to_array());
                 pens.push(step.info.pen);
                 rewards.push(step.reward);
@@ -93,12 +107,20 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
             for t in 0..h {
                 let a = session.act(&obs)?;
                 if !a.is_finite() {
-                    return Err(Error::BadInput(format!("the policy emitted a non-finite action {:?}", a.to_array())));
+                    return Err(Error::BadInput(format!(
+                        "the policy emitted a non-finite action {:?}",
+                        a.to_array()
+                    )));
                 }
                 let pen = affine.apply([a.x, a.y]);
                 actions.push(a.to_array());
                 pens.push(pen);
-                obs = Observation { prev_action: a, prev_pen: pen, prev_reward: expected, time: (t + 1) as f32 / h as f32 };
+                obs = Observation {
+                    prev_action: a,
+                    prev_pen: pen,
+                    prev_reward: expected,
+                    time: (t + 1) as f32 / h as f32,
+                };
             }
         }
     }

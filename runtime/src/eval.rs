@@ -4,7 +4,10 @@
 use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
-use icrl_env::{AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler};
+use icrl_env::{
+    AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval,
+    OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -52,7 +55,18 @@ impl EvalSpec {
     /// `tasks` tasks of `split` drawn with `seed`, every other setting the
     /// model's own (no reward replacement, goal images shown).
     pub fn new(split: Split, tasks: usize, seed: u64) -> EvalSpec {
-        EvalSpec { split, tasks, source: None, n: None, pairing: None, seed, constant_reward: false, blank_goal: None, augment: None, oracles: false }
+        EvalSpec {
+            split,
+            tasks,
+            source: None,
+            n: None,
+            pairing: None,
+            seed,
+            constant_reward: false,
+            blank_goal: None,
+            augment: None,
+            oracles: false,
+        }
     }
 }
 
@@ -89,7 +103,8 @@ pub fn trained_on(info: &ModelInfo) -> (DataConfig, EnvConfig, PoolSize, u64, Pa
     let env: EnvConfig = serde_json::from_value(data["env"].clone()).unwrap_or_default();
     let n: PoolSize = serde_json::from_value(data["n"].clone()).unwrap_or(PoolSize::All);
     let pool_seed = data["pool_seed"].as_u64().unwrap_or(0);
-    let pairing: Pairing = serde_json::from_value(data["sequence"]["pairing"].clone()).unwrap_or_default();
+    let pairing: Pairing =
+        serde_json::from_value(data["sequence"]["pairing"].clone()).unwrap_or_default();
     (corpus, env, n, pool_seed, pairing)
 }
 
@@ -133,21 +148,37 @@ pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
         }
     };
     // A model trained on K + 1 episodes is evaluated after K demonstrations.
-    let tasks = sample_eval_sequences(&sampler, pairing, info.episodes.max(2), spec.tasks, spec.seed)?;
+    let tasks =
+        sample_eval_sequences(&sampler, pairing, info.episodes.max(2), spec.tasks, spec.seed)?;
     Ok(TaskSet { tasks, env, train, source: corpus_cfg.source, n, pool_seed, pairing })
 }
 
 /// Evaluates `policy` closed loop (and, with `references`, the reference
 /// policies) on the tasks `spec` names.
-pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -> Result<EvalReport> {
-    let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } = task_set(policy.info(), spec)?;
+pub fn evaluate_policy(
+    policy: &IcrlPolicy,
+    spec: &EvalSpec,
+    references: bool,
+) -> Result<EvalReport> {
+    let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } =
+        task_set(policy.info(), spec)?;
     let mut rows = vec![evaluate(&mut policy.session(), &set, &env, spec.seed)?];
     if spec.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
-        rows.push(evaluate(&mut icrl_env::ConstantReward { inner: policy.session(), value }, &set, &env, spec.seed)?);
+        rows.push(evaluate(
+            &mut icrl_env::ConstantReward { inner: policy.session(), value },
+            &set,
+            &env,
+            spec.seed,
+        )?);
     }
     if let Some(which) = spec.blank_goal {
-        rows.push(evaluate(&mut BlankGoal { inner: policy.session(), which }, &set, &env, spec.seed)?);
+        rows.push(evaluate(
+            &mut BlankGoal { inner: policy.session(), which },
+            &set,
+            &env,
+            spec.seed,
+        )?);
     }
     if references {
         for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
@@ -159,7 +190,17 @@ pub fn evaluate_policy(policy: &IcrlPolicy, spec: &EvalSpec, references: bool) -
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }
-    Ok(EvalReport { split: spec.split, tasks: spec.tasks, source, n: n.to_string(), pairing, seed: spec.seed, augment: env.augment, rows, closeness: Vec::new() })
+    Ok(EvalReport {
+        split: spec.split,
+        tasks: spec.tasks,
+        source,
+        n: n.to_string(),
+        pairing,
+        seed: spec.seed,
+        augment: env.augment,
+        rows,
+        closeness: Vec::new(),
+    })
 }
 
 /// How close the model's one-shot actions are to those of F-PS (when the pool
@@ -177,7 +218,11 @@ pub fn closeness(policy: &IcrlPolicy, spec: &EvalSpec) -> Result<Vec<(String, In
         let mut session = policy.session();
         let mut shadowed = Shadowed::new(&mut session, reference.as_mut());
         evaluate_demos(&mut shadowed, &tasks, 1, &env, spec.seed)?;
-        let per_task: Vec<f64> = shadowed.distances().chunks(env.horizon).map(|c| c.iter().sum::<f64>() / c.len() as f64).collect();
+        let per_task: Vec<f64> = shadowed
+            .distances()
+            .chunks(env.horizon)
+            .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+            .collect();
         out.push((name, Interval::of(&per_task)));
     }
     Ok(out)

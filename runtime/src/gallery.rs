@@ -31,36 +31,73 @@ pub struct Gallery {
 /// Rolls every model out on `spec.tasks` tasks (drawn as `icrl-run eval`
 /// draws them, from the first model's data source) and draws the gallery
 /// with cells of `side` pixels.
-pub fn gallery(models: &[(String, IcrlPolicy)], spec: &EvalSpec, side: u32) -> Result<(Gallery, RgbImage)> {
-    let (_, first) = models.first().ok_or_else(|| Error::BadInput("a gallery needs at least one model".into()))?;
+pub fn gallery(
+    models: &[(String, IcrlPolicy)],
+    spec: &EvalSpec,
+    side: u32,
+) -> Result<(Gallery, RgbImage)> {
+    let (_, first) = models
+        .first()
+        .ok_or_else(|| Error::BadInput("a gallery needs at least one model".into()))?;
     if spec.tasks == 0 || side < 32 {
-        return Err(Error::BadInput("a gallery needs at least one task and cells of at least 32 pixels".into()));
+        return Err(Error::BadInput(
+            "a gallery needs at least one task and cells of at least 32 pixels".into(),
+        ));
     }
     let (h, s) = (first.info().horizon, first.info().image_size);
-    if let Some((label, _)) = models.iter().find(|(_, m)| m.info().horizon != h || m.info().image_size != s) {
+    if let Some((label, _)) =
+        models.iter().find(|(_, m)| m.info().horizon != h || m.info().image_size != s)
+    {
         return Err(Error::BadInput(format!("{label} has another horizon or image size than the first model ({h} steps, {s} px): one gallery shows one environment")));
     }
     let set = task_set(first.info(), spec)?;
     let cols = models.len() as u32 + 2;
     let (w, ht) = (cols * side, STRIP + spec.tasks as u32 * (side + STRIP));
     let mut pic = RgbImage::from_pixel(w, ht, Rgb([255, 255, 255]));
-    let mut captions: Vec<(u32, u32, String)> = vec![(0, 0, "demonstration".into()), (side, 0, "goal".into())];
-    captions.extend(models.iter().enumerate().map(|(j, (label, _))| ((j as u32 + 2) * side, 0, label.clone())));
+    let mut captions: Vec<(u32, u32, String)> =
+        vec![(0, 0, "demonstration".into()), (side, 0, "goal".into())];
+    captions.extend(
+        models.iter().enumerate().map(|(j, (label, _))| ((j as u32 + 2) * side, 0, label.clone())),
+    );
     let mut distances = Vec::new();
     for (i, tasks) in set.tasks.iter().enumerate() {
         let pair: [icrl_env::Task; 2] = [tasks[0].clone(), tasks[1].clone()];
-        let demo = DemoFile::from_tasks(&pair, &set.env, spec.seed.wrapping_add(i as u64), format!("gallery task {i}"))?;
+        let demo = DemoFile::from_tasks(
+            &pair,
+            &set.env,
+            spec.seed.wrapping_add(i as u64),
+            format!("gallery task {i}"),
+        )?;
         let y = STRIP + i as u32 * (side + STRIP);
-        let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
-        image::imageops::replace(&mut pic, &panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))), 0, y as i64);
-        image::imageops::replace(&mut pic, &panel(&demo.query_goal(), side, None), side as i64, y as i64);
+        let demo_lifts: Vec<bool> =
+            demo.demonstration.actions.iter().map(|a| a[2] >= 0.5).collect();
+        image::imageops::replace(
+            &mut pic,
+            &panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
+            0,
+            y as i64,
+        );
+        image::imageops::replace(
+            &mut pic,
+            &panel(&demo.query_goal(), side, None),
+            side as i64,
+            y as i64,
+        );
         let mut row = Vec::new();
         for (j, (_, model)) in models.iter().enumerate() {
             let out = run_demo(model, &demo)?;
-            let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || a[2] >= 0.5).collect();
+            let lifts: Vec<bool> =
+                out.actions.iter().enumerate().map(|(t, a)| t == 0 || a[2] >= 0.5).collect();
             let x = (j as u32 + 2) * side;
-            image::imageops::replace(&mut pic, &panel(&demo.query_goal(), side, Some((&out.pens, &lifts))), x as i64, y as i64);
-            let d = out.distance.ok_or_else(|| Error::BadInput("the gallery's tasks carry their targets".into()))?;
+            image::imageops::replace(
+                &mut pic,
+                &panel(&demo.query_goal(), side, Some((&out.pens, &lifts))),
+                x as i64,
+                y as i64,
+            );
+            let d = out
+                .distance
+                .ok_or_else(|| Error::BadInput("the gallery's tasks carry their targets".into()))?;
             captions.push((x, y + side, format!("d = {d:.3}")));
             row.push(d);
         }
@@ -79,7 +116,8 @@ fn write_captions(pic: &mut RgbImage, captions: &[(u32, u32, String)]) -> Result
     let root = BitMapBackend::with_buffer(pic.as_mut(), (w, h)).into_drawing_area();
     let style = ("sans-serif", (STRIP - 8) as f64).into_font().color(&BLACK);
     for (x, y, text) in captions {
-        root.draw(&Text::new(text.clone(), (*x as i32 + 6, *y as i32 + 4), style.clone())).map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
+        root.draw(&Text::new(text.clone(), (*x as i32 + 6, *y as i32 + 4), style.clone()))
+            .map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
     }
     root.present().map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
     Ok(())
@@ -89,7 +127,13 @@ fn write_captions(pic: &mut RgbImage, captions: &[(u32, u32, String)]) -> Result
 /// checkpoint's (`checkpoints`, `step_N`), e.g. `data.n=16,seed=0` for
 /// `runs/sweeps/x/data.n=16,seed=0/checkpoints/step_002000/model.onnx`.
 pub fn default_label(path: &Path) -> String {
-    let skip = |c: &str| c == "checkpoints" || c.starts_with("step_") || c.ends_with(".onnx") || c == "." || c == "..";
+    let skip = |c: &str| {
+        c == "checkpoints"
+            || c.starts_with("step_")
+            || c.ends_with(".onnx")
+            || c == "."
+            || c == ".."
+    };
     path.components()
         .rev()
         .map(|c| c.as_os_str().to_string_lossy().into_owned())

@@ -5,13 +5,17 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_env::contract::{self, DYNAMICS, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE};
+use icrl_env::contract::{
+    self, DYNAMICS, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE,
+};
 use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, DYNAMICS_DIM, OBS_DIM};
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
-use crate::plan::{check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan};
+use crate::plan::{
+    check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
+};
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.
@@ -55,16 +59,28 @@ impl IcrlPolicy {
         let (proto, metadata) = read_proto(bytes, name)?;
         let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
         if info.kind != contract::ICRL_KIND {
-            return Err(Error::Foreign { path: name.to_string(), reason: format!("a {} file, not an ICRL transformer: run it with `icrl-run maml`", info.kind) });
+            return Err(Error::Foreign {
+                path: name.to_string(),
+                reason: format!(
+                    "a {} file, not an ICRL transformer: run it with `icrl-run maml`",
+                    info.kind
+                ),
+            });
         }
         let inputs = input_names(&proto);
-        let mut wanted: Vec<String> = [IMAGE, TOKEN_FEATURES, TOKEN_IS_IMAGE, TOKEN_IMAGE_EMBEDDING].map(String::from).to_vec();
+        let mut wanted: Vec<String> =
+            [IMAGE, TOKEN_FEATURES, TOKEN_IS_IMAGE, TOKEN_IMAGE_EMBEDDING]
+                .map(String::from)
+                .to_vec();
         for i in 0..info.n_layer {
             wanted.push(contract::past_key(i));
             wanted.push(contract::past_value(i));
         }
         if let Some(missing) = wanted.iter().find(|w| !inputs.contains(w)) {
-            return Err(Error::Foreign { path: name.to_string(), reason: format!("the graph has no input {missing:?}") });
+            return Err(Error::Foreign {
+                path: name.to_string(),
+                reason: format!("the graph has no input {missing:?}"),
+            });
         }
         let slots = inputs
             .iter()
@@ -85,13 +101,22 @@ impl IcrlPolicy {
                         }
                     }) {
                         Some(k) => Slot::Past(k),
-                        None => return Err(Error::Foreign { path: name.to_string(), reason: format!("unexpected graph input {other:?}") }),
+                        None => {
+                            return Err(Error::Foreign {
+                                path: name.to_string(),
+                                reason: format!("unexpected graph input {other:?}"),
+                            })
+                        }
                     },
                 })
             })
             .collect::<Result<Vec<_>>>()?;
         if slots.contains(&Slot::Dynamics) != info.reads_dynamics() {
-            let why = if info.reads_dynamics() { "its metadata says it reads the true dynamics, but the graph has no input \"dynamics\"" } else { "the graph has an input \"dynamics\" that its metadata does not declare (dynamics_input)" };
+            let why = if info.reads_dynamics() {
+                "its metadata says it reads the true dynamics, but the graph has no input \"dynamics\""
+            } else {
+                "the graph has an input \"dynamics\" that its metadata does not declare (dynamics_input)"
+            };
             return Err(Error::Foreign { path: name.to_string(), reason: why.into() });
         }
         let model = parse_model(&proto, name)?;
@@ -156,7 +181,14 @@ impl IcrlPolicy {
     }
 
     fn session_of<'p>(&self, policy: PolicyRef<'p>) -> Session<'p> {
-        Session { policy, cache: None, past: 0, name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()), recompute: None, dynamics: None }
+        Session {
+            policy,
+            cache: None,
+            past: 0,
+            name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()),
+            recompute: None,
+            dynamics: None,
+        }
     }
 
     /// A session without the KV cache: every call re-runs the decoder over the
@@ -176,7 +208,11 @@ impl IcrlPolicy {
     /// As [`Self::encode`], with the task's true dynamics
     /// ([`icrl_env::Dynamics::features`]) for a model that reads them
     /// ([`ModelInfo::reads_dynamics`]; required there, ignored elsewhere).
-    pub fn encode_with(&self, goal: &GoalImage, dynamics: Option<&[f32; DYNAMICS_DIM]>) -> Result<Vec<f32>> {
+    pub fn encode_with(
+        &self,
+        goal: &GoalImage,
+        dynamics: Option<&[f32; DYNAMICS_DIM]>,
+    ) -> Result<Vec<f32>> {
         let s = self.info.image_size;
         self.info.check_goal(goal)?;
         let dynamics = match (self.info.reads_dynamics(), dynamics) {
@@ -197,7 +233,11 @@ impl IcrlPolicy {
             .map(|slot| -> Result<TValue> {
                 Ok(match slot {
                     Slot::Image => Tensor::from_shape(&[1, 1, s, s], &goal.pixels)?.into_tvalue(),
-                    Slot::Dynamics => Tensor::from_shape(&[1, DYNAMICS_DIM], dynamics.map_or(&[0.0; DYNAMICS_DIM][..], |d| &d[..]))?.into_tvalue(),
+                    Slot::Dynamics => Tensor::from_shape(
+                        &[1, DYNAMICS_DIM],
+                        dynamics.map_or(&[0.0; DYNAMICS_DIM][..], |d| &d[..]),
+                    )?
+                    .into_tvalue(),
                     Slot::TokenFeatures => zeros(&[1, 0, OBS_DIM]),
                     Slot::TokenIsImage => zeros(&[1, 0, 1]),
                     Slot::TokenImageEmbedding => zeros(&[1, 0, c]),
@@ -208,7 +248,14 @@ impl IcrlPolicy {
         let out = run(&self.encoder, inputs, &self.file)?;
         let emb: Vec<f32> = out[0].to_plain_array_view::<f32>()?.iter().copied().collect();
         if emb.len() != self.info.image_tokens * c {
-            return Err(Error::Foreign { path: self.file.clone(), reason: format!("the encoder gave {} values, not image_tokens x n_embd = {} x {c}", emb.len(), self.info.image_tokens) });
+            return Err(Error::Foreign {
+                path: self.file.clone(),
+                reason: format!(
+                    "the encoder gave {} values, not image_tokens x n_embd = {} x {c}",
+                    emb.len(),
+                    self.info.image_tokens
+                ),
+            });
         }
         Ok(emb)
     }
@@ -299,7 +346,11 @@ impl<'p> Session<'p> {
         let info = &self.policy.info;
         let t = tokens.len();
         if self.past + t > info.block_size {
-            return Err(Error::BadInput(format!("context of {} tokens exceeds the model's block_size {}", self.past + t, info.block_size)));
+            return Err(Error::BadInput(format!(
+                "context of {} tokens exceeds the model's block_size {}",
+                self.past + t,
+                info.block_size
+            )));
         }
         let (c, h, hd, s) = (info.n_embd, info.n_head, info.head_dim(), info.image_size);
         let mut feats = vec![0f32; t * OBS_DIM];
@@ -313,7 +364,9 @@ impl<'p> Session<'p> {
                 }
                 Token::Step(f) => {
                     if f.iter().any(|v| !v.is_finite()) {
-                        return Err(Error::BadInput(format!("observation {f:?} has a non-finite value")));
+                        return Err(Error::BadInput(format!(
+                            "observation {f:?} has a non-finite value"
+                        )));
                     }
                     feats[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(f);
                 }
@@ -328,9 +381,13 @@ impl<'p> Session<'p> {
                 Ok(match *slot {
                     Slot::Image => zeros(&[0, 1, s, s]),
                     Slot::Dynamics => zeros(&[0, DYNAMICS_DIM]),
-                    Slot::TokenFeatures => Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue(),
+                    Slot::TokenFeatures => {
+                        Tensor::from_shape(&[1, t, OBS_DIM], &feats)?.into_tvalue()
+                    }
                     Slot::TokenIsImage => Tensor::from_shape(&[1, t, 1], &is_img)?.into_tvalue(),
-                    Slot::TokenImageEmbedding => Tensor::from_shape(&[1, t, c], &img)?.into_tvalue(),
+                    Slot::TokenImageEmbedding => {
+                        Tensor::from_shape(&[1, t, c], &img)?.into_tvalue()
+                    }
                     Slot::Past(k) => match cache.as_ref() {
                         Some(cv) => cv[k].clone(),
                         None => zeros(&[1, h, 0, hd]),
@@ -392,7 +449,12 @@ impl icrl_env::Policy for Session<'_> {
     }
 
     /// Prefill: the whole demonstrated episode in one decoder call.
-    fn observe_episode(&mut self, goal: &GoalImage, steps: &[Observation], end: &Observation) -> icrl_env::Result<()> {
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> icrl_env::Result<()> {
         let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
         let mut toks: Vec<Token> = e.chunks(self.policy.info.n_embd).map(Token::Image).collect();
         toks.extend(steps.iter().map(|o| Token::Step(o.to_features())));

@@ -57,8 +57,14 @@ impl ModelInfo {
         let foreign = |reason: String| Error::Foreign { path: path.to_string(), reason };
         match metadata.get("format").map(String::as_str) {
             Some(FORMAT_NAME) => {}
-            Some(other) => return Err(foreign(format!("format is {other:?}, not {FORMAT_NAME:?}"))),
-            None => return Err(foreign(format!("no metadata_props[\"format\"] = \"{FORMAT_NAME}\": not an exported ICRL policy"))),
+            Some(other) => {
+                return Err(foreign(format!("format is {other:?}, not {FORMAT_NAME:?}")))
+            }
+            None => {
+                return Err(foreign(format!(
+                "no metadata_props[\"format\"] = \"{FORMAT_NAME}\": not an exported ICRL policy"
+            )))
+            }
         }
         let num = |key: &str| -> Result<usize> {
             metadata
@@ -71,19 +77,26 @@ impl ModelInfo {
         if version > FORMAT_VERSION {
             return Err(foreign(format!("format version {version} is newer than this runtime reads ({FORMAT_VERSION}); upgrade icrl-runtime")));
         }
-        let kind = metadata.get("kind").cloned().ok_or_else(|| foreign("metadata_props lacks \"kind\"".into()))?;
+        let kind = metadata
+            .get("kind")
+            .cloned()
+            .ok_or_else(|| foreign("metadata_props lacks \"kind\"".into()))?;
         if kind != ICRL_KIND && kind != MAML_KIND {
-            return Err(foreign(format!("kind {kind:?} is not supported (expected {ICRL_KIND:?} or {MAML_KIND:?})")));
+            return Err(foreign(format!(
+                "kind {kind:?} is not supported (expected {ICRL_KIND:?} or {MAML_KIND:?})"
+            )));
         }
         let is_icrl = kind == ICRL_KIND;
         let decoder = |key: &str| if is_icrl { num(key) } else { Ok(0) };
-        let obs_layout: Vec<String> = metadata
-            .get("obs_layout")
-            .and_then(|s| serde_json::from_str(s).ok())
-            .ok_or_else(|| foreign("metadata_props[\"obs_layout\"] is missing or not a JSON list".into()))?;
+        let obs_layout: Vec<String> =
+            metadata.get("obs_layout").and_then(|s| serde_json::from_str(s).ok()).ok_or_else(
+                || foreign("metadata_props[\"obs_layout\"] is missing or not a JSON list".into()),
+            )?;
         let ours: Vec<String> = icrl_env::OBS_LAYOUT.iter().map(|s| s.to_string()).collect();
         if obs_layout != ours {
-            return Err(foreign(format!("observation layout {obs_layout:?} differs from this environment's {ours:?}")));
+            return Err(foreign(format!(
+                "observation layout {obs_layout:?} differs from this environment's {ours:?}"
+            )));
         }
         let info = ModelInfo {
             kind,
@@ -95,7 +108,11 @@ impl ModelInfo {
             n_head: decoder("n_head")?,
             n_embd: decoder("n_embd")?,
             block_size: decoder("block_size")?,
-            image_tokens: if metadata.contains_key("image_tokens") { num("image_tokens")? } else { 1 },
+            image_tokens: if metadata.contains_key("image_tokens") {
+                num("image_tokens")?
+            } else {
+                1
+            },
             obs_layout,
             metadata,
             digest: None,
@@ -104,13 +121,22 @@ impl ModelInfo {
             return Ok(info);
         }
         if info.n_head == 0 || info.n_embd % info.n_head != 0 || info.n_layer == 0 {
-            return Err(foreign(format!("impossible decoder shape: {} layers, {} heads, width {}", info.n_layer, info.n_head, info.n_embd)));
+            return Err(foreign(format!(
+                "impossible decoder shape: {} layers, {} heads, width {}",
+                info.n_layer, info.n_head, info.n_embd
+            )));
         }
         if info.image_tokens == 0 || info.image_tokens > info.block_size {
-            return Err(foreign(format!("image_tokens {} is not a possible number of image tokens per episode", info.image_tokens)));
+            return Err(foreign(format!(
+                "image_tokens {} is not a possible number of image tokens per episode",
+                info.image_tokens
+            )));
         }
         if info.block_size < 2 * (info.horizon + 1 + info.image_tokens) {
-            return Err(foreign(format!("block_size {} cannot hold a demonstration and a trial of horizon {}", info.block_size, info.horizon)));
+            return Err(foreign(format!(
+                "block_size {} cannot hold a demonstration and a trial of horizon {}",
+                info.block_size, info.horizon
+            )));
         }
         Ok(info)
     }
@@ -129,7 +155,10 @@ impl ModelInfo {
     pub fn check_goal(&self, goal: &icrl_env::GoalImage) -> Result<()> {
         let s = self.image_size;
         if goal.size != s || goal.pixels.len() != s * s {
-            return Err(Error::BadInput(format!("goal image is {0}x{0}, the model expects {s}x{s}", goal.size)));
+            return Err(Error::BadInput(format!(
+                "goal image is {0}x{0}, the model expects {s}x{s}",
+                goal.size
+            )));
         }
         if goal.pixels.iter().any(|p| !p.is_finite()) {
             return Err(Error::BadInput("goal image has a non-finite pixel".into()));

@@ -37,7 +37,9 @@ impl TractKernels {
         match value.trim().to_ascii_lowercase().as_str() {
             "fma" | "" => Ok(TractKernels::Fma),
             "host" => Ok(TractKernels::Host),
-            other => Err(Error::BadInput(format!("{KERNELS_VAR}={other:?}: expected \"fma\" (the default) or \"host\""))),
+            other => Err(Error::BadInput(format!(
+                "{KERNELS_VAR}={other:?}: expected \"fma\" (the default) or \"host\""
+            ))),
         }
     }
 

@@ -11,8 +11,12 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::{ModelInfo, MAML_KIND};
-use icrl_env::contract::{self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS};
-use crate::plan::{check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan};
+use crate::plan::{
+    check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
+};
+use icrl_env::contract::{
+    self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS,
+};
 
 /// How a MAML policy adapts to a task.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -89,25 +93,46 @@ impl MamlPolicy {
         let (proto, metadata) = read_proto(bytes, name)?;
         let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
         if info.kind != MAML_KIND {
-            return Err(foreign(format!("a {} file, not a MAML policy: run it with `icrl-run eval` or `--demo`", info.kind)));
+            return Err(foreign(format!(
+                "a {} file, not a MAML policy: run it with `icrl-run eval` or `--demo`",
+                info.kind
+            )));
         }
-        let widths: Vec<usize> = info
+        let widths: Vec<usize> =
+            info.metadata.get("mlp_widths").and_then(|s| serde_json::from_str(s).ok()).ok_or_else(
+                || {
+                    foreign(
+                        "metadata_props[\"mlp_widths\"] is missing or not a JSON list of numbers"
+                            .into(),
+                    )
+                },
+            )?;
+        let history: Vec<String> = info
             .metadata
-            .get("mlp_widths")
+            .get("history_layout")
             .and_then(|s| serde_json::from_str(s).ok())
-            .ok_or_else(|| foreign("metadata_props[\"mlp_widths\"] is missing or not a JSON list of numbers".into()))?;
-        let history: Vec<String> = info.metadata.get("history_layout").and_then(|s| serde_json::from_str(s).ok()).unwrap_or_default();
+            .unwrap_or_default();
         if history != icrl_env::history::history_layout() {
-            return Err(foreign(format!("history layout {history:?} differs from this environment's")));
+            return Err(foreign(format!(
+                "history layout {history:?} differs from this environment's"
+            )));
         }
-        if widths.len() < 2 || widths[0] <= HISTORY_DIM || widths.last() != Some(&ACTION_DIM) || widths.contains(&0) {
+        if widths.len() < 2
+            || widths[0] <= HISTORY_DIM
+            || widths.last() != Some(&ACTION_DIM)
+            || widths.contains(&0)
+        {
             return Err(foreign(format!("impossible MLP widths {widths:?}")));
         }
         let embed_dim = widths[0] - HISTORY_DIM;
         let inputs = input_names(&proto);
         let layers = widths.len() - 1;
         let names = weight_names(layers);
-        for w in [IMAGE, MAML_EMBEDDING, MAML_HISTORY, MAML_TARGETS, MAML_INNER_LR].into_iter().map(String::from).chain(names.iter().map(|n| contract::maml_param(n))) {
+        for w in [IMAGE, MAML_EMBEDDING, MAML_HISTORY, MAML_TARGETS, MAML_INNER_LR]
+            .into_iter()
+            .map(String::from)
+            .chain(names.iter().map(|n| contract::maml_param(n)))
+        {
             if !inputs.contains(&w) {
                 return Err(foreign(format!("the graph has no input {w:?}")));
             }
@@ -149,22 +174,49 @@ impl MamlPolicy {
         };
         let none = 0usize.to_dim();
         let r: TDim = model.sym("R").into();
-        let encoder = plan(&model, &inputs, facts(1, none.clone(), none.clone()), &[IMAGE_EMBEDDING.to_string()], name)?;
+        let encoder = plan(
+            &model,
+            &inputs,
+            facts(1, none.clone(), none.clone()),
+            &[IMAGE_EMBEDDING.to_string()],
+            name,
+        )?;
         let mut meta_out: Vec<String> = names.iter().map(|n| contract::maml_meta(n)).collect();
         meta_out.push(contract::maml_meta(MAML_INNER_LR));
-        let meta_plan = plan(&model, &inputs, facts(0, none.clone(), none.clone()), &meta_out, name)?;
-        let policy = plan(&model, &inputs, facts(0, r.clone(), none), &[contract::ACTIONS.to_string()], name)?;
+        let meta_plan =
+            plan(&model, &inputs, facts(0, none.clone(), none.clone()), &meta_out, name)?;
+        let policy = plan(
+            &model,
+            &inputs,
+            facts(0, r.clone(), none),
+            &[contract::ACTIONS.to_string()],
+            name,
+        )?;
         let mut adapt_out = vec![contract::MAML_LOSS.to_string()];
         adapt_out.extend(names.iter().map(|n| contract::maml_adapted(n)));
         let adapt = plan(&model, &inputs, facts(0, r.clone(), r), &adapt_out, name)?;
 
-        let mut me = MamlPolicy { info, file: name.to_string(), widths, embed_dim, meta: Vec::new(), meta_lr: 0.0, slots, encoder, policy, adapt };
+        let mut me = MamlPolicy {
+            info,
+            file: name.to_string(),
+            widths,
+            embed_dim,
+            meta: Vec::new(),
+            meta_lr: 0.0,
+            slots,
+            encoder,
+            policy,
+            adapt,
+        };
         let feed = me.feed(&[], &[], &[], 0.0, None, 0)?;
         let mut out = me.run_plan(&meta_plan, feed)?;
         let lr_t = out.pop().expect("meta.inner_lr");
         me.meta_lr = lr_t.to_plain_array_view::<f32>()?.iter().copied().next().unwrap_or(f32::NAN);
         if !(me.meta_lr.is_finite() && me.meta_lr > 0.0) {
-            return Err(foreign(format!("the meta-learned inner learning rate {} is not a positive number", me.meta_lr)));
+            return Err(foreign(format!(
+                "the meta-learned inner learning rate {} is not a positive number",
+                me.meta_lr
+            )));
         }
         me.meta = out.into_iter().collect();
         Ok(me)
@@ -177,7 +229,15 @@ impl MamlPolicy {
     /// The inputs in graph order: rows of embedding / history / targets,
     /// the learning rate, and the weights (`None`: the meta-learned ones, or
     /// zeros before they are known).
-    fn feed(&self, emb: &[f32], hist: &[f32], targets: &[f32], lr: f32, weights: Option<&[TValue]>, images: usize) -> Result<TVec<TValue>> {
+    fn feed(
+        &self,
+        emb: &[f32],
+        hist: &[f32],
+        targets: &[f32],
+        lr: f32,
+        weights: Option<&[TValue]>,
+        images: usize,
+    ) -> Result<TVec<TValue>> {
         let s = self.info.image_size;
         let rows = hist.len() / HISTORY_DIM;
         let known = weights.or((!self.meta.is_empty()).then_some(self.meta.as_slice()));
@@ -186,9 +246,14 @@ impl MamlPolicy {
             .map(|slot| -> Result<TValue> {
                 Ok(match *slot {
                     Slot::Image => zeros(&[images, 1, s, s]),
-                    Slot::Embedding => Tensor::from_shape(&[rows, self.embed_dim], emb)?.into_tvalue(),
+                    Slot::Embedding => {
+                        Tensor::from_shape(&[rows, self.embed_dim], emb)?.into_tvalue()
+                    }
                     Slot::History => Tensor::from_shape(&[rows, HISTORY_DIM], hist)?.into_tvalue(),
-                    Slot::Targets => Tensor::from_shape(&[targets.len() / ACTION_DIM, ACTION_DIM], targets)?.into_tvalue(),
+                    Slot::Targets => {
+                        Tensor::from_shape(&[targets.len() / ACTION_DIM, ACTION_DIM], targets)?
+                            .into_tvalue()
+                    }
                     Slot::InnerLr => Tensor::from_shape(&[1], &[lr])?.into_tvalue(),
                     Slot::Weight(i) => match known {
                         Some(w) => w[i].clone(),
@@ -232,22 +297,44 @@ impl MamlPolicy {
     }
 
     /// One adaptation step on rows: the MSE before the step and the new weights.
-    fn adapt_step(&self, weights: &[TValue], emb: &[f32], hist: &[f32], targets: &[f32], lr: f32) -> Result<(f32, Vec<TValue>)> {
-        let mut out = self.run_plan(&self.adapt, self.feed(emb, hist, targets, lr, Some(weights), 0)?)?;
-        let loss = out.remove(0).to_plain_array_view::<f32>()?.iter().copied().next().unwrap_or(f32::NAN);
+    fn adapt_step(
+        &self,
+        weights: &[TValue],
+        emb: &[f32],
+        hist: &[f32],
+        targets: &[f32],
+        lr: f32,
+    ) -> Result<(f32, Vec<TValue>)> {
+        let mut out =
+            self.run_plan(&self.adapt, self.feed(emb, hist, targets, lr, Some(weights), 0)?)?;
+        let loss =
+            out.remove(0).to_plain_array_view::<f32>()?.iter().copied().next().unwrap_or(f32::NAN);
         Ok((loss, out))
     }
 
     /// The meta-learned weights (the starting point of every adaptation), in
     /// `mlp.0.weight, mlp.0.bias, ..` order, flat.
     pub fn meta_weights(&self) -> Vec<Vec<f32>> {
-        self.meta.iter().map(|t| t.to_plain_array_view::<f32>().map(|v| v.iter().copied().collect()).unwrap_or_default()).collect()
+        self.meta
+            .iter()
+            .map(|t| {
+                t.to_plain_array_view::<f32>()
+                    .map(|v| v.iter().copied().collect())
+                    .unwrap_or_default()
+            })
+            .collect()
     }
 
     /// A closed-loop agent (an [`icrl_env::Policy`]) that adapts as `cfg` says.
     pub fn agent(&self, cfg: AdaptConfig) -> MamlAgent<TractMaml<'_>> {
         let name = format!("maml ({} steps)", cfg.steps);
-        MamlAgent::new(TractMaml { policy: self, weights: self.meta.clone(), cfg, name, losses: Vec::new() })
+        MamlAgent::new(TractMaml {
+            policy: self,
+            weights: self.meta.clone(),
+            cfg,
+            name,
+            losses: Vec::new(),
+        })
     }
 }
 
@@ -302,7 +389,8 @@ impl MamlBackend for TractMaml<'_> {
                 hist.extend_from_slice(&d.history);
                 tgt.extend_from_slice(&d.actions);
             }
-            let (loss, next) = self.policy.adapt_step(&self.weights, &emb, &hist, &tgt, lr).map_err(env_err)?;
+            let (loss, next) =
+                self.policy.adapt_step(&self.weights, &emb, &hist, &tgt, lr).map_err(env_err)?;
             if !loss.is_finite() {
                 return Err(icrl_env::Error::Policy(format!("adaptation diverged at step {step} (support loss {loss}); try a smaller inner learning rate")));
             }
@@ -316,7 +404,9 @@ impl MamlBackend for TractMaml<'_> {
         let a = self.policy.actions(&self.weights, embedding, history).map_err(env_err)?;
         let a = Action { x: a[0], y: a[1], lift: a[2] };
         if !a.is_finite() {
-            return Err(icrl_env::Error::Policy(format!("the adapted policy produced a non-finite action {a:?}")));
+            return Err(icrl_env::Error::Policy(format!(
+                "the adapted policy produced a non-finite action {a:?}"
+            )));
         }
         Ok(a)
     }

@@ -16,13 +16,18 @@ pub(crate) type Plan = Arc<TypedRunnableModel>;
 
 /// The graph's input names, in order.
 pub(crate) fn input_names(proto: &ModelProto) -> Vec<String> {
-    proto.graph.as_ref().map(|g| g.input.iter().map(|i| i.name.clone()).collect()).unwrap_or_default()
+    proto
+        .graph
+        .as_ref()
+        .map(|g| g.input.iter().map(|i| i.name.clone()).collect())
+        .unwrap_or_default()
 }
 
 /// The bytes of a model file and its name for errors.
 pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: name.clone(), reason: e.to_string() })?;
+    let bytes =
+        std::fs::read(path).map_err(|e| Error::Io { path: name.clone(), reason: e.to_string() })?;
     Ok((bytes, name))
 }
 
@@ -37,12 +42,20 @@ pub(crate) fn check_seal(bytes: &[u8], name: &str) -> Result<Option<String>> {
 }
 
 /// The file's metadata, with a readable error when there is no graph.
-pub(crate) fn read_proto(bytes: &[u8], name: &str) -> Result<(ModelProto, BTreeMap<String, String>)> {
+pub(crate) fn read_proto(
+    bytes: &[u8],
+    name: &str,
+) -> Result<(ModelProto, BTreeMap<String, String>)> {
     let proto = guarded(name, Stage::Load, || {
-        tract_onnx::onnx().proto_model_for_read(&mut &bytes[..]).map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })
+        tract_onnx::onnx()
+            .proto_model_for_read(&mut &bytes[..])
+            .map_err(|e| Error::NotOnnx { path: name.to_string(), reason: format!("{e:#}") })
     })?;
     if proto.graph.is_none() {
-        return Err(Error::NotOnnx { path: name.to_string(), reason: "no graph (truncated or empty file)".into() });
+        return Err(Error::NotOnnx {
+            path: name.to_string(),
+            reason: "no graph (truncated or empty file)".into(),
+        });
     }
     let metadata = proto.metadata_props.iter().map(|e| (e.key.clone(), e.value.clone())).collect();
     Ok((proto, metadata))
@@ -52,7 +65,11 @@ pub(crate) fn read_proto(bytes: &[u8], name: &str) -> Result<(ModelProto, BTreeM
 pub(crate) fn parse_model(proto: &ModelProto, name: &str) -> Result<InferenceModel> {
     crate::kernels::apply()?;
     guarded(name, Stage::Load, || {
-        tract_onnx::onnx().model_for_proto_model(proto).map_err(|e| Error::Model { path: name.to_string(), stage: Stage::Load, reason: format!("{e:#}") })
+        tract_onnx::onnx().model_for_proto_model(proto).map_err(|e| Error::Model {
+            path: name.to_string(),
+            stage: Stage::Load,
+            reason: format!("{e:#}"),
+        })
     })
 }
 
@@ -63,18 +80,33 @@ pub(crate) fn output_outlet(model: &InferenceModel, name: &str, file: &str) -> R
             return Ok(*o);
         }
     }
-    Err(Error::Foreign { path: file.to_string(), reason: format!("the graph has no output {name:?}") })
+    Err(Error::Foreign {
+        path: file.to_string(),
+        reason: format!("the graph has no output {name:?}"),
+    })
 }
 
 /// A plan computing `outputs` with input `i` of shape `shape_of(inputs[i])`.
-pub(crate) fn plan(model: &InferenceModel, inputs: &[String], shape_of: impl Fn(&str) -> Vec<TDim>, outputs: &[String], file: &str) -> Result<Plan> {
-    let failed = |e: TractError| Error::Model { path: file.to_string(), stage: Stage::Plan, reason: format!("{e:#}") };
+pub(crate) fn plan(
+    model: &InferenceModel,
+    inputs: &[String],
+    shape_of: impl Fn(&str) -> Vec<TDim>,
+    outputs: &[String],
+    file: &str,
+) -> Result<Plan> {
+    let failed = |e: TractError| Error::Model {
+        path: file.to_string(),
+        stage: Stage::Plan,
+        reason: format!("{e:#}"),
+    };
     guarded(file, Stage::Plan, || {
         let mut m = model.clone();
         for (ix, n) in inputs.iter().enumerate() {
-            m.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape_of(n))).map_err(failed)?;
+            m.set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape_of(n)))
+                .map_err(failed)?;
         }
-        let outs = outputs.iter().map(|o| output_outlet(&m, o, file)).collect::<Result<Vec<_>>>()?;
+        let outs =
+            outputs.iter().map(|o| output_outlet(&m, o, file)).collect::<Result<Vec<_>>>()?;
         m.select_output_outlets(&outs).map_err(failed)?;
         m.into_optimized().and_then(|m| m.into_runnable()).map_err(failed)
     })

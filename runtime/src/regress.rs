@@ -10,8 +10,10 @@ use tract_onnx::prelude::*;
 use crate::error::{Error, Result};
 
 fn read_tensor(path: &Path) -> Result<(String, Vec<usize>, Vec<f32>)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
-    let t = TensorProto::decode(&bytes[..]).map_err(|e| Error::NotOnnx { path: path.display().to_string(), reason: e.to_string() })?;
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
+    let t = TensorProto::decode(&bytes[..])
+        .map_err(|e| Error::NotOnnx { path: path.display().to_string(), reason: e.to_string() })?;
     let dims: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
     let data: Vec<f32> = if !t.raw_data.is_empty() {
         t.raw_data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
@@ -19,7 +21,11 @@ fn read_tensor(path: &Path) -> Result<(String, Vec<usize>, Vec<f32>)> {
         t.float_data.clone()
     };
     if data.len() != dims.iter().product::<usize>() {
-        return Err(Error::BadInput(format!("{}: {} values for shape {dims:?}", path.display(), data.len())));
+        return Err(Error::BadInput(format!(
+            "{}: {} values for shape {dims:?}",
+            path.display(),
+            data.len()
+        )));
     }
     Ok((t.name, dims, data))
 }
@@ -53,14 +59,27 @@ fn run_inputs(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
     for (i, (_, dims, _)) in inputs.iter().enumerate() {
         model.set_input_fact(i, f32::fact(dims).into())?;
     }
-    let labels: Vec<String> = model.output_outlets()?.iter().map(|o| model.outlet_label(*o).unwrap_or_default().to_string()).collect();
+    let labels: Vec<String> = model
+        .output_outlets()?
+        .iter()
+        .map(|o| model.outlet_label(*o).unwrap_or_default().to_string())
+        .collect();
     let plan = model.into_optimized()?.into_runnable()?;
-    let feed: TVec<TValue> = inputs.iter().map(|(_, d, v)| Ok(Tensor::from_shape(d, v)?.into_tvalue())).collect::<Result<_>>()?;
+    let feed: TVec<TValue> = inputs
+        .iter()
+        .map(|(_, d, v)| Ok(Tensor::from_shape(d, v)?.into_tvalue()))
+        .collect::<Result<_>>()?;
     let got = plan.run(feed)?;
     labels
         .into_iter()
         .zip(got.iter())
-        .map(|(name, t)| Ok((name, t.shape().to_vec(), t.to_plain_array_view::<f32>()?.iter().copied().collect())))
+        .map(|(name, t)| {
+            Ok((
+                name,
+                t.shape().to_vec(),
+                t.to_plain_array_view::<f32>()?.iter().copied().collect(),
+            ))
+        })
         .collect()
 }
 
@@ -68,7 +87,10 @@ fn read_inputs_and_outputs(set: &Path) -> Result<(Vec<NamedTensor>, Vec<NamedTen
     let inputs = read_set(set, "input")?;
     let outputs = read_set(set, "output")?;
     if inputs.is_empty() || outputs.is_empty() {
-        return Err(Error::BadInput(format!("{} holds no input_*.pb / output_*.pb", set.display())));
+        return Err(Error::BadInput(format!(
+            "{} holds no input_*.pb / output_*.pb",
+            set.display()
+        )));
     }
     Ok((inputs, outputs))
 }
@@ -80,9 +102,16 @@ pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
     let got = run_inputs(onnx, &inputs)?;
     let mut worst = 0f64;
     for (name, _, want) in &outputs {
-        let (_, _, g) = got.iter().find(|(l, _, _)| l == name).ok_or_else(|| Error::BadInput(format!("the model has no output {name}")))?;
+        let (_, _, g) = got
+            .iter()
+            .find(|(l, _, _)| l == name)
+            .ok_or_else(|| Error::BadInput(format!("the model has no output {name}")))?;
         if g.len() != want.len() {
-            return Err(Error::BadInput(format!("output {name}: {} values, recorded {}", g.len(), want.len())));
+            return Err(Error::BadInput(format!(
+                "output {name}: {} values, recorded {}",
+                g.len(),
+                want.len()
+            )));
         }
         let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6) as f64;
         let diff = g.iter().zip(want).fold(0f32, |m, (a, b)| m.max((a - b).abs())) as f64;
@@ -99,7 +128,8 @@ fn write_tensor(path: &Path, (name, dims, data): &NamedTensor) -> Result<()> {
         raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
         ..Default::default()
     };
-    std::fs::write(path, t.encode_to_vec()).map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })
+    std::fs::write(path, t.encode_to_vec())
+        .map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })
 }
 
 /// Writes a new backend-test data set `to` holding the inputs of the data set
@@ -107,7 +137,10 @@ fn write_tensor(path: &Path, (name, dims, data): &NamedTensor) -> Result<()> {
 /// outputs, so that a later runtime version or host is checked against this
 /// one. The folder appears whole or not at all (written beside, then renamed).
 pub fn record_data_set(onnx: &Path, from: &Path, to: &Path) -> Result<()> {
-    let io = |p: &Path, e: std::io::Error| Error::Io { path: p.display().to_string(), reason: e.to_string() };
+    let io = |p: &Path, e: std::io::Error| Error::Io {
+        path: p.display().to_string(),
+        reason: e.to_string(),
+    };
     if to.exists() {
         return Err(Error::BadInput(format!("{} exists already", to.display())));
     }

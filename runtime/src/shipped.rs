@@ -5,7 +5,8 @@ use crate::error::Result;
 use crate::icrl::IcrlPolicy;
 
 /// The bytes of `models/tiny-synthetic/model.onnx` (sealed).
-pub const DEFAULT_MODEL_BYTES: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tiny-synthetic/model.onnx"));
+pub const DEFAULT_MODEL_BYTES: &[u8] =
+    include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tiny-synthetic/model.onnx"));
 
 /// How errors and tables name the default model.
 pub const DEFAULT_MODEL_NAME: &str = "<shipped default model>";

@@ -29,14 +29,24 @@ fn blessed_copy() -> tempfile::TempDir {
 }
 
 fn run_check(dirs: &[&Path], extra: &[&str]) -> (Option<i32>, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_icrl-run")).arg("check").args(dirs).args(extra).output().unwrap();
-    (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    let out = Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+        .arg("check")
+        .args(dirs)
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)),
+    )
 }
 
 #[test]
 fn a_blessed_model_passes_and_reproduces_its_figures_exactly_here() {
     let dir = blessed_copy();
-    let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap()).unwrap();
+    let eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap())
+            .unwrap();
     assert_eq!(eval["format_version"], 1);
     assert_eq!(eval["tolerance"], icrl_runtime::check::DEFAULT_TOLERANCE);
     assert_eq!(eval["tasks"], 20);
@@ -56,7 +66,11 @@ fn a_blessed_model_passes_and_reproduces_its_figures_exactly_here() {
     std::fs::write(&readme, "notes").unwrap();
     let (code, out) = run_check(&[dir.path(), &readme], &[]);
     assert_eq!(code, Some(0), "{out}");
-    assert!(out.contains("1 passed, 0 regressed, 0 bad input, 0 skipped") && out.contains("README.md is a file"), "{out}");
+    assert!(
+        out.contains("1 passed, 0 regressed, 0 bad input, 0 skipped")
+            && out.contains("README.md is a file"),
+        "{out}"
+    );
     let (code, _) = run_check(&[&readme], &[]);
     assert_eq!(code, Some(2), "nothing to check");
 }
@@ -66,31 +80,55 @@ fn perturb(onnx: &Path, factor: f32) {
     let mut model = tract_onnx::pb::ModelProto::decode(&std::fs::read(onnx).unwrap()[..]).unwrap();
     let graph = model.graph.as_mut().unwrap();
     let mut changed = 0;
-    for t in graph.initializer.iter_mut().filter(|t| t.name.starts_with("head") && t.data_type == 1) {
+    for t in graph.initializer.iter_mut().filter(|t| t.name.starts_with("head") && t.data_type == 1)
+    {
         if t.raw_data.is_empty() {
             t.float_data.iter_mut().for_each(|v| *v *= factor);
         } else {
-            let scaled: Vec<u8> = t.raw_data.chunks_exact(4).flat_map(|c| (f32::from_le_bytes([c[0], c[1], c[2], c[3]]) * factor).to_le_bytes()).collect();
+            let scaled: Vec<u8> = t
+                .raw_data
+                .chunks_exact(4)
+                .flat_map(|c| (f32::from_le_bytes([c[0], c[1], c[2], c[3]]) * factor).to_le_bytes())
+                .collect();
             t.raw_data = scaled;
         }
         changed += 1;
     }
-    assert!(changed > 0, "no head initializer in {}: {:?}", onnx.display(), graph.initializer.iter().map(|t| &t.name).collect::<Vec<_>>());
+    assert!(
+        changed > 0,
+        "no head initializer in {}: {:?}",
+        onnx.display(),
+        graph.initializer.iter().map(|t| &t.name).collect::<Vec<_>>()
+    );
     // Another model, not a damaged one: sealed anew, as an export would be.
-    model.metadata_props.retain(|e| e.key != icrl_env::integrity::MARKER_KEY && e.key != icrl_env::integrity::DIGEST_KEY);
+    model.metadata_props.retain(|e| {
+        e.key != icrl_env::integrity::MARKER_KEY && e.key != icrl_env::integrity::DIGEST_KEY
+    });
     std::fs::write(onnx, icrl_env::integrity::seal(&model.encode_to_vec()).unwrap()).unwrap();
 }
 
 #[test]
 fn bless_records_a_data_set_from_the_runtimes_own_outputs() {
     let dir = blessed_copy();
-    let o = Command::new(env!("CARGO_BIN_EXE_icrl-run")).args(["bless"]).arg(dir.path()).args(["--tasks", "5", "--data-set"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+        .args(["bless"])
+        .arg(dir.path())
+        .args(["--tasks", "5", "--data-set"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let set = dir.path().join("test_data_set_1");
     let files = |p: &Path| std::fs::read_dir(p).unwrap().count();
-    assert_eq!(files(&set), files(&dir.path().join("test_data_set_0")), "the same inputs and outputs");
+    assert_eq!(
+        files(&set),
+        files(&dir.path().join("test_data_set_0")),
+        "the same inputs and outputs"
+    );
     // tract reproduces its own outputs exactly, and the exporter's within 1e-4.
-    assert_eq!(icrl_runtime::regress::replay_data_set(&dir.path().join("model.onnx"), &set).unwrap(), 0.0);
+    assert_eq!(
+        icrl_runtime::regress::replay_data_set(&dir.path().join("model.onnx"), &set).unwrap(),
+        0.0
+    );
     let c = check_model(dir.path(), &CheckOptions::default());
     assert_eq!(c.status, Status::Pass, "{c:?}");
     assert_eq!(c.figures.iter().filter(|f| f.figure.starts_with("test_data_set_")).count(), 2);
@@ -100,7 +138,10 @@ fn bless_records_a_data_set_from_the_runtimes_own_outputs() {
     assert!(c.figures.iter().any(|f| f.figure == "test_data_set_1" && !f.pass), "{c:?}");
     let empty = tempfile::tempdir().unwrap();
     std::fs::copy(dir.path().join("model.onnx"), empty.path().join("model.onnx")).unwrap();
-    let err = bless(empty.path(), &BlessSpec { tasks: Some(2), data_set: true, ..Default::default() }).unwrap_err().to_string();
+    let err =
+        bless(empty.path(), &BlessSpec { tasks: Some(2), data_set: true, ..Default::default() })
+            .unwrap_err()
+            .to_string();
     assert!(err.contains("test_data_set_0"), "{err}");
     assert!(!empty.path().join("eval.json").exists(), "nothing written on an error");
 }
@@ -111,7 +152,8 @@ fn slightly_changed_weights_regress_and_the_figure_is_named() {
     perturb(&dir.path().join("model.onnx"), 1.03);
     let c = check_model(dir.path(), &CheckOptions::default());
     assert_eq!(c.status, Status::Regressed, "{c:?}");
-    let failed: Vec<&str> = c.figures.iter().filter(|f| !f.pass).map(|f| f.figure.as_str()).collect();
+    let failed: Vec<&str> =
+        c.figures.iter().filter(|f| !f.pass).map(|f| f.figure.as_str()).collect();
     assert!(failed.contains(&"test_data_set_0") && failed.contains(&"one_shot"), "{failed:?}");
     let (code, out) = run_check(&[dir.path()], &[]);
     assert_eq!(code, Some(1), "{out}");
@@ -126,7 +168,8 @@ fn slightly_changed_weights_regress_and_the_figure_is_named() {
 fn an_eval_json_edited_to_a_better_number_regresses() {
     let dir = blessed_copy();
     let path = dir.path().join("eval.json");
-    let mut eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let better = eval["rows"][0]["one_shot"]["mean"].as_f64().unwrap() * 0.9;
     eval["rows"][0]["one_shot"]["mean"] = better.into();
     std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
@@ -158,7 +201,8 @@ fn missing_truncated_or_newer_inputs_are_bad_input() {
 
     let dir = blessed_copy();
     let path = dir.path().join("eval.json");
-    let mut eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     eval["format_version"] = 99.into();
     std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
     let (code, out) = run_check(&[dir.path()], &[]);
@@ -179,7 +223,15 @@ fn the_json_output_names_every_model_and_figure() {
     let json_start = out.find('{').unwrap();
     let json_end = out.rfind('}').unwrap();
     let v: serde_json::Value = serde_json::from_str(&out[json_start..=json_end]).unwrap();
-    assert_eq!((v["passed"].as_u64(), v["regressed"].as_u64(), v["bad_input"].as_u64(), v["skipped"].as_u64()), (Some(1), Some(0), Some(1), Some(0)));
+    assert_eq!(
+        (
+            v["passed"].as_u64(),
+            v["regressed"].as_u64(),
+            v["bad_input"].as_u64(),
+            v["skipped"].as_u64()
+        ),
+        (Some(1), Some(0), Some(1), Some(0))
+    );
     let models = v["models"].as_array().unwrap();
     assert_eq!(models[0]["status"], "pass");
     assert_eq!(models[0]["kind"], "icrl-policy");

@@ -30,7 +30,8 @@ fn each_kind_refuses_the_other_kinds_file() {
     let err = MamlPolicy::load(icrl_path()).err().unwrap().to_string();
     assert!(err.contains("icrl-policy"), "{err}");
     let bytes = std::fs::read(maml_path()).unwrap();
-    let err = MamlPolicy::from_bytes(&bytes[..bytes.len() / 2], "half.onnx").err().unwrap().to_string();
+    let err =
+        MamlPolicy::from_bytes(&bytes[..bytes.len() / 2], "half.onnx").err().unwrap().to_string();
     assert!(err.contains("half.onnx"), "{err}");
 }
 
@@ -52,7 +53,10 @@ fn adaptation_lowers_the_support_loss_and_the_trial_distance() {
     assert_eq!(before, maml.meta_weights());
     agent.reset().unwrap();
     let again = evaluate_demos(&mut agent, &set.tasks, 4, &set.env, 3).unwrap();
-    assert_eq!(again, adapted, "adaptation is deterministic and starts from the meta weights each task");
+    assert_eq!(
+        again, adapted,
+        "adaptation is deterministic and starts from the meta weights each task"
+    );
 }
 
 fn icrl_run() -> Command {
@@ -61,10 +65,17 @@ fn icrl_run() -> Command {
 
 #[test]
 fn the_maml_and_compare_commands_work_and_reject_bad_arguments() {
-    let out = icrl_run().arg("maml").arg("--model").arg(maml_path()).args(["--tasks", "4", "--steps", "4", "--episodes", "2", "--json"]).output().unwrap();
+    let out = icrl_run()
+        .arg("maml")
+        .arg("--model")
+        .arg(maml_path())
+        .args(["--tasks", "4", "--steps", "4", "--episodes", "2", "--json"])
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let steps: Vec<u64> = v["by_steps"].as_array().unwrap().iter().map(|p| p["x"].as_u64().unwrap()).collect();
+    let steps: Vec<u64> =
+        v["by_steps"].as_array().unwrap().iter().map(|p| p["x"].as_u64().unwrap()).collect();
     assert_eq!(steps, vec![0, 1, 2, 4]);
 
     let dir = tempfile::tempdir().unwrap();
@@ -93,7 +104,14 @@ fn the_maml_and_compare_commands_work_and_reject_bad_arguments() {
         ("zero batch", vec!["--batch-episodes", "0"]),
         ("nan inner lr", vec!["--inner-lr", "NaN"]),
     ] {
-        let out = icrl_run().arg("maml").arg("--model").arg(maml_path()).args(["--tasks", "1"]).args(&args).output().unwrap();
+        let out = icrl_run()
+            .arg("maml")
+            .arg("--model")
+            .arg(maml_path())
+            .args(["--tasks", "1"])
+            .args(&args)
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(2), "{what}: {}", String::from_utf8_lossy(&out.stderr));
     }
     let out = icrl_run().arg("maml").arg("--model").arg(icrl_path()).output().unwrap();

@@ -15,7 +15,8 @@ use icrl_runtime::check::{check_model, CheckOptions, Status};
 
 /// The shipped model folders, one test each so that the test harness checks
 /// them in parallel (each check is one sequential closed-loop evaluation).
-const SHIPPED: [&str; 4] = ["tiny-synthetic", "tiny-omniglot", "maml-tiny-synthetic", "maml-tiny-omniglot"];
+const SHIPPED: [&str; 4] =
+    ["tiny-synthetic", "tiny-omniglot", "maml-tiny-synthetic", "maml-tiny-omniglot"];
 
 fn models_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
@@ -25,18 +26,36 @@ fn check_shipped(name: &str) {
     let dir = models_root().join(name);
     let bytes = std::fs::read(dir.join("model.onnx")).unwrap();
     assert!(
-        matches!(icrl_env::integrity::verify(&bytes), Ok(icrl_env::integrity::Integrity::Verified { .. })),
+        matches!(
+            icrl_env::integrity::verify(&bytes),
+            Ok(icrl_env::integrity::Integrity::Verified { .. })
+        ),
         "{}: a shipped model must carry a valid seal (`icrl-run seal`)",
         dir.display()
     );
     let c = check_model(&dir, &CheckOptions::default());
     for f in &c.figures {
-        eprintln!("{} {}: {:.6} now, {:.6} recorded (tolerance {:.0e})", dir.display(), f.figure, f.now, f.recorded, f.tolerance);
+        eprintln!(
+            "{} {}: {:.6} now, {:.6} recorded (tolerance {:.0e})",
+            dir.display(),
+            f.figure,
+            f.now,
+            f.recorded,
+            f.tolerance
+        );
     }
     match c.status {
         Status::Pass => {}
-        Status::Skipped => eprintln!("NOTICE: {}: {}", dir.display(), c.message.unwrap_or_default()),
-        _ => panic!("{}: {:?} {:?}\n{:#?}", dir.display(), c.status, c.message, c.figures.iter().filter(|f| !f.pass).collect::<Vec<_>>()),
+        Status::Skipped => {
+            eprintln!("NOTICE: {}: {}", dir.display(), c.message.unwrap_or_default())
+        }
+        _ => panic!(
+            "{}: {:?} {:?}\n{:#?}",
+            dir.display(),
+            c.status,
+            c.message,
+            c.figures.iter().filter(|f| !f.pass).collect::<Vec<_>>()
+        ),
     }
 }
 
@@ -51,7 +70,10 @@ fn every_model_folder_is_checked() {
     found.sort();
     let mut listed: Vec<String> = SHIPPED.iter().map(|s| s.to_string()).collect();
     listed.sort();
-    assert_eq!(found, listed, "a model folder in models/ without its test here (add it to SHIPPED and a #[test])");
+    assert_eq!(
+        found, listed,
+        "a model folder in models/ without its test here (add it to SHIPPED and a #[test])"
+    );
 }
 
 #[test]

@@ -20,20 +20,36 @@ fn demo_path() -> PathBuf {
 fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
     let bytes = std::fs::read(model_path()).unwrap();
     let err = IcrlPolicy::from_bytes(&bytes[..bytes.len() / 3], "half.onnx").err().unwrap();
-    assert!(matches!(err, Error::Damaged { .. }), "a truncated sealed file is refused by its seal: {err}");
-    assert!(err.to_string().contains("half.onnx") && err.to_string().contains("truncated"), "{err}");
+    assert!(
+        matches!(err, Error::Damaged { .. }),
+        "a truncated sealed file is refused by its seal: {err}"
+    );
+    assert!(
+        err.to_string().contains("half.onnx") && err.to_string().contains("truncated"),
+        "{err}"
+    );
     let unsealed = icrl_env::integrity::unsealed_body(&bytes).unwrap();
     let err = IcrlPolicy::from_bytes(&unsealed[..unsealed.len() / 3], "half.onnx").err().unwrap();
-    assert!(matches!(err, Error::NotOnnx { .. }), "a truncated unsealed file fails to parse: {err}");
+    assert!(
+        matches!(err, Error::NotOnnx { .. }),
+        "a truncated unsealed file fails to parse: {err}"
+    );
     assert!(err.to_string().contains("half.onnx"));
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 2] ^= 0x10;
     let err = IcrlPolicy::from_bytes(&flipped, "flipped.onnx").err().unwrap();
-    assert!(matches!(err, Error::Damaged { .. }) && err.to_string().contains("do not match the digest"), "{err}");
+    assert!(
+        matches!(err, Error::Damaged { .. }) && err.to_string().contains("do not match the digest"),
+        "{err}"
+    );
     let p = IcrlPolicy::from_bytes(unsealed, "old.onnx").unwrap();
     assert_eq!(p.info().digest, None, "an unsealed export loads, without a digest");
-    assert_eq!(IcrlPolicy::from_bytes(&bytes, "m.onnx").unwrap().info().digest.as_ref().map(String::len), Some(64));
-    let err = IcrlPolicy::from_bytes(b"definitely not protobuf \xff\xff\xff", "junk.onnx").err().unwrap();
+    assert_eq!(
+        IcrlPolicy::from_bytes(&bytes, "m.onnx").unwrap().info().digest.as_ref().map(String::len),
+        Some(64)
+    );
+    let err =
+        IcrlPolicy::from_bytes(b"definitely not protobuf \xff\xff\xff", "junk.onnx").err().unwrap();
     assert!(matches!(err, Error::NotOnnx { .. }), "{err}");
     let err = IcrlPolicy::load("/nonexistent/m.onnx").err().unwrap();
     assert!(err.to_string().contains("/nonexistent/m.onnx"));
@@ -43,11 +59,19 @@ fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
     let edit = |f: &dyn Fn(&mut tract_onnx::pb::ModelProto)| {
         let mut p = proto.clone();
         f(&mut p);
-        IcrlPolicy::from_bytes(&p.encode_to_vec(), "edited.onnx").err().map(|e| e.to_string()).unwrap_or_default()
+        IcrlPolicy::from_bytes(&p.encode_to_vec(), "edited.onnx")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
     };
     let foreign = edit(&|p| p.metadata_props.clear());
     assert!(foreign.contains("not an exported ICRL policy"), "{foreign}");
-    let newer = edit(&|p| p.metadata_props.iter_mut().filter(|e| e.key == "format_version").for_each(|e| e.value = "99".into()));
+    let newer = edit(&|p| {
+        p.metadata_props
+            .iter_mut()
+            .filter(|e| e.key == "format_version")
+            .for_each(|e| e.value = "99".into())
+    });
     assert!(newer.contains("newer"), "{newer}");
     let missing = edit(&|p| p.graph.as_mut().unwrap().input.retain(|i| i.name != "token_is_image"));
     assert!(missing.contains("token_is_image"), "{missing}");
@@ -98,7 +122,12 @@ fn a_prefilled_demonstration_equals_token_by_token_decoding() {
         let (x, y) = (a.act(&obs).unwrap(), b.act(&obs).unwrap());
         let d = (x.x - y.x).abs().max((x.y - y.y).abs()).max((x.lift - y.lift).abs());
         assert!(d < 1e-4, "step {t}: prefill {x:?} vs incremental {y:?}");
-        obs = Observation { prev_action: x, prev_pen: [x.x, x.y], prev_reward: -0.1, time: (t + 1) as f32 / 50.0 };
+        obs = Observation {
+            prev_action: x,
+            prev_pen: [x.x, x.y],
+            prev_reward: -0.1,
+            time: (t + 1) as f32 / 50.0,
+        };
     }
     assert_eq!(a.context_len(), 52 + 1 + 10);
     // Nothing about the demonstration's per-token outputs is lost: they are finite.
@@ -145,7 +174,13 @@ fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
     for (what, text) in cases {
         let f = dir.path().join("bad.json");
         std::fs::write(&f, text).unwrap();
-        let out = icrl_run().arg("--demo").arg(&f).arg("--png").arg(dir.path().join("bad.png")).output().unwrap();
+        let out = icrl_run()
+            .arg("--demo")
+            .arg(&f)
+            .arg("--png")
+            .arg(dir.path().join("bad.png"))
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(2), "{what}: {}", String::from_utf8_lossy(&out.stderr));
         assert!(!dir.path().join("bad.png").exists(), "{what}: no output on failure");
         assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"), "{what}");
@@ -153,14 +188,25 @@ fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
     // A well-formed demo whose image size is not the model's.
     let env16 = EnvConfig { image_size: 16, ..EnvConfig::default() };
     let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), 50).unwrap());
-    let s = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::Finite(1), 0, Default::default()).unwrap();
+    let s = icrl_env::TaskSampler::new(
+        corpus,
+        icrl_env::Split::Test,
+        icrl_env::PoolSize::Finite(1),
+        0,
+        Default::default(),
+    )
+    .unwrap();
     let t = s.pool().unwrap()[0].clone();
     let small = DemoFile::from_tasks(&[t.clone(), t], &env16, 0, "16 px".into()).unwrap();
     let f = dir.path().join("small.json");
     std::fs::write(&f, small.to_json()).unwrap();
     let out = icrl_run().arg("--demo").arg(&f).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("image size"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("image size"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
     let out = icrl_run().args(["info", "/nonexistent.onnx"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
@@ -173,22 +219,36 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
     // Copy is within 0.007 of the expert, so the model's distance to copy's
     // actions must be close to its one-shot distance to the expert's.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let spec = icrl_runtime::EvalSpec { n: Some(icrl_env::PoolSize::Finite(8)), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5) };
-    let one = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
+    let spec = icrl_runtime::EvalSpec {
+        n: Some(icrl_env::PoolSize::Finite(8)),
+        ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
+    };
+    let one =
+        icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
     let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
     let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, vec!["copy", "F-PS"]);
     assert!((c[0].1.mean - one.mean).abs() < 0.02, "to copy {} vs one-shot {}", c[0].1, one);
-    assert!(c[1].1.mean > c[0].1.mean, "the N = all model is closer to copy than to an 8-task posterior");
+    assert!(
+        c[1].1.mean > c[0].1.mean,
+        "the N = all model is closer to copy than to an 8-task posterior"
+    );
 }
 
 #[test]
 fn the_gallery_shows_every_model_on_the_same_tasks() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
-    let models = vec![("a".to_string(), IcrlPolicy::load(&shipped).unwrap()), ("b".to_string(), IcrlPolicy::load(&shipped).unwrap())];
+    let models = vec![
+        ("a".to_string(), IcrlPolicy::load(&shipped).unwrap()),
+        ("b".to_string(), IcrlPolicy::load(&shipped).unwrap()),
+    ];
     let spec = icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 2, 5);
     let (g, pic) = icrl_runtime::gallery::gallery(&models, &spec, 64).unwrap();
-    assert_eq!(pic.dimensions(), (4 * 64, 24 + 2 * (64 + 24)), "demonstration, goal and a column per model; a row per task");
+    assert_eq!(
+        pic.dimensions(),
+        (4 * 64, 24 + 2 * (64 + 24)),
+        "demonstration, goal and a column per model; a row per task"
+    );
     assert_eq!(g.models, ["a", "b"]);
     assert_eq!(g.distances.len(), 2);
     // The same model on the same tasks writes the same character, and each cell is its demo rollout.
@@ -198,8 +258,16 @@ fn the_gallery_shows_every_model_on_the_same_tasks() {
     }
     let err = icrl_runtime::gallery::gallery(&[], &spec, 64).err().unwrap().to_string();
     assert!(err.contains("at least one model"), "{err}");
-    assert_eq!(icrl_runtime::gallery::default_label(Path::new("runs/sweeps/x/data.n=16,seed=0/checkpoints/step_002000/model.onnx")), "data.n=16,seed=0");
-    assert_eq!(icrl_runtime::gallery::default_label(Path::new("models/tiny-synthetic/model.onnx")), "tiny-synthetic");
+    assert_eq!(
+        icrl_runtime::gallery::default_label(Path::new(
+            "runs/sweeps/x/data.n=16,seed=0/checkpoints/step_002000/model.onnx"
+        )),
+        "data.n=16,seed=0"
+    );
+    assert_eq!(
+        icrl_runtime::gallery::default_label(Path::new("models/tiny-synthetic/model.onnx")),
+        "tiny-synthetic"
+    );
     // The command line writes the PNG and refuses a label count that does not match.
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("g.png");
@@ -226,13 +294,19 @@ fn a_blanked_goal_image_is_an_extra_row_that_changes_what_the_model_reads() {
     // model: its figures move (the shipped models barely read the image:
     // docs/RESULTS.md, so by little), while staying a valid evaluation.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let spec = icrl_runtime::EvalSpec { blank_goal: Some(icrl_env::GoalBlanking::All), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 16, 5) };
+    let spec = icrl_runtime::EvalSpec {
+        blank_goal: Some(icrl_env::GoalBlanking::All),
+        ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 16, 5)
+    };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
     assert_eq!(rows.len(), 2);
     assert!(rows[1].policy.ends_with("(goal image blanked: all)"), "{}", rows[1].policy);
     let (seen, blind) = (rows[0].one_shot.unwrap(), rows[1].one_shot.unwrap());
     assert_ne!(seen.mean, blind.mean, "the blank image must reach the model");
-    assert!(blind.mean > 0.0 && blind.mean < 0.2, "one-shot without images {blind} (with them {seen})");
+    assert!(
+        blind.mean > 0.0 && blind.mean < 0.2,
+        "one-shot without images {blind} (with them {seen})"
+    );
 }
 
 #[test]
@@ -241,14 +315,26 @@ fn the_drawing_order_oracles_are_extra_rows_on_the_same_tasks() {
     // under `transfer` (it copies the wrong character), and searching by
     // reward beats the median; the model's own row is unchanged.
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let plain = icrl_runtime::EvalSpec { pairing: Some(icrl_env::Pairing::Transfer), ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5) };
+    let plain = icrl_runtime::EvalSpec {
+        pairing: Some(icrl_env::Pairing::Transfer),
+        ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
+    };
     let spec = icrl_runtime::EvalSpec { oracles: true, ..plain.clone() };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
     let names: Vec<&str> = rows.iter().map(|r| r.policy.as_str()).collect();
-    assert_eq!(names[1..], ["order-blind", "order-mean", "order-demo", "order-search", "order-canonical"]);
+    assert_eq!(
+        names[1..],
+        ["order-blind", "order-mean", "order-demo", "order-search", "order-canonical"]
+    );
     assert_eq!(rows[0], icrl_runtime::evaluate_policy(&policy, &plain, false).unwrap().rows[0]);
     let one = |i: usize| rows[i].one_shot.unwrap().mean;
-    assert!(one(1) < one(0) && one(4) < one(1), "model {} blind {} search {}", one(0), one(1), one(4));
+    assert!(
+        one(1) < one(0) && one(4) < one(1),
+        "model {} blind {} search {}",
+        one(0),
+        one(1),
+        one(4)
+    );
 }
 
 #[test]
@@ -258,14 +344,31 @@ fn an_augmentation_override_redraws_the_held_out_tasks_only() {
     // and the report says so; the training split keeps the trained pool.
     use icrl_env::{AugmentConfig, Dynamics, Split};
     let policy = IcrlPolicy::load(model_path()).unwrap();
-    let none = |split| icrl_runtime::EvalSpec { augment: Some(AugmentConfig::none()), n: Some(icrl_env::PoolSize::Finite(8)), ..icrl_runtime::EvalSpec::new(split, 6, 5) };
+    let none = |split| icrl_runtime::EvalSpec {
+        augment: Some(AugmentConfig::none()),
+        n: Some(icrl_env::PoolSize::Finite(8)),
+        ..icrl_runtime::EvalSpec::new(split, 6, 5)
+    };
     let held_out = icrl_runtime::eval::task_set(policy.info(), &none(Split::Test)).unwrap();
-    assert!(held_out.tasks.iter().flatten().all(|t| t.dynamics == Dynamics::default()), "every held-out task drawn without augmentations");
+    assert!(
+        held_out.tasks.iter().flatten().all(|t| t.dynamics == Dynamics::default()),
+        "every held-out task drawn without augmentations"
+    );
     assert_eq!(held_out.env.augment, AugmentConfig::none());
-    let trained = icrl_runtime::eval::task_set(policy.info(), &icrl_runtime::EvalSpec { augment: None, ..none(Split::Test) }).unwrap();
-    assert!(trained.tasks.iter().flatten().any(|t| t.dynamics != Dynamics::default()), "by default the model's own augmentations");
+    let trained = icrl_runtime::eval::task_set(
+        policy.info(),
+        &icrl_runtime::EvalSpec { augment: None, ..none(Split::Test) },
+    )
+    .unwrap();
+    assert!(
+        trained.tasks.iter().flatten().any(|t| t.dynamics != Dynamics::default()),
+        "by default the model's own augmentations"
+    );
     let train = icrl_runtime::eval::task_set(policy.info(), &none(Split::Train)).unwrap();
-    assert!(train.tasks.iter().flatten().all(|t| t.dynamics != Dynamics::default()), "the training pool keeps its dynamics");
+    assert!(
+        train.tasks.iter().flatten().all(|t| t.dynamics != Dynamics::default()),
+        "the training pool keeps its dynamics"
+    );
     assert_eq!(train.env.augment, AugmentConfig::default());
     let report = icrl_runtime::evaluate_policy(&policy, &none(Split::Test), false).unwrap();
     assert_eq!(report.augment, AugmentConfig::none());

@@ -68,7 +68,12 @@ impl Error {
 
     /// Whether the error is the user's input (exit code 2) rather than a failure.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Error::Sweep { .. } | Error::BadSummary { .. } | Error::Trainer(icrl_trainer::Error::Config(_)))
+        matches!(
+            self,
+            Error::Sweep { .. }
+                | Error::BadSummary { .. }
+                | Error::Trainer(icrl_trainer::Error::Config(_))
+        )
     }
 }
 

@@ -78,7 +78,10 @@ fn cores() -> usize {
 /// Runs every unfinished point of `plan`.
 pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
     if opts.jobs == 0 {
-        return Err(Error::Sweep { file: plan.file.display().to_string(), reason: "--jobs must be at least 1".into() });
+        return Err(Error::Sweep {
+            file: plan.file.display().to_string(),
+            reason: "--jobs must be at least 1".into(),
+        });
     }
     let threads = opts.threads.unwrap_or_else(|| (cores() / opts.jobs).max(1));
     // Every summary is checked before anything runs: a bad one stops the run.
@@ -91,7 +94,11 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
         }
     }
     let terminal = std::io::stderr().is_terminal();
-    let multi = MultiProgress::with_draw_target(if terminal { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
+    let multi = MultiProgress::with_draw_target(if terminal {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    });
     let say = |m: &MultiProgress, text: String| {
         if terminal {
             let _ = m.println(text);
@@ -113,11 +120,17 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
     // The sweep's bar counts steps, so that its ETA moves before a point ends.
     let total_steps: u64 = queue.iter().map(|&i| plan.points[i].config.steps as u64).sum();
     let overall = multi.add(ProgressBar::new(total_steps));
-    overall.set_style(ProgressStyle::with_template("sweep {bar:30} {msg} [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    overall.set_style(
+        ProgressStyle::with_template("sweep {bar:30} {msg} [{elapsed_precise} < {eta_precise}]")
+            .expect("valid template"),
+    );
     let to_run = queue.len();
     let (mut ended, mut ended_steps) = (0usize, 0u64);
     let mut last_status = Instant::now();
-    let point_style = ProgressStyle::with_template("{prefix:>32} {bar:25} {pos}/{len} steps {msg} [{per_sec}, {eta}]").expect("valid template");
+    let point_style = ProgressStyle::with_template(
+        "{prefix:>32} {bar:25} {pos}/{len} steps {msg} [{per_sec}, {eta}]",
+    )
+    .expect("valid template");
 
     let mut running: Vec<Running> = Vec::new();
     while !queue.is_empty() || !running.is_empty() {
@@ -136,13 +149,26 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
         if !terminal && last_status.elapsed() >= STATUS_EVERY {
             last_status = Instant::now();
             for r in &running {
-                eprintln!("  {}: {}/{} steps, {:.1} steps/s", plan.points[r.point].id, r.bar.position(), r.bar.length().unwrap_or(0), r.bar.per_sec());
+                eprintln!(
+                    "  {}: {}/{} steps, {:.1} steps/s",
+                    plan.points[r.point].id,
+                    r.bar.position(),
+                    r.bar.length().unwrap_or(0),
+                    r.bar.per_sec()
+                );
             }
-            eprintln!("  sweep: {ended}/{to_run} points, {}/{total_steps} steps, ETA {}", overall.position(), eta_text(overall.eta()));
+            eprintln!(
+                "  sweep: {ended}/{to_run} points, {}/{total_steps} steps, ETA {}",
+                overall.position(),
+                eta_text(overall.eta())
+            );
         }
         let mut i = 0;
         while i < running.len() {
-            let status = running[i].child.try_wait().map_err(|e| Error::Scheduler(format!("waiting for a point: {e}")))?;
+            let status = running[i]
+                .child
+                .try_wait()
+                .map_err(|e| Error::Scheduler(format!("waiting for a point: {e}")))?;
             let Some(status) = status else {
                 i += 1;
                 continue;
@@ -160,7 +186,9 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
                 Some(0) => {
                     let line = match summary::read(plan, p) {
                         Ok(Some(s)) if s.status == Status::Done => {
-                            let fig = s.evals.first().map_or(String::new(), |e| format!(": {} one-shot {}", e.split, e.one_shot));
+                            let fig = s.evals.first().map_or(String::new(), |e| {
+                                format!(": {} one-shot {}", e.split, e.one_shot)
+                            });
                             format!("done {} {}{fig} ({secs:.0} s)", p.index, p.id)
                         }
                         _ => format!("done {} {} ({secs:.0} s)", p.index, p.id),
@@ -190,13 +218,26 @@ pub fn run_all(plan: &Plan, opts: &LocalOptions) -> Result<RunReport> {
 }
 
 /// The failure's message; a failed summary is written unless the child wrote one.
-fn record_failure(plan: &Plan, p: &Point, threads: usize, code: Option<i32>, tail: &[String]) -> String {
-    let last = tail.iter().rev().find(|l| l.starts_with("error")).or(tail.last()).cloned().unwrap_or_default();
+fn record_failure(
+    plan: &Plan,
+    p: &Point,
+    threads: usize,
+    code: Option<i32>,
+    tail: &[String],
+) -> String {
+    let last = tail
+        .iter()
+        .rev()
+        .find(|l| l.starts_with("error"))
+        .or(tail.last())
+        .cloned()
+        .unwrap_or_default();
     match summary::read(plan, p) {
         Ok(Some(s)) if s.status == Status::Failed => s.error.unwrap_or(last),
         Ok(Some(_)) => last,
         _ => {
-            let how = code.map_or("was killed by a signal".to_string(), |c| format!("exited with {c}"));
+            let how =
+                code.map_or("was killed by a signal".to_string(), |c| format!("exited with {c}"));
             let error = format!("the point's process {how}; last output: {}", tail.join(" | "));
             let s = failed_summary(plan, p, threads, &error);
             if let Err(e) = summary::write(plan, p, &s) {
@@ -212,13 +253,23 @@ fn spawn(plan: &Plan, p: &Point, threads: usize, exe: &Path, bar: ProgressBar) -
     if let Some(dir) = log_path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| Error::io(&log_path, e))?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
     let mut child = Command::new(exe)
         .arg("run")
         .arg(&plan.file)
         .arg("--root")
         .arg(&plan.root)
-        .args(["--index", &p.index.to_string(), "--threads", &threads.to_string(), "--progress-lines"])
+        .args([
+            "--index",
+            &p.index.to_string(),
+            "--threads",
+            &threads.to_string(),
+            "--progress-lines",
+        ])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())

@@ -20,7 +20,9 @@ pub struct PointLock {
 }
 
 fn host() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_else(|_| "unknown host".into())
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown host".into())
 }
 
 impl PointLock {
@@ -29,19 +31,34 @@ impl PointLock {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
-        let mut file = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(|e| Error::io(path, e))?;
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
         match file.try_lock() {
             Ok(()) => {}
             Err(TryLockError::WouldBlock) => {
                 let mut holder = String::new();
                 let _ = file.read_to_string(&mut holder);
-                let holder = if holder.trim().is_empty() { "holder unknown".to_string() } else { holder.trim().to_string() };
+                let holder = if holder.trim().is_empty() {
+                    "holder unknown".to_string()
+                } else {
+                    holder.trim().to_string()
+                };
                 return Err(Error::Busy { id: id.to_string(), holder });
             }
-            Err(TryLockError::Error(e)) => return Err(Error::io(path, format!("cannot lock: {e}"))),
+            Err(TryLockError::Error(e)) => {
+                return Err(Error::io(path, format!("cannot lock: {e}")))
+            }
         }
         let me = format!("pid {} on {}", std::process::id(), host());
-        file.set_len(0).and_then(|_| file.rewind()).and_then(|_| file.write_all(me.as_bytes())).map_err(|e| Error::io(path, e))?;
+        file.set_len(0)
+            .and_then(|_| file.rewind())
+            .and_then(|_| file.write_all(me.as_bytes()))
+            .map_err(|e| Error::io(path, e))?;
         Ok(PointLock { file, path: path.to_path_buf() })
     }
 
@@ -68,7 +85,11 @@ mod tests {
         let path = dir.path().join("runs/p.lock");
         let first = PointLock::acquire(&path, "p").unwrap();
         let err = PointLock::acquire(&path, "p").unwrap_err().to_string();
-        assert!(err.contains("point p is being run by another process") && err.contains(&format!("pid {}", std::process::id())), "{err}");
+        assert!(
+            err.contains("point p is being run by another process")
+                && err.contains(&format!("pid {}", std::process::id())),
+            "{err}"
+        );
         assert_eq!(first.path(), path);
         drop(first);
         PointLock::acquire(&path, "p").unwrap();

@@ -58,14 +58,19 @@ fn value_label(v: &toml::Value) -> std::result::Result<String, String> {
         toml::Value::Integer(i) => i.to_string(),
         toml::Value::Float(f) => f.to_string(),
         toml::Value::Boolean(b) => b.to_string(),
-        toml::Value::Array(a) => a.iter().map(value_label).collect::<std::result::Result<Vec<_>, _>>()?.join("_"),
+        toml::Value::Array(a) => {
+            a.iter().map(value_label).collect::<std::result::Result<Vec<_>, _>>()?.join("_")
+        }
         other => return Err(format!("{other} is not a number, string, boolean or array of them")),
     })
 }
 
 /// Keeps an id usable as a file name on every system.
 fn file_safe(label: &str) -> String {
-    label.chars().map(|c| if c.is_ascii_alphanumeric() || "._+-".contains(c) { c } else { '_' }).collect()
+    label
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || "._+-".contains(c) { c } else { '_' })
+        .collect()
 }
 
 fn pair_id(key: &str, v: &toml::Value) -> std::result::Result<(String, String), String> {
@@ -104,7 +109,12 @@ impl Plan {
     }
 
     /// [`Plan::expand`], checking the data folder or not.
-    fn expand_checking(sweep: SweepFile, file: &Path, root: &Path, data: DataFolder) -> Result<Plan> {
+    fn expand_checking(
+        sweep: SweepFile,
+        file: &Path,
+        root: &Path,
+        data: DataFolder,
+    ) -> Result<Plan> {
         let origin = file.display().to_string();
         let bad = |reason: String| Error::Sweep { file: origin.clone(), reason };
         let base = match &sweep.base {
@@ -115,7 +125,9 @@ impl Plan {
         // wrong type is named with where it is written; whether the values fit
         // together is judged per point below.
         let single = |key: &str, v: &toml::Value, place: &str| {
-            base.with_overrides_unvalidated(&[override_arg(key, v)]).map(|_| ()).map_err(|e| bad(format!("{place} {key} = {v}: {e}")))
+            base.with_overrides_unvalidated(&[override_arg(key, v)])
+                .map(|_| ())
+                .map_err(|e| bad(format!("{place} {key} = {v}: {e}")))
         };
         for (k, v) in &sweep.set {
             single(k, v, "[set]")?;
@@ -135,7 +147,12 @@ impl Plan {
         // The grid's combinations, first axis outermost.
         let mut combos: Vec<Vec<(String, toml::Value)>> = vec![Vec::new()];
         for (key, values) in &sweep.grid {
-            combos = combos.into_iter().flat_map(|c| values.iter().map(move |v| [c.clone(), vec![(key.clone(), v.clone())]].concat())).collect();
+            combos = combos
+                .into_iter()
+                .flat_map(|c| {
+                    values.iter().map(move |v| [c.clone(), vec![(key.clone(), v.clone())]].concat())
+                })
+                .collect();
         }
         let listed: Vec<(String, Overrides)> = sweep
             .points
@@ -143,24 +160,45 @@ impl Plan {
             .enumerate()
             .map(|(i, p)| {
                 let id = match &p.id {
-                    Some(id) if !id.is_empty() && file_safe(id) == *id && !id.starts_with('.') => id.clone(),
-                    Some(id) => return Err(bad(format!("[[point]] {}: id {id:?} must be letters, digits, '.', '_', '+' or '-'", i + 1))),
+                    Some(id) if !id.is_empty() && file_safe(id) == *id && !id.starts_with('.') => {
+                        id.clone()
+                    }
+                    Some(id) => {
+                        return Err(bad(format!(
+                            "[[point]] {}: id {id:?} must be letters, digits, '.', '_', '+' or '-'",
+                            i + 1
+                        )))
+                    }
                     None if p.set.is_empty() => "base".to_string(),
-                    None => p.set.iter().map(|(k, v)| pair_id(k, v).map(|(id, _)| id)).collect::<std::result::Result<Vec<_>, _>>().map_err(bad)?.join(","),
+                    None => p
+                        .set
+                        .iter()
+                        .map(|(k, v)| pair_id(k, v).map(|(id, _)| id))
+                        .collect::<std::result::Result<Vec<_>, _>>()
+                        .map_err(bad)?
+                        .join(","),
                 };
                 Ok((id, p.set.clone()))
             })
             .collect::<Result<_>>()?;
         // (listed point, grid combination) per point; a listed point in extend mode has no grid coordinates.
         let mut shapes: Vec<(Option<&(String, Overrides)>, &[(String, toml::Value)])> = Vec::new();
-        let grid: Vec<&[(String, toml::Value)]> = if sweep.grid.is_empty() { Vec::new() } else { combos.iter().map(Vec::as_slice).collect() };
+        let grid: Vec<&[(String, toml::Value)]> = if sweep.grid.is_empty() {
+            Vec::new()
+        } else {
+            combos.iter().map(Vec::as_slice).collect()
+        };
         match sweep.points_mode {
             PointsMode::Extend => {
                 shapes.extend(grid.iter().map(|c| (None, *c)));
                 shapes.extend(listed.iter().map(|l| (Some(l), &[][..])));
             }
-            PointsMode::Cross if listed.is_empty() => shapes.extend(grid.iter().map(|c| (None, *c))),
-            PointsMode::Cross if grid.is_empty() => shapes.extend(listed.iter().map(|l| (Some(l), &[][..]))),
+            PointsMode::Cross if listed.is_empty() => {
+                shapes.extend(grid.iter().map(|c| (None, *c)))
+            }
+            PointsMode::Cross if grid.is_empty() => {
+                shapes.extend(listed.iter().map(|l| (Some(l), &[][..])))
+            }
             PointsMode::Cross => {
                 for l in &listed {
                     shapes.extend(grid.iter().map(|c| (Some(l), *c)));
@@ -192,11 +230,13 @@ impl Plan {
             let args: Vec<String> = overrides.iter().map(|(k, v)| override_arg(k, v)).collect();
             let config = base
                 .with_overrides_unvalidated(&args)
-                .and_then(|c| match data {
-                    DataFolder::Required => c.validate(),
-                    DataFolder::NotNeeded => c.validate_settings(),
-                }
-                .map(|()| c))
+                .and_then(|c| {
+                    match data {
+                        DataFolder::Required => c.validate(),
+                        DataFolder::NotNeeded => c.validate_settings(),
+                    }
+                    .map(|()| c)
+                })
                 .map_err(|e| bad(format!("point {index} ({id}): {e}")))?;
             if config.kind != ModelKind::Icrl {
                 return Err(bad(format!("point {index} ({id}): kind = maml; a sweep evaluates ICRL policies (MAML: icrl-run maml)")));
@@ -211,7 +251,11 @@ impl Plan {
         if self.points.len() > self.sweep.max_points && !yes {
             return Err(Error::Sweep {
                 file: self.file.display().to_string(),
-                reason: format!("{} points is more than max_points = {}: pass --yes to run them all", self.points.len(), self.sweep.max_points),
+                reason: format!(
+                    "{} points is more than max_points = {}: pass --yes to run them all",
+                    self.points.len(),
+                    self.sweep.max_points
+                ),
             });
         }
         Ok(())
@@ -221,7 +265,10 @@ impl Plan {
     pub fn point(&self, index: usize) -> Result<&Point> {
         self.points.get(index).ok_or_else(|| Error::Sweep {
             file: self.file.display().to_string(),
-            reason: format!("there is no point {index}: the sweep has points 0..{}", self.points.len().saturating_sub(1)),
+            reason: format!(
+                "there is no point {index}: the sweep has points 0..{}",
+                self.points.len().saturating_sub(1)
+            ),
         })
     }
 
@@ -263,16 +310,31 @@ mod tests {
 
     #[test]
     fn reading_results_needs_no_data_folder() {
-        let sweep = |extra: &str| format!("name = \"t\"\n[set]\n\"data.corpus.source\" = \"omniglot\"\n\"data.corpus.omniglot_dir\" = \"/nonexistent/omniglot\"\n{extra}[grid]\nseed = [0]\n");
+        let sweep = |extra: &str| {
+            format!("name = \"t\"\n[set]\n\"data.corpus.source\" = \"omniglot\"\n\"data.corpus.omniglot_dir\" = \"/nonexistent/omniglot\"\n{extra}[grid]\nseed = [0]\n")
+        };
         let text = sweep("");
         let text = text.as_str();
         let err = plan(text).unwrap_err().to_string();
         assert!(err.contains("/nonexistent/omniglot"), "{err}");
-        let p = Plan::expand_checking(SweepFile::parse(text, "t.toml").unwrap(), Path::new("t.toml"), Path::new("."), DataFolder::NotNeeded).unwrap();
+        let p = Plan::expand_checking(
+            SweepFile::parse(text, "t.toml").unwrap(),
+            Path::new("t.toml"),
+            Path::new("."),
+            DataFolder::NotNeeded,
+        )
+        .unwrap();
         assert_eq!(p.points.len(), 1);
         // Settings are still judged.
         let bad = sweep("\"model.n_embd\" = 65\n");
-        let err = Plan::expand_checking(SweepFile::parse(&bad, "t.toml").unwrap(), Path::new("t.toml"), Path::new("."), DataFolder::NotNeeded).unwrap_err().to_string();
+        let err = Plan::expand_checking(
+            SweepFile::parse(&bad, "t.toml").unwrap(),
+            Path::new("t.toml"),
+            Path::new("."),
+            DataFolder::NotNeeded,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("not divisible"), "{err}");
     }
 
@@ -280,13 +342,26 @@ mod tests {
     fn the_grid_expands_in_product_order_with_stable_ids() {
         let p = plan("name = \"t\"\n[set]\nsteps = 10\n[grid]\n\"data.n\" = [16, \"all\"]\nseed = [0, 1, 2]\n").unwrap();
         let ids: Vec<&str> = p.points.iter().map(|p| p.id.as_str()).collect();
-        assert_eq!(ids, ["data.n=16,seed=0", "data.n=16,seed=1", "data.n=16,seed=2", "data.n=all,seed=0", "data.n=all,seed=1", "data.n=all,seed=2"]);
+        assert_eq!(
+            ids,
+            [
+                "data.n=16,seed=0",
+                "data.n=16,seed=1",
+                "data.n=16,seed=2",
+                "data.n=all,seed=0",
+                "data.n=all,seed=1",
+                "data.n=all,seed=2"
+            ]
+        );
         assert!(p.points.iter().enumerate().all(|(i, q)| q.index == i));
         assert_eq!(p.points[4].config.seed, 1);
         assert_eq!(p.points[4].config.data.n, icrl_env::PoolSize::All);
         assert_eq!(p.points[0].config.data.n, icrl_env::PoolSize::Finite(16));
         assert!(p.points.iter().all(|q| q.config.steps == 10));
-        assert_eq!(p.points[1].coords, [("data.n".to_string(), "16".to_string()), ("seed".to_string(), "1".to_string())]);
+        assert_eq!(
+            p.points[1].coords,
+            [("data.n".to_string(), "16".to_string()), ("seed".to_string(), "1".to_string())]
+        );
         assert_eq!(p.plot_axes(), ["data.n"]);
         // The same file gives the same plan.
         let again = plan("name = \"t\"\n[set]\nsteps = 10\n[grid]\n\"data.n\" = [16, \"all\"]\nseed = [0, 1, 2]\n").unwrap();
@@ -305,7 +380,17 @@ mod tests {
         assert_eq!(p.points[4].config.model.n_layer, 1);
         let crossed = plan(&text.replace("[grid]", "points_mode = \"cross\"\n[grid]")).unwrap();
         let ids: Vec<&str> = crossed.points.iter().map(|p| p.id.as_str()).collect();
-        assert_eq!(ids, ["base,seed=0", "base,seed=1", "no-rotation,seed=0", "no-rotation,seed=1", "model.n_layer=1,seed=0", "model.n_layer=1,seed=1"]);
+        assert_eq!(
+            ids,
+            [
+                "base,seed=0",
+                "base,seed=1",
+                "no-rotation,seed=0",
+                "no-rotation,seed=1",
+                "model.n_layer=1,seed=0",
+                "model.n_layer=1,seed=1"
+            ]
+        );
         assert_eq!(crossed.points[3].config.seed, 1);
         assert_eq!(crossed.points[3].config.data.env.augment.rotation_deg, 0.0);
         assert_eq!(crossed.plot_axes(), ["point"]);
@@ -327,10 +412,15 @@ mod tests {
         let e = err("name = \"t\"\n[set]\n\"model.n_embd\" = \"wide\"\n[grid]\nseed = [0]\n");
         assert!(e.contains("[set] model.n_embd") && e.contains("invalid type"), "{e}");
         // Values valid only together pass.
-        plan("name = \"t\"\n[[point]]\nset = { \"optim.lr\" = 1e6, \"optim.min_lr\" = 1e6 }\n").unwrap();
+        plan("name = \"t\"\n[[point]]\nset = { \"optim.lr\" = 1e6, \"optim.min_lr\" = 1e6 }\n")
+            .unwrap();
         // Each value is fine alone, the combination is not.
-        let e = err("name = \"t\"\n[grid]\n\"model.n_embd\" = [64, 48]\n\"model.n_head\" = [4, 32]\n");
-        assert!(e.contains("point 3 (model.n_embd=48,model.n_head=32)") && e.contains("divisible"), "{e}");
+        let e =
+            err("name = \"t\"\n[grid]\n\"model.n_embd\" = [64, 48]\n\"model.n_head\" = [4, 32]\n");
+        assert!(
+            e.contains("point 3 (model.n_embd=48,model.n_head=32)") && e.contains("divisible"),
+            "{e}"
+        );
         let e = err("name = \"t\"\n[[point]]\nid = \"a\"\n[[point]]\nid = \"a\"\n");
         assert!(e.contains("same id a"), "{e}");
         let e = err("name = \"t\"\n[grid]\nseed = [1, 1]\n");

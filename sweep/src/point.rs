@@ -8,8 +8,8 @@ use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use icrl_runtime::eval::closeness;
 use icrl_env::Split;
+use icrl_runtime::eval::closeness;
 use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
 use icrl_trainer::train::{latest_checkpoint, train, StepCallback, TrainOptions};
 
@@ -70,7 +70,12 @@ pub fn run_point(plan: &Plan, index: usize, opts: &PointOptions) -> Result<Outco
         return Ok(Outcome::AlreadyDone);
     }
     let result = std::panic::catch_unwind(AssertUnwindSafe(|| train_and_evaluate(plan, p, opts)))
-        .unwrap_or_else(|panic| Err(Error::Point { id: p.id.clone(), reason: format!("panicked: {}", panic_message(&panic)) }));
+        .unwrap_or_else(|panic| {
+            Err(Error::Point {
+                id: p.id.clone(),
+                reason: format!("panicked: {}", panic_message(&panic)),
+            })
+        });
     match result {
         Ok(s) => {
             summary::write(plan, p, &s)?;
@@ -120,7 +125,11 @@ pub fn failed_summary(plan: &Plan, p: &Point, threads: usize, error: &str) -> Po
 }
 
 fn panic_message(panic: &Box<dyn std::any::Any + Send>) -> String {
-    panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "no message".into())
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into())
 }
 
 /// Prints a machine-readable line for the parent process.
@@ -151,7 +160,12 @@ fn train_and_evaluate(plan: &Plan, p: &Point, opts: &PointOptions) -> Result<Poi
         Some(l) if l.step >= cfg.steps => l.dir.join("model.onnx"),
         _ => {
             let on_step = (opts.progress == Progress::Lines).then(progress_lines);
-            let topts = TrainOptions { resume: resumed_from.is_some(), progress: opts.progress == Progress::Bar, on_step, ..Default::default() };
+            let topts = TrainOptions {
+                resume: resumed_from.is_some(),
+                progress: opts.progress == Progress::Bar,
+                on_step,
+                ..Default::default()
+            };
             train(&cfg, &run, &topts)?.onnx
         }
     };
@@ -181,14 +195,23 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for &split in &e.splits {
         for &pairing in &e.pairings {
-            let spec = EvalSpec { pairing: Some(pairing), blank_goal: e.blank_goal, augment: e.augment.clone(), oracles: e.oracles, ..EvalSpec::new(split, e.tasks, e.seed) };
+            let spec = EvalSpec {
+                pairing: Some(pairing),
+                blank_goal: e.blank_goal,
+                augment: e.augment.clone(),
+                oracles: e.oracles,
+                ..EvalSpec::new(split, e.tasks, e.seed)
+            };
             let report = evaluate_policy(&policy, &spec, true)?;
             // With blanking, the blanked row (second) is the model's figure.
             let (model, refs) = match e.blank_goal {
                 None => (&report.rows[0], &report.rows[1..]),
                 Some(_) => (&report.rows[1], &report.rows[2..]),
             };
-            let missing = || Error::Point { id: onnx.display().to_string(), reason: "the evaluation produced no figure".into() };
+            let missing = || Error::Point {
+                id: onnx.display().to_string(),
+                reason: "the evaluation produced no figure".into(),
+            };
             let near = if e.closeness { closeness(&policy, &spec)? } else { Vec::new() };
             let find = |name: &str| near.iter().find(|(n, _)| n == name).map(|(_, i)| *i);
             out.push(Evaluation {
@@ -199,7 +222,14 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 zero_shot: model.zero_shot.ok_or_else(missing)?,
                 one_shot: model.one_shot.ok_or_else(missing)?,
                 one_shot_by_step: model.one_shot_by_step.clone(),
-                references: refs.iter().map(|r| Reference { policy: r.policy.clone(), zero_shot: r.zero_shot, one_shot: r.one_shot }).collect(),
+                references: refs
+                    .iter()
+                    .map(|r| Reference {
+                        policy: r.policy.clone(),
+                        zero_shot: r.zero_shot,
+                        one_shot: r.one_shot,
+                    })
+                    .collect(),
                 closeness_fps: find("F-PS"),
                 closeness_copy: find("copy"),
                 one_shot_success: model.one_shot_success.clone(),

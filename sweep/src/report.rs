@@ -125,7 +125,13 @@ pub struct Report {
 /// The finished points' summaries, in plan order.
 pub type Finished = Vec<(usize, PointSummary)>;
 
-fn empty_row(index: usize, id: &str, status: &str, coords: &[(String, String)], error: Option<String>) -> Row {
+fn empty_row(
+    index: usize,
+    id: &str,
+    status: &str,
+    coords: &[(String, String)],
+    error: Option<String>,
+) -> Row {
     Row {
         index,
         id: id.to_string(),
@@ -204,7 +210,16 @@ pub fn build(plan: &Plan) -> Result<(Report, Finished)> {
         }
     }
     let groups = groups(&rows);
-    let report = Report { sweep: plan.sweep.name.clone(), file: plan.file.display().to_string(), points: plan.points.len(), done: finished.len(), failed, missing, rows, groups };
+    let report = Report {
+        sweep: plan.sweep.name.clone(),
+        file: plan.file.display().to_string(),
+        points: plan.points.len(),
+        done: finished.len(),
+        failed,
+        missing,
+        rows,
+        groups,
+    };
     Ok((report, finished))
 }
 
@@ -234,12 +249,21 @@ pub fn groups(rows: &[Row]) -> Vec<Group> {
     }
     keys.into_iter()
         .map(|(coords, split, pairing)| {
-            let members: Vec<&Row> = rows.iter().filter(|r| r.split == Some(split) && r.pairing == Some(pairing) && without_seed(&r.coords) == coords).collect();
+            let members: Vec<&Row> = rows
+                .iter()
+                .filter(|r| {
+                    r.split == Some(split)
+                        && r.pairing == Some(pairing)
+                        && without_seed(&r.coords) == coords
+                })
+                .collect();
             let mean_of = |f: fn(&Row) -> Option<f64>| stat(&members, f).map(|s| s.mean);
             Group {
                 points: members.iter().map(|r| r.id.clone()).collect(),
-                one_shot: stat(&members, |r| r.one_shot).expect("finished rows have one-shot figures"),
-                zero_shot: stat(&members, |r| r.zero_shot).expect("finished rows have zero-shot figures"),
+                one_shot: stat(&members, |r| r.one_shot)
+                    .expect("finished rows have one-shot figures"),
+                zero_shot: stat(&members, |r| r.zero_shot)
+                    .expect("finished rows have zero-shot figures"),
                 train_one_shot: stat(&members, |r| r.train_one_shot),
                 closeness_fps: stat(&members, |r| r.closeness_fps),
                 closeness_copy: stat(&members, |r| r.closeness_copy),
@@ -276,8 +300,27 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
     header.extend(axes.iter().cloned());
     header.extend(
         [
-            "split", "pairing", "tasks", "zero_shot", "zero_shot_ci", "one_shot", "one_shot_ci", "train_one_shot", "copy_one_shot", "mean_one_shot",
-            "fps_one_shot", "closeness_fps", "closeness_copy", "success_05", "success_10", "one_shot_return", "steps", "train_s", "eval_s", "git_rev", "error",
+            "split",
+            "pairing",
+            "tasks",
+            "zero_shot",
+            "zero_shot_ci",
+            "one_shot",
+            "one_shot_ci",
+            "train_one_shot",
+            "copy_one_shot",
+            "mean_one_shot",
+            "fps_one_shot",
+            "closeness_fps",
+            "closeness_copy",
+            "success_05",
+            "success_10",
+            "one_shot_return",
+            "steps",
+            "train_s",
+            "eval_s",
+            "git_rev",
+            "error",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -285,11 +328,27 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
     w.write_record(&header).map_err(csv_err)?;
     for r in &report.rows {
         let mut rec = vec![r.index.to_string(), r.id.clone(), r.status.clone()];
-        rec.extend(axes.iter().map(|a| r.coords.iter().find(|(k, _)| k == a).map_or(String::new(), |(_, v)| v.clone())));
+        rec.extend(axes.iter().map(|a| {
+            r.coords.iter().find(|(k, _)| k == a).map_or(String::new(), |(_, v)| v.clone())
+        }));
         rec.push(r.split.map_or(String::new(), |s| s.to_string()));
         rec.push(r.pairing.map_or(String::new(), |p| p.to_string()));
         rec.push(r.tasks.map_or(String::new(), |t| t.to_string()));
-        for v in [r.zero_shot, r.zero_shot_ci, r.one_shot, r.one_shot_ci, r.train_one_shot, r.copy_one_shot, r.mean_one_shot, r.fps_one_shot, r.closeness_fps, r.closeness_copy, r.success_05, r.success_10, r.one_shot_return] {
+        for v in [
+            r.zero_shot,
+            r.zero_shot_ci,
+            r.one_shot,
+            r.one_shot_ci,
+            r.train_one_shot,
+            r.copy_one_shot,
+            r.mean_one_shot,
+            r.fps_one_shot,
+            r.closeness_fps,
+            r.closeness_copy,
+            r.success_05,
+            r.success_10,
+            r.one_shot_return,
+        ] {
             rec.push(fmt(v));
         }
         rec.push(r.steps.map_or(String::new(), |s| s.to_string()));
@@ -310,7 +369,10 @@ pub fn write(plan: &Plan) -> Result<(Report, Vec<PathBuf>)> {
     let csv_path = dir.join("summary.csv");
     icrl_env::io::write_atomic(&csv_path, &to_csv(plan, &report)?)?;
     let json_path = dir.join("summary.json");
-    icrl_env::io::write_atomic(&json_path, (serde_json::to_string_pretty(&report).expect("the report serialises") + "\n").as_bytes())?;
+    icrl_env::io::write_atomic(
+        &json_path,
+        (serde_json::to_string_pretty(&report).expect("the report serialises") + "\n").as_bytes(),
+    )?;
     let mut written = vec![csv_path, json_path];
     written.extend(crate::figures::draw_all(plan, &report, &finished, &dir)?);
     Ok((report, written))

@@ -38,12 +38,19 @@ fn absolute(p: &Path) -> Result<PathBuf> {
 fn header(plan: &Plan, opts: &SlurmOptions, job: &str, out: &str) -> Result<String> {
     let root = absolute(&plan.root)?;
     let mut s = String::from("#!/bin/bash\n");
-    s += &format!("# Written by `icrl-sweep slurm` for the sweep {} ({} points).\n", plan.sweep.name, plan.points.len());
+    s += &format!(
+        "# Written by `icrl-sweep slurm` for the sweep {} ({} points).\n",
+        plan.sweep.name,
+        plan.points.len()
+    );
     s += &format!("#SBATCH --job-name={job}\n");
     if let Some(p) = &opts.partition {
         s += &format!("#SBATCH --partition={p}\n");
     }
-    s += &format!("#SBATCH --output={}\n", root.join(&plan.sweep.runs_dir).join(&plan.sweep.name).join(out).display());
+    s += &format!(
+        "#SBATCH --output={}\n",
+        root.join(&plan.sweep.runs_dir).join(&plan.sweep.name).join(out).display()
+    );
     s += &format!("#SBATCH --chdir={}\n", root.display());
     Ok(s)
 }
@@ -51,7 +58,10 @@ fn header(plan: &Plan, opts: &SlurmOptions, job: &str, out: &str) -> Result<Stri
 /// The job array: one task per point.
 pub fn array_script(plan: &Plan, opts: &SlurmOptions) -> Result<String> {
     if opts.cpus == 0 || opts.max_parallel == Some(0) {
-        return Err(Error::Sweep { file: plan.file.display().to_string(), reason: "--cpus and --max-parallel must be at least 1".into() });
+        return Err(Error::Sweep {
+            file: plan.file.display().to_string(),
+            reason: "--cpus and --max-parallel must be at least 1".into(),
+        });
     }
     let last = plan.points.len() - 1;
     let limit = opts.max_parallel.map_or(String::new(), |k| format!("%{k}"));
@@ -76,7 +86,8 @@ pub fn array_script(plan: &Plan, opts: &SlurmOptions) -> Result<String> {
 
 /// The report job, run once the array `after` has ended (whatever its tasks' exit codes).
 pub fn report_script(plan: &Plan, opts: &SlurmOptions, after: Option<&str>) -> Result<String> {
-    let mut s = header(plan, opts, &format!("icrl-{}-report", plan.sweep.name), "slurm-report-%j.out")?;
+    let mut s =
+        header(plan, opts, &format!("icrl-{}-report", plan.sweep.name), "slurm-report-%j.out")?;
     if let Some(id) = after {
         if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':') {
             return Err(Error::Scheduler(format!("--after {id:?} is not a job id")));
@@ -103,21 +114,24 @@ pub fn write_script(path: &Path, text: &str) -> Result<PathBuf> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755)).map_err(|e| Error::io(path, e))?;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755))
+            .map_err(|e| Error::io(path, e))?;
     }
     Ok(path.to_path_buf())
 }
 
 /// Submits a script with `sbatch --parsable` (plus `extra` arguments) and returns the job id.
 pub fn submit(script: &Path, extra: &[&str]) -> Result<String> {
-    let out = Command::new("sbatch")
-        .arg("--parsable")
-        .args(extra)
-        .arg(script)
-        .output()
-        .map_err(|e| Error::Scheduler(format!("cannot run sbatch: {e} (is Slurm installed here?)")))?;
+    let out =
+        Command::new("sbatch").arg("--parsable").args(extra).arg(script).output().map_err(|e| {
+            Error::Scheduler(format!("cannot run sbatch: {e} (is Slurm installed here?)"))
+        })?;
     if !out.status.success() {
-        return Err(Error::Scheduler(format!("sbatch {} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr).trim())));
+        return Err(Error::Scheduler(format!(
+            "sbatch {} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let id = text.trim().split(';').next().unwrap_or("").to_string();
@@ -135,8 +149,16 @@ mod tests {
     #[test]
     fn the_array_script_runs_one_point_per_task_and_the_report_after() {
         let sweep = SweepFile::parse("name = \"s\"\n[grid]\nseed = [0, 1, 2]\n", "s.toml").unwrap();
-        let plan = Plan::expand(sweep, Path::new("/work/sweeps/s.toml"), Path::new("/work")).unwrap();
-        let opts = SlurmOptions { partition: Some("cpu".into()), time: "01:00:00".into(), cpus: 4, mem: Some("8G".into()), max_parallel: Some(2), exe: "/opt/bin/icrl-sweep".into() };
+        let plan =
+            Plan::expand(sweep, Path::new("/work/sweeps/s.toml"), Path::new("/work")).unwrap();
+        let opts = SlurmOptions {
+            partition: Some("cpu".into()),
+            time: "01:00:00".into(),
+            cpus: 4,
+            mem: Some("8G".into()),
+            max_parallel: Some(2),
+            exe: "/opt/bin/icrl-sweep".into(),
+        };
         let s = array_script(&plan, &opts).unwrap();
         for line in [
             "#SBATCH --array=0-2%2",
@@ -153,10 +175,24 @@ mod tests {
         assert!(s.starts_with("#!/bin/bash\n"));
         let r = report_script(&plan, &opts, Some("1234")).unwrap();
         assert!(r.lines().any(|l| l == "#SBATCH --dependency=afterany:1234"), "{r}");
-        assert!(r.lines().any(|l| l == "exec '/opt/bin/icrl-sweep' report '/work/sweeps/s.toml' --root '/work'"), "{r}");
+        assert!(
+            r.lines()
+                .any(|l| l
+                    == "exec '/opt/bin/icrl-sweep' report '/work/sweeps/s.toml' --root '/work'"),
+            "{r}"
+        );
         assert!(report_script(&plan, &opts, Some("1; rm -rf /")).is_err());
-        let all = array_script(&plan, &SlurmOptions { max_parallel: None, partition: None, mem: None, ..opts.clone() }).unwrap();
-        assert!(all.lines().any(|l| l == "#SBATCH --array=0-2") && !all.contains("--partition") && !all.contains("--mem"), "{all}");
+        let all = array_script(
+            &plan,
+            &SlurmOptions { max_parallel: None, partition: None, mem: None, ..opts.clone() },
+        )
+        .unwrap();
+        assert!(
+            all.lines().any(|l| l == "#SBATCH --array=0-2")
+                && !all.contains("--partition")
+                && !all.contains("--mem"),
+            "{all}"
+        );
         assert!(array_script(&plan, &SlurmOptions { cpus: 0, ..opts }).is_err());
         assert_eq!(quote("it's"), "'it'\\''s'");
     }

@@ -95,7 +95,16 @@ pub struct EvalPlan {
 
 impl Default for EvalPlan {
     fn default() -> Self {
-        Self { tasks: 200, seed: 7, splits: vec![Split::Test, Split::Train], pairings: vec![Pairing::Same], closeness: true, blank_goal: None, augment: None, oracles: false }
+        Self {
+            tasks: 200,
+            seed: 7,
+            splits: vec![Split::Test, Split::Train],
+            pairings: vec![Pairing::Same],
+            closeness: true,
+            blank_goal: None,
+            augment: None,
+            oracles: false,
+        }
     }
 }
 
@@ -148,16 +157,25 @@ impl SweepFile {
     /// Parses and checks a sweep file's text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<SweepFile> {
         let bad = |reason: String| Error::Sweep { file: origin.to_string(), reason };
-        let sweep: SweepFile = toml::from_str(text).map_err(|e| bad(e.to_string().trim_end().to_string()))?;
-        if sweep.name.is_empty() || !sweep.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || sweep.name.starts_with('.') {
-            return Err(bad(format!("name {:?} must be letters, digits, '-', '_' or '.' (it names the results folder)", sweep.name)));
+        let sweep: SweepFile =
+            toml::from_str(text).map_err(|e| bad(e.to_string().trim_end().to_string()))?;
+        if sweep.name.is_empty()
+            || !sweep.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            || sweep.name.starts_with('.')
+        {
+            return Err(bad(format!(
+                "name {:?} must be letters, digits, '-', '_' or '.' (it names the results folder)",
+                sweep.name
+            )));
         }
         for (key, values) in &sweep.grid {
             if values.is_empty() {
                 return Err(bad(format!("grid axis {key} is empty")));
             }
             if key == "threads" || key == "name" {
-                return Err(bad(format!("{key} cannot be an axis: it does not change what a point computes")));
+                return Err(bad(format!(
+                    "{key} cannot be an axis: it does not change what a point computes"
+                )));
             }
         }
         if sweep.grid.is_empty() && sweep.points.is_empty() {
@@ -165,7 +183,9 @@ impl SweepFile {
         }
         let e = &sweep.eval;
         if e.tasks == 0 || e.splits.is_empty() || e.pairings.is_empty() {
-            return Err(bad("eval.tasks must be positive and eval.splits and eval.pairings non-empty".into()));
+            return Err(bad(
+                "eval.tasks must be positive and eval.splits and eval.pairings non-empty".into(),
+            ));
         }
         if let Some(augment) = &e.augment {
             augment.validate().map_err(|err| bad(format!("eval.augment: {err}")))?;
@@ -178,7 +198,10 @@ impl SweepFile {
 
     /// Reads a sweep file.
     pub fn read(path: &Path) -> Result<SweepFile> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Sweep { file: path.display().to_string(), reason: format!("cannot read the sweep file: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Sweep {
+            file: path.display().to_string(),
+            reason: format!("cannot read the sweep file: {e}"),
+        })?;
         SweepFile::parse(&text, &path.display().to_string())
     }
 }
@@ -195,7 +218,10 @@ impl<'de, V: Deserialize<'de>> Deserialize<'de> for Ordered<V> {
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a table of config keys")
             }
-            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<Ordered<V>, A::Error> {
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<Ordered<V>, A::Error> {
                 let mut out: Vec<(String, V)> = Vec::new();
                 while let Some((k, v)) = map.next_entry::<String, V>()? {
                     out.push((k, v));
@@ -237,24 +263,49 @@ mod tests {
     #[test]
     fn malformed_files_are_errors_naming_the_file_and_the_problem() {
         let err = |text: &str| SweepFile::parse(text, "bad.toml").unwrap_err().to_string();
-        assert!(err("name = \"x\"\n[grid]\n\"data.n\" = []\n").contains("grid axis data.n is empty"));
+        assert!(
+            err("name = \"x\"\n[grid]\n\"data.n\" = []\n").contains("grid axis data.n is empty")
+        );
         assert!(err("name = \"x\"\n").contains("no points"));
         assert!(err("name = \"a/b\"\n[grid]\nseed = [1]\n").contains("name"));
         assert!(err("name = \"x\"\nbogus = 1\n[grid]\nseed = [1]\n").contains("unknown field"));
         assert!(err("name = \"x\"\n[grid]\nseed = 1\n").contains("bad.toml"));
-        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nsplits = [\"valid\"]\n").contains("valid"));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nsplits = [\"valid\"]\n")
+            .contains("valid"));
         assert!(err("name = \"x\"\n[grid\n").contains("bad.toml"));
-        assert!(err("name = \"x\"\n[grid]\nthreads = [1, 2]\n").contains("threads cannot be an axis"));
-        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"all\"\n").contains("closeness"));
-        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"some\"\ncloseness = false\n").contains("some"));
-        let ok = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"trial\"\ncloseness = false\n", "ok.toml").unwrap();
+        assert!(
+            err("name = \"x\"\n[grid]\nthreads = [1, 2]\n").contains("threads cannot be an axis")
+        );
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"all\"\n")
+            .contains("closeness"));
+        assert!(err(
+            "name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"some\"\ncloseness = false\n"
+        )
+        .contains("some"));
+        let ok = SweepFile::parse(
+            "name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"trial\"\ncloseness = false\n",
+            "ok.toml",
+        )
+        .unwrap();
         assert_eq!(ok.eval.blank_goal, Some(GoalBlanking::Trial));
         assert_eq!(ok.eval.augment, None);
-        let standard = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\n", "ok.toml").unwrap();
+        let standard =
+            SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\n", "ok.toml")
+                .unwrap();
         assert_eq!(standard.eval.augment, Some(AugmentConfig::default()));
-        let no_shear = SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshear = 0.0\n", "ok.toml").unwrap();
-        assert_eq!(no_shear.eval.augment, Some(AugmentConfig { shear: 0.0, ..AugmentConfig::default() }));
-        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshaer = 0.0\n").contains("shaer"));
-        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nzoom = 1.5\n").contains("zoom"));
+        let no_shear = SweepFile::parse(
+            "name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshear = 0.0\n",
+            "ok.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            no_shear.eval.augment,
+            Some(AugmentConfig { shear: 0.0, ..AugmentConfig::default() })
+        );
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nshaer = 0.0\n")
+            .contains("shaer"));
+        assert!(
+            err("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\nzoom = 1.5\n").contains("zoom")
+        );
     }
 }

@@ -82,7 +82,10 @@ pub struct Evaluation {
 impl Evaluation {
     /// The one-shot success rate below `threshold`, if it was recorded.
     pub fn success_below(&self, threshold: f64) -> Option<f64> {
-        self.one_shot_success.iter().find(|s| (s.threshold - threshold).abs() < 1e-12).map(|s| s.rate)
+        self.one_shot_success
+            .iter()
+            .find(|s| (s.threshold - threshold).abs() < 1e-12)
+            .map(|s| s.rate)
     }
 
     /// A reference policy's one-shot mean, if it was evaluated.
@@ -166,15 +169,19 @@ pub fn read(plan: &Plan, p: &Point) -> Result<Option<PointSummary>> {
 fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
     let bad = |reason: String| Error::BadSummary { path: path.display().to_string(), reason };
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not a complete JSON file ({e})")))?;
+    let head: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(format!("not a complete JSON file ({e})")))?;
     if head.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
         return Err(bad(format!("not an icrl-sweep point summary (format is not {FORMAT:?})")));
     }
     let version = head.get("version").and_then(|v| v.as_u64()).unwrap_or(0);
     if version == 0 || version > VERSION as u64 {
-        return Err(bad(format!("summary version {version} is not one this icrl-sweep reads (1..={VERSION})")));
+        return Err(bad(format!(
+            "summary version {version} is not one this icrl-sweep reads (1..={VERSION})"
+        )));
     }
-    let s: PointSummary = serde_json::from_value(head).map_err(|e| bad(format!("malformed summary: {e}")))?;
+    let s: PointSummary =
+        serde_json::from_value(head).map_err(|e| bad(format!("malformed summary: {e}")))?;
     if s.sweep != plan.sweep.name {
         return Err(bad(format!("it belongs to sweep {:?}, not {:?}", s.sweep, plan.sweep.name)));
     }
@@ -183,7 +190,10 @@ fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
     }
     let ours = override_lines(p);
     if s.overrides != ours {
-        return Err(bad(format!("it was made with the overrides {:?}, but the sweep file now gives {:?}", s.overrides, ours)));
+        return Err(bad(format!(
+            "it was made with the overrides {:?}, but the sweep file now gives {:?}",
+            s.overrides, ours
+        )));
     }
     Ok(s)
 }
@@ -214,5 +224,8 @@ pub fn git_revision(root: &Path) -> String {
 
 /// Seconds since the Unix epoch.
 pub fn now() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
 }

@@ -16,10 +16,16 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
         zero_shot: i(0.25),
         one_shot: i(one_shot),
         one_shot_by_step: vec![one_shot; 50],
-        references: vec![Reference { policy: "copy".into(), zero_shot: None, one_shot: Some(i(0.006)) }, Reference { policy: "mean".into(), zero_shot: Some(i(0.24)), one_shot: Some(i(0.24)) }],
+        references: vec![
+            Reference { policy: "copy".into(), zero_shot: None, one_shot: Some(i(0.006)) },
+            Reference { policy: "mean".into(), zero_shot: Some(i(0.24)), one_shot: Some(i(0.24)) },
+        ],
         closeness_fps: None,
         closeness_copy: Some(i(one_shot / 2.0)),
-        one_shot_success: vec![SuccessRate { threshold: 0.05, rate: 1.0 - one_shot, low: 0.0, high: 1.0, n: 10 }, SuccessRate { threshold: 0.1, rate: 1.0, low: 0.7, high: 1.0, n: 10 }],
+        one_shot_success: vec![
+            SuccessRate { threshold: 0.05, rate: 1.0 - one_shot, low: 0.0, high: 1.0, n: 10 },
+            SuccessRate { threshold: 0.1, rate: 1.0, low: 0.7, high: 1.0, n: 10 },
+        ],
         one_shot_return: Some(i(-50.0 * one_shot)),
         blank_goal: None,
         augment: None,
@@ -30,11 +36,13 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
 fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
     let root = tempfile::tempdir().unwrap();
     let file = root.path().join("known.toml");
-    std::fs::write(&file, "name = \"known\"\n[grid]\n\"data.n\" = [16, 64]\nseed = [0, 1, 2]\n").unwrap();
+    std::fs::write(&file, "name = \"known\"\n[grid]\n\"data.n\" = [16, 64]\nseed = [0, 1, 2]\n")
+        .unwrap();
     let plan = Plan::load(&file, root.path()).unwrap();
     // data.n=16: seeds one-shot 0.20, 0.30, 0.25 (test) and 0.01, 0.02, 0.03 (train);
     // data.n=64: seeds 0 and 1 done (0.05, 0.07), seed 2 failed.
-    let figures = [(0, 0.20, 0.01), (1, 0.30, 0.02), (2, 0.25, 0.03), (3, 0.05, 0.04), (4, 0.07, 0.06)];
+    let figures =
+        [(0, 0.20, 0.01), (1, 0.30, 0.02), (2, 0.25, 0.03), (3, 0.05, 0.04), (4, 0.07, 0.06)];
     for (i, test, train) in figures {
         let p = &plan.points[i];
         let mut s = icrl_sweep::point::failed_summary(&plan, p, 2, "");
@@ -45,7 +53,8 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
         s.evals = vec![eval(Split::Test, test), eval(Split::Train, train)];
         summary::write(&plan, p, &s).unwrap();
     }
-    let failed: PointSummary = icrl_sweep::point::failed_summary(&plan, &plan.points[5], 2, "out of memory");
+    let failed: PointSummary =
+        icrl_sweep::point::failed_summary(&plan, &plan.points[5], 2, "out of memory");
     summary::write(&plan, &plan.points[5], &failed).unwrap();
 
     let (r, files) = icrl_sweep::report::write(&plan).unwrap();
@@ -54,7 +63,12 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
     assert!(r.missing.is_empty());
     assert_eq!(r.rows.len(), 5 * 2 + 1, "two rows per finished point, one for the failed one");
 
-    let g = |n: &str, split: Split| r.groups.iter().find(|g| g.split == split && g.coords == [("data.n".to_string(), n.to_string())]).unwrap();
+    let g = |n: &str, split: Split| {
+        r.groups
+            .iter()
+            .find(|g| g.split == split && g.coords == [("data.n".to_string(), n.to_string())])
+            .unwrap()
+    };
     // 0.20, 0.30, 0.25: mean 0.25, sd 0.05, t(2) = 4.3027, half-width 4.3027 * 0.05 / sqrt(3) = 0.124208.
     let t16 = g("16", Split::Test);
     assert!((t16.one_shot.mean - 0.25).abs() < 1e-12);
@@ -77,10 +91,20 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
     assert_eq!(lines.len(), 12);
     assert!(lines[0].starts_with("index,id,status,data.n,seed,split,pairing,tasks,zero_shot,zero_shot_ci,one_shot,one_shot_ci,train_one_shot"), "{}", lines[0]);
     assert!(lines[1].starts_with("0,\"data.n=16,seed=0\",done,16,0,test,same,10,0.250000,0.010000,0.200000,0.010000,0.010000,0.006000,0.240000"), "{}", lines[1]);
-    assert!(lines.iter().any(|l| l.starts_with("5,\"data.n=64,seed=2\",failed,64,2,,,") && l.ends_with("out of memory")), "{csv}");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(plan.results_dir().join("summary.json")).unwrap()).unwrap();
+    assert!(
+        lines.iter().any(|l| l.starts_with("5,\"data.n=64,seed=2\",failed,64,2,,,")
+            && l.ends_with("out of memory")),
+        "{csv}"
+    );
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(plan.results_dir().join("summary.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(json["groups"].as_array().unwrap().len(), 4);
-    assert!(files.iter().any(|f| f.ends_with("one_shot.png")) && files.iter().any(|f| f.ends_with("curves.png")));
+    assert!(
+        files.iter().any(|f| f.ends_with("one_shot.png"))
+            && files.iter().any(|f| f.ends_with("curves.png"))
+    );
 
     // With a point's summary gone, it is listed as missing.
     std::fs::remove_file(plan.summary_path(&plan.points[4])).unwrap();
@@ -93,7 +117,11 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
 fn two_crossed_axes_get_a_heatmap() {
     let root = tempfile::tempdir().unwrap();
     let file = root.path().join("cap.toml");
-    std::fs::write(&file, "name = \"cap\"\n[grid]\n\"model.n_layer\" = [1, 2]\n\"model.n_embd\" = [32, 64]\n").unwrap();
+    std::fs::write(
+        &file,
+        "name = \"cap\"\n[grid]\n\"model.n_layer\" = [1, 2]\n\"model.n_embd\" = [32, 64]\n",
+    )
+    .unwrap();
     let plan = Plan::load(&file, root.path()).unwrap();
     for (i, p) in plan.points.iter().enumerate() {
         let mut s = icrl_sweep::point::failed_summary(&plan, p, 2, "");
@@ -126,11 +154,18 @@ fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
         summary::write(&plan, p, &s).unwrap();
     }
     let (r, files) = icrl_sweep::report::write(&plan).unwrap();
-    assert_eq!(r.groups.iter().filter(|g| g.split == Split::Test).count(), 6, "3 points x 2 N, seeds averaged");
+    assert_eq!(
+        r.groups.iter().filter(|g| g.split == Split::Test).count(),
+        6,
+        "3 points x 2 N, seeds averaged"
+    );
     let bars = files.iter().find(|f| f.ends_with("bars.png")).expect("a bar chart");
     let img = image::open(bars).unwrap().to_rgb8();
     let has = |c: (u8, u8, u8)| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
-    assert!(has(icrl_env::plot::category_colour(0)) && has(icrl_env::plot::category_colour(1)), "a bar colour per N");
+    assert!(
+        has(icrl_env::plot::category_colour(0)) && has(icrl_env::plot::category_colour(1)),
+        "a bar colour per N"
+    );
     // A grid alone gets no bar chart.
     let file = root.path().join("grid.toml");
     std::fs::write(&file, "name = \"grid\"\n[grid]\n\"data.n\" = [16]\n").unwrap();
@@ -147,7 +182,9 @@ fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
 fn summaries_written_before_success_rates_were_recorded_still_read() {
     let mut v = serde_json::to_value(eval(Split::Test, 0.2)).unwrap();
     let fields = v.as_object_mut().unwrap();
-    assert!(fields.remove("one_shot_success").is_some() && fields.remove("one_shot_return").is_some());
+    assert!(
+        fields.remove("one_shot_success").is_some() && fields.remove("one_shot_return").is_some()
+    );
     let old: Evaluation = serde_json::from_value(v).unwrap();
     assert!(old.one_shot_success.is_empty() && old.one_shot_return.is_none());
     assert_eq!(old.success_below(0.05), None);

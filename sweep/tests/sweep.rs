@@ -29,17 +29,30 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
     for p in &plan.points {
         let s = summary::read(&plan, p).unwrap().expect("a summary per point");
         assert_eq!(s.status, Status::Done);
-        assert_eq!((s.sweep.as_str(), s.id.as_str(), s.steps, s.threads), ("micro", p.id.as_str(), 20, 1));
+        assert_eq!(
+            (s.sweep.as_str(), s.id.as_str(), s.steps, s.threads),
+            ("micro", p.id.as_str(), 20, 1)
+        );
         assert_eq!(s.curve.iter().map(|r| r.step).collect::<Vec<_>>(), [10, 20]);
         for r in &s.curve {
-            assert_eq!((r.test_loss_by_episode.len(), r.train_loss_by_episode.len()), (2, 2), "a teacher-forced loss per episode");
-            assert!(r.test_loss_by_episode.iter().chain(&r.train_loss_by_episode).all(|v| v.is_finite() && *v > 0.0));
+            assert_eq!(
+                (r.test_loss_by_episode.len(), r.train_loss_by_episode.len()),
+                (2, 2),
+                "a teacher-forced loss per episode"
+            );
+            assert!(r
+                .test_loss_by_episode
+                .iter()
+                .chain(&r.train_loss_by_episode)
+                .all(|v| v.is_finite() && *v > 0.0));
         }
         assert_eq!(s.evals.len(), 2);
         let test = s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap();
         assert_eq!(test.tasks, 4);
         assert!(test.one_shot.mean.is_finite() && test.zero_shot.mean > 0.0);
-        assert!(test.reference_one_shot("copy").is_some() && test.reference_one_shot("mean").is_some());
+        assert!(
+            test.reference_one_shot("copy").is_some() && test.reference_one_shot("mean").is_some()
+        );
         assert!(test.closeness_copy.is_some());
         // F-PS exists for the finite pool only.
         assert_eq!(test.closeness_fps.is_some(), p.id == "data.n=8");
@@ -55,7 +68,13 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
     }
     let csv = std::fs::read_to_string(plan.results_dir().join("summary.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5, "{csv}");
-    assert!(csv.lines().next().unwrap().starts_with("index,id,status,data.n,split,pairing,tasks,zero_shot"), "{csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .starts_with("index,id,status,data.n,split,pairing,tasks,zero_shot"),
+        "{csv}"
+    );
     // Nothing is run twice.
     let before = std::fs::read(plan.summary_path(&plan.points[0])).unwrap();
     let again = run_all(&plan, &local(2)).unwrap();
@@ -71,7 +90,11 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
 }
 
 fn weights(dir: &Path) -> std::collections::HashMap<String, candle_core::Tensor> {
-    candle_core::safetensors::load(dir.join("checkpoints/step_000060/weights.safetensors"), &candle_core::Device::Cpu).unwrap()
+    candle_core::safetensors::load(
+        dir.join("checkpoints/step_000060/weights.safetensors"),
+        &candle_core::Device::Cpu,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -93,21 +116,38 @@ fn a_killed_point_resumes_from_its_checkpoint_to_the_same_final_weights() {
     let t0 = Instant::now();
     while !run.join("latest.json").exists() {
         assert!(t0.elapsed() < Duration::from_secs(300), "no checkpoint within 5 minutes");
-        assert!(child.try_wait().unwrap().is_none(), "the point ended before its first checkpoint was seen");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the point ended before its first checkpoint was seen"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     child.kill().unwrap(); // SIGKILL: no clean-up runs
     child.wait().unwrap();
     let killed_at = icrl_trainer::train::latest_checkpoint(&run).unwrap().unwrap().step;
-    assert!(killed_at < 60, "killed after the last checkpoint ({killed_at}): the test did not interrupt anything");
-    assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none(), "a killed point has no summary");
+    assert!(
+        killed_at < 60,
+        "killed after the last checkpoint ({killed_at}): the test did not interrupt anything"
+    );
+    assert!(
+        summary::read(&plan, &plan.points[0]).unwrap().is_none(),
+        "a killed point has no summary"
+    );
 
     let o = cli(b.path(), &["run", fb.to_str().unwrap(), "--index", "0", "--threads", "1"]);
     assert!(o.status.success(), "{}", text(&o));
     let s = summary::read(&plan, &plan.points[0]).unwrap().unwrap();
     assert_eq!(s.status, Status::Done);
-    assert_eq!(s.resumed_from, Some(killed_at), "it resumed from the checkpoint it was killed after");
-    assert_eq!(s.curve.iter().map(|r| r.step).collect::<Vec<_>>(), [10, 20, 30, 40, 50, 60], "one record per evaluation, none twice");
+    assert_eq!(
+        s.resumed_from,
+        Some(killed_at),
+        "it resumed from the checkpoint it was killed after"
+    );
+    assert_eq!(
+        s.curve.iter().map(|r| r.step).collect::<Vec<_>>(),
+        [10, 20, 30, 40, 50, 60],
+        "one record per evaluation, none twice"
+    );
     let plan_a = Plan::load(&fa, a.path()).unwrap();
     let (wa, wb) = (weights(&plan_a.run_dir(&plan_a.points[0])), weights(&run));
     assert_eq!(wa.len(), wb.len());
@@ -178,14 +218,23 @@ fn a_point_held_by_another_process_is_not_run_twice() {
     let root = tempfile::tempdir().unwrap();
     let file = write_sweep(root.path(), "locked", "[grid]\nseed = [0]\n");
     let plan = Plan::load(&file, root.path()).unwrap();
-    let _held = icrl_sweep::lock::PointLock::acquire(&lock_path(&plan, &plan.points[0]), "seed=0").unwrap();
+    let _held =
+        icrl_sweep::lock::PointLock::acquire(&lock_path(&plan, &plan.points[0]), "seed=0").unwrap();
     let o = cli(root.path(), &["run", file.to_str().unwrap(), "--index", "0"]);
     assert_eq!(o.status.code(), Some(icrl_sweep::local::EXIT_BUSY), "{}", text(&o));
-    assert!(text(&o).contains("being run by another process") && text(&o).contains(&format!("pid {}", std::process::id())), "{}", text(&o));
+    assert!(
+        text(&o).contains("being run by another process")
+            && text(&o).contains(&format!("pid {}", std::process::id())),
+        "{}",
+        text(&o)
+    );
     assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none());
     let report = run_all(&plan, &local(1)).unwrap();
     assert_eq!(report.busy, ["seed=0"]);
-    assert!(summary::read(&plan, &plan.points[0]).unwrap().is_none(), "a busy point gets no failure record");
+    assert!(
+        summary::read(&plan, &plan.points[0]).unwrap().is_none(),
+        "a busy point gets no failure record"
+    );
 }
 
 #[test]
@@ -216,8 +265,15 @@ fn an_evaluation_augmentation_override_is_recorded_for_the_held_out_split() {
     assert_eq!(plan.sweep.eval.augment, Some(icrl_env::AugmentConfig::none()));
     run_all(&plan, &local(1)).unwrap();
     let s = summary::read(&plan, &plan.points[0]).unwrap().expect("a summary");
-    assert_eq!(s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap().augment, Some(icrl_env::AugmentConfig::none()));
-    assert_eq!(s.eval(icrl_env::Split::Train, icrl_env::Pairing::Same).unwrap().augment, None, "the training split keeps the trained augmentations");
+    assert_eq!(
+        s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap().augment,
+        Some(icrl_env::AugmentConfig::none())
+    );
+    assert_eq!(
+        s.eval(icrl_env::Split::Train, icrl_env::Pairing::Same).unwrap().augment,
+        None,
+        "the training split keeps the trained augmentations"
+    );
 }
 
 #[test]
@@ -227,16 +283,22 @@ fn every_committed_sweep_file_plans() {
     for entry in std::fs::read_dir(root.join("sweeps")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            if std::env::var_os("OMNIGLOT_DIR").is_none() && std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"") {
+            if std::env::var_os("OMNIGLOT_DIR").is_none()
+                && std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"")
+            {
                 eprintln!("skipping {}: OMNIGLOT_DIR is not set", path.display());
                 continue;
             }
-            let plan = Plan::load(&path, &root).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let plan =
+                Plan::load(&path, &root).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!plan.points.is_empty(), "{}", path.display());
             seen += 1;
         }
     }
-    assert!(seen >= 10, "found {seen} sweep files (those reading Omniglot are skipped without OMNIGLOT_DIR)");
+    assert!(
+        seen >= 10,
+        "found {seen} sweep files (those reading Omniglot are skipped without OMNIGLOT_DIR)"
+    );
     let augment = Plan::load(&root.join("sweeps/augment-synthetic.toml"), &root).unwrap();
     assert_eq!(augment.points.len(), 32);
     assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
@@ -258,20 +320,39 @@ fn a_model_given_the_true_dynamics_trains_exports_and_runs_only_where_the_task_i
     let s = summary::read(&plan, &plan.points[0]).unwrap().expect("a summary");
     let test = s.eval(icrl_env::Split::Test, icrl_env::Pairing::Same).unwrap();
     assert!(test.one_shot.mean.is_finite() && test.one_shot.mean > 0.0);
-    let latest = icrl_trainer::train::latest_checkpoint(&plan.run_dir(&plan.points[0])).unwrap().unwrap();
+    let latest =
+        icrl_trainer::train::latest_checkpoint(&plan.run_dir(&plan.points[0])).unwrap().unwrap();
     let policy = icrl_runtime::IcrlPolicy::load(latest.dir.join("model.onnx")).unwrap();
     assert!(policy.info().reads_dynamics());
-    let goal = icrl_env::GoalImage { size: policy.info().image_size, pixels: vec![0.0; policy.info().image_size.pow(2)] };
+    let goal = icrl_env::GoalImage {
+        size: policy.info().image_size,
+        pixels: vec![0.0; policy.info().image_size.pow(2)],
+    };
     let err = policy.encode(&goal).unwrap_err().to_string();
     assert!(err.contains("reads the true dynamics"), "{err}");
     let turned = icrl_env::Dynamics { rotation: 1.0, ..icrl_env::Dynamics::IDENTITY }.features();
-    let (a, b) = (policy.encode_with(&goal, Some(&icrl_env::Dynamics::IDENTITY.features())).unwrap(), policy.encode_with(&goal, Some(&turned)).unwrap());
-    assert!(a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6), "the dynamics must reach the image embedding");
-    let err = policy.encode_with(&goal, Some(&[f32::NAN; icrl_env::DYNAMICS_DIM])).unwrap_err().to_string();
+    let (a, b) = (
+        policy.encode_with(&goal, Some(&icrl_env::Dynamics::IDENTITY.features())).unwrap(),
+        policy.encode_with(&goal, Some(&turned)).unwrap(),
+    );
+    assert!(
+        a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6),
+        "the dynamics must reach the image embedding"
+    );
+    let err = policy
+        .encode_with(&goal, Some(&[f32::NAN; icrl_env::DYNAMICS_DIM]))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("non-finite"), "{err}");
     // A model without the input ignores dynamics and needs none.
-    let shipped = icrl_runtime::IcrlPolicy::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx")).unwrap();
+    let shipped = icrl_runtime::IcrlPolicy::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx"),
+    )
+    .unwrap();
     assert!(!shipped.info().reads_dynamics());
-    let goal = icrl_env::GoalImage { size: shipped.info().image_size, pixels: vec![0.0; shipped.info().image_size.pow(2)] };
+    let goal = icrl_env::GoalImage {
+        size: shipped.info().image_size,
+        pixels: vec![0.0; shipped.info().image_size.pow(2)],
+    };
     assert_eq!(shipped.encode(&goal).unwrap(), shipped.encode_with(&goal, Some(&turned)).unwrap());
 }

@@ -39,7 +39,15 @@ pub enum Target {
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 7] = [Target::Demo, Target::Strokes, Target::Drawing, Target::Config, Target::Sweep, Target::SealedModel, Target::UnsealedModel];
+    pub const ALL: [Target; 7] = [
+        Target::Demo,
+        Target::Strokes,
+        Target::Drawing,
+        Target::Config,
+        Target::Sweep,
+        Target::SealedModel,
+        Target::UnsealedModel,
+    ];
 
     /// How often a case picks the target, per 1000: the cheap parsers most,
     /// the model loads (tract planning, ~0.1 s) least.
@@ -108,22 +116,42 @@ pub struct Corpus {
 const STROKES: &str = "START\n10.5,-20.25,0\n12,-22,16\n14.75,-25.5,33\n18,-27,50\nBREAK\n30,-10,66\n31,-40,83\n32,-70,100\nBREAK\n50,-50,116\n60,-50,133\n70,-52,150\n80,-55,166\nBREAK\n";
 
 /// The `--set` overrides a config case may apply.
-const OVERRIDES: [&str; 6] = ["optim.lr=3e-4", "data.n=16", "model.n_layer=1", "data.sequence.input_noise_max=0.05", "eval.tasks=10", "seed=3"];
+const OVERRIDES: [&str; 6] = [
+    "optim.lr=3e-4",
+    "data.n=16",
+    "model.n_layer=1",
+    "data.sequence.input_noise_max=0.05",
+    "eval.tasks=10",
+    "seed=3",
+];
 
 impl Corpus {
     /// Reads the inputs from the repository at `root`.
     pub fn load(root: &Path) -> anyhow::Result<Corpus> {
-        let read = |p: &str| std::fs::read_to_string(root.join(p)).map_err(|e| anyhow::anyhow!("{p}: {e}"));
+        let read = |p: &str| {
+            std::fs::read_to_string(root.join(p)).map_err(|e| anyhow::anyhow!("{p}: {e}"))
+        };
         let sealed = std::fs::read(root.join("models/tiny-synthetic/model.onnx"))?;
-        let unsealed = icrl_env::integrity::unsealed_body(&sealed).ok_or_else(|| anyhow::anyhow!("the shipped model is not sealed"))?.to_vec();
+        let unsealed = icrl_env::integrity::unsealed_body(&sealed)
+            .ok_or_else(|| anyhow::anyhow!("the shipped model is not sealed"))?
+            .to_vec();
         let policy = icrl_runtime::IcrlPolicy::from_bytes(&sealed, "shipped model")?;
         Ok(Corpus {
             demo: read("examples/demo.json")?,
             strokes: STROKES.to_string(),
             drawings: vec![
-                (read("env/tests/fixtures/drawings/a.svg")?, icrl_env::user_drawing::DrawingFormat::Svg),
-                (read("env/tests/fixtures/drawings/s.svg")?, icrl_env::user_drawing::DrawingFormat::Svg),
-                (read("env/tests/fixtures/drawings/x.json")?, icrl_env::user_drawing::DrawingFormat::Json),
+                (
+                    read("env/tests/fixtures/drawings/a.svg")?,
+                    icrl_env::user_drawing::DrawingFormat::Svg,
+                ),
+                (
+                    read("env/tests/fixtures/drawings/s.svg")?,
+                    icrl_env::user_drawing::DrawingFormat::Svg,
+                ),
+                (
+                    read("env/tests/fixtures/drawings/x.json")?,
+                    icrl_env::user_drawing::DrawingFormat::Json,
+                ),
             ],
             config: read("trainer/configs/tiny.toml")?,
             sweep: read("sweeps/smoke.toml")?,
@@ -155,7 +183,9 @@ pub fn mutate_bytes(bytes: &mut Vec<u8>, rng: &mut ChaCha8Rng) {
             }
             1 => {
                 let i = rng.gen_range(0..n);
-                bytes[i] = *[0u8, 0xff, 0x7f, 0x80, b'9', b'-', b'"', b'\n'].choose(rng).expect("non-empty");
+                bytes[i] = *[0u8, 0xff, 0x7f, 0x80, b'9', b'-', b'"', b'\n']
+                    .choose(rng)
+                    .expect("non-empty");
             }
             2 => {
                 let i = rng.gen_range(0..n);
@@ -194,7 +224,12 @@ fn odd_json(rng: &mut ChaCha8Rng) -> Value {
         4 => serde_json::json!(u64::MAX),
         5 => serde_json::json!(-1),
         6 => serde_json::json!(0),
-        7 => Value::String(["", "NaN", "inf", "-inf", "1e999", "\u{0}"].choose(rng).expect("non-empty").to_string()),
+        7 => Value::String(
+            ["", "NaN", "inf", "-inf", "1e999", "\u{0}"]
+                .choose(rng)
+                .expect("non-empty")
+                .to_string(),
+        ),
         8 => Value::Array(vec![]),
         _ => serde_json::json!({}),
     }
@@ -243,7 +278,11 @@ fn mutate_json(v: &mut Value, rng: &mut ChaCha8Rng, depth: usize) {
 }
 
 /// A mutant of a text input: structure-aware (JSON or TOML values) or bytes.
-fn mutate_text(text: &str, rng: &mut ChaCha8Rng, structured: impl Fn(&str, &mut ChaCha8Rng) -> Option<String>) -> String {
+fn mutate_text(
+    text: &str,
+    rng: &mut ChaCha8Rng,
+    structured: impl Fn(&str, &mut ChaCha8Rng) -> Option<String>,
+) -> String {
     if rng.gen_bool(0.6) {
         if let Some(s) = structured(text, rng) {
             return s;
@@ -276,7 +315,11 @@ fn toml_mutant(text: &str, rng: &mut ChaCha8Rng) -> Option<String> {
 /// Runs `f`, reporting an escaped panic as [`Outcome::Panicked`].
 fn contained(f: impl FnOnce() -> Outcome) -> Outcome {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|p| {
-        let msg = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_default();
+        let msg = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
         Outcome::Panicked(msg)
     })
 }
@@ -317,20 +360,46 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
         Target::Demo => {
             let text = mutate_text(&corpus.demo, rng, json_mutant);
             contained(|| {
-                runtime_verdict(icrl_env::DemoFile::parse(&text, "fuzzed demo").map_err(icrl_runtime::Error::from).and_then(|d| icrl_runtime::run_demo(&corpus.policy, &d)))
+                runtime_verdict(
+                    icrl_env::DemoFile::parse(&text, "fuzzed demo")
+                        .map_err(icrl_runtime::Error::from)
+                        .and_then(|d| icrl_runtime::run_demo(&corpus.policy, &d)),
+                )
             })
         }
         Target::Strokes => {
             let text = mutate_text(&corpus.strokes, rng, |_, _| None);
-            contained(|| verdict(icrl_env::stroke_file::parse(&text, "fuzzed strokes").and_then(|s| icrl_env::stroke_file::to_drawing(&s).validate().map(|_| ()))))
+            contained(|| {
+                verdict(
+                    icrl_env::stroke_file::parse(&text, "fuzzed strokes")
+                        .and_then(|s| icrl_env::stroke_file::to_drawing(&s).validate().map(|_| ())),
+                )
+            })
         }
         Target::Drawing => {
             let (original, format) = corpus.drawings.choose(rng).expect("non-empty");
-            let text = mutate_text(original, rng, |t, r| if *format == icrl_env::user_drawing::DrawingFormat::Json { json_mutant(t, r) } else { None });
+            let text = mutate_text(original, rng, |t, r| {
+                if *format == icrl_env::user_drawing::DrawingFormat::Json {
+                    json_mutant(t, r)
+                } else {
+                    None
+                }
+            });
             contained(|| {
-                verdict(icrl_env::user_drawing::parse_drawing(&text, *format, "fuzzed drawing").and_then(|d| {
-                    icrl_env::user_drawing::demo_from_drawings(&d, None, icrl_env::Dynamics::IDENTITY, &icrl_env::EnvConfig::default(), 0, String::new()).map(|_| ())
-                }))
+                verdict(
+                    icrl_env::user_drawing::parse_drawing(&text, *format, "fuzzed drawing")
+                        .and_then(|d| {
+                            icrl_env::user_drawing::demo_from_drawings(
+                                &d,
+                                None,
+                                icrl_env::Dynamics::IDENTITY,
+                                &icrl_env::EnvConfig::default(),
+                                0,
+                                String::new(),
+                            )
+                            .map(|_| ())
+                        }),
+                )
             })
         }
         Target::Config => {
@@ -340,12 +409,22 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
                 mutate_bytes(&mut set, rng);
             }
             let set = String::from_utf8_lossy(&set).into_owned();
-            contained(|| verdict(icrl_trainer::config::TrainConfig::from_toml(&text, "fuzzed config").and_then(|c| c.with_overrides(&[set]))))
+            contained(|| {
+                verdict(
+                    icrl_trainer::config::TrainConfig::from_toml(&text, "fuzzed config")
+                        .and_then(|c| c.with_overrides(&[set])),
+                )
+            })
         }
         Target::Sweep => {
             let text = mutate_text(&corpus.sweep, rng, toml_mutant);
             let file = corpus.root.join("sweeps/fuzzed.toml");
-            contained(|| verdict(icrl_sweep::spec::SweepFile::parse(&text, "fuzzed sweep").and_then(|s| icrl_sweep::Plan::expand(s, &file, &corpus.root))))
+            contained(|| {
+                verdict(
+                    icrl_sweep::spec::SweepFile::parse(&text, "fuzzed sweep")
+                        .and_then(|s| icrl_sweep::Plan::expand(s, &file, &corpus.root)),
+                )
+            })
         }
         Target::SealedModel => {
             let mut b = corpus.sealed.clone();
@@ -417,7 +496,14 @@ impl Tally {
 
 /// Runs cases `start..start + cases` on `threads` threads; `on_case` is called
 /// after each (for a progress bar).
-pub fn run(corpus: Arc<Corpus>, seed: u64, start: u64, cases: u64, threads: usize, on_case: Arc<dyn Fn() + Send + Sync>) -> Tally {
+pub fn run(
+    corpus: Arc<Corpus>,
+    seed: u64,
+    start: u64,
+    cases: u64,
+    threads: usize,
+    on_case: Arc<dyn Fn() + Send + Sync>,
+) -> Tally {
     icrl_runtime::guard::silence_caught_panics();
     let threads = threads.max(1) as u64;
     let handles: Vec<_> = (0..threads)

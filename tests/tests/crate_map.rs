@@ -10,7 +10,11 @@ fn tree(package: &str) -> String {
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("cargo tree runs");
-    assert!(out.status.success(), "cargo tree -p {package}: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "cargo tree -p {package}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8(out.stdout).expect("utf-8")
 }
 
@@ -40,17 +44,41 @@ fn runtime_never_depends_on_candle_or_the_trainer() {
 #[test]
 fn only_the_sweep_and_the_test_crate_depend_on_the_trainer_and_nothing_on_the_sweep() {
     let out = Command::new(env!("CARGO"))
-        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-i", "icrl-trainer", "--workspace"])
+        .args([
+            "tree",
+            "--offline",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "-i",
+            "icrl-trainer",
+            "--workspace",
+        ])
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("cargo tree runs");
-    assert!(out.status.success(), "cargo tree -i icrl-trainer: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "cargo tree -i icrl-trainer: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let mut users = names(&String::from_utf8(out.stdout).expect("utf-8"));
     users.sort();
     users.dedup();
     assert_eq!(users, ["icrl-sweep", "icrl-tests", "icrl-trainer"], "who depends on the trainer");
     let out = Command::new(env!("CARGO"))
-        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-i", "icrl-sweep", "--workspace"])
+        .args([
+            "tree",
+            "--offline",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "-i",
+            "icrl-sweep",
+            "--workspace",
+        ])
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("cargo tree runs");
@@ -71,6 +99,9 @@ fn the_python_package_builds_on_the_runtime_and_env_never_on_candle() {
         assert!(deps.iter().any(|d| d == needed), "icrl-python uses {needed}");
     }
     for d in &deps {
-        assert!(!d.starts_with("candle") && d != "icrl-trainer" && d != "icrl-sweep", "icrl-python depends on {d}");
+        assert!(
+            !d.starts_with("candle") && d != "icrl-trainer" && d != "icrl-sweep",
+            "icrl-python depends on {d}"
+        );
     }
 }

@@ -31,6 +31,9 @@ fn a_case_is_a_function_of_its_seed_and_index() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let corpus = Corpus::load(&root).unwrap();
     for i in [0u64, 17, 999] {
-        assert_eq!(icrl_tests::fuzz::run_case(&corpus, 5, i), icrl_tests::fuzz::run_case(&corpus, 5, i));
+        assert_eq!(
+            icrl_tests::fuzz::run_case(&corpus, 5, i),
+            icrl_tests::fuzz::run_case(&corpus, 5, i)
+        );
     }
 }

@@ -40,7 +40,10 @@ fn imports(me: &str, text: &str, known: &BTreeMap<String, PathBuf>) -> BTreeSet<
     for line in code.lines().map(str::trim).filter(|l| !l.starts_with("//")) {
         for (prefix, base) in [("crate::", String::new()), ("super::", parent.to_string())] {
             for (i, _) in line.match_indices(prefix) {
-                let rest: String = line[i + prefix.len()..].chars().take_while(|c| c.is_alphanumeric() || *c == '_' || *c == ':').collect();
+                let rest: String = line[i + prefix.len()..]
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_' || *c == ':')
+                    .collect();
                 let segs: Vec<&str> = rest.split("::").filter(|s| !s.is_empty()).collect();
                 // The longest prefix of the path that names a module.
                 for n in (1..=segs.len()).rev() {
@@ -65,10 +68,22 @@ fn imports(me: &str, text: &str, known: &BTreeMap<String, PathBuf>) -> BTreeSet<
 fn trainer_modules_import_each_other_without_cycles() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/src");
     let known = modules(&src);
-    assert!(known.contains_key("kernels::fused") && known.contains_key("kernels::buffers") && known.contains_key("metrics"));
-    let graph: BTreeMap<String, BTreeSet<String>> = known.iter().map(|(m, p)| (m.clone(), imports(m, &std::fs::read_to_string(p).unwrap(), &known))).collect();
+    assert!(
+        known.contains_key("kernels::fused")
+            && known.contains_key("kernels::buffers")
+            && known.contains_key("metrics")
+    );
+    let graph: BTreeMap<String, BTreeSet<String>> = known
+        .iter()
+        .map(|(m, p)| (m.clone(), imports(m, &std::fs::read_to_string(p).unwrap(), &known)))
+        .collect();
     // Depth-first search for a back edge; report the cycle it closes.
-    fn visit(m: &str, g: &BTreeMap<String, BTreeSet<String>>, state: &mut BTreeMap<String, u8>, path: &mut Vec<String>) -> Option<Vec<String>> {
+    fn visit(
+        m: &str,
+        g: &BTreeMap<String, BTreeSet<String>>,
+        state: &mut BTreeMap<String, u8>,
+        path: &mut Vec<String>,
+    ) -> Option<Vec<String>> {
         state.insert(m.to_string(), 1);
         path.push(m.to_string());
         for d in &g[m] {
@@ -103,7 +118,10 @@ fn trainer_modules_import_each_other_without_cycles() {
     for (m, deps) in &graph {
         if m.starts_with("kernels") {
             for d in deps {
-                assert!(d.starts_with("kernels") || d == "config" || d == "params" || d == "error", "{m} imports {d}");
+                assert!(
+                    d.starts_with("kernels") || d == "config" || d == "params" || d == "error",
+                    "{m} imports {d}"
+                );
             }
         }
     }

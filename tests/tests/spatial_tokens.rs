@@ -15,7 +15,12 @@ use icrl_trainer::TrainConfig;
 
 #[test]
 fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
-    let cfg = TrainConfig::default().with_overrides(&["encoder.spatial_tokens=true".to_string(), "model.block_size=134".to_string()]).unwrap();
+    let cfg = TrainConfig::default()
+        .with_overrides(&[
+            "encoder.spatial_tokens=true".to_string(),
+            "model.block_size=134".to_string(),
+        ])
+        .unwrap();
     let params = Params::new(11);
     let model = build_model(&cfg, &params).unwrap();
     // Zero-initialised residual branches would hide encoder bugs: perturb every parameter.
@@ -31,7 +36,8 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
 
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
-    let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, env.augment.clone()).unwrap();
+    let sampler =
+        TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, env.augment.clone()).unwrap();
     let tasks = sample_eval_tasks(&sampler, Pairing::Same, 3, 4).unwrap();
     let ours = evaluate(&mut CandlePolicy::new(&model, "candle"), &tasks, &env, 4).unwrap();
     let theirs = evaluate(&mut policy.session(), &tasks, &env, 4).unwrap();
@@ -45,6 +51,10 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
     }
     // The cache holds 16 image tokens per episode: a context of 2 x (16 + 51).
     let mut s = policy.session();
-    icrl_env::Policy::begin_episode(&mut s, &icrl_env::GoalImage { size: 32, pixels: vec![0.0; 1024] }).unwrap();
+    icrl_env::Policy::begin_episode(
+        &mut s,
+        &icrl_env::GoalImage { size: 32, pixels: vec![0.0; 1024] },
+    )
+    .unwrap();
     assert_eq!(s.context_len(), 16);
 }

@@ -25,13 +25,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Device;
-use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
-use icrl_trainer::optim::AdamW;
 use icrl_env::host::cpu_model;
+use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
+use icrl_trainer::device::DeviceChoice;
 use icrl_trainer::kernels::isa::Isa;
+use icrl_trainer::optim::AdamW;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model};
-use icrl_trainer::device::DeviceChoice;
 use icrl_trainer::TrainConfig;
 use rand::SeedableRng;
 
@@ -52,7 +52,8 @@ fn forward_flops(cfg: &TrainConfig) -> f64 {
     for (&co, &nb) in e.stage_channels.iter().zip(&e.blocks_per_stage) {
         side = (side / 2.0).ceil();
         let co = co as f64;
-        enc += 2.0 * 9.0 * ch * co * side * side + nb as f64 * 2.0 * (2.0 * 9.0 * co * co * side * side);
+        enc += 2.0 * 9.0 * ch * co * side * side
+            + nb as f64 * 2.0 * (2.0 * 9.0 * co * co * side * side);
         ch = co;
     }
     enc += 2.0 * ch * side * side * c;
@@ -94,7 +95,8 @@ fn bench(preset: &str, rate: f64, fused_only: bool) {
     let mut opt = AdamW::new(params.named(), cfg.optim.clone()).expect("optimizer");
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).expect("corpus"));
-    let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone()).expect("sampler");
+    let sampler = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone())
+        .expect("sampler");
     let builder = SequenceBuilder::new(sampler, env, cfg.data.sequence.clone()).expect("builder");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let bs = cfg.data.batch_size;
@@ -153,7 +155,9 @@ fn bench(preset: &str, rate: f64, fused_only: bool) {
     let floor = flops / (rate * 1e9);
     if dev.is_cpu() && !fused_only {
         let ratio = medians[0] / medians[1];
-        println!("{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 steps each)");
+        println!(
+            "{preset:<6} fused ops: {ratio:.2}x faster than composite (median of 7 steps each)"
+        );
         println!(
             "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor, composite = {:.2}x",
             floor * 1e3,
@@ -162,9 +166,18 @@ fn bench(preset: &str, rate: f64, fused_only: bool) {
         );
         println!("RESULT {preset} candle-composite {:.1}", medians[0] * 1e3);
     } else if dev.is_cpu() {
-        println!("{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor", floor * 1e3, medians[1] / floor);
+        println!(
+            "{preset:<6} FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; fused step = {:.2}x the floor",
+            floor * 1e3,
+            medians[1] / floor
+        );
     } else {
-        println!("{preset:<6} on {}: FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; step = {:.2}x the floor", cfg.device, floor * 1e3, medians[1] / floor);
+        println!(
+            "{preset:<6} on {}: FLOP floor at {rate:.1} GFLOP/s: {:.1} ms; step = {:.2}x the floor",
+            cfg.device,
+            floor * 1e3,
+            medians[1] / floor
+        );
     }
     println!("RESULT {preset} candle-fused {:.1}", medians[1] * 1e3);
     println!("RESULT {preset} floor {:.1}", floor * 1e3);
@@ -180,9 +193,13 @@ fn run() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     // --fused-only: skip the composite mode (shorter rounds for repeated runs on a noisy host).
     let fused_only = std::env::args().any(|a| a == "--fused-only");
-    println!("training step, median of 7 per mode, {} threads", candle_core::utils::get_num_threads());
+    println!(
+        "training step, median of 7 per mode, {} threads",
+        candle_core::utils::get_num_threads()
+    );
     let (active, detected) = (Isa::active(), Isa::detected());
-    let cap = std::env::var(icrl_trainer::kernels::isa::MAX_ISA_VAR).unwrap_or_else(|_| "unset".into());
+    let cap =
+        std::env::var(icrl_trainer::kernels::isa::MAX_ISA_VAR).unwrap_or_else(|_| "unset".into());
     println!("CPU: {}; trainer kernels: {} (the CPU has {}, ICRL_MAX_ISA={cap}); candle's composite ops: its own dispatch", cpu_model(), active.name(), detected.name());
     println!("products: {}", icrl_trainer::kernels::dense::products_at(active));
     println!("RESULT isa trainer {}", active.name());

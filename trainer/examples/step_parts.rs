@@ -39,7 +39,10 @@ fn time_pass(f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<(f64
 }
 
 /// `(forward, backward)` seconds of `rounds` passes of `f`, after one warm-up pass.
-fn timed_rounds(rounds: usize, f: impl Fn() -> candle_core::Result<Tensor>) -> anyhow::Result<Vec<(f64, f64)>> {
+fn timed_rounds(
+    rounds: usize,
+    f: impl Fn() -> candle_core::Result<Tensor>,
+) -> anyhow::Result<Vec<(f64, f64)>> {
     let mut v = Vec::with_capacity(rounds);
     for round in 0..=rounds {
         let t = time_pass(&f)?;
@@ -70,16 +73,22 @@ fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let preset = args.first().map_or("tiny", String::as_str);
     let part = args.get(1).map_or("both", String::as_str);
-    let rounds: usize = args.get(2).map(|r| r.parse()).transpose().context("rounds must be a number")?.unwrap_or(6);
+    let rounds: usize =
+        args.get(2).map(|r| r.parse()).transpose().context("rounds must be a number")?.unwrap_or(6);
     let isa = icrl_trainer::kernels::isa::Isa::active();
-    println!("trainer kernels: {}; products: {}", isa.name(), icrl_trainer::kernels::dense::products_at(isa));
+    println!(
+        "trainer kernels: {}; products: {}",
+        isa.name(),
+        icrl_trainer::kernels::dense::products_at(isa)
+    );
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{preset}.toml"));
     let cfg = TrainConfig::read(&path)?;
     let model = build_model(&cfg, &Params::new(0))?;
     let dev = Device::Cpu;
     let (b, k, s) = (cfg.data.batch_size, cfg.data.sequence.episodes, cfg.env().image_size);
     let images = Tensor::rand(0f32, 1.0, (b * k, 1, s, s), &dev)?;
-    let tokens = Tensor::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), cfg.model.n_embd), &dev)?;
+    let tokens =
+        Tensor::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), cfg.model.n_embd), &dev)?;
     if part == "step" {
         // The whole objective on random data of the batch's shapes, as the train_step bench times it.
         let h = cfg.env().horizon;
@@ -95,8 +104,15 @@ fn run() -> anyhow::Result<()> {
     }
     if part == "attention" {
         // One layer's fused causal attention, forward and backward, on the batch's packed qkv.
-        let qkv = candle_core::Var::randn(0f32, 1.0, (b, k * (cfg.env().horizon + 2), 3 * cfg.model.n_embd), &dev)?;
-        let v = timed_rounds(rounds, || icrl_trainer::kernels::attention::causal_attention(qkv.as_tensor(), cfg.model.n_head))?;
+        let qkv = candle_core::Var::randn(
+            0f32,
+            1.0,
+            (b, k * (cfg.env().horizon + 2), 3 * cfg.model.n_embd),
+            &dev,
+        )?;
+        let v = timed_rounds(rounds, || {
+            icrl_trainer::kernels::attention::causal_attention(qkv.as_tensor(), cfg.model.n_head)
+        })?;
         let (f, bw) = split_medians(&v);
         println!("{preset}: attention of one layer forward {f:.2} ms, backward {bw:.2} ms (median of {rounds}; x {} layers)", cfg.model.n_layer);
         return Ok(());
@@ -104,11 +120,19 @@ fn run() -> anyhow::Result<()> {
     if part == "dense" {
         // The decoder block's linear layers on the batch's rows: qkv, attention output, MLP up and down.
         let (rows, c) = (b * k * (cfg.env().horizon + 2), cfg.model.n_embd);
-        for (name, cin, cout) in [("qkv", c, 3 * c), ("proj", c, c), ("fc", c, 4 * c), ("fc-proj", 4 * c, c)] {
+        for (name, cin, cout) in
+            [("qkv", c, 3 * c), ("proj", c, c), ("fc", c, 4 * c), ("fc-proj", 4 * c, c)]
+        {
             let x = candle_core::Var::randn(0f32, 1.0, (rows, cin), &dev)?;
             let w = candle_core::Var::randn(0f32, 0.1, (cout, cin), &dev)?;
             let bias = candle_core::Var::zeros(cout, candle_core::DType::F32, &dev)?;
-            let v = timed_rounds(rounds, || icrl_trainer::kernels::dense::dense(x.as_tensor(), w.as_tensor(), Some(bias.as_tensor())))?;
+            let v = timed_rounds(rounds, || {
+                icrl_trainer::kernels::dense::dense(
+                    x.as_tensor(),
+                    w.as_tensor(),
+                    Some(bias.as_tensor()),
+                )
+            })?;
             let (f, bw) = split_medians(&v);
             let flop = 2.0 * (rows * cin * cout) as f64;
             println!(
@@ -121,8 +145,16 @@ fn run() -> anyhow::Result<()> {
     }
     let (mut enc, mut dec) = (Vec::new(), Vec::new());
     for round in 0..=rounds {
-        let e = if part != "decoder" { Some(time_pass(|| model.encode_images(&images))?) } else { None };
-        let d = if part != "encoder" { Some(time_pass(|| model.decode_sequence(&tokens, true))?) } else { None };
+        let e = if part != "decoder" {
+            Some(time_pass(|| model.encode_images(&images))?)
+        } else {
+            None
+        };
+        let d = if part != "encoder" {
+            Some(time_pass(|| model.decode_sequence(&tokens, true))?)
+        } else {
+            None
+        };
         if round > 0 {
             enc.extend(e);
             dec.extend(d);

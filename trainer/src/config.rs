@@ -8,8 +8,8 @@ use std::path::Path;
 use icrl_env::{DataConfig, EnvConfig, PoolSize, SequenceConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
 use crate::device::DeviceChoice;
+use crate::error::{Error, Result};
 
 /// The GPT-2 style decoder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,15 +52,45 @@ impl Default for GptConfig {
 impl GptConfig {
     /// 2 layers x 64 wide, 4 heads: trains on 2 CPU cores in minutes.
     pub fn tiny() -> Self {
-        Self { n_layer: 2, n_head: 4, n_embd: 64, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
+        Self {
+            n_layer: 2,
+            n_head: 4,
+            n_embd: 64,
+            dropout: 0.0,
+            block_size: 104,
+            action_bins: 0,
+            bin_low: -1.0,
+            bin_high: 2.0,
+            dynamics_input: false,
+        }
     }
     /// 4 layers x 128, 4 heads: the PyTorch prototype's size.
     pub fn small() -> Self {
-        Self { n_layer: 4, n_head: 4, n_embd: 128, dropout: 0.0, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
+        Self {
+            n_layer: 4,
+            n_head: 4,
+            n_embd: 128,
+            dropout: 0.0,
+            block_size: 104,
+            action_bins: 0,
+            bin_low: -1.0,
+            bin_high: 2.0,
+            dynamics_input: false,
+        }
     }
     /// The paper's 8 layers x 512, 8 heads.
     pub fn paper() -> Self {
-        Self { n_layer: 8, n_head: 8, n_embd: 512, dropout: 0.1, block_size: 104, action_bins: 0, bin_low: -1.0, bin_high: 2.0, dynamics_input: false }
+        Self {
+            n_layer: 8,
+            n_head: 8,
+            n_embd: 512,
+            dropout: 0.1,
+            block_size: 104,
+            action_bins: 0,
+            bin_low: -1.0,
+            bin_high: 2.0,
+            dynamics_input: false,
+        }
     }
 }
 
@@ -95,15 +125,33 @@ impl Default for EncoderConfig {
 impl EncoderConfig {
     /// Three stages of one block: 32 x 32 -> 4 x 4 x 32.
     pub fn tiny() -> Self {
-        Self { stem_channels: 16, stage_channels: vec![16, 32, 32], blocks_per_stage: vec![1, 1, 1], coord_channels: true, spatial_tokens: false }
+        Self {
+            stem_channels: 16,
+            stage_channels: vec![16, 32, 32],
+            blocks_per_stage: vec![1, 1, 1],
+            coord_channels: true,
+            spatial_tokens: false,
+        }
     }
     /// The ResNet-18 layout (2, 2, 2, 2 blocks of 64, 128, 256, 512 channels).
     pub fn resnet18() -> Self {
-        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![2, 2, 2, 2], coord_channels: true, spatial_tokens: false }
+        Self {
+            stem_channels: 64,
+            stage_channels: vec![64, 128, 256, 512],
+            blocks_per_stage: vec![2, 2, 2, 2],
+            coord_channels: true,
+            spatial_tokens: false,
+        }
     }
     /// The ResNet-34 layout (3, 4, 6, 3 blocks).
     pub fn resnet34() -> Self {
-        Self { stem_channels: 64, stage_channels: vec![64, 128, 256, 512], blocks_per_stage: vec![3, 4, 6, 3], coord_channels: true, spatial_tokens: false }
+        Self {
+            stem_channels: 64,
+            stage_channels: vec![64, 128, 256, 512],
+            blocks_per_stage: vec![3, 4, 6, 3],
+            coord_channels: true,
+            spatial_tokens: false,
+        }
     }
 
     /// Side of the final feature map for an input of side `s`.
@@ -148,7 +196,17 @@ pub struct OptimConfig {
 
 impl Default for OptimConfig {
     fn default() -> Self {
-        Self { lr: 1e-3, min_lr: 1e-4, warmup_steps: 100, weight_decay: 0.01, beta1: 0.9, beta2: 0.95, eps: 1e-8, grad_clip: 1.0, accumulation: 1 }
+        Self {
+            lr: 1e-3,
+            min_lr: 1e-4,
+            warmup_steps: 100,
+            weight_decay: 0.01,
+            beta1: 0.9,
+            beta2: 0.95,
+            eps: 1e-8,
+            grad_clip: 1.0,
+            accumulation: 1,
+        }
     }
 }
 
@@ -276,7 +334,15 @@ pub struct MamlConfig {
 
 impl Default for MamlConfig {
     fn default() -> Self {
-        Self { embed_dim: 64, hidden: vec![256, 256], inner_lr: 0.1, learn_inner_lr: true, inner_steps: 1, first_order: false, eval_adapt_steps: 16 }
+        Self {
+            embed_dim: 64,
+            hidden: vec![256, 256],
+            inner_lr: 0.1,
+            learn_inner_lr: true,
+            inner_steps: 1,
+            first_order: false,
+            eval_adapt_steps: 16,
+        }
     }
 }
 
@@ -337,14 +403,16 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Parses TOML text and validates it. `origin` names the text in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<TrainConfig> {
-        let cfg: TrainConfig = toml::from_str(text).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+        let cfg: TrainConfig =
+            toml::from_str(text).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Reads a TOML preset.
     pub fn read(path: &Path) -> Result<TrainConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
         TrainConfig::from_toml(&text, &path.display().to_string())
     }
 
@@ -361,9 +429,12 @@ impl TrainConfig {
     /// only make sense together (`optim.min_lr` above the base's `optim.lr`)
     /// are not judged one by one.
     pub fn with_overrides_unvalidated(&self, overrides: &[String]) -> Result<TrainConfig> {
-        let mut doc: toml::Value = toml::Value::try_from(self).map_err(|e| Error::Config(e.to_string()))?;
+        let mut doc: toml::Value =
+            toml::Value::try_from(self).map_err(|e| Error::Config(e.to_string()))?;
         for ov in overrides {
-            let (key, raw) = ov.split_once('=').ok_or_else(|| Error::Config(format!("override {ov:?} is not key=value")))?;
+            let (key, raw) = ov
+                .split_once('=')
+                .ok_or_else(|| Error::Config(format!("override {ov:?} is not key=value")))?;
             let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
                 Ok(mut t) => t.remove("v").expect("parsed table has v"),
                 Err(_) => toml::Value::String(raw.to_string()),
@@ -371,12 +442,16 @@ impl TrainConfig {
             let mut node = &mut doc;
             let parts: Vec<&str> = key.split('.').collect();
             for (i, part) in parts.iter().enumerate() {
-                let table = node.as_table_mut().ok_or_else(|| Error::Config(format!("override {key}: {part} is not a section")))?;
+                let table = node.as_table_mut().ok_or_else(|| {
+                    Error::Config(format!("override {key}: {part} is not a section"))
+                })?;
                 if i + 1 == parts.len() {
                     table.insert(part.to_string(), value.clone());
                     break;
                 }
-                node = table.entry(part.to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+                node = table
+                    .entry(part.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()));
             }
         }
         let text = toml::to_string(&doc).map_err(|e| Error::Config(e.to_string()))?;
@@ -397,63 +472,100 @@ impl TrainConfig {
         self.device.check_built()?;
         let m = &self.model;
         if m.n_layer == 0 || m.n_head == 0 || m.n_embd == 0 {
-            return bad(format!("model.n_layer, n_head and n_embd must be positive (got {}, {}, {})", m.n_layer, m.n_head, m.n_embd));
+            return bad(format!(
+                "model.n_layer, n_head and n_embd must be positive (got {}, {}, {})",
+                m.n_layer, m.n_head, m.n_embd
+            ));
         }
         if m.n_embd % m.n_head != 0 {
-            return bad(format!("model.n_embd = {} is not divisible by model.n_head = {}", m.n_embd, m.n_head));
+            return bad(format!(
+                "model.n_embd = {} is not divisible by model.n_head = {}",
+                m.n_embd, m.n_head
+            ));
         }
         if !(0.0..1.0).contains(&m.dropout) {
             return bad(format!("model.dropout must be in [0, 1), got {}", m.dropout));
         }
-        if m.action_bins == 1 || m.action_bins > 4096 || !(m.bin_low.is_finite() && m.bin_high.is_finite() && m.bin_low < m.bin_high) {
+        if m.action_bins == 1
+            || m.action_bins > 4096
+            || !(m.bin_low.is_finite() && m.bin_high.is_finite() && m.bin_low < m.bin_high)
+        {
             return bad(format!(
                 "model.action_bins must be 0 (linear head) or 2..=4096, and bin_low < bin_high finite (got {}, [{}, {}])",
                 m.action_bins, m.bin_low, m.bin_high
             ));
         }
-        let tokens = self.data.sequence.episodes * (self.data.env.horizon + 1 + self.encoder.image_tokens(self.data.env.image_size));
+        let tokens = self.data.sequence.episodes
+            * (self.data.env.horizon + 1 + self.encoder.image_tokens(self.data.env.image_size));
         if self.kind == ModelKind::Icrl && m.block_size < tokens {
-            return bad(format!("model.block_size = {} is shorter than a sequence ({tokens} tokens)", m.block_size));
+            return bad(format!(
+                "model.block_size = {} is shorter than a sequence ({tokens} tokens)",
+                m.block_size
+            ));
         }
         if self.kind == ModelKind::Maml && self.encoder.spatial_tokens {
             return bad("encoder.spatial_tokens is for the ICRL transformer; the MAML policy reads one image embedding".into());
         }
-        if self.kind == ModelKind::Maml && self.data.sequence.trial_policy == icrl_env::TrialPolicy::Model {
+        if self.kind == ModelKind::Maml
+            && self.data.sequence.trial_policy == icrl_env::TrialPolicy::Model
+        {
             return bad("data.sequence.trial_policy = \"model\" is for the ICRL transformer; MAML adapts on demonstrations".into());
         }
         if self.kind == ModelKind::Maml && self.device != DeviceChoice::Cpu {
             return bad(format!("kind = \"maml\" trains on the CPU only (device = \"{}\"); the GPU path is the ICRL transformer's", self.device));
         }
         let q = &self.maml;
-        if q.embed_dim == 0 || q.hidden.contains(&0) || q.inner_steps == 0 || !(q.inner_lr > 0.0 && q.inner_lr.is_finite()) {
+        if q.embed_dim == 0
+            || q.hidden.contains(&0)
+            || q.inner_steps == 0
+            || !(q.inner_lr > 0.0 && q.inner_lr.is_finite())
+        {
             return bad(format!(
                 "maml.embed_dim, hidden widths and inner_steps must be positive and inner_lr positive and finite (got {}, {:?}, {}, {})",
                 q.embed_dim, q.hidden, q.inner_steps, q.inner_lr
             ));
         }
         let e = &self.encoder;
-        if e.stage_channels.is_empty() || e.stage_channels.len() != e.blocks_per_stage.len() || e.stem_channels == 0 || e.stage_channels.contains(&0) {
+        if e.stage_channels.is_empty()
+            || e.stage_channels.len() != e.blocks_per_stage.len()
+            || e.stem_channels == 0
+            || e.stage_channels.contains(&0)
+        {
             return bad("encoder.stage_channels and blocks_per_stage must be non-empty, equally long, with positive channels".into());
         }
         let p = &self.pretext;
-        if p.steps > 0 && (!(p.lr > 0.0 && p.lr.is_finite()) || p.batch_size == 0 || p.eval_images == 0) {
+        if p.steps > 0
+            && (!(p.lr > 0.0 && p.lr.is_finite()) || p.batch_size == 0 || p.eval_images == 0)
+        {
             return bad(format!("pretext.lr must be positive and finite, batch_size and eval_images positive (got {}, {}, {})", p.lr, p.batch_size, p.eval_images));
         }
         let o = &self.optim;
         if !(o.lr > 0.0 && o.lr.is_finite() && o.min_lr >= 0.0 && o.min_lr <= o.lr) {
-            return bad(format!("optim.lr must be positive and min_lr in [0, lr] (got {}, {})", o.lr, o.min_lr));
+            return bad(format!(
+                "optim.lr must be positive and min_lr in [0, lr] (got {}, {})",
+                o.lr, o.min_lr
+            ));
         }
         if o.accumulation == 0 {
             return bad("optim.accumulation must be at least 1".into());
         }
-        if !(0.0..1.0).contains(&o.beta1) || !(0.0..1.0).contains(&o.beta2) || o.grad_clip < 0.0 || o.weight_decay < 0.0 {
-            return bad("optim.beta1 and beta2 must be in [0, 1); grad_clip and weight_decay non-negative".into());
+        if !(0.0..1.0).contains(&o.beta1)
+            || !(0.0..1.0).contains(&o.beta2)
+            || o.grad_clip < 0.0
+            || o.weight_decay < 0.0
+        {
+            return bad(
+                "optim.beta1 and beta2 must be in [0, 1); grad_clip and weight_decay non-negative"
+                    .into(),
+            );
         }
         if self.data.batch_size == 0 || self.steps == 0 {
             return bad("data.batch_size and steps must be positive".into());
         }
         if self.data.sequence.episodes < 2 {
-            return bad("data.sequence.episodes must be at least 2 (a demonstration and a trial)".into());
+            return bad(
+                "data.sequence.episodes must be at least 2 (a demonstration and a trial)".into()
+            );
         }
         self.data.env.validate().map_err(Error::from)?;
         self.data.sequence.validate().map_err(Error::from)?;
@@ -466,7 +578,10 @@ impl TrainConfig {
         if self.data.corpus.source == icrl_env::SourceKind::Omniglot {
             let dir = self.data.corpus.omniglot_path().map_err(Error::from)?;
             if !dir.is_dir() {
-                return Err(Error::Config(format!("the Omniglot folder {} does not exist", dir.display())));
+                return Err(Error::Config(format!(
+                    "the Omniglot folder {} does not exist",
+                    dir.display()
+                )));
             }
         }
         Ok(())
@@ -485,7 +600,8 @@ mod tests {
     #[test]
     fn presets_parse_and_validate() {
         for p in ["tiny", "small", "paper", "maml-tiny", "maml-paper"] {
-            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{p}.toml"));
+            let path =
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{p}.toml"));
             let cfg = TrainConfig::read(&path).unwrap_or_else(|e| panic!("{p}: {e}"));
             assert_eq!(cfg.name, p);
         }
@@ -494,13 +610,23 @@ mod tests {
     #[test]
     fn impossible_values_are_rejected_with_the_field() {
         let base = TrainConfig::default();
-        let err = |ovs: &[&str]| base.with_overrides(&ovs.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap_err().to_string();
+        let err = |ovs: &[&str]| {
+            base.with_overrides(&ovs.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+                .unwrap_err()
+                .to_string()
+        };
         assert!(err(&["model.n_embd=65"]).contains("not divisible"));
         assert!(err(&["data.n=0"]).contains("at least 1"));
         assert!(err(&["model.unknown=1"]).contains("unknown field"));
-        assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""]).contains("/nonexistent"));
+        assert!(err(&["data.corpus.source=omniglot", "data.corpus.omniglot_dir=\"/nonexistent\""])
+            .contains("/nonexistent"));
         // Reading results needs the settings only, not the data folder.
-        let cfg = TrainConfig::default().with_overrides_unvalidated(&["data.corpus.source=omniglot".into(), "data.corpus.omniglot_dir=\"/nonexistent\"".into()]).unwrap();
+        let cfg = TrainConfig::default()
+            .with_overrides_unvalidated(&[
+                "data.corpus.source=omniglot".into(),
+                "data.corpus.omniglot_dir=\"/nonexistent\"".into(),
+            ])
+            .unwrap();
         cfg.validate_settings().unwrap();
         assert!(cfg.validate().unwrap_err().to_string().contains("/nonexistent"));
         assert!(err(&["optim.lr=-1"]).contains("optim.lr"));
@@ -510,14 +636,26 @@ mod tests {
         assert!(err(&["pretext.steps=10", "pretext.batch_size=0"]).contains("batch_size"));
         assert!(err(&["pretext.nonsense=1"]).contains("unknown field"));
         assert!(err(&["model.action_bins=256", "model.bin_low=3.0"]).contains("bin_low < bin_high"));
-        assert!(TrainConfig::from_toml("bogus = 1", "x.toml").unwrap_err().to_string().contains("x.toml"));
+        assert!(TrainConfig::from_toml("bogus = 1", "x.toml")
+            .unwrap_err()
+            .to_string()
+            .contains("x.toml"));
         assert!(err(&["device=\"tpu\""]).contains("cuda:N"));
         if !DeviceChoice::CUDA_BUILT {
             assert!(err(&["device=\"cuda:1\""]).contains("`cuda` feature"));
         }
-        assert!(err(&["kind=\"maml\"", "device=\"cuda\""]).contains(if DeviceChoice::CUDA_BUILT { "CPU only" } else { "`cuda` feature" }));
-        assert_eq!(base.with_overrides(&["device=\"cpu\"".into()]).unwrap().device, DeviceChoice::Cpu);
-        let ok = base.with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()]).unwrap();
+        assert!(err(&["kind=\"maml\"", "device=\"cuda\""]).contains(if DeviceChoice::CUDA_BUILT {
+            "CPU only"
+        } else {
+            "`cuda` feature"
+        }));
+        assert_eq!(
+            base.with_overrides(&["device=\"cpu\"".into()]).unwrap().device,
+            DeviceChoice::Cpu
+        );
+        let ok = base
+            .with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()])
+            .unwrap();
         assert_eq!(ok.data.n, PoolSize::Finite(16));
         assert_eq!(ok.optim.lr, 3e-4);
         assert_eq!(ok.name, "run");
@@ -525,7 +663,13 @@ mod tests {
 
     #[test]
     fn the_default_config_is_the_tiny_preset_file() {
-        let file = TrainConfig::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")).unwrap();
-        assert_eq!(TrainConfig::default(), file, "TrainConfig::default() is documented as configs/tiny.toml");
+        let file =
+            TrainConfig::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml"))
+                .unwrap();
+        assert_eq!(
+            TrainConfig::default(),
+            file,
+            "TrainConfig::default() is documented as configs/tiny.toml"
+        );
     }
 }

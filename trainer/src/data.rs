@@ -21,7 +21,13 @@ impl BatchStream {
     /// Starts the worker: `prefetch` batches of `batch_size` sequences are kept
     /// ready. The stream is determined by `seed` and the number of batches
     /// `skip`ped first (so a resumed run sees the data it would have seen).
-    pub fn start(builder: SequenceBuilder, batch_size: usize, prefetch: usize, seed: u64, skip: usize) -> BatchStream {
+    pub fn start(
+        builder: SequenceBuilder,
+        batch_size: usize,
+        prefetch: usize,
+        seed: u64,
+        skip: usize,
+    ) -> BatchStream {
         let (tx, rx) = sync_channel(prefetch.max(1));
         let worker = std::thread::spawn(move || {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);

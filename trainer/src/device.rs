@@ -42,7 +42,8 @@ impl DeviceChoice {
         self.check_built()?;
         match self {
             DeviceChoice::Cpu => Ok(Device::Cpu),
-            DeviceChoice::Cuda(ordinal) => Device::new_cuda(ordinal).map_err(|e| Error::Config(format!("cannot open device \"{self}\": {e}"))),
+            DeviceChoice::Cuda(ordinal) => Device::new_cuda(ordinal)
+                .map_err(|e| Error::Config(format!("cannot open device \"{self}\": {e}"))),
         }
     }
 }
@@ -61,7 +62,8 @@ impl std::str::FromStr for DeviceChoice {
     type Err = String;
 
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        let bad = || format!("device must be \"cpu\", \"cuda\" or \"cuda:N\" (a GPU ordinal), got {s:?}");
+        let bad =
+            || format!("device must be \"cpu\", \"cuda\" or \"cuda:N\" (a GPU ordinal), got {s:?}");
         match s.trim() {
             "cpu" => Ok(DeviceChoice::Cpu),
             "cuda" | "gpu" => Ok(DeviceChoice::Cuda(0)),
@@ -93,7 +95,12 @@ mod tests {
 
     #[test]
     fn parses_and_prints_each_form() {
-        for (text, want) in [("cpu", DeviceChoice::Cpu), ("cuda", DeviceChoice::Cuda(0)), ("cuda:3", DeviceChoice::Cuda(3)), ("gpu", DeviceChoice::Cuda(0))] {
+        for (text, want) in [
+            ("cpu", DeviceChoice::Cpu),
+            ("cuda", DeviceChoice::Cuda(0)),
+            ("cuda:3", DeviceChoice::Cuda(3)),
+            ("gpu", DeviceChoice::Cuda(0)),
+        ] {
             let d: DeviceChoice = text.parse().unwrap();
             assert_eq!(d, want, "{text}");
             assert_eq!(d.to_string().parse::<DeviceChoice>().unwrap(), d);

@@ -48,7 +48,10 @@ struct ResBlock {
 
 impl ResBlock {
     fn new(c: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { conv1: conv(c, c, 1, false, vb.pp("conv1"))?, conv2: conv(c, c, 1, true, vb.pp("conv2"))? })
+        Ok(Self {
+            conv1: conv(c, c, 1, false, vb.pp("conv1"))?,
+            conv2: conv(c, c, 1, true, vb.pp("conv2"))?,
+        })
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -94,7 +97,12 @@ pub struct ImageEncoder {
 
 impl ImageEncoder {
     /// An encoder for `image_size`-sided images producing `n_embd` features.
-    pub fn new(cfg: &EncoderConfig, image_size: usize, n_embd: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        cfg: &EncoderConfig,
+        image_size: usize,
+        n_embd: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let cin = if cfg.coord_channels { 3 } else { 1 };
         let stem = conv(cin, cfg.stem_channels, 1, false, vb.pp("stem"))?;
         let mut c = cfg.stem_channels;
@@ -102,17 +110,42 @@ impl ImageEncoder {
         for (s, (&cout, &n)) in cfg.stage_channels.iter().zip(&cfg.blocks_per_stage).enumerate() {
             let vs = vb.pp(format!("stages.{s}"));
             let down = conv(c, cout, 2, false, vs.pp("down"))?;
-            let blocks = (0..n).map(|b| ResBlock::new(cout, vs.pp(format!("blocks.{b}")))).collect::<Result<_>>()?;
+            let blocks = (0..n)
+                .map(|b| ResBlock::new(cout, vs.pp(format!("blocks.{b}"))))
+                .collect::<Result<_>>()?;
             stages.push(Stage { down, blocks });
             c = cout;
         }
         let side = cfg.final_side(image_size);
         let flat = if cfg.spatial_tokens { c } else { c * side * side };
-        let w = vb.pp("proj").get_with_hints((n_embd, flat), "weight", Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() })?;
+        let w = vb.pp("proj").get_with_hints(
+            (n_embd, flat),
+            "weight",
+            Init::Randn { mean: 0.0, stdev: (1.0 / flat as f64).sqrt() },
+        )?;
         let b = vb.pp("proj").get_with_hints(n_embd, "bias", Init::Const(0.0))?;
-        let cell = if cfg.spatial_tokens { Some(vb.pp("cell").get_with_hints((side * side, n_embd), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?) } else { None };
-        let coords = if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
-        Ok(Self { cfg: cfg.clone(), image_size, out_dim: n_embd, frozen: Default::default(), coords, stem, stages, proj: Linear::new(w, Some(b)), cell })
+        let cell = if cfg.spatial_tokens {
+            Some(vb.pp("cell").get_with_hints(
+                (side * side, n_embd),
+                "weight",
+                Init::Randn { mean: 0.0, stdev: 0.02 },
+            )?)
+        } else {
+            None
+        };
+        let coords =
+            if cfg.coord_channels { Some(coord_channels(image_size, vb.device())?) } else { None };
+        Ok(Self {
+            cfg: cfg.clone(),
+            image_size,
+            out_dim: n_embd,
+            frozen: Default::default(),
+            coords,
+            stem,
+            stages,
+            proj: Linear::new(w, Some(b)),
+            cell,
+        })
     }
 
     /// The configuration.
@@ -150,14 +183,20 @@ impl ImageEncoder {
     /// layer. Both flatten the final map in NCHW order, so `enc.proj` keeps
     /// its meaning in the export.
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
-        let y = if fused_on(images) { self.forward_fused(images)? } else { self.forward_composite(images)? };
+        let y = if fused_on(images) {
+            self.forward_fused(images)?
+        } else {
+            self.forward_composite(images)?
+        };
         Ok(if self.frozen.load(std::sync::atomic::Ordering::Relaxed) { y.detach() } else { y })
     }
 
     /// The convolutions' parameters packed in [`crate::kernels::trunk::Plan`] order.
     fn packed_params(&self) -> Result<Tensor> {
         let mut parts = Vec::new();
-        let convs = std::iter::once(&self.stem).chain(self.stages.iter().flat_map(|st| std::iter::once(&st.down).chain(st.blocks.iter().flat_map(|b| [&b.conv1, &b.conv2]))));
+        let convs = std::iter::once(&self.stem).chain(self.stages.iter().flat_map(|st| {
+            std::iter::once(&st.down).chain(st.blocks.iter().flat_map(|b| [&b.conv1, &b.conv2]))
+        }));
         for c in convs {
             parts.push(c.weight.flatten_all()?);
             parts.push(c.bias.clone());
@@ -186,7 +225,9 @@ impl ImageEncoder {
         let n = images.dim(0)?;
         let s = self.image_size;
         let mut x = match &self.coords {
-            Some(c) => Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, s, s))?.contiguous()?], 1)?,
+            Some(c) => {
+                Tensor::cat(&[images.clone(), c.broadcast_as((n, 2, s, s))?.contiguous()?], 1)?
+            }
             None => images.clone(),
         };
         x = self.stem.forward_relu(&x, None)?;

@@ -13,7 +13,9 @@ pub enum Error {
     #[error("tensor error: {0}")]
     Candle(#[from] candle_core::Error),
     /// The loss (or a gradient) became NaN or infinite.
-    #[error("non-finite loss {loss} at step {step}: training stopped, the last good checkpoint is kept")]
+    #[error(
+        "non-finite loss {loss} at step {step}: training stopped, the last good checkpoint is kept"
+    )]
     NonFinite {
         /// The optimiser step.
         step: usize,

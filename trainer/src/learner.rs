@@ -59,7 +59,11 @@ impl Learner {
 
     /// The same model on the host, with a host copy of `params`: `None` when
     /// it already is there. Evaluation and export run on the host.
-    pub fn host_copy(&self, cfg: &TrainConfig, params: &Params) -> Result<Option<(Learner, Params)>> {
+    pub fn host_copy(
+        &self,
+        cfg: &TrainConfig,
+        params: &Params,
+    ) -> Result<Option<(Learner, Params)>> {
         if self.device().is_cpu() {
             return Ok(None);
         }
@@ -82,7 +86,11 @@ impl Learner {
         Ok(match self {
             Learner::Icrl(m) => {
                 let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
-                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, dev)?) } else { None };
+                let dynamics = if m.reads_dynamics() {
+                    Some(crate::data::dynamics_tensor(b, dev)?)
+                } else {
+                    None
+                };
                 m.objective_with(&img, &steps, dynamics.as_ref(), &tgt, &mask, train)?
             }
             Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, dev)?)?,
@@ -96,7 +104,11 @@ impl Learner {
         Ok(match self {
             Learner::Icrl(m) => {
                 let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
-                let dynamics = if m.reads_dynamics() { Some(crate::data::dynamics_tensor(b, dev)?) } else { None };
+                let dynamics = if m.reads_dynamics() {
+                    Some(crate::data::dynamics_tensor(b, dev)?)
+                } else {
+                    None
+                };
                 m.objective_by_episode(&img, &steps, dynamics.as_ref(), &tgt, &mask)?
             }
             Learner::Maml(_) => Vec::new(),
@@ -104,17 +116,35 @@ impl Learner {
     }
 
     /// Closed-loop zero-shot and one-shot figures on a task set.
-    pub fn evaluate(&self, cfg: &TrainConfig, tasks: &[Vec<Task>], seed: u64) -> Result<EvalResult> {
+    pub fn evaluate(
+        &self,
+        cfg: &TrainConfig,
+        tasks: &[Vec<Task>],
+        seed: u64,
+    ) -> Result<EvalResult> {
         let env = cfg.env();
         Ok(match self {
-            Learner::Icrl(m) => evaluate(&mut CandlePolicy::new(m, cfg.name.clone()), tasks, env, seed)?,
-            Learner::Maml(m) => evaluate(&mut CandleMaml::agent(m, cfg.maml.eval_adapt_steps, cfg.name.clone())?, tasks, env, seed)?,
+            Learner::Icrl(m) => {
+                evaluate(&mut CandlePolicy::new(m, cfg.name.clone()), tasks, env, seed)?
+            }
+            Learner::Maml(m) => evaluate(
+                &mut CandleMaml::agent(m, cfg.maml.eval_adapt_steps, cfg.name.clone())?,
+                tasks,
+                env,
+                seed,
+            )?,
         })
     }
 
     /// Writes `dir/model.onnx` and its backend-test data set from candle's
     /// outputs, and checks that tract and candle-onnx reproduce them.
-    pub fn export_verified(&self, params: &Params, cfg: &TrainConfig, step: usize, dir: &Path) -> Result<PathBuf> {
+    pub fn export_verified(
+        &self,
+        params: &Params,
+        cfg: &TrainConfig,
+        step: usize,
+        dir: &Path,
+    ) -> Result<PathBuf> {
         let onnx = dir.join("model.onnx");
         let (inputs, outputs) = match self {
             Learner::Icrl(m) => {

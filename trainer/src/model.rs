@@ -52,11 +52,19 @@ impl Attention {
     /// # Shapes
     /// `x: (B, T, C)`, `mask: (T, P + T)` additive, `past: (B, h, P, hd)` twice
     /// -> `(B, T, C)` and the new `(B, h, P + T, hd)` keys and values.
-    fn forward(&self, x: &Tensor, mask: &Tensor, past: Option<&(Tensor, Tensor)>) -> Result<(Tensor, (Tensor, Tensor))> {
+    fn forward(
+        &self,
+        x: &Tensor,
+        mask: &Tensor,
+        past: Option<&(Tensor, Tensor)>,
+    ) -> Result<(Tensor, (Tensor, Tensor))> {
         let (b, t, c) = x.dims3()?;
         let qkv = self.c_attn.forward(x)?; // (B, T, 3C)
         let split = |i: usize| -> Result<Tensor> {
-            qkv.narrow(D::Minus1, i * c, c)?.reshape((b, t, self.n_head, self.head_dim))?.transpose(1, 2)?.contiguous()
+            qkv.narrow(D::Minus1, i * c, c)?
+                .reshape((b, t, self.n_head, self.head_dim))?
+                .transpose(1, 2)?
+                .contiguous()
         }; // (B, h, T, hd)
         if past.is_none() && fused_on(x) {
             // Full sequence: the fused causal attention (the mask is causal by
@@ -87,7 +95,10 @@ impl Mlp {
     fn new(cfg: &GptConfig, vb: VarBuilder) -> Result<Self> {
         let c = cfg.n_embd;
         let proj_std = 0.02 / (2.0 * cfg.n_layer as f64).sqrt();
-        Ok(Self { c_fc: linear(c, 4 * c, 0.02, vb.pp("c_fc"))?, c_proj: linear(4 * c, c, proj_std, vb.pp("c_proj"))? })
+        Ok(Self {
+            c_fc: linear(c, 4 * c, 0.02, vb.pp("c_fc"))?,
+            c_proj: linear(4 * c, c, proj_std, vb.pp("c_proj"))?,
+        })
     }
 
     /// # Shapes
@@ -155,7 +166,12 @@ pub struct IcrlModel {
 
 impl IcrlModel {
     /// Builds the model; checks `n_embd % n_head == 0`.
-    pub fn new(cfg: &GptConfig, enc: &EncoderConfig, image_size: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        cfg: &GptConfig,
+        enc: &EncoderConfig,
+        image_size: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         if cfg.n_embd % cfg.n_head != 0 {
             candle_core::bail!("n_embd {} is not divisible by n_head {}", cfg.n_embd, cfg.n_head);
         }
@@ -163,12 +179,22 @@ impl IcrlModel {
         Ok(Self {
             cfg: cfg.clone(),
             wte: linear(OBS_DIM, c, 0.02, vb.pp("wte"))?,
-            wpe: vb.get_with_hints((cfg.block_size, c), "wpe.weight", Init::Randn { mean: 0.0, stdev: 0.01 })?,
-            h: (0..cfg.n_layer).map(|i| Block::new(cfg, vb.pp(format!("h.{i}")))).collect::<Result<_>>()?,
+            wpe: vb.get_with_hints(
+                (cfg.block_size, c),
+                "wpe.weight",
+                Init::Randn { mean: 0.0, stdev: 0.01 },
+            )?,
+            h: (0..cfg.n_layer)
+                .map(|i| Block::new(cfg, vb.pp(format!("h.{i}"))))
+                .collect::<Result<_>>()?,
             ln_f: LayerNorm::new(c, vb.pp("ln_f"))?,
             head: linear(c, ACTION_DIM * cfg.action_bins.max(1), 0.02, vb.pp("head"))?,
             enc: ImageEncoder::new(enc, image_size, c, vb.pp("enc"))?,
-            dyn_proj: if cfg.dynamics_input { Some(linear(icrl_env::DYNAMICS_DIM, c, 0.02, vb.pp("dyn"))?) } else { None },
+            dyn_proj: if cfg.dynamics_input {
+                Some(linear(icrl_env::DYNAMICS_DIM, c, 0.02, vb.pp("dyn"))?)
+            } else {
+                None
+            },
             image_size,
             dropout_state: std::sync::Mutex::new((0, 0)),
         })
@@ -240,7 +266,12 @@ impl IcrlModel {
     /// # Shapes
     /// `x: (B, T, C)` (without positions), cache `(B, h, P, hd)` per layer ->
     /// `(B, T, ACTION_DIM)`, cache `(B, h, P + T, hd)`.
-    pub fn decode(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
+    pub fn decode(
+        &self,
+        x: &Tensor,
+        past: Option<&KvCache>,
+        train: bool,
+    ) -> Result<(Tensor, KvCache)> {
         let (raw, cache) = self.decode_head(x, past, train)?;
         Ok((self.actions(&raw)?, cache))
     }
@@ -248,7 +279,12 @@ impl IcrlModel {
     /// As [`Self::decode`], but returns the head's raw output: the actions
     /// themselves for the linear head, the bin logits `(B, T, ACTION_DIM * N)`
     /// (dimension-major) for the discrete one.
-    pub fn decode_head(&self, x: &Tensor, past: Option<&KvCache>, train: bool) -> Result<(Tensor, KvCache)> {
+    pub fn decode_head(
+        &self,
+        x: &Tensor,
+        past: Option<&KvCache>,
+        train: bool,
+    ) -> Result<(Tensor, KvCache)> {
         self.decode_head_with(x, past, train, true)
     }
 
@@ -264,17 +300,31 @@ impl IcrlModel {
     /// [`Self::decode_head`]; without `want_cache` (the teacher-forced pass)
     /// the returned cache is empty and, with the fused ops on and dropout
     /// inactive, each block runs as one op ([`crate::kernels::block`]).
-    pub(crate) fn decode_head_with(&self, x: &Tensor, past: Option<&KvCache>, train: bool, want_cache: bool) -> Result<(Tensor, KvCache)> {
+    pub(crate) fn decode_head_with(
+        &self,
+        x: &Tensor,
+        past: Option<&KvCache>,
+        train: bool,
+        want_cache: bool,
+    ) -> Result<(Tensor, KvCache)> {
         let (_, t, _) = x.dims3()?;
         let p = match past {
             Some(c) if !c.is_empty() => c[0].0.dim(2)?,
             _ => 0,
         };
         if p + t > self.cfg.block_size {
-            candle_core::bail!("context of {} tokens exceeds block_size {}", p + t, self.cfg.block_size);
+            candle_core::bail!(
+                "context of {} tokens exceeds block_size {}",
+                p + t,
+                self.cfg.block_size
+            );
         }
         let pos = self.wpe.narrow(0, p, t)?; // (T, C)
-        let mut x = if fused_on(x) { crate::kernels::fused::add_positions(x, &pos)? } else { x.broadcast_add(&pos)? }; // (B, T, C)
+        let mut x = if fused_on(x) {
+            crate::kernels::fused::add_positions(x, &pos)?
+        } else {
+            x.broadcast_add(&pos)?
+        }; // (B, T, C)
         if train && self.cfg.dropout > 0.0 {
             x = self.dropout(&x)?;
         }
@@ -288,7 +338,8 @@ impl IcrlModel {
         let mask = causal_mask(t, p, x.device())?; // (T, P + T)
         let mut present = Vec::with_capacity(self.h.len());
         for (i, blk) in self.h.iter().enumerate() {
-            let (a, kv) = blk.attn.forward(&blk.ln_1.forward(&x)?, &mask, past.and_then(|c| c.get(i)))?;
+            let (a, kv) =
+                blk.attn.forward(&blk.ln_1.forward(&x)?, &mask, past.and_then(|c| c.get(i)))?;
             let a = if dropout { self.dropout(&a)? } else { a };
             x = (x + a)?;
             let m = blk.mlp.forward(&blk.ln_2.forward(&x)?)?;
@@ -305,7 +356,8 @@ impl IcrlModel {
     /// the seed and the draw only, so the same seed gives the same run, and a
     /// resumed run the masks of an uninterrupted one.
     pub fn set_dropout_draw(&self, run_seed: u64, draw: u64) {
-        *self.dropout_state.lock().unwrap_or_else(|p| p.into_inner()) = (icrl_env::seed::DROPOUT.at(run_seed, draw), 0);
+        *self.dropout_state.lock().unwrap_or_else(|p| p.into_inner()) =
+            (icrl_env::seed::DROPOUT.at(run_seed, draw), 0);
     }
 
     /// Inverted dropout with rate `cfg.dropout`, its mask drawn from the
@@ -321,7 +373,8 @@ impl IcrlModel {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
         let keep = 1.0 / (1.0 - p);
-        let mask: Vec<f32> = (0..x.elem_count()).map(|_| if rng.gen::<f32>() < p { 0.0 } else { keep }).collect();
+        let mask: Vec<f32> =
+            (0..x.elem_count()).map(|_| if rng.gen::<f32>() < p { 0.0 } else { keep }).collect();
         x * Tensor::from_vec(mask, x.shape(), x.device())?
     }
 
@@ -358,14 +411,25 @@ impl IcrlModel {
     /// # Shapes
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)` ->
     /// predicted actions for the step tokens `(B, K, H, ACTION_DIM)`.
-    pub fn forward_sequences(&self, images: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
+    pub fn forward_sequences(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
         self.actions(&self.forward_sequences_head(images, steps, None, train)?)
     }
 
     /// As [`Self::forward_sequences`], with the head's raw output
     /// `(B, K, H, ACTION_DIM * max(N, 1))`; `dynamics: (B, K, DYNAMICS_DIM)`
     /// for a model that reads them.
-    pub fn forward_sequences_head(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, train: bool) -> Result<Tensor> {
+    pub fn forward_sequences_head(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        dynamics: Option<&Tensor>,
+        train: bool,
+    ) -> Result<Tensor> {
         let (b, k, _, _) = images.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
         let p = self.image_tokens();
@@ -381,13 +445,20 @@ impl IcrlModel {
     /// # Shapes
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)`,
     /// `dynamics: (B, K, DYNAMICS_DIM)` -> `(B, K (P + H + 1), C)`
-    pub fn sequence_tokens(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>) -> Result<Tensor> {
+    pub fn sequence_tokens(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        dynamics: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let (b, k, s, _) = images.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
         let c = self.cfg.n_embd;
         let dynamics = dynamics.map(|d| d.reshape((b * k, icrl_env::DYNAMICS_DIM))).transpose()?;
         let p = self.image_tokens();
-        let img = self.encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((b, k, p, c))?; // (B, K, P, C)
+        let img = self
+            .encode_images_with(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?
+            .reshape((b, k, p, c))?; // (B, K, P, C)
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
         Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + p), c))
     }
@@ -398,13 +469,28 @@ impl IcrlModel {
     /// # Shapes
     /// `images: (B, K, S, S)`, `steps: (B, K, H + 1, OBS_DIM)`,
     /// `targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
-    pub fn objective(&self, images: &Tensor, steps: &Tensor, targets: &Tensor, mask: &Tensor, train: bool) -> Result<Tensor> {
+    pub fn objective(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        targets: &Tensor,
+        mask: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
         self.objective_with(images, steps, None, targets, mask, train)
     }
 
     /// As [`Self::objective`], with each episode's true dynamics
     /// `(B, K, DYNAMICS_DIM)` for a model that reads them.
-    pub fn objective_with(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, targets: &Tensor, mask: &Tensor, train: bool) -> Result<Tensor> {
+    pub fn objective_with(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        dynamics: Option<&Tensor>,
+        targets: &Tensor,
+        mask: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
         let raw = self.forward_sequences_head(images, steps, dynamics, train)?;
         if self.cfg.action_bins == 0 {
             Self::mse(&raw, targets, mask)
@@ -418,13 +504,25 @@ impl IcrlModel {
     ///
     /// # Shapes
     /// as [`Self::objective_with`] -> K values
-    pub fn objective_by_episode(&self, images: &Tensor, steps: &Tensor, dynamics: Option<&Tensor>, targets: &Tensor, mask: &Tensor) -> Result<Vec<f64>> {
+    pub fn objective_by_episode(
+        &self,
+        images: &Tensor,
+        steps: &Tensor,
+        dynamics: Option<&Tensor>,
+        targets: &Tensor,
+        mask: &Tensor,
+    ) -> Result<Vec<f64>> {
         let raw = self.forward_sequences_head(images, steps, dynamics, false)?;
         let k = mask.dim(1)?;
         (0..k)
             .map(|e| {
-                let (raw, targets, mask) = (raw.narrow(1, e, 1)?, targets.narrow(1, e, 1)?, mask.narrow(1, e, 1)?);
-                let loss = if self.cfg.action_bins == 0 { Self::mse(&raw, &targets, &mask)? } else { self.bin_cross_entropy(&raw, &targets, &mask)? };
+                let (raw, targets, mask) =
+                    (raw.narrow(1, e, 1)?, targets.narrow(1, e, 1)?, mask.narrow(1, e, 1)?);
+                let loss = if self.cfg.action_bins == 0 {
+                    Self::mse(&raw, &targets, &mask)?
+                } else {
+                    self.bin_cross_entropy(&raw, &targets, &mask)?
+                };
                 Ok(loss.to_scalar::<f32>()? as f64)
             })
             .collect()
@@ -446,7 +544,12 @@ impl IcrlModel {
     ///
     /// # Shapes
     /// `logits: (B, K, H, 3 N)`, `targets: (B, K, H, 3)`, `mask: (B, K, H)` -> scalar
-    pub fn bin_cross_entropy(&self, logits: &Tensor, targets: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    pub fn bin_cross_entropy(
+        &self,
+        logits: &Tensor,
+        targets: &Tensor,
+        mask: &Tensor,
+    ) -> Result<Tensor> {
         let (n, lo, hi) = (self.cfg.action_bins, self.cfg.bin_low, self.cfg.bin_high);
         let (b, k, h, _) = targets.dims4()?;
         let tv: Vec<f32> = targets.flatten_all()?.to_vec1()?;
@@ -473,7 +576,9 @@ impl IcrlModel {
 /// The additive causal mask `(T, P + T)`: query `i` (absolute position `P + i`)
 /// sees keys `j <= P + i`.
 pub fn causal_mask(t: usize, p: usize, dev: &Device) -> Result<Tensor> {
-    let data: Vec<f32> = (0..t).flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { MASK_VALUE })).collect();
+    let data: Vec<f32> = (0..t)
+        .flat_map(|i| (0..p + t).map(move |j| if j <= p + i { 0.0 } else { MASK_VALUE }))
+        .collect();
     Tensor::from_vec(data, (t, p + t), dev)
 }
 
@@ -486,7 +591,9 @@ mod tests {
     fn dropout_masks_follow_the_run_seed_and_draw() {
         let cfg = GptConfig { dropout: 0.3, ..GptConfig::tiny() };
         let params = Params::new(1);
-        let model = IcrlModel::new(&cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu)).unwrap();
+        let model =
+            IcrlModel::new(&cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu))
+                .unwrap();
         let x = crate::kernels::testing::randn(0.0, 1.0, (2, 10, cfg.n_embd));
         let run = |seed: u64, draw: u64| -> Vec<f32> {
             model.set_dropout_draw(seed, draw);
@@ -495,9 +602,11 @@ mod tests {
         assert_eq!(run(5, 3), run(5, 3), "the same seed and draw give the same masks");
         assert_ne!(run(5, 3), run(5, 4), "another draw, other masks");
         assert_ne!(run(5, 3), run(6, 3), "another seed, other masks");
-        let eval: Vec<f32> = model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let eval: Vec<f32> =
+            model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
         model.set_dropout_draw(9, 9);
-        let again: Vec<f32> = model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let again: Vec<f32> =
+            model.decode_sequence(&x, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
         assert_eq!(eval, again, "no dropout outside training");
     }
 }

@@ -25,7 +25,12 @@ pub fn played_sequences(batch: usize, share: f32) -> Vec<usize> {
 
 /// Plays the trials of the first `round(share B)` sequences of `batch` with
 /// `model` (see the module docs); the batch then trains as usual.
-pub fn play_trials(model: &IcrlModel, builder: &SequenceBuilder, batch: &mut Batch, share: f32) -> Result<()> {
+pub fn play_trials(
+    model: &IcrlModel,
+    builder: &SequenceBuilder,
+    batch: &mut Batch,
+    share: f32,
+) -> Result<()> {
     let seqs = played_sequences(batch.batch, share);
     if seqs.is_empty() {
         return Ok(());
@@ -42,7 +47,9 @@ pub fn play_trials(model: &IcrlModel, builder: &SequenceBuilder, batch: &mut Bat
             let v: Vec<f32> = out.flatten_all()?.to_vec1()?;
             Ok(v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect())
         };
-        step().map_err(|e| icrl_env::Error::Policy(format!("the model playing a training trial: {e}")))
+        step().map_err(|e| {
+            icrl_env::Error::Policy(format!("the model playing a training trial: {e}"))
+        })
     };
     builder.replay_trials(batch, &seqs, &mut act)?;
     Ok(())
@@ -53,9 +60,14 @@ pub fn play_trials(model: &IcrlModel, builder: &SequenceBuilder, batch: &mut Bat
 fn prefix_cache(model: &IcrlModel, b: &Batch, n: usize, dev: &Device) -> Result<KvCache> {
     let (k, h, s) = (b.episodes, b.horizon, b.image_size);
     let images = Tensor::from_slice(&b.images[..n * k * s * s], (n, k, s, s), dev)?;
-    let steps = Tensor::from_slice(&b.steps[..n * k * (h + 1) * OBS_DIM], (n, k, h + 1, OBS_DIM), dev)?;
+    let steps =
+        Tensor::from_slice(&b.steps[..n * k * (h + 1) * OBS_DIM], (n, k, h + 1, OBS_DIM), dev)?;
     let dynamics = if model.reads_dynamics() {
-        Some(Tensor::from_slice(&b.dynamics[..n * k * icrl_env::DYNAMICS_DIM], (n, k, icrl_env::DYNAMICS_DIM), dev)?)
+        Some(Tensor::from_slice(
+            &b.dynamics[..n * k * icrl_env::DYNAMICS_DIM],
+            (n, k, icrl_env::DYNAMICS_DIM),
+            dev,
+        )?)
     } else {
         None
     };

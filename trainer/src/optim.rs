@@ -34,7 +34,8 @@ pub fn lr_at(cfg: &OptimConfig, step: usize, total: usize) -> f64 {
 fn with_values<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
     let t = t.contiguous()?;
     let (storage, layout) = t.storage_and_layout();
-    let (Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) = (&*storage, layout.contiguous_offsets()) else {
+    let (Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) = (&*storage, layout.contiguous_offsets())
+    else {
         candle_core::bail!("optimizer: expected a contiguous f32 CPU tensor")
     };
     Ok(f(&v[a..b]))
@@ -50,7 +51,11 @@ pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     let mut on_device = Vec::new();
     for g in grads.iter().flatten() {
         if g.device().is_cpu() {
-            total += with_values(g, |v| v.par_chunks(CHUNK).map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()).sum::<f64>())?;
+            total += with_values(g, |v| {
+                v.par_chunks(CHUNK)
+                    .map(|c| c.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>())
+                    .sum::<f64>()
+            })?;
         } else {
             on_device.push(g.sqr()?.sum_all()?);
         }
@@ -118,31 +123,56 @@ struct StepScalars {
 }
 
 /// The update of a CPU parameter in one pass over its values.
-fn step_host(var: &Var, name: &str, (m, v): (&mut [f32], &mut [f32]), g: &Tensor, k: StepScalars, shrink: f32) -> Result<()> {
+fn step_host(
+    var: &Var,
+    name: &str,
+    (m, v): (&mut [f32], &mut [f32]),
+    g: &Tensor,
+    k: StepScalars,
+    shrink: f32,
+) -> Result<()> {
     let StepScalars { b1, b2, bc1, bc2, eps, lr, scale } = k;
     let mut w = with_values(var.as_tensor(), <[f32]>::to_vec)?;
     with_values(g, |g| {
         if g.len() != w.len() {
-            return Err(candle_core::Error::Msg(format!("optimizer: {name} has {} values but {} gradients", w.len(), g.len())));
+            return Err(candle_core::Error::Msg(format!(
+                "optimizer: {name} has {} values but {} gradients",
+                w.len(),
+                g.len()
+            )));
         }
-        w.par_chunks_mut(CHUNK).zip(m.par_chunks_mut(CHUNK)).zip(v.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|((w, m), (v, g))| {
-            for i in 0..w.len() {
-                let gi = g[i] * scale;
-                m[i] = b1 * m[i] + (1.0 - b1) * gi;
-                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-                let update = (m[i] / bc1) / ((v[i] / bc2).sqrt() + eps);
-                w[i] = w[i] * shrink - lr * update;
-            }
-        });
+        w.par_chunks_mut(CHUNK)
+            .zip(m.par_chunks_mut(CHUNK))
+            .zip(v.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK)))
+            .for_each(|((w, m), (v, g))| {
+                for i in 0..w.len() {
+                    let gi = g[i] * scale;
+                    m[i] = b1 * m[i] + (1.0 - b1) * gi;
+                    v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+                    let update = (m[i] / bc1) / ((v[i] / bc2).sqrt() + eps);
+                    w[i] = w[i] * shrink - lr * update;
+                }
+            });
         Ok(())
     })??;
     var.set(&Tensor::from_vec(w, var.shape(), &Device::Cpu)?)
 }
 
 /// The same update in tensor ops on the parameter's device.
-fn step_device(var: &Var, name: &str, (m, v): (&mut Tensor, &mut Tensor), g: &Tensor, k: StepScalars, shrink: f32) -> Result<()> {
+fn step_device(
+    var: &Var,
+    name: &str,
+    (m, v): (&mut Tensor, &mut Tensor),
+    g: &Tensor,
+    k: StepScalars,
+    shrink: f32,
+) -> Result<()> {
     if g.dims() != var.dims() {
-        candle_core::bail!("optimizer: {name} has shape {:?} but its gradient {:?}", var.dims(), g.dims());
+        candle_core::bail!(
+            "optimizer: {name} has shape {:?} but its gradient {:?}",
+            var.dims(),
+            g.dims()
+        );
     }
     let f = |x: f32| x as f64;
     let g = g.affine(f(k.scale), 0.0)?;
@@ -169,7 +199,8 @@ impl AdamW {
         let slots = named
             .into_iter()
             .map(|(name, var)| {
-                let decay = name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
+                let decay =
+                    name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
                 Ok(Slot { moments: Moments::zeros(&var)?, name, var, decay })
             })
             .collect::<Result<_>>()?;
@@ -178,7 +209,8 @@ impl AdamW {
 
     /// One update from a `GradStore`.
     pub fn step(&mut self, grads: &GradStore, lr: f64, scale: f64) -> Result<()> {
-        let g: Vec<Option<Tensor>> = self.slots.iter().map(|s| grads.get(s.var.as_tensor()).cloned()).collect();
+        let g: Vec<Option<Tensor>> =
+            self.slots.iter().map(|s| grads.get(s.var.as_tensor()).cloned()).collect();
         self.step_with(&g, lr, scale)
     }
 
@@ -190,10 +222,22 @@ impl AdamW {
         let (b1, b2) = (self.cfg.beta1, self.cfg.beta2);
         let bc1 = 1.0 - b1.powi(self.t as i32);
         let bc2 = 1.0 - b2.powi(self.t as i32);
-        let k = StepScalars { b1: b1 as f32, b2: b2 as f32, bc1: bc1 as f32, bc2: bc2 as f32, eps: self.cfg.eps as f32, lr: lr as f32, scale: scale as f32 };
+        let k = StepScalars {
+            b1: b1 as f32,
+            b2: b2 as f32,
+            bc1: bc1 as f32,
+            bc2: bc2 as f32,
+            eps: self.cfg.eps as f32,
+            lr: lr as f32,
+            scale: scale as f32,
+        };
         for (s, g) in self.slots.iter_mut().zip(grads) {
             let Some(g) = g else { continue };
-            let shrink = if s.decay && self.cfg.weight_decay > 0.0 { 1.0 - k.lr * self.cfg.weight_decay as f32 } else { 1.0 };
+            let shrink = if s.decay && self.cfg.weight_decay > 0.0 {
+                1.0 - k.lr * self.cfg.weight_decay as f32
+            } else {
+                1.0
+            };
             match &mut s.moments {
                 Moments::Host { m, v } => step_host(&s.var, &s.name, (m, v), g, k, shrink)?,
                 Moments::Device { m, v } => step_device(&s.var, &s.name, (m, v), g, k, shrink)?,
@@ -211,7 +255,9 @@ impl AdamW {
                     let host = |x: &[f32]| Tensor::from_slice(x, s.var.shape(), &Device::Cpu);
                     (host(m)?, host(v)?)
                 }
-                Moments::Device { m, v } => (m.to_device(&Device::Cpu)?, v.to_device(&Device::Cpu)?),
+                Moments::Device { m, v } => {
+                    (m.to_device(&Device::Cpu)?, v.to_device(&Device::Cpu)?)
+                }
             };
             out.insert(format!("{}.m", s.name), m);
             out.insert(format!("{}.v", s.name), v);
@@ -222,15 +268,29 @@ impl AdamW {
     /// Restores moments saved by [`AdamW::state`].
     pub fn load_state(&mut self, state: &HashMap<String, Tensor>, t: usize) -> Result<()> {
         for s in &mut self.slots {
-            let (Some(m), Some(v)) = (state.get(&format!("{}.m", s.name)), state.get(&format!("{}.v", s.name))) else {
+            let (Some(m), Some(v)) =
+                (state.get(&format!("{}.m", s.name)), state.get(&format!("{}.v", s.name)))
+            else {
                 candle_core::bail!("optimizer state lacks the moments of {}", s.name)
             };
             if m.dims() != s.var.dims() || v.dims() != s.var.dims() {
-                candle_core::bail!("optimizer state of {}: moments {:?} / {:?}, parameter {:?}", s.name, m.dims(), v.dims(), s.var.dims());
+                candle_core::bail!(
+                    "optimizer state of {}: moments {:?} / {:?}, parameter {:?}",
+                    s.name,
+                    m.dims(),
+                    v.dims(),
+                    s.var.dims()
+                );
             }
             s.moments = match s.moments {
-                Moments::Host { .. } => Moments::Host { m: with_values(m, <[f32]>::to_vec)?, v: with_values(v, <[f32]>::to_vec)? },
-                Moments::Device { .. } => Moments::Device { m: m.to_device(s.var.device())?, v: v.to_device(s.var.device())? },
+                Moments::Host { .. } => Moments::Host {
+                    m: with_values(m, <[f32]>::to_vec)?,
+                    v: with_values(v, <[f32]>::to_vec)?,
+                },
+                Moments::Device { .. } => Moments::Device {
+                    m: m.to_device(s.var.device())?,
+                    v: v.to_device(s.var.device())?,
+                },
             };
         }
         self.t = t;
@@ -256,7 +316,8 @@ mod tests {
     fn the_tensor_update_matches_the_host_one() {
         // The GPU path's arithmetic, run on the CPU, against the one-pass loop.
         let init = crate::kernels::testing::randn(0.0, 1.0, (7, 33));
-        let (a, b) = (Var::from_tensor(&init).unwrap(), Var::from_tensor(&init.copy().unwrap()).unwrap());
+        let (a, b) =
+            (Var::from_tensor(&init).unwrap(), Var::from_tensor(&init.copy().unwrap()).unwrap());
         let cfg = OptimConfig { weight_decay: 0.1, ..Default::default() };
         let mut host = AdamW::new(vec![("w.weight".into(), a.clone())], cfg.clone()).unwrap();
         let mut tensor = AdamW::new(vec![("w.weight".into(), b.clone())], cfg).unwrap();
@@ -266,18 +327,33 @@ mod tests {
             host.step_with(&[Some(g.clone())], 1e-2, 0.7).unwrap();
             tensor.step_with(&[Some(g)], 1e-2, 0.7).unwrap();
         }
-        let diff = (a.as_tensor() - b.as_tensor()).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let diff = (a.as_tensor() - b.as_tensor())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(diff < 1e-5, "max difference {diff}");
         let (hs, ts) = (host.state().unwrap(), tensor.state().unwrap());
         for key in ["w.weight.m", "w.weight.v"] {
-            let d = (&hs[key] - &ts[key]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            let d = (&hs[key] - &ts[key])
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
             assert!(d < 1e-5, "{key}: {d}");
             assert!(ts[key].device().is_cpu());
         }
         // A restored state lands where the moments live.
         tensor.load_state(&hs, host.t).unwrap();
         assert!(matches!(tensor.slots[0].moments, Moments::Device { .. }));
-        let wrong = Tensor::zeros((3, 3), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let wrong =
+            Tensor::zeros((3, 3), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
         let e = tensor.step_with(&[Some(wrong)], 1e-2, 1.0).unwrap_err().to_string();
         assert!(e.contains("w.weight"), "{e}");
     }
@@ -286,7 +362,11 @@ mod tests {
     fn adamw_minimises_a_quadratic() {
         let dev = candle_core::Device::Cpu;
         let x = Var::from_tensor(&Tensor::new(&[3.0f32, -2.0], &dev).unwrap()).unwrap();
-        let mut opt = AdamW::new(vec![("x".into(), x.clone())], OptimConfig { weight_decay: 0.0, ..Default::default() }).unwrap();
+        let mut opt = AdamW::new(
+            vec![("x".into(), x.clone())],
+            OptimConfig { weight_decay: 0.0, ..Default::default() },
+        )
+        .unwrap();
         for _ in 0..500 {
             let loss = x.as_tensor().sqr().unwrap().sum_all().unwrap();
             let g = loss.backward().unwrap();

@@ -31,8 +31,14 @@ mod tests {
 
     #[test]
     fn work_runs_on_a_pool_worker_and_returns_its_result() {
-        assert_eq!(rayon::current_thread_index(), None, "the test harness thread is not a rayon worker");
-        let (inside, nested, value) = on_workers(|| (rayon::current_thread_index(), on_workers(rayon::current_thread_index), 6 * 7));
+        assert_eq!(
+            rayon::current_thread_index(),
+            None,
+            "the test harness thread is not a rayon worker"
+        );
+        let (inside, nested, value) = on_workers(|| {
+            (rayon::current_thread_index(), on_workers(rayon::current_thread_index), 6 * 7)
+        });
         assert!(inside.is_some(), "on_workers ran its closure outside the pool");
         assert_eq!(nested, inside, "a nested call ran on another thread");
         assert_eq!(value, 42);

@@ -33,7 +33,12 @@ impl Params {
 
     /// Every parameter, sorted by name.
     pub fn named(&self) -> Vec<(String, Var)> {
-        self.vars.lock().expect("parameter lock").iter().map(|(k, v)| (k.clone(), v.clone())).collect()
+        self.vars
+            .lock()
+            .expect("parameter lock")
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect()
     }
 
     /// Total number of scalars.
@@ -50,8 +55,13 @@ impl Params {
     /// of its own), e.g. a GPU run's weights on the host for evaluation and
     /// export.
     pub fn to_device(&self, dev: &Device) -> Result<Params> {
-        let copy = |t: &Tensor| if t.device().same_device(dev) { t.copy() } else { t.to_device(dev) };
-        let vars = self.named().into_iter().map(|(name, var)| Ok((name, Var::from_tensor(&copy(var.as_tensor())?)?))).collect::<Result<_>>()?;
+        let copy =
+            |t: &Tensor| if t.device().same_device(dev) { t.copy() } else { t.to_device(dev) };
+        let vars = self
+            .named()
+            .into_iter()
+            .map(|(name, var)| Ok((name, Var::from_tensor(&copy(var.as_tensor())?)?)))
+            .collect::<Result<_>>()?;
         Ok(Params { seed: self.seed, vars: Arc::new(Mutex::new(vars)) })
     }
 
@@ -59,9 +69,15 @@ impl Params {
     /// the values move to the parameter's device).
     pub fn load(&self, values: &std::collections::HashMap<String, Tensor>) -> Result<()> {
         for (name, var) in self.named() {
-            let t = values.get(&name).ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks parameter {name}")))?;
+            let t = values.get(&name).ok_or_else(|| {
+                candle_core::Error::Msg(format!("checkpoint lacks parameter {name}"))
+            })?;
             if t.dims() != var.dims() {
-                candle_core::bail!("parameter {name}: checkpoint shape {:?}, model shape {:?}", t.dims(), var.dims());
+                candle_core::bail!(
+                    "parameter {name}: checkpoint shape {:?}, model shape {:?}",
+                    t.dims(),
+                    var.dims()
+                );
             }
             var.set(&t.to_device(var.device())?)?;
         }
@@ -70,15 +86,19 @@ impl Params {
 
     fn init(&self, shape: &Shape, name: &str, init: Init, dev: &Device) -> Result<Tensor> {
         let n = shape.elem_count();
-        let key = name.bytes().fold(self.seed ^ 0xCBF2_9CE4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01B3));
+        let key = name.bytes().fold(self.seed ^ 0xCBF2_9CE4_8422_2325, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01B3)
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(key);
         let dims = shape.dims();
         let fan_in: usize = dims.iter().skip(1).product::<usize>().max(1);
-        let fan_out: usize = dims.first().copied().unwrap_or(1) * dims.iter().skip(2).product::<usize>().max(1);
+        let fan_out: usize =
+            dims.first().copied().unwrap_or(1) * dims.iter().skip(2).product::<usize>().max(1);
         let data: Vec<f32> = match init {
             Init::Const(c) => vec![c as f32; n],
             Init::Randn { mean, stdev } => {
-                let d = Normal::new(mean, stdev).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                let d =
+                    Normal::new(mean, stdev).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
                 (0..n).map(|_| d.sample(&mut rng) as f32).collect()
             }
             Init::Uniform { lo, up } => {
@@ -98,7 +118,8 @@ impl Params {
                 let std = gain / fan.sqrt();
                 match dist {
                     NormalOrUniform::Normal => {
-                        let d = Normal::new(0.0, std).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                        let d = Normal::new(0.0, std)
+                            .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
                         (0..n).map(|_| d.sample(&mut rng) as f32).collect()
                     }
                     NormalOrUniform::Uniform => {
@@ -117,7 +138,10 @@ impl candle_nn::var_builder::SimpleBackend for Params {
     fn get(&self, s: Shape, name: &str, h: Init, dtype: DType, dev: &Device) -> Result<Tensor> {
         if let Some(v) = self.vars.lock().expect("parameter lock").get(name) {
             if v.shape() != &s {
-                candle_core::bail!("parameter {name} requested with shape {s:?}, has {:?}", v.shape());
+                candle_core::bail!(
+                    "parameter {name} requested with shape {s:?}, has {:?}",
+                    v.shape()
+                );
             }
             return Ok(v.as_tensor().clone());
         }
@@ -156,7 +180,11 @@ mod tests {
         let (orig, copied) = (params.tensors(), copy.tensors());
         assert_eq!(orig.keys().collect::<Vec<_>>(), copied.keys().collect::<Vec<_>>());
         for (name, t) in &orig {
-            assert_eq!(t.flatten_all().unwrap().to_vec1::<f32>().unwrap(), copied[name].flatten_all().unwrap().to_vec1::<f32>().unwrap(), "{name}");
+            assert_eq!(
+                t.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                copied[name].flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                "{name}"
+            );
         }
         // Writing the copy leaves the original alone.
         let (_, var) = copy.named().into_iter().find(|(n, _)| n == "a.bias").unwrap();

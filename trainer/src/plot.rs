@@ -12,7 +12,8 @@ pub use icrl_env::plot::ensure_font;
 
 /// Reads the evaluation records of a `metrics.jsonl`.
 pub fn read_records(metrics: &Path) -> Result<Vec<EvalRecord>> {
-    let text = std::fs::read_to_string(metrics).map_err(|e| Error::File { path: metrics.display().to_string(), reason: e.to_string() })?;
+    let text = std::fs::read_to_string(metrics)
+        .map_err(|e| Error::File { path: metrics.display().to_string(), reason: e.to_string() })?;
     Ok(text.lines().filter_map(|l| serde_json::from_str::<EvalRecord>(l).ok()).collect())
 }
 
@@ -36,11 +37,16 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
             .fold(0.05f64, f64::max)
             * 1.1;
         let mut b = ChartBuilder::on(&root);
-        b.margin(15).x_label_area_size(if text { 35 } else { 5 }).y_label_area_size(if text { 50 } else { 5 });
+        b.margin(15).x_label_area_size(if text { 35 } else { 5 }).y_label_area_size(if text {
+            50
+        } else {
+            5
+        });
         if text {
             b.caption("closed-loop mean per-step distance", ("sans-serif", 20));
         }
-        let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut chart =
+            b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("step").y_desc("distance");
@@ -56,14 +62,24 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
         ];
         for (name, colour, f) in series {
             let s = chart
-                .draw_series(LineSeries::new(recs.iter().map(|r| (r.step as f64, f(r))), colour.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    recs.iter().map(|r| (r.step as f64, f(r))),
+                    colour.stroke_width(2),
+                ))
                 .map_err(|e| err(e.to_string()))?;
             if text {
-                s.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                s.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
             }
         }
         if text {
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| err(e.to_string()))?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }

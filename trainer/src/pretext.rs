@@ -117,18 +117,29 @@ pub fn run(
     let width = encoder.out_dim() * encoder.tokens();
     let head_params = Params::new(icrl_env::seed::PRETEXT_HEAD.of(cfg.seed));
     let vb = head_params.var_builder(encoder.device()).pp("pretext.head");
-    let weight = vb.get_with_hints((h * POINT_DIM, width), "weight", Init::Randn { mean: 0.0, stdev: 0.02 })?;
+    let weight = vb.get_with_hints(
+        (h * POINT_DIM, width),
+        "weight",
+        Init::Randn { mean: 0.0, stdev: 0.02 },
+    )?;
     let bias = vb.get_with_hints(h * POINT_DIM, "bias", Init::Const(0.0))?;
     let model = PointHead { encoder, head: Linear::new(weight, Some(bias)), horizon: h };
 
     let mut vars = encoder_vars;
     vars.extend(head_params.named());
-    let ocfg = OptimConfig { lr: p.lr, min_lr: p.lr / 10.0, warmup_steps: p.steps / 10, weight_decay: cfg.optim.weight_decay, ..OptimConfig::default() };
+    let ocfg = OptimConfig {
+        lr: p.lr,
+        min_lr: p.lr / 10.0,
+        warmup_steps: p.steps / 10,
+        weight_decay: cfg.optim.weight_decay,
+        ..OptimConfig::default()
+    };
     let mut opt = AdamW::new(vars.clone(), ocfg.clone())?;
 
     let mut rng = ChaCha8Rng::seed_from_u64(icrl_env::seed::PRETEXT_DATA.of(cfg.seed));
     let held_out = test.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3))?;
-    let reference = train.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 4))?;
+    let reference =
+        train.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 4))?;
     let evaluate = |m: &PointHead| -> Result<(f64, f64, Vec<f32>)> {
         let pred = m.forward(&held_out)?.flatten_all()?.to_vec1::<f32>()?;
         let (d, lift) = point_errors(&pred, &held_out.points);
@@ -148,7 +159,8 @@ pub fn run(
             return Err(Error::NonFinite { step, loss: lv });
         }
         let store = loss.backward()?;
-        let grads: Vec<Option<Tensor>> = vars.iter().map(|(_, v)| store.get(v.as_tensor()).cloned()).collect();
+        let grads: Vec<Option<Tensor>> =
+            vars.iter().map(|(_, v)| store.get(v.as_tensor()).cloned()).collect();
         let norm = global_norm(&grads)?;
         let clip = crate::optim::clip_factor(norm, ocfg.grad_clip);
         opt.step_with(&grads, lr_at(&ocfg, step, p.steps), clip)?;
@@ -183,7 +195,9 @@ pub fn run(
 pub fn picture(sample: &PretextSample, n: usize) -> image::RgbImage {
     let b = &sample.batch;
     let per = b.horizon * POINT_DIM;
-    let trajectory = |pts: &[f32]| -> (Vec<icrl_env::Point>, Vec<bool>) { pts.chunks(POINT_DIM).map(|p| ([p[0], p[1]], p[2] >= 0.5)).unzip() };
+    let trajectory = |pts: &[f32]| -> (Vec<icrl_env::Point>, Vec<bool>) {
+        pts.chunks(POINT_DIM).map(|p| ([p[0], p[1]], p[2] >= 0.5)).unzip()
+    };
     let mut panels = Vec::new();
     for i in 0..n.min(b.batch) {
         let goal = icrl_env::GoalImage { size: b.image_size, pixels: b.image_of(i).to_vec() };

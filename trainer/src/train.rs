@@ -17,18 +17,21 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Tensor;
-use icrl_env::{sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder, Split, Task, TaskSampler, TrialPolicy};
+use icrl_env::{
+    sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder,
+    Split, Task, TaskSampler, TrialPolicy,
+};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
+pub use crate::data::batch_tensors;
 use crate::error::{Error, Result};
+use crate::learner::Learner;
+pub use crate::metrics::EvalRecord;
 use crate::model::IcrlModel;
 use crate::optim::{lr_at, AdamW};
 use crate::params::Params;
-use crate::learner::Learner;
-pub use crate::data::batch_tensors;
-pub use crate::metrics::EvalRecord;
 
 /// What a finished run reports.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -69,26 +72,52 @@ struct Setup {
 fn setup(cfg: &TrainConfig) -> Result<Setup> {
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::from_config(&cfg.data.corpus, env.horizon)?);
-    let train = TaskSampler::new(corpus.clone(), Split::Train, cfg.data.n, cfg.data.pool_seed, env.augment.clone())?;
-    let test = TaskSampler::new(corpus, Split::Test, PoolSize::All, cfg.eval.seed, env.augment.clone())?;
+    let train = TaskSampler::new(
+        corpus.clone(),
+        Split::Train,
+        cfg.data.n,
+        cfg.data.pool_seed,
+        env.augment.clone(),
+    )?;
+    let test =
+        TaskSampler::new(corpus, Split::Test, PoolSize::All, cfg.eval.seed, env.augment.clone())?;
     let pairing = cfg.data.sequence.pairing;
     let episodes = cfg.data.sequence.episodes.max(2);
-    let train_eval = sample_eval_sequences(&train, pairing, episodes, cfg.eval.tasks, cfg.eval.seed)?;
-    let test_eval = sample_eval_sequences(&test, pairing, episodes, cfg.eval.tasks, cfg.eval.seed + 1)?;
+    let train_eval =
+        sample_eval_sequences(&train, pairing, episodes, cfg.eval.tasks, cfg.eval.seed)?;
+    let test_eval =
+        sample_eval_sequences(&test, pairing, episodes, cfg.eval.tasks, cfg.eval.seed + 1)?;
     let test_builder = SequenceBuilder::new(test.clone(), env.clone(), cfg.data.sequence.clone())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
     let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
     let builder = SequenceBuilder::new(train, env, cfg.data.sequence.clone())?;
-    let train_loss_batch = builder.build(cfg.eval.loss_sequences.max(1), &mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3))?;
-    Ok(Setup { builder, test_sampler: test, train_eval, test_eval, test_loss_batch, train_loss_batch })
+    let train_loss_batch = builder.build(
+        cfg.eval.loss_sequences.max(1),
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3),
+    )?;
+    Ok(Setup {
+        builder,
+        test_sampler: test,
+        train_eval,
+        test_eval,
+        test_loss_batch,
+        train_loss_batch,
+    })
 }
 
 /// Closed-loop figures on the evaluation task sets and the held-out loss.
-fn evaluate_model(learner: &Learner, s: &Setup, cfg: &TrainConfig, step: usize) -> Result<(Interval, Interval, Interval, Interval, f64)> {
+fn evaluate_model(
+    learner: &Learner,
+    s: &Setup,
+    cfg: &TrainConfig,
+    step: usize,
+) -> Result<(Interval, Interval, Interval, Interval, f64)> {
     let tr = learner.evaluate(cfg, &s.train_eval, cfg.eval.seed)?;
     let te = learner.evaluate(cfg, &s.test_eval, cfg.eval.seed + 1)?;
     let loss = learner.loss(&s.test_loss_batch, false)?.to_scalar::<f32>()? as f64;
-    let get = |i: Option<Interval>| i.ok_or_else(|| Error::Config(format!("evaluation at step {step} produced no figure")));
+    let get = |i: Option<Interval>| {
+        i.ok_or_else(|| Error::Config(format!("evaluation at step {step} produced no figure")))
+    };
     Ok((get(tr.zero_shot)?, get(tr.one_shot)?, get(te.zero_shot)?, get(te.one_shot)?, loss))
 }
 
@@ -109,7 +138,15 @@ fn save_tensors(map: &HashMap<String, Tensor>, path: &Path) -> Result<()> {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn write_checkpoint(out: &Path, cfg: &TrainConfig, learner: &Learner, params: &Params, opt: &AdamW, step: usize, batches: usize) -> Result<PathBuf> {
+fn write_checkpoint(
+    out: &Path,
+    cfg: &TrainConfig,
+    learner: &Learner,
+    params: &Params,
+    opt: &AdamW,
+    step: usize,
+    batches: usize,
+) -> Result<PathBuf> {
     let dir = out.join("checkpoints").join(format!("step_{step:06}"));
     std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, e))?;
     let onnx = learner.export_verified(params, cfg, step, &dir)?;
@@ -117,33 +154,57 @@ fn write_checkpoint(out: &Path, cfg: &TrainConfig, learner: &Learner, params: &P
     save_tensors(&weights, &dir.join("weights.safetensors"))?;
     save_tensors(&opt.state()?, &dir.join("optimizer.safetensors"))?;
     let state = StateFile { step, optimizer_t: opt.t, batches_drawn: batches, config: cfg.clone() };
-    icrl_env::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(&state).expect("state serialises").as_bytes())?;
+    icrl_env::io::write_atomic(
+        dir.join("state.json"),
+        serde_json::to_string_pretty(&state).expect("state serialises").as_bytes(),
+    )?;
     // Only now does the checkpoint become the one to resume from.
     let latest = Latest { step, dir: format!("checkpoints/step_{step:06}") };
-    icrl_env::io::write_atomic(out.join("latest.json"), serde_json::to_string(&latest).expect("serialises").as_bytes())?;
+    icrl_env::io::write_atomic(
+        out.join("latest.json"),
+        serde_json::to_string(&latest).expect("serialises").as_bytes(),
+    )?;
     Ok(onnx)
 }
 
 /// The parameters the main training updates: all of them, or all but the
 /// encoder's (`enc.`) when `pretext.freeze_encoder` keeps it fixed.
 pub fn trainable(params: &Params, cfg: &TrainConfig) -> Vec<(String, candle_core::Var)> {
-    params.named().into_iter().filter(|(name, _)| !(cfg.pretext.freeze_encoder && name.starts_with("enc."))).collect()
+    params
+        .named()
+        .into_iter()
+        .filter(|(name, _)| !(cfg.pretext.freeze_encoder && name.starts_with("enc.")))
+        .collect()
 }
 
 /// Runs the pretext stage on the learner's encoder and writes its report
 /// (`pretext.json`) and picture (`pretext.png`) to `out`.
-fn pretext_stage(cfg: &TrainConfig, learner: &Learner, params: &Params, s: &Setup, out: &Path, progress: bool) -> Result<()> {
+fn pretext_stage(
+    cfg: &TrainConfig,
+    learner: &Learner,
+    params: &Params,
+    s: &Setup,
+    out: &Path,
+    progress: bool,
+) -> Result<()> {
     let env = cfg.env().clone();
     let train = PretextBuilder::new(s.builder.sampler().clone(), env.clone())?;
     let test = PretextBuilder::new(s.test_sampler.clone(), env)?;
-    let encoder_vars = params.named().into_iter().filter(|(name, _)| name.starts_with("enc.")).collect();
-    let (report, sample) = crate::pretext::run(cfg, learner.encoder(), encoder_vars, &train, &test, progress)?;
+    let encoder_vars =
+        params.named().into_iter().filter(|(name, _)| name.starts_with("enc.")).collect();
+    let (report, sample) =
+        crate::pretext::run(cfg, learner.encoder(), encoder_vars, &train, &test, progress)?;
     eprintln!(
         "pretext: {} steps in {:.0} s, held-out point distance {:.4} -> {:.4} (mean baseline {:.4}), lifts {:.1}% right",
         report.steps, report.seconds, report.test_distance_before, report.test_distance_after, report.test_distance_mean_baseline, 100.0 * report.test_lift_accuracy
     );
-    icrl_env::io::write_atomic(out.join("pretext.json"), serde_json::to_string_pretty(&report).expect("report serialises").as_bytes())?;
-    if let Err(e) = icrl_env::render::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png")) {
+    icrl_env::io::write_atomic(
+        out.join("pretext.json"),
+        serde_json::to_string_pretty(&report).expect("report serialises").as_bytes(),
+    )?;
+    if let Err(e) =
+        icrl_env::render::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png"))
+    {
         eprintln!("warning: could not draw pretext.png: {e}");
     }
     Ok(())
@@ -231,9 +292,11 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
 /// [`train`] after validation, on a rayon worker.
 fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
     let (resume, progress) = (opts.resume, opts.progress);
-    std::fs::create_dir_all(out).map_err(|e| file_err(out, format!("cannot create the output folder: {e}")))?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| file_err(out, format!("cannot create the output folder: {e}")))?;
     let probe = out.join(".write-probe");
-    std::fs::write(&probe, b"").map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
+    std::fs::write(&probe, b"")
+        .map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
     let _ = std::fs::remove_file(&probe);
 
     let params = Params::new(cfg.seed);
@@ -248,10 +311,21 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     if let Some(latest) = latest {
         let dir = latest.dir;
         let state_path = dir.join("state.json");
-        let state: StateFile = serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?)
-            .map_err(|e| file_err(&state_path, e))?;
-        if state.config.kind != cfg.kind || state.config.model != cfg.model || state.config.maml != cfg.maml || state.config.encoder != cfg.encoder || state.config.pretext != cfg.pretext || state.config.data != cfg.data {
-            return Err(Error::Config(format!("{} was trained with another model or data configuration; resume with its config", dir.display())));
+        let state: StateFile = serde_json::from_str(
+            &std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?,
+        )
+        .map_err(|e| file_err(&state_path, e))?;
+        if state.config.kind != cfg.kind
+            || state.config.model != cfg.model
+            || state.config.maml != cfg.maml
+            || state.config.encoder != cfg.encoder
+            || state.config.pretext != cfg.pretext
+            || state.config.data != cfg.data
+        {
+            return Err(Error::Config(format!(
+                "{} was trained with another model or data configuration; resume with its config",
+                dir.display()
+            )));
         }
         let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
         params.load(&w)?;
@@ -261,7 +335,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         batches = state.batches_drawn;
         truncate_metrics(&out.join("metrics.jsonl"), start)?;
         // Training time carries over: the records after a resume count from the time already spent.
-        elapsed_before = crate::plot::read_records(&out.join("metrics.jsonl"))?.last().map_or(0.0, |r| r.elapsed_s);
+        elapsed_before = crate::plot::read_records(&out.join("metrics.jsonl"))?
+            .last()
+            .map_or(0.0, |r| r.elapsed_s);
         eprintln!("resuming {} from step {start}", out.display());
     } else {
         let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
@@ -276,7 +352,13 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     if cfg.pretext.freeze_encoder {
         learner.encoder().freeze(); // after the pretext stage, which trains it
     }
-    let stream = crate::data::BatchStream::start(s.builder.clone(), cfg.data.batch_size, cfg.data.prefetch, icrl_env::seed::TRAIN_DATA.of(cfg.seed), batches);
+    let stream = crate::data::BatchStream::start(
+        s.builder.clone(),
+        cfg.data.batch_size,
+        cfg.data.prefetch,
+        icrl_env::seed::TRAIN_DATA.of(cfg.seed),
+        batches,
+    );
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -284,7 +366,14 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
     let bar = crate::progress::step_bar(progress, cfg.steps, "");
     bar.set_position(start as u64);
-    eprintln!("{} ({:?}): {} parameters, {} tokens per sequence, on {}", cfg.name, cfg.kind, params.count(), s.builder.tokens_per_sequence(), cfg.device);
+    eprintln!(
+        "{} ({:?}): {} parameters, {} tokens per sequence, on {}",
+        cfg.name,
+        cfg.kind,
+        params.count(),
+        s.builder.tokens_per_sequence(),
+        cfg.device
+    );
 
     let t0 = Instant::now();
     let mut window = (0.0f64, 0usize);
@@ -296,8 +385,15 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         for micro in 0..cfg.optim.accumulation {
             let mut b = stream.next_batch()?;
             batches += 1;
-            if let (TrialPolicy::Model, Learner::Icrl(m)) = (cfg.data.sequence.trial_policy, &learner) {
-                crate::on_policy::play_trials(m, &s.builder, &mut b, cfg.data.sequence.model_trial_share)?;
+            if let (TrialPolicy::Model, Learner::Icrl(m)) =
+                (cfg.data.sequence.trial_policy, &learner)
+            {
+                crate::on_policy::play_trials(
+                    m,
+                    &s.builder,
+                    &mut b,
+                    cfg.data.sequence.model_trial_share,
+                )?;
             }
             learner.set_dropout_draw(cfg.seed, (step * cfg.optim.accumulation + micro) as u64);
             let loss = learner.loss(&b, true)?;
@@ -307,7 +403,8 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
             }
             loss_sum += lv as f64;
             let g = loss.backward()?;
-            let these: Vec<Option<Tensor>> = trained.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+            let these: Vec<Option<Tensor>> =
+                trained.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
             grads = Some(match grads {
                 None => these,
                 Some(acc) => acc
@@ -358,12 +455,18 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
             };
             window = (0.0, 0);
-            writeln!(metrics, "{}", serde_json::to_string(&rec).expect("record serialises")).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+            writeln!(metrics, "{}", serde_json::to_string(&rec).expect("record serialises"))
+                .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
             bar.println(format!(
                 "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
                 rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
             ));
-            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)) {
+            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| {
+                !v.as_tensor()
+                    .sum_all()
+                    .and_then(|t| t.to_scalar::<f32>())
+                    .is_ok_and(f32::is_finite)
+            }) {
                 return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
             }
             let onnx = write_checkpoint(out, cfg, host, host_params, &opt, done, batches)?;
@@ -376,7 +479,13 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     bar.finish_and_clear();
     let (last, onnx) = match last {
         Some(l) => l,
-        None => return Err(Error::Config(format!("nothing to do: the run in {} is already at step {}", out.display(), cfg.steps))),
+        None => {
+            return Err(Error::Config(format!(
+                "nothing to do: the run in {} is already at step {}",
+                out.display(),
+                cfg.steps
+            )))
+        }
     };
     if let Err(e) = crate::plot::plot_curves(&out.join("metrics.jsonl"), &out.join("curves.png")) {
         eprintln!("warning: could not draw curves.png: {e}");

@@ -58,7 +58,11 @@ fn inputs_for(
         match past {
             Some(c) => {
                 v.push((format!("past_key_values.{i}.key"), c[i].0.dims().to_vec(), flat(&c[i].0)));
-                v.push((format!("past_key_values.{i}.value"), c[i].1.dims().to_vec(), flat(&c[i].1)));
+                v.push((
+                    format!("past_key_values.{i}.value"),
+                    c[i].1.dims().to_vec(),
+                    flat(&c[i].1),
+                ));
             }
             None => {
                 v.push((format!("past_key_values.{i}.key"), vec![b, nh, 0, hd], vec![]));
@@ -76,11 +80,14 @@ fn incremental_step_with_cache_agrees_in_candle_tract_and_candle_onnx() {
 
 #[test]
 fn the_discrete_head_exports_its_expected_bin_centre() {
-    let cfg = TrainConfig::default().with_overrides(&["model.action_bins=256".to_string()]).unwrap();
+    let cfg =
+        TrainConfig::default().with_overrides(&["model.action_bins=256".to_string()]).unwrap();
     incremental_step_agrees(setup_with(cfg));
 }
 
-fn incremental_step_agrees((cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel)) {
+fn incremental_step_agrees(
+    (cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel),
+) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.onnx");
     icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
@@ -96,16 +103,29 @@ fn incremental_step_agrees((cfg, params, model): (TrainConfig, Params, icrl_trai
     let emb = model.encode_images(&img_t).unwrap(); // (1, C)
     let feats = Tensor::randn(0f32, 0.5, (2, 3, OBS_DIM), &dev).unwrap();
     let is_img = Tensor::from_slice(&[1f32, 0., 0., 0., 1., 0.], (2, 3, 1), &dev).unwrap();
-    let img_emb = emb.unsqueeze(0).unwrap().broadcast_as((2, 3, c)).unwrap().broadcast_mul(&is_img).unwrap();
+    let img_emb =
+        emb.unsqueeze(0).unwrap().broadcast_as((2, 3, c)).unwrap().broadcast_mul(&is_img).unwrap();
     // candle: the same mixture of image and step embeddings
     let step_emb = model.embed_steps(&feats).unwrap();
-    let tok = (img_emb.clone() + step_emb.broadcast_mul(&(1.0 - &is_img).unwrap()).unwrap()).unwrap();
+    let tok =
+        (img_emb.clone() + step_emb.broadcast_mul(&(1.0 - &is_img).unwrap()).unwrap()).unwrap();
     let (want, present) = model.decode(&tok, Some(&past), false).unwrap();
 
     let inputs = inputs_for(&cfg, &image, &feats, &is_img, &img_emb, Some(&past));
     let tract = run_tract(&path, &inputs).unwrap();
-    let get = |name: &str| tract.iter().find(|(n, _, _)| n == name).unwrap_or_else(|| panic!("tract output {name}")).2.clone();
-    assert!(relative_error(&get("actions"), &flat(&want)) < TOL, "tract actions {}", relative_error(&get("actions"), &flat(&want)));
+    let get = |name: &str| {
+        tract
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .unwrap_or_else(|| panic!("tract output {name}"))
+            .2
+            .clone()
+    };
+    assert!(
+        relative_error(&get("actions"), &flat(&want)) < TOL,
+        "tract actions {}",
+        relative_error(&get("actions"), &flat(&want))
+    );
     assert!(relative_error(&get("image_embedding"), &flat(&emb)) < TOL);
     for i in 0..cfg.model.n_layer {
         assert!(relative_error(&get(&format!("present.{i}.key")), &flat(&present[i].0)) < TOL);
@@ -126,7 +146,14 @@ fn teacher_forced_pass_over_a_real_sequence_agrees() {
 #[test]
 fn spatial_image_tokens_export_one_token_per_cell() {
     // 16 image tokens per episode (the 4 x 4 map's cells): 2 x (16 + 51) tokens.
-    let spatial = || TrainConfig::default().with_overrides(&["encoder.spatial_tokens=true".to_string(), "model.block_size=134".to_string()]).unwrap();
+    let spatial = || {
+        TrainConfig::default()
+            .with_overrides(&[
+                "encoder.spatial_tokens=true".to_string(),
+                "model.block_size=134".to_string(),
+            ])
+            .unwrap()
+    };
     let (cfg, params, model) = setup_with(spatial());
     assert_eq!(model.image_tokens(), 16);
     let dir = tempfile::tempdir().unwrap();
@@ -138,17 +165,25 @@ fn spatial_image_tokens_export_one_token_per_cell() {
     assert!(worst < TOL, "{worst}");
     teacher_forced_agrees((cfg, params, model));
     // A block too short for the image tokens is refused by name.
-    let short = TrainConfig::default().with_overrides(&["encoder.spatial_tokens=true".to_string()]).unwrap_err();
-    assert!(short.to_string().contains("block_size"), "the 104-token default is too short for 134: {short}");
+    let short = TrainConfig::default()
+        .with_overrides(&["encoder.spatial_tokens=true".to_string()])
+        .unwrap_err();
+    assert!(
+        short.to_string().contains("block_size"),
+        "the 104-token default is too short for 134: {short}"
+    );
 }
 
-fn teacher_forced_agrees((cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel)) {
+fn teacher_forced_agrees(
+    (cfg, params, model): (TrainConfig, Params, icrl_trainer::model::IcrlModel),
+) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.onnx");
     icrl_trainer::export::export_onnx(&params, &cfg, 0, &path).unwrap();
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
-    let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, env.augment.clone()).unwrap();
+    let sampler =
+        TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, env.augment.clone()).unwrap();
     let b = SequenceBuilder::new(sampler, env.clone(), Default::default())
         .unwrap()
         .build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1))
@@ -161,8 +196,14 @@ fn teacher_forced_agrees((cfg, params, model): (TrainConfig, Params, icrl_traine
     let (k, h, s, c) = (b.episodes, b.horizon, b.image_size, cfg.model.n_embd);
     let p = model.image_tokens();
     let per = p + h + 1;
-    let enc_in: Named = inputs_for(&cfg, &b.images, &Tensor::zeros((1, 1, OBS_DIM), candle_core::DType::F32, &dev).unwrap(),
-        &Tensor::zeros((1, 1, 1), candle_core::DType::F32, &dev).unwrap(), &Tensor::zeros((1, 1, c), candle_core::DType::F32, &dev).unwrap(), None);
+    let enc_in: Named = inputs_for(
+        &cfg,
+        &b.images,
+        &Tensor::zeros((1, 1, OBS_DIM), candle_core::DType::F32, &dev).unwrap(),
+        &Tensor::zeros((1, 1, 1), candle_core::DType::F32, &dev).unwrap(),
+        &Tensor::zeros((1, 1, c), candle_core::DType::F32, &dev).unwrap(),
+        None,
+    );
     let enc_out = run_tract(&path, &enc_in).unwrap();
     let embs = enc_out.iter().find(|(n, _, _)| n == "image_embedding").unwrap().2.clone(); // (K, P, C)
     let t = k * per;
@@ -185,7 +226,9 @@ fn teacher_forced_agrees((cfg, params, model): (TrainConfig, Params, icrl_traine
     let tract = run_tract(&path, &inputs).unwrap();
     // The step-token predictions: positions P..P+H of each episode of (1, T, 3).
     let step_predictions = |acts: &[f32]| -> Vec<f32> {
-        (0..k).flat_map(|e| (p..p + h).flat_map(move |j| acts[(e * per + j) * 3..][..3].to_vec())).collect()
+        (0..k)
+            .flat_map(|e| (p..p + h).flat_map(move |j| acts[(e * per + j) * 3..][..3].to_vec()))
+            .collect()
     };
     let acts = &tract.iter().find(|(n, _, _)| n == "actions").unwrap().2;
     let err = relative_error(&step_predictions(acts), &flat(&want));

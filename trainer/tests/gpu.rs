@@ -18,7 +18,11 @@ use icrl_trainer::TrainConfig;
 use rand::SeedableRng;
 
 fn cfg(device: DeviceChoice) -> TrainConfig {
-    let ov: Vec<String> = ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2"].iter().map(|s| s.to_string()).collect();
+    let ov: Vec<String> =
+        ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
     TrainConfig { device, ..TrainConfig::default().with_overrides(&ov).unwrap() }
 }
 
@@ -37,7 +41,10 @@ fn batch(cfg: &TrainConfig) -> icrl_env::Batch {
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
     let s = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone()).unwrap();
-    SequenceBuilder::new(s, env, Default::default()).unwrap().build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap()
+    SequenceBuilder::new(s, env, Default::default())
+        .unwrap()
+        .build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3))
+        .unwrap()
 }
 
 #[test]
@@ -56,7 +63,11 @@ fn the_gpu_computes_the_cpu_loss_and_step() {
     let (named_c, named_g) = (pc.named(), pg.named());
     for ((name, vc), (_, vg)) in named_c.iter().zip(&named_g) {
         let a = gc.get(vc.as_tensor()).unwrap_or_else(|| panic!("{name}: no CPU gradient"));
-        let b = gg.get(vg.as_tensor()).unwrap_or_else(|| panic!("{name}: no GPU gradient")).to_device(&Device::Cpu).unwrap();
+        let b = gg
+            .get(vg.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no GPU gradient"))
+            .to_device(&Device::Cpu)
+            .unwrap();
         let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1e-6);
         let d = (a - &b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
         assert!(d <= 1e-4 * scale, "{name}: gradients differ by {d} (largest {scale})");
@@ -67,7 +78,15 @@ fn the_gpu_computes_the_cpu_loss_and_step() {
     let mut opt = AdamW::new(named_g, on_gpu.optim.clone()).unwrap();
     opt.step(&gg, 1e-3, 1.0).unwrap();
     let after = pg.to_device(&Device::Cpu).unwrap().tensors();
-    assert!(before.iter().any(|(n, t)| (t - &after[n]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() > 0.0));
+    assert!(before.iter().any(|(n, t)| (t - &after[n])
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+        > 0.0));
     assert!(opt.state().unwrap().values().all(|t| t.device().is_cpu()));
 }
 
@@ -77,8 +96,12 @@ fn a_gpu_run_exports_verified_checkpoints_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let c = TrainConfig { steps: 4, ..cfg(DeviceChoice::Cuda(0)) };
     let c = c.with_overrides(&["eval.every=2".into()]).unwrap();
-    let first = train(&c, dir.path(), &TrainOptions { stop_after: Some(2), ..Default::default() }).unwrap();
-    assert!(first.onnx.exists(), "the step-2 checkpoint is exported (and verified in tract and candle-onnx)");
+    let first =
+        train(&c, dir.path(), &TrainOptions { stop_after: Some(2), ..Default::default() }).unwrap();
+    assert!(
+        first.onnx.exists(),
+        "the step-2 checkpoint is exported (and verified in tract and candle-onnx)"
+    );
     let done = train(&c, dir.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
     assert_eq!(done.last.step, 4);
     assert!(done.last.test_one_shot.is_finite());

@@ -16,8 +16,17 @@ use rand::SeedableRng;
 
 fn maml_cfg(extra: &[&str]) -> TrainConfig {
     let preset = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maml-tiny.toml");
-    let mut ov: Vec<String> =
-        ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2", "maml.hidden=[32, 32]", "maml.eval_adapt_steps=2"].iter().map(|s| s.to_string()).collect();
+    let mut ov: Vec<String> = [
+        "data.batch_size=4",
+        "eval.tasks=2",
+        "eval.loss_sequences=2",
+        "optim.warmup_steps=2",
+        "maml.hidden=[32, 32]",
+        "maml.eval_adapt_steps=2",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     ov.extend(extra.iter().map(|s| s.to_string()));
     TrainConfig::read(&preset).unwrap().with_overrides(&ov).unwrap()
 }
@@ -27,7 +36,10 @@ fn batch(cfg: &TrainConfig, n: usize, seed: u64) -> icrl_env::Batch {
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
     let s = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone()).unwrap();
     let seq = SequenceConfig { episodes: cfg.data.sequence.episodes, ..Default::default() };
-    SequenceBuilder::new(s, env, seq).unwrap().build(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap()
+    SequenceBuilder::new(s, env, seq)
+        .unwrap()
+        .build(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed))
+        .unwrap()
 }
 
 #[test]
@@ -52,7 +64,9 @@ fn the_exported_adaptation_step_matches_candle_autograd() {
     let (mut inputs, outputs) = icrl_trainer::maml::export::reference_io(m, &cfg).unwrap();
     let lr = inputs.iter_mut().find(|(n, _, _)| n == "inner_lr").unwrap();
     lr.2[0] *= 1.5;
-    let err = icrl_trainer::export::verify::verify_export(&onnx, &inputs, &outputs, 1e-4).unwrap_err().to_string();
+    let err = icrl_trainer::export::verify::verify_export(&onnx, &inputs, &outputs, 1e-4)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("adapted."), "{err}");
 }
 
@@ -73,14 +87,16 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
         let g = loss.backward().unwrap();
         if step == 1 {
             for (name, v) in params.named() {
-                let grad = g.get(v.as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
+                let grad =
+                    g.get(v.as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
                 let s: f32 = grad.abs().unwrap().sum_all().unwrap().to_scalar().unwrap();
                 assert!(s.is_finite() && s > 0.0, "{name}: |grad| sum {s}");
             }
         }
         // As the trainer does: clip the global norm to 1 (second-order
         // meta-gradients through three inner steps can be large).
-        let grads: Vec<Option<candle_core::Tensor>> = params.named().iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+        let grads: Vec<Option<candle_core::Tensor>> =
+            params.named().iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
         let norm = icrl_trainer::optim::global_norm(&grads).unwrap();
         opt.step_with(&grads, 2e-3, if norm > 1.0 { 1.0 / norm } else { 1.0 }).unwrap();
     }
@@ -96,16 +112,30 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
     let x = MamlModel::inputs(&e, &mb.history).unwrap().narrow(1, 0, k - 1).unwrap();
     let d = x.dim(3).unwrap();
     let xs = x.reshape((n, (k - 1) * h, d)).unwrap();
-    let ys = mb.executed.narrow(1, 0, k - 1).unwrap().reshape((n, (k - 1) * h, icrl_env::ACTION_DIM)).unwrap();
+    let ys = mb
+        .executed
+        .narrow(1, 0, k - 1)
+        .unwrap()
+        .reshape((n, (k - 1) * h, icrl_env::ACTION_DIM))
+        .unwrap();
     let w0 = m.task_weights(n).unwrap();
-    let (_, adapted) = icrl_trainer::maml::mlp::inner_step(&w0, &xs, &ys, &m.inner_lr().unwrap(), true).unwrap();
+    let (_, adapted) =
+        icrl_trainer::maml::mlp::inner_step(&w0, &xs, &ys, &m.inner_lr().unwrap(), true).unwrap();
     let per_task = |w: &[candle_core::Tensor]| -> Vec<f32> {
-        icrl_trainer::maml::mlp::mse(&icrl_trainer::maml::mlp::forward(w, &xs).unwrap().out, &ys).unwrap().to_vec1().unwrap()
+        icrl_trainer::maml::mlp::mse(&icrl_trainer::maml::mlp::forward(w, &xs).unwrap().out, &ys)
+            .unwrap()
+            .to_vec1()
+            .unwrap()
     };
     let (before, after) = (per_task(&w0), per_task(&adapted));
     let lowered = before.iter().zip(&after).filter(|(b, a)| a < b).count();
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
-    assert!(mean(&after) < mean(&before), "one inner step: support loss {} -> {}", mean(&before), mean(&after));
+    assert!(
+        mean(&after) < mean(&before),
+        "one inner step: support loss {} -> {}",
+        mean(&before),
+        mean(&after)
+    );
     assert!(lowered * 4 >= 3 * n, "the step lowers the support loss of most tasks: {lowered} of {n} ({before:?} -> {after:?})");
 }
 
@@ -116,13 +146,20 @@ fn a_maml_run_checkpoints_and_resumes() {
     let b = tempfile::tempdir().unwrap();
     let full = train(&cfg, a.path(), &TrainOptions::default()).unwrap();
     train(&cfg, b.path(), &TrainOptions { stop_after: Some(2), ..Default::default() }).unwrap();
-    let resumed = train(&cfg, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
+    let resumed =
+        train(&cfg, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
     assert_eq!(full.last.train_loss, resumed.last.train_loss);
     assert!(full.last.test_one_shot.is_finite() && full.last.test_zero_shot.is_finite());
     let meta = std::fs::read(a.path().join("checkpoints/step_000004/model.onnx")).unwrap();
     assert!(String::from_utf8_lossy(&meta).contains("maml-policy"));
     // An ICRL config cannot resume a MAML run.
     let icrl = TrainConfig { kind: icrl_trainer::config::ModelKind::Icrl, ..cfg.clone() };
-    let err = train(&TrainConfig { steps: 6, ..icrl }, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap_err().to_string();
+    let err = train(
+        &TrainConfig { steps: 6, ..icrl },
+        b.path(),
+        &TrainOptions { resume: true, ..Default::default() },
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("another model"), "{err}");
 }

@@ -5,7 +5,9 @@
 use std::sync::Arc;
 
 use candle_core::Device;
-use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, StrokeEnv, TaskSampler, ACTION_DIM, OBS_DIM};
+use icrl_env::{
+    Corpus, PoolSize, SequenceBuilder, Split, StrokeEnv, TaskSampler, ACTION_DIM, OBS_DIM,
+};
 use icrl_trainer::on_policy::play_trials;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model, train, TrainOptions};
@@ -13,11 +15,18 @@ use icrl_trainer::TrainConfig;
 use rand::SeedableRng;
 
 fn cfg(extra: &[&str]) -> TrainConfig {
-    let mut ov: Vec<String> =
-        ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2", "data.sequence.pairing=\"transfer\"", "data.sequence.trial_policy=\"model\"", "data.sequence.model_trial_share=0.5"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+    let mut ov: Vec<String> = [
+        "data.batch_size=4",
+        "eval.tasks=2",
+        "eval.loss_sequences=2",
+        "optim.warmup_steps=2",
+        "data.sequence.pairing=\"transfer\"",
+        "data.sequence.trial_policy=\"model\"",
+        "data.sequence.model_trial_share=0.5",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     ov.extend(extra.iter().map(|s| s.to_string()));
     TrainConfig::default().with_overrides(&ov).unwrap()
 }
@@ -42,24 +51,50 @@ fn the_played_trial_is_the_models_own_closed_loop_with_the_experts_targets() {
         // Fed its own trial, teacher forcing reproduces every action the model
         // played: the tokens are its closed loop, not the expert's.
         let (img, steps, _, _) = batch_tensors(&played, &Device::Cpu).unwrap();
-        let pred: Vec<f32> = model.forward_sequences(&img, &steps, false).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let pred: Vec<f32> = model
+            .forward_sequences(&img, &steps, false)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
         let mut worst = 0f32;
         for seq in 0..2 {
             let ep = seq * k + k - 1;
-            let expert = StrokeEnv::new(played.trials[seq].task.clone(), cfg.env().clone()).unwrap().expert_actions().to_vec();
+            let expert = StrokeEnv::new(played.trials[seq].task.clone(), cfg.env().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
             for t in 0..h {
                 let executed = &played.steps[(ep * (h + 1) + t + 1) * OBS_DIM..][..ACTION_DIM];
                 let predicted = &pred[(ep * h + t) * ACTION_DIM..][..ACTION_DIM];
-                worst = executed.iter().zip(predicted).map(|(a, b)| (a - b).abs()).fold(worst, f32::max);
-                assert_eq!(played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM], expert[t].to_array(), "the target is the expert's point");
+                worst = executed
+                    .iter()
+                    .zip(predicted)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(worst, f32::max);
+                assert_eq!(
+                    played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM],
+                    expert[t].to_array(),
+                    "the target is the expert's point"
+                );
             }
-            assert_ne!(played.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM], original.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM]);
+            assert_ne!(
+                played.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM],
+                original.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM]
+            );
         }
-        assert!(worst < 1e-4, "{extra:?}: teacher forcing and the played closed loop differ by {worst}");
+        assert!(
+            worst < 1e-4,
+            "{extra:?}: teacher forcing and the played closed loop differ by {worst}"
+        );
         // The other half of the batch, and every demonstration, keep the builder's.
         let per_seq = k * (h + 1) * OBS_DIM;
         assert_eq!(played.steps[2 * per_seq..], original.steps[2 * per_seq..]);
-        assert_eq!(played.steps[..(k - 1) * (h + 1) * OBS_DIM], original.steps[..(k - 1) * (h + 1) * OBS_DIM]);
+        assert_eq!(
+            played.steps[..(k - 1) * (h + 1) * OBS_DIM],
+            original.steps[..(k - 1) * (h + 1) * OBS_DIM]
+        );
     }
 }
 
@@ -70,6 +105,9 @@ fn a_run_trains_on_its_own_trials_and_maml_refuses_them() {
     let summary = train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
     assert_eq!(summary.last.step, 4);
     assert!(summary.last.train_loss.is_finite() && summary.last.train_loss > 0.0);
-    let err = TrainConfig::default().with_overrides(&["kind=\"maml\"".to_string(), "data.sequence.trial_policy=\"model\"".to_string()]);
+    let err = TrainConfig::default().with_overrides(&[
+        "kind=\"maml\"".to_string(),
+        "data.sequence.trial_policy=\"model\"".to_string(),
+    ]);
     assert!(err.unwrap_err().to_string().contains("trial_policy"));
 }

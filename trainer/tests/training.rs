@@ -13,7 +13,11 @@ use icrl_trainer::TrainConfig;
 use rand::SeedableRng;
 
 fn small_cfg(extra: &[&str]) -> TrainConfig {
-    let mut ov: Vec<String> = ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2"].iter().map(|s| s.to_string()).collect();
+    let mut ov: Vec<String> =
+        ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "optim.warmup_steps=2"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
     ov.extend(extra.iter().map(|s| s.to_string()));
     TrainConfig::default().with_overrides(&ov).unwrap()
 }
@@ -22,12 +26,20 @@ fn batch(cfg: &TrainConfig, n: usize, seed: u64) -> icrl_env::Batch {
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
     let s = TaskSampler::new(corpus, Split::Train, PoolSize::All, 0, env.augment.clone()).unwrap();
-    SequenceBuilder::new(s, env, Default::default()).unwrap().build(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap()
+    SequenceBuilder::new(s, env, Default::default())
+        .unwrap()
+        .build(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed))
+        .unwrap()
 }
 
-fn loss_and_grads(model: &IcrlModel, b: &icrl_env::Batch) -> (f32, candle_core::backprop::GradStore) {
+fn loss_and_grads(
+    model: &IcrlModel,
+    b: &icrl_env::Batch,
+) -> (f32, candle_core::backprop::GradStore) {
     let (img, steps, tgt, mask) = batch_tensors(b, &Device::Cpu).unwrap();
-    let dynamics = model.reads_dynamics().then(|| icrl_trainer::data::dynamics_tensor(b, &Device::Cpu).unwrap());
+    let dynamics = model
+        .reads_dynamics()
+        .then(|| icrl_trainer::data::dynamics_tensor(b, &Device::Cpu).unwrap());
     let loss = model.objective_with(&img, &steps, dynamics.as_ref(), &tgt, &mask, true).unwrap();
     (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
 }
@@ -50,11 +62,15 @@ fn the_per_episode_losses_average_to_the_objective() {
     let cfg = small_cfg(&[]);
     let model = build_model(&cfg, &Params::new(3)).unwrap();
     let (img, steps, tgt, mask) = batch_tensors(&batch(&cfg, 3, 1), &Device::Cpu).unwrap();
-    let whole: f32 = model.objective(&img, &steps, &tgt, &mask, false).unwrap().to_scalar().unwrap();
+    let whole: f32 =
+        model.objective(&img, &steps, &tgt, &mask, false).unwrap().to_scalar().unwrap();
     let by = model.objective_by_episode(&img, &steps, None, &tgt, &mask).unwrap();
     assert_eq!(by.len(), 2);
     let mean = by.iter().sum::<f64>() / 2.0;
-    assert!((mean - whole as f64).abs() < 1e-6 * whole.max(1e-3) as f64 * 10.0, "{by:?} vs {whole}");
+    assert!(
+        (mean - whole as f64).abs() < 1e-6 * whole.max(1e-3) as f64 * 10.0,
+        "{by:?} vs {whole}"
+    );
     assert_ne!(by[0], by[1]);
 }
 
@@ -67,7 +83,11 @@ fn every_parameter_receives_a_finite_nonzero_gradient() {
 fn every_parameter_learns_with_spatial_image_tokens() {
     // The cell embeddings and the per-cell projection, with the true
     // dynamics added to every image token.
-    every_parameter_learns(small_cfg(&["encoder.spatial_tokens=true", "model.block_size=134", "model.dynamics_input=true"]));
+    every_parameter_learns(small_cfg(&[
+        "encoder.spatial_tokens=true",
+        "model.block_size=134",
+        "model.dynamics_input=true",
+    ]));
 }
 
 #[test]
@@ -140,9 +160,11 @@ fn the_image_encoder_overfits_and_keeps_where_the_ink_is() {
     let (n, s) = (b.batch * b.episodes, b.image_size);
     let images = Tensor::from_slice(&b.images, (n, 1, s, s), &Device::Cpu).unwrap();
     // Target: the canvas position of the first point = pen after step 1 (END-free: token o_2's pen).
-    let targets: Vec<f32> = (0..n).flat_map(|e| b.steps[(e * 51 + 1) * 7 + 3..(e * 51 + 1) * 7 + 5].to_vec()).collect();
+    let targets: Vec<f32> =
+        (0..n).flat_map(|e| b.steps[(e * 51 + 1) * 7 + 3..(e * 51 + 1) * 7 + 5].to_vec()).collect();
     let targets = Tensor::from_vec(targets, (n, 2), &Device::Cpu).unwrap();
-    let enc_params: Vec<(String, candle_core::Var)> = params.named().into_iter().filter(|(k, _)| k.starts_with("enc.")).collect();
+    let enc_params: Vec<(String, candle_core::Var)> =
+        params.named().into_iter().filter(|(k, _)| k.starts_with("enc.")).collect();
     let mut opt = AdamW::new(enc_params, cfg.optim.clone()).unwrap();
     let loss_of = |model: &IcrlModel| {
         let e = model.encode_images(&images).unwrap().narrow(1, 0, 2).unwrap();
@@ -164,12 +186,22 @@ fn a_resumed_run_continues_the_same_curve() {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
     let full = train(&cfg, a.path(), &TrainOptions::default()).unwrap();
-    let first = train(&cfg, b.path(), &TrainOptions { stop_after: Some(3), ..Default::default() }).unwrap();
+    let first =
+        train(&cfg, b.path(), &TrainOptions { stop_after: Some(3), ..Default::default() }).unwrap();
     assert_eq!(first.last.step, 3);
-    let resumed = train(&cfg, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
+    let resumed =
+        train(&cfg, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
     assert_eq!(resumed.last.step, 6);
-    let wa = candle_core::safetensors::load(a.path().join("checkpoints/step_000006/weights.safetensors"), &Device::Cpu).unwrap();
-    let wb = candle_core::safetensors::load(b.path().join("checkpoints/step_000006/weights.safetensors"), &Device::Cpu).unwrap();
+    let wa = candle_core::safetensors::load(
+        a.path().join("checkpoints/step_000006/weights.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let wb = candle_core::safetensors::load(
+        b.path().join("checkpoints/step_000006/weights.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
     for (k, ta) in &wa {
         let d: f32 = (ta - &wb[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
         assert!(d < 1e-6, "{k} differs by {d} after resume");
@@ -177,7 +209,9 @@ fn a_resumed_run_continues_the_same_curve() {
     assert_eq!(full.last.train_loss, resumed.last.train_loss);
     // Every checkpoint carries its backend-test data set and a verified ONNX file.
     let ck = a.path().join("checkpoints/step_000003");
-    for f in ["model.onnx", "test_data_set_0/input_0.pb", "test_data_set_0/output_0.pb", "state.json"] {
+    for f in
+        ["model.onnx", "test_data_set_0/input_0.pb", "test_data_set_0/output_0.pb", "state.json"]
+    {
         assert!(ck.join(f).exists(), "{f} missing");
     }
     assert!(a.path().join("curves.png").exists());
@@ -185,13 +219,25 @@ fn a_resumed_run_continues_the_same_curve() {
 
 #[test]
 fn a_diverging_run_stops_and_keeps_the_last_good_checkpoint() {
-    let cfg = small_cfg(&["steps=40", "eval.every=1", "optim.lr=1e6", "optim.min_lr=1e6", "optim.grad_clip=0.0"]);
+    let cfg = small_cfg(&[
+        "steps=40",
+        "eval.every=1",
+        "optim.lr=1e6",
+        "optim.min_lr=1e6",
+        "optim.grad_clip=0.0",
+    ]);
     let dir = tempfile::tempdir().unwrap();
     let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err().to_string();
     assert!(err.contains("non-finite") || err.contains("not finite"), "{err}");
     if dir.path().join("latest.json").exists() {
-        let latest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("latest.json")).unwrap()).unwrap();
-        let w = candle_core::safetensors::load(dir.path().join(latest["dir"].as_str().unwrap()).join("weights.safetensors"), &Device::Cpu).unwrap();
+        let latest: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("latest.json")).unwrap())
+                .unwrap();
+        let w = candle_core::safetensors::load(
+            dir.path().join(latest["dir"].as_str().unwrap()).join("weights.safetensors"),
+            &Device::Cpu,
+        )
+        .unwrap();
         for (k, t) in w {
             let s: f32 = t.sum_all().unwrap().to_scalar().unwrap();
             assert!(s.is_finite(), "the kept checkpoint has a non-finite {k}");
@@ -204,41 +250,92 @@ fn an_unwritable_output_folder_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("a_file");
     std::fs::write(&file, b"x").unwrap();
-    let err = train(&small_cfg(&["steps=1"]), &file.join("out"), &TrainOptions::default()).unwrap_err().to_string();
+    let err = train(&small_cfg(&["steps=1"]), &file.join("out"), &TrainOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("a_file"), "{err}");
 }
 
 #[test]
 fn the_pretext_stage_learns_to_locate_stroke_points() {
-    let cfg = small_cfg(&["pretext.steps=150", "pretext.batch_size=32", "pretext.eval_images=64", "pretext.lr=3e-3"]);
+    let cfg = small_cfg(&[
+        "pretext.steps=150",
+        "pretext.batch_size=32",
+        "pretext.eval_images=64",
+        "pretext.lr=3e-3",
+    ]);
     let params = Params::new(cfg.seed);
     let model = build_model(&cfg, &params).unwrap();
     let env = cfg.env().clone();
     let corpus = Arc::new(Corpus::synthetic(Default::default(), env.horizon).unwrap());
-    let builder = |split| icrl_env::PretextBuilder::new(TaskSampler::new(corpus.clone(), split, PoolSize::All, 0, env.augment.clone()).unwrap(), env.clone()).unwrap();
+    let builder = |split| {
+        icrl_env::PretextBuilder::new(
+            TaskSampler::new(corpus.clone(), split, PoolSize::All, 0, env.augment.clone()).unwrap(),
+            env.clone(),
+        )
+        .unwrap()
+    };
     let enc = params.named().into_iter().filter(|(n, _)| n.starts_with("enc.")).collect();
-    let (r, sample) = icrl_trainer::pretext::run(&cfg, model.encoder(), enc, &builder(Split::Train), &builder(Split::Test), false).unwrap();
+    let (r, sample) = icrl_trainer::pretext::run(
+        &cfg,
+        model.encoder(),
+        enc,
+        &builder(Split::Train),
+        &builder(Split::Test),
+        false,
+    )
+    .unwrap();
     assert!(r.last_loss < 0.5 * r.first_loss, "point loss {} -> {}", r.first_loss, r.last_loss);
-    assert!(r.test_distance_after < r.test_distance_before, "held-out distance {} -> {}", r.test_distance_before, r.test_distance_after);
-    assert!(r.test_distance_after < r.test_distance_mean_baseline, "held-out {} vs mean baseline {}", r.test_distance_after, r.test_distance_mean_baseline);
+    assert!(
+        r.test_distance_after < r.test_distance_before,
+        "held-out distance {} -> {}",
+        r.test_distance_before,
+        r.test_distance_after
+    );
+    assert!(
+        r.test_distance_after < r.test_distance_mean_baseline,
+        "held-out {} vs mean baseline {}",
+        r.test_distance_after,
+        r.test_distance_mean_baseline
+    );
     assert_eq!(sample.predicted.len(), 64 * 50 * icrl_env::POINT_DIM);
 }
 
 #[test]
 fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
-    let cfg = small_cfg(&["steps=2", "eval.every=1", "pretext.steps=3", "pretext.batch_size=4", "pretext.eval_images=4", "pretext.freeze_encoder=true"]);
+    let cfg = small_cfg(&[
+        "steps=2",
+        "eval.every=1",
+        "pretext.steps=3",
+        "pretext.batch_size=4",
+        "pretext.eval_images=4",
+        "pretext.freeze_encoder=true",
+    ]);
     let dir = tempfile::tempdir().unwrap();
     train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
-    let report: icrl_trainer::pretext::PretextReport = serde_json::from_str(&std::fs::read_to_string(dir.path().join("pretext.json")).unwrap()).unwrap();
+    let report: icrl_trainer::pretext::PretextReport =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pretext.json")).unwrap())
+            .unwrap();
     assert_eq!(report.steps, 3);
     assert!(report.test_distance_after.is_finite() && dir.path().join("pretext.png").exists());
-    let load = |s: usize| candle_core::safetensors::load(dir.path().join(format!("checkpoints/step_{s:06}/weights.safetensors")), &Device::Cpu).unwrap();
+    let load = |s: usize| {
+        candle_core::safetensors::load(
+            dir.path().join(format!("checkpoints/step_{s:06}/weights.safetensors")),
+            &Device::Cpu,
+        )
+        .unwrap()
+    };
     let (w1, w2) = (load(1), load(2));
     let init = Params::new(cfg.seed);
     build_model(&cfg, &init).unwrap();
     let init = init.tensors();
-    let diff = |a: &Tensor, b: &Tensor| -> f32 { (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap() };
-    assert!(w1.keys().all(|k| !k.starts_with("pretext")), "the pretext head leaked into the checkpoint");
+    let diff = |a: &Tensor, b: &Tensor| -> f32 {
+        (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap()
+    };
+    assert!(
+        w1.keys().all(|k| !k.starts_with("pretext")),
+        "the pretext head leaked into the checkpoint"
+    );
     let mut moved_by_pretext = 0;
     for (k, t1) in &w1 {
         let d12 = diff(t1, &w2[k]);
@@ -256,6 +353,10 @@ fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
     model.encoder().freeze();
     let (_, grads) = loss_and_grads(&model, &batch(&cfg, 2, 0));
     for (k, v) in params.named() {
-        assert_eq!(grads.get(v.as_tensor()).is_some(), !k.starts_with("enc."), "{k}: gradient presence");
+        assert_eq!(
+            grads.get(v.as_tensor()).is_some(),
+            !k.starts_with("enc."),
+            "{k}: gradient presence"
+        );
     }
 }

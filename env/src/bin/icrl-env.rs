@@ -5,13 +5,15 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 
-
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
 use icrl_env::caption::titled_row;
+use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
 use icrl_env::render::{panel, save_png};
-use icrl_env::{AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize, SourceKind, Split, StrokeEnv, TaskSampler};
+use icrl_env::{
+    AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize,
+    SourceKind, Split, StrokeEnv, TaskSampler,
+};
 use image::RgbImage;
 use serde::Serialize;
 
@@ -162,12 +164,17 @@ struct TaskArgs {
 
 impl DataArgs {
     fn env_config(&self) -> EnvConfig {
-        let augment = if self.no_augment { AugmentConfig::none() } else { AugmentConfig::default() };
+        let augment =
+            if self.no_augment { AugmentConfig::none() } else { AugmentConfig::default() };
         EnvConfig { image_size: self.image_size, augment, ..EnvConfig::default() }
     }
 
     fn corpus(&self, horizon: usize) -> Result<Arc<Corpus>> {
-        let cfg = DataConfig { source: self.source, omniglot_dir: self.data.clone(), ..DataConfig::default() };
+        let cfg = DataConfig {
+            source: self.source,
+            omniglot_dir: self.data.clone(),
+            ..DataConfig::default()
+        };
         Ok(Arc::new(Corpus::from_config(&cfg, horizon).context("while loading the data")?))
     }
 }
@@ -181,8 +188,15 @@ impl TaskArgs {
         let corpus = self.data.corpus(cfg.horizon)?;
         let id = corpus.indexed_drawing(self.split, self.index)?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
-        let task = icrl_env::Task::new(id, corpus.resampled(id)?, cfg.augment.sample_dynamics(&mut rng))?;
-        let sampler = TaskSampler::new(corpus.clone(), self.split, PoolSize::All, self.seed, cfg.augment.clone())?;
+        let task =
+            icrl_env::Task::new(id, corpus.resampled(id)?, cfg.augment.sample_dynamics(&mut rng))?;
+        let sampler = TaskSampler::new(
+            corpus.clone(),
+            self.split,
+            PoolSize::All,
+            self.seed,
+            cfg.augment.clone(),
+        )?;
         let eps = sampler.episode_tasks(&task, pairing, 2, &mut rng)?;
         Ok((corpus, cfg, [eps[0].clone(), eps[1].clone()]))
     }
@@ -193,7 +207,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            let bad_input = e.chain().any(|c| c.downcast_ref::<icrl_env::Error>().is_some_and(|e| !matches!(e, icrl_env::Error::Io { .. })));
+            let bad_input = e.chain().any(|c| {
+                c.downcast_ref::<icrl_env::Error>()
+                    .is_some_and(|e| !matches!(e, icrl_env::Error::Io { .. }))
+            });
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
@@ -233,15 +250,32 @@ fn run(cli: Cli) -> Result<()> {
                     let (start, _) = env.reset(task.seed);
                     let t = &tasks[0].target;
                     let strokes = t.lifts.iter().filter(|&&l| l).count();
-                    titled_row(&[(panel(&start.goal, side, None), "goal image"), (panel(&start.goal, side, Some((&t.points, &t.lifts))), "expert trajectory")], &[format!("{} split, drawing {}, dynamics seed {}", task.split, task.index, task.seed)], strokes)
+                    titled_row(
+                        &[
+                            (panel(&start.goal, side, None), "goal image"),
+                            (
+                                panel(&start.goal, side, Some((&t.points, &t.lifts))),
+                                "expert trajectory",
+                            ),
+                        ],
+                        &[format!(
+                            "{} split, drawing {}, dynamics seed {}",
+                            task.split, task.index, task.seed
+                        )],
+                        strokes,
+                    )
                 }
             };
             save_png(&pic, &out)?;
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Command::Episodes { data, split, n, pool_seed, seed, episodes, next } => print_episodes(&data, split, n, pool_seed, seed, episodes, next),
-        Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => baselines(&data, n, pairing, tasks, pool_seed, seed, json),
+        Command::Episodes { data, split, n, pool_seed, seed, episodes, next } => {
+            print_episodes(&data, split, n, pool_seed, seed, episodes, next)
+        }
+        Command::Baselines { data, n, pairing, tasks, pool_seed, seed, json } => {
+            baselines(&data, n, pairing, tasks, pool_seed, seed, json)
+        }
     }
 }
 
@@ -257,7 +291,15 @@ struct EpisodeJson {
     rewards: Vec<f32>,
 }
 
-fn print_episodes(data: &DataArgs, split: Split, n: PoolSize, pool_seed: u64, seed: u64, episodes: usize, next: icrl_env::NextTask) -> Result<()> {
+fn print_episodes(
+    data: &DataArgs,
+    split: Split,
+    n: PoolSize,
+    pool_seed: u64,
+    seed: u64,
+    episodes: usize,
+    next: icrl_env::NextTask,
+) -> Result<()> {
     let cfg = data.env_config();
     cfg.validate()?;
     let corpus = data.corpus(cfg.horizon)?;
@@ -265,7 +307,11 @@ fn print_episodes(data: &DataArgs, split: Split, n: PoolSize, pool_seed: u64, se
     let mut env = icrl_env::TaskEnv::new(sampler, cfg)?;
     let mut out = Vec::with_capacity(episodes);
     for k in 0..episodes {
-        let (start, _) = if k == 0 { env.reset(Some(seed), icrl_env::NextTask::Fresh)? } else { env.reset(None, next)? };
+        let (start, _) = if k == 0 {
+            env.reset(Some(seed), icrl_env::NextTask::Fresh)?
+        } else {
+            env.reset(None, next)?
+        };
         let stroke_env = env.current().expect("reset succeeded");
         let (task, actions) = (stroke_env.task().clone(), stroke_env.expert_actions().to_vec());
         let steps = actions.iter().map(|a| env.step(a)).collect::<icrl_env::Result<Vec<_>>>()?;
@@ -283,7 +329,12 @@ fn print_episodes(data: &DataArgs, split: Split, n: PoolSize, pool_seed: u64, se
 }
 
 /// A demo file from the user's drawing (and query drawing) files.
-fn user_demo(task: &TaskArgs, strokes: &std::path::Path, query: Option<&std::path::Path>, dynamics: Option<&str>) -> Result<DemoFile> {
+fn user_demo(
+    task: &TaskArgs,
+    strokes: &std::path::Path,
+    query: Option<&std::path::Path>,
+    dynamics: Option<&str>,
+) -> Result<DemoFile> {
     use icrl_env::user_drawing::{demo_from_drawings, dynamics_or_sampled, read_drawing};
     let cfg = task.data.env_config();
     let drawing = read_drawing(strokes)?;
@@ -316,16 +367,37 @@ fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result
     if json {
         icrl_env::say!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        icrl_env::say!("{:<6} {:>9} {:>10} {:>8}  names", "split", "alphabets", "characters", "drawings");
+        icrl_env::say!(
+            "{:<6} {:>9} {:>10} {:>8}  names",
+            "split",
+            "alphabets",
+            "characters",
+            "drawings"
+        );
         for (name, st) in [("all", &s.all), ("train", &s.train), ("test", &s.test)] {
-            icrl_env::say!("{:<6} {:>9} {:>10} {:>8}  {}", name, st.alphabets.len(), st.characters, st.drawings, st.alphabets.join(", "));
+            icrl_env::say!(
+                "{:<6} {:>9} {:>10} {:>8}  {}",
+                name,
+                st.alphabets.len(),
+                st.characters,
+                st.drawings,
+                st.alphabets.join(", ")
+            );
         }
     }
     Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
-fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_seed: u64, seed: u64, json: bool) -> Result<()> {
+fn baselines(
+    data: &DataArgs,
+    n: PoolSize,
+    pairing: Pairing,
+    tasks: usize,
+    pool_seed: u64,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
     let cfg = data.env_config();
     cfg.validate()?;
     let corpus = data.corpus(cfg.horizon)?;
@@ -341,7 +413,11 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
     }
     let mut rows = Vec::new();
     let mut policies = reference_policies(&train, pairing, &cfg, pool_seed)?;
-    policies.extend(icrl_env::OrderOracle::all(seed).into_iter().map(|o| Box::new(o) as Box<dyn icrl_env::Policy>));
+    policies.extend(
+        icrl_env::OrderOracle::all(seed)
+            .into_iter()
+            .map(|o| Box::new(o) as Box<dyn icrl_env::Policy>),
+    );
     for mut policy in policies {
         for (split, set) in [("train", &train_tasks), ("test", &test_tasks)] {
             rows.push(Row { split, result: evaluate(policy.as_mut(), set, &cfg, seed)? });
@@ -356,27 +432,58 @@ fn baselines(data: &DataArgs, n: PoolSize, pairing: Pairing, tasks: usize, pool_
             tasks: usize,
             rows: &'a [Row],
         }
-        icrl_env::say!("{}", serde_json::to_string_pretty(&Out { source: data.source, n: n.to_string(), pairing, tasks, rows: &rows })?);
+        icrl_env::say!(
+            "{}",
+            serde_json::to_string_pretty(&Out {
+                source: data.source,
+                n: n.to_string(),
+                pairing,
+                tasks,
+                rows: &rows
+            })?
+        );
         return Ok(());
     }
     icrl_env::say!("source {:?}, N = {n}, pairing {pairing:?}, {tasks} tasks per split, mean per-step distance ± 95% interval", data.source);
-    icrl_env::say!("{:<16} {:<6} {:>20} {:>20}", "policy", "split", "zero-shot (ep. 1)", "one-shot (ep. 2)");
+    icrl_env::say!(
+        "{:<16} {:<6} {:>20} {:>20}",
+        "policy",
+        "split",
+        "zero-shot (ep. 1)",
+        "one-shot (ep. 2)"
+    );
     let fmt = |i: &Option<icrl_env::Interval>| i.map_or("n/a".to_string(), |i| i.to_string());
     for r in &rows {
-        icrl_env::say!("{:<16} {:<6} {:>20} {:>20}", r.result.policy, r.split, fmt(&r.result.zero_shot), fmt(&r.result.one_shot));
+        icrl_env::say!(
+            "{:<16} {:<6} {:>20} {:>20}",
+            r.result.policy,
+            r.split,
+            fmt(&r.result.zero_shot),
+            fmt(&r.result.one_shot)
+        );
     }
     Ok(())
 }
 
 fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
     let pens = &demo.demonstration.pens;
-    let lifts: Vec<bool> = demo.demonstration.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
-    let mut panels = vec![(panel(&demo.demo_goal(), side, Some((pens, &lifts))), "demonstration"), (panel(&demo.query_goal(), side, None), "query goal")];
+    let lifts: Vec<bool> = demo
+        .demonstration
+        .actions
+        .iter()
+        .enumerate()
+        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
+        .collect();
+    let mut panels = vec![
+        (panel(&demo.demo_goal(), side, Some((pens, &lifts))), "demonstration"),
+        (panel(&demo.query_goal(), side, None), "query goal"),
+    ];
     let mut strokes = lifts.iter().filter(|&&l| l).count();
     if let Some(t) = &demo.query.target {
         panels.push((panel(&demo.query_goal(), side, Some((&t.points, &t.lifts))), "query target"));
         strokes = strokes.max(t.lifts.iter().filter(|&&l| l).count());
     }
-    let demo_distance = -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon.max(1) as f64;
+    let demo_distance = -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>()
+        / demo.horizon.max(1) as f64;
     Ok(titled_row(&panels, &[format!("demonstration: mean distance {demo_distance:.3} per step to the expert (its stroke noise)")], strokes))
 }

@@ -83,7 +83,8 @@ pub fn read_drawing(path: impl AsRef<Path>) -> Result<Drawing> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let name = path.display().to_string();
-    let text = String::from_utf8(bytes).map_err(|_| bad(&name, "not UTF-8 text (a stroke file, SVG or JSON is expected)"))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| bad(&name, "not UTF-8 text (a stroke file, SVG or JSON is expected)"))?;
     let format = DrawingFormat::detect(path, &text)
         .ok_or_else(|| bad(&name, "nothing parseable: expected a stroke file (START ... BREAK), an SVG document or a JSON list of strokes"))?;
     parse_drawing(&text, format, &name)
@@ -139,15 +140,21 @@ pub fn normalise(strokes: &[Vec<[f64; 2]>], name: &str) -> Result<Drawing> {
     if let Some(p) = points.iter().find(|p| !(p[0].is_finite() && p[1].is_finite())) {
         return Err(bad(name, &format!("a coordinate is not a finite number: {p:?}")));
     }
-    if let Some(p) = points.iter().find(|p| p[0].abs() > MAX_ABS_COORDINATE || p[1].abs() > MAX_ABS_COORDINATE) {
-        return Err(bad(name, &format!("a coordinate is absurdly large ({p:?}; the limit is {MAX_ABS_COORDINATE:e})")));
+    if let Some(p) =
+        points.iter().find(|p| p[0].abs() > MAX_ABS_COORDINATE || p[1].abs() > MAX_ABS_COORDINATE)
+    {
+        return Err(bad(
+            name,
+            &format!("a coordinate is absurdly large ({p:?}; the limit is {MAX_ABS_COORDINATE:e})"),
+        ));
     }
     if points.len() == 1 {
         return Err(bad(name, "the drawing is a single point: a character needs a stroke"));
     }
-    let (lo, hi) = points.iter().fold(([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]), |(lo, hi), p| {
-        ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
-    });
+    let (lo, hi) =
+        points.iter().fold(([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]), |(lo, hi), p| {
+            ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
+        });
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
     let magnitude = lo.iter().chain(&hi).fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
     if extent <= 1e-9 * magnitude || extent < 1e-12 {
@@ -157,7 +164,16 @@ pub fn normalise(strokes: &[Vec<[f64; 2]>], name: &str) -> Result<Drawing> {
     let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
     let strokes = kept
         .iter()
-        .map(|s| s.iter().map(|p| [(0.5 + (p[0] - centre[0]) * scale) as f32, (0.5 + (p[1] - centre[1]) * scale) as f32]).collect())
+        .map(|s| {
+            s.iter()
+                .map(|p| {
+                    [
+                        (0.5 + (p[0] - centre[0]) * scale) as f32,
+                        (0.5 + (p[1] - centre[1]) * scale) as f32,
+                    ]
+                })
+                .collect()
+        })
         .collect();
     Ok(Drawing { strokes })
 }
@@ -169,19 +185,29 @@ pub fn parse_dynamics(spec: &str) -> Result<Dynamics> {
     let mut d = Dynamics::IDENTITY;
     let bad = |reason: String| Error::Config(format!("dynamics {spec:?}: {reason}"));
     let number = |key: &str, v: &str| -> Result<f32> {
-        v.trim().parse::<f32>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(format!("{key} must be a finite number, got {v:?}")))
+        v.trim()
+            .parse::<f32>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| bad(format!("{key} must be a finite number, got {v:?}")))
     };
     for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        let (key, value) = part.split_once('=').ok_or_else(|| bad(format!("expected key=value, found {part:?}")))?;
+        let (key, value) = part
+            .split_once('=')
+            .ok_or_else(|| bad(format!("expected key=value, found {part:?}")))?;
         match key.trim() {
             "rotation" => d.rotation = number("rotation", value)?.to_radians(),
             "shear" => d.shear = number("shear", value)?,
             "zoom" => d.zoom = number("zoom", value)?,
             "shift" => {
-                let (x, y) = value.split_once(':').ok_or_else(|| bad(format!("shift must be X:Y, got {value:?}")))?;
+                let (x, y) = value
+                    .split_once(':')
+                    .ok_or_else(|| bad(format!("shift must be X:Y, got {value:?}")))?;
                 d.shift = [number("shift x", x)?, number("shift y", y)?];
             }
-            other => return Err(bad(format!("unknown key {other:?} (rotation, shear, zoom, shift)"))),
+            other => {
+                return Err(bad(format!("unknown key {other:?} (rotation, shear, zoom, shift)")))
+            }
         }
     }
     if !(d.zoom > 0.0) {
@@ -192,7 +218,11 @@ pub fn parse_dynamics(spec: &str) -> Result<Dynamics> {
 
 /// The dynamics of a user's demo: parsed from `spec` when given, else drawn
 /// from `seed` with `augment`'s ranges, as a task's are.
-pub fn dynamics_or_sampled(spec: Option<&str>, augment: &crate::task::AugmentConfig, seed: u64) -> Result<Dynamics> {
+pub fn dynamics_or_sampled(
+    spec: Option<&str>,
+    augment: &crate::task::AugmentConfig,
+    seed: u64,
+) -> Result<Dynamics> {
     use rand::SeedableRng;
     match spec {
         Some(s) => parse_dynamics(s),
@@ -204,7 +234,14 @@ pub fn dynamics_or_sampled(spec: Option<&str>, augment: &crate::task::AugmentCon
 /// `dynamics` (with the stroke noise of `cfg`), and the query is `query` (the
 /// same drawing when None) under the same dynamics, its target known. `seed`
 /// draws the noise of the goal images and the demonstration.
-pub fn demo_from_drawings(demo: &Drawing, query: Option<&Drawing>, dynamics: Dynamics, cfg: &EnvConfig, seed: u64, description: String) -> Result<DemoFile> {
+pub fn demo_from_drawings(
+    demo: &Drawing,
+    query: Option<&Drawing>,
+    dynamics: Dynamics,
+    cfg: &EnvConfig,
+    seed: u64,
+    description: String,
+) -> Result<DemoFile> {
     cfg.validate()?;
     let demo_task = Task::new(DrawingId::External, demo.resample(cfg.horizon)?, dynamics)?;
     let query_task = match query {
@@ -224,15 +261,28 @@ mod tests {
 
     #[test]
     fn normalised_drawings_are_centred_and_sized_like_omniglot() {
-        let d = normalise(&[vec![[100.0, 100.0], [300.0, 100.0]], vec![[200.0, 0.0], [200.0, 50.0]]], "m").unwrap();
+        let d = normalise(
+            &[vec![[100.0, 100.0], [300.0, 100.0]], vec![[200.0, 0.0], [200.0, 50.0]]],
+            "m",
+        )
+        .unwrap();
         let pts: Vec<[f32; 2]> = d.strokes.concat();
         let xs: Vec<f32> = pts.iter().map(|p| p[0]).collect();
         let ys: Vec<f32> = pts.iter().map(|p| p[1]).collect();
-        let (w, h) = (xs.iter().cloned().fold(f32::MIN, f32::max) - xs.iter().cloned().fold(f32::MAX, f32::min), ys.iter().cloned().fold(f32::MIN, f32::max) - ys.iter().cloned().fold(f32::MAX, f32::min));
+        let (w, h) = (
+            xs.iter().cloned().fold(f32::MIN, f32::max)
+                - xs.iter().cloned().fold(f32::MAX, f32::min),
+            ys.iter().cloned().fold(f32::MIN, f32::max)
+                - ys.iter().cloned().fold(f32::MAX, f32::min),
+        );
         assert!((w - 0.6).abs() < 1e-6 && (h - 0.3).abs() < 1e-6, "{w} {h}");
         assert!((pts[0][0] - 0.2).abs() < 1e-6 && (pts[0][1] - 0.65).abs() < 1e-6, "{:?}", pts[0]);
         // Position and scale of the input do not matter.
-        let shifted = normalise(&[vec![[1e6 + 1.0, 5.0], [1e6 + 3.0, 5.0]], vec![[1e6 + 2.0, 4.0], [1e6 + 2.0, 4.5]]], "m").unwrap();
+        let shifted = normalise(
+            &[vec![[1e6 + 1.0, 5.0], [1e6 + 3.0, 5.0]], vec![[1e6 + 2.0, 4.0], [1e6 + 2.0, 4.5]]],
+            "m",
+        )
+        .unwrap();
         for (a, b) in d.strokes.concat().iter().zip(shifted.strokes.concat()) {
             assert!((a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5);
         }
@@ -262,7 +312,12 @@ mod tests {
         let a = parse_drawing(stroke, DrawingFormat::StrokeFile, "a.txt").unwrap();
         let b = parse_drawing(svg, DrawingFormat::Svg, "b.svg").unwrap();
         let c = parse_drawing(json, DrawingFormat::Json, "c.json").unwrap();
-        let c2 = parse_drawing(r#"{"strokes": [[[10, 10], [10, 60], [40, 60]]]}"#, DrawingFormat::Json, "c.json").unwrap();
+        let c2 = parse_drawing(
+            r#"{"strokes": [[[10, 10], [10, 60], [40, 60]]]}"#,
+            DrawingFormat::Json,
+            "c.json",
+        )
+        .unwrap();
         assert_eq!(a, b);
         assert_eq!(b, c);
         assert_eq!(c, c2);
@@ -280,7 +335,8 @@ mod tests {
         assert_eq!(DrawingFormat::detect(p("x"), "hello"), None);
         let e = parse_drawing("[1, 2", DrawingFormat::Json, "j").unwrap_err().to_string();
         assert!(e.contains("not valid JSON"), "{e}");
-        let e = parse_drawing(r#"{"points": []}"#, DrawingFormat::Json, "j").unwrap_err().to_string();
+        let e =
+            parse_drawing(r#"{"points": []}"#, DrawingFormat::Json, "j").unwrap_err().to_string();
         assert!(e.contains("a list of strokes"), "{e}");
         let e = parse_drawing("[[[NaN, 1]]]", DrawingFormat::Json, "j").unwrap_err().to_string();
         assert!(e.contains("not valid JSON"), "{e}");
@@ -292,7 +348,13 @@ mod tests {
         assert!((d.rotation - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
         assert_eq!((d.shear, d.zoom, d.shift), (0.1, 1.2, [0.05, -0.02]));
         assert_eq!(parse_dynamics("").unwrap(), Dynamics::IDENTITY);
-        for (s, needle) in [("zoom=0", "positive"), ("tilt=3", "unknown key"), ("shift=1", "X:Y"), ("rotation=nan", "finite"), ("rotation", "key=value")] {
+        for (s, needle) in [
+            ("zoom=0", "positive"),
+            ("tilt=3", "unknown key"),
+            ("shift=1", "X:Y"),
+            ("rotation=nan", "finite"),
+            ("rotation", "key=value"),
+        ] {
             let e = parse_dynamics(s).unwrap_err().to_string();
             assert!(e.contains(needle), "{s}: {e}");
         }
@@ -300,8 +362,11 @@ mod tests {
 
     #[test]
     fn a_user_drawing_becomes_a_demo_the_expert_writes() {
-        let demo = parse_drawing("[[[0, 0], [10, 10]], [[10, 0], [0, 10]]]", DrawingFormat::Json, "x").unwrap();
-        let query = parse_drawing("[[[0, 0], [0, 10], [10, 10]]]", DrawingFormat::Json, "l").unwrap();
+        let demo =
+            parse_drawing("[[[0, 0], [10, 10]], [[10, 0], [0, 10]]]", DrawingFormat::Json, "x")
+                .unwrap();
+        let query =
+            parse_drawing("[[[0, 0], [0, 10], [10, 10]]]", DrawingFormat::Json, "l").unwrap();
         let dyn_ = parse_dynamics("rotation=30,zoom=1.1").unwrap();
         let cfg = EnvConfig::default();
         let f = demo_from_drawings(&demo, Some(&query), dyn_, &cfg, 3, "test".into()).unwrap();
@@ -311,9 +376,18 @@ mod tests {
         assert_eq!(target.points, query.resample(cfg.horizon).unwrap().points);
         // The demonstration lands near the demo drawing (stroke noise only).
         let want = demo.resample(cfg.horizon).unwrap().points;
-        let err = f.demonstration.pens.iter().zip(&want).map(|(a, b)| crate::geometry::distance(*a, *b)).fold(0f32, f32::max);
+        let err = f
+            .demonstration
+            .pens
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| crate::geometry::distance(*a, *b))
+            .fold(0f32, f32::max);
         assert!(err < 0.05, "{err}");
         // Same seed, same file.
-        assert_eq!(f, demo_from_drawings(&demo, Some(&query), dyn_, &cfg, 3, "test".into()).unwrap());
+        assert_eq!(
+            f,
+            demo_from_drawings(&demo, Some(&query), dyn_, &cfg, 3, "test".into()).unwrap()
+        );
     }
 }

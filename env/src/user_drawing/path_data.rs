@@ -30,12 +30,20 @@ pub fn parse(d: &str) -> Result<Vec<Vec<UserPoint>>, String> {
             match command {
                 Some('M') => 'L',
                 Some('m') => 'l',
-                Some('Z' | 'z') | None => return Err(format!("expected a command letter at byte {}, found {c:?}", tokens.pos)),
+                Some('Z' | 'z') | None => {
+                    return Err(format!(
+                        "expected a command letter at byte {}, found {c:?}",
+                        tokens.pos
+                    ))
+                }
                 Some(other) => other,
             }
         };
         if command.is_none() && !matches!(cmd, 'M' | 'm') {
-            return Err(format!("path data must start with M (moveto), found {cmd:?} at byte {}", tokens.pos - 1));
+            return Err(format!(
+                "path data must start with M (moveto), found {cmd:?} at byte {}",
+                tokens.pos - 1
+            ));
         }
         command = Some(cmd);
         builder.apply(cmd, &mut tokens)?;
@@ -86,7 +94,11 @@ impl Tokens<'_> {
         }
         if digits == 0 {
             let found: String = rest.chars().take(12).collect();
-            return Err(format!("command {cmd}: expected a number at byte {}, found {:?}", self.pos, if found.is_empty() { "the end".to_string() } else { found }));
+            return Err(format!(
+                "command {cmd}: expected a number at byte {}, found {:?}",
+                self.pos,
+                if found.is_empty() { "the end".to_string() } else { found }
+            ));
         }
         if i < bytes.len() && (bytes[i] == b'e' || bytes[i] == b'E') {
             let mut j = i + 1;
@@ -101,9 +113,15 @@ impl Tokens<'_> {
                 i = j;
             }
         }
-        let v: f64 = rest[..i].parse().map_err(|_| format!("command {cmd}: bad number {:?} at byte {}", &rest[..i], self.pos))?;
+        let v: f64 = rest[..i].parse().map_err(|_| {
+            format!("command {cmd}: bad number {:?} at byte {}", &rest[..i], self.pos)
+        })?;
         if !v.is_finite() {
-            return Err(format!("command {cmd}: number {:?} at byte {} is out of range", &rest[..i], self.pos));
+            return Err(format!(
+                "command {cmd}: number {:?} at byte {} is out of range",
+                &rest[..i],
+                self.pos
+            ));
         }
         self.pos += i;
         Ok(v)
@@ -224,7 +242,10 @@ impl Builder {
             let s = k as f64 / CURVE_SEGMENTS as f64;
             let u = 1.0 - s;
             let w = [u * u, 2.0 * u * s, s * s];
-            self.current.push([w[0] * p0[0] + w[1] * c[0] + w[2] * p[0], w[0] * p0[1] + w[1] * c[1] + w[2] * p[1]]);
+            self.current.push([
+                w[0] * p0[0] + w[1] * c[0] + w[2] * p[0],
+                w[0] * p0[1] + w[1] * c[1] + w[2] * p[1],
+            ]);
         }
         self.pen = p;
     }
@@ -258,7 +279,13 @@ mod tests {
     #[test]
     fn lines_and_subpaths_become_polylines() {
         let p = parse("M 0 0 L 10 0 10 10 M20,20 h 5 v -5 z").unwrap();
-        assert_eq!(p, vec![vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]], vec![[20.0, 20.0], [25.0, 20.0], [25.0, 15.0], [20.0, 20.0]]]);
+        assert_eq!(
+            p,
+            vec![
+                vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]],
+                vec![[20.0, 20.0], [25.0, 20.0], [25.0, 15.0], [20.0, 20.0]]
+            ]
+        );
         // Relative moveto's implicit pairs are relative linetos.
         assert_eq!(parse("m1 1 2 0 0 2").unwrap(), vec![vec![[1.0, 1.0], [3.0, 1.0], [3.0, 3.0]]]);
         // Compact number syntax: signs and dots separate numbers.

@@ -16,7 +16,10 @@ use super::path_data::{self, UserPoint};
 use super::transform::{self, Transform};
 
 const SVG_NS: &str = "http://www.w3.org/2000/svg";
-const NOT_DRAWN: [&str; 11] = ["defs", "clipPath", "mask", "symbol", "marker", "pattern", "metadata", "title", "desc", "style", "script"];
+const NOT_DRAWN: [&str; 11] = [
+    "defs", "clipPath", "mask", "symbol", "marker", "pattern", "metadata", "title", "desc",
+    "style", "script",
+];
 const REFUSED: [&str; 6] = ["rect", "circle", "ellipse", "text", "use", "image"];
 
 /// The strokes of an SVG document, in user space after transforms.
@@ -38,7 +41,12 @@ fn in_svg_namespace(node: &roxmltree::Node) -> bool {
     matches!(node.tag_name().namespace(), None | Some(SVG_NS))
 }
 
-fn collect(node: roxmltree::Node, parent: Transform, is_root: bool, out: &mut Vec<Vec<UserPoint>>) -> Result<(), String> {
+fn collect(
+    node: roxmltree::Node,
+    parent: Transform,
+    is_root: bool,
+    out: &mut Vec<Vec<UserPoint>>,
+) -> Result<(), String> {
     let name = node.tag_name().name();
     let here = match node.attribute("transform") {
         Some(t) => parent.then_inner(&transform::parse(t).map_err(|e| format!("<{name}>: {e}"))?),
@@ -79,7 +87,10 @@ fn collect(node: roxmltree::Node, parent: Transform, is_root: bool, out: &mut Ve
         _ => {}
     }
     for child in node.children().filter(|c| c.is_element()) {
-        if !in_svg_namespace(&child) || NOT_DRAWN.contains(&child.tag_name().name()) || child.attribute("display") == Some("none") {
+        if !in_svg_namespace(&child)
+            || NOT_DRAWN.contains(&child.tag_name().name())
+            || child.attribute("display") == Some("none")
+        {
             continue;
         }
         collect(child, here, false, out)?;
@@ -106,7 +117,12 @@ fn points(text: &str) -> Result<Vec<UserPoint>, String> {
     let nums: Vec<f64> = text
         .split(|c: char| c == ',' || c.is_ascii_whitespace())
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("points: {s:?} is not a finite number")))
+        .map(|s| {
+            s.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("points: {s:?} is not a finite number"))
+        })
         .collect::<Result<_, _>>()?;
     if nums.len() % 2 != 0 {
         return Err(format!("points: an odd count of numbers ({})", nums.len()));
@@ -119,7 +135,9 @@ mod tests {
     use super::*;
 
     fn svg(body: &str) -> String {
-        format!(r#"<?xml version="1.0"?><svg xmlns="http://www.w3.org/2000/svg" width="10cm" height="10cm" viewBox="0 0 100 100">{body}</svg>"#)
+        format!(
+            r#"<?xml version="1.0"?><svg xmlns="http://www.w3.org/2000/svg" width="10cm" height="10cm" viewBox="0 0 100 100">{body}</svg>"#
+        )
     }
 
     #[test]
@@ -151,7 +169,11 @@ mod tests {
             (svg(r#"<svg><path d="M0 0 L1 1"/></svg>"#), "nested"),
             (svg(r#"<path d="M0 0 A 1 1 0 0 1 2 2"/>"#), "arcs"),
             (svg(r#"<path d="M0 0 L1 1" transform="scale(0 1)"/>"#), "collapses"),
-            (r#"<svg xmlns="http://www.w3.org/2000/svg" preserveAspectRatio="none"/>"#.to_string(), "preserveAspectRatio"),
+            (
+                r#"<svg xmlns="http://www.w3.org/2000/svg" preserveAspectRatio="none"/>"#
+                    .to_string(),
+                "preserveAspectRatio",
+            ),
             ("<html/>".to_string(), "not <svg>"),
             ("<svg><path d=".to_string(), "not well-formed"),
         ] {

@@ -46,7 +46,9 @@ pub fn parse(text: &str) -> Result<Transform, String> {
     let mut total = Transform::IDENTITY;
     let mut rest = text.trim();
     while !rest.is_empty() {
-        let open = rest.find('(').ok_or_else(|| format!("transform {text:?}: expected name(...), found {rest:?}"))?;
+        let open = rest
+            .find('(')
+            .ok_or_else(|| format!("transform {text:?}: expected name(...), found {rest:?}"))?;
         let close = rest.find(')').ok_or_else(|| format!("transform {text:?}: missing ')'"))?;
         if close < open {
             return Err(format!("transform {text:?}: ')' before '('"));
@@ -55,7 +57,12 @@ pub fn parse(text: &str) -> Result<Transform, String> {
         let args: Vec<f64> = rest[open + 1..close]
             .split(|c: char| c == ',' || c.is_ascii_whitespace())
             .filter(|s| !s.is_empty())
-            .map(|s| s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("transform {name}: bad number {s:?}")))
+            .map(|s| {
+                s.parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| format!("transform {name}: bad number {s:?}"))
+            })
             .collect::<Result<_, _>>()?;
         total = total.then_inner(&function(name, &args)?);
         rest = rest[close + 1..].trim_start_matches(|c: char| c == ',' || c.is_ascii_whitespace());
@@ -94,7 +101,9 @@ fn function(name: &str, args: &[f64]) -> Result<Transform, String> {
             let r = Transform([c, s, -s, c, 0.0, 0.0]);
             if args.len() == 3 {
                 let (cx, cy) = (args[1], args[2]);
-                Transform([1.0, 0.0, 0.0, 1.0, cx, cy]).then_inner(&r).then_inner(&Transform([1.0, 0.0, 0.0, 1.0, -cx, -cy]))
+                Transform([1.0, 0.0, 0.0, 1.0, cx, cy])
+                    .then_inner(&r)
+                    .then_inner(&Transform([1.0, 0.0, 0.0, 1.0, -cx, -cy]))
             } else {
                 r
             }

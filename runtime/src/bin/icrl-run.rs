@@ -17,7 +17,6 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
@@ -271,7 +270,10 @@ struct AdaptArgs {
 impl AdaptArgs {
     fn config(&self, steps: usize) -> Result<AdaptConfig> {
         if self.batch_episodes == 0 || self.inner_lr.is_some_and(|l| !(l.is_finite() && l > 0.0)) {
-            return Err(icrl_runtime::Error::BadInput("--batch-episodes must be positive and --inner-lr a positive number".into()).into());
+            return Err(icrl_runtime::Error::BadInput(
+                "--batch-episodes must be positive and --inner-lr a positive number".into(),
+            )
+            .into());
         }
         Ok(AdaptConfig { steps, batch_episodes: self.batch_episodes, inner_lr: self.inner_lr })
     }
@@ -307,7 +309,9 @@ fn load_maml(path: &Path) -> Result<MamlPolicy> {
 fn load_any(bytes: &[u8], name: &str) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
     match IcrlPolicy::from_bytes(bytes, name) {
         Ok(p) => Ok(p.info().clone()),
-        Err(icrl_runtime::Error::Foreign { .. }) => Ok(MamlPolicy::from_bytes(bytes, name)?.info().clone()),
+        Err(icrl_runtime::Error::Foreign { .. }) => {
+            Ok(MamlPolicy::from_bytes(bytes, name)?.info().clone())
+        }
         Err(e) => Err(e),
     }
 }
@@ -315,8 +319,11 @@ fn load_any(bytes: &[u8], name: &str) -> Result<icrl_runtime::ModelInfo, icrl_ru
 fn seal(models: &[PathBuf]) -> Result<()> {
     for path in models {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
-        let sealed = icrl_env::integrity::seal(&bytes).map_err(|d| icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() })?;
+        let bytes = std::fs::read(path)
+            .map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
+        let sealed = icrl_env::integrity::seal(&bytes).map_err(|d| {
+            icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
+        })?;
         // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
         let info = load_any(&sealed, &name)?;
         if sealed == bytes {
@@ -338,7 +345,10 @@ fn main() -> ExitCode {
             if let Some(Exit(code, _)) = e.downcast_ref::<Exit>() {
                 return ExitCode::from(*code);
             }
-            let bad_input = e.chain().any(|c| c.downcast_ref::<icrl_runtime::Error>().is_some_and(|e| e.is_bad_input()) || c.downcast_ref::<icrl_env::Error>().is_some());
+            let bad_input = e.chain().any(|c| {
+                c.downcast_ref::<icrl_runtime::Error>().is_some_and(|e| e.is_bad_input())
+                    || c.downcast_ref::<icrl_env::Error>().is_some()
+            });
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
@@ -350,7 +360,14 @@ fn run(cli: Cli) -> Result<()> {
             let maml = load_maml(&model)?;
             let spec = tasks.spec();
             let adapt = adapt.config(steps)?;
-            let record = icrl_runtime::check::maml_record(&maml, &model.display().to_string(), &spec, episodes, adapt).context("while adapting")?;
+            let record = icrl_runtime::check::maml_record(
+                &maml,
+                &model.display().to_string(),
+                &spec,
+                episodes,
+                adapt,
+            )
+            .context("while adapting")?;
             let curve = &record.by_steps;
             if json {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&record)?);
@@ -376,7 +393,8 @@ fn run(cli: Cli) -> Result<()> {
                     adapt.steps * adapt.batch_episodes
                 );
             }
-            let c = compare(&icrl, &maml, &tasks.spec(), max_episodes, adapt).context("while comparing")?;
+            let c = compare(&icrl, &maml, &tasks.spec(), max_episodes, adapt)
+                .context("while comparing")?;
             if let Some(p) = &png {
                 plot_comparison(&c, p)?;
                 eprintln!("wrote {}", p.display());
@@ -385,10 +403,26 @@ fn run(cli: Cli) -> Result<()> {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&c)?);
             } else {
                 icrl_env::say!("{} {:?} tasks; MAML: {} gradient steps; trial closed-loop mean per-step distance ± 95% interval", c.spec.tasks, c.spec.split, c.adapt.steps);
-                icrl_env::say!("{:>22} {:>20} {:>20} {:>20}", "demonstrated episodes", "ICRL", "MAML", "MAML one pass");
+                icrl_env::say!(
+                    "{:>22} {:>20} {:>20} {:>20}",
+                    "demonstrated episodes",
+                    "ICRL",
+                    "MAML",
+                    "MAML one pass"
+                );
                 for (p, q) in c.maml.iter().zip(&c.maml_one_pass) {
-                    let i = c.icrl.iter().find(|r| r.x == p.x).map_or("".to_string(), |r| r.distance.to_string());
-                    icrl_env::say!("{:>22} {:>20} {:>20} {:>20}", p.x, i, p.distance.to_string(), q.distance.to_string());
+                    let i = c
+                        .icrl
+                        .iter()
+                        .find(|r| r.x == p.x)
+                        .map_or("".to_string(), |r| r.distance.to_string());
+                    icrl_env::say!(
+                        "{:>22} {:>20} {:>20} {:>20}",
+                        p.x,
+                        i,
+                        p.distance.to_string(),
+                        q.distance.to_string()
+                    );
                 }
                 for (name, r) in &c.references {
                     icrl_env::say!("reference {name}: {r}");
@@ -401,37 +435,68 @@ fn run(cli: Cli) -> Result<()> {
             Ok(check(&dirs, &opts, json)?)
         }
         Some(Command::Bless { dir, split, tasks, seed, tolerance, curve_tolerance, data_set }) => {
-            let spec = icrl_runtime::check::BlessSpec { split, tasks, seed, tolerance, curve_tolerance, data_set, ..Default::default() };
-            for path in icrl_runtime::check::bless(&dir, &spec).with_context(|| format!("while blessing {}", dir.display()))? {
+            let spec = icrl_runtime::check::BlessSpec {
+                split,
+                tasks,
+                seed,
+                tolerance,
+                curve_tolerance,
+                data_set,
+                ..Default::default()
+            };
+            for path in icrl_runtime::check::bless(&dir, &spec)
+                .with_context(|| format!("while blessing {}", dir.display()))?
+            {
                 eprintln!("wrote {}", path.display());
             }
             Ok(())
         }
         Some(Command::Gallery { models, labels, tasks, split, seed, side, png, json }) => {
             if !labels.is_empty() && labels.len() != models.len() {
-                return Err(icrl_runtime::Error::BadInput(format!("{} --label for {} --models: give one per model or none", labels.len(), models.len())).into());
+                return Err(icrl_runtime::Error::BadInput(format!(
+                    "{} --label for {} --models: give one per model or none",
+                    labels.len(),
+                    models.len()
+                ))
+                .into());
             }
             let loaded = models
                 .iter()
                 .enumerate()
-                .map(|(i, p)| Ok((labels.get(i).cloned().unwrap_or_else(|| icrl_runtime::gallery::default_label(p)), load_icrl(p)?)))
+                .map(|(i, p)| {
+                    Ok((
+                        labels
+                            .get(i)
+                            .cloned()
+                            .unwrap_or_else(|| icrl_runtime::gallery::default_label(p)),
+                        load_icrl(p)?,
+                    ))
+                })
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec::new(split, tasks, seed);
-            let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side).context("while drawing the gallery")?;
+            let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side)
+                .context("while drawing the gallery")?;
             icrl_env::render::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
             if json {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
             } else {
                 for (label, j) in g.models.iter().zip(0..) {
-                    let mean = g.distances.iter().map(|r| r[j]).sum::<f64>() / g.distances.len() as f64;
-                    icrl_env::say!("{label}: mean distance {mean:.4} over {} tasks", g.distances.len());
+                    let mean =
+                        g.distances.iter().map(|r| r[j]).sum::<f64>() / g.distances.len() as f64;
+                    icrl_env::say!(
+                        "{label}: mean distance {mean:.4} over {} tasks",
+                        g.distances.len()
+                    );
                 }
             }
             Ok(())
         }
         Some(Command::Info { model }) => {
-            let bytes = std::fs::read(&model).map_err(|e| icrl_runtime::Error::Io { path: model.display().to_string(), reason: e.to_string() })?;
+            let bytes = std::fs::read(&model).map_err(|e| icrl_runtime::Error::Io {
+                path: model.display().to_string(),
+                reason: e.to_string(),
+            })?;
             let name = model.display().to_string();
             let info = &load_any(&bytes, &name)?;
             warn_unsealed(info, &model);
@@ -442,19 +507,52 @@ fn run(cli: Cli) -> Result<()> {
             }
             let mut shown = info.clone();
             shown.metadata.remove("config");
-            icrl_env::say!("{}", serde_json::to_string_pretty(&Out { info: &shown, training_config: info.training_config() })?);
+            icrl_env::say!(
+                "{}",
+                serde_json::to_string_pretty(&Out {
+                    info: &shown,
+                    training_config: info.training_config()
+                })?
+            );
             Ok(())
         }
         Some(Command::Seal { models }) => seal(&models),
-        Some(Command::Eval { model, split, tasks, source, n, pairing, seed, constant_reward, blank_goal, standard_augment, closeness, oracles, json }) => {
+        Some(Command::Eval {
+            model,
+            split,
+            tasks,
+            source,
+            n,
+            pairing,
+            seed,
+            constant_reward,
+            blank_goal,
+            standard_augment,
+            closeness,
+            oracles,
+            json,
+        }) => {
             let augment = standard_augment.then(icrl_env::AugmentConfig::default);
-            let spec = EvalSpec { split, tasks, source, n, pairing, seed, constant_reward, blank_goal, augment, oracles };
+            let spec = EvalSpec {
+                split,
+                tasks,
+                source,
+                n,
+                pairing,
+                seed,
+                constant_reward,
+                blank_goal,
+                augment,
+                oracles,
+            };
             eval(&load(&model)?, &spec, closeness, json)
         }
         None => {
-            let demo_path = cli.run.demo.context("give --demo FILE (or a subcommand: eval, info; see --help)").map_err(|e| {
-                anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string()))
-            })?;
+            let demo_path = cli
+                .run
+                .demo
+                .context("give --demo FILE (or a subcommand: eval, info; see --help)")
+                .map_err(|e| anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string())))?;
             let policy = load(&cli.run.model)?;
             let demo = DemoFile::read(&demo_path)?;
             let out = icrl_runtime::run_demo(&policy, &demo)?;
@@ -494,7 +592,12 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
     }
     let results: Vec<_> = dirs.iter().map(|d| check_model(d, opts)).collect();
     let count = |s: Status| results.iter().filter(|r| r.status == s).count();
-    let (pass, regressed, bad, skipped) = (count(Status::Pass), count(Status::Regressed), count(Status::BadInput), count(Status::Skipped));
+    let (pass, regressed, bad, skipped) = (
+        count(Status::Pass),
+        count(Status::Regressed),
+        count(Status::BadInput),
+        count(Status::Skipped),
+    );
     if json {
         let out = serde_json::json!({"models": results, "passed": pass, "regressed": regressed, "bad_input": bad, "skipped": skipped});
         icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
@@ -502,7 +605,15 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
         for r in &results {
             for f in &r.figures {
                 let verdict = if f.pass { "ok" } else { "REGRESSED" };
-                icrl_env::say!("{:<9} {} {}: {:.6} now, {:.6} recorded, tolerance {:.1e}", verdict, r.dir, f.figure, f.now, f.recorded, f.tolerance);
+                icrl_env::say!(
+                    "{:<9} {} {}: {:.6} now, {:.6} recorded, tolerance {:.1e}",
+                    verdict,
+                    r.dir,
+                    f.figure,
+                    f.now,
+                    f.recorded,
+                    f.tolerance
+                );
             }
             let status = match r.status {
                 Status::Pass => "PASS",
@@ -510,12 +621,19 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
                 Status::BadInput => "BAD INPUT",
                 Status::Skipped => "SKIPPED",
             };
-            icrl_env::say!("{status} {}{}", r.dir, r.message.as_ref().map_or(String::new(), |m| format!(": {m}")));
+            icrl_env::say!(
+                "{status} {}{}",
+                r.dir,
+                r.message.as_ref().map_or(String::new(), |m| format!(": {m}"))
+            );
         }
         icrl_env::say!("{pass} passed, {regressed} regressed, {bad} bad input, {skipped} skipped");
     }
     if bad > 0 {
-        return Err(icrl_runtime::Error::BadInput(format!("{bad} model folder(s) could not be checked")).into());
+        return Err(icrl_runtime::Error::BadInput(format!(
+            "{bad} model folder(s) could not be checked"
+        ))
+        .into());
     }
     if regressed > 0 {
         return Err(Exit(EXIT_REGRESSED, format!("{regressed} model(s) regressed")).into());
@@ -526,7 +644,8 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
 fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Result<()> {
     let mut r = evaluate_policy(policy, spec, true).context("while evaluating")?;
     if closeness {
-        r.closeness = icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
+        r.closeness =
+            icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
     }
     if json {
         icrl_env::say!("{}", serde_json::to_string_pretty(&r)?);
@@ -540,10 +659,24 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Re
     }
     let [lo, hi] = icrl_env::SUCCESS_THRESHOLDS;
     icrl_env::say!("success: share of episodes with mean distance < {lo} / < {hi} [95% Wilson]; episode-2 return (sum of rewards)");
-    icrl_env::say!("{:<24} {:>30} {:>30} {:>20}", "policy", "zero-shot", "one-shot", "one-shot return");
-    let rates = |v: &[icrl_env::SuccessRate]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(" / ");
+    icrl_env::say!(
+        "{:<24} {:>30} {:>30} {:>20}",
+        "policy",
+        "zero-shot",
+        "one-shot",
+        "one-shot return"
+    );
+    let rates = |v: &[icrl_env::SuccessRate]| {
+        v.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(" / ")
+    };
     for row in &r.rows {
-        icrl_env::say!("{:<24} {:>30} {:>30} {:>20}", row.policy, rates(&row.zero_shot_success), rates(&row.one_shot_success), fmt(&row.one_shot_return));
+        icrl_env::say!(
+            "{:<24} {:>30} {:>30} {:>20}",
+            row.policy,
+            rates(&row.zero_shot_success),
+            rates(&row.one_shot_success),
+            fmt(&row.one_shot_return)
+        );
     }
     for (name, c) in &r.closeness {
         icrl_env::say!("one-shot action distance to {name}: {c}");
@@ -555,18 +688,33 @@ fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Resu
     use icrl_env::caption::titled_row;
     use icrl_env::render::{panel, save_png};
     let side = 256u32;
-    let demo_lifts: Vec<bool> = demo.demonstration.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
-    let lifts: Vec<bool> = out.actions.iter().enumerate().map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift()).collect();
+    let demo_lifts: Vec<bool> = demo
+        .demonstration
+        .actions
+        .iter()
+        .enumerate()
+        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
+        .collect();
+    let lifts: Vec<bool> = out
+        .actions
+        .iter()
+        .enumerate()
+        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
+        .collect();
     let written = match out.distance {
         Some(d) => format!("written: mean distance {d:.3} per step to the expert's actions"),
         None => "written: the query's drawing is unknown, so no distance".to_string(),
     };
-    let caption = [written, format!("demonstration: {:.3} (its own stroke noise)", out.demo_distance)];
+    let caption =
+        [written, format!("demonstration: {:.3} (its own stroke noise)", out.demo_distance)];
     let count = |l: &[bool]| l.iter().filter(|&&x| x).count();
     let strokes = count(&lifts).max(count(&demo_lifts));
     let pic = titled_row(
         &[
-            (panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))), "demonstration"),
+            (
+                panel(&demo.demo_goal(), side, Some((&demo.demonstration.pens, &demo_lifts))),
+                "demonstration",
+            ),
             (panel(&demo.query_goal(), side, None), "goal"),
             (panel(&demo.query_goal(), side, Some((&out.pens, &lifts))), "written"),
         ],

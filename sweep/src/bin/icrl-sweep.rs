@@ -161,9 +161,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if json {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
-                icrl_env::say!("{}: {} points (results {}, runs {})", plan.sweep.name, plan.points.len(), plan.results_dir().display(), plan.root.join(&plan.sweep.runs_dir).join(&plan.sweep.name).display());
+                icrl_env::say!(
+                    "{}: {} points (results {}, runs {})",
+                    plan.sweep.name,
+                    plan.points.len(),
+                    plan.results_dir().display(),
+                    plan.root.join(&plan.sweep.runs_dir).join(&plan.sweep.name).display()
+                );
                 for (p, r) in plan.points.iter().zip(&rows) {
-                    icrl_env::say!("{:>4}  {:<40} {}", p.index, p.id, r["status"].as_str().unwrap_or(""));
+                    icrl_env::say!(
+                        "{:>4}  {:<40} {}",
+                        p.index,
+                        p.id,
+                        r["status"].as_str().unwrap_or("")
+                    );
                 }
                 if let Err(e) = plan.check_size(false) {
                     icrl_env::say!("note: {e}");
@@ -174,7 +185,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Run { common, jobs, threads, index, yes, progress_lines, no_report } => {
             let plan = load(&common)?;
             if let Some(i) = index {
-                let progress = if progress_lines || !std::io::stderr().is_terminal() { Progress::Lines } else { Progress::Bar };
+                let progress = if progress_lines || !std::io::stderr().is_terminal() {
+                    Progress::Lines
+                } else {
+                    Progress::Bar
+                };
                 let opts = PointOptions { threads: threads.unwrap_or(0), progress };
                 let id = plan.point(i)?.id.clone();
                 return match run_point(&plan, i, &opts) {
@@ -184,7 +199,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     }
                     Ok(Outcome::Finished(s)) => {
                         for e in &s.evals {
-                            eprintln!("point {i} ({id}) {:?} {:?}: zero-shot {}, one-shot {}", e.split, e.pairing, e.zero_shot, e.one_shot);
+                            eprintln!(
+                                "point {i} ({id}) {:?} {:?}: zero-shot {}, one-shot {}",
+                                e.split, e.pairing, e.zero_shot, e.one_shot
+                            );
                         }
                         eprintln!("wrote {}", plan.summary_path(plan.point(i)?).display());
                         Ok(ExitCode::SUCCESS)
@@ -197,24 +215,53 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 };
             }
             plan.check_size(yes)?;
-            let exe = std::env::current_exe().context("while finding this binary to start the points")?;
+            let exe =
+                std::env::current_exe().context("while finding this binary to start the points")?;
             let report = run_all(&plan, &LocalOptions { jobs, threads, exe })?;
-            eprintln!("{}: {} ran, {} already finished, {} failed, {} held elsewhere", plan.sweep.name, report.ran.len(), report.skipped.len(), report.failed.len(), report.busy.len());
+            eprintln!(
+                "{}: {} ran, {} already finished, {} failed, {} held elsewhere",
+                plan.sweep.name,
+                report.ran.len(),
+                report.skipped.len(),
+                report.failed.len(),
+                report.busy.len()
+            );
             for (id, e) in &report.failed {
                 eprintln!("  failed {id}: {e}");
             }
             if !no_report {
                 let (_, files) = icrl_sweep::report::write(&plan)?;
-                eprintln!("report: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+                eprintln!(
+                    "report: {}",
+                    files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
+                );
             }
-            Ok(if report.failed.is_empty() && report.busy.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(if report.failed.is_empty() && report.busy.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
-        Cmd::Slurm { common, partition, time, cpus, mem, max_parallel, out, after, submit: go, wait, exe, yes } => {
+        Cmd::Slurm {
+            common,
+            partition,
+            time,
+            cpus,
+            mem,
+            max_parallel,
+            out,
+            after,
+            submit: go,
+            wait,
+            exe,
+            yes,
+        } => {
             let plan = load(&common)?;
             plan.check_size(yes)?;
             let exe = match exe {
                 Some(e) => e,
-                None => std::env::current_exe().context("while finding this binary for the job scripts")?,
+                None => std::env::current_exe()
+                    .context("while finding this binary for the job scripts")?,
             };
             let opts = SlurmOptions { partition, time, cpus, mem, max_parallel, exe };
             // The jobs' logs go here: Slurm does not create the folder of --output.
@@ -222,18 +269,25 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
             let report_path = dir.join("report.sbatch");
             if let Some(id) = after {
-                let path = write_script(&out.unwrap_or(report_path), &report_script(&plan, &opts, Some(&id))?)?;
+                let path = write_script(
+                    &out.unwrap_or(report_path),
+                    &report_script(&plan, &opts, Some(&id))?,
+                )?;
                 icrl_env::say!("{}", path.display());
                 return Ok(ExitCode::SUCCESS);
             }
-            let array = write_script(&out.unwrap_or_else(|| dir.join("array.sbatch")), &array_script(&plan, &opts)?)?;
+            let array = write_script(
+                &out.unwrap_or_else(|| dir.join("array.sbatch")),
+                &array_script(&plan, &opts)?,
+            )?;
             if !go {
                 icrl_env::say!("{}", array.display());
                 eprintln!("submit with: sbatch {}   (then: icrl-sweep slurm {} --after JOBID, and sbatch the report job)", array.display(), common.file.display());
                 return Ok(ExitCode::SUCCESS);
             }
             let array_id = submit(&array, &[])?;
-            let report = write_script(&report_path, &report_script(&plan, &opts, Some(&array_id))?)?;
+            let report =
+                write_script(&report_path, &report_script(&plan, &opts, Some(&array_id))?)?;
             eprintln!("submitted the array as job {array_id}; the report runs after it");
             let report_id = submit(&report, if wait { &["--wait"] } else { &[] })?;
             icrl_env::say!("{array_id} {report_id}");
@@ -242,7 +296,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Report { common } => {
             let plan = load_for_reading(&common)?;
             let (report, files) = icrl_sweep::report::write(&plan)?;
-            eprintln!("{}: {} of {} points finished, {} failed, {} missing", report.sweep, report.done, report.points, report.failed.len(), report.missing.len());
+            eprintln!(
+                "{}: {} of {} points finished, {} failed, {} missing",
+                report.sweep,
+                report.done,
+                report.points,
+                report.failed.len(),
+                report.missing.len()
+            );
             for (id, e) in &report.failed {
                 eprintln!("  failed {id}: {e}");
             }
@@ -251,7 +312,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             for g in report.groups.iter() {
                 let ci = g.one_shot.half_width.map_or(String::new(), |h| format!("± {h:.4}"));
-                icrl_env::say!("{:<40} {:>5} {:>5}  one-shot {:.4} {ci}  ({} seed{})", icrl_sweep::report::label_of(&g.coords), g.split.to_string(), g.pairing.to_string(), g.one_shot.mean, g.one_shot.n, if g.one_shot.n == 1 { "" } else { "s" });
+                icrl_env::say!(
+                    "{:<40} {:>5} {:>5}  one-shot {:.4} {ci}  ({} seed{})",
+                    icrl_sweep::report::label_of(&g.coords),
+                    g.split.to_string(),
+                    g.pairing.to_string(),
+                    g.one_shot.mean,
+                    g.one_shot.n,
+                    if g.one_shot.n == 1 { "" } else { "s" }
+                );
             }
             for f in files {
                 eprintln!("wrote {}", f.display());

@@ -42,21 +42,38 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads =
+        cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let bar = indicatif::ProgressBar::new(cli.cases);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} cases  [{elapsed_precise} < {eta_precise}, {per_sec}]").expect("valid template"));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} cases  [{elapsed_precise} < {eta_precise}, {per_sec}]",
+        )
+        .expect("valid template"),
+    );
     bar.set_draw_target(indicatif::ProgressDrawTarget::stderr_with_hz(2));
     let ticker = bar.clone();
     let t0 = std::time::Instant::now();
-    let tally = run(corpus, cli.seed, cli.start, cli.cases, threads, Arc::new(move || ticker.inc(1)));
+    let tally =
+        run(corpus, cli.seed, cli.start, cli.cases, threads, Arc::new(move || ticker.inc(1)));
     bar.finish_and_clear();
-    println!("seed {}, cases {}..{}, {threads} threads, {:.0} s", cli.seed, cli.start, cli.start + cli.cases, t0.elapsed().as_secs_f64());
+    println!(
+        "seed {}, cases {}..{}, {threads} threads, {:.0} s",
+        cli.seed,
+        cli.start,
+        cli.start + cli.cases,
+        t0.elapsed().as_secs_f64()
+    );
     println!("{:<14} {:>10} {:>10} {:>10}", "target", "cases", "accepted", "refused");
     for t in Target::ALL {
         let (n, a, r) = tally.per_target.get(&t).copied().unwrap_or_default();
         println!("{:<14} {n:>10} {a:>10} {r:>10}", format!("{t:?}"));
     }
-    let panics = tally.failures.iter().filter(|f| matches!(f.2, icrl_tests::fuzz::Outcome::Panicked(_))).count();
+    let panics = tally
+        .failures
+        .iter()
+        .filter(|f| matches!(f.2, icrl_tests::fuzz::Outcome::Panicked(_)))
+        .count();
     let damaged = tally.failures.len() - panics;
     println!("{} cases, {panics} panics, {damaged} damaged models accepted; {} panics inside tract caught at the boundary and refused", tally.cases, tally.caught_panics);
     for (i, t, o) in tally.failures.iter().take(20) {

@@ -50,7 +50,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     let (mut cfg, out, resume) = match &args.resume {
         Some(dir) => {
             let path = dir.join("config.toml");
-            (TrainConfig::read(&path).with_context(|| format!("while reading {}", path.display()))?, dir.clone(), true)
+            (
+                TrainConfig::read(&path)
+                    .with_context(|| format!("while reading {}", path.display()))?,
+                dir.clone(),
+                true,
+            )
         }
         None => {
             let cfg = match &args.config {
@@ -69,7 +74,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         icrl_env::say!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let opts = icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, ..Default::default() };
+    let opts =
+        icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, ..Default::default() };
     let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
     icrl_env::say!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
@@ -81,7 +87,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            let bad_input = e.chain().any(|c| matches!(c.downcast_ref::<Error>(), Some(Error::Config(_)) | Some(Error::Env(_))));
+            let bad_input = e.chain().any(|c| {
+                matches!(c.downcast_ref::<Error>(), Some(Error::Config(_)) | Some(Error::Env(_)))
+            });
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }

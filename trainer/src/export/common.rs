@@ -6,7 +6,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use candle_core::Tensor;
-use candle_onnx::onnx::{tensor_proto::DataType, GraphProto, ModelProto, OperatorSetIdProto, StringStringEntryProto};
+use candle_onnx::onnx::{
+    tensor_proto::DataType, GraphProto, ModelProto, OperatorSetIdProto, StringStringEntryProto,
+};
 
 use icrl_env::contract::{ACTION_LAYOUT, FORMAT_NAME, FORMAT_VERSION};
 use prost::Message;
@@ -32,7 +34,11 @@ impl<'a> Ctx<'a> {
     }
 
     pub fn p(&mut self, name: &str) -> Result<String> {
-        let t = self.w.get(name).ok_or_else(|| Error::Export(format!("missing parameter {name}")))?.clone();
+        let t = self
+            .w
+            .get(name)
+            .ok_or_else(|| Error::Export(format!("missing parameter {name}")))?
+            .clone();
         self.g.param(name, &t)
     }
 
@@ -49,10 +55,12 @@ impl<'a> Ctx<'a> {
     pub fn layer_norm(&mut self, x: &str, prefix: &str) -> Result<String> {
         let w = self.p(&format!("{prefix}.weight"))?;
         let b = self.p(&format!("{prefix}.bias"))?;
-        let mean = self.g.op("ReduceMean", &[x], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let mean =
+            self.g.op("ReduceMean", &[x], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
         let xc = self.g.op("Sub", &[x, &mean], vec![]);
         let sq = self.g.op("Mul", &[&xc, &xc], vec![]);
-        let var = self.g.op("ReduceMean", &[&sq], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
+        let var =
+            self.g.op("ReduceMean", &[&sq], vec![attr_ints("axes", &[-1]), attr_i("keepdims", 1)]);
         let eps = self.g.const_f32("eps", &[], &[1e-5]);
         let ve = self.g.op("Add", &[&var, &eps], vec![]);
         let sd = self.g.op("Sqrt", &[&ve], vec![]);
@@ -67,7 +75,12 @@ impl<'a> Ctx<'a> {
         Ok(self.g.op(
             "Conv",
             &[x, &w, &b],
-            vec![attr_ints("kernel_shape", &[3, 3]), attr_ints("pads", &[1, 1, 1, 1]), attr_ints("strides", &[stride, stride]), attr_ints("dilations", &[1, 1])],
+            vec![
+                attr_ints("kernel_shape", &[3, 3]),
+                attr_ints("pads", &[1, 1, 1, 1]),
+                attr_ints("strides", &[stride, stride]),
+                attr_ints("dilations", &[1, 1]),
+            ],
         ))
     }
 }
@@ -76,9 +89,19 @@ impl<'a> Ctx<'a> {
 /// `image_embedding (N, C)`, parameters under `enc.`. With `dynamics`, the
 /// input `dynamics (N, DYNAMICS_DIM)` projected by `dyn.` is added to the
 /// embedding (the ceiling models of `model.dynamics_input`).
-pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize, dynamics: bool) -> Result<String> {
+pub(crate) fn encoder_graph(
+    x: &mut Ctx,
+    cfg: &EncoderConfig,
+    s: usize,
+    c: usize,
+    dynamics: bool,
+) -> Result<String> {
     // ---- image encoder: image (N, 1, S, S) -> image_embedding (N, C), or (N, P, C) with spatial tokens
-    let image = x.g.input("image", F, &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)]);
+    let image = x.g.input(
+        "image",
+        F,
+        &[Dim::Named("n_images"), Dim::Fixed(1), Dim::Fixed(s), Dim::Fixed(s)],
+    );
     let mut h = image.clone();
     if cfg.coord_channels {
         let coords = crate::encoder::coord_channels(s, &candle_core::Device::Cpu)?;
@@ -120,7 +143,11 @@ pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize
         x.linear(&flat, "enc.proj")?
     };
     if dynamics {
-        let d = x.g.input(icrl_env::contract::DYNAMICS, F, &[Dim::Named("n_images"), Dim::Fixed(icrl_env::DYNAMICS_DIM)]);
+        let d = x.g.input(
+            icrl_env::contract::DYNAMICS,
+            F,
+            &[Dim::Named("n_images"), Dim::Fixed(icrl_env::DYNAMICS_DIM)],
+        );
         let mut projected = x.linear(&d, "dyn")?;
         if cfg.spatial_tokens {
             let ax = x.g.const_i64("cells_axis", &[1], &[1]);
@@ -128,7 +155,11 @@ pub(crate) fn encoder_graph(x: &mut Ctx, cfg: &EncoderConfig, s: usize, c: usize
         }
         emb = x.g.op("Add", &[&emb, &projected], vec![]);
     }
-    let dims: Vec<Dim> = if cfg.spatial_tokens { vec![Dim::Named("n_images"), Dim::Fixed(cells), Dim::Fixed(c)] } else { vec![Dim::Named("n_images"), Dim::Fixed(c)] };
+    let dims: Vec<Dim> = if cfg.spatial_tokens {
+        vec![Dim::Named("n_images"), Dim::Fixed(cells), Dim::Fixed(c)]
+    } else {
+        vec![Dim::Named("n_images"), Dim::Fixed(c)]
+    };
     x.g.output(&emb, "image_embedding", F, &dims);
 
     Ok(emb)
@@ -142,7 +173,12 @@ pub(crate) fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
 /// The metadata of a policy of `kind` (the contract in
 /// [`icrl_env::contract`]): what every kind carries first, then the kind's own
 /// entries, then the provenance (data, seed, step, name and configuration).
-pub(crate) fn policy_metadata(cfg: &TrainConfig, kind: &str, step: usize, own: Vec<StringStringEntryProto>) -> Result<Vec<StringStringEntryProto>> {
+pub(crate) fn policy_metadata(
+    cfg: &TrainConfig,
+    kind: &str,
+    step: usize,
+    own: Vec<StringStringEntryProto>,
+) -> Result<Vec<StringStringEntryProto>> {
     let env = cfg.env();
     let mut out = vec![
         meta("format", FORMAT_NAME),
@@ -173,13 +209,18 @@ pub(crate) fn to_json<T: serde::Serialize + ?Sized>(v: &T) -> Result<String> {
 /// Writes `proto` to `path` sealed with its digest ([`icrl_env::integrity`]),
 /// atomically.
 pub(crate) fn write_sealed(proto: &ModelProto, path: &Path) -> Result<()> {
-    let sealed = icrl_env::integrity::seal(&proto.encode_to_vec()).map_err(|e| Error::Export(format!("sealing {}: {e}", path.display())))?;
+    let sealed = icrl_env::integrity::seal(&proto.encode_to_vec())
+        .map_err(|e| Error::Export(format!("sealing {}: {e}", path.display())))?;
     icrl_env::io::write_atomic(path, &sealed)?;
     Ok(())
 }
 
 /// Wraps a graph as a model of [`OPSET`] with its metadata.
-pub(crate) fn model_proto(graph: GraphProto, metadata_props: Vec<StringStringEntryProto>, doc: &str) -> ModelProto {
+pub(crate) fn model_proto(
+    graph: GraphProto,
+    metadata_props: Vec<StringStringEntryProto>,
+    doc: &str,
+) -> ModelProto {
     ModelProto {
         ir_version: 8,
         opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],

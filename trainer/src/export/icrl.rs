@@ -19,14 +19,16 @@ use std::path::Path;
 
 use candle_onnx::onnx::ModelProto;
 
-use super::common::{encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F};
+use super::common::{
+    encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F,
+};
 use super::graph::{attr_i, attr_ints, Dim};
 use crate::config::TrainConfig;
 use crate::error::Result;
 use crate::params::Params;
 
-pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION};
 use icrl_env::contract::ICRL_KIND;
+pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION};
 
 use crate::model::MASK_VALUE;
 
@@ -42,13 +44,25 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     encoder_graph(&mut x, &cfg.encoder, s, c, m.dynamics_input)?;
 
     // ---- decoder with KV cache
-    let feats = x.g.input("token_features", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::OBS_DIM)]);
-    let is_img = x.g.input("token_is_image", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(1)]);
-    let img_emb = x.g.input("token_image_embedding", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(c)]);
+    let feats = x.g.input(
+        "token_features",
+        F,
+        &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::OBS_DIM)],
+    );
+    let is_img =
+        x.g.input("token_is_image", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(1)]);
+    let img_emb = x.g.input(
+        "token_image_embedding",
+        F,
+        &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(c)],
+    );
     let past_dims = [Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past"), Dim::Fixed(hd)];
     let pasts: Vec<(String, String)> = (0..m.n_layer)
         .map(|i| {
-            (x.g.input(&format!("past_key_values.{i}.key"), F, &past_dims), x.g.input(&format!("past_key_values.{i}.value"), F, &past_dims))
+            (
+                x.g.input(&format!("past_key_values.{i}.key"), F, &past_dims),
+                x.g.input(&format!("past_key_values.{i}.value"), F, &past_dims),
+            )
         })
         .collect();
     let step_emb = x.linear(&feats, "wte")?; // (B, T, C)
@@ -94,12 +108,23 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
             let ax = x.g.const_i64("ax", &[1], &[2]);
             let sl = x.g.op("Slice", &[&qkv, &st, &en, &ax], vec![]);
             let r = x.g.op("Reshape", &[&sl, &heads_shape], vec![]); // (B, T, h, hd)
-            parts.push(x.g.op("Transpose", &[&r], vec![attr_ints("perm", &[0, 2, 1, 3])])); // (B, h, T, hd)
+            parts.push(x.g.op("Transpose", &[&r], vec![attr_ints("perm", &[0, 2, 1, 3])]));
+            // (B, h, T, hd)
         }
         let k = x.g.op("Concat", &[pk, &parts[1]], vec![attr_i("axis", 2)]); // (B, h, P + T, hd)
         let v = x.g.op("Concat", &[pv, &parts[2]], vec![attr_i("axis", 2)]);
-        x.g.output(&k, &format!("present.{i}.key"), F, &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)]);
-        x.g.output(&v, &format!("present.{i}.value"), F, &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)]);
+        x.g.output(
+            &k,
+            &format!("present.{i}.key"),
+            F,
+            &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)],
+        );
+        x.g.output(
+            &v,
+            &format!("present.{i}.value"),
+            F,
+            &[Dim::Named("batch"), Dim::Fixed(nh), Dim::Named("past_plus_tokens"), Dim::Fixed(hd)],
+        );
         let kt = x.g.op("Transpose", &[&k], vec![attr_ints("perm", &[0, 1, 3, 2])]);
         let att = x.g.op("MatMul", &[&parts[0], &kt], vec![]); // (B, h, T, P + T)
         let att = x.g.op("Mul", &[&att, &scale], vec![]);
@@ -140,24 +165,46 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         let last = x.g.const_i64("bin_axis", &[1], &[3]); // candle-onnx rejects negative axes here
         x.g.op("ReduceSum", &[&pc, &last], vec![attr_i("keepdims", 0)]) // (B, T, 3)
     };
-    x.g.output(&actions, "actions", F, &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::ACTION_DIM)]);
+    x.g.output(
+        &actions,
+        "actions",
+        F,
+        &[Dim::Named("batch"), Dim::Named("tokens"), Dim::Fixed(icrl_env::ACTION_DIM)],
+    );
 
     let graph = x.g.finish("icrl_policy")?;
     let own = vec![
         meta("episodes", cfg.data.sequence.episodes),
-        meta("token_order", "per episode: IMG (image_tokens of them), o_1..o_H, END; step tokens o_t predict a_t"),
+        meta(
+            "token_order",
+            "per episode: IMG (image_tokens of them), o_1..o_H, END; step tokens o_t predict a_t",
+        ),
         meta("image_tokens", cfg.encoder.image_tokens(s)),
         meta("n_layer", m.n_layer),
         meta("n_head", nh),
         meta("n_embd", c),
         meta("head_dim", hd),
         meta("block_size", m.block_size),
-        meta("action_head", if m.action_bins == 0 { "linear".to_string() } else { format!("discrete-{} expected-centre [{}, {}]", m.action_bins, m.bin_low, m.bin_high) }),
+        meta(
+            "action_head",
+            if m.action_bins == 0 {
+                "linear".to_string()
+            } else {
+                format!(
+                    "discrete-{} expected-centre [{}, {}]",
+                    m.action_bins, m.bin_low, m.bin_high
+                )
+            },
+        ),
         meta("pairing", to_json(&cfg.data.sequence.pairing)?.trim_matches('"')),
         meta("dynamics_input", m.dynamics_input),
     ];
     let metadata_props = policy_metadata(cfg, ICRL_KIND, step, own)?;
-    Ok(model_proto(graph, metadata_props, "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md"))
+    Ok(model_proto(
+        graph,
+        metadata_props,
+        "ICRL policy for the Omniglot stroke environment; see docs/onnx-contract.md",
+    ))
 }
 
 /// Writes the policy as `path` (atomically).

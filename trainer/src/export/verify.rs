@@ -29,25 +29,39 @@ pub fn run_tract(path: &Path, inputs: &Named) -> Result<Named> {
         .output_outlets()
         .map_err(exp)?
         .iter()
-        .map(|o| model.outlet_label(*o).map(String::from).unwrap_or_else(|| model.node(o.node).name.clone()))
+        .map(|o| {
+            model
+                .outlet_label(*o)
+                .map(String::from)
+                .unwrap_or_else(|| model.node(o.node).name.clone())
+        })
         .collect();
     let plan = model.into_optimized().map_err(exp)?.into_runnable().map_err(exp)?;
     let tensors: TVec<TValue> = inputs
         .iter()
-        .map(|(_, dims, data)| Ok(tract_onnx::prelude::Tensor::from_shape(dims, data).map_err(exp)?.into_tvalue()))
+        .map(|(_, dims, data)| {
+            Ok(tract_onnx::prelude::Tensor::from_shape(dims, data).map_err(exp)?.into_tvalue())
+        })
         .collect::<Result<_>>()?;
     let outs = plan.run(tensors).map_err(exp)?;
     outs.iter()
         .zip(names)
         .map(|(t, n)| {
             let v = t.cast_to::<f32>().map_err(exp)?;
-            Ok((n, t.shape().to_vec(), v.to_plain_array_view::<f32>().map_err(exp)?.iter().copied().collect()))
+            Ok((
+                n,
+                t.shape().to_vec(),
+                v.to_plain_array_view::<f32>().map_err(exp)?.iter().copied().collect(),
+            ))
         })
         .collect()
 }
 
 /// Runs `path` with candle-onnx's evaluator and returns its outputs by name.
-pub fn run_candle_onnx(path: &Path, inputs: &Named) -> Result<HashMap<String, (Vec<usize>, Vec<f32>)>> {
+pub fn run_candle_onnx(
+    path: &Path,
+    inputs: &Named,
+) -> Result<HashMap<String, (Vec<usize>, Vec<f32>)>> {
     let model = candle_onnx::read_file(path).map_err(exp)?;
     let feed: HashMap<String, Tensor> = inputs
         .iter()
@@ -55,7 +69,9 @@ pub fn run_candle_onnx(path: &Path, inputs: &Named) -> Result<HashMap<String, (V
         .collect::<Result<_>>()?;
     let outs = candle_onnx::simple_eval(&model, feed).map_err(exp)?;
     outs.into_iter()
-        .map(|(n, t)| Ok((n, (t.dims().to_vec(), t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?))))
+        .map(|(n, t)| {
+            Ok((n, (t.dims().to_vec(), t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)))
+        })
         .collect()
 }
 
@@ -73,12 +89,16 @@ pub fn relative_error(a: &[f32], b: &[f32]) -> f64 {
 /// `TensorProto`s named like the graph's inputs and outputs.
 pub fn write_test_data_set(dir: &Path, inputs: &Named, outputs: &Named) -> Result<()> {
     let set = dir.join("test_data_set_0");
-    std::fs::create_dir_all(&set).map_err(|e| Error::File { path: set.display().to_string(), reason: e.to_string() })?;
+    std::fs::create_dir_all(&set)
+        .map_err(|e| Error::File { path: set.display().to_string(), reason: e.to_string() })?;
     for (prefix, list) in [("input", inputs), ("output", outputs)] {
         for (i, (name, dims, data)) in list.iter().enumerate() {
             let t = Tensor::from_slice(data, dims.as_slice(), &Device::Cpu)?;
             let proto = tensor_proto(name, &t)?;
-            icrl_env::io::write_atomic(set.join(format!("{prefix}_{i}.pb")), &proto.encode_to_vec())?;
+            icrl_env::io::write_atomic(
+                set.join(format!("{prefix}_{i}.pb")),
+                &proto.encode_to_vec(),
+            )?;
         }
     }
     Ok(())
@@ -90,23 +110,37 @@ pub fn reference_episode(cfg: &crate::TrainConfig) -> Result<icrl_env::Batch> {
     use rand::SeedableRng;
     let env = cfg.env().clone();
     let corpus = std::sync::Arc::new(icrl_env::Corpus::synthetic(Default::default(), env.horizon)?);
-    let sampler = icrl_env::TaskSampler::new(corpus, icrl_env::Split::Test, icrl_env::PoolSize::All, 11, env.augment.clone())?;
+    let sampler = icrl_env::TaskSampler::new(
+        corpus,
+        icrl_env::Split::Test,
+        icrl_env::PoolSize::All,
+        11,
+        env.augment.clone(),
+    )?;
     let seq = icrl_env::SequenceConfig { episodes: 1, ..Default::default() };
-    Ok(icrl_env::SequenceBuilder::new(sampler, env, seq)?.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?)
+    Ok(icrl_env::SequenceBuilder::new(sampler, env, seq)?
+        .build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5))?)
 }
 
 /// A deterministic input for a model (a synthetic held-out sequence: the first
 /// 10 tokens as the cache, the next 3 as new tokens, and its first goal image)
 /// and candle's outputs for it, both in the graph's input / output order.
-pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -> Result<(Named, Named)> {
+pub fn reference_io(
+    model: &crate::model::IcrlModel,
+    cfg: &crate::TrainConfig,
+) -> Result<(Named, Named)> {
     let dev = Device::Cpu;
     let b = reference_episode(cfg)?;
     let (s, c, h) = (b.image_size, cfg.model.n_embd, b.horizon);
     let image = Tensor::from_slice(&b.images[..s * s], (1, 1, s, s), &dev)?;
     let dynamics = &b.dynamics[..icrl_env::DYNAMICS_DIM];
-    let dynamics_t = if model.reads_dynamics() { Some(Tensor::from_slice(dynamics, (1, icrl_env::DYNAMICS_DIM), &dev)?) } else { None };
+    let dynamics_t = if model.reads_dynamics() {
+        Some(Tensor::from_slice(dynamics, (1, icrl_env::DYNAMICS_DIM), &dev)?)
+    } else {
+        None
+    };
     let emb = model.encode_images_with(&image, dynamics_t.as_ref())?; // (1, C) or (1, P, C)
-    // Episode tokens: the P image tokens, then o_1..o_H, END; features zero on the image tokens.
+                                                                      // Episode tokens: the P image tokens, then o_1..o_H, END; features zero on the image tokens.
     let n_img = model.image_tokens();
     let t_all = n_img + h + 1;
     let mut feats = vec![0f32; t_all * icrl_env::OBS_DIM];
@@ -130,7 +164,11 @@ pub fn reference_io(model: &crate::model::IcrlModel, cfg: &crate::TrainConfig) -
     // reads them, then the new tokens.
     let mut inputs: Named = vec![("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec())];
     if model.reads_dynamics() {
-        inputs.push((icrl_env::contract::DYNAMICS.into(), vec![1, icrl_env::DYNAMICS_DIM], dynamics.to_vec()));
+        inputs.push((
+            icrl_env::contract::DYNAMICS.into(),
+            vec![1, icrl_env::DYNAMICS_DIM],
+            dynamics.to_vec(),
+        ));
     }
     inputs.extend([
         ("token_features".into(), vec![1, t, icrl_env::OBS_DIM], flat(&ft.narrow(1, p, t)?)?),
@@ -155,13 +193,20 @@ pub fn verify_export(path: &Path, inputs: &Named, want: &Named, tol: f64) -> Res
     let conx = run_candle_onnx(path, inputs)?;
     let mut worst = 0f64;
     for (name, _, data) in want {
-        let t = tract.iter().find(|(n, _, _)| n == name).ok_or_else(|| Error::Export(format!("tract gave no output {name}")))?;
-        let c = conx.get(name).ok_or_else(|| Error::Export(format!("candle-onnx gave no output {name}")))?;
+        let t = tract
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .ok_or_else(|| Error::Export(format!("tract gave no output {name}")))?;
+        let c = conx
+            .get(name)
+            .ok_or_else(|| Error::Export(format!("candle-onnx gave no output {name}")))?;
         for (who, got) in [("tract", &t.2), ("candle-onnx", &c.1)] {
             let e = relative_error(got, data);
             worst = worst.max(e);
             if e > tol {
-                return Err(Error::Export(format!("{who} output {name} differs from candle by {e:.2e} (tolerance {tol:.0e})")));
+                return Err(Error::Export(format!(
+                    "{who} output {name} differs from candle by {e:.2e} (tolerance {tol:.0e})"
+                )));
             }
         }
     }

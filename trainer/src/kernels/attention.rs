@@ -47,7 +47,9 @@ impl Dims {
     }
 
     fn of(l: &Layout, heads: usize) -> Result<(usize, Self)> {
-        let [b, t, c3] = l.dims() else { candle_core::bail!("causal attention: expected qkv of rank 3, got {:?}", l.dims()) };
+        let [b, t, c3] = l.dims() else {
+            candle_core::bail!("causal attention: expected qkv of rank 3, got {:?}", l.dims())
+        };
         if heads == 0 || *c3 % (3 * heads) != 0 {
             candle_core::bail!("causal attention: {c3} packed features are not 3 x {heads} heads");
         }
@@ -95,7 +97,17 @@ impl Scratch {
     fn new(d: Dims) -> Self {
         let (th, tt) = (d.tp() * d.hp(), d.tp() * d.tp());
         let z = |n: usize| vec![0f32; n];
-        Self { q: z(th), k: z(th), kt: z(th), v: z(th), vt: z(th), g: z(th), p: z(tt), dp: z(tt), out: z(th) }
+        Self {
+            q: z(th),
+            k: z(th),
+            kt: z(th),
+            v: z(th),
+            vt: z(th),
+            g: z(th),
+            p: z(tt),
+            dp: z(tt),
+            out: z(th),
+        }
     }
 }
 
@@ -249,7 +261,12 @@ unsafe fn scores<S: Lanes, const R: usize>(a: &[f32], bt: &[f32], out: &mut [f32
 /// # Safety
 /// The CPU must have `S`'s level.
 #[inline(always)]
-unsafe fn weighted_rows<S: Lanes, const R: usize, const TRANSPOSED: bool>(w: &[f32], b: &[f32], out: &mut [f32], d: Dims) {
+unsafe fn weighted_rows<S: Lanes, const R: usize, const TRANSPOSED: bool>(
+    w: &[f32],
+    b: &[f32],
+    out: &mut [f32],
+    d: Dims,
+) {
     let (tp, hp) = (d.tp(), d.hp());
     assert!(w.len() >= tp * tp && b.len() >= tp * hp && out.len() >= tp * hp);
     let (w, b, out) = (w.as_ptr(), b.as_ptr(), out.as_mut_ptr());
@@ -263,7 +280,11 @@ unsafe fn weighted_rows<S: Lanes, const R: usize, const TRANSPOSED: bool>(w: &[f
                 for j in rows.clone() {
                     let bv = S::load(b.add(j * hp + hc));
                     for (r, acc) in acc.iter_mut().enumerate() {
-                        let x = if TRANSPOSED { *w.add(j * tp + o0 + r) } else { *w.add((o0 + r) * tp + j) };
+                        let x = if TRANSPOSED {
+                            *w.add(j * tp + o0 + r)
+                        } else {
+                            *w.add((o0 + r) * tp + j)
+                        };
                         *acc = acc.fma(S::splat(x), bv);
                     }
                 }
@@ -333,7 +354,13 @@ fn causal_softmax(isa: Isa, s: &mut [f32], d: Dims) {
 /// # Safety
 /// The CPU must have `S`'s level (as for the bodies below).
 #[inline(always)]
-unsafe fn head_weights<S: Lanes, const R: usize>(isa: Isa, q: &[f32], kt: &[f32], p: &mut [f32], d: Dims) {
+unsafe fn head_weights<S: Lanes, const R: usize>(
+    isa: Isa,
+    q: &[f32],
+    kt: &[f32],
+    p: &mut [f32],
+    d: Dims,
+) {
     unsafe { scores::<S, R>(q, kt, p, d) };
     causal_softmax(isa, p, d);
 }
@@ -341,7 +368,14 @@ unsafe fn head_weights<S: Lanes, const R: usize>(isa: Isa, q: &[f32], kt: &[f32]
 /// The forward pass of one sequence: `y (T, C)` from `x (T, 3C)`, the
 /// weights of head `h` kept at `kept[h * tp * tp..]` when given.
 #[inline(always)]
-unsafe fn forward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], y: &mut [f32], mut kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+unsafe fn forward_body<S: Lanes, const R: usize>(
+    isa: Isa,
+    x: &[f32],
+    y: &mut [f32],
+    mut kept: Option<&mut [f32]>,
+    scr: &mut Scratch,
+    d: Dims,
+) {
     let (c3, n) = (3 * d.c, d.weights_len());
     for head in 0..d.heads {
         let col = head * d.hd;
@@ -363,7 +397,15 @@ unsafe fn forward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], y: &mut [f
 /// `P`, `G = dY`: `dV = P^T G`, `dP = G V^T`, `dS = P * (dP - rowsum(dP * P))`,
 /// `dQ = scale dS K`, `dK = dS^T (scale Q)`.
 #[inline(always)]
-unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+unsafe fn backward_body<S: Lanes, const R: usize>(
+    isa: Isa,
+    x: &[f32],
+    g: &[f32],
+    dx: &mut [f32],
+    kept: Option<&[f32]>,
+    scr: &mut Scratch,
+    d: Dims,
+) {
     let (c3, n, tp) = (3 * d.c, d.weights_len(), d.tp());
     for head in 0..d.heads {
         let col = head * d.hd;
@@ -382,7 +424,9 @@ unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32]
         unsafe { weighted_rows::<S, R, true>(p, &scr.g, &mut scr.out, d) };
         scatter(&scr.out, d, dx, 2 * d.c + col, c3, 1.0);
         unsafe { scores::<S, R>(&scr.g, &scr.vt, &mut scr.dp, d) };
-        for (i, (pr, dr)) in p.chunks_exact(tp).zip(scr.dp.chunks_exact_mut(tp)).take(d.t).enumerate() {
+        for (i, (pr, dr)) in
+            p.chunks_exact(tp).zip(scr.dp.chunks_exact_mut(tp)).take(d.t).enumerate()
+        {
             let (live, masked) = dr.split_at_mut(i + 1);
             let dot = crate::kernels::vector_math::dot_lanes(&pr[..i + 1], live);
             live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
@@ -396,16 +440,37 @@ unsafe fn backward_body<S: Lanes, const R: usize>(isa: Isa, x: &[f32], g: &[f32]
 }
 
 /// [`forward_body`] compiled for `isa` (a level the CPU has).
-fn forward_seq(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+fn forward_seq(
+    isa: Isa,
+    x: &[f32],
+    y: &mut [f32],
+    kept: Option<&mut [f32]>,
+    scr: &mut Scratch,
+    d: Dims,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
-        unsafe fn wide(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+        unsafe fn wide(
+            isa: Isa,
+            x: &[f32],
+            y: &mut [f32],
+            kept: Option<&mut [f32]>,
+            scr: &mut Scratch,
+            d: Dims,
+        ) {
             // SAFETY: this function runs only where the CPU has the level.
             unsafe { forward_body::<x86::Avx512, 8>(isa, x, y, kept, scr, d) }
         }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn narrow(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr: &mut Scratch, d: Dims) {
+        unsafe fn narrow(
+            isa: Isa,
+            x: &[f32],
+            y: &mut [f32],
+            kept: Option<&mut [f32]>,
+            scr: &mut Scratch,
+            d: Dims,
+        ) {
             // SAFETY: this function runs only where the CPU has the level.
             unsafe { forward_body::<x86::Avx2, 4>(isa, x, y, kept, scr, d) }
         }
@@ -421,16 +486,40 @@ fn forward_seq(isa: Isa, x: &[f32], y: &mut [f32], kept: Option<&mut [f32]>, scr
 }
 
 /// [`backward_body`] compiled for `isa` (a level the CPU has).
-fn backward_seq(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+fn backward_seq(
+    isa: Isa,
+    x: &[f32],
+    g: &[f32],
+    dx: &mut [f32],
+    kept: Option<&[f32]>,
+    scr: &mut Scratch,
+    d: Dims,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
-        unsafe fn wide(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+        unsafe fn wide(
+            isa: Isa,
+            x: &[f32],
+            g: &[f32],
+            dx: &mut [f32],
+            kept: Option<&[f32]>,
+            scr: &mut Scratch,
+            d: Dims,
+        ) {
             // SAFETY: this function runs only where the CPU has the level.
             unsafe { backward_body::<x86::Avx512, 8>(isa, x, g, dx, kept, scr, d) }
         }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn narrow(isa: Isa, x: &[f32], g: &[f32], dx: &mut [f32], kept: Option<&[f32]>, scr: &mut Scratch, d: Dims) {
+        unsafe fn narrow(
+            isa: Isa,
+            x: &[f32],
+            g: &[f32],
+            dx: &mut [f32],
+            kept: Option<&[f32]>,
+            scr: &mut Scratch,
+            d: Dims,
+        ) {
             // SAFETY: this function runs only where the CPU has the level.
             unsafe { backward_body::<x86::Avx2, 4>(isa, x, g, dx, kept, scr, d) }
         }
@@ -465,7 +554,10 @@ impl CustomOp1 for CausalAttention {
     }
 
     fn bwd(&self, qkv: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(qkv.apply_op2_no_bwd(&grad.contiguous()?, &CausalAttentionBackward { heads: self.heads })?))
+        Ok(Some(qkv.apply_op2_no_bwd(
+            &grad.contiguous()?,
+            &CausalAttentionBackward { heads: self.heads },
+        )?))
     }
 }
 
@@ -474,11 +566,22 @@ impl candle_core::CustomOp2 for CausalAttentionBackward {
         "fused-causal-attention-backward"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (qkv, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let (b, d) = Dims::of(l1, self.heads)?;
         if g.len() != b * d.t * d.c {
-            candle_core::bail!("{}: the gradient has {} values, expected {}", self.name(), g.len(), b * d.t * d.c);
+            candle_core::bail!(
+                "{}: the gradient has {} values, expected {}",
+                self.name(),
+                g.len(),
+                b * d.t * d.c
+            );
         }
         Ok((CpuStorage::F32(attention_backward(qkv, g, d, None)), l1.shape().clone()))
     }
@@ -492,7 +595,12 @@ pub(crate) fn attention_forward(qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, 
     attention_forward_on(Isa::active(), qkv, d, keep)
 }
 
-fn attention_forward_on(isa: Isa, qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>, Option<Vec<f32>>) {
+fn attention_forward_on(
+    isa: Isa,
+    qkv: &[f32],
+    d: Dims,
+    keep: bool,
+) -> (Vec<f32>, Option<Vec<f32>>) {
     assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     if d.t * d.c == 0 {
         return (Vec::new(), keep.then(Vec::new));
@@ -503,10 +611,13 @@ fn attention_forward_on(isa: Isa, qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>
     let mut kept = keep.then(|| vec![0f32; b * per_seq]);
     // One split per thread: each split builds its own scratch.
     let per_thread = b.div_ceil(rayon::current_num_threads());
-    let chunks = y.par_chunks_mut(d.t * d.c).zip(qkv.par_chunks(d.t * 3 * d.c)).with_min_len(per_thread);
+    let chunks =
+        y.par_chunks_mut(d.t * d.c).zip(qkv.par_chunks(d.t * 3 * d.c)).with_min_len(per_thread);
     let init = || Scratch::new(d);
     match kept.as_mut() {
-        Some(k) => chunks.zip(k.par_chunks_mut(per_seq)).for_each_init(init, |scr, ((y, x), k)| forward_seq(isa, x, y, Some(k), scr, d)),
+        Some(k) => chunks
+            .zip(k.par_chunks_mut(per_seq))
+            .for_each_init(init, |scr, ((y, x), k)| forward_seq(isa, x, y, Some(k), scr, d)),
         None => chunks.for_each_init(init, |scr, (y, x)| forward_seq(isa, x, y, None, scr, d)),
     }
     (y, kept)
@@ -514,11 +625,22 @@ fn attention_forward_on(isa: Isa, qkv: &[f32], d: Dims, keep: bool) -> (Vec<f32>
 
 /// `dqkv (B, T, 3C)` from `qkv` and the output gradient `g (B, T, C)`, with
 /// the weights [`attention_forward`] kept, or recomputed when `kept` is `None`.
-pub(crate) fn attention_backward(qkv: &[f32], g: &[f32], d: Dims, kept: Option<&[f32]>) -> Vec<f32> {
+pub(crate) fn attention_backward(
+    qkv: &[f32],
+    g: &[f32],
+    d: Dims,
+    kept: Option<&[f32]>,
+) -> Vec<f32> {
     attention_backward_on(Isa::active(), qkv, g, d, kept)
 }
 
-fn attention_backward_on(isa: Isa, qkv: &[f32], g: &[f32], d: Dims, kept: Option<&[f32]>) -> Vec<f32> {
+fn attention_backward_on(
+    isa: Isa,
+    qkv: &[f32],
+    g: &[f32],
+    d: Dims,
+    kept: Option<&[f32]>,
+) -> Vec<f32> {
     assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     let mut dx = vec![0f32; qkv.len()];
     if d.t * d.c == 0 {
@@ -526,11 +648,19 @@ fn attention_backward_on(isa: Isa, qkv: &[f32], g: &[f32], d: Dims, kept: Option
     }
     let per_seq = d.heads * d.weights_len();
     let per_thread = (qkv.len() / (d.t * 3 * d.c)).div_ceil(rayon::current_num_threads());
-    let chunks = dx.par_chunks_mut(d.t * 3 * d.c).zip(qkv.par_chunks(d.t * 3 * d.c).zip(g.par_chunks(d.t * d.c))).with_min_len(per_thread);
+    let chunks = dx
+        .par_chunks_mut(d.t * 3 * d.c)
+        .zip(qkv.par_chunks(d.t * 3 * d.c).zip(g.par_chunks(d.t * d.c)))
+        .with_min_len(per_thread);
     let init = || Scratch::new(d);
     match kept {
-        Some(k) => chunks.zip(k.par_chunks(per_seq)).for_each_init(init, |scr, ((dx, (x, g)), k)| backward_seq(isa, x, g, dx, Some(k), scr, d)),
-        None => chunks.for_each_init(init, |scr, (dx, (x, g))| backward_seq(isa, x, g, dx, None, scr, d)),
+        Some(k) => {
+            chunks.zip(k.par_chunks(per_seq)).for_each_init(init, |scr, ((dx, (x, g)), k)| {
+                backward_seq(isa, x, g, dx, Some(k), scr, d)
+            })
+        }
+        None => chunks
+            .for_each_init(init, |scr, (dx, (x, g))| backward_seq(isa, x, g, dx, None, scr, d)),
     }
     dx
 }
@@ -556,10 +686,22 @@ mod tests {
     fn composite(qkv: &Tensor, heads: usize) -> Tensor {
         let (b, t, c3) = qkv.dims3().unwrap();
         let (c, hd) = (c3 / 3, c3 / 3 / heads);
-        let split = |i: usize| qkv.narrow(D::Minus1, i * c, c).unwrap().reshape((b, t, heads, hd)).unwrap().transpose(1, 2).unwrap().contiguous().unwrap();
+        let split = |i: usize| {
+            qkv.narrow(D::Minus1, i * c, c)
+                .unwrap()
+                .reshape((b, t, heads, hd))
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap()
+                .contiguous()
+                .unwrap()
+        };
         let (q, k, v) = (split(0), split(1), split(2));
         let mask = crate::model::causal_mask(t, 0, qkv.device()).unwrap();
-        let att = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (hd as f64).sqrt())).unwrap().broadcast_add(&mask).unwrap();
+        let att = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (hd as f64).sqrt()))
+            .unwrap()
+            .broadcast_add(&mask)
+            .unwrap();
         let att = crate::ops::softmax_last(&att).unwrap();
         att.matmul(&v).unwrap().transpose(1, 2).unwrap().reshape((b, t, c)).unwrap()
     }
@@ -579,32 +721,56 @@ mod tests {
     /// weights and gradient (with kept and with recomputed weights) within 1e-5.
     #[test]
     fn every_instruction_set_level_agrees_with_the_portable_code() {
-        for (b, t, heads, hd) in [(3, 104, 4, 32), (2, 104, 4, 16), (2, 37, 3, 5), (1, 1, 1, 1), (2, 17, 2, 20)] {
+        for (b, t, heads, hd) in
+            [(3, 104, 4, 32), (2, 104, 4, 16), (2, 37, 3, 5), (1, 1, 1, 1), (2, 17, 2, 20)]
+        {
             let d = Dims::new(t, heads * hd, heads).unwrap();
             crate::kernels::testing::reseed(t as u64);
-            let qkv: Vec<f32> = crate::kernels::testing::randn(0.0, 1.0, (b * t * 3 * d.c,)).to_vec1().unwrap();
-            let g: Vec<f32> = crate::kernels::testing::randn(0.0, 1.0, (b * t * d.c,)).to_vec1().unwrap();
+            let qkv: Vec<f32> =
+                crate::kernels::testing::randn(0.0, 1.0, (b * t * 3 * d.c,)).to_vec1().unwrap();
+            let g: Vec<f32> =
+                crate::kernels::testing::randn(0.0, 1.0, (b * t * d.c,)).to_vec1().unwrap();
             let close = |a: &[f32], r: &[f32], what: &str, isa: Isa| {
                 let scale = r.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
                 let err = a.iter().zip(r).fold(0f32, |m, (x, y)| m.max((x - y).abs())) / scale;
-                assert!(a.len() == r.len() && err < 1e-5, "{what} at {isa:?} ({b}, {t}, {heads}, {hd}) differs by {err:.2e}");
+                assert!(
+                    a.len() == r.len() && err < 1e-5,
+                    "{what} at {isa:?} ({b}, {t}, {heads}, {hd}) differs by {err:.2e}"
+                );
             };
             let (y0, k0) = attention_forward_on(Isa::Portable, &qkv, d, true);
             let (k0, dx0) = (k0.unwrap(), attention_backward_on(Isa::Portable, &qkv, &g, d, None));
-            close(&attention_backward_on(Isa::Portable, &qkv, &g, d, Some(&k0)), &dx0, "kept against recomputed", Isa::Portable);
+            close(
+                &attention_backward_on(Isa::Portable, &qkv, &g, d, Some(&k0)),
+                &dx0,
+                "kept against recomputed",
+                Isa::Portable,
+            );
             for isa in [Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
                 let (y, k) = attention_forward_on(isa, &qkv, d, true);
                 close(&y, &y0, "output", isa);
                 close(k.as_deref().unwrap(), &k0, "kept weights", isa);
-                close(&attention_backward_on(isa, &qkv, &g, d, k.as_deref()), &dx0, "gradient (kept weights)", isa);
-                close(&attention_backward_on(isa, &qkv, &g, d, None), &dx0, "gradient (recomputed)", isa);
+                close(
+                    &attention_backward_on(isa, &qkv, &g, d, k.as_deref()),
+                    &dx0,
+                    "gradient (kept weights)",
+                    isa,
+                );
+                close(
+                    &attention_backward_on(isa, &qkv, &g, d, None),
+                    &dx0,
+                    "gradient (recomputed)",
+                    isa,
+                );
             }
         }
     }
 
     #[test]
     fn an_empty_sequence_gives_an_empty_output_and_gradient() {
-        let x = candle_core::Var::zeros((2, 0, 6), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let x =
+            candle_core::Var::zeros((2, 0, 6), candle_core::DType::F32, &candle_core::Device::Cpu)
+                .unwrap();
         let y = causal_attention(x.as_tensor(), 2).unwrap();
         assert_eq!(y.dims(), &[2, 0, 2]);
         let g = y.sum_all().unwrap().backward().unwrap();
@@ -613,7 +779,8 @@ mod tests {
 
     #[test]
     fn packed_features_must_split_into_heads() {
-        let x = Tensor::zeros((1, 2, 9), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
+        let x =
+            Tensor::zeros((1, 2, 9), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
         assert!(causal_attention(&x, 2).unwrap_err().to_string().contains("3 x 2 heads"));
     }
 }

@@ -17,12 +17,17 @@
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor};
+use candle_core::{
+    CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor,
+};
 
 use crate::kernels::attention::{attention_backward, attention_forward, Dims};
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
 use crate::kernels::buffers::f32_slice;
-use crate::kernels::fused::{add_into, add_residual_and_bias, gelu_values_and_slopes, layer_norm_backward_rows, layer_norm_rows, mul_into};
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
+use crate::kernels::fused::{
+    add_into, add_residual_and_bias, gelu_values_and_slopes, layer_norm_backward_rows,
+    layer_norm_rows, mul_into,
+};
 
 /// Where each parameter sits in the packed vector, for width `C`:
 /// `ln_1.weight, ln_1.bias (C)`, `attn.c_attn.weight (3C, C), .bias (3C)`,
@@ -73,7 +78,6 @@ impl BlockShape {
     }
 }
 
-
 /// What the forward keeps for the backward.
 struct Saved {
     h1: Vec<f32>,
@@ -109,20 +113,43 @@ impl CustomOp2 for Block {
         "decoder-block"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &TensorLayout,
+        s2: &CpuStorage,
+        l2: &TensorLayout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (x, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let (sh, lay) = (self.shape, self.layout);
         let (r, c) = (sh.rows(), sh.c);
         if x.len() != r * c || p.len() != lay.len() {
-            candle_core::bail!("{}: {} inputs and {} parameters, expected {}x{}x{} and {}", self.name(), x.len(), p.len(), sh.b, sh.t, c, lay.len());
+            candle_core::bail!(
+                "{}: {} inputs and {} parameters, expected {}x{}x{} and {}",
+                self.name(),
+                x.len(),
+                p.len(),
+                sh.b,
+                sh.t,
+                c,
+                lay.len()
+            );
         }
         let dims = Dims::new(sh.t, c, sh.heads)?;
         let h1 = layer_norm_rows(x, lay.part(p, 0), lay.part(p, 1), sh.eps);
-        let qkv = rows_times(r, 3 * c, c, &h1, lay.part(p, 2), View::rows(0, c).t(), Some(lay.part(p, 3)));
+        let qkv = rows_times(
+            r,
+            3 * c,
+            c,
+            &h1,
+            lay.part(p, 2),
+            View::rows(0, c).t(),
+            Some(lay.part(p, 3)),
+        );
         let (y, att) = attention_forward(&qkv, dims, true);
         let att = att.unwrap_or_default(); // always kept here
-        // The biases of the three products below are added by the pass that
-        // follows each (residual, GELU) rather than filled in before it.
+                                           // The biases of the three products below are added by the pass that
+                                           // follows each (residual, GELU) rather than filled in before it.
         let mut x1 = rows_times(r, c, c, &y, lay.part(p, 4), View::rows(0, c).t(), None);
         add_residual_and_bias(&mut x1, x, lay.part(p, 5));
         let h2 = layer_norm_rows(&x1, lay.part(p, 6), lay.part(p, 7), sh.eps);
@@ -135,11 +162,21 @@ impl CustomOp2 for Block {
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
-    fn bwd(&self, x: &Tensor, params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let op = BlockBackward { shape: self.shape, layout: self.layout, saved: self.saved.clone() };
+    fn bwd(
+        &self,
+        x: &Tensor,
+        params: &Tensor,
+        _out: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let op =
+            BlockBackward { shape: self.shape, layout: self.layout, saved: self.saved.clone() };
         let packed = grad.contiguous()?.apply_op3_no_bwd(&x.contiguous()?, params, &op)?; // [dx | dparams]
         let n = x.elem_count();
-        Ok((Some(packed.narrow(0, 0, n)?.reshape(x.shape())?), Some(packed.narrow(0, n, self.layout.len())?)))
+        Ok((
+            Some(packed.narrow(0, 0, n)?.reshape(x.shape())?),
+            Some(packed.narrow(0, n, self.layout.len())?),
+        ))
     }
 }
 
@@ -150,22 +187,43 @@ impl CustomOp3 for BlockBackward {
 
     /// `dOut (B T C), the block's input x (B T C), params -> [dX (B T C) | dParams (P)]`.
     #[allow(clippy::too_many_arguments)]
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &TensorLayout, s2: &CpuStorage, l2: &TensorLayout, s3: &CpuStorage, l3: &TensorLayout) -> Result<(CpuStorage, Shape)> {
-        let (dout, x, p) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &TensorLayout,
+        s2: &CpuStorage,
+        l2: &TensorLayout,
+        s3: &CpuStorage,
+        l3: &TensorLayout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (dout, x, p) = (
+            f32_slice(s1, l1, self.name())?,
+            f32_slice(s2, l2, self.name())?,
+            f32_slice(s3, l3, self.name())?,
+        );
         let (sh, lay) = (self.shape, self.layout);
         let (r, c) = (sh.rows(), sh.c);
         if dout.len() != r * c || x.len() != r * c {
-            candle_core::bail!("{}: {} gradient and {} input values, expected {}", self.name(), dout.len(), x.len(), r * c);
+            candle_core::bail!(
+                "{}: {} gradient and {} input values, expected {}",
+                self.name(),
+                dout.len(),
+                x.len(),
+                r * c
+            );
         }
         let guard = self.saved.lock().map_err(poisoned)?;
-        let Some(s) = guard.as_ref() else { candle_core::bail!("{}: no forward pass to differentiate", self.name()) };
+        let Some(s) = guard.as_ref() else {
+            candle_core::bail!("{}: no forward pass to differentiate", self.name())
+        };
         let dims = Dims::new(sh.t, c, sh.heads)?;
         let mut out = vec![0f32; r * c + lay.len()];
         let (dx, dp) = out.split_at_mut(r * c);
         // The weight (part i) and bias (part i + 1) gradients of one dense
         // layer `y = x W^T + b` with gradient `g`, written in place.
         let grads_of = |i: usize, g: &[f32], x: &[f32], cout: usize, cin: usize, dp: &mut [f32]| {
-            let (w, b) = dp[lay.offsets[i]..lay.offsets[i + 2]].split_at_mut(lay.offsets[i + 1] - lay.offsets[i]);
+            let (w, b) = dp[lay.offsets[i]..lay.offsets[i + 2]]
+                .split_at_mut(lay.offsets[i + 1] - lay.offsets[i]);
             weight_and_bias_gradients_into(g, x, r, cout, cin, w, b);
         };
         // MLP: out = x1 + c_proj(gelu(c_fc(ln_2(x1)))).
@@ -199,7 +257,10 @@ pub(crate) fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Resu
     let (b, t, c) = x.dims3()?;
     let shape = BlockShape { b, t, c, heads, eps: eps as f32 };
     let layout = Layout::new(c);
-    x.contiguous()?.apply_op2(&params.contiguous()?, Block { shape, layout, saved: Arc::new(Mutex::new(None)) })
+    x.contiguous()?.apply_op2(
+        &params.contiguous()?,
+        Block { shape, layout, saved: Arc::new(Mutex::new(None)) },
+    )
 }
 
 #[cfg(test)]
@@ -217,12 +278,18 @@ mod tests {
     /// 1e-4 (all parameters random, layer norms too).
     fn one_op_matches_per_op(cfg: &GptConfig, b: usize, t: usize, seed: u64) {
         let params = Params::new(seed);
-        let model = IcrlModel::new(cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu)).unwrap();
+        let model =
+            IcrlModel::new(cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu))
+                .unwrap();
         for (_, v) in params.named() {
             v.set(&crate::kernels::testing::randn(0.0, 0.2, v.shape())).unwrap();
         }
-        let x = Var::from_tensor(&crate::kernels::testing::randn(0.0, 1.0, (b, t, cfg.n_embd))).unwrap();
-        let (fused, per_op) = (model.decode_head_with(&x, None, true, false).unwrap().0, model.decode_head_with(&x, None, true, true).unwrap().0);
+        let x = Var::from_tensor(&crate::kernels::testing::randn(0.0, 1.0, (b, t, cfg.n_embd)))
+            .unwrap();
+        let (fused, per_op) = (
+            model.decode_head_with(&x, None, true, false).unwrap().0,
+            model.decode_head_with(&x, None, true, true).unwrap().0,
+        );
         assert!(rel(&fused, &per_op) < 1e-4, "forward differs by {}", rel(&fused, &per_op));
         let up = crate::kernels::testing::randn(0.0, 1.0, per_op.shape());
         let gf = (fused * &up).unwrap().sum_all().unwrap().backward().unwrap();

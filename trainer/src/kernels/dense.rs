@@ -18,9 +18,9 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::kernels::buffers::f32_slice;
-use crate::kernels::isa::Isa;
 #[cfg(target_arch = "x86_64")]
 use crate::kernels::gemm_avx2::{self, Strided};
+use crate::kernels::isa::Isa;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
 /// `offset + r * rs + c * cs`.
@@ -54,7 +54,19 @@ impl View {
 /// `dst = (accumulate ? dst : 0) + scale * lhs @ rhs` with `lhs (m, k)`,
 /// `rhs (k, n)`, `dst (m, n)`, on one thread (the caller parallelises).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
+pub(crate) fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    d: View,
+    lhs: &[f32],
+    l: View,
+    rhs: &[f32],
+    r: View,
+    scale: f32,
+    accumulate: bool,
+) {
     assert!(d.end(m, n) <= dst.len(), "gemm: the destination view runs past its buffer");
     // SAFETY: the destination is a live, initialised, exclusively borrowed slice
     // whose view was just checked.
@@ -65,7 +77,17 @@ pub(crate) fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], d: View, lhs: 
 /// initialised: the product writes every element of the `m x n` view (the
 /// `gemm` crate does not read the destination when it does not accumulate).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into(m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<f32>], d: View, lhs: &[f32], l: View, rhs: &[f32], r: View) {
+fn gemm_into(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [MaybeUninit<f32>],
+    d: View,
+    lhs: &[f32],
+    l: View,
+    rhs: &[f32],
+    r: View,
+) {
     assert!(d.end(m, n) <= dst.len(), "gemm: the destination view runs past its buffer");
     // SAFETY: as in `gemm`; the destination is only written (accumulate = false).
     unsafe { gemm_raw(m, n, k, dst.as_mut_ptr().cast(), d, lhs, l, rhs, r, 1.0, false) }
@@ -75,21 +97,52 @@ fn gemm_into(m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<f32>], d: View
 /// `dst` must be valid for writes (and, when `accumulate`, reads) of every
 /// element of the `m x n` view `d`, and must not alias `lhs` or `rhs`.
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_raw(m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: &[f32], l: View, rhs: &[f32], r: View, scale: f32, accumulate: bool) {
-    assert!(l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(), "gemm: an input view runs past its buffer");
+unsafe fn gemm_raw(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    d: View,
+    lhs: &[f32],
+    l: View,
+    rhs: &[f32],
+    r: View,
+    scale: f32,
+    accumulate: bool,
+) {
+    assert!(
+        l.end(m, k) <= lhs.len() && r.end(k, n) <= rhs.len(),
+        "gemm: an input view runs past its buffer"
+    );
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
         if !accumulate {
-            (0..m).for_each(|i| (0..n).for_each(|j| *dst.add(d.offset + i * d.rs + j * d.cs) = 0.0));
+            (0..m)
+                .for_each(|i| (0..n).for_each(|j| *dst.add(d.offset + i * d.rs + j * d.cs) = 0.0));
         }
         return;
     }
     // SAFETY: the asserts keep every index the product touches inside its
     // buffer (non-negative strides over m x n, m x k and k x n elements), and
     // the caller vouches for `dst`.
-    unsafe { gemm_on(Isa::active(), m, n, k, dst.add(d.offset), d, lhs.as_ptr().add(l.offset), l, rhs.as_ptr().add(r.offset), r, scale, accumulate) }
+    unsafe {
+        gemm_on(
+            Isa::active(),
+            m,
+            n,
+            k,
+            dst.add(d.offset),
+            d,
+            lhs.as_ptr().add(l.offset),
+            l,
+            rhs.as_ptr().add(r.offset),
+            r,
+            scale,
+            accumulate,
+        )
+    }
 }
 
 /// The product on this thread at `isa`: the `gemm` crate's own dispatch
@@ -106,15 +159,32 @@ unsafe fn gemm_raw(m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: &[
 /// # Safety
 /// As [`gemm_raw`], with `k > 0`, and the CPU must have `isa`.
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_on(isa: Isa, m: usize, n: usize, k: usize, dst: *mut f32, d: View, lhs: *const f32, l: View, rhs: *const f32, r: View, scale: f32, accumulate: bool) {
-    let (dcs, drs, lcs, lrs, rcs, rrs) = (d.cs as isize, d.rs as isize, l.cs as isize, l.rs as isize, r.cs as isize, r.rs as isize);
+unsafe fn gemm_on(
+    isa: Isa,
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    d: View,
+    lhs: *const f32,
+    l: View,
+    rhs: *const f32,
+    r: View,
+    scale: f32,
+    accumulate: bool,
+) {
+    let (dcs, drs, lcs, lrs, rcs, rrs) =
+        (d.cs as isize, d.rs as isize, l.cs as isize, l.rs as isize, r.cs as isize, r.rs as isize);
     #[cfg(target_arch = "x86_64")]
     {
         // As `gemm::gemm` does before its dispatch: the kernels prefer a
         // column-major destination, so a row-major one is computed as
         // `C^T = B^T A^T` (the strides are non-negative here).
-        let (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs) =
-            if dcs < drs { (n, m, drs, dcs, rhs, rrs, rcs, lhs, lrs, lcs) } else { (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs) };
+        let (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs) = if dcs < drs {
+            (n, m, drs, dcs, rhs, rrs, rcs, lhs, lrs, lcs)
+        } else {
+            (m, n, dcs, drs, lhs, lcs, lrs, rhs, rcs, rrs)
+        };
         /// gemm-f32's kernels for one `gemm-common` SIMD type (as `gemm_def!` instantiates them).
         macro_rules! with_kernels {
             ($simd:ty, $kernels:path, $lanes:expr) => {{
@@ -132,20 +202,62 @@ unsafe fn gemm_on(isa: Isa, m: usize, n: usize, k: usize, dst: *mut f32, d: View
         }
         match isa {
             Isa::Avx512 => {}
-            Isa::Avx2 if gemm_avx2::enabled() && gemm_avx2::suits(m, n, drs as usize, dcs as usize) => {
-                let (lhs, rhs) = (Strided { ptr: lhs, rs: lrs as usize, cs: lcs as usize }, Strided { ptr: rhs, rs: rrs as usize, cs: rcs as usize });
+            Isa::Avx2
+                if gemm_avx2::enabled() && gemm_avx2::suits(m, n, drs as usize, dcs as usize) =>
+            {
+                let (lhs, rhs) = (
+                    Strided { ptr: lhs, rs: lrs as usize, cs: lcs as usize },
+                    Strided { ptr: rhs, rs: rrs as usize, cs: rcs as usize },
+                );
                 // SAFETY: as this function's contract (the CPU has AVX2 and FMA at this level).
-                unsafe { gemm_avx2::gemm(m, n, k, dst, drs as usize, dcs as usize, lhs, rhs, scale, accumulate) };
+                unsafe {
+                    gemm_avx2::gemm(
+                        m,
+                        n,
+                        k,
+                        dst,
+                        drs as usize,
+                        dcs as usize,
+                        lhs,
+                        rhs,
+                        scale,
+                        accumulate,
+                    )
+                };
                 return;
             }
             Isa::Avx2 => with_kernels!(gemm_common::simd::V3, gemm_f32::microkernel::fma::f32, 8),
-            Isa::Portable => with_kernels!(gemm_common::simd::Scalar, gemm_f32::microkernel::scalar::f32, 1),
+            Isa::Portable => {
+                with_kernels!(gemm_common::simd::Scalar, gemm_f32::microkernel::scalar::f32, 1)
+            }
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = isa;
     // SAFETY: as this function's contract; `Parallelism::None` runs on this thread only.
-    unsafe { ::gemm::gemm(m, n, k, dst, dcs, drs, accumulate, lhs, lcs, lrs, rhs, rcs, rrs, 1.0, scale, false, false, false, ::gemm::Parallelism::None) }
+    unsafe {
+        ::gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            dcs,
+            drs,
+            accumulate,
+            lhs,
+            lcs,
+            lrs,
+            rhs,
+            rcs,
+            rrs,
+            1.0,
+            scale,
+            false,
+            false,
+            false,
+            ::gemm::Parallelism::None,
+        )
+    }
 }
 
 /// Which kernels run the products at `isa`, in words (what the benches
@@ -173,23 +285,37 @@ fn row_blocks(rows: usize) -> Vec<(usize, usize)> {
 /// `dst (rows, n) = lhs (rows, k) @ rhs (k, n) (+ init on every row)`,
 /// row-major `lhs` and `dst`, `rhs` any view; blocks of rows in parallel.
 /// The result is written once: no zero-fill first.
-pub(crate) fn rows_times(rows: usize, n: usize, k: usize, lhs: &[f32], rhs: &[f32], r: View, init: Option<&[f32]>) -> Vec<f32> {
-    assert!(lhs.len() >= rows * k && init.is_none_or(|b| b.len() == n), "rows_times: inputs do not match {rows}x{k} -> {rows}x{n}");
+pub(crate) fn rows_times(
+    rows: usize,
+    n: usize,
+    k: usize,
+    lhs: &[f32],
+    rhs: &[f32],
+    r: View,
+    init: Option<&[f32]>,
+) -> Vec<f32> {
+    assert!(
+        lhs.len() >= rows * k && init.is_none_or(|b| b.len() == n),
+        "rows_times: inputs do not match {rows}x{k} -> {rows}x{n}"
+    );
     let mut dst: Vec<f32> = Vec::with_capacity(rows * n);
     if rows * n == 0 {
         return dst;
     }
     let per = row_blocks(rows).first().map_or(1, |b| b.1);
-    dst.spare_capacity_mut()[..rows * n].par_chunks_mut(per * n).zip(lhs.par_chunks(per * k)).for_each(|(d, l)| {
-        let m = d.len() / n;
-        match init {
-            Some(b) => {
-                let d = fill_rows(d, b);
-                gemm(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r, 1.0, true);
+    dst.spare_capacity_mut()[..rows * n]
+        .par_chunks_mut(per * n)
+        .zip(lhs.par_chunks(per * k))
+        .for_each(|(d, l)| {
+            let m = d.len() / n;
+            match init {
+                Some(b) => {
+                    let d = fill_rows(d, b);
+                    gemm(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r, 1.0, true);
+                }
+                None => gemm_into(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r),
             }
-            None => gemm_into(m, n, k, d, View::rows(0, n), l, View::rows(0, k), rhs, r),
-        }
-    });
+        });
     // SAFETY: the chunks cover the first rows * n slots, and each was written
     // in full above (by the product, or by the bias rows and then the product).
     unsafe { dst.set_len(rows * n) };
@@ -219,12 +345,21 @@ fn dims2(l: &Layout, what: &str) -> Result<(usize, usize)> {
     }
 }
 
-fn dense_fwd(s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, b: Option<&[f32]>) -> Result<(CpuStorage, Shape)> {
+fn dense_fwd(
+    s1: &CpuStorage,
+    l1: &Layout,
+    s2: &CpuStorage,
+    l2: &Layout,
+    b: Option<&[f32]>,
+) -> Result<(CpuStorage, Shape)> {
     let what = "dense";
     let (x, w) = (f32_slice(s1, l1, what)?, f32_slice(s2, l2, what)?);
     let ((rows, cin), (cout, win)) = (dims2(l1, what)?, dims2(l2, what)?);
     if win != cin || b.is_some_and(|b| b.len() != cout) {
-        candle_core::bail!("{what}: input {rows}x{cin}, weight {cout}x{win}, bias {:?}: shapes do not chain", b.map(<[f32]>::len));
+        candle_core::bail!(
+            "{what}: input {rows}x{cin}, weight {cout}x{win}, bias {:?}: shapes do not chain",
+            b.map(<[f32]>::len)
+        );
     }
     let y = rows_times(rows, cout, cin, x, w, View::rows(0, cin).t(), b);
     Ok((CpuStorage::F32(y), Shape::from((rows, cout))))
@@ -244,11 +379,26 @@ impl CustomOp3 for Dense {
         "dense"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         dense_fwd(s1, l1, s2, l2, Some(f32_slice(s3, l3, "dense")?))
     }
 
-    fn bwd(&self, x: &Tensor, w: &Tensor, _b: &Tensor, _y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _y: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (dx, dw, db) = dense_bwd(x, w, g)?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
@@ -259,11 +409,23 @@ impl CustomOp2 for Dense {
         "dense-no-bias"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         dense_fwd(s1, l1, s2, l2, None)
     }
 
-    fn bwd(&self, x: &Tensor, w: &Tensor, _y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _y: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let (dx, dw, _) = dense_bwd(x, w, g)?;
         Ok((Some(dx), Some(dw)))
     }
@@ -277,13 +439,25 @@ impl CustomOp2 for InputGradient {
     }
 
     /// `dY (rows, out), W (out, in) -> dX = dY W (rows, in)`.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (g, w) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let ((rows, cout), (wout, cin)) = (dims2(l1, self.name())?, dims2(l2, self.name())?);
         if wout != cout {
-            candle_core::bail!("{}: gradient {rows}x{cout} against weight {wout}x{cin}", self.name());
+            candle_core::bail!(
+                "{}: gradient {rows}x{cout} against weight {wout}x{cin}",
+                self.name()
+            );
         }
-        Ok((CpuStorage::F32(rows_times(rows, cin, cout, g, w, View::rows(0, cin), None)), Shape::from((rows, cin))))
+        Ok((
+            CpuStorage::F32(rows_times(rows, cin, cout, g, w, View::rows(0, cin), None)),
+            Shape::from((rows, cin)),
+        ))
     }
 }
 
@@ -293,7 +467,13 @@ impl CustomOp2 for DenseGradients {
     }
 
     /// `dY (rows, out), X (rows, in) -> [dY^T X (out x in, row-major) | colsum(dY) (out)]`, flat.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (g, x) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let ((rows, cout), (xrows, cin)) = (dims2(l1, self.name())?, dims2(l2, self.name())?);
         if xrows != rows {
@@ -314,9 +494,23 @@ impl CustomOp2 for DenseGradients {
 /// and `in` the product's unit-stride side (the `gemm` crate's kernels run a
 /// 128 x 512 destination 1.3x faster that way round than the other), and the
 /// sum is written transposed when it was computed as `dW^T`.
-pub(crate) fn weight_and_bias_gradients_into(g: &[f32], x: &[f32], rows: usize, cout: usize, cin: usize, dw: &mut [f32], db: &mut [f32]) {
-    assert!(g.len() >= rows * cout && x.len() >= rows * cin, "weight gradients: inputs shorter than {rows} rows");
-    assert!(dw.len() == cout * cin && db.len() == cout, "weight gradients: outputs are not {cout}x{cin} and {cout}");
+pub(crate) fn weight_and_bias_gradients_into(
+    g: &[f32],
+    x: &[f32],
+    rows: usize,
+    cout: usize,
+    cin: usize,
+    dw: &mut [f32],
+    db: &mut [f32],
+) {
+    assert!(
+        g.len() >= rows * cout && x.len() >= rows * cin,
+        "weight gradients: inputs shorter than {rows} rows"
+    );
+    assert!(
+        dw.len() == cout * cin && db.len() == cout,
+        "weight gradients: outputs are not {cout}x{cin} and {cout}"
+    );
     let transposed = cout > cin;
     // A partial's `(out, in)` view: row-major, or the rows of `dW^T`.
     let pv = if transposed { View { offset: 0, rs: 1, cs: cout } } else { View::rows(0, cin) };
@@ -325,7 +519,17 @@ pub(crate) fn weight_and_bias_gradients_into(g: &[f32], x: &[f32], rows: usize, 
         .map(|(r0, m)| {
             let mut p = Vec::with_capacity(cout * cin);
             let dy = View { offset: r0 * cout, rs: 1, cs: cout }; // dY^T block: (out, m)
-            gemm_into(cout, cin, m, &mut p.spare_capacity_mut()[..cout * cin], pv, g, dy, x, View::rows(r0 * cin, cin));
+            gemm_into(
+                cout,
+                cin,
+                m,
+                &mut p.spare_capacity_mut()[..cout * cin],
+                pv,
+                g,
+                dy,
+                x,
+                View::rows(r0 * cin, cin),
+            );
             // SAFETY: the product wrote every element of the `cout x cin` view, which covers the buffer.
             unsafe { p.set_len(cout * cin) };
             // The bias gradient as a contiguous running row sum (vectorised).
@@ -336,7 +540,8 @@ pub(crate) fn weight_and_bias_gradients_into(g: &[f32], x: &[f32], rows: usize, 
             (p, b)
         })
         .collect();
-    let (mut sum, mut bias) = partials.pop().unwrap_or_else(|| (vec![0f32; cout * cin], vec![0f32; cout]));
+    let (mut sum, mut bias) =
+        partials.pop().unwrap_or_else(|| (vec![0f32; cout * cin], vec![0f32; cout]));
     // A thread's partials are small (out x in): summed here on this thread.
     let add = |acc: &mut [f32], v: &[f32]| acc.iter_mut().zip(v).for_each(|(a, b)| *a += b);
     for (p, b) in &partials {
@@ -393,24 +598,49 @@ mod tests {
     /// A product at `isa` against the textbook one, any orientation of the
     /// three views.
     #[allow(clippy::too_many_arguments)]
-    fn product_at(isa: Isa, m: usize, n: usize, k: usize, td: bool, tl: bool, tr: bool, acc: bool, seed: u64) {
-        let view = |rows: usize, cols: usize, t: bool| if t { View { offset: 0, rs: 1, cs: rows } } else { View::rows(0, cols) };
+    fn product_at(
+        isa: Isa,
+        m: usize,
+        n: usize,
+        k: usize,
+        td: bool,
+        tl: bool,
+        tr: bool,
+        acc: bool,
+        seed: u64,
+    ) {
+        let view = |rows: usize, cols: usize, t: bool| {
+            if t {
+                View { offset: 0, rs: 1, cs: rows }
+            } else {
+                View::rows(0, cols)
+            }
+        };
         let (d, l, r) = (view(m, n, td), view(m, k, tl), view(k, n, tr));
         crate::kernels::testing::reseed(seed);
-        let values = |len: usize| crate::kernels::testing::randn(0.0, 1.0, len).to_vec1::<f32>().unwrap();
+        let values =
+            |len: usize| crate::kernels::testing::randn(0.0, 1.0, len).to_vec1::<f32>().unwrap();
         let (a, b, start) = (values(m * k), values(k * n), values(m * n));
         let mut want = start.clone();
         for i in 0..m {
             for j in 0..n {
-                let s: f64 = (0..k).map(|p| f64::from(a[i * l.rs + p * l.cs]) * f64::from(b[p * r.rs + j * r.cs])).sum();
+                let s: f64 = (0..k)
+                    .map(|p| f64::from(a[i * l.rs + p * l.cs]) * f64::from(b[p * r.rs + j * r.cs]))
+                    .sum();
                 let o = &mut want[i * d.rs + j * d.cs];
                 *o = if acc { *o + 0.5 * s as f32 } else { 0.5 * s as f32 };
             }
         }
         let mut got = start;
         // SAFETY: the views cover their buffers exactly; the caller checked the ISA.
-        unsafe { gemm_on(isa, m, n, k, got.as_mut_ptr(), d, a.as_ptr(), l, b.as_ptr(), r, 0.5, acc) };
-        let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs() / w.abs().max(1.0)).fold(0f32, f32::max);
+        unsafe {
+            gemm_on(isa, m, n, k, got.as_mut_ptr(), d, a.as_ptr(), l, b.as_ptr(), r, 0.5, acc)
+        };
+        let worst = got
+            .iter()
+            .zip(&want)
+            .map(|(g, w)| (g - w).abs() / w.abs().max(1.0))
+            .fold(0f32, f32::max);
         assert!(worst < 1e-4, "{isa:?} {m}x{n}x{k} (views transposed: {td} {tl} {tr}, accumulate {acc}): off by {worst}");
     }
 
@@ -434,9 +664,19 @@ mod tests {
     #[test]
     fn the_decoder_shapes_take_the_packed_kernel_correctly() {
         // The shapes of the tiny decoder's forward on one row block, and a weight gradient.
-        for (m, n, k, td) in [(208, 192, 64, false), (208, 64, 256, false), (256, 64, 208, true), (64, 64, 1000, false)] {
+        for (m, n, k, td) in [
+            (208, 192, 64, false),
+            (208, 64, 256, false),
+            (256, 64, 208, true),
+            (64, 64, 1000, false),
+        ] {
             #[cfg(target_arch = "x86_64")]
-            assert!(crate::kernels::gemm_avx2::suits(m, n, if td { 1 } else { n }, if td { m } else { 1 }));
+            assert!(crate::kernels::gemm_avx2::suits(
+                m,
+                n,
+                if td { 1 } else { n },
+                if td { m } else { 1 }
+            ));
             for isa in [Isa::Avx2, Isa::Avx512].into_iter().filter(|i| *i <= Isa::detected()) {
                 product_at(isa, m, n, k, td, false, true, false, 7);
             }
@@ -460,4 +700,3 @@ mod tests {
         assert!(dense(&x, &w, Some(&b)).unwrap_err().to_string().contains("do not chain"));
     }
 }
-

@@ -20,7 +20,6 @@ pub(crate) const ROWS_PER_TASK: usize = 64;
 /// Elements per parallel task of an elementwise op.
 const ELEMS_PER_TASK: usize = 16 * 1024;
 
-
 fn last_dim(l: &Layout) -> usize {
     l.dims().last().copied().unwrap_or(1).max(1)
 }
@@ -39,18 +38,20 @@ impl CustomOp1 for Softmax {
         let x = f32_slice(s, l, self.name())?;
         let c = last_dim(l);
         let mut y = vec![0f32; x.len()];
-        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
-            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
-                let m = xr.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut sum = 0f32;
-                for (o, &v) in yr.iter_mut().zip(xr) {
-                    *o = (v - m).exp();
-                    sum += *o;
+        y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(
+            |(yc, xc)| {
+                for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+                    let m = xr.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let mut sum = 0f32;
+                    for (o, &v) in yr.iter_mut().zip(xr) {
+                        *o = (v - m).exp();
+                        sum += *o;
+                    }
+                    let inv = 1.0 / sum;
+                    yr.iter_mut().for_each(|o| *o *= inv);
                 }
-                let inv = 1.0 / sum;
-                yr.iter_mut().for_each(|o| *o *= inv);
-            }
-        });
+            },
+        );
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -65,18 +66,26 @@ impl CustomOp2 for SoftmaxBackward {
     }
 
     /// `dx = y * (g - sum(g * y))` per row.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (y, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let c = last_dim(l1);
         let mut dx = vec![0f32; y.len()];
-        dx.par_chunks_mut(c * ROWS_PER_TASK).zip(y.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK))).for_each(|(dc, (yc, gc))| {
-            for ((dr, yr), gr) in dc.chunks_mut(c).zip(yc.chunks(c)).zip(gc.chunks(c)) {
-                let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
-                for ((d, &yv), &gv) in dr.iter_mut().zip(yr).zip(gr) {
-                    *d = yv * (gv - dot);
+        dx.par_chunks_mut(c * ROWS_PER_TASK)
+            .zip(y.par_chunks(c * ROWS_PER_TASK).zip(g.par_chunks(c * ROWS_PER_TASK)))
+            .for_each(|(dc, (yc, gc))| {
+                for ((dr, yr), gr) in dc.chunks_mut(c).zip(yc.chunks(c)).zip(gc.chunks(c)) {
+                    let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+                    for ((d, &yv), &gv) in dr.iter_mut().zip(yr).zip(gr) {
+                        *d = yv * (gv - dot);
+                    }
                 }
-            }
-        });
+            });
         Ok((CpuStorage::F32(dx), l1.shape().clone()))
     }
 }
@@ -108,8 +117,20 @@ impl CustomOp3 for LayerNormOp {
         "fused-layer-norm"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (x, w, b) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, b) = (
+            f32_slice(s1, l1, self.name())?,
+            f32_slice(s2, l2, self.name())?,
+            f32_slice(s3, l3, self.name())?,
+        );
         let c = last_dim(l1);
         if w.len() != c || b.len() != c {
             candle_core::bail!("{}: weight and bias must have {c} values", self.name());
@@ -117,10 +138,18 @@ impl CustomOp3 for LayerNormOp {
         Ok((CpuStorage::F32(layer_norm_rows(x, w, b, self.eps)), l1.shape().clone()))
     }
 
-    fn bwd(&self, x: &Tensor, w: &Tensor, _b: &Tensor, _res: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let c = w.elem_count();
         let n = x.elem_count() / c;
-        let packed = x.apply_op3_no_bwd(w, &g.contiguous()?, &LayerNormBackward { eps: self.eps })?; // (n + 2, c)
+        let packed =
+            x.apply_op3_no_bwd(w, &g.contiguous()?, &LayerNormBackward { eps: self.eps })?; // (n + 2, c)
         let dx = packed.narrow(0, 0, n)?.reshape(x.shape())?;
         let dw = packed.narrow(0, n, 1)?.reshape(w.shape())?;
         let db = packed.narrow(0, n + 1, 1)?.reshape(w.shape())?;
@@ -135,12 +164,30 @@ impl CustomOp3 for LayerNormBackward {
 
     /// Rows `0..n`: `dx = rstd * (g w - mean(g w) - xhat * mean(g w xhat))`;
     /// row `n`: `dw = sum(g * xhat)`; row `n + 1`: `db = sum(g)`.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (x, w, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?, f32_slice(s3, l3, self.name())?);
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, g) = (
+            f32_slice(s1, l1, self.name())?,
+            f32_slice(s2, l2, self.name())?,
+            f32_slice(s3, l3, self.name())?,
+        );
         let c = last_dim(l1);
         let n = x.len() / c;
         if g.len() != x.len() || w.len() != c {
-            candle_core::bail!("{}: {} inputs, {} gradients, {} weights for rows of {c}", self.name(), x.len(), g.len(), w.len());
+            candle_core::bail!(
+                "{}: {} inputs, {} gradients, {} weights for rows of {c}",
+                self.name(),
+                x.len(),
+                g.len(),
+                w.len()
+            );
         }
         Ok((CpuStorage::F32(layer_norm_backward_rows(x, w, g, self.eps)), Shape::from((n + 2, c))))
     }
@@ -150,14 +197,16 @@ impl CustomOp3 for LayerNormBackward {
 pub(crate) fn layer_norm_rows(x: &[f32], w: &[f32], b: &[f32], eps: f32) -> Vec<f32> {
     let c = w.len();
     let mut y = vec![0f32; x.len()];
-    y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(|(yc, xc)| {
-        for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
-            let (mean, rstd) = moments(xr, eps);
-            for (j, (o, &v)) in yr.iter_mut().zip(xr).enumerate() {
-                *o = (v - mean) * rstd * w[j] + b[j];
+    y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(
+        |(yc, xc)| {
+            for (yr, xr) in yc.chunks_mut(c).zip(xc.chunks(c)) {
+                let (mean, rstd) = moments(xr, eps);
+                for (j, (o, &v)) in yr.iter_mut().zip(xr).enumerate() {
+                    *o = (v - mean) * rstd * w[j] + b[j];
+                }
             }
-        }
-    });
+        },
+    );
     y
 }
 
@@ -206,7 +255,9 @@ pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor
 
 /// `a += b` elementwise, split across threads.
 pub(crate) fn add_into(a: &mut [f32], b: &[f32]) {
-    a.par_chunks_mut(ELEMS_PER_TASK).zip(b.par_chunks(ELEMS_PER_TASK)).for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
+    a.par_chunks_mut(ELEMS_PER_TASK)
+        .zip(b.par_chunks(ELEMS_PER_TASK))
+        .for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(u, v)| *u += v));
 }
 
 // ------------------------------------------------------------------- GELU
@@ -236,7 +287,13 @@ impl CustomOp2 for GeluBackward {
     }
 
     /// `dx = g (Phi(x) + x phi(x))`.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (x, g) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         Ok((CpuStorage::F32(gelu_gradient(x, g, self.name())?), l1.shape().clone()))
     }
@@ -245,7 +302,9 @@ impl CustomOp2 for GeluBackward {
 /// `x Phi(x)` of every value, in parallel.
 pub(crate) fn gelu_values(x: &[f32]) -> Vec<f32> {
     let mut y = vec![0f32; x.len()];
-    y.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK)).for_each(|(yc, xc)| gelu_into(xc, None, yc));
+    y.par_chunks_mut(ELEMS_PER_TASK)
+        .zip(x.par_chunks(ELEMS_PER_TASK))
+        .for_each(|(yc, xc)| gelu_into(xc, None, yc));
     y
 }
 
@@ -258,12 +317,17 @@ pub(crate) fn gelu_values_and_slopes(u: &mut [f32], b: &[f32]) -> (Vec<f32>, Vec
     assert_eq!(n % width, 0, "gelu: {n} values are not rows of {width}");
     let per = (ELEMS_PER_TASK / width).max(1) * width; // whole rows per task
     let (mut y, mut slope) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    y.spare_capacity_mut()[..n].par_chunks_mut(per).zip(slope.spare_capacity_mut()[..n].par_chunks_mut(per)).zip(u.par_chunks_mut(per)).for_each(|((yc, sc), uc)| {
-        if !b.is_empty() {
-            uc.chunks_mut(width).for_each(|row| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv));
-        }
-        gelu_and_slope_into(uc, yc, sc)
-    });
+    y.spare_capacity_mut()[..n]
+        .par_chunks_mut(per)
+        .zip(slope.spare_capacity_mut()[..n].par_chunks_mut(per))
+        .zip(u.par_chunks_mut(per))
+        .for_each(|((yc, sc), uc)| {
+            if !b.is_empty() {
+                uc.chunks_mut(width)
+                    .for_each(|row| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv));
+            }
+            gelu_and_slope_into(uc, yc, sc)
+        });
     // SAFETY: the chunks cover the first n slots of both, and
     // `gelu_and_slope_into` writes every value of its outputs.
     unsafe {
@@ -278,7 +342,12 @@ pub(crate) fn gelu_values_and_slopes(u: &mut [f32], b: &[f32]) -> (Vec<f32>, Vec
 /// in one pass.
 pub(crate) fn add_residual_and_bias(y: &mut [f32], x: &[f32], b: &[f32]) {
     let width = b.len().max(1);
-    assert!(y.len() == x.len() && y.len() % width == 0, "residual: {} outputs, {} inputs, rows of {width}", y.len(), x.len());
+    assert!(
+        y.len() == x.len() && y.len() % width == 0,
+        "residual: {} outputs, {} inputs, rows of {width}",
+        y.len(),
+        x.len()
+    );
     let per = (ELEMS_PER_TASK / width).max(1) * width;
     y.par_chunks_mut(per).zip(x.par_chunks(per)).for_each(|(yc, xc)| {
         for (yr, xr) in yc.chunks_mut(width).zip(xc.chunks(width)) {
@@ -289,7 +358,9 @@ pub(crate) fn add_residual_and_bias(y: &mut [f32], x: &[f32], b: &[f32]) {
 
 /// `g * slope` in place: the GELU's backward from the slopes its forward kept.
 pub(crate) fn mul_into(g: &mut [f32], slope: &[f32]) {
-    g.par_chunks_mut(ELEMS_PER_TASK).zip(slope.par_chunks(ELEMS_PER_TASK)).for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(u, v)| *u *= v));
+    g.par_chunks_mut(ELEMS_PER_TASK)
+        .zip(slope.par_chunks(ELEMS_PER_TASK))
+        .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(u, v)| *u *= v));
 }
 
 /// `dx = g (Phi(x) + x phi(x))`; `what` names the caller in the length error.
@@ -298,7 +369,9 @@ pub(crate) fn gelu_gradient(x: &[f32], g: &[f32], what: &str) -> Result<Vec<f32>
         candle_core::bail!("{what}: {} inputs but {} gradients", x.len(), g.len());
     }
     let mut dx = vec![0f32; x.len()];
-    dx.par_chunks_mut(ELEMS_PER_TASK).zip(x.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK))).for_each(|(dc, (xc, gc))| gelu_into(xc, Some(gc), dc));
+    dx.par_chunks_mut(ELEMS_PER_TASK)
+        .zip(x.par_chunks(ELEMS_PER_TASK).zip(g.par_chunks(ELEMS_PER_TASK)))
+        .for_each(|(dc, (xc, gc))| gelu_into(xc, Some(gc), dc));
     Ok(dx)
 }
 
@@ -319,19 +392,38 @@ impl CustomOp2 for AddPositions {
 
     /// `x (B, T, C) + pos (T, C)` for every sequence (one leading axis: the
     /// one the backward's [`SumLeading`] sums over).
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (x, pos) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         if l1.dims().split_first().map(|(_, rest)| rest) != Some(l2.dims()) {
-            candle_core::bail!("{}: positions {:?} do not match the trailing dimensions of {:?}", self.name(), l2.dims(), l1.dims());
+            candle_core::bail!(
+                "{}: positions {:?} do not match the trailing dimensions of {:?}",
+                self.name(),
+                l2.dims(),
+                l1.dims()
+            );
         }
         let mut y = vec![0f32; x.len()];
         if !pos.is_empty() {
-            y.par_chunks_mut(pos.len()).zip(x.par_chunks(pos.len())).for_each(|(o, xr)| o.iter_mut().zip(xr).zip(pos).for_each(|((o, &v), &p)| *o = v + p));
+            y.par_chunks_mut(pos.len()).zip(x.par_chunks(pos.len())).for_each(|(o, xr)| {
+                o.iter_mut().zip(xr).zip(pos).for_each(|((o, &v), &p)| *o = v + p)
+            });
         }
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
-    fn bwd(&self, _x: &Tensor, pos: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        pos: &Tensor,
+        _y: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
         let dpos = grad.apply_op1_no_bwd(&SumLeading)?.reshape(pos.shape())?;
         Ok((Some(grad), Some(dpos)))
@@ -386,8 +478,8 @@ pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
 
 #[cfg(test)]
 mod tests {
-    use crate::kernels::testing::{check, var};
     use super::*;
+    use crate::kernels::testing::{check, var};
     use candle_core::{Device, Var, D};
     use proptest::prelude::*;
 

@@ -84,14 +84,32 @@ thread_local! {
 /// writes (and reads when `accumulate`) and must not alias the inputs.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn gemm(m: usize, n: usize, k: usize, dst: *mut f32, drs: usize, dcs: usize, lhs: Strided, rhs: Strided, scale: f32, accumulate: bool) {
+pub(crate) unsafe fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    drs: usize,
+    dcs: usize,
+    lhs: Strided,
+    rhs: Strided,
+    scale: f32,
+    accumulate: bool,
+) {
     if m == 0 || n == 0 {
         return;
     }
     // The kernel stores rows of 16: a column-major destination is computed
     // as `C^T = B^T A^T`, which makes its column stride the smaller one.
     let (m, n, drs, dcs, lhs, rhs) = if dcs > drs {
-        (n, m, dcs, drs, Strided { ptr: rhs.ptr, rs: rhs.cs, cs: rhs.rs }, Strided { ptr: lhs.ptr, rs: lhs.cs, cs: lhs.rs })
+        (
+            n,
+            m,
+            dcs,
+            drs,
+            Strided { ptr: rhs.ptr, rs: rhs.cs, cs: rhs.rs },
+            Strided { ptr: lhs.ptr, rs: lhs.cs, cs: lhs.rs },
+        )
     } else {
         (m, n, drs, dcs, lhs, rhs)
     };
@@ -118,11 +136,15 @@ pub(crate) unsafe fn gemm(m: usize, n: usize, k: usize, dst: *mut f32, drs: usiz
                 // Later blocks along k add to what the first one wrote.
                 let acc = accumulate || p0 > 0;
                 // SAFETY: the view [p0, p0 + kc) x [j0, j0 + nc) is inside `rhs`.
-                unsafe { pack_b(pb, rhs.ptr.add(p0 * rhs.rs + j0 * rhs.cs), rhs.rs, rhs.cs, kc, nc) };
+                unsafe {
+                    pack_b(pb, rhs.ptr.add(p0 * rhs.rs + j0 * rhs.cs), rhs.rs, rhs.cs, kc, nc)
+                };
                 for i0 in (0..m).step_by(MC) {
                     let mc = MC.min(m - i0);
                     // SAFETY: as above, for `lhs`.
-                    unsafe { pack_a(pa, lhs.ptr.add(i0 * lhs.rs + p0 * lhs.cs), lhs.rs, lhs.cs, mc, kc) };
+                    unsafe {
+                        pack_a(pa, lhs.ptr.add(i0 * lhs.rs + p0 * lhs.cs), lhs.rs, lhs.cs, mc, kc)
+                    };
                     for jr in (0..nc).step_by(NR) {
                         let cols = NR.min(nc - jr);
                         let bp = pb[jr * kc..].as_ptr();
@@ -295,7 +317,18 @@ const PACK_SLACK: usize = 8;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel(kc: usize, a: *const f32, b: *const f32, c: *mut f32, rs: usize, cs: usize, rows: usize, cols: usize, scale: f32, acc: bool) {
+unsafe fn kernel(
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+    rs: usize,
+    cs: usize,
+    rows: usize,
+    cols: usize,
+    scale: f32,
+    acc: bool,
+) {
     if cs == 1 {
         // The tile's rows of C are written at the end: fetch them while the
         // FMAs run (a destination of thousands of rows is not in cache, and
@@ -379,10 +412,23 @@ mod tests {
 
     /// `scale * lhs @ rhs (+ dst)` by the textbook loop, in f64.
     #[allow(clippy::too_many_arguments)]
-    fn reference(m: usize, n: usize, k: usize, dst: &mut [f32], d: (usize, usize), a: &[f32], l: (usize, usize), b: &[f32], r: (usize, usize), scale: f32, acc: bool) {
+    fn reference(
+        m: usize,
+        n: usize,
+        k: usize,
+        dst: &mut [f32],
+        d: (usize, usize),
+        a: &[f32],
+        l: (usize, usize),
+        b: &[f32],
+        r: (usize, usize),
+        scale: f32,
+        acc: bool,
+    ) {
         for i in 0..m {
             for j in 0..n {
-                let s: f64 = (0..k).map(|p| a[i * l.0 + p * l.1] as f64 * b[p * r.0 + j * r.1] as f64).sum();
+                let s: f64 =
+                    (0..k).map(|p| a[i * l.0 + p * l.1] as f64 * b[p * r.0 + j * r.1] as f64).sum();
                 let o = &mut dst[i * d.0 + j * d.1];
                 *o = if acc { *o + scale * s as f32 } else { scale * s as f32 };
             }
@@ -401,7 +447,11 @@ mod tests {
 
     /// Row-major `(rows, cols)` strides, or column-major when `t`.
     fn strides(rows: usize, cols: usize, t: bool) -> (usize, usize) {
-        if t { (1, rows) } else { (cols, 1) }
+        if t {
+            (1, rows)
+        } else {
+            (cols, 1)
+        }
     }
 
     proptest! {
@@ -446,9 +496,21 @@ mod tests {
         let (mut got, mut want) = (vec![0f32; m * n], vec![0f32; m * n]);
         reference(m, n, k, &mut want, (n, 1), &a, (k, 1), &b, (n, 1), 1.0, false);
         // SAFETY: as in the property test.
-        unsafe { gemm(m, n, k, got.as_mut_ptr(), n, 1, Strided { ptr: a.as_ptr(), rs: k, cs: 1 }, Strided { ptr: b.as_ptr(), rs: n, cs: 1 }, 1.0, false) };
+        unsafe {
+            gemm(
+                m,
+                n,
+                k,
+                got.as_mut_ptr(),
+                n,
+                1,
+                Strided { ptr: a.as_ptr(), rs: k, cs: 1 },
+                Strided { ptr: b.as_ptr(), rs: n, cs: 1 },
+                1.0,
+                false,
+            )
+        };
         let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs()).fold(0f32, f32::max);
         assert!(worst < 1e-3, "largest difference {worst}");
     }
 }
-

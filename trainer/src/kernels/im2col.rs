@@ -30,10 +30,16 @@ pub(crate) struct Geometry {
 
 impl Geometry {
     pub(crate) fn new(dims: &[usize], k: usize, stride: usize, pad: usize) -> Result<Self> {
-        let [n, h, w, c] = dims else { candle_core::bail!("im2col: expected an NHWC input of rank 4, got {dims:?}") };
+        let [n, h, w, c] = dims else {
+            candle_core::bail!("im2col: expected an NHWC input of rank 4, got {dims:?}")
+        };
         let g = Self { n: *n, h: *h, w: *w, c: *c, k, stride, pad };
         if k == 0 || stride == 0 || g.h + 2 * pad < k || g.w + 2 * pad < k {
-            candle_core::bail!("im2col: kernel {k}, stride {stride}, padding {pad} do not fit a {}x{} input", g.h, g.w);
+            candle_core::bail!(
+                "im2col: kernel {k}, stride {stride}, padding {pad} do not fit a {}x{} input",
+                g.h,
+                g.w
+            );
         }
         Ok(g)
     }
@@ -52,7 +58,15 @@ impl Geometry {
     /// gradient (a transposed convolution is then one more convolution,
     /// padded by `k - 1 - pad`). `None` for other strides.
     pub(crate) fn input_gradient(&self, cout: usize) -> Option<Geometry> {
-        (self.stride == 1 && self.pad < self.k).then(|| Geometry { n: self.n, h: self.out_h(), w: self.out_w(), c: cout, k: self.k, stride: 1, pad: self.k - 1 - self.pad })
+        (self.stride == 1 && self.pad < self.k).then(|| Geometry {
+            n: self.n,
+            h: self.out_h(),
+            w: self.out_w(),
+            c: cout,
+            k: self.k,
+            stride: 1,
+            pad: self.k - 1 - self.pad,
+        })
     }
 
     /// Columns of the patch matrix: `(ky, kx, c)`, channels fastest.
@@ -76,7 +90,11 @@ impl Geometry {
                 }
                 for ky in 0..self.k {
                     if let Some((iy, ix)) = self.source(oy, ox, ky, kx0) {
-                        f((oy * wo + ox) * p + (ky * self.k + kx0) * c, (iy * self.w + ix) * c, (kx1 - kx0) * c);
+                        f(
+                            (oy * wo + ox) * p + (ky * self.k + kx0) * c,
+                            (iy * self.w + ix) * c,
+                            (kx1 - kx0) * c,
+                        );
                     }
                 }
             }
@@ -89,35 +107,44 @@ impl Geometry {
     pub(crate) fn im2col(&self, x: &[f32]) -> Vec<f32> {
         let (ho, wo, p, c, k) = (self.out_h(), self.out_w(), self.patch(), self.c, self.k);
         let total = self.n * ho * wo * p;
-        assert!(x.len() >= self.n * self.h * self.w * c, "im2col: {} values for the geometry {self:?}", x.len());
+        assert!(
+            x.len() >= self.n * self.h * self.w * c,
+            "im2col: {} values for the geometry {self:?}",
+            x.len()
+        );
         let mut cols: Vec<f32> = Vec::with_capacity(total);
         if total == 0 {
             return cols;
         }
-        let zero = |d: &mut [MaybeUninit<f32>]| d.iter_mut().for_each(|v| {
-            v.write(0.0);
-        });
-        cols.spare_capacity_mut()[..total].par_chunks_mut(ho * wo * p).zip(x.par_chunks(self.h * self.w * c)).for_each(|(out, img)| {
-            for oy in 0..ho {
-                for ox in 0..wo {
-                    let (kx0, kx1) = self.inside_columns(ox);
-                    for ky in 0..k {
-                        let row = &mut out[(oy * wo + ox) * p + ky * k * c..][..k * c];
-                        match self.source(oy, ox, ky, kx0).filter(|_| kx0 < kx1) {
-                            Some((iy, ix)) => {
-                                let src = &img[(iy * self.w + ix) * c..][..(kx1 - kx0) * c];
-                                zero(&mut row[..kx0 * c]);
-                                row[kx0 * c..kx1 * c].iter_mut().zip(src).for_each(|(d, v)| {
-                                    d.write(*v);
-                                });
-                                zero(&mut row[kx1 * c..]);
+        let zero = |d: &mut [MaybeUninit<f32>]| {
+            d.iter_mut().for_each(|v| {
+                v.write(0.0);
+            })
+        };
+        cols.spare_capacity_mut()[..total]
+            .par_chunks_mut(ho * wo * p)
+            .zip(x.par_chunks(self.h * self.w * c))
+            .for_each(|(out, img)| {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let (kx0, kx1) = self.inside_columns(ox);
+                        for ky in 0..k {
+                            let row = &mut out[(oy * wo + ox) * p + ky * k * c..][..k * c];
+                            match self.source(oy, ox, ky, kx0).filter(|_| kx0 < kx1) {
+                                Some((iy, ix)) => {
+                                    let src = &img[(iy * self.w + ix) * c..][..(kx1 - kx0) * c];
+                                    zero(&mut row[..kx0 * c]);
+                                    row[kx0 * c..kx1 * c].iter_mut().zip(src).for_each(|(d, v)| {
+                                        d.write(*v);
+                                    });
+                                    zero(&mut row[kx1 * c..]);
+                                }
+                                None => zero(row),
                             }
-                            None => zero(row),
                         }
                     }
                 }
-            }
-        });
+            });
         // SAFETY: the loops above write every one of the `total` values: each
         // output position's `k` kernel rows of `k c` values, as a copied run
         // between zeros, or all zeros.
@@ -131,9 +158,16 @@ impl Geometry {
     pub(crate) fn col2im(&self, cols: &[f32]) -> Vec<f32> {
         let (ho, wo, p, c) = (self.out_h(), self.out_w(), self.patch(), self.c);
         let mut dx = vec![0f32; self.n * self.h * self.w * c];
-        dx.par_chunks_mut(self.h * self.w * c).zip(cols.par_chunks(ho * wo * p)).for_each(|(img, rows)| {
-            self.for_each_tap(|src, dst, len| img[dst..dst + len].iter_mut().zip(&rows[src..src + len]).for_each(|(d, v)| *d += v));
-        });
+        dx.par_chunks_mut(self.h * self.w * c).zip(cols.par_chunks(ho * wo * p)).for_each(
+            |(img, rows)| {
+                self.for_each_tap(|src, dst, len| {
+                    img[dst..dst + len]
+                        .iter_mut()
+                        .zip(&rows[src..src + len])
+                        .for_each(|(d, v)| *d += v)
+                });
+            },
+        );
         dx
     }
 
@@ -241,7 +275,10 @@ mod tests {
 
     #[test]
     fn impossible_geometry_is_an_error() {
-        assert!(Geometry::new(&[1, 2, 2, 1], 3, 1, 0).unwrap_err().to_string().contains("do not fit"));
+        assert!(Geometry::new(&[1, 2, 2, 1], 3, 1, 0)
+            .unwrap_err()
+            .to_string()
+            .contains("do not fit"));
         assert!(Geometry::new(&[2, 2, 1], 3, 1, 1).unwrap_err().to_string().contains("rank 4"));
     }
 }

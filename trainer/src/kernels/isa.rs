@@ -38,7 +38,9 @@ impl Isa {
 
     /// Parses a level's [`Isa::name`] (case-insensitive).
     pub fn parse(s: &str) -> Option<Isa> {
-        [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().find(|i| i.name().eq_ignore_ascii_case(s.trim()))
+        [Isa::Portable, Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .find(|i| i.name().eq_ignore_ascii_case(s.trim()))
     }
 
     /// The best level this CPU supports (detected once).

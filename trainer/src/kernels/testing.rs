@@ -38,14 +38,19 @@ pub fn randn_f64(mean: f64, std: f64, shape: impl Into<Shape>) -> Tensor {
 
 /// Largest absolute difference relative to the largest magnitude of `b`.
 pub fn rel(a: &Tensor, b: &Tensor) -> f64 {
-    let d: f32 = (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+    let d: f32 =
+        (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
     let s: f32 = b.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
     d as f64 / (s as f64).max(1e-6)
 }
 
 /// Forward and every gradient of `fused` and `composite` on the same
 /// inputs and the same random upstream gradient agree within 1e-4.
-pub fn check(inputs: &[Var], fused: impl Fn(&[Tensor]) -> Tensor, composite: impl Fn(&[Tensor]) -> Tensor) {
+pub fn check(
+    inputs: &[Var],
+    fused: impl Fn(&[Tensor]) -> Tensor,
+    composite: impl Fn(&[Tensor]) -> Tensor,
+) {
     let ts: Vec<Tensor> = inputs.iter().map(|v| v.as_tensor().clone()).collect();
     let (yf, yc) = (fused(&ts), composite(&ts));
     assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
@@ -53,7 +58,10 @@ pub fn check(inputs: &[Var], fused: impl Fn(&[Tensor]) -> Tensor, composite: imp
     let gf = (yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
     let gc = (yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
     for (i, v) in inputs.iter().enumerate() {
-        let (a, b) = (gf.get(v.as_tensor()).expect("fused gradient"), gc.get(v.as_tensor()).expect("composite gradient"));
+        let (a, b) = (
+            gf.get(v.as_tensor()).expect("fused gradient"),
+            gc.get(v.as_tensor()).expect("composite gradient"),
+        );
         let e = rel(a, b);
         assert!(e < 1e-4, "gradient of input {i} differs by {e:.2e}");
     }

@@ -23,8 +23,8 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use crate::config::EncoderConfig;
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
 use crate::kernels::buffers::f32_slice;
+use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
 use crate::kernels::fused::add_into;
 use crate::kernels::im2col::Geometry;
 
@@ -65,12 +65,25 @@ impl Plan {
     pub(crate) fn new(cfg: &EncoderConfig, n: usize, s: usize) -> Result<Plan> {
         let mut plan = Plan { n, s, coords: cfg.coord_channels, layers: Vec::new(), params: 0 };
         let (mut side, mut c) = (s, if cfg.coord_channels { 3 } else { 1 });
-        let push = |plan: &mut Plan, cin: usize, cout: usize, side: usize, stride: usize, residual: Option<usize>| -> Result<()> {
+        let push = |plan: &mut Plan,
+                    cin: usize,
+                    cout: usize,
+                    side: usize,
+                    stride: usize,
+                    residual: Option<usize>|
+         -> Result<()> {
             let g = Geometry::new(&[n, side, side, cin], K, stride, 1)?;
             let w_off = plan.params;
             plan.params += cout * cin * K * K + cout;
             let input = plan.layers.len();
-            plan.layers.push(Layer { g, cout, w_off, b_off: w_off + cout * cin * K * K, input, residual });
+            plan.layers.push(Layer {
+                g,
+                cout,
+                w_off,
+                b_off: w_off + cout * cin * K * K,
+                input,
+                residual,
+            });
             Ok(())
         };
         push(&mut plan, c, cfg.stem_channels, side, 1, None)?;
@@ -169,7 +182,6 @@ fn permute(x: &[f32], n: usize, side: usize, c: usize, to_nchw: bool) -> Vec<f32
     out
 }
 
-
 /// What the forward keeps for the backward.
 struct Saved {
     /// Activation 0 is the NHWC input; `l + 1` is convolution `l`'s output (after ReLU).
@@ -197,7 +209,13 @@ impl CustomOp2 for Trunk {
         "encoder-trunk"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (images, params) = (f32_slice(s1, l1, self.name())?, f32_slice(s2, l2, self.name())?);
         let p = &self.plan;
         if images.len() != p.n * p.s * p.s || params.len() != p.params {
@@ -218,7 +236,15 @@ impl CustomOp2 for Trunk {
             let c = l.g.patch();
             let w = patch_weight(&params[l.w_off..l.b_off], l.cout, l.g.c);
             let x = l.g.im2col(&acts[l.input]);
-            let mut y = rows_times(l.rows(), l.cout, c, &x, &w, View::rows(0, c).t(), Some(&params[l.b_off..l.b_off + l.cout]));
+            let mut y = rows_times(
+                l.rows(),
+                l.cout,
+                c,
+                &x,
+                &w,
+                View::rows(0, c).t(),
+                Some(&params[l.b_off..l.b_off + l.cout]),
+            );
             if let Some(r) = l.residual {
                 add_into(&mut y, &acts[r]);
             }
@@ -229,11 +255,21 @@ impl CustomOp2 for Trunk {
         }
         let (side, c) = p.final_shape();
         let out = permute(acts.last().expect("at least the stem"), p.n, side, c, true);
-        *self.saved.lock().map_err(|_| candle_core::Error::Msg("encoder trunk: poisoned state".into()))? = Some(Saved { acts, cols, weights });
+        *self
+            .saved
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("encoder trunk: poisoned state".into()))? =
+            Some(Saved { acts, cols, weights });
         Ok((CpuStorage::F32(out), Shape::from((p.n, c * side * side))))
     }
 
-    fn bwd(&self, _images: &Tensor, _params: &Tensor, _out: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        _images: &Tensor,
+        _params: &Tensor,
+        _out: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let op = TrunkBackward { plan: self.plan.clone(), saved: self.saved.clone() };
         Ok((None, Some(grad.contiguous()?.apply_op1_no_bwd(&op)?)))
     }
@@ -247,22 +283,36 @@ impl CustomOp1 for TrunkBackward {
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let grad = f32_slice(s1, l1, self.name())?;
         let p = &self.plan;
-        let guard = self.saved.lock().map_err(|_| candle_core::Error::Msg("encoder trunk: poisoned state".into()))?;
-        let Some(saved) = guard.as_ref() else { candle_core::bail!("{}: no forward pass to differentiate", self.name()) };
+        let guard = self
+            .saved
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("encoder trunk: poisoned state".into()))?;
+        let Some(saved) = guard.as_ref() else {
+            candle_core::bail!("{}: no forward pass to differentiate", self.name())
+        };
         let (side, c) = p.final_shape();
         if grad.len() != p.n * c * side * side {
-            candle_core::bail!("{}: {} gradient values, expected {}", self.name(), grad.len(), p.n * c * side * side);
+            candle_core::bail!(
+                "{}: {} gradient values, expected {}",
+                self.name(),
+                grad.len(),
+                p.n * c * side * side
+            );
         }
         let mut d_acts: Vec<Option<Vec<f32>>> = vec![None; saved.acts.len()];
         d_acts[p.layers.len()] = Some(permute(grad, p.n, side, c, false));
         let mut dp = vec![0f32; p.params];
         for (i, l) in p.layers.iter().enumerate().rev() {
-            let Some(mut d) = d_acts[i + 1].take() else { candle_core::bail!("{}: activation {} has no gradient", self.name(), i + 1) };
+            let Some(mut d) = d_acts[i + 1].take() else {
+                candle_core::bail!("{}: activation {} has no gradient", self.name(), i + 1)
+            };
             // Through the ReLU: only where the output was positive.
             // A select, not a conditional store, so that it vectorises.
-            d.par_chunks_mut(16 * 1024).zip(saved.acts[i + 1].par_chunks(16 * 1024)).for_each(|(g, y)| {
-                g.iter_mut().zip(y).for_each(|(gv, yv)| *gv = if *yv > 0.0 { *gv } else { 0.0 })
-            });
+            d.par_chunks_mut(16 * 1024).zip(saved.acts[i + 1].par_chunks(16 * 1024)).for_each(
+                |(g, y)| {
+                    g.iter_mut().zip(y).for_each(|(gv, yv)| *gv = if *yv > 0.0 { *gv } else { 0.0 })
+                },
+            );
             if let Some(r) = l.residual {
                 match &mut d_acts[r] {
                     Some(acc) => add_into(acc, &d),
@@ -272,7 +322,15 @@ impl CustomOp1 for TrunkBackward {
             let (rows, patch, cin) = (l.rows(), l.g.patch(), l.g.c);
             // dW over the patch's (tap, channel) order, permuted into the weight's (channel, tap) one.
             let mut dw = vec![0f32; l.cout * patch];
-            weight_and_bias_gradients_into(&d, &saved.cols[i], rows, l.cout, patch, &mut dw, &mut dp[l.b_off..l.b_off + l.cout]);
+            weight_and_bias_gradients_into(
+                &d,
+                &saved.cols[i],
+                rows,
+                l.cout,
+                patch,
+                &mut dw,
+                &mut dp[l.b_off..l.b_off + l.cout],
+            );
             for co in 0..l.cout {
                 for ci in 0..cin {
                     for t in 0..K * K {
@@ -285,10 +343,26 @@ impl CustomOp1 for TrunkBackward {
                     // Stride 1: one convolution of the gradient with the flipped weight.
                     Some(gt) => {
                         let cols = gt.im2col(&d);
-                        rows_times(gt.n * gt.out_h() * gt.out_w(), cin, gt.patch(), &cols, &flipped(&saved.weights[i], l.cout, cin), View::rows(0, gt.patch()).t(), None)
+                        rows_times(
+                            gt.n * gt.out_h() * gt.out_w(),
+                            cin,
+                            gt.patch(),
+                            &cols,
+                            &flipped(&saved.weights[i], l.cout, cin),
+                            View::rows(0, gt.patch()).t(),
+                            None,
+                        )
                     }
                     // Strided: the patch-matrix gradient, scattered back.
-                    None => l.g.col2im(&rows_times(rows, patch, l.cout, &d, &saved.weights[i], View::rows(0, patch), None)),
+                    None => l.g.col2im(&rows_times(
+                        rows,
+                        patch,
+                        l.cout,
+                        &d,
+                        &saved.weights[i],
+                        View::rows(0, patch),
+                        None,
+                    )),
                 };
                 match &mut d_acts[l.input] {
                     Some(acc) => add_into(acc, &dx),
@@ -304,7 +378,9 @@ impl CustomOp1 for TrunkBackward {
 /// parameters of [`Plan`] order -> the final map flattened in NCHW order
 /// `(N, C_last S' S')`.
 pub(crate) fn trunk(images: &Tensor, params: &Tensor, plan: Plan) -> Result<Tensor> {
-    images.contiguous()?.apply_op2(&params.contiguous()?, Trunk { plan, saved: Arc::new(Mutex::new(None)) })
+    images
+        .contiguous()?
+        .apply_op2(&params.contiguous()?, Trunk { plan, saved: Arc::new(Mutex::new(None)) })
 }
 
 #[cfg(test)]
@@ -326,17 +402,26 @@ mod tests {
             v.set(&crate::kernels::testing::randn(0.0, 0.3, v.shape())).unwrap();
         }
         let images = Tensor::rand(0f32, 1.0, (n, 1, s, s), &Device::Cpu).unwrap();
-        let (yf, yc) = (enc.forward_fused(&images).unwrap(), enc.forward_composite(&images).unwrap());
+        let (yf, yc) =
+            (enc.forward_fused(&images).unwrap(), enc.forward_composite(&images).unwrap());
         assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
         let up = crate::kernels::testing::randn(0.0, 1.0, yc.shape());
         let gf = (yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let gc = (yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
         for (name, v) in params.named() {
-            let (a, b) = (gf.get(v.as_tensor()).expect("fused gradient"), gc.get(v.as_tensor()).expect("composite gradient"));
+            let (a, b) = (
+                gf.get(v.as_tensor()).expect("fused gradient"),
+                gc.get(v.as_tensor()).expect("composite gradient"),
+            );
             assert!(rel(a, b) < 1e-4, "gradient of {name} differs by {}", rel(a, b));
         }
         let plan = Plan::new(cfg, n, s).unwrap();
-        let packed: usize = params.named().iter().filter(|(k, _)| !k.starts_with("proj")).map(|(_, v)| v.elem_count()).sum();
+        let packed: usize = params
+            .named()
+            .iter()
+            .filter(|(k, _)| !k.starts_with("proj"))
+            .map(|(_, v)| v.elem_count())
+            .sum();
         assert_eq!(plan.param_count(), packed);
     }
 
@@ -363,7 +448,11 @@ mod tests {
     fn wrong_inputs_are_errors() {
         let plan = Plan::new(&EncoderConfig::tiny(), 2, 8).unwrap();
         let images = Tensor::zeros((3, 1, 8, 8), candle_core::DType::F32, &Device::Cpu).unwrap();
-        let params = Tensor::zeros(plan.param_count(), candle_core::DType::F32, &Device::Cpu).unwrap();
-        assert!(trunk(&images, &params, plan).unwrap_err().to_string().contains("expected 2 images"));
+        let params =
+            Tensor::zeros(plan.param_count(), candle_core::DType::F32, &Device::Cpu).unwrap();
+        assert!(trunk(&images, &params, plan)
+            .unwrap_err()
+            .to_string()
+            .contains("expected 2 images"));
     }
 }

@@ -130,7 +130,10 @@ pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
 /// [`gelu_into`] with `isa`'s loop (a level the CPU has, or `Portable`).
 fn gelu_into_on(isa: Isa, x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
     assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
-    assert!(out.len() == x.len() && g.is_none_or(|g| g.len() == x.len()), "gelu: slices of different lengths");
+    assert!(
+        out.len() == x.len() && g.is_none_or(|g| g.len() == x.len()),
+        "gelu: slices of different lengths"
+    );
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has `isa` (asserted above), and the lengths were checked.
     unsafe {
@@ -148,12 +151,21 @@ fn gelu_into_on(isa: Isa, x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
 /// slope turns the backward's GELU into one multiplication. The slices must
 /// be equally long; every value of `y` and `slope` is written (they need not
 /// be initialised).
-pub(crate) fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+pub(crate) fn gelu_and_slope_into(
+    x: &[f32],
+    y: &mut [MaybeUninit<f32>],
+    slope: &mut [MaybeUninit<f32>],
+) {
     gelu_and_slope_into_on(Isa::active(), x, y, slope)
 }
 
 /// [`gelu_and_slope_into`] with `isa`'s loop.
-fn gelu_and_slope_into_on(isa: Isa, x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+fn gelu_and_slope_into_on(
+    isa: Isa,
+    x: &[f32],
+    y: &mut [MaybeUninit<f32>],
+    slope: &mut [MaybeUninit<f32>],
+) {
     assert!(isa <= Isa::detected(), "{isa:?} is not available on this CPU");
     assert!(y.len() == x.len() && slope.len() == x.len(), "gelu: slices of different lengths");
     #[cfg(target_arch = "x86_64")]
@@ -206,7 +218,12 @@ fn scalar(x: &[f32], g: Option<&[f32]>, out: &mut [f32], from: usize) {
 }
 
 /// [`gelu_and_slope_into`]'s scalar loop from element `from` on.
-fn scalar_with_slope(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>], from: usize) {
+fn scalar_with_slope(
+    x: &[f32],
+    y: &mut [MaybeUninit<f32>],
+    slope: &mut [MaybeUninit<f32>],
+    from: usize,
+) {
     for i in from..x.len() {
         let (cdf, pdf) = normal_cdf_pdf(x[i]);
         y[i].write(x[i] * cdf);
@@ -228,14 +245,20 @@ mod avx2 {
         let floor = _mm256_set1_ps(-87.0);
         let under = _mm256_cmp_ps(a, floor, _CMP_LT_OQ);
         let a = _mm256_max_ps(a, floor);
-        let n = _mm256_round_ps(_mm256_mul_ps(a, _mm256_set1_ps(std::f32::consts::LOG2_E)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+        let n = _mm256_round_ps(
+            _mm256_mul_ps(a, _mm256_set1_ps(std::f32::consts::LOG2_E)),
+            _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC,
+        );
         let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_145_75), a);
         let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428_606_8e-6), r);
         let mut p = _mm256_set1_ps(1.0 / 720.0);
         for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
             p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
         }
-        let scale = _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23));
+        let scale = _mm256_castsi256_ps(_mm256_slli_epi32(
+            _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)),
+            23,
+        ));
         _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
     }
 
@@ -264,16 +287,24 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn cdf_pdf(xv: __m256) -> (__m256, __m256) {
         let sign = _mm256_set1_ps(-0.0);
-        let z = _mm256_mul_ps(_mm256_andnot_ps(sign, xv), _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
-        let t = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_fmadd_ps(_mm256_set1_ps(P), z, _mm256_set1_ps(1.0)));
+        let z = _mm256_mul_ps(
+            _mm256_andnot_ps(sign, xv),
+            _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2),
+        );
+        let t = _mm256_div_ps(
+            _mm256_set1_ps(1.0),
+            _mm256_fmadd_ps(_mm256_set1_ps(P), z, _mm256_set1_ps(1.0)),
+        );
         let e = exp_nonpositive(_mm256_xor_ps(_mm256_mul_ps(z, z), sign));
         let mut poly = _mm256_set1_ps(A[4]);
         for c in [A[3], A[2], A[1], A[0]] {
             poly = _mm256_fmadd_ps(poly, t, _mm256_set1_ps(c));
         }
-        let half_erfc = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(poly, t)), e);
+        let half_erfc =
+            _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(poly, t)), e);
         let positive = _mm256_cmp_ps(xv, _mm256_setzero_ps(), _CMP_GE_OQ);
-        let cdf = _mm256_blendv_ps(half_erfc, _mm256_sub_ps(_mm256_set1_ps(1.0), half_erfc), positive);
+        let cdf =
+            _mm256_blendv_ps(half_erfc, _mm256_sub_ps(_mm256_set1_ps(1.0), half_erfc), positive);
         (cdf, _mm256_mul_ps(e, _mm256_set1_ps(INV_SQRT_2PI)))
     }
 
@@ -290,7 +321,9 @@ mod avx2 {
             let (cdf, pdf) = cdf_pdf(xv);
             let y = match g {
                 None => _mm256_mul_ps(xv, cdf),
-                Some(g) => _mm256_mul_ps(_mm256_loadu_ps(g.as_ptr().add(i)), _mm256_fmadd_ps(xv, pdf, cdf)),
+                Some(g) => {
+                    _mm256_mul_ps(_mm256_loadu_ps(g.as_ptr().add(i)), _mm256_fmadd_ps(xv, pdf, cdf))
+                }
             };
             _mm256_storeu_ps(out.as_mut_ptr().add(i), y);
         }
@@ -302,7 +335,11 @@ mod avx2 {
     /// # Safety
     /// The CPU must have AVX2 and FMA; `y` and `slope` must be as long as `x`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+    pub(super) unsafe fn gelu_and_slope_into(
+        x: &[f32],
+        y: &mut [MaybeUninit<f32>],
+        slope: &mut [MaybeUninit<f32>],
+    ) {
         let n8 = x.len() / 8 * 8;
         for i in (0..n8).step_by(8) {
             // SAFETY (loads and stores): i + 8 <= n8 <= every slice's length.
@@ -331,14 +368,19 @@ mod avx512 {
         let floor = _mm512_set1_ps(-87.0);
         let under = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, floor);
         let a = _mm512_max_ps(a, floor);
-        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(a, _mm512_set1_ps(std::f32::consts::LOG2_E)));
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+            _mm512_mul_ps(a, _mm512_set1_ps(std::f32::consts::LOG2_E)),
+        );
         let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693_145_75), a);
         let r = _mm512_fnmadd_ps(n, _mm512_set1_ps(1.428_606_8e-6), r);
         let mut p = _mm512_set1_ps(1.0 / 720.0);
         for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
             p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
         }
-        let scale = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127))));
+        let scale = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(
+            _mm512_cvtps_epi32(n),
+            _mm512_set1_epi32(127),
+        )));
         _mm512_maskz_mul_ps(!under, p, scale)
     }
 
@@ -367,15 +409,23 @@ mod avx512 {
     #[target_feature(enable = "avx512f,avx512dq")]
     fn cdf_pdf(xv: __m512) -> (__m512, __m512) {
         let z = _mm512_mul_ps(_mm512_abs_ps(xv), _mm512_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
-        let t = _mm512_div_ps(_mm512_set1_ps(1.0), _mm512_fmadd_ps(_mm512_set1_ps(P), z, _mm512_set1_ps(1.0)));
+        let t = _mm512_div_ps(
+            _mm512_set1_ps(1.0),
+            _mm512_fmadd_ps(_mm512_set1_ps(P), z, _mm512_set1_ps(1.0)),
+        );
         let e = exp_nonpositive(_mm512_sub_ps(_mm512_setzero_ps(), _mm512_mul_ps(z, z)));
         let mut poly = _mm512_set1_ps(A[4]);
         for c in [A[3], A[2], A[1], A[0]] {
             poly = _mm512_fmadd_ps(poly, t, _mm512_set1_ps(c));
         }
-        let half_erfc = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5), _mm512_mul_ps(poly, t)), e);
+        let half_erfc =
+            _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5), _mm512_mul_ps(poly, t)), e);
         let positive = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(xv, _mm512_setzero_ps());
-        let cdf = _mm512_mask_blend_ps(positive, half_erfc, _mm512_sub_ps(_mm512_set1_ps(1.0), half_erfc));
+        let cdf = _mm512_mask_blend_ps(
+            positive,
+            half_erfc,
+            _mm512_sub_ps(_mm512_set1_ps(1.0), half_erfc),
+        );
         (cdf, _mm512_mul_ps(e, _mm512_set1_ps(INV_SQRT_2PI)))
     }
 
@@ -393,7 +443,10 @@ mod avx512 {
                 let (cdf, pdf) = cdf_pdf(xv);
                 let y = match g {
                     None => _mm512_mul_ps(xv, cdf),
-                    Some(g) => _mm512_mul_ps(_mm512_loadu_ps(g.as_ptr().add(i)), _mm512_fmadd_ps(xv, pdf, cdf)),
+                    Some(g) => _mm512_mul_ps(
+                        _mm512_loadu_ps(g.as_ptr().add(i)),
+                        _mm512_fmadd_ps(xv, pdf, cdf),
+                    ),
                 };
                 _mm512_storeu_ps(out.as_mut_ptr().add(i), y);
             }
@@ -406,7 +459,11 @@ mod avx512 {
     /// # Safety
     /// The CPU must have AVX-512 F and DQ; `y` and `slope` must be as long as `x`.
     #[target_feature(enable = "avx512f,avx512dq")]
-    pub(super) unsafe fn gelu_and_slope_into(x: &[f32], y: &mut [MaybeUninit<f32>], slope: &mut [MaybeUninit<f32>]) {
+    pub(super) unsafe fn gelu_and_slope_into(
+        x: &[f32],
+        y: &mut [MaybeUninit<f32>],
+        slope: &mut [MaybeUninit<f32>],
+    ) {
         let n16 = x.len() / 16 * 16;
         for i in (0..n16).step_by(16) {
             // SAFETY (loads and stores): i + 16 <= n16 <= every slice's length.
@@ -436,8 +493,13 @@ mod tests {
                 a.iter().zip(&b).map(|(&x, &y)| x as f64 * y as f64).sum::<f64>(),
                 a.iter().map(|&x| (x as f64 - m as f64).powi(2)).sum::<f64>(),
             );
-            for (got, want) in [(sum(&a), want.0), (dot(&a, &b), want.1), (sum_sq_dev(&a, m), want.2)] {
-                assert!((got as f64 - want).abs() <= 1e-5 * want.abs().max(1.0), "n = {n}: {got} vs {want}");
+            for (got, want) in
+                [(sum(&a), want.0), (dot(&a, &b), want.1), (sum_sq_dev(&a, m), want.2)]
+            {
+                assert!(
+                    (got as f64 - want).abs() <= 1e-5 * want.abs().max(1.0),
+                    "n = {n}: {got} vs {want}"
+                );
             }
         }
     }
@@ -446,7 +508,9 @@ mod tests {
     /// has, every tail length; `-inf` (the softmax's masked keys) gives 0.
     #[test]
     fn maxima_and_shifted_exponentials_match_at_every_level() {
-        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
+        for isa in
+            [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected())
+        {
             assert_eq!(max_lanes(&[]), f32::NEG_INFINITY);
             for n in [1usize, 7, 15, 16, 17, 33, 104] {
                 let mut a: Vec<f32> = (0..n).map(|i| ((i * 37) % 19) as f32 / 7.0 - 1.3).collect();
@@ -455,8 +519,14 @@ mod tests {
                 a.extend([f32::NEG_INFINITY; 3]);
                 let want: Vec<f32> = a.iter().map(|&v| (v - m).exp()).collect();
                 let sum = exp_shifted_on(isa, &mut a, m);
-                assert!((sum - want.iter().sum::<f32>()).abs() <= 1e-5 * n as f32, "{isa:?}, n = {n}: sum {sum}");
-                assert!(a.iter().zip(&want).all(|(x, y)| (x - y).abs() <= 1e-6), "{isa:?}, n = {n}");
+                assert!(
+                    (sum - want.iter().sum::<f32>()).abs() <= 1e-5 * n as f32,
+                    "{isa:?}, n = {n}: sum {sum}"
+                );
+                assert!(
+                    a.iter().zip(&want).all(|(x, y)| (x - y).abs() <= 1e-6),
+                    "{isa:?}, n = {n}"
+                );
                 assert!(a[n..].iter().all(|&v| v == 0.0), "{isa:?}: -inf must give 0");
             }
         }
@@ -471,12 +541,20 @@ mod tests {
         let close = |fast: &[f32], slow: &[f32]| {
             for (i, (a, b)) in fast.iter().zip(slow).enumerate() {
                 let tol = 1e-6 * b.abs().max(1.0);
-                assert!(a == b || (a - b).abs() <= tol || (a.is_nan() && b.is_nan()), "x = {}: {a} vs {b}", x[i]);
+                assert!(
+                    a == b || (a - b).abs() <= tol || (a.is_nan() && b.is_nan()),
+                    "x = {}: {a} vs {b}",
+                    x[i]
+                );
             }
         };
         let ones = vec![1f32; x.len()];
-        let init = |v: Vec<MaybeUninit<f32>>| v.into_iter().map(|u| unsafe { u.assume_init() }).collect::<Vec<f32>>();
-        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected()) {
+        let init = |v: Vec<MaybeUninit<f32>>| {
+            v.into_iter().map(|u| unsafe { u.assume_init() }).collect::<Vec<f32>>()
+        };
+        for isa in
+            [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|&i| i <= Isa::detected())
+        {
             let mut slopes = Vec::new();
             for grad in [None, Some(g.as_slice()), Some(ones.as_slice())] {
                 let (mut fast, mut slow) = (vec![0f32; x.len()], vec![0f32; x.len()]);
@@ -486,7 +564,8 @@ mod tests {
                 slopes.push(slow);
             }
             // Values and slopes in one pass: the same as the two passes above.
-            let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
+            let (mut y, mut slope) =
+                (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
             gelu_and_slope_into_on(isa, &x, &mut y, &mut slope);
             close(&init(y), &slopes[0]);
             close(&init(slope), &slopes[2]);
@@ -496,7 +575,10 @@ mod tests {
             let want: Vec<f64> = row.iter().map(|&v| ((v - m) as f64).exp()).collect();
             let sum = exp_shifted_on(isa, &mut row, m);
             for (a, b) in row.iter().zip(&want) {
-                assert!(((*a as f64) - b).abs() <= 1e-6 * b.max(1e-30) || (*b < 1e-37 && *a == 0.0), "{isa:?}: {a} vs {b}");
+                assert!(
+                    ((*a as f64) - b).abs() <= 1e-6 * b.max(1e-30) || (*b < 1e-37 && *a == 0.0),
+                    "{isa:?}: {a} vs {b}"
+                );
             }
             assert!(((sum as f64) - want.iter().sum::<f64>()).abs() < 1e-5);
             let mut masked = [f32::NEG_INFINITY, 0.0];
@@ -505,7 +587,8 @@ mod tests {
             gelu_into_on(isa, &[f32::NAN; 17], None, &mut nan);
             assert!(nan.iter().all(|v| v.is_nan()), "{isa:?}");
         }
-        let (mut y, mut slope) = (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
+        let (mut y, mut slope) =
+            (vec![MaybeUninit::new(0f32); x.len()], vec![MaybeUninit::new(0f32); x.len()]);
         scalar_with_slope(&x, &mut y, &mut slope, 0);
         let mut slow = vec![0f32; x.len()];
         scalar(&x, None, &mut slow, 0);

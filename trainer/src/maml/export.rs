@@ -19,7 +19,9 @@ use candle_onnx::onnx::ModelProto;
 use super::model::{layer_widths, weight_names};
 use crate::config::TrainConfig;
 use crate::error::Result;
-use crate::export::common::{encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F};
+use crate::export::common::{
+    encoder_graph, meta, model_proto, policy_metadata, to_json, write_sealed, Ctx, F,
+};
 use crate::export::graph::{attr_i, attr_ints, Dim};
 use crate::params::Params;
 
@@ -45,7 +47,11 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     let mut ws = Vec::new();
     for (i, n) in names.iter().enumerate() {
         let l = i / 2;
-        let dims = if i % 2 == 0 { vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])] } else { vec![Dim::Fixed(widths[l + 1])] };
+        let dims = if i % 2 == 0 {
+            vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])]
+        } else {
+            vec![Dim::Fixed(widths[l + 1])]
+        };
         ws.push(x.g.input(&format!("params.{n}"), F, &dims));
     }
 
@@ -54,7 +60,11 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         let p = x.p(n)?;
         let id = x.g.op("Identity", &[&p], vec![]);
         let l = i / 2;
-        let dims = if i % 2 == 0 { vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])] } else { vec![Dim::Fixed(widths[l + 1])] };
+        let dims = if i % 2 == 0 {
+            vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])]
+        } else {
+            vec![Dim::Fixed(widths[l + 1])]
+        };
         x.g.output(&id, &format!("meta.{n}"), F, &dims);
     }
     let log_lr = x.p("maml.log_inner_lr")?;
@@ -107,12 +117,20 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     }
     for (i, n) in names.iter().enumerate() {
         let l = i / 2;
-        let dims = if i % 2 == 0 { vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])] } else { vec![Dim::Fixed(widths[l + 1])] };
+        let dims = if i % 2 == 0 {
+            vec![Dim::Fixed(widths[l]), Dim::Fixed(widths[l + 1])]
+        } else {
+            vec![Dim::Fixed(widths[l + 1])]
+        };
         x.g.output(&adapted[i], &format!("adapted.{n}"), F, &dims);
     }
 
     let graph = x.g.finish("maml_policy")?;
-    let lr0 = weights.get("maml.log_inner_lr").map(|t| t.flatten_all().and_then(|t| t.to_vec1::<f32>())).transpose()?.map_or(q.inner_lr, |v| (v[0] as f64).exp());
+    let lr0 = weights
+        .get("maml.log_inner_lr")
+        .map(|t| t.flatten_all().and_then(|t| t.to_vec1::<f32>()))
+        .transpose()?
+        .map_or(q.inner_lr, |v| (v[0] as f64).exp());
     let own = vec![
         meta("history_layout", to_json(&icrl_env::history::history_layout())?),
         meta("embed_dim", e),
@@ -135,7 +153,10 @@ pub fn export_onnx(params: &Params, cfg: &TrainConfig, step: usize, path: &Path)
 /// and the expected outputs, in the graph's input / output order. The adapted
 /// weights come from candle's autograd (`backward` of the MSE), not from the
 /// hand-written gradient, so the check covers the exported gradient graph.
-pub fn reference_io(model: &super::MamlModel, cfg: &TrainConfig) -> Result<(crate::export::verify::Named, crate::export::verify::Named)> {
+pub fn reference_io(
+    model: &super::MamlModel,
+    cfg: &TrainConfig,
+) -> Result<(crate::export::verify::Named, crate::export::verify::Named)> {
     use candle_core::{Device, Tensor, Var};
     let dev = Device::Cpu;
     let b = crate::export::verify::reference_episode(cfg)?;
@@ -147,8 +168,15 @@ pub fn reference_io(model: &super::MamlModel, cfg: &TrainConfig) -> Result<(crat
     let hist = mb.history.reshape((h, icrl_env::HISTORY_DIM))?;
     let y = mb.executed.reshape((h, icrl_env::ACTION_DIM))?;
     let lr = model.inner_lr()?.detach();
-    let vars: Vec<Var> = model.weights.iter().map(|w| Var::from_tensor(&w.detach())).collect::<candle_core::Result<_>>()?;
-    let ws: Vec<Tensor> = vars.iter().map(|v| if v.rank() == 1 { v.unsqueeze(0) } else { Ok(v.as_tensor().clone()) }).collect::<candle_core::Result<_>>()?;
+    let vars: Vec<Var> = model
+        .weights
+        .iter()
+        .map(|w| Var::from_tensor(&w.detach()))
+        .collect::<candle_core::Result<_>>()?;
+    let ws: Vec<Tensor> = vars
+        .iter()
+        .map(|v| if v.rank() == 1 { v.unsqueeze(0) } else { Ok(v.as_tensor().clone()) })
+        .collect::<candle_core::Result<_>>()?;
     let ws: Vec<Tensor> = ws.iter().map(|w| w.unsqueeze(0)).collect::<candle_core::Result<_>>()?;
     let x = Tensor::cat(&[&emb_rows, &hist], 1)?.unsqueeze(0)?; // (1, H, E + 16)
     let out = super::mlp::forward(&ws, &x)?.out;
@@ -164,7 +192,8 @@ pub fn reference_io(model: &super::MamlModel, cfg: &TrainConfig) -> Result<(crat
         ("targets".into(), vec![h, icrl_env::ACTION_DIM], flat(&y)?),
         ("inner_lr".into(), vec![1], vec![lr_v]),
     ];
-    let mut outputs: crate::export::verify::Named = vec![("image_embedding".into(), vec![1, q.embed_dim], flat(&emb)?)];
+    let mut outputs: crate::export::verify::Named =
+        vec![("image_embedding".into(), vec![1, q.embed_dim], flat(&emb)?)];
     for (n, v) in names.iter().zip(&vars) {
         inputs.push((format!("params.{n}"), v.dims().to_vec(), flat(v.as_tensor())?));
         outputs.push((format!("meta.{n}"), v.dims().to_vec(), flat(v.as_tensor())?));
@@ -173,7 +202,9 @@ pub fn reference_io(model: &super::MamlModel, cfg: &TrainConfig) -> Result<(crat
     outputs.push(("actions".into(), vec![h, icrl_env::ACTION_DIM], flat(&out)?));
     outputs.push(("loss".into(), vec![], vec![loss.to_scalar::<f32>()?]));
     for (n, v) in names.iter().zip(&vars) {
-        let g = grads.get(v.as_tensor()).ok_or_else(|| crate::Error::Export(format!("no gradient for {n}")))?;
+        let g = grads
+            .get(v.as_tensor())
+            .ok_or_else(|| crate::Error::Export(format!("no gradient for {n}")))?;
         let updated = (v.as_tensor() - (g * lr_v as f64)?)?;
         outputs.push((format!("adapted.{n}"), v.dims().to_vec(), flat(&updated)?));
     }

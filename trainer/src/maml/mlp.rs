@@ -79,7 +79,13 @@ pub fn loss_and_grad(weights: &[Tensor], x: &Tensor, y: &Tensor) -> Result<(Tens
 /// One inner step `w - lr * grad` per weight; `lr` is a scalar tensor (rank 0)
 /// so that a learned step size receives its gradient. With `first_order`, the
 /// gradient is a constant for the outer loop (FOMAML).
-pub fn inner_step(weights: &[Tensor], x: &Tensor, y: &Tensor, lr: &Tensor, first_order: bool) -> Result<(Tensor, Vec<Tensor>)> {
+pub fn inner_step(
+    weights: &[Tensor],
+    x: &Tensor,
+    y: &Tensor,
+    lr: &Tensor,
+    first_order: bool,
+) -> Result<(Tensor, Vec<Tensor>)> {
     let (loss, grads) = loss_and_grad(weights, x, y)?;
     let next = weights
         .iter()
@@ -94,7 +100,14 @@ pub fn inner_step(weights: &[Tensor], x: &Tensor, y: &Tensor, lr: &Tensor, first
 
 /// `steps` inner steps; returns the adapted weights and the support loss
 /// before each step.
-pub fn adapt(weights: &[Tensor], x: &Tensor, y: &Tensor, lr: &Tensor, steps: usize, first_order: bool) -> Result<(Vec<Tensor>, Vec<Tensor>)> {
+pub fn adapt(
+    weights: &[Tensor],
+    x: &Tensor,
+    y: &Tensor,
+    lr: &Tensor,
+    steps: usize,
+    first_order: bool,
+) -> Result<(Vec<Tensor>, Vec<Tensor>)> {
     let mut w = weights.to_vec();
     let mut losses = Vec::with_capacity(steps);
     for _ in 0..steps {
@@ -113,16 +126,46 @@ mod tests {
     fn weights(dims: &[usize], t: usize, dtype: DType) -> Vec<Var> {
         dims.windows(2)
             .flat_map(|p| {
-                let w = Var::from_tensor(&(crate::kernels::testing::randn(0.0, 1.0, (t, p[0], p[1])) / (p[0] as f64).sqrt()).unwrap().to_dtype(dtype).unwrap()).unwrap();
-                let b = Var::from_tensor(&(crate::kernels::testing::randn(0.0, 0.1, (t, 1, p[1]))).to_dtype(dtype).unwrap()).unwrap();
+                let w = Var::from_tensor(
+                    &(crate::kernels::testing::randn(0.0, 1.0, (t, p[0], p[1]))
+                        / (p[0] as f64).sqrt())
+                    .unwrap()
+                    .to_dtype(dtype)
+                    .unwrap(),
+                )
+                .unwrap();
+                let b = Var::from_tensor(
+                    &(crate::kernels::testing::randn(0.0, 0.1, (t, 1, p[1])))
+                        .to_dtype(dtype)
+                        .unwrap(),
+                )
+                .unwrap();
                 [w, b]
             })
             .collect()
     }
 
     fn max_rel(a: &Tensor, b: &Tensor) -> f64 {
-        let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap();
-        let s = b.abs().unwrap().max_all().unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap().max(1e-6);
+        let d = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap();
+        let s = b
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap()
+            .max(1e-6);
         d / s
     }
 
@@ -137,11 +180,15 @@ mod tests {
         let g = x.as_tensor().sqr().unwrap().sqr().unwrap().sum_all().unwrap().backward().unwrap();
         let gx = g.get(x.as_tensor()).unwrap().clone();
         let second = gx.sum_all().unwrap().backward().unwrap();
-        let got: Vec<f32> = second.get(x.as_tensor()).map(|t| t.to_vec1().unwrap()).unwrap_or_default();
+        let got: Vec<f32> =
+            second.get(x.as_tensor()).map(|t| t.to_vec1().unwrap()).unwrap_or_default();
         let truth = [12.0 * 1.5f32 * 1.5, 12.0 * 0.25];
         let right = got.len() == 2 && got.iter().zip(truth).all(|(a, b)| (a - b).abs() < 1e-3 * b);
         let cut = [4.0 * 1.5f32 * 1.5, 4.0 * 0.25];
-        assert!(got.len() == 2 && got.iter().zip(cut).all(|(a, b)| (a - b).abs() < 1e-3 * b), "second derivative {got:?}");
+        assert!(
+            got.len() == 2 && got.iter().zip(cut).all(|(a, b)| (a - b).abs() < 1e-3 * b),
+            "second derivative {got:?}"
+        );
         assert!(!right, "candle now differentiates its gradients exactly ({got:?}): second-order MAML could use autograd directly");
     }
 
@@ -165,7 +212,11 @@ mod tests {
 
     #[test]
     fn hand_written_gradient_matches_autograd() {
-        for (dims, t, r) in [(vec![7usize, 16, 12, 3], 2usize, 9usize), (vec![5, 3], 1, 4), (vec![20, 32, 32, 32, 3], 3, 50)] {
+        for (dims, t, r) in [
+            (vec![7usize, 16, 12, 3], 2usize, 9usize),
+            (vec![5, 3], 1, 4),
+            (vec![20, 32, 32, 32, 3], 3, 50),
+        ] {
             gradient_matches_autograd(&dims, t, r);
         }
     }
@@ -208,8 +259,10 @@ mod tests {
         let mut worst_first_order = 0f64;
         for (i, v) in w.iter().enumerate() {
             let base: Vec<f64> = v.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-            let analytic: Vec<f64> = g2.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-            let fo: Vec<f64> = g1.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            let analytic: Vec<f64> =
+                g2.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            let fo: Vec<f64> =
+                g1.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
             for j in (0..base.len()).step_by(3) {
                 let at = |delta: f64| -> f64 {
                     let mut p = base.clone();
@@ -219,10 +272,17 @@ mod tests {
                     outer(&moved, false).to_scalar::<f64>().unwrap()
                 };
                 let numeric = (at(eps) - at(-eps)) / (2.0 * eps);
-                assert!((numeric - analytic[j]).abs() < 1e-6 + 1e-4 * numeric.abs(), "weight {i}[{j}]: numeric {numeric}, autograd {}", analytic[j]);
+                assert!(
+                    (numeric - analytic[j]).abs() < 1e-6 + 1e-4 * numeric.abs(),
+                    "weight {i}[{j}]: numeric {numeric}, autograd {}",
+                    analytic[j]
+                );
                 worst_first_order = worst_first_order.max((numeric - fo[j]).abs());
             }
         }
-        assert!(worst_first_order > 1e-4, "first-order MAML should differ from the exact meta-gradient");
+        assert!(
+            worst_first_order > 1e-4,
+            "first-order MAML should differ from the exact meta-gradient"
+        );
     }
 }

@@ -33,7 +33,9 @@ pub fn layer_widths(cfg: &MamlConfig) -> Vec<usize> {
 
 /// The names of the MLP's weights, in [`MamlModel::weights`] order.
 pub fn weight_names(cfg: &MamlConfig) -> Vec<String> {
-    (0..layer_widths(cfg).len() - 1).flat_map(|l| [format!("mlp.{l}.weight"), format!("mlp.{l}.bias")]).collect()
+    (0..layer_widths(cfg).len() - 1)
+        .flat_map(|l| [format!("mlp.{l}.weight"), format!("mlp.{l}.bias")])
+        .collect()
 }
 
 /// A meta-training batch as tensors: per task, its support episodes' inputs and
@@ -53,7 +55,10 @@ impl MetaBatch {
     /// Rearranges a sequence batch (`K` episodes per task) into MAML's rows.
     pub fn new(b: &Batch, dev: &Device) -> Result<MetaBatch> {
         let (n, k, h, s) = (b.batch, b.episodes, b.horizon, b.image_size);
-        let (mut history, mut executed) = (Vec::with_capacity(n * k * h * HISTORY_DIM), Vec::with_capacity(n * k * h * ACTION_DIM));
+        let (mut history, mut executed) = (
+            Vec::with_capacity(n * k * h * HISTORY_DIM),
+            Vec::with_capacity(n * k * h * ACTION_DIM),
+        );
         for tokens in b.steps.chunks_exact((h + 1) * OBS_DIM) {
             episode_history(tokens, h, &mut history);
             executed_actions(tokens, h, &mut executed);
@@ -69,7 +74,12 @@ impl MetaBatch {
 
 impl MamlModel {
     /// Builds (or binds) the parameters under `vb`.
-    pub fn new(cfg: &MamlConfig, encoder: &EncoderConfig, image_size: usize, vb: VarBuilder) -> Result<MamlModel> {
+    pub fn new(
+        cfg: &MamlConfig,
+        encoder: &EncoderConfig,
+        image_size: usize,
+        vb: VarBuilder,
+    ) -> Result<MamlModel> {
         let enc = ImageEncoder::new(encoder, image_size, cfg.embed_dim, vb.pp("enc"))?;
         let widths = layer_widths(cfg);
         let mut weights = Vec::new();
@@ -78,10 +88,15 @@ impl MamlModel {
             // He initialisation for ReLU layers, a small head.
             let stdev = if last { 0.1 / (p[0] as f64).sqrt() } else { (2.0 / p[0] as f64).sqrt() };
             let v = vb.pp(format!("mlp.{l}"));
-            weights.push(v.get_with_hints((p[0], p[1]), "weight", Init::Randn { mean: 0.0, stdev })?);
+            weights.push(v.get_with_hints(
+                (p[0], p[1]),
+                "weight",
+                Init::Randn { mean: 0.0, stdev },
+            )?);
             weights.push(v.get_with_hints(p[1], "bias", Init::Const(0.0))?);
         }
-        let log_inner_lr = vb.pp("maml").get_with_hints(1, "log_inner_lr", Init::Const(cfg.inner_lr.ln()))?;
+        let log_inner_lr =
+            vb.pp("maml").get_with_hints(1, "log_inner_lr", Init::Const(cfg.inner_lr.ln()))?;
         Ok(MamlModel { encoder: enc, weights, log_inner_lr, cfg: cfg.clone() })
     }
 
@@ -132,7 +147,14 @@ impl MamlModel {
         let ys = b.executed.narrow(1, 0, k - 1)?.reshape((n, (k - 1) * h, ACTION_DIM))?;
         let xq = x.narrow(1, k - 1, 1)?.reshape((n, h, d))?;
         let yq = b.targets.narrow(1, k - 1, 1)?.reshape((n, h, ACTION_DIM))?;
-        let (adapted, _) = mlp::adapt(&self.task_weights(n)?, &xs, &ys, &self.inner_lr()?, self.cfg.inner_steps, self.cfg.first_order)?;
+        let (adapted, _) = mlp::adapt(
+            &self.task_weights(n)?,
+            &xs,
+            &ys,
+            &self.inner_lr()?,
+            self.cfg.inner_steps,
+            self.cfg.first_order,
+        )?;
         mlp::mse(&mlp::forward(&adapted, &xq)?.out, &yq)?.mean(0)
     }
 }

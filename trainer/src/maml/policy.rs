@@ -22,8 +22,17 @@ pub struct CandleMaml<'a> {
 
 impl<'a> CandleMaml<'a> {
     /// An agent that adapts for `steps` gradient steps on its demonstrations.
-    pub fn agent(model: &'a MamlModel, steps: usize, name: impl Into<String>) -> candle_core::Result<MamlAgent<CandleMaml<'a>>> {
-        Ok(MamlAgent::new(CandleMaml { model, weights: model.task_weights(1)?, steps, name: name.into() }))
+    pub fn agent(
+        model: &'a MamlModel,
+        steps: usize,
+        name: impl Into<String>,
+    ) -> candle_core::Result<MamlAgent<CandleMaml<'a>>> {
+        Ok(MamlAgent::new(CandleMaml {
+            model,
+            weights: model.task_weights(1)?,
+            steps,
+            name: name.into(),
+        }))
     }
 }
 
