@@ -64,6 +64,7 @@ macro_rules! say {
 }
 
 pub mod adaptive;
+pub mod attempts;
 pub mod caption;
 pub mod contract;
 pub mod corpus;
@@ -85,6 +86,7 @@ pub mod policy;
 pub mod pool;
 pub mod pretext;
 pub mod render;
+pub mod reward_oracles;
 pub mod rollout;
 pub mod seed;
 pub mod sequence;
@@ -97,6 +99,7 @@ pub mod task_env;
 pub mod user_drawing;
 
 pub use adaptive::{DemoEpisode, MamlAgent, MamlBackend};
+pub use attempts::{attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Context};
 pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
@@ -116,8 +119,9 @@ pub use policy::{
 pub use pool::{Pairing, PoolSize, TaskSampler};
 pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use render::GoalImage;
+pub use reward_oracles::{InkPosterior, Trilateration};
 pub use rollout::{rollout, Actor, EpisodeRecord};
-pub use sequence::{Batch, SequenceBuilder, SequenceConfig, TrialPolicy, TrialSetup};
+pub use sequence::{Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy};
 pub use shadow::Shadowed;
 pub use stroke_env::{
     EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT,

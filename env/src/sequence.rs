@@ -19,6 +19,7 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::attempts::Context;
 use crate::error::{Error, Result};
 use crate::geometry::DYNAMICS_DIM;
 use crate::order_oracle::OrderOracle;
@@ -64,6 +65,18 @@ pub struct SequenceConfig {
     /// (the first `round(share B)`) whose trial the model plays; the others
     /// keep the expert's. In `[0, 1]`, default 1.
     pub model_trial_share: f32,
+    /// Where a sequence's earlier episodes come from: expert demonstrations
+    /// (default), or the model's own attempts at the same task
+    /// ([`Context::Attempts`], learning from rewards: every episode is played
+    /// by the model being trained, [`SequenceBuilder::replay_episode`]). The
+    /// attempts context needs `pairing = "same"` and the expert trial policy
+    /// (the trainer plays every episode itself).
+    pub context: Context,
+    /// Exploration in the attempts context: each played episode draws a
+    /// deviation uniformly from `[0, attempt_noise]` and adds Gaussian noise
+    /// of that deviation to every action it executes (the step tokens hold
+    /// the executed actions and their rewards). Default 0 (off).
+    pub attempt_noise: f32,
 }
 
 /// Who acts in a training sequence's last episode.
@@ -88,14 +101,19 @@ pub enum TrialPolicy {
     Model,
 }
 
-/// What a sequence's trial episode was built from, so that another actor can
-/// play it again ([`SequenceBuilder::replay_trials`]).
+/// What one episode of a sequence was built from, so that another actor can
+/// play it again ([`SequenceBuilder::replay_episode`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct TrialSetup {
-    /// The trial's task.
+pub struct EpisodeSetup {
+    /// The episode's task.
     pub task: Task,
     /// The seed its episode was reset with (the goal image's noise).
     pub reset_seed: u64,
+    /// The deviation of the noise added to a replay's executed actions
+    /// ([`SequenceConfig::attempt_noise`]; 0 outside the attempts context).
+    pub noise_sd: f32,
+    /// The seed of that noise.
+    pub noise_seed: u64,
 }
 
 impl Default for SequenceConfig {
@@ -107,6 +125,8 @@ impl Default for SequenceConfig {
             blank_goal: None,
             trial_policy: TrialPolicy::Expert,
             model_trial_share: 1.0,
+            context: Context::Demonstrations,
+            attempt_noise: 0.0,
         }
     }
 }
@@ -125,6 +145,29 @@ impl SequenceConfig {
                 "input_noise_max must be in [0, 1], got {}",
                 self.input_noise_max
             )));
+        }
+        if !(self.attempt_noise.is_finite() && (0.0..=1.0).contains(&self.attempt_noise)) {
+            return Err(Error::Config(format!(
+                "attempt_noise must be in [0, 1], got {}",
+                self.attempt_noise
+            )));
+        }
+        if self.context == Context::Attempts {
+            if self.pairing != Pairing::Same {
+                return Err(Error::Config(format!(
+                    "context = \"attempts\" repeats one task in every episode: it needs pairing = \"same\", got {:?}",
+                    self.pairing.to_string()
+                )));
+            }
+            if self.trial_policy != TrialPolicy::Expert {
+                return Err(Error::Config(
+                    "context = \"attempts\" plays every episode with the model: trial_policy must stay \"expert\"".into(),
+                ));
+            }
+        } else if self.attempt_noise > 0.0 {
+            return Err(Error::Config(
+                "attempt_noise is the exploration of context = \"attempts\"; it has no effect on demonstrations".into(),
+            ));
         }
         if !(self.model_trial_share.is_finite() && (0.0..=1.0).contains(&self.model_trial_share)) {
             return Err(Error::Config(format!(
@@ -157,8 +200,18 @@ pub struct Batch {
     pub mask: Vec<f32>,
     /// `(B, K, DYNAMICS_DIM)`.
     pub dynamics: Vec<f32>,
-    /// Each sequence's trial (its last episode), `B` of them.
-    pub trials: Vec<TrialSetup>,
+    /// What each episode was built from, `(B, K)` of them.
+    pub setups: Vec<EpisodeSetup>,
+}
+
+impl Batch {
+    /// What sequence `b`'s trial (its last episode) was built from.
+    ///
+    /// # Panics
+    /// When `b` is not in the batch.
+    pub fn trial(&self, b: usize) -> &EpisodeSetup {
+        &self.setups[b * self.episodes + self.episodes - 1]
+    }
 }
 
 /// Builds batches of expert sequences from a task sampler.
@@ -228,7 +281,7 @@ impl SequenceBuilder {
         out.mask.clear();
         out.mask.resize(batch * k * h, 1.0);
         out.dynamics.resize(batch * k * DYNAMICS_DIM, 0.0);
-        out.trials.clear();
+        out.setups.clear();
         let sigma = self.env.augment.stroke_noise;
         for b in 0..batch {
             let task = self.sampler.sample(rng)?;
@@ -244,9 +297,19 @@ impl SequenceBuilder {
                 out.dynamics[seq_ep * DYNAMICS_DIM..(seq_ep + 1) * DYNAMICS_DIM]
                     .copy_from_slice(&env.task().dynamics.features());
                 let reset_seed = rng.gen();
-                if e + 1 == k {
-                    out.trials.push(TrialSetup { task: env.task().clone(), reset_seed });
-                }
+                // Drawn only in the attempts context: other batches keep their random stream.
+                let (noise_sd, noise_seed) = match self.seq.context {
+                    Context::Attempts if self.seq.attempt_noise > 0.0 => {
+                        (rng.gen_range(0.0..=self.seq.attempt_noise), rng.gen())
+                    }
+                    _ => (0.0, 0),
+                };
+                out.setups.push(EpisodeSetup {
+                    task: env.task().clone(),
+                    reset_seed,
+                    noise_sd,
+                    noise_seed,
+                });
                 let (start, _) = env.reset(reset_seed);
                 let image = &mut out.images[seq_ep * s * s..(seq_ep + 1) * s * s];
                 match self.seq.blank_goal {
@@ -302,27 +365,59 @@ impl SequenceBuilder {
     }
 
     /// Plays the trials of the sequences `seqs` of `batch` again with `act`
-    /// choosing the executed actions, all of them a step at a time
-    /// ([`TrialPolicy::Model`]): `act(t, obs)` gets the observation of step
-    /// `t` of each listed sequence, in order, and returns their actions,
-    /// executed as they are (no noise added: the closed loop of an
-    /// evaluation). The trial's step tokens then hold those actions, their
-    /// pen positions and rewards, and its targets are the expert's actions
-    /// (the points the rewards measure); images, mask and the earlier
-    /// episodes are unchanged.
+    /// choosing the executed actions ([`TrialPolicy::Model`]): as
+    /// [`Self::replay_episode`] on the last episode, the actions executed as
+    /// they are (no noise: the closed loop of an evaluation).
     pub fn replay_trials(
         &self,
         batch: &mut Batch,
         seqs: &[usize],
         act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>,
     ) -> Result<()> {
+        let last = batch.episodes.checked_sub(1).ok_or_else(|| {
+            Error::Config("a batch without episodes has no trial to replay".into())
+        })?;
+        self.replay(batch, seqs, last, false, act)
+    }
+
+    /// Plays episode `e` of the sequences `seqs` of `batch` again with `act`
+    /// choosing the actions, all of them a step at a time: `act(t, obs)` gets
+    /// the observation of step `t` of each listed sequence, in order, and
+    /// returns their actions. Each is executed with the episode's replay noise
+    /// ([`EpisodeSetup::noise_sd`], 0 outside the attempts context). The
+    /// episode's step tokens (its END token included) then hold the executed
+    /// actions, their pen positions and rewards, and its targets are the
+    /// expert's actions (the points the rewards measure); images, mask and
+    /// the other episodes are unchanged. Replaying episodes in order, each
+    /// after the model has read the ones before, is the attempts context.
+    pub fn replay_episode(
+        &self,
+        batch: &mut Batch,
+        seqs: &[usize],
+        e: usize,
+        act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>,
+    ) -> Result<()> {
+        self.replay(batch, seqs, e, true, act)
+    }
+
+    fn replay(
+        &self,
+        batch: &mut Batch,
+        seqs: &[usize],
+        e: usize,
+        noisy: bool,
+        act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>,
+    ) -> Result<()> {
         let (k, h) = (batch.episodes, batch.horizon);
-        if batch.trials.len() != batch.batch {
+        if batch.setups.len() != batch.batch * k {
             return Err(Error::ShapeMismatch {
-                what: "trial setups in the batch".into(),
-                expected: batch.batch,
-                got: batch.trials.len(),
+                what: "episode setups in the batch".into(),
+                expected: batch.batch * k,
+                got: batch.setups.len(),
             });
+        }
+        if e >= k {
+            return Err(Error::Config(format!("episode {e} is not in a sequence of {k}")));
         }
         if let Some(&bad) = seqs.iter().find(|&&b| b >= batch.batch) {
             return Err(Error::Config(format!(
@@ -330,15 +425,21 @@ impl SequenceBuilder {
                 batch.batch
             )));
         }
+        let episode = |b: usize| b * k + e;
         let mut envs = Vec::with_capacity(seqs.len());
         let mut obs = Vec::with_capacity(seqs.len());
+        let mut noise = Vec::with_capacity(seqs.len());
         for &b in seqs {
-            let setup = &batch.trials[b];
+            let setup = &batch.setups[episode(b)];
             let mut env = StrokeEnv::new(setup.task.clone(), self.env.clone())?;
             obs.push(env.reset(setup.reset_seed).0.obs);
             envs.push(env);
+            let sd = if noisy { setup.noise_sd } else { 0.0 };
+            noise.push((
+                sd,
+                <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(setup.noise_seed),
+            ));
         }
-        let episode = |b: usize| b * k + k - 1;
         for t in 0..h {
             for (&b, o) in seqs.iter().zip(&obs) {
                 let at = (episode(b) * (h + 1) + t) * OBS_DIM;
@@ -347,7 +448,7 @@ impl SequenceBuilder {
             let actions = act(t, &obs)?;
             if actions.len() != seqs.len() {
                 return Err(Error::ShapeMismatch {
-                    what: "actions for the replayed trials".into(),
+                    what: "actions for the replayed episodes".into(),
                     expected: seqs.len(),
                     got: actions.len(),
                 });
@@ -356,7 +457,15 @@ impl SequenceBuilder {
                 let at = (episode(b) * h + t) * ACTION_DIM;
                 batch.targets[at..at + ACTION_DIM]
                     .copy_from_slice(&envs[i].expert_actions()[t].to_array());
-                obs[i] = envs[i].step(action)?.obs;
+                let (sd, rng) = &mut noise[i];
+                let mut executed = *action;
+                if *sd > 0.0 {
+                    let nx: f32 = StandardNormal.sample(rng);
+                    let ny: f32 = StandardNormal.sample(rng);
+                    executed.x += *sd * nx;
+                    executed.y += *sd * ny;
+                }
+                obs[i] = envs[i].step(&executed)?.obs;
             }
         }
         for (&b, o) in seqs.iter().zip(&obs) {
@@ -444,7 +553,7 @@ mod tests {
             ..Default::default()
         });
         let original = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(9)).unwrap();
-        assert_eq!(original.trials.len(), 3);
+        assert_eq!(original.setups.len(), 6);
         let (h, hs, ha) =
             (original.horizon, (original.horizon + 1) * OBS_DIM, original.horizon * ACTION_DIM);
         let mut replayed = original.clone();
@@ -459,7 +568,7 @@ mod tests {
         assert_eq!(calls, h);
         for seq in [0, 2] {
             let ep = seq * 2 + 1;
-            let expert = StrokeEnv::new(original.trials[seq].task.clone(), b.env_config().clone())
+            let expert = StrokeEnv::new(original.trial(seq).task.clone(), b.env_config().clone())
                 .unwrap()
                 .expert_actions()
                 .to_vec();
@@ -488,9 +597,8 @@ mod tests {
         assert_eq!((&replayed.images, &replayed.mask), (&original.images, &original.mask));
         // The expert's own clean actions score 0 and are their own targets.
         let mut by_expert = original.clone();
-        let experts: Vec<Vec<Action>> = by_expert
-            .trials
-            .iter()
+        let experts: Vec<Vec<Action>> = (0..3)
+            .map(|seq| by_expert.trial(seq))
             .map(|s| {
                 StrokeEnv::new(s.task.clone(), b.env_config().clone())
                     .unwrap()
@@ -520,6 +628,83 @@ mod tests {
         assert!(SequenceConfig { model_trial_share: 1.5, ..Default::default() }
             .validate()
             .is_err());
+    }
+
+    #[test]
+    fn attempts_replay_every_episode_of_one_task_with_their_noise() {
+        let seq = SequenceConfig {
+            episodes: 3,
+            context: Context::Attempts,
+            attempt_noise: 0.2,
+            ..Default::default()
+        };
+        let b = builder_with(seq.clone());
+        let original = b.build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)).unwrap();
+        assert_eq!(original.setups.len(), 12);
+        for s in 0..4 {
+            let setups = &original.setups[s * 3..s * 3 + 3];
+            assert!(setups.iter().all(|u| u.task == setups[0].task), "one task per sequence");
+            assert!(setups.iter().all(|u| (0.0..=0.2).contains(&u.noise_sd)));
+        }
+        let (h, hs) = (original.horizon, (original.horizon + 1) * OBS_DIM);
+        let mut played = original.clone();
+        let constant = Action { x: 0.5, y: 0.4, lift: 0.0 };
+        for e in 0..3 {
+            b.replay_episode(&mut played, &[0, 1, 2, 3], e, &mut |_, o| {
+                Ok(vec![constant; o.len()])
+            })
+            .unwrap();
+        }
+        let mut spread = 0.0f64;
+        for ep in 0..12 {
+            let setup = &played.setups[ep];
+            let expert = StrokeEnv::new(setup.task.clone(), b.env_config().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
+            for t in 0..h {
+                let o = &played.steps[ep * hs + (t + 1) * OBS_DIM..][..OBS_DIM];
+                let executed = Action { x: o[0], y: o[1], lift: o[2] };
+                // The executed action carries the episode's noise; its reward measures it.
+                assert!((o[5] + executed.xy_distance(&expert[t])).abs() < 1e-6);
+                spread += executed.xy_distance(&constant) as f64;
+                assert_eq!(
+                    played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM],
+                    expert[t].to_array()
+                );
+            }
+            if setup.noise_sd == 0.0 {
+                assert_eq!(played.steps[ep * hs + OBS_DIM..][..2], [0.5, 0.4]);
+            }
+        }
+        let mean_sd: f64 = played.setups.iter().map(|u| u.noise_sd as f64).sum::<f64>() / 12.0;
+        // E|N(0, sd^2 I_2)| = sd sqrt(pi / 2).
+        let expected = mean_sd * (std::f64::consts::PI / 2.0).sqrt();
+        let got = spread / (12 * h) as f64;
+        assert!((got - expected).abs() < 0.25 * expected, "noise {got} against {expected}");
+        // The same replay twice is the same batch (the noise has its own seed).
+        let mut again = original.clone();
+        for e in 0..3 {
+            b.replay_episode(&mut again, &[0, 1, 2, 3], e, &mut |_, o| Ok(vec![constant; o.len()]))
+                .unwrap();
+        }
+        assert_eq!(again, played);
+        assert!(b
+            .replay_episode(&mut again, &[0], 3, &mut |_, o| Ok(vec![constant; o.len()]))
+            .is_err());
+        // The attempts context's settings are checked.
+        let bad = |s: SequenceConfig| s.validate().is_err();
+        assert!(bad(SequenceConfig { pairing: Pairing::Transfer, ..seq.clone() }));
+        assert!(bad(SequenceConfig { trial_policy: TrialPolicy::Model, ..seq.clone() }));
+        assert!(bad(SequenceConfig { attempt_noise: f32::NAN, ..seq.clone() }));
+        assert!(bad(SequenceConfig { context: Context::Demonstrations, ..seq.clone() }));
+        // Without noise the random stream is that of the demonstrations context.
+        let quiet = SequenceConfig { attempt_noise: 0.0, ..seq };
+        let demos = SequenceConfig { context: Context::Demonstrations, ..quiet.clone() };
+        let build = |s: SequenceConfig| {
+            builder_with(s).build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)).unwrap()
+        };
+        assert_eq!(build(quiet), build(demos));
     }
 
     #[test]

@@ -151,7 +151,7 @@ impl PolicyCore {
     }
 
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false))]
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0))]
     #[allow(clippy::too_many_arguments)]
     fn evaluate_json(
         &self,
@@ -165,6 +165,7 @@ impl PolicyCore {
         blank_goal: Option<&str>,
         standard_augment: bool,
         oracles: bool,
+        attempts: usize,
     ) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
@@ -181,6 +182,7 @@ impl PolicyCore {
                 blank_goal: blank_goal.map(str::parse).transpose().map_err(env_error)?,
                 augment: standard_augment.then(icrl_env::AugmentConfig::default),
                 oracles,
+                attempts,
             };
             let report =
                 icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;

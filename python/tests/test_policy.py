@@ -102,6 +102,21 @@ def test_evaluate_adds_the_drawing_order_oracles_as_the_cli_does():
     assert ours["rows"][-2]["one_shot"]["mean"] < ours["rows"][-5]["one_shot"]["mean"]
 
 
+def test_evaluate_plays_own_attempts_as_the_cli_does():
+    rust = cli_json("icrl-run", "eval", "--tasks", "3", "--seed", "2", "--attempts", "2", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=3, seed=2, attempts=2)
+    assert [c["policy"] for c in ours["attempts"]][1:] == ["reward-trilateration", "reward-ink", "mean"]
+    for a, b in zip(ours["attempts"], rust["attempts"]):
+        assert len(a["distance"]) == 2
+        for x, y in zip(a["distance"], b["distance"]):
+            assert abs(x["mean"] - y["mean"]) <= 1e-9
+    # Attempt 1 is the zero-shot episode of the same tasks.
+    assert abs(ours["attempts"][0]["distance"][0]["mean"] - ours["rows"][0]["zero_shot"]["mean"]) <= 1e-9
+    # The shipped model's block holds two episodes: three attempts are refused.
+    with pytest.raises(ValueError, match="block_size"):
+        icrl.evaluate(icrl.Policy(), tasks=2, attempts=3)
+
+
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.onnx"):
         icrl.Policy(tmp_path / "missing.onnx")

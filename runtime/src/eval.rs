@@ -5,8 +5,9 @@ use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
 use icrl_env::{
-    AugmentConfig, BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval,
-    OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler,
+    attempt_references, evaluate_attempts, AttemptCurve, AugmentConfig, BlankGoal, Corpus,
+    DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, OrderOracle, Pairing, PoolSize,
+    Shadowed, SourceKind, Split, Task, TaskSampler,
 };
 use serde::{Deserialize, Serialize};
 
@@ -49,6 +50,12 @@ pub struct EvalSpec {
     /// told the trial's dynamics and ink, not its order) on the same tasks.
     #[serde(default)]
     pub oracles: bool,
+    /// Also play this many attempts at each task with no demonstration, each
+    /// after the model's own earlier attempts and their rewards (the learning
+    /// curve from reward alone, [`icrl_env::evaluate_attempts`]), with the
+    /// reward-learning references on the same tasks. 0: not measured.
+    #[serde(default)]
+    pub attempts: usize,
 }
 
 impl EvalSpec {
@@ -66,6 +73,7 @@ impl EvalSpec {
             blank_goal: None,
             augment: None,
             oracles: false,
+            attempts: 0,
         }
     }
 }
@@ -93,6 +101,10 @@ pub struct EvalReport {
     /// one-shot actions and those of F-PS / copy reading the same tokens.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub closeness: Vec<(String, Interval)>,
+    /// With [`EvalSpec::attempts`]: the distance per attempt, the model's
+    /// curve first, then the references' ([`icrl_env::attempt_references`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub attempts: Vec<AttemptCurve>,
 }
 
 /// The data settings a model was trained with, from its metadata.
@@ -190,6 +202,11 @@ pub fn evaluate_policy(
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }
+    let attempts = if spec.attempts > 0 {
+        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references)?
+    } else {
+        Vec::new()
+    };
     Ok(EvalReport {
         split: spec.split,
         tasks: spec.tasks,
@@ -200,7 +217,41 @@ pub fn evaluate_policy(
         augment: env.augment,
         rows,
         closeness: Vec::new(),
+        attempts,
     })
+}
+
+/// The attempts curves of [`EvalSpec::attempts`]: each sequence's first task
+/// played `spec.attempts` times, the model's curve first.
+fn attempt_curves(
+    policy: &IcrlPolicy,
+    set: &[Vec<Task>],
+    env: &EnvConfig,
+    train: &TaskSampler,
+    pool_seed: u64,
+    spec: &EvalSpec,
+    references: bool,
+) -> Result<Vec<AttemptCurve>> {
+    let info = policy.info();
+    let per_episode = info.horizon + 1 + info.image_tokens;
+    let fits = info.block_size / per_episode.max(1);
+    if spec.attempts > fits {
+        return Err(crate::Error::BadInput(format!(
+            "{} attempts need {} tokens, but the model's block_size is {}: it holds {fits} episodes",
+            spec.attempts,
+            spec.attempts * per_episode,
+            info.block_size
+        )));
+    }
+    let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
+    let mut out =
+        vec![evaluate_attempts(&mut policy.session(), &tasks, spec.attempts, env, spec.seed)?];
+    if references {
+        for mut r in attempt_references(train, env, pool_seed)? {
+            out.push(evaluate_attempts(r.as_mut(), &tasks, spec.attempts, env, spec.seed)?);
+        }
+    }
+    Ok(out)
 }
 
 /// How close the model's one-shot actions are to those of F-PS (when the pool

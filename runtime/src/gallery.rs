@@ -107,6 +107,95 @@ pub fn gallery(
     Ok((Gallery { models: models.iter().map(|(l, _)| l.clone()).collect(), distances }, pic))
 }
 
+/// What the models wrote in their own attempts: `distances[task][model][k]`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AttemptGallery {
+    /// The models' labels, in column-group order.
+    pub models: Vec<String>,
+    /// The number of attempts per model and task.
+    pub attempts: usize,
+    /// Mean per-step distance of each model's attempt `k` on each task.
+    pub distances: Vec<Vec<Vec<f64>>>,
+}
+
+/// Learning from rewards as a picture: one row per task, its goal first, then
+/// for each model its attempts 1..`attempts` side by side (no demonstration;
+/// each attempt after the model's own earlier ones and their rewards), each
+/// cell the character written over the faded goal with its distance.
+pub fn attempt_gallery(
+    models: &[(String, IcrlPolicy)],
+    spec: &EvalSpec,
+    attempts: usize,
+    side: u32,
+) -> Result<(AttemptGallery, RgbImage)> {
+    let (_, first) = models
+        .first()
+        .ok_or_else(|| Error::BadInput("a gallery needs at least one model".into()))?;
+    if spec.tasks == 0 || side < 32 || attempts == 0 {
+        return Err(Error::BadInput(
+            "an attempts gallery needs a task, an attempt and cells of at least 32 pixels".into(),
+        ));
+    }
+    for (label, m) in models {
+        let i = m.info();
+        let fits = i.block_size / (i.horizon + 1 + i.image_tokens).max(1);
+        if attempts > fits || i.horizon != first.info().horizon {
+            return Err(Error::BadInput(format!(
+                "{label} holds {fits} episodes of {} steps; the gallery asks for {attempts} of {}",
+                i.horizon,
+                first.info().horizon
+            )));
+        }
+    }
+    let set = task_set(first.info(), spec)?;
+    let cols = (models.len() * attempts) as u32 + 1;
+    let (w, ht) = (cols * side, STRIP + spec.tasks as u32 * (side + STRIP));
+    let mut pic = RgbImage::from_pixel(w, ht, Rgb([255, 255, 255]));
+    let mut captions: Vec<(u32, u32, String)> = vec![(0, 0, "goal".into())];
+    for (j, (label, _)) in models.iter().enumerate() {
+        for k in 0..attempts {
+            let x = (1 + j * attempts + k) as u32 * side;
+            captions.push((x, 0, format!("{label}: attempt {}", k + 1)));
+        }
+    }
+    let mut distances = Vec::new();
+    for (i, tasks) in set.tasks.iter().enumerate() {
+        let seq = vec![tasks[0].clone(); attempts];
+        let y = STRIP + i as u32 * (side + STRIP);
+        let mut row = Vec::new();
+        for (j, (_, model)) in models.iter().enumerate() {
+            let actors = vec![icrl_env::Actor::Policy; attempts];
+            let recs = icrl_env::rollout(
+                &seq,
+                &actors,
+                &mut model.session(),
+                &set.env,
+                spec.seed.wrapping_add(i as u64),
+            )?;
+            if j == 0 {
+                image::imageops::replace(&mut pic, &panel(&recs[0].goal, side, None), 0, y as i64);
+            }
+            for (k, r) in recs.iter().enumerate() {
+                let lifts: Vec<bool> =
+                    r.actions.iter().enumerate().map(|(t, a)| t == 0 || a.is_lift()).collect();
+                let x = (1 + j * attempts + k) as u32 * side;
+                image::imageops::replace(
+                    &mut pic,
+                    &panel(&r.goal, side, Some((&r.pens, &lifts))),
+                    x as i64,
+                    y as i64,
+                );
+                captions.push((x, y + side, format!("d = {:.3}", r.distance())));
+            }
+            row.push(recs.iter().map(|r| r.distance()).collect());
+        }
+        distances.push(row);
+    }
+    write_captions(&mut pic, &captions)?;
+    let labels = models.iter().map(|(l, _)| l.clone()).collect();
+    Ok((AttemptGallery { models: labels, attempts, distances }, pic))
+}
+
 /// Draws each caption into the strip at `(x, y)`; nothing when no font is found.
 fn write_captions(pic: &mut RgbImage, captions: &[(u32, u32, String)]) -> Result<()> {
     if !icrl_env::plot::ensure_font() {

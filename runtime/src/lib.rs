@@ -26,6 +26,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod attempts_plot;
 pub mod check;
 pub mod compare;
 pub mod demo;

@@ -113,12 +113,58 @@ pub fn draw_all(
     let path = dir.join("curves.png");
     curves(plan, finished, &path)?;
     out.push(path);
+    if report.attempts.iter().any(|g| g.split == Split::Test) {
+        let path = dir.join("attempts.png");
+        attempts(plan, report, &path)?;
+        out.push(path);
+    }
     if finished.iter().any(|(_, s)| s.curve.iter().any(|r| !r.test_loss_by_episode.is_empty())) {
         let path = dir.join("losses.png");
         losses(plan, finished, &path)?;
         out.push(path);
     }
     Ok(out)
+}
+
+/// `attempts.png`: the held-out distance per attempt with no demonstration,
+/// one line per point (the mean across seeds with its 95% t interval; over
+/// tasks when a point has one seed, drawn without a bar), and the first
+/// point's references as thin muted lines.
+fn attempts(plan: &Plan, report: &Report, path: &Path) -> Result<()> {
+    use icrl_runtime::attempts_plot::{plot_attempt_curves, CurveLine};
+    let groups: Vec<&crate::report::AttemptGroup> =
+        report.attempts.iter().filter(|g| g.split == Split::Test).collect();
+    let mut lines: Vec<CurveLine> = groups
+        .iter()
+        .map(|g| CurveLine {
+            label: format!("{} ({} seeds)", label(&g.coords), g.points.len()),
+            points: g
+                .model
+                .iter()
+                .map(|s| icrl_env::Interval {
+                    mean: s.mean,
+                    half_width: s.half_width.unwrap_or(0.0),
+                    n: s.n,
+                })
+                .collect(),
+            reference: false,
+        })
+        .collect();
+    if let Some(first) = groups.first() {
+        for (name, means) in &first.references {
+            lines.push(CurveLine {
+                label: name.clone(),
+                points: means
+                    .iter()
+                    .map(|&m| icrl_env::Interval { mean: m, half_width: 0.0, n: 1 })
+                    .collect(),
+                reference: true,
+            });
+        }
+    }
+    let title =
+        format!("{}: held-out distance per own attempt (no demonstration)", plan.sweep.name);
+    plot_attempt_curves(&lines, &title, path).map_err(|e| Error::io(path, e.to_string()))
 }
 
 /// Colours of the per-point curves: by the point's value on the first

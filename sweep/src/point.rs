@@ -200,6 +200,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 blank_goal: e.blank_goal,
                 augment: e.augment.clone(),
                 oracles: e.oracles,
+                attempts: if pairing == e.pairings[0] { e.attempts } else { 0 },
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };
             let report = evaluate_policy(&policy, &spec, true)?;
@@ -236,6 +237,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 one_shot_return: model.one_shot_return,
                 blank_goal: e.blank_goal,
                 augment: if split == Split::Test { e.augment.clone() } else { None },
+                attempts: report.attempts.clone(),
             });
         }
     }

@@ -120,6 +120,92 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// Across seeds.
     pub groups: Vec<Group>,
+    /// With `eval.attempts`: the distance per attempt across seeds, per
+    /// point (seed left out) and split.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub attempts: Vec<AttemptGroup>,
+}
+
+/// The learning curve from reward alone of a point across its seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AttemptGroup {
+    /// The coordinates without the seed.
+    pub coords: Vec<(String, String)>,
+    /// The split.
+    pub split: Split,
+    /// The finished points in the group.
+    pub points: Vec<String>,
+    /// The model's distance at attempt 1, 2, ... across seeds (each seed's
+    /// mean over tasks).
+    pub model: Vec<SeedStat>,
+    /// The model's share of attempts under 0.05, across seeds.
+    pub model_success_05: Vec<SeedStat>,
+    /// Each reference policy's distance per attempt (the mean over the
+    /// group's points).
+    pub references: Vec<(String, Vec<f64>)>,
+}
+
+/// Groups the points' attempts curves by coordinates (seed left out) and split.
+fn attempt_groups(finished: &Finished) -> Vec<AttemptGroup> {
+    let mut keys: Vec<(Vec<(String, String)>, Split)> = Vec::new();
+    for (_, s) in finished {
+        for e in s.evals.iter().filter(|e| !e.attempts.is_empty()) {
+            let k = (without_seed(&s.coords), e.split);
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+    }
+    keys.into_iter()
+        .filter_map(|(coords, split)| {
+            let members: Vec<(&str, &Vec<icrl_env::AttemptCurve>)> = finished
+                .iter()
+                .filter(|(_, s)| without_seed(&s.coords) == coords)
+                .filter_map(|(_, s)| {
+                    let e = s.evals.iter().find(|e| e.split == split && !e.attempts.is_empty())?;
+                    Some((s.id.as_str(), &e.attempts))
+                })
+                .collect();
+            let k = members.iter().map(|(_, c)| c[0].distance.len()).min()?;
+            let per_attempt = |f: &dyn Fn(&icrl_env::AttemptCurve, usize) -> f64| {
+                (0..k)
+                    .map(|j| {
+                        let v: Vec<f64> = members.iter().map(|(_, c)| f(&c[0], j)).collect();
+                        SeedStat::of(&v)
+                    })
+                    .collect::<Option<Vec<SeedStat>>>()
+            };
+            let model = per_attempt(&|c, j| c.distance[j].mean)?;
+            let model_success_05 =
+                per_attempt(&|c, j| c.success[j].first().map_or(f64::NAN, |s| s.rate))?;
+            let names: Vec<String> =
+                members[0].1.iter().skip(1).map(|c| c.policy.clone()).collect();
+            let references = names
+                .into_iter()
+                .map(|name| {
+                    let curves: Vec<&icrl_env::AttemptCurve> = members
+                        .iter()
+                        .filter_map(|(_, cs)| cs.iter().skip(1).find(|c| c.policy == name))
+                        .collect();
+                    let mean = (0..k)
+                        .map(|j| {
+                            curves.iter().map(|c| c.distance[j].mean).sum::<f64>()
+                                / curves.len().max(1) as f64
+                        })
+                        .collect();
+                    (name, mean)
+                })
+                .collect();
+            Some(AttemptGroup {
+                coords,
+                split,
+                points: members.iter().map(|(id, _)| id.to_string()).collect(),
+                model,
+                model_success_05,
+                references,
+            })
+        })
+        .collect()
 }
 
 /// The finished points' summaries, in plan order.
@@ -219,6 +305,7 @@ pub fn build(plan: &Plan) -> Result<(Report, Finished)> {
         missing,
         rows,
         groups,
+        attempts: attempt_groups(&finished),
     };
     Ok((report, finished))
 }

@@ -91,6 +91,11 @@ pub struct EvalPlan {
     /// each trial's dynamics and ink, not its order) among the references.
     /// Default false.
     pub oracles: bool,
+    /// Also play this many attempts at each task with no demonstration, each
+    /// after the model's own earlier attempts and rewards (the learning curve
+    /// from reward alone), with the reward-learning references; the report
+    /// draws `attempts.png`. Once per split, whatever the pairings. Default 0 (off).
+    pub attempts: usize,
 }
 
 impl Default for EvalPlan {
@@ -104,6 +109,7 @@ impl Default for EvalPlan {
             blank_goal: None,
             augment: None,
             oracles: false,
+            attempts: 0,
         }
     }
 }

@@ -77,6 +77,11 @@ pub struct Evaluation {
     /// model's trained ones (`eval.augment`; test split only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub augment: Option<AugmentConfig>,
+    /// With `eval.attempts`: the distance per attempt with no demonstration,
+    /// the model's curve first, then the references' (on the first pairing's
+    /// evaluation of each split only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub attempts: Vec<icrl_env::AttemptCurve>,
 }
 
 impl Evaluation {

@@ -511,6 +511,15 @@ impl TrainConfig {
         {
             return bad("data.sequence.trial_policy = \"model\" is for the ICRL transformer; MAML adapts on demonstrations".into());
         }
+        if self.kind == ModelKind::Maml && self.data.sequence.context == icrl_env::Context::Attempts
+        {
+            return bad("data.sequence.context = \"attempts\" is for the ICRL transformer; MAML adapts on demonstrations".into());
+        }
+        if self.data.sequence.context == icrl_env::Context::Attempts
+            && self.data.sequence.episodes < 2
+        {
+            return bad("data.sequence.context = \"attempts\" needs at least 2 episodes (an attempt and the trial)".into());
+        }
         if self.kind == ModelKind::Maml && self.device != DeviceChoice::Cpu {
             return bad(format!("kind = \"maml\" trains on the CPU only (device = \"{}\"); the GPU path is the ICRL transformer's", self.device));
         }

@@ -124,6 +124,24 @@ impl Learner {
     ) -> Result<EvalResult> {
         let env = cfg.env();
         Ok(match self {
+            // Attempts: "zero-shot" is attempt 1, "one-shot" the trial after the
+            // model's own K attempts (no demonstration anywhere).
+            Learner::Icrl(m) if cfg.data.sequence.context == icrl_env::Context::Attempts => {
+                let first: Vec<Task> = tasks.iter().map(|s| s[0].clone()).collect();
+                let mut policy = CandlePolicy::new(m, cfg.name.clone());
+                let k = cfg.data.sequence.episodes;
+                let curve = icrl_env::evaluate_attempts(&mut policy, &first, k, env, seed)?;
+                let (zero, last) = (curve.distance[0], curve.distance[k - 1]);
+                EvalResult {
+                    policy: curve.policy,
+                    zero_shot: Some(zero),
+                    one_shot: Some(last),
+                    one_shot_by_step: Vec::new(),
+                    zero_shot_success: curve.success[0].clone(),
+                    one_shot_success: curve.success[k - 1].clone(),
+                    one_shot_return: None,
+                }
+            }
             Learner::Icrl(m) => {
                 evaluate(&mut CandlePolicy::new(m, cfg.name.clone()), tasks, env, seed)?
             }

@@ -36,6 +36,7 @@ pub mod ops;
 pub mod optim;
 pub mod parallel;
 pub mod params;
+pub mod player;
 pub mod plot;
 pub mod policy;
 pub mod pretext;

@@ -351,6 +351,47 @@ impl IcrlModel {
         Ok((out, present))
     }
 
+    /// The decoder's weights as host buffers, for [`crate::player::Player`].
+    pub(crate) fn host_decoder(&self) -> Result<crate::player::HostDecoder> {
+        use crate::player::{host, HostBlock, HostLinear, HostNorm};
+        let lin = |l: &Linear| -> Result<HostLinear> {
+            let (w, b) = l.parts();
+            let (cout, cin) = w.dims2()?;
+            let b = match b {
+                Some(b) => host(b)?,
+                None => vec![0.0; cout],
+            };
+            Ok(HostLinear { w: host(w)?, b, cin, cout })
+        };
+        let norm = |n: &LayerNorm| -> Result<HostNorm> {
+            let (w, b, eps) = n.parts();
+            Ok(HostNorm { w: host(w)?, b: host(b)?, eps: eps as f32 })
+        };
+        let blocks = self
+            .h
+            .iter()
+            .map(|blk| {
+                Ok(HostBlock {
+                    ln_1: norm(&blk.ln_1)?,
+                    c_attn: lin(&blk.attn.c_attn)?,
+                    attn_proj: lin(&blk.attn.c_proj)?,
+                    ln_2: norm(&blk.ln_2)?,
+                    c_fc: lin(&blk.mlp.c_fc)?,
+                    mlp_proj: lin(&blk.mlp.c_proj)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(crate::player::HostDecoder {
+            wte: lin(&self.wte)?,
+            wpe: host(&self.wpe)?,
+            blocks,
+            ln_f: norm(&self.ln_f)?,
+            head: lin(&self.head)?,
+            n_head: self.cfg.n_head,
+            n_embd: self.cfg.n_embd,
+        })
+    }
+
     /// Seeds dropout for one draw of the run seeded `run_seed` (the trainer
     /// calls it per optimiser step and micro-batch): the masks then depend on
     /// the seed and the draw only, so the same seed gives the same run, and a

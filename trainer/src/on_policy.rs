@@ -10,12 +10,16 @@
 //! model's own actions and rewards have revealed so far, which is what a
 //! search by reward needs (docs/RESULTS.md, "Is the goal reachable?"). The
 //! effect of an action on the later inputs is not differentiated.
+//!
+//! The attempts context ([`play_attempts`]) plays every episode this way, in
+//! order, so that each attempt learns from the attempts and rewards before it.
 
 use candle_core::{Device, Tensor};
 use icrl_env::{Action, Batch, Observation, SequenceBuilder, OBS_DIM};
 
 use crate::error::Result;
 use crate::model::{IcrlModel, KvCache};
+use crate::player::Player;
 
 /// The sequences whose trials the model plays: the first `round(share B)`.
 pub fn played_sequences(batch: usize, share: f32) -> Vec<usize> {
@@ -52,6 +56,99 @@ pub fn play_trials(
         })
     };
     builder.replay_trials(batch, &seqs, &mut act)?;
+    Ok(())
+}
+
+/// Plays every episode of every sequence of `batch` with `model`, in order
+/// (the attempts context, `data.sequence.context = "attempts"`): episode `e`
+/// is played closed loop after the model has read episodes `1..e` as they were
+/// played, with their rewards; the targets of every episode are the expert's
+/// points ([`icrl_env::SequenceBuilder::replay_episode`], which also adds the
+/// exploration noise). One KV cache runs through the whole sequence, so a
+/// step costs one token's decode for the whole batch; on the CPU with the
+/// linear head the [`Player`] decodes (host buffers, a cache written in
+/// place), elsewhere candle's ops.
+pub fn play_attempts(
+    model: &IcrlModel,
+    builder: &SequenceBuilder,
+    batch: &mut Batch,
+) -> Result<()> {
+    let (n, k, h, s) = (batch.batch, batch.episodes, batch.horizon, batch.image_size);
+    if n == 0 || k == 0 {
+        return Ok(());
+    }
+    let dev = model.device().clone();
+    let seqs: Vec<usize> = (0..n).collect();
+    // Every episode's image tokens at once: (n, K, P, C).
+    let images = Tensor::from_slice(&batch.images[..n * k * s * s], (n * k, 1, s, s), &dev)?;
+    let dynamics = if model.reads_dynamics() {
+        let d = &batch.dynamics[..n * k * icrl_env::DYNAMICS_DIM];
+        Some(Tensor::from_slice(d, (n * k, icrl_env::DYNAMICS_DIM), &dev)?)
+    } else {
+        None
+    };
+    let (p, c) = (model.image_tokens(), model.config().n_embd);
+    let img = model.encode_images_with(&images, dynamics.as_ref())?.reshape((n, k, p, c))?.detach();
+    let end_features = |batch: &Batch, e: usize| -> Vec<f32> {
+        (0..n)
+            .flat_map(|b| {
+                let at = ((b * k + e) * (h + 1) + h) * OBS_DIM;
+                batch.steps[at..at + OBS_DIM].to_vec()
+            })
+            .collect()
+    };
+    let to_actions = |v: Vec<f32>| -> Vec<Action> {
+        v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect()
+    };
+    let policy_err = |e: candle_core::Error| {
+        icrl_env::Error::Policy(format!("the model playing a training attempt: {e}"))
+    };
+    if dev.is_cpu() && model.config().action_bins == 0 {
+        // The host player: weights read once, the cache written in place.
+        let img: Vec<f32> = img.flatten_all()?.to_vec1()?; // (n, K, P, C)
+        let mut player = Player::new(model, n, k * (h + 1 + p))?;
+        for e in 0..k {
+            if e > 0 {
+                let end = player.embed_steps(&end_features(batch, e - 1));
+                player.step(&end)?;
+            }
+            for j in 0..p {
+                let rows: Vec<f32> =
+                    (0..n).flat_map(|b| img[((b * k + e) * p + j) * c..][..c].to_vec()).collect();
+                player.step(&rows)?;
+            }
+            let mut act = |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
+                let features: Vec<f32> = obs.iter().flat_map(|o| o.to_features()).collect();
+                let x = player.embed_steps(&features);
+                Ok(to_actions(player.step(&x).map_err(policy_err)?))
+            };
+            builder.replay_episode(batch, &seqs, e, &mut act)?;
+        }
+        return Ok(());
+    }
+    let mut cache: Option<KvCache> = None;
+    for e in 0..k {
+        // The previous episode's END token (as played), then this episode's image.
+        let mut prefix = img.narrow(1, e, 1)?.squeeze(1)?; // (n, P, C)
+        if e > 0 {
+            let ends = end_features(batch, e - 1);
+            let end = model.embed_steps(&Tensor::from_vec(ends, (n, 1, OBS_DIM), &dev)?)?;
+            prefix = Tensor::cat(&[end, prefix], 1)?;
+        }
+        let (_, present) = model.decode(&prefix, cache.as_ref(), false)?;
+        cache = Some(present);
+        let mut act = |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
+            let mut step = || -> candle_core::Result<Vec<Action>> {
+                let features: Vec<f32> = obs.iter().flat_map(|o| o.to_features()).collect();
+                let emb = model.embed_steps(&Tensor::from_vec(features, (n, 1, OBS_DIM), &dev)?)?;
+                let (out, present) = model.decode(&emb, cache.as_ref(), false)?;
+                cache = Some(present);
+                Ok(to_actions(out.flatten_all()?.to_vec1()?))
+            };
+            step().map_err(policy_err)
+        };
+        builder.replay_episode(batch, &seqs, e, &mut act)?;
+    }
     Ok(())
 }
 

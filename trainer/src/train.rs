@@ -18,8 +18,8 @@ use std::time::Instant;
 
 use candle_core::Tensor;
 use icrl_env::{
-    sample_eval_sequences, Batch, Corpus, Interval, PoolSize, PretextBuilder, SequenceBuilder,
-    Split, Task, TaskSampler, TrialPolicy,
+    sample_eval_sequences, Batch, Context, Corpus, Interval, PoolSize, PretextBuilder,
+    SequenceBuilder, Split, Task, TaskSampler, TrialPolicy,
 };
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -385,7 +385,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         for micro in 0..cfg.optim.accumulation {
             let mut b = stream.next_batch()?;
             batches += 1;
-            if let (TrialPolicy::Model, Learner::Icrl(m)) =
+            if let (Context::Attempts, Learner::Icrl(m)) = (cfg.data.sequence.context, &learner) {
+                crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
+            } else if let (TrialPolicy::Model, Learner::Icrl(m)) =
                 (cfg.data.sequence.trial_policy, &learner)
             {
                 crate::on_policy::play_trials(

@@ -8,7 +8,7 @@ use candle_core::Device;
 use icrl_env::{
     Corpus, PoolSize, SequenceBuilder, Split, StrokeEnv, TaskSampler, ACTION_DIM, OBS_DIM,
 };
-use icrl_trainer::on_policy::play_trials;
+use icrl_trainer::on_policy::{play_attempts, play_trials};
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model, train, TrainOptions};
 use icrl_trainer::TrainConfig;
@@ -61,7 +61,7 @@ fn the_played_trial_is_the_models_own_closed_loop_with_the_experts_targets() {
         let mut worst = 0f32;
         for seq in 0..2 {
             let ep = seq * k + k - 1;
-            let expert = StrokeEnv::new(played.trials[seq].task.clone(), cfg.env().clone())
+            let expert = StrokeEnv::new(played.trial(seq).task.clone(), cfg.env().clone())
                 .unwrap()
                 .expert_actions()
                 .to_vec();
@@ -110,4 +110,103 @@ fn a_run_trains_on_its_own_trials_and_maml_refuses_them() {
         "data.sequence.trial_policy=\"model\"".to_string(),
     ]);
     assert!(err.unwrap_err().to_string().contains("trial_policy"));
+}
+
+/// The largest absolute difference, NaN on either side counting as infinite.
+fn worst_gap(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| if x.is_finite() && y.is_finite() { (x - y).abs() } else { f32::INFINITY })
+        .fold(0.0, |m: f32, d| if d > m { d } else { m })
+}
+
+#[test]
+fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
+    for extra in [&[][..], &["encoder.spatial_tokens=true", "model.block_size=201"][..]] {
+        let mut ov: Vec<String> = [
+            "data.batch_size=3",
+            "data.sequence.episodes=3",
+            "data.sequence.context=\"attempts\"",
+            "model.block_size=156",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        ov.extend(extra.iter().map(|s| s.to_string()));
+        let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+        let model = build_model(&cfg, &Params::new(8)).unwrap();
+        let b = builder(&cfg);
+        let original = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
+        let mut played = original.clone();
+        play_attempts(&model, &b, &mut played).unwrap();
+        let (k, h) = (played.episodes, played.horizon);
+        let (img, steps, _, _) = batch_tensors(&played, &Device::Cpu).unwrap();
+        let pred: Vec<f32> = model
+            .forward_sequences(&img, &steps, false)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for ep in 0..3 * k {
+            let expert = StrokeEnv::new(played.setups[ep].task.clone(), cfg.env().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
+            let mut executed = Vec::new();
+            let mut predicted = Vec::new();
+            for t in 0..h {
+                executed.extend_from_slice(
+                    &played.steps[(ep * (h + 1) + t + 1) * OBS_DIM..][..ACTION_DIM],
+                );
+                predicted.extend_from_slice(&pred[(ep * h + t) * ACTION_DIM..][..ACTION_DIM]);
+                assert_eq!(
+                    played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM],
+                    expert[t].to_array()
+                );
+            }
+            // Every episode, the first included, is the model's closed loop
+            // after the attempts before it (no noise is configured).
+            let gap = worst_gap(&executed, &predicted);
+            assert!(gap < 1e-4, "{extra:?} episode {ep}: teacher forcing differs by {gap}");
+            let own = &played.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM];
+            assert_ne!(own, &original.steps[ep * (h + 1) * OBS_DIM..(ep + 1) * (h + 1) * OBS_DIM]);
+        }
+        assert_eq!(played.images, original.images);
+    }
+    // The gap helper itself fails on NaN.
+    assert_eq!(worst_gap(&[f32::NAN], &[0.0]), f32::INFINITY);
+}
+
+#[test]
+fn a_run_trains_on_its_own_attempts_and_the_settings_are_checked() {
+    let ov: Vec<String> = [
+        "steps=3",
+        "eval.every=3",
+        "eval.tasks=2",
+        "eval.loss_sequences=2",
+        "data.batch_size=2",
+        "data.sequence.episodes=3",
+        "data.sequence.context=\"attempts\"",
+        "data.sequence.attempt_noise=0.05",
+        "model.block_size=156",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let summary = train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
+    assert_eq!(summary.last.step, 3);
+    assert!(summary.last.train_loss.is_finite() && summary.last.test_one_shot.is_finite());
+    for bad in
+        ["data.sequence.pairing=\"cross\"", "data.sequence.trial_policy=\"model\"", "kind=\"maml\""]
+    {
+        let mut o = ov.clone();
+        o.push(bad.to_string());
+        assert!(TrainConfig::default().with_overrides(&o).is_err(), "{bad} must be refused");
+    }
+    let noise_alone =
+        TrainConfig::default().with_overrides(&["data.sequence.attempt_noise=0.1".to_string()]);
+    assert!(noise_alone.unwrap_err().to_string().contains("attempt_noise"));
 }

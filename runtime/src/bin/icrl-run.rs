@@ -97,6 +97,16 @@ enum Command {
         /// (the same search, deterministic).
         #[arg(long)]
         oracles: bool,
+        /// Also play N attempts at each task with no demonstration, each after
+        /// the model's own earlier attempts and their rewards (attempt 1 is
+        /// zero-shot), with the reward-learning references on the same tasks:
+        /// `reward-trilateration` (rewards only), `reward-ink` (told the ink)
+        /// and `mean`. The model's block_size must hold N episodes.
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        attempts: usize,
+        /// With --attempts: draw the curves (distance against attempt) to this PNG.
+        #[arg(long, value_name = "FILE", requires = "attempts")]
+        attempts_png: Option<PathBuf>,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -211,6 +221,10 @@ enum Command {
         /// Side of a cell in pixels.
         #[arg(long, default_value_t = 160)]
         side: u32,
+        /// Show each model's own attempts 1..N instead (no demonstration; each
+        /// attempt after its earlier ones and their rewards).
+        #[arg(long, value_name = "N")]
+        attempts: Option<usize>,
         /// The PNG to write.
         #[arg(long)]
         png: PathBuf,
@@ -451,7 +465,17 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Some(Command::Gallery { models, labels, tasks, split, seed, side, png, json }) => {
+        Some(Command::Gallery {
+            models,
+            labels,
+            tasks,
+            split,
+            seed,
+            side,
+            attempts,
+            png,
+            json,
+        }) => {
             if !labels.is_empty() && labels.len() != models.len() {
                 return Err(icrl_runtime::Error::BadInput(format!(
                     "{} --label for {} --models: give one per model or none",
@@ -474,6 +498,17 @@ fn run(cli: Cli) -> Result<()> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec::new(split, tasks, seed);
+            if let Some(n) = attempts {
+                let (g, pic) = icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, side)
+                    .context("while drawing the attempts gallery")?;
+                icrl_env::render::save_png(&pic, &png)?;
+                if json {
+                    icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
+                } else {
+                    eprintln!("wrote {}", png.display());
+                }
+                return Ok(());
+            }
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side)
                 .context("while drawing the gallery")?;
             icrl_env::render::save_png(&pic, &png)?;
@@ -530,6 +565,8 @@ fn run(cli: Cli) -> Result<()> {
             standard_augment,
             closeness,
             oracles,
+            attempts,
+            attempts_png,
             json,
         }) => {
             let augment = standard_augment.then(icrl_env::AugmentConfig::default);
@@ -544,8 +581,15 @@ fn run(cli: Cli) -> Result<()> {
                 blank_goal,
                 augment,
                 oracles,
+                attempts,
             };
-            eval(&load(&model)?, &spec, closeness, json)
+            if attempts_png.is_some() && attempts == 0 {
+                return Err(icrl_runtime::Error::BadInput(
+                    "--attempts-png needs --attempts N (N >= 1)".into(),
+                )
+                .into());
+            }
+            eval(&load(&model)?, &spec, closeness, json, attempts_png.as_deref())
         }
         None => {
             let demo_path = cli
@@ -641,11 +685,26 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
     Ok(())
 }
 
-fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Result<()> {
+fn eval(
+    policy: &IcrlPolicy,
+    spec: &EvalSpec,
+    closeness: bool,
+    json: bool,
+    attempts_png: Option<&Path>,
+) -> Result<()> {
     let mut r = evaluate_policy(policy, spec, true).context("while evaluating")?;
     if closeness {
         r.closeness =
             icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
+    }
+    if let Some(png) = attempts_png {
+        use icrl_runtime::attempts_plot::{lines_of, plot_attempt_curves};
+        let title = format!(
+            "{} tasks ({}, seed {}): distance per attempt, no demonstration",
+            r.split, r.tasks, r.seed
+        );
+        plot_attempt_curves(&lines_of(&r.attempts, "model"), &title, png)
+            .with_context(|| format!("while drawing {}", png.display()))?;
     }
     if json {
         icrl_env::say!("{}", serde_json::to_string_pretty(&r)?);
@@ -680,6 +739,32 @@ fn eval(policy: &IcrlPolicy, spec: &EvalSpec, closeness: bool, json: bool) -> Re
     }
     for (name, c) in &r.closeness {
         icrl_env::say!("one-shot action distance to {name}: {c}");
+    }
+    if !r.attempts.is_empty() {
+        icrl_env::say!("attempts (no demonstration; each after the policy's own earlier attempts and rewards): distance ± 95% interval");
+        let header: Vec<String> = (1..=spec.attempts).map(|k| format!("attempt {k}")).collect();
+        icrl_env::say!(
+            "{:<24} {}",
+            "policy",
+            header.iter().map(|h| format!("{h:>17}")).collect::<String>()
+        );
+        for c in &r.attempts {
+            let cells: String =
+                c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();
+            icrl_env::say!("{:<24} {cells}", c.policy);
+        }
+        if let Some(model) = r.attempts.first() {
+            let gains: Vec<String> = model
+                .gains()
+                .iter()
+                .enumerate()
+                .map(|(j, g)| format!("attempt {} - 1: {g}", j + 2))
+                .collect();
+            icrl_env::say!("model, paired: {}", gains.join("; "));
+            let below: Vec<String> =
+                model.success.iter().map(|s| format!("{:.0}%", 100.0 * s[0].rate)).collect();
+            icrl_env::say!("model, share of attempts under {lo}: {}", below.join(" / "));
+        }
     }
     Ok(())
 }

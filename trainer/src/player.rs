@@ -1,0 +1,282 @@
+//! A batched, cached one-token decoder on host buffers, for the closed loops
+//! the trainer plays itself (the attempts context plays every episode of
+//! every sequence before each step).
+//!
+//! Through candle a one-token decode is some forty small ops, each
+//! allocating, and the key-value cache is concatenated anew at every token
+//! (O(context) copying per token). Here the weights are read once per played
+//! batch, the cache is one preallocated buffer per layer written in place,
+//! and each token costs the products of its rows (the trainer's GEMM
+//! kernels), a layer norm, the GELU of the fused ops and attention over the
+//! cached keys. The arithmetic is the model's own (same weights, same GELU
+//! and layer norm), so actions agree with [`IcrlModel::decode`] to float
+//! rounding, tested below.
+//!
+//! # Shapes
+//! Tokens are fed a row per sequence: `(B, C)` embeddings (without positions)
+//! in, `(B, ACTION_DIM)` actions out; the cache holds `(B, heads, capacity,
+//! head_dim)` keys and values per layer.
+
+use candle_core::{Result, Tensor};
+use rayon::prelude::*;
+
+use crate::kernels::dense::{rows_times, View};
+use crate::kernels::vector_math::{dot_lanes, gelu_into};
+use crate::model::IcrlModel;
+
+/// A linear layer's weight `(out, in)` row-major and its bias.
+pub(crate) struct HostLinear {
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+    pub cin: usize,
+    pub cout: usize,
+}
+
+impl HostLinear {
+    /// `x (rows, in) -> (rows, out)`.
+    fn apply(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        // W (out, in) row-major read as the (in, out) right-hand side.
+        rows_times(
+            rows,
+            self.cout,
+            self.cin,
+            x,
+            &self.w,
+            View::rows(0, self.cin).t(),
+            Some(&self.b),
+        )
+    }
+}
+
+/// A layer norm's scale, shift and epsilon.
+pub(crate) struct HostNorm {
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+    pub eps: f32,
+}
+
+impl HostNorm {
+    fn apply(&self, x: &[f32]) -> Vec<f32> {
+        let c = self.w.len();
+        let mut out = vec![0f32; x.len()];
+        for (row, o) in x.chunks_exact(c).zip(out.chunks_exact_mut(c)) {
+            let mean = row.iter().sum::<f32>() / c as f32;
+            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / c as f32;
+            let inv = 1.0 / (var + self.eps).sqrt();
+            for i in 0..c {
+                o[i] = (row[i] - mean) * inv * self.w[i] + self.b[i];
+            }
+        }
+        out
+    }
+}
+
+/// One decoder block's weights.
+pub(crate) struct HostBlock {
+    pub ln_1: HostNorm,
+    pub c_attn: HostLinear,
+    pub attn_proj: HostLinear,
+    pub ln_2: HostNorm,
+    pub c_fc: HostLinear,
+    pub mlp_proj: HostLinear,
+}
+
+/// The decoder's weights on the host (what [`IcrlModel::host_decoder`] reads).
+pub(crate) struct HostDecoder {
+    pub wte: HostLinear,
+    pub wpe: Vec<f32>,
+    pub blocks: Vec<HostBlock>,
+    pub ln_f: HostNorm,
+    pub head: HostLinear,
+    pub n_head: usize,
+    pub n_embd: usize,
+}
+
+/// Plays `B` sequences a token at a time with a preallocated cache.
+pub struct Player {
+    dec: HostDecoder,
+    batch: usize,
+    capacity: usize,
+    /// Tokens in the cache (the same for every sequence).
+    len: usize,
+    /// Per layer: keys and values, `(B, heads, capacity, head_dim)` each.
+    keys: Vec<Vec<f32>>,
+    values: Vec<Vec<f32>>,
+}
+
+impl Player {
+    /// A player for `batch` sequences of up to `capacity` tokens, with the
+    /// model's current weights. Only the linear action head is supported (the
+    /// binned head's expectation is not implemented here).
+    pub fn new(model: &IcrlModel, batch: usize, capacity: usize) -> Result<Player> {
+        if model.config().action_bins != 0 {
+            candle_core::bail!("the host player decodes the linear action head only");
+        }
+        if capacity > model.config().block_size {
+            candle_core::bail!(
+                "a player of {capacity} tokens exceeds block_size {}",
+                model.config().block_size
+            );
+        }
+        let dec = model.host_decoder()?;
+        let size = batch * capacity * dec.n_embd;
+        let layers = dec.blocks.len();
+        Ok(Player {
+            dec,
+            batch,
+            capacity,
+            len: 0,
+            keys: vec![vec![0f32; size]; layers],
+            values: vec![vec![0f32; size]; layers],
+        })
+    }
+
+    /// Tokens read so far.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether no token was read yet.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The step-token embeddings of `features` (`(B, OBS_DIM)` rows).
+    pub fn embed_steps(&self, features: &[f32]) -> Vec<f32> {
+        self.dec.wte.apply(features, self.batch)
+    }
+
+    /// Reads one token per sequence (`x`: `(B, C)` embeddings without
+    /// positions) and returns the actions it predicts, `(B, ACTION_DIM)`.
+    pub fn step(&mut self, x: &[f32]) -> Result<Vec<f32>> {
+        let (b, c, pos) = (self.batch, self.dec.n_embd, self.len);
+        if x.len() != b * c {
+            candle_core::bail!("player: {} values for {b} tokens of width {c}", x.len());
+        }
+        if pos >= self.capacity {
+            candle_core::bail!("player: context of {} tokens exceeds its capacity", pos + 1);
+        }
+        let (heads, hd) = (self.dec.n_head, c / self.dec.n_head);
+        let wpe = &self.dec.wpe[pos * c..(pos + 1) * c];
+        let mut h: Vec<f32> =
+            x.chunks_exact(c).flat_map(|row| row.iter().zip(wpe).map(|(a, p)| a + p)).collect();
+        let scale = 1.0 / (hd as f32).sqrt();
+        let cap = self.capacity;
+        for (l, blk) in self.dec.blocks.iter().enumerate() {
+            let qkv = blk.c_attn.apply(&blk.ln_1.apply(&h), b); // (B, 3C)
+            let (keys, values) = (&mut self.keys[l], &mut self.values[l]);
+            for s in 0..b {
+                for hh in 0..heads {
+                    let at = ((s * heads + hh) * cap + pos) * hd;
+                    let src = s * 3 * c + hh * hd;
+                    keys[at..at + hd].copy_from_slice(&qkv[src + c..src + c + hd]);
+                    values[at..at + hd].copy_from_slice(&qkv[src + 2 * c..src + 2 * c + hd]);
+                }
+            }
+            let (keys, values) = (&*keys, &*values);
+            // Attention of the new token over the cache, a sequence per task.
+            let mut y = vec![0f32; b * c];
+            y.par_chunks_mut(c).enumerate().for_each(|(s, ys)| {
+                let mut scores = vec![0f32; pos + 1];
+                for hh in 0..heads {
+                    let q = &qkv[s * 3 * c + hh * hd..][..hd];
+                    let base = (s * heads + hh) * cap * hd;
+                    for (j, sc) in scores.iter_mut().enumerate() {
+                        *sc = dot_lanes(q, &keys[base + j * hd..][..hd]) * scale;
+                    }
+                    let top = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let mut sum = 0f32;
+                    for sc in scores.iter_mut() {
+                        *sc = (*sc - top).exp();
+                        sum += *sc;
+                    }
+                    let out = &mut ys[hh * hd..(hh + 1) * hd];
+                    for (j, &p) in scores.iter().enumerate() {
+                        let v = &values[base + j * hd..][..hd];
+                        for d in 0..hd {
+                            out[d] += p * v[d];
+                        }
+                    }
+                    out.iter_mut().for_each(|o| *o /= sum);
+                }
+            });
+            let a = blk.attn_proj.apply(&y, b);
+            h.iter_mut().zip(&a).for_each(|(x, d)| *x += d);
+            let mut m = blk.c_fc.apply(&blk.ln_2.apply(&h), b);
+            let pre = m.clone();
+            gelu_into(&pre, None, &mut m);
+            let m = blk.mlp_proj.apply(&m, b);
+            h.iter_mut().zip(&m).for_each(|(x, d)| *x += d);
+        }
+        self.len += 1;
+        Ok(self.dec.head.apply(&self.dec.ln_f.apply(&h), b))
+    }
+}
+
+/// The host copy of a candle tensor's values.
+pub(crate) fn host(t: &Tensor) -> Result<Vec<f32>> {
+    t.flatten_all()?.to_vec1::<f32>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Params;
+    use crate::TrainConfig;
+    use candle_core::Device;
+
+    #[test]
+    fn the_player_decodes_as_the_model_does() {
+        let cfg = TrainConfig::default();
+        let params = Params::new(3);
+        let model = crate::train::build_model(&cfg, &params).unwrap();
+        // Perturb every parameter (zero-initialised branches would hide bugs).
+        for (i, (_, v)) in params.named().into_iter().enumerate() {
+            let n = v.as_tensor().elem_count();
+            let noise: Vec<f32> = (0..n)
+                .map(|j| (((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5) * 0.1)
+                .collect();
+            let noise = Tensor::from_vec(noise, v.shape(), &Device::Cpu).unwrap();
+            v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
+        }
+        let (b, c, t) = (3, cfg.model.n_embd, 9);
+        let x: Vec<f32> = (0..b * t * c).map(|i| ((i * 37 % 101) as f32 / 101.0 - 0.5)).collect();
+        let xt = Tensor::from_vec(x.clone(), (b, t, c), &Device::Cpu).unwrap();
+        // Candle: the first 4 tokens as a prefix, then one at a time.
+        let (_, mut cache) = model.decode(&xt.narrow(1, 0, 4).unwrap(), None, false).unwrap();
+        let mut player = Player::new(&model, b, 20).unwrap();
+        for k in 0..t {
+            let row: Vec<f32> =
+                (0..b).flat_map(|s| x[(s * t + k) * c..(s * t + k + 1) * c].to_vec()).collect();
+            let ours = player.step(&row).unwrap();
+            if k >= 4 {
+                let (out, present) =
+                    model.decode(&xt.narrow(1, k, 1).unwrap(), Some(&cache), false).unwrap();
+                cache = present;
+                let theirs = host(&out).unwrap();
+                let gap = ours
+                    .iter()
+                    .zip(&theirs)
+                    .map(|(a, b)| if a.is_finite() { (a - b).abs() } else { f32::INFINITY })
+                    .fold(0f32, |m, d| if d > m { d } else { m });
+                assert!(gap < 1e-4, "token {k}: player and candle differ by {gap}");
+            }
+        }
+        assert_eq!(player.len(), t);
+        // Step embeddings are the model's.
+        let f: Vec<f32> = (0..b * 7).map(|i| i as f32 / 10.0).collect();
+        let theirs = host(
+            &model
+                .embed_steps(&Tensor::from_vec(f.clone(), (b, 7), &Device::Cpu).unwrap())
+                .unwrap(),
+        )
+        .unwrap();
+        let ours = player.embed_steps(&f);
+        assert!(ours.iter().zip(&theirs).all(|(a, b)| (a - b).abs() < 1e-5));
+        // Past its capacity, or fed a wrong width, it refuses.
+        let mut small = Player::new(&model, b, 1).unwrap();
+        small.step(&vec![0.0; b * c]).unwrap();
+        assert!(small.step(&vec![0.0; b * c]).is_err());
+        assert!(Player::new(&model, b, 1).unwrap().step(&[0.0; 3]).is_err());
+    }
+}
