@@ -1,4 +1,4 @@
-"""PyTorch reference of one ICRL training step (issue 5).
+"""PyTorch reference of one ICRL training step.
 
 The same model as trainer/src/model.rs and trainer/src/encoder.rs, built from
 the resolved config that `icrl-train --config PRESET --print-config` prints:

@@ -127,6 +127,69 @@ pub fn attempt_references(
     Ok(vec![Box::new(Trilateration::default()), Box::new(InkPosterior::default()), mean])
 }
 
+/// Exploration at evaluation: plays `inner` with Gaussian noise of deviation
+/// `sd` added to the (x, y) of every action of the first `noisy` episodes
+/// after each reset, the later ones as `inner` chose them. The environment
+/// executes the noisy actions, so their pen positions and rewards, which the
+/// next tokens carry, are those of what was executed (as in a training
+/// sequence with `attempt_noise`). The noise is seeded once, at construction.
+pub struct Explore<P> {
+    /// The policy that chooses the actions.
+    pub inner: P,
+    /// The noise's deviation.
+    pub sd: f32,
+    /// How many episodes after each reset are noisy.
+    pub noisy: usize,
+    rng: rand_chacha::ChaCha8Rng,
+    episode: usize,
+}
+
+impl<P: Policy> Explore<P> {
+    /// `inner` exploring with deviation `sd` in its first `noisy` episodes.
+    pub fn new(inner: P, sd: f32, noisy: usize, seed: u64) -> Result<Self> {
+        if !(sd.is_finite() && sd >= 0.0) {
+            return Err(Error::Config(format!(
+                "exploration noise must be finite and >= 0, got {sd}"
+            )));
+        }
+        let rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(
+            crate::seed::ROLLOUT_NOISE.of(seed),
+        );
+        Ok(Explore { inner, sd, noisy, rng, episode: 0 })
+    }
+}
+
+impl<P: Policy> Policy for Explore<P> {
+    fn name(&self) -> String {
+        format!("{} (explore {})", self.inner.name(), self.sd)
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.episode = 0;
+        self.inner.reset()
+    }
+    fn begin_episode(&mut self, goal: &crate::render::GoalImage) -> Result<()> {
+        self.episode += 1;
+        self.inner.begin_episode(goal)
+    }
+    fn act(&mut self, obs: &crate::stroke_env::Observation) -> Result<crate::task::Action> {
+        use rand_distr::{Distribution, StandardNormal};
+        let mut a = self.inner.act(obs)?;
+        if self.episode <= self.noisy && self.sd > 0.0 {
+            let (nx, ny): (f32, f32) =
+                (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+            a.x += self.sd * nx;
+            a.y += self.sd * ny;
+        }
+        Ok(a)
+    }
+    fn end_episode(&mut self, last: &crate::stroke_env::Observation) -> Result<()> {
+        self.inner.end_episode(last)
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.inner.observe_task(task)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,5 +230,17 @@ mod tests {
         assert!(evaluate_attempts(&mut p, &tasks, 0, &cfg, 7).is_err());
         // Same seed, same curve.
         assert_eq!(evaluate_attempts(&mut p, &tasks, 2, &cfg, 7).unwrap().per_task[0].len(), 2);
+        // Exploring, the mean policy's noisy attempts are worse and its last is its own.
+        let mean_policy = crate::eval::reference_policies(&train, Pairing::Same, &cfg, 0)
+            .unwrap()
+            .into_iter()
+            .find(|p| p.name() == "mean")
+            .unwrap();
+        let mut explore = Explore::new(mean_policy, 0.1, 2, 3).unwrap();
+        assert_eq!(explore.name(), "mean (explore 0.1)");
+        let e = evaluate_attempts(&mut explore, &tasks, 3, &cfg, 7).unwrap().means();
+        assert!(e[0] > mean[0] && e[1] > mean[1], "{e:?} vs {mean:?}");
+        assert!((e[2] - mean[2]).abs() < 1e-12, "the last attempt is not noised: {e:?}");
+        assert!(Explore::new(Trilateration::default(), f32::NAN, 1, 0).is_err());
     }
 }

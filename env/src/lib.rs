@@ -79,6 +79,7 @@ pub mod host;
 pub mod integrity;
 pub mod io;
 pub mod omniglot;
+pub mod order_free;
 pub mod order_oracle;
 #[cfg(feature = "plot")]
 pub mod plot;
@@ -99,7 +100,9 @@ pub mod task_env;
 pub mod user_drawing;
 
 pub use adaptive::{DemoEpisode, MamlAgent, MamlBackend};
-pub use attempts::{attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Context};
+pub use attempts::{
+    attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Context, Explore,
+};
 pub use corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use demo::DemoFile;
 pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
@@ -112,6 +115,7 @@ pub use fps::FpsPolicy;
 pub use geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use history::{history_at, HISTORY_DIM};
 pub use omniglot::Omniglot;
+pub use order_free::{evaluate_order_free, order_free_distance};
 pub use order_oracle::OrderOracle;
 pub use policy::{
     BlankGoal, ConstantReward, CopyPolicy, ExpertPolicy, GoalBlanking, MeanPolicy, Policy,

@@ -1,5 +1,5 @@
-//! Two oracles that bound what reading the goal image can give (issue 14,
-//! section 5): both are told the episode's true task — its dynamics and its
+//! Two oracles that bound what reading the goal image can give (docs/RESULTS.md,
+//! "Is the goal reachable?"): both are told the episode's true task — its dynamics and its
 //! ink, stroke by stroke — but not the order in which the strokes are drawn
 //! nor the direction of each, which a goal image does not show.
 //!

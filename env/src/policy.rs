@@ -60,6 +60,40 @@ pub trait Policy {
     fn observe_task(&mut self, _task: &Task) {}
 }
 
+/// A borrowed policy is a policy: wrappers ([`BlankGoal`],
+/// [`crate::Explore`], ...) can hold `&mut dyn Policy`.
+impl<P: Policy + ?Sized> Policy for &mut P {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn reset(&mut self) -> Result<()> {
+        (**self).reset()
+    }
+    fn begin_episode(&mut self, goal: &GoalImage) -> Result<()> {
+        (**self).begin_episode(goal)
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Action> {
+        (**self).act(obs)
+    }
+    fn end_episode(&mut self, last: &Observation) -> Result<()> {
+        (**self).end_episode(last)
+    }
+    fn observe_episode(
+        &mut self,
+        goal: &GoalImage,
+        steps: &[Observation],
+        end: &Observation,
+    ) -> Result<()> {
+        (**self).observe_episode(goal, steps, end)
+    }
+    fn needs_demonstration(&self) -> bool {
+        (**self).needs_demonstration()
+    }
+    fn observe_task(&mut self, task: &Task) {
+        (**self).observe_task(task)
+    }
+}
+
 /// A fixed action sequence played from the start of every episode (past its
 /// end: the default action). Behind the expert and the mean policy.
 #[derive(Debug, Default, Clone)]
@@ -278,7 +312,7 @@ impl<P: Policy> Policy for ConstantReward<P> {
 }
 
 /// Which goal images [`BlankGoal`] hides from the policy (the no-goal-image
-/// ablation of issue 14, section 6).
+/// ablation, docs/RESULTS.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GoalBlanking {

@@ -39,7 +39,7 @@ struct Circle {
 struct Attempts {
     /// `circles[t]`: one circle per finished (or running) attempt at step `t`.
     circles: Vec<Vec<Circle>>,
-    /// The actions of the current attempt, to pair with the rewards as they arrive.
+    /// The actions of the current attempt (their count is the step).
     played: Vec<Action>,
     /// Attempts begun in this sequence.
     begun: usize,
@@ -61,7 +61,9 @@ impl Attempts {
         if t == 0 {
             return Ok(());
         }
-        let a = self.played[t - 1];
+        // The action executed (the token's), which is the one chosen unless
+        // an exploration wrapper moved it.
+        let a = obs.prev_action;
         if !obs.prev_reward.is_finite() {
             return Err(Error::Policy(format!(
                 "a non-finite reward {} at step {t}",

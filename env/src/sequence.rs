@@ -48,14 +48,14 @@ pub struct SequenceConfig {
     /// expert's action from them. Default 0 (off; the batch is then the same,
     /// seed for seed, as without this option).
     pub input_noise_max: f32,
-    /// Train without goal images (the no-goal-image ablation of issue 14,
-    /// section 6): `"all"` blanks every episode's image, `"trial"` the last
+    /// Train without goal images (the no-goal-image ablation,
+    /// docs/RESULTS.md): `"all"` blanks every episode's image, `"trial"` the last
     /// episode's only, so the model must write it from the demonstrations.
     /// The random stream is unchanged, so the batches are otherwise the same
     /// seed for seed. Default none.
     pub blank_goal: Option<GoalBlanking>,
     /// Who acts in the last episode (the trial): the expert, or a policy
-    /// that searches the drawing order by reward (issue 14, section 5). The
+    /// that searches the drawing order by reward. The
     /// trial's targets are then that policy's actions and its executed
     /// actions (with the noise above) and rewards fill the step tokens, so
     /// the model learns to commit to a stroke, read the reward, and correct.
@@ -90,7 +90,7 @@ pub enum TrialPolicy {
     /// it searches the stroke order by reward, deterministically; a model can
     /// learn it from the image, the demonstrations and its rewards.
     OrderSearch,
-    /// The model being trained (on-policy training, issue 14 section 5): the
+    /// The model being trained (on-policy training): the
     /// trainer plays each batch's trials with the current weights, closed
     /// loop, its actions executed as they are, and the targets are the
     /// expert's actions, the points the rewards measure

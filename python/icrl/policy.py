@@ -123,7 +123,7 @@ class Policy:
         return self._core.context_len()
 
 
-def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0) -> Dict[str, Any]:
+def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0, order_free: bool = False) -> Dict[str, Any]:
     """Closed-loop evaluation of ``policy`` with the reference policies on the
     same tasks: the dict ``icrl-run eval --json`` prints (``rows`` with each
     policy's zero- and one-shot distances, intervals and success rates).
@@ -139,7 +139,9 @@ def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 
     demonstration, each after the model's own earlier attempts and rewards:
     ``attempts`` in the result lists one curve per policy (the model's first,
     then ``reward-trilateration``, ``reward-ink`` and ``mean``), each with the
-    distance of attempt 1..N."""
+    distance of attempt 1..N. ``order_free`` also scores each one-shot trial
+    against its ink in the best stroke order and directions (``order_free``
+    in the result: ``[policy, interval]`` pairs, the model first)."""
     if not isinstance(policy, Policy):
         raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
-    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts)))
+    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts), bool(order_free)))

@@ -151,7 +151,7 @@ impl PolicyCore {
     }
 
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0))]
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0, order_free=false))]
     #[allow(clippy::too_many_arguments)]
     fn evaluate_json(
         &self,
@@ -166,6 +166,7 @@ impl PolicyCore {
         standard_augment: bool,
         oracles: bool,
         attempts: usize,
+        order_free: bool,
     ) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
@@ -183,6 +184,8 @@ impl PolicyCore {
                 augment: standard_augment.then(icrl_env::AugmentConfig::default),
                 oracles,
                 attempts,
+                attempt_noise: 0.0,
+                order_free,
             };
             let report =
                 icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;

@@ -5,9 +5,9 @@ use std::sync::Arc;
 
 use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
 use icrl_env::{
-    attempt_references, evaluate_attempts, AttemptCurve, AugmentConfig, BlankGoal, Corpus,
-    DataConfig, EnvConfig, EvalResult, GoalBlanking, Interval, OrderOracle, Pairing, PoolSize,
-    Shadowed, SourceKind, Split, Task, TaskSampler,
+    attempt_references, evaluate_attempts, evaluate_order_free, AttemptCurve, AugmentConfig,
+    BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, Explore, GoalBlanking, Interval,
+    OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler,
 };
 use serde::{Deserialize, Serialize};
 
@@ -56,6 +56,16 @@ pub struct EvalSpec {
     /// reward-learning references on the same tasks. 0: not measured.
     #[serde(default)]
     pub attempts: usize,
+    /// With `attempts`: also play every policy's curve exploring, with
+    /// Gaussian noise of this deviation on the actions of all attempts but
+    /// the last ([`icrl_env::Explore`]). 0: not measured.
+    #[serde(default)]
+    pub attempt_noise: f32,
+    /// Also score the one-shot trials order-free ([`icrl_env::order_free`]:
+    /// against the ink in its best stroke order and directions), the model's
+    /// and the references'.
+    #[serde(default)]
+    pub order_free: bool,
 }
 
 impl EvalSpec {
@@ -74,6 +84,8 @@ impl EvalSpec {
             augment: None,
             oracles: false,
             attempts: 0,
+            attempt_noise: 0.0,
+            order_free: false,
         }
     }
 }
@@ -105,6 +117,13 @@ pub struct EvalReport {
     /// curve first, then the references' ([`icrl_env::attempt_references`]).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub attempts: Vec<AttemptCurve>,
+    /// With [`EvalSpec::attempt_noise`]: the same curves played exploring.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub attempts_explored: Vec<AttemptCurve>,
+    /// With [`EvalSpec::order_free`]: each policy's order-free one-shot
+    /// distance, the model first.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub order_free: Vec<(String, Interval)>,
 }
 
 /// The data settings a model was trained with, from its metadata.
@@ -202,8 +221,31 @@ pub fn evaluate_policy(
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }
+    let mut order_free = Vec::new();
+    if spec.order_free {
+        let mut model = policy.session();
+        order_free.push((
+            rows[0].policy.clone(),
+            evaluate_order_free(&mut model, &set, &env, spec.seed)?,
+        ));
+        if references {
+            for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
+                if r.name() == "expert" {
+                    continue;
+                }
+                order_free
+                    .push((r.name(), evaluate_order_free(r.as_mut(), &set, &env, spec.seed)?));
+            }
+        }
+    }
     let attempts = if spec.attempts > 0 {
-        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references)?
+        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, 0.0)?
+    } else {
+        Vec::new()
+    };
+    let attempts_explored = if spec.attempts > 0 && spec.attempt_noise > 0.0 {
+        let sd = spec.attempt_noise;
+        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, sd)?
     } else {
         Vec::new()
     };
@@ -218,11 +260,15 @@ pub fn evaluate_policy(
         rows,
         closeness: Vec::new(),
         attempts,
+        attempts_explored,
+        order_free,
     })
 }
 
 /// The attempts curves of [`EvalSpec::attempts`]: each sequence's first task
-/// played `spec.attempts` times, the model's curve first.
+/// played `spec.attempts` times, the model's curve first; with `explore > 0`
+/// every policy explores in all attempts but the last ([`Explore`]).
+#[allow(clippy::too_many_arguments)]
 fn attempt_curves(
     policy: &IcrlPolicy,
     set: &[Vec<Task>],
@@ -231,6 +277,7 @@ fn attempt_curves(
     pool_seed: u64,
     spec: &EvalSpec,
     references: bool,
+    explore: f32,
 ) -> Result<Vec<AttemptCurve>> {
     let info = policy.info();
     let per_episode = info.horizon + 1 + info.image_tokens;
@@ -244,11 +291,19 @@ fn attempt_curves(
         )));
     }
     let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
-    let mut out =
-        vec![evaluate_attempts(&mut policy.session(), &tasks, spec.attempts, env, spec.seed)?];
+    let (n, seed) = (spec.attempts, spec.seed);
+    let play = |p: &mut dyn icrl_env::Policy| -> Result<AttemptCurve> {
+        if explore > 0.0 {
+            let mut e = Explore::new(p, explore, n - 1, seed)?;
+            Ok(evaluate_attempts(&mut e, &tasks, n, env, seed)?)
+        } else {
+            Ok(evaluate_attempts(p, &tasks, n, env, seed)?)
+        }
+    };
+    let mut out = vec![play(&mut policy.session())?];
     if references {
         for mut r in attempt_references(train, env, pool_seed)? {
-            out.push(evaluate_attempts(r.as_mut(), &tasks, spec.attempts, env, spec.seed)?);
+            out.push(play(r.as_mut())?);
         }
     }
     Ok(out)

@@ -1,4 +1,4 @@
-//! Which of tract's kernel families the runtime runs on x86-64 (issue 15).
+//! Which of tract's kernel families the runtime runs on x86-64.
 //!
 //! tract picks its matrix kernels from the CPU's features once per process.
 //! For the exported policies (64-wide products, one token per step) its AVX2 +

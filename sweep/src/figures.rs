@@ -113,10 +113,15 @@ pub fn draw_all(
     let path = dir.join("curves.png");
     curves(plan, finished, &path)?;
     out.push(path);
-    if report.attempts.iter().any(|g| g.split == Split::Test) {
-        let path = dir.join("attempts.png");
-        attempts(plan, report, &path)?;
-        out.push(path);
+    for (groups, file, how) in [
+        (&report.attempts, "attempts.png", ""),
+        (&report.attempts_explored, "attempts_explored.png", ", exploring"),
+    ] {
+        if groups.iter().any(|g| g.split == Split::Test) {
+            let path = dir.join(file);
+            attempts(plan, groups, how, &path)?;
+            out.push(path);
+        }
     }
     if finished.iter().any(|(_, s)| s.curve.iter().any(|r| !r.test_loss_by_episode.is_empty())) {
         let path = dir.join("losses.png");
@@ -130,10 +135,15 @@ pub fn draw_all(
 /// one line per point (the mean across seeds with its 95% t interval; over
 /// tasks when a point has one seed, drawn without a bar), and the first
 /// point's references as thin muted lines.
-fn attempts(plan: &Plan, report: &Report, path: &Path) -> Result<()> {
+fn attempts(
+    plan: &Plan,
+    all: &[crate::report::AttemptGroup],
+    how: &str,
+    path: &Path,
+) -> Result<()> {
     use icrl_runtime::attempts_plot::{plot_attempt_curves, CurveLine};
     let groups: Vec<&crate::report::AttemptGroup> =
-        report.attempts.iter().filter(|g| g.split == Split::Test).collect();
+        all.iter().filter(|g| g.split == Split::Test).collect();
     let mut lines: Vec<CurveLine> = groups
         .iter()
         .map(|g| CurveLine {
@@ -162,8 +172,10 @@ fn attempts(plan: &Plan, report: &Report, path: &Path) -> Result<()> {
             });
         }
     }
-    let title =
-        format!("{}: held-out distance per own attempt (no demonstration)", plan.sweep.name);
+    let title = format!(
+        "{}: held-out distance per own attempt (no demonstration{how})",
+        plan.sweep.name
+    );
     plot_attempt_curves(&lines, &title, path).map_err(|e| Error::io(path, e.to_string()))
 }
 

@@ -201,6 +201,8 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 augment: e.augment.clone(),
                 oracles: e.oracles,
                 attempts: if pairing == e.pairings[0] { e.attempts } else { 0 },
+                attempt_noise: e.attempt_noise,
+                order_free: e.order_free,
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };
             let report = evaluate_policy(&policy, &spec, true)?;
@@ -238,6 +240,8 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 blank_goal: e.blank_goal,
                 augment: if split == Split::Test { e.augment.clone() } else { None },
                 attempts: report.attempts.clone(),
+                attempts_explored: report.attempts_explored.clone(),
+                order_free: report.order_free.clone(),
             });
         }
     }

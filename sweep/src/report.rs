@@ -124,6 +124,9 @@ pub struct Report {
     /// point (seed left out) and split.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub attempts: Vec<AttemptGroup>,
+    /// The same with `eval.attempt_noise`: every policy exploring.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub attempts_explored: Vec<AttemptGroup>,
 }
 
 /// The learning curve from reward alone of a point across its seeds.
@@ -145,11 +148,15 @@ pub struct AttemptGroup {
     pub references: Vec<(String, Vec<f64>)>,
 }
 
-/// Groups the points' attempts curves by coordinates (seed left out) and split.
-fn attempt_groups(finished: &Finished) -> Vec<AttemptGroup> {
+/// Groups the points' attempts curves (`curves` of each evaluation) by
+/// coordinates (seed left out) and split.
+fn attempt_groups(
+    finished: &Finished,
+    curves: fn(&crate::summary::Evaluation) -> &Vec<icrl_env::AttemptCurve>,
+) -> Vec<AttemptGroup> {
     let mut keys: Vec<(Vec<(String, String)>, Split)> = Vec::new();
     for (_, s) in finished {
-        for e in s.evals.iter().filter(|e| !e.attempts.is_empty()) {
+        for e in s.evals.iter().filter(|e| !curves(e).is_empty()) {
             let k = (without_seed(&s.coords), e.split);
             if !keys.contains(&k) {
                 keys.push(k);
@@ -162,8 +169,8 @@ fn attempt_groups(finished: &Finished) -> Vec<AttemptGroup> {
                 .iter()
                 .filter(|(_, s)| without_seed(&s.coords) == coords)
                 .filter_map(|(_, s)| {
-                    let e = s.evals.iter().find(|e| e.split == split && !e.attempts.is_empty())?;
-                    Some((s.id.as_str(), &e.attempts))
+                    let e = s.evals.iter().find(|e| e.split == split && !curves(e).is_empty())?;
+                    Some((s.id.as_str(), curves(e)))
                 })
                 .collect();
             let k = members.iter().map(|(_, c)| c[0].distance.len()).min()?;
@@ -305,7 +312,8 @@ pub fn build(plan: &Plan) -> Result<(Report, Finished)> {
         missing,
         rows,
         groups,
-        attempts: attempt_groups(&finished),
+        attempts: attempt_groups(&finished, |e| &e.attempts),
+        attempts_explored: attempt_groups(&finished, |e| &e.attempts_explored),
     };
     Ok((report, finished))
 }

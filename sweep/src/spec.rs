@@ -96,6 +96,12 @@ pub struct EvalPlan {
     /// from reward alone), with the reward-learning references; the report
     /// draws `attempts.png`. Once per split, whatever the pairings. Default 0 (off).
     pub attempts: usize,
+    /// With `attempts`: also play every policy's curve exploring, noise of
+    /// this deviation on all attempts but the last. Default 0 (off).
+    pub attempt_noise: f32,
+    /// Also score the one-shot trials order-free (against the trial's ink in
+    /// its best stroke order), the model's and the references'. Default false.
+    pub order_free: bool,
 }
 
 impl Default for EvalPlan {
@@ -110,6 +116,8 @@ impl Default for EvalPlan {
             augment: None,
             oracles: false,
             attempts: 0,
+            attempt_noise: 0.0,
+            order_free: false,
         }
     }
 }

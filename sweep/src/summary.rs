@@ -82,6 +82,13 @@ pub struct Evaluation {
     /// evaluation of each split only).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub attempts: Vec<icrl_env::AttemptCurve>,
+    /// With `eval.attempt_noise`: the same curves played exploring.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub attempts_explored: Vec<icrl_env::AttemptCurve>,
+    /// With `eval.order_free`: the order-free one-shot distance (the trial's
+    /// ink in its best stroke order) of the model, then the references.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub order_free: Vec<(String, Interval)>,
 }
 
 impl Evaluation {

@@ -2,7 +2,7 @@
 //! Student-t intervals computed by hand, missing and failed points listed,
 //! one CSV row per point and evaluation.
 
-use icrl_env::{Interval, Pairing, Split, SuccessRate};
+use icrl_env::{AttemptCurve, Interval, Pairing, Split, SuccessRate};
 use icrl_sweep::summary::{self, Evaluation, PointSummary, Reference, Status};
 use icrl_sweep::Plan;
 
@@ -29,6 +29,28 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
         one_shot_return: Some(i(-50.0 * one_shot)),
         blank_goal: None,
         augment: None,
+        // Attempts: the model falls from 0.25 to `one_shot` over three attempts.
+        attempts: vec![
+            curve("model", [0.25, (0.25 + one_shot) / 2.0, one_shot]),
+            curve("mean", [0.24, 0.24, 0.24]),
+        ],
+        attempts_explored: Vec::new(),
+        order_free: Vec::new(),
+    }
+}
+
+fn curve(policy: &str, means: [f64; 3]) -> AttemptCurve {
+    let i = |m: f64| Interval { mean: m, half_width: 0.01, n: 10 };
+    AttemptCurve {
+        policy: policy.into(),
+        distance: means.iter().map(|&m| i(m)).collect(),
+        success: means
+            .iter()
+            .map(|&m| {
+                vec![SuccessRate { threshold: 0.05, rate: 1.0 - m, low: 0.0, high: 1.0, n: 10 }]
+            })
+            .collect(),
+        per_task: Vec::new(),
     }
 }
 
@@ -85,6 +107,18 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
     assert!((t64.one_shot.mean - 0.06).abs() < 1e-12);
     assert!((t64.one_shot.half_width.unwrap() - 0.127062).abs() < 1e-6, "{:?}", t64.one_shot);
     assert_eq!(t64.points, ["data.n=64,seed=0", "data.n=64,seed=1"]);
+    // The attempts curves across seeds: attempt 3 is the one-shot figure here.
+    let a16 = r
+        .attempts
+        .iter()
+        .find(|g| g.split == Split::Test && g.coords == [("data.n".to_string(), "16".to_string())])
+        .unwrap();
+    assert_eq!(a16.model.len(), 3);
+    assert!((a16.model[0].mean - 0.25).abs() < 1e-12 && (a16.model[2].mean - 0.25).abs() < 1e-12);
+    assert!((a16.model[2].half_width.unwrap() - 0.124208).abs() < 1e-6);
+    assert!((a16.model_success_05[1].mean - 0.75).abs() < 1e-12, "{:?}", a16.model_success_05);
+    assert_eq!(a16.references, [("mean".to_string(), vec![0.24, 0.24, 0.24])]);
+    assert!(files.iter().any(|f| f.ends_with("attempts.png")));
 
     let csv = std::fs::read_to_string(plan.results_dir().join("summary.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();

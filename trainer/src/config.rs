@@ -35,7 +35,7 @@ pub struct GptConfig {
     pub bin_low: f32,
     /// Upper edge of the last bin (discrete head). Default 2.
     pub bin_high: f32,
-    /// The ceiling reference of issue 14 (section 5): the model is given each
+    /// The ceiling reference : the model is given each
     /// episode's true dynamics ([`icrl_env::Dynamics::features`]), projected
     /// and added to the episode's image token, so it need not infer them.
     /// Its ONNX file takes them as the input `dynamics`; it runs only where

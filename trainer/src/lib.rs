@@ -14,7 +14,7 @@
 //! training loop train either (`kind` in the config); [`device`] says where
 //! it runs (the CPU, or a CUDA GPU with the `cuda` feature).
 //!
-//! The CPU kernels behind the training step (issue 5) are in [`kernels`],
+//! The CPU kernels behind the training step are in [`kernels`],
 //! each with a hand-written backward checked against candle's composite
 //! version. [`parallel`] runs
 //! a training on rayon's workers and [`process`] holds the process-wide

@@ -1,4 +1,4 @@
-//! Where the trainer's work runs (issue 5).
+//! Where the trainer's work runs.
 //!
 //! Every kernel of [`crate::kernels::dense`], [`crate::kernels::block`], [`crate::kernels::trunk`] and
 //! the optimizer splits its work with rayon. Called from a thread outside

@@ -1,4 +1,4 @@
-//! Process-wide settings for a training program (issue 5), applied once by
+//! Process-wide settings for a training program, applied once by
 //! [`configure`] at the start of `main`.
 //!
 //! - candle's own parallel kernels (the element-wise ops of its backward

@@ -104,6 +104,16 @@ enum Command {
         /// and `mean`. The model's block_size must hold N episodes.
         #[arg(long, value_name = "N", default_value_t = 0)]
         attempts: usize,
+        /// With --attempts: also play every policy's curve exploring, with
+        /// Gaussian noise of this deviation on the actions of all attempts but
+        /// the last.
+        #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "attempts")]
+        attempt_noise: f32,
+        /// Also score the one-shot trials order-free: against the trial's ink
+        /// in its best stroke order and directions (which a goal image does
+        /// not show), for the model and the references.
+        #[arg(long)]
+        order_free: bool,
         /// With --attempts: draw the curves (distance against attempt) to this PNG.
         #[arg(long, value_name = "FILE", requires = "attempts")]
         attempts_png: Option<PathBuf>,
@@ -567,6 +577,8 @@ fn run(cli: Cli) -> Result<()> {
             oracles,
             attempts,
             attempts_png,
+            attempt_noise,
+            order_free,
             json,
         }) => {
             let augment = standard_augment.then(icrl_env::AugmentConfig::default);
@@ -582,7 +594,15 @@ fn run(cli: Cli) -> Result<()> {
                 augment,
                 oracles,
                 attempts,
+                attempt_noise,
+                order_free,
             };
+            if !(attempt_noise.is_finite() && attempt_noise >= 0.0) {
+                return Err(icrl_runtime::Error::BadInput(format!(
+                    "--attempt-noise must be finite and >= 0, got {attempt_noise}"
+                ))
+                .into());
+            }
             if attempts_png.is_some() && attempts == 0 {
                 return Err(icrl_runtime::Error::BadInput(
                     "--attempts-png needs --attempts N (N >= 1)".into(),
@@ -740,6 +760,9 @@ fn eval(
     for (name, c) in &r.closeness {
         icrl_env::say!("one-shot action distance to {name}: {c}");
     }
+    for (name, i) in &r.order_free {
+        icrl_env::say!("order-free one-shot distance (best stroke order) of {name}: {i}");
+    }
     if !r.attempts.is_empty() {
         icrl_env::say!("attempts (no demonstration; each after the policy's own earlier attempts and rewards): distance ± 95% interval");
         let header: Vec<String> = (1..=spec.attempts).map(|k| format!("attempt {k}")).collect();
@@ -752,6 +775,17 @@ fn eval(
             let cells: String =
                 c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();
             icrl_env::say!("{:<24} {cells}", c.policy);
+        }
+        if !r.attempts_explored.is_empty() {
+            icrl_env::say!(
+                "the same, exploring (noise {} on all attempts but the last):",
+                spec.attempt_noise
+            );
+            for c in &r.attempts_explored {
+                let cells: String =
+                    c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();
+                icrl_env::say!("{:<24} {cells}", c.policy);
+            }
         }
         if let Some(model) = r.attempts.first() {
             let gains: Vec<String> = model

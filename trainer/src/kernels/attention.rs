@@ -1,5 +1,5 @@
 //! Fused causal self-attention for the full-sequence (training) pass
-//! (issues 5 and 15): `qkv (B, T, 3C) -> y (B, T, C)` in one custom op.
+//!: `qkv (B, T, 3C) -> y (B, T, C)` in one custom op.
 //!
 //! candle's composite version splits the heads into contiguous copies, runs
 //! the two batched products, scales, adds the mask, takes the softmax and

@@ -1,5 +1,5 @@
 //! A GPT-2 decoder block as one custom op with a hand-written backward
-//! (issue 5), for the full-sequence training pass.
+//!, for the full-sequence training pass.
 //!
 //! Op by op, a block is about a dozen candle nodes (two layer norms, four
 //! dense layers, attention, GELU, two residual adds and the reshapes between

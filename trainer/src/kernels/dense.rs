@@ -1,4 +1,4 @@
-//! Dense layers as one custom op with a hand-written backward (issue 5):
+//! Dense layers as one custom op with a hand-written backward:
 //! `y = x W^T + b` on 2-D rows, and the strided GEMM it and the fused
 //! attention share.
 //!

@@ -1,5 +1,5 @@
 //! Fused CPU operations with hand-written backward passes, as candle custom
-//! ops (issue 5): softmax over the last axis, layer norm and the exact GELU
+//! ops: softmax over the last axis, layer norm and the exact GELU
 //! (linear layers are in [`crate::kernels::dense`], the image encoder's convolutions
 //! in [`crate::kernels::trunk`]). candle's composite versions build many small nodes
 //! whose backward passes reduce over leading axes on one thread; these run

@@ -1,5 +1,5 @@
 //! A cache-blocked, packed f32 matrix product with an AVX2 + FMA
-//! micro-kernel (issue 15): what the trainer's products run at the AVX2 level.
+//! micro-kernel: what the trainer's products run at the AVX2 level.
 //!
 //! The `gemm` crate's AVX2 kernels ran the decoder's products (3,328 rows of
 //! 128 or 512 features, k of 128 or 512) at 24-37 GFLOP/s on two threads

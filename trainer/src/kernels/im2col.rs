@@ -1,5 +1,5 @@
 //! Convolution as im2col and one GEMM, on channels-last (NHWC) activations
-//! (issue 5). candle's CPU conv2d backward goes through a transposed
+//!. candle's CPU conv2d backward goes through a transposed
 //! convolution and thin matrix products; here a convolution is
 //!
 //! `cols = im2col(x)` `(N * Ho * Wo, k * k * Cin)`, then `cols @ W'^T` with

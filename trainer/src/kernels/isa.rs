@@ -1,5 +1,5 @@
 //! Which vector instructions the trainer's own kernels use, chosen once at
-//! run time (issue 15): AVX-512 (F, BW, DQ, VL) where the CPU has it, else
+//! run time: AVX-512 (F, BW, DQ, VL) where the CPU has it, else
 //! AVX2 with FMA, else portable code (the `gemm` crate's products and scalar
 //! loops; the only path on other architectures). One binary serves every
 //! x86-64 host.

@@ -1,4 +1,4 @@
-//! The CPU kernels behind the training step (issue 5), each with a
+//! The CPU kernels behind the training step, each with a
 //! hand-written backward checked against candle's composite version:
 //! [`fused`] (softmax, layer norm, GELU, linear), [`dense`] (the GEMM calls of
 //! linear layers; at the AVX2 level mostly `gemm_avx2`'s packed kernel), [`attention`] (causal self-attention), [`im2col`] and

@@ -1,5 +1,5 @@
 //! The image encoder's convolution stack as one custom op with a
-//! hand-written backward (issue 5).
+//! hand-written backward.
 //!
 //! Built from per-layer candle ops, every convolution costs several graph
 //! nodes (im2col, product, residual add, bias and ReLU), and candle's

@@ -1,6 +1,6 @@
 //! The exact GELU, its derivative and the softmax's exponentials, sixteen
 //! values at a time with AVX-512 or eight with AVX2 and FMA, whichever
-//! [`Isa::active`] names (issues 5 and 15).
+//! [`Isa::active`] names.
 //!
 //! Per value the GELU needs an `exp` and a rational approximation of `erfc`
 //! (Abramowitz and Stegun 7.1.26, as the scalar version in
