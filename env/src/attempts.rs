@@ -231,12 +231,12 @@ mod tests {
         // Same seed, same curve.
         assert_eq!(evaluate_attempts(&mut p, &tasks, 2, &cfg, 7).unwrap().per_task[0].len(), 2);
         // Exploring, the mean policy's noisy attempts are worse and its last is its own.
-        let mean_policy = crate::eval::reference_policies(&train, Pairing::Same, &cfg, 0)
+        let mut mean_policy = crate::eval::reference_policies(&train, Pairing::Same, &cfg, 0)
             .unwrap()
             .into_iter()
             .find(|p| p.name() == "mean")
             .unwrap();
-        let mut explore = Explore::new(mean_policy, 0.1, 2, 3).unwrap();
+        let mut explore = Explore::new(mean_policy.as_mut(), 0.1, 2, 3).unwrap();
         assert_eq!(explore.name(), "mean (explore 0.1)");
         let e = evaluate_attempts(&mut explore, &tasks, 3, &cfg, 7).unwrap().means();
         assert!(e[0] > mean[0] && e[1] > mean[1], "{e:?} vs {mean:?}");

@@ -66,6 +66,7 @@ macro_rules! say {
 pub mod adaptive;
 pub mod attempts;
 pub mod caption;
+pub mod compare;
 pub mod contract;
 pub mod corpus;
 pub mod demo;

@@ -113,9 +113,11 @@ pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
                 want.len()
             )));
         }
-        let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6) as f64;
-        let diff = g.iter().zip(want).fold(0f32, |m, (a, b)| m.max((a - b).abs())) as f64;
-        worst = worst.max(diff / scale);
+        // NaN-aware: a non-finite output is an infinite error, never a match.
+        let e = icrl_env::compare::relative_error(g, want);
+        if !(e <= worst) {
+            worst = e;
+        }
     }
     Ok(worst)
 }
@@ -163,4 +165,29 @@ pub fn record_data_set(onnx: &Path, from: &Path, to: &Path) -> Result<()> {
         let _ = std::fs::remove_dir_all(&tmp);
     }
     written
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_in_the_recorded_outputs_is_an_infinite_error_not_a_match() {
+        let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic");
+        let dir = tempfile::tempdir().unwrap();
+        let set = dir.path().join("test_data_set_0");
+        std::fs::create_dir_all(&set).unwrap();
+        for e in std::fs::read_dir(model.join("test_data_set_0")).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, set.join(p.file_name().unwrap())).unwrap();
+        }
+        let onnx = model.join("model.onnx");
+        let clean = replay_data_set(&onnx, &set).unwrap();
+        assert!(clean < 1e-4, "the shipped data set replays: {clean}");
+        let (name, dims, mut values) = read_tensor(&set.join("output_0.pb")).unwrap();
+        values[0] = f32::NAN;
+        write_tensor(&set.join("output_0.pb"), &(name, dims, values)).unwrap();
+        let e = replay_data_set(&onnx, &set).unwrap();
+        assert!(e.is_infinite() && !(e < 1e-4), "a NaN output reads as error {e}");
+    }
 }

@@ -88,13 +88,12 @@ fn the_cached_closed_loop_equals_a_full_recompute() {
     let full = icrl_runtime::demo::run_demo_in(policy.session_without_cache(), &demo).unwrap();
     assert_eq!(cached.actions.len(), demo.horizon);
     assert_eq!(cached.context_tokens, full.context_tokens);
-    let mut worst = 0f32;
     for (t, (a, b)) in cached.actions.iter().zip(&full.actions).enumerate() {
-        let d = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+        // NaN-aware: a non-finite action on either side fails the step.
+        let d = icrl_env::compare::max_abs_diff(a, b);
         assert!(d < 1e-4, "step {t}: cached {a:?} vs full recompute {b:?}");
-        worst = worst.max(d);
     }
-    assert!(worst > 0.0 || cached.actions == full.actions);
+    assert!(cached.actions.iter().flatten().all(|v| v.is_finite()));
 }
 
 #[test]

@@ -172,10 +172,8 @@ fn attempts(
             });
         }
     }
-    let title = format!(
-        "{}: held-out distance per own attempt (no demonstration{how})",
-        plan.sweep.name
-    );
+    let title =
+        format!("{}: held-out distance per own attempt (no demonstration{how})", plan.sweep.name);
     plot_attempt_curves(&lines, &title, path).map_err(|e| Error::io(path, e.to_string()))
 }
 

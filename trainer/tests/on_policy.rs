@@ -68,11 +68,7 @@ fn the_played_trial_is_the_models_own_closed_loop_with_the_experts_targets() {
             for t in 0..h {
                 let executed = &played.steps[(ep * (h + 1) + t + 1) * OBS_DIM..][..ACTION_DIM];
                 let predicted = &pred[(ep * h + t) * ACTION_DIM..][..ACTION_DIM];
-                worst = executed
-                    .iter()
-                    .zip(predicted)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(worst, f32::max);
+                worst = worst.max(worst_gap(executed, predicted));
                 assert_eq!(
                     played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM],
                     expert[t].to_array(),

@@ -382,7 +382,7 @@ mod tests {
             .iter()
             .zip(&want)
             .map(|(a, b)| crate::geometry::distance(*a, *b))
-            .fold(0f32, f32::max);
+            .fold(0f32, |m, d| if d.is_nan() || d > m { d } else { m });
         assert!(err < 0.05, "{err}");
         // Same seed, same file.
         assert_eq!(

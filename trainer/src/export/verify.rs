@@ -75,15 +75,10 @@ pub fn run_candle_onnx(
         .collect()
 }
 
-/// `max |a - b| / max(max |b|, 1e-6)`: the error relative to the reference's scale.
-pub fn relative_error(a: &[f32], b: &[f32]) -> f64 {
-    let scale = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6) as f64;
-    let diff = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs())) as f64;
-    if a.len() != b.len() {
-        return f64::INFINITY;
-    }
-    diff / scale
-}
+/// `max |a - b| / max(max |b|, 1e-6)`: the error relative to the reference's
+/// scale, infinite on a NaN or infinity on either side
+/// ([`icrl_env::compare::relative_error`]).
+pub use icrl_env::compare::relative_error;
 
 /// Writes `dir/test_data_set_0/input_{i}.pb` and `output_{j}.pb` as serialised
 /// `TensorProto`s named like the graph's inputs and outputs.

@@ -640,7 +640,7 @@ mod tests {
             .iter()
             .zip(&want)
             .map(|(g, w)| (g - w).abs() / w.abs().max(1.0))
-            .fold(0f32, f32::max);
+            .fold(0f32, |m, d| if d.is_nan() || d > m { d } else { m });
         assert!(worst < 1e-4, "{isa:?} {m}x{n}x{k} (views transposed: {td} {tl} {tr}, accumulate {acc}): off by {worst}");
     }
 

@@ -510,7 +510,7 @@ mod tests {
                 false,
             )
         };
-        let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs()).fold(0f32, f32::max);
+        let worst = icrl_env::compare::max_abs_diff(&got, &want);
         assert!(worst < 1e-3, "largest difference {worst}");
     }
 }

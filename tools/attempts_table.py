@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Markdown tables of a sweep's attempts curves (docs/RESULTS.md, "In-context
+RL from rewards"), read from the committed point summaries.
+
+    python3 tools/attempts_table.py docs/results/attempts-synthetic [--split test] [--explored]
+
+One row per point: the model's distance at attempts 1..N (mean over tasks,
+95% interval), the paired gain of the last attempt over the first, and its
+share under 0.05; then the references of the first point on the same tasks.
+"""
+import glob
+import json
+import statistics
+import sys
+
+
+def t975(df):
+    table = [12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281]
+    return table[df - 1] if df <= len(table) else 1.96
+
+
+def main():
+    args = sys.argv[1:]
+    folder = args[0]
+    split = args[args.index("--split") + 1] if "--split" in args else "test"
+    key = "attempts_explored" if "--explored" in args else "attempts"
+    rows, refs = [], None
+    for path in sorted(glob.glob(f"{folder}/points/*.json")):
+        s = json.load(open(path))
+        if s.get("status") != "done":
+            continue
+        ev = next((e for e in s["evals"] if e["split"] == split and e.get(key)), None)
+        if ev is None:
+            continue
+        model = ev[key][0]
+        per = model["per_task"]
+        gain = [t[-1] - t[0] for t in per]
+        hw = 1.96 * statistics.stdev(gain) / len(gain) ** 0.5
+        cells = [f"{i['mean']:.4f} ± {i['half_width']:.4f}" for i in model["distance"]]
+        under = model["success"][-1][0]["rate"]
+        rows.append((s["id"], cells, f"{statistics.mean(gain):+.4f} ± {hw:.4f}", f"{100 * under:.1f}%"))
+        if refs is None:
+            refs = ev[key][1:]
+    if not rows:
+        sys.exit(f"no finished point with {key} on the {split} split in {folder}")
+    n = len(rows[0][1])
+    print("| point | " + " | ".join(f"attempt {k + 1}" for k in range(n)) + f" | attempt {n} - 1 (paired) | attempt {n} < 0.05 |")
+    print("|---" * (n + 3) + "|")
+    for pid, cells, gain, under in rows:
+        print(f"| `{pid}` | " + " | ".join(cells) + f" | {gain} | {under} |")
+    for r in refs or []:
+        cells = [f"{i['mean']:.4f}" for i in r["distance"]]
+        print(f"| {r['policy']} | " + " | ".join(cells) + " | | |")
+    # Across seeds: the mean of each point's means with a t interval, by coordinates without the seed.
+    groups = {}
+    for pid, cells, _, _ in rows:
+        coords = ",".join(c for c in pid.split(",") if not c.startswith("seed="))
+        groups.setdefault(coords, []).append([float(c.split(" ")[0]) for c in cells])
+    print()
+    print("| across seeds | " + " | ".join(f"attempt {k + 1}" for k in range(n)) + " |")
+    print("|---" * (n + 1) + "|")
+    for coords, curves in groups.items():
+        out = []
+        for k in range(n):
+            v = [c[k] for c in curves]
+            m = statistics.mean(v)
+            h = t975(len(v) - 1) * statistics.stdev(v) / len(v) ** 0.5 if len(v) > 1 else float("nan")
+            out.append(f"{m:.4f} ± {h:.4f}")
+        print(f"| `{coords or 'all'}` ({len(curves)} seeds) | " + " | ".join(out) + " |")
+
+
+if __name__ == "__main__":
+    main()
