@@ -56,6 +56,8 @@ def main():
     for pid, cells, _, _ in rows:
         coords = ",".join(c for c in pid.split(",") if not c.startswith("seed="))
         groups.setdefault(coords, []).append([float(c.split(" ")[0]) for c in cells])
+    if all(len(c) < 2 for c in groups.values()):
+        return
     print()
     print("| across seeds | " + " | ".join(f"attempt {k + 1}" for k in range(n)) + " |")
     print("|---" * (n + 1) + "|")

@@ -122,10 +122,15 @@ pub struct AttemptGallery {
 /// for each model its attempts 1..`attempts` side by side (no demonstration;
 /// each attempt after the model's own earlier ones and their rewards), each
 /// cell the character written over the faded goal with its distance.
+///
+/// With `explore > 0`, every attempt but the last carries Gaussian noise of
+/// that deviation on its actions ([`icrl_env::Explore`]), as in
+/// `icrl-run eval --attempt-noise`.
 pub fn attempt_gallery(
     models: &[(String, IcrlPolicy)],
     spec: &EvalSpec,
     attempts: usize,
+    explore: f32,
     side: u32,
 ) -> Result<(AttemptGallery, RgbImage)> {
     let (_, first) = models
@@ -165,13 +170,10 @@ pub fn attempt_gallery(
         let mut row = Vec::new();
         for (j, (_, model)) in models.iter().enumerate() {
             let actors = vec![icrl_env::Actor::Policy; attempts];
-            let recs = icrl_env::rollout(
-                &seq,
-                &actors,
-                &mut model.session(),
-                &set.env,
-                spec.seed.wrapping_add(i as u64),
-            )?;
+            let seed = spec.seed.wrapping_add(i as u64);
+            let mut player =
+                icrl_env::Explore::new(model.session(), explore, attempts - 1, seed)?;
+            let recs = icrl_env::rollout(&seq, &actors, &mut player, &set.env, seed)?;
             if j == 0 {
                 image::imageops::replace(&mut pic, &panel(&recs[0].goal, side, None), 0, y as i64);
             }

@@ -235,6 +235,10 @@ enum Command {
         /// attempt after its earlier ones and their rewards).
         #[arg(long, value_name = "N")]
         attempts: Option<usize>,
+        /// With --attempts: Gaussian noise of this deviation on the actions of
+        /// every attempt but the last (exploration, as `eval --attempt-noise`).
+        #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "attempts")]
+        attempt_noise: f32,
         /// The PNG to write.
         #[arg(long)]
         png: PathBuf,
@@ -509,7 +513,7 @@ fn run(cli: Cli) -> Result<()> {
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec::new(split, tasks, seed);
             if let Some(n) = attempts {
-                let (g, pic) = icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, side)
+                let (g, pic) = icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
                     .context("while drawing the attempts gallery")?;
                 icrl_env::render::save_png(&pic, &png)?;
                 if json {
