@@ -3,10 +3,10 @@
 //! numpy-facing API on these classes; everything they compute is computed here,
 //! by the project's Rust crates.
 
-mod demo;
-mod env;
+mod demo_core;
+mod env_core;
 mod errors;
-mod policy;
+mod policy_core;
 
 use pyo3::prelude::*;
 
@@ -14,9 +14,9 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _icrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     icrl_runtime::guard::silence_caught_panics();
-    m.add_class::<env::EnvCore>()?;
-    m.add_class::<policy::PolicyCore>()?;
-    m.add_function(wrap_pyfunction!(demo::make_demo_json, m)?)?;
+    m.add_class::<env_core::EnvCore>()?;
+    m.add_class::<policy_core::PolicyCore>()?;
+    m.add_function(wrap_pyfunction!(demo_core::make_demo_json, m)?)?;
     m.add("OBS_LAYOUT", icrl_env::OBS_LAYOUT.to_vec())?;
     m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
     Ok(())

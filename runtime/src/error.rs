@@ -36,13 +36,20 @@ pub enum Error {
         /// What the seal check found.
         reason: String,
     },
+    /// A file without the integrity seal where the seal is required
+    /// ([`crate::SealRule::Required`]).
+    #[error("{path} is refused: it carries no integrity seal, so damage to it cannot be detected, and the seal is required here (--require-seal, ICRL_REQUIRE_SEAL=1 or require_seal=True); `icrl-run seal` adds one after replaying the file's test data set")]
+    Unsealed {
+        /// The file.
+        path: String,
+    },
     /// tract rejected the model while loading or planning it.
     #[error("{path}: tract failed while {stage} the model: {reason}")]
     Model {
         /// The file.
         path: String,
         /// Loading or planning.
-        stage: crate::guard::Stage,
+        stage: Stage,
         /// tract's message.
         reason: String,
     },
@@ -52,7 +59,7 @@ pub enum Error {
         /// The file.
         path: String,
         /// Loading, planning or running.
-        stage: crate::guard::Stage,
+        stage: Stage,
         /// The panic's message.
         message: String,
     },
@@ -81,5 +88,26 @@ pub type Result<T> = std::result::Result<T, Error>;
 impl From<tract_onnx::prelude::TractError> for Error {
     fn from(e: tract_onnx::prelude::TractError) -> Self {
         Error::Tract(format!("{e:#}"))
+    }
+}
+
+/// Where in a model's life something failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Reading the ONNX protobuf and building tract's model from it.
+    Load,
+    /// Typing and optimising a plan for one part of the graph.
+    Plan,
+    /// Running a plan.
+    Run,
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Stage::Load => "loading",
+            Stage::Plan => "planning",
+            Stage::Run => "running",
+        })
     }
 }

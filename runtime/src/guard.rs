@@ -3,32 +3,11 @@
 //! [`Error::Panicked`] naming the file and the stage, never a crash.
 
 use std::cell::Cell;
-use std::fmt;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Once;
 
+pub use crate::error::Stage;
 use crate::error::{Error, Result};
-
-/// Where in a model's life something failed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Stage {
-    /// Reading the ONNX protobuf and building tract's model from it.
-    Load,
-    /// Typing and optimising a plan for one part of the graph.
-    Plan,
-    /// Running a plan.
-    Run,
-}
-
-impl fmt::Display for Stage {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Stage::Load => "loading",
-            Stage::Plan => "planning",
-            Stage::Run => "running",
-        })
-    }
-}
 
 thread_local! {
     /// True while this thread is inside [`guarded`].

@@ -7,7 +7,7 @@
 //! from each point's last checkpoint ([`point`]), guarded by a lock per point
 //! ([`lock`]), recorded as small committed summaries ([`summary`]) and
 //! aggregated into tables with Student-t intervals across seeds ([`report`],
-//! [`stats`]) and figures ([`figures`]).
+//! [`stats`]) and figures ([`figures`]), written by [`results`].
 //!
 //! Training is the trainer's (`icrl_trainer::train::train`), evaluation the
 //! runtime's (tract, on the point's final ONNX file): this crate only
@@ -21,6 +21,7 @@ pub mod lock;
 pub mod plan;
 pub mod point;
 pub mod report;
+pub mod results;
 pub mod slurm;
 pub mod spec;
 pub mod stats;

@@ -1,9 +1,7 @@
 //! Aggregating a sweep's finished points: `summary.csv` and `summary.json`
 //! (one row per point and evaluation; points that are missing or failed are
 //! rows too, never dropped) and, across seeds, means with 95% Student-t
-//! intervals; then the figures ([`crate::figures`]).
-
-use std::path::PathBuf;
+//! intervals ([`crate::results`] writes them, with the figures).
 
 use icrl_env::{Pairing, Split};
 use serde::Serialize;
@@ -152,11 +150,11 @@ pub struct AttemptGroup {
 /// coordinates (seed left out) and split.
 fn attempt_groups(
     finished: &Finished,
-    curves: fn(&crate::summary::Evaluation) -> &Vec<icrl_env::AttemptCurve>,
+    curves_of: fn(&crate::summary::Evaluation) -> &Vec<icrl_env::AttemptCurve>,
 ) -> Vec<AttemptGroup> {
     let mut keys: Vec<(Vec<(String, String)>, Split)> = Vec::new();
     for (_, s) in finished {
-        for e in s.evals.iter().filter(|e| !curves(e).is_empty()) {
+        for e in s.evals.iter().filter(|e| !curves_of(e).is_empty()) {
             let k = (without_seed(&s.coords), e.split);
             if !keys.contains(&k) {
                 keys.push(k);
@@ -169,8 +167,9 @@ fn attempt_groups(
                 .iter()
                 .filter(|(_, s)| without_seed(&s.coords) == coords)
                 .filter_map(|(_, s)| {
-                    let e = s.evals.iter().find(|e| e.split == split && !curves(e).is_empty())?;
-                    Some((s.id.as_str(), curves(e)))
+                    let e =
+                        s.evals.iter().find(|e| e.split == split && !curves_of(e).is_empty())?;
+                    Some((s.id.as_str(), curves_of(e)))
                 })
                 .collect();
             let k = members.iter().map(|(_, c)| c[0].distance.len()).min()?;
@@ -454,23 +453,6 @@ pub fn to_csv(plan: &Plan, report: &Report) -> Result<Vec<u8>> {
         w.write_record(&rec).map_err(csv_err)?;
     }
     w.into_inner().map_err(|e| Error::io(&plan.results_dir().join("summary.csv"), e))
-}
-
-/// Writes `summary.csv`, `summary.json` and the figures; returns the files written.
-pub fn write(plan: &Plan) -> Result<(Report, Vec<PathBuf>)> {
-    let (report, finished) = build(plan)?;
-    let dir = plan.results_dir();
-    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-    let csv_path = dir.join("summary.csv");
-    icrl_env::io::write_atomic(&csv_path, &to_csv(plan, &report)?)?;
-    let json_path = dir.join("summary.json");
-    icrl_env::io::write_atomic(
-        &json_path,
-        (serde_json::to_string_pretty(&report).expect("the report serialises") + "\n").as_bytes(),
-    )?;
-    let mut written = vec![csv_path, json_path];
-    written.extend(crate::figures::draw_all(plan, &report, &finished, &dir)?);
-    Ok((report, written))
 }
 
 /// Coordinates as `key=value, ...` (`all points` when there are none).

@@ -79,7 +79,7 @@ fn groups_average_across_seeds_with_t_intervals_and_list_what_is_missing() {
         icrl_sweep::point::failed_summary(&plan, &plan.points[5], 2, "out of memory");
     summary::write(&plan, &plan.points[5], &failed).unwrap();
 
-    let (r, files) = icrl_sweep::report::write(&plan).unwrap();
+    let (r, files) = icrl_sweep::results::write(&plan).unwrap();
     assert_eq!((r.points, r.done), (6, 5));
     assert_eq!(r.failed, [("data.n=64,seed=2".to_string(), "out of memory".to_string())]);
     assert!(r.missing.is_empty());
@@ -164,7 +164,7 @@ fn two_crossed_axes_get_a_heatmap() {
         s.evals = vec![eval(Split::Test, 0.1 * (i + 1) as f64), eval(Split::Train, 0.01)];
         summary::write(&plan, p, &s).unwrap();
     }
-    let (_, files) = icrl_sweep::report::write(&plan).unwrap();
+    let (_, files) = icrl_sweep::results::write(&plan).unwrap();
     let heat = files.iter().find(|f| f.ends_with("heatmap.png")).expect("a heatmap");
     let img = image::open(heat).unwrap().to_rgb8();
     // The lowest value is drawn in viridis's dark purple, the highest in its yellow.
@@ -187,7 +187,7 @@ fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
         s.evals = vec![eval(Split::Test, 0.05 + 0.01 * i as f64), eval(Split::Train, 0.01)];
         summary::write(&plan, p, &s).unwrap();
     }
-    let (r, files) = icrl_sweep::report::write(&plan).unwrap();
+    let (r, files) = icrl_sweep::results::write(&plan).unwrap();
     assert_eq!(
         r.groups.iter().filter(|g| g.split == Split::Test).count(),
         6,
@@ -208,7 +208,7 @@ fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
     s.status = Status::Done;
     s.evals = vec![eval(Split::Test, 0.1)];
     summary::write(&plan, &plan.points[0], &s).unwrap();
-    let (_, files) = icrl_sweep::report::write(&plan).unwrap();
+    let (_, files) = icrl_sweep::results::write(&plan).unwrap();
     assert!(!files.iter().any(|f| f.ends_with("bars.png")));
 }
 

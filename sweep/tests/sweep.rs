@@ -60,7 +60,7 @@ fn a_micro_sweep_runs_reports_and_then_skips_what_is_finished() {
         assert!(bytes < 32 * 1024, "a summary stays small: {bytes} bytes");
     }
     // The report: a row per point and split, the figures.
-    let (r, files) = icrl_sweep::report::write(&plan).unwrap();
+    let (r, files) = icrl_sweep::results::write(&plan).unwrap();
     assert_eq!((r.done, r.rows.len(), r.groups.len()), (2, 4, 4));
     assert!(r.missing.is_empty() && r.failed.is_empty());
     for f in ["summary.csv", "summary.json", "one_shot.png", "curves.png", "losses.png"] {
@@ -173,7 +173,7 @@ fn a_failing_point_is_recorded_and_the_others_go_on() {
     let good = summary::read(&plan, &plan.points[1]).unwrap().unwrap();
     assert_eq!(good.status, Status::Done);
     // The report lists the failure, not drops it.
-    let (r, _) = icrl_sweep::report::write(&plan).unwrap();
+    let (r, _) = icrl_sweep::results::write(&plan).unwrap();
     assert_eq!(r.failed.len(), 1);
     assert_eq!(r.failed[0].0, "diverges");
     assert!(r.rows.iter().any(|row| row.id == "diverges" && row.status == "failed"));

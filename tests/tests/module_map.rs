@@ -1,6 +1,8 @@
-//! The trainer's room plan holds: its modules import each other without
-//! cycles (the CPU kernels in `kernels/`, batch building in `data`, evaluation
-//! records in `metrics`, slice helpers in `kernels::buffers`).
+//! The crates' room plans hold: no two modules of a crate import each other,
+//! directly or in a loop, nor do the Python package's files; in the trainer,
+//! the CPU kernels (`kernels/`) sit below the model (batch building in
+//! `data`, evaluation records in `metrics`, slice helpers in
+//! `kernels::buffers`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -64,19 +66,17 @@ fn imports(me: &str, text: &str, known: &BTreeMap<String, PathBuf>) -> BTreeSet<
     out
 }
 
-#[test]
-fn trainer_modules_import_each_other_without_cycles() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/src");
-    let known = modules(&src);
-    assert!(
-        known.contains_key("kernels::fused")
-            && known.contains_key("kernels::buffers")
-            && known.contains_key("metrics")
-    );
-    let graph: BTreeMap<String, BTreeSet<String>> = known
+/// The import graph of the crate whose sources are in `src`.
+fn graph_of(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
+    let known = modules(src);
+    known
         .iter()
         .map(|(m, p)| (m.clone(), imports(m, &std::fs::read_to_string(p).unwrap(), &known)))
-        .collect();
+        .collect()
+}
+
+/// The first import cycle of `graph`, as the modules it passes through.
+fn first_cycle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
     // Depth-first search for a back edge; report the cycle it closes.
     fn visit(
         m: &str,
@@ -86,7 +86,7 @@ fn trainer_modules_import_each_other_without_cycles() {
     ) -> Option<Vec<String>> {
         state.insert(m.to_string(), 1);
         path.push(m.to_string());
-        for d in &g[m] {
+        for d in g.get(m).into_iter().flatten() {
             match state.get(d.as_str()).copied().unwrap_or(0) {
                 1 => {
                     let start = path.iter().position(|p| p == d).unwrap();
@@ -109,10 +109,83 @@ fn trainer_modules_import_each_other_without_cycles() {
     let mut state = BTreeMap::new();
     for m in graph.keys() {
         if state.get(m.as_str()).copied().unwrap_or(0) == 0 {
-            if let Some(cycle) = visit(m, &graph, &mut state, &mut Vec::new()) {
-                panic!("import cycle in trainer/src: {}", cycle.join(" -> "));
+            if let Some(cycle) = visit(m, graph, &mut state, &mut Vec::new()) {
+                return Some(cycle);
             }
         }
+    }
+    None
+}
+
+fn crate_src(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(name).join("src")
+}
+
+#[test]
+fn no_two_modules_of_a_crate_import_each_other_directly_or_in_a_loop() {
+    for name in ["env", "trainer", "runtime", "sweep", "python", "tests"] {
+        let graph = graph_of(&crate_src(name));
+        assert!(!graph.is_empty(), "{name}: no module found: the map is not read");
+        if let Some(cycle) = first_cycle(&graph) {
+            panic!("import cycle in {name}/src: {}", cycle.join(" -> "));
+        }
+    }
+}
+
+/// The package modules a Python file imports relatively (`from .x import`,
+/// `from . import x`), native modules included.
+fn python_imports(text: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    for line in text.lines().map(str::trim) {
+        if let Some(rest) = line.strip_prefix("from .") {
+            let (module, names) = rest.split_once(" import ").unwrap_or((rest, ""));
+            if module.is_empty() {
+                out.extend(names.split(',').map(|n| n.trim().to_string()));
+            } else {
+                out.insert(module.to_string());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_python_package_has_no_import_cycle() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python/icrl");
+    let graph: BTreeMap<String, BTreeSet<String>> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "py"))
+        .map(|p| {
+            let m = p.file_stem().unwrap().to_string_lossy().into_owned();
+            (m, python_imports(&std::fs::read_to_string(&p).unwrap()))
+        })
+        .collect();
+    assert!(graph["__init__"].contains("env"), "{graph:?}");
+    // A submodule that imports the package itself closes a loop through `__init__`.
+    for (m, deps) in &graph {
+        assert!(
+            !deps.contains("__init__") && !deps.contains(""),
+            "{m} imports the package: {deps:?}"
+        );
+    }
+    if let Some(cycle) = first_cycle(&graph) {
+        panic!("import cycle in python/icrl: {}", cycle.join(" -> "));
+    }
+}
+
+#[test]
+fn trainer_modules_import_each_other_without_cycles() {
+    let src = crate_src("trainer");
+    let known = modules(&src);
+    assert!(
+        known.contains_key("kernels::fused")
+            && known.contains_key("kernels::buffers")
+            && known.contains_key("metrics")
+    );
+    let graph = graph_of(&src);
+    if let Some(cycle) = first_cycle(&graph) {
+        panic!("import cycle in trainer/src: {}", cycle.join(" -> "));
     }
     // The kernels sit below the model: none of them imports the model, the loop or the config's users.
     for (m, deps) in &graph {

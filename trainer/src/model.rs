@@ -147,6 +147,27 @@ impl Block {
 }
 
 /// The ICRL policy model.
+/// One transformer block's layers, borrowed ([`IcrlModel::decoder_layers`]).
+pub(crate) struct BlockLayers<'a> {
+    pub ln_1: &'a LayerNorm,
+    pub c_attn: &'a Linear,
+    pub attn_proj: &'a Linear,
+    pub ln_2: &'a LayerNorm,
+    pub c_fc: &'a Linear,
+    pub mlp_proj: &'a Linear,
+}
+
+/// The decoder's layers, borrowed ([`IcrlModel::decoder_layers`]).
+pub(crate) struct DecoderLayers<'a> {
+    pub wte: &'a Linear,
+    pub wpe: &'a Tensor,
+    pub blocks: Vec<BlockLayers<'a>>,
+    pub ln_f: &'a LayerNorm,
+    pub head: &'a Linear,
+    pub n_head: usize,
+    pub n_embd: usize,
+}
+
 pub struct IcrlModel {
     cfg: GptConfig,
     wte: Linear,
@@ -351,45 +372,29 @@ impl IcrlModel {
         Ok((out, present))
     }
 
-    /// The decoder's weights as host buffers, for [`crate::player::Player`].
-    pub(crate) fn host_decoder(&self) -> Result<crate::player::HostDecoder> {
-        use crate::player::{host, HostBlock, HostLinear, HostNorm};
-        let lin = |l: &Linear| -> Result<HostLinear> {
-            let (w, b) = l.parts();
-            let (cout, cin) = w.dims2()?;
-            let b = match b {
-                Some(b) => host(b)?,
-                None => vec![0.0; cout],
-            };
-            Ok(HostLinear { w: host(w)?, b, cin, cout })
-        };
-        let norm = |n: &LayerNorm| -> Result<HostNorm> {
-            let (w, b, eps) = n.parts();
-            Ok(HostNorm { w: host(w)?, b: host(b)?, eps: eps as f32 })
-        };
-        let blocks = self
-            .h
-            .iter()
-            .map(|blk| {
-                Ok(HostBlock {
-                    ln_1: norm(&blk.ln_1)?,
-                    c_attn: lin(&blk.attn.c_attn)?,
-                    attn_proj: lin(&blk.attn.c_proj)?,
-                    ln_2: norm(&blk.ln_2)?,
-                    c_fc: lin(&blk.mlp.c_fc)?,
-                    mlp_proj: lin(&blk.mlp.c_proj)?,
+    /// The decoder's layers, borrowed: what a copy of its weights outside
+    /// candle reads ([`crate::player::Player`]).
+    pub(crate) fn decoder_layers(&self) -> DecoderLayers<'_> {
+        DecoderLayers {
+            wte: &self.wte,
+            wpe: &self.wpe,
+            blocks: self
+                .h
+                .iter()
+                .map(|blk| BlockLayers {
+                    ln_1: &blk.ln_1,
+                    c_attn: &blk.attn.c_attn,
+                    attn_proj: &blk.attn.c_proj,
+                    ln_2: &blk.ln_2,
+                    c_fc: &blk.mlp.c_fc,
+                    mlp_proj: &blk.mlp.c_proj,
                 })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(crate::player::HostDecoder {
-            wte: lin(&self.wte)?,
-            wpe: host(&self.wpe)?,
-            blocks,
-            ln_f: norm(&self.ln_f)?,
-            head: lin(&self.head)?,
+                .collect(),
+            ln_f: &self.ln_f,
+            head: &self.head,
             n_head: self.cfg.n_head,
             n_embd: self.cfg.n_embd,
-        })
+        }
     }
 
     /// Seeds dropout for one draw of the run seeded `run_seed` (the trainer

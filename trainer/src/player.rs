@@ -23,6 +23,7 @@ use rayon::prelude::*;
 use crate::kernels::dense::{rows_times, View};
 use crate::kernels::vector_math::{dot_lanes, gelu_into};
 use crate::model::IcrlModel;
+use crate::ops::{LayerNorm, Linear};
 
 /// A linear layer's weight `(out, in)` row-major and its bias.
 pub(crate) struct HostLinear {
@@ -81,7 +82,7 @@ pub(crate) struct HostBlock {
     pub mlp_proj: HostLinear,
 }
 
-/// The decoder's weights on the host (what [`IcrlModel::host_decoder`] reads).
+/// The decoder's weights on the host, copied from [`IcrlModel::decoder_layers`].
 pub(crate) struct HostDecoder {
     pub wte: HostLinear,
     pub wpe: Vec<f32>,
@@ -90,6 +91,49 @@ pub(crate) struct HostDecoder {
     pub head: HostLinear,
     pub n_head: usize,
     pub n_embd: usize,
+}
+
+impl HostDecoder {
+    /// The model's current decoder weights, copied to the host.
+    fn copy_of(model: &IcrlModel) -> Result<HostDecoder> {
+        let lin = |l: &Linear| -> Result<HostLinear> {
+            let (w, b) = l.parts();
+            let (cout, cin) = w.dims2()?;
+            let b = match b {
+                Some(b) => host(b)?,
+                None => vec![0.0; cout],
+            };
+            Ok(HostLinear { w: host(w)?, b, cin, cout })
+        };
+        let norm = |n: &LayerNorm| -> Result<HostNorm> {
+            let (w, b, eps) = n.parts();
+            Ok(HostNorm { w: host(w)?, b: host(b)?, eps: eps as f32 })
+        };
+        let d = model.decoder_layers();
+        let blocks = d
+            .blocks
+            .iter()
+            .map(|blk| {
+                Ok(HostBlock {
+                    ln_1: norm(blk.ln_1)?,
+                    c_attn: lin(blk.c_attn)?,
+                    attn_proj: lin(blk.attn_proj)?,
+                    ln_2: norm(blk.ln_2)?,
+                    c_fc: lin(blk.c_fc)?,
+                    mlp_proj: lin(blk.mlp_proj)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(HostDecoder {
+            wte: lin(d.wte)?,
+            wpe: host(d.wpe)?,
+            blocks,
+            ln_f: norm(d.ln_f)?,
+            head: lin(d.head)?,
+            n_head: d.n_head,
+            n_embd: d.n_embd,
+        })
+    }
 }
 
 /// Plays `B` sequences a token at a time with a preallocated cache.
@@ -118,7 +162,7 @@ impl Player {
                 model.config().block_size
             );
         }
-        let dec = model.host_decoder()?;
+        let dec = HostDecoder::copy_of(model)?;
         let size = batch * capacity * dec.n_embd;
         let layers = dec.blocks.len();
         Ok(Player {
@@ -240,7 +284,7 @@ mod tests {
             v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
         }
         let (b, c, t) = (3, cfg.model.n_embd, 9);
-        let x: Vec<f32> = (0..b * t * c).map(|i| ((i * 37 % 101) as f32 / 101.0 - 0.5)).collect();
+        let x: Vec<f32> = (0..b * t * c).map(|i| (i * 37 % 101) as f32 / 101.0 - 0.5).collect();
         let xt = Tensor::from_vec(x.clone(), (b, t, c), &Device::Cpu).unwrap();
         // Candle: the first 4 tokens as a prefix, then one at a time.
         let (_, mut cache) = model.decode(&xt.narrow(1, 0, 4).unwrap(), None, false).unwrap();

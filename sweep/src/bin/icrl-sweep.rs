@@ -230,7 +230,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 eprintln!("  failed {id}: {e}");
             }
             if !no_report {
-                let (_, files) = icrl_sweep::report::write(&plan)?;
+                let (_, files) = icrl_sweep::results::write(&plan)?;
                 eprintln!(
                     "report: {}",
                     files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
@@ -295,7 +295,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Report { common } => {
             let plan = load_for_reading(&common)?;
-            let (report, files) = icrl_sweep::report::write(&plan)?;
+            let (report, files) = icrl_sweep::results::write(&plan)?;
             eprintln!(
                 "{}: {} of {} points finished, {} failed, {} missing",
                 report.sweep,

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use icrl_env::demo::DemoEpisode;
 use icrl_env::{DemoFile, GoalImage, Observation, Policy as _, OBS_DIM};
-use icrl_runtime::{EvalSpec, IcrlPolicy, Session};
+use icrl_runtime::{EvalSpec, IcrlPolicy, SealRule, Session};
 use pyo3::prelude::*;
 
 use crate::errors::{env_error, guarded, runtime_error, value_error};
@@ -52,12 +52,15 @@ fn finite_token(obs: [f32; OBS_DIM]) -> PyResult<Observation> {
 #[pymethods]
 impl PolicyCore {
     /// Loads an exported model; None loads the shipped default model.
+    /// `require_seal` refuses a file without the integrity seal, as
+    /// ICRL_REQUIRE_SEAL=1 does (`icrl.Policy` warns when it accepts one).
     #[new]
-    #[pyo3(signature = (path=None))]
-    fn new(path: Option<PathBuf>) -> PyResult<Self> {
+    #[pyo3(signature = (path=None, require_seal=false))]
+    fn new(path: Option<PathBuf>, require_seal: bool) -> PyResult<Self> {
         guarded(|| {
+            let rule = SealRule::required_or_env(require_seal).map_err(runtime_error)?;
             let policy = match path {
-                Some(p) => IcrlPolicy::load(&p),
+                Some(p) => IcrlPolicy::load_with(&p, rule),
                 None => icrl_runtime::default_policy(),
             }
             .map_err(runtime_error)?;
@@ -67,7 +70,7 @@ impl PolicyCore {
         })
     }
 
-    /// The model's metadata as JSON (what `icrl-run info --json` shows).
+    /// The model's metadata as JSON (the `info` that `icrl-run info` prints).
     fn info_json(&self) -> PyResult<String> {
         json(self.policy.info())
     }
