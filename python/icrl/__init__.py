@@ -19,10 +19,10 @@ message.
 from . import _icrl
 from .demo import make_demo
 from .env import StrokeEnv
-from .policy import Policy, evaluate
+from .policy import Policy, UnsealedModelWarning, evaluate
 
 __version__ = _icrl.VERSION
-__all__ = ["StrokeEnv", "Policy", "make_demo", "evaluate", "__version__"]
+__all__ = ["StrokeEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "__version__"]
 
 
 def _register() -> None:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import warnings
 from typing import Any, Dict, Iterable, Mapping, Optional, Union
 
 import numpy as np
@@ -36,10 +37,18 @@ def _pixels(image) -> list:
     return [float(v) for v in np.asarray(image, dtype=np.float32).reshape(-1)]
 
 
+class UnsealedModelWarning(UserWarning):
+    """A model file was loaded without an integrity seal: damage to it cannot be detected."""
+
+
 class Policy:
     """An exported ICRL model (``model.onnx`` written by ``icrl-train``).
 
     ``Policy()`` loads the shipped default model (models/tiny-synthetic).
+    A file without the integrity seal (an export from before sealing) loads
+    with an :class:`UnsealedModelWarning`; ``require_seal=True`` (or the
+    environment variable ``ICRL_REQUIRE_SEAL=1``) refuses it with a
+    ``ValueError``. A damaged sealed file is always refused.
 
     Whole rollouts: ``policy.rollout(demo)`` on a demo file or dict (see
     :func:`icrl.make_demo`). Step by step, in your own loop::
@@ -58,9 +67,14 @@ class Policy:
     time, from one thread.
     """
 
-    def __init__(self, path: Optional[Union[str, "os.PathLike[str]"]] = None):
-        self._core = _icrl.PolicyCore(None if path is None else os.fspath(path))
+    def __init__(self, path: Optional[Union[str, "os.PathLike[str]"]] = None, require_seal: bool = False):
+        self._core = _icrl.PolicyCore(None if path is None else os.fspath(path), bool(require_seal))
         self.info: Dict[str, Any] = json.loads(self._core.info_json())
+        if self.info.get("digest") is None:
+            # An unsealed file (an export from before sealing) loads unless the
+            # seal is required; the user hears of it, as on the command line.
+            shown = os.fspath(path)
+            warnings.warn(f"{shown} carries no integrity seal (exported before sealing), so damage to it cannot be detected; `icrl-run seal {shown}` adds one, and require_seal=True or ICRL_REQUIRE_SEAL=1 refuses such files", UnsealedModelWarning, stacklevel=2)
 
     @property
     def horizon(self) -> int:

@@ -139,3 +139,43 @@ def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):
         policy.act(np.full(7, np.nan))
     with pytest.raises(ValueError, match="missing"):
         policy.reset(np.zeros((32, 32)), {"goal_image": np.zeros((32, 32))})
+
+
+def _metadata_entry(key: bytes, value: bytes) -> bytes:
+    """A top-level ONNX ``metadata_props`` entry as protobuf (short strings)."""
+    inner = b"\x0a" + bytes([len(key)]) + key + b"\x12" + bytes([len(value)]) + value
+    return bytes([(14 << 3) | 2, len(inner)]) + inner
+
+
+def _unsealed_copy(tmp_path):
+    """The shipped model without its seal: the file as exported before sealing."""
+    data = (ROOT / "models" / "tiny-synthetic" / "model.onnx").read_bytes()
+    marker = _metadata_entry(b"icrl.integrity", b"sha256-trailer-v1")
+    digest_len = len(_metadata_entry(b"icrl.digest", b"0" * 64))
+    assert data.startswith(marker), "the shipped model is sealed"
+    path = tmp_path / "old.onnx"
+    path.write_bytes(data[len(marker):-digest_len])
+    return path
+
+
+def test_an_unsealed_model_warns_and_is_refused_where_the_seal_is_required(tmp_path, monkeypatch):
+    old = _unsealed_copy(tmp_path)
+    monkeypatch.delenv("ICRL_REQUIRE_SEAL", raising=False)
+    with pytest.warns(icrl.UnsealedModelWarning, match="old.onnx carries no integrity seal"):
+        policy = icrl.Policy(old)
+    assert policy.info["digest"] is None
+    # The same file computes what the sealed one does: only the seal is missing.
+    np.testing.assert_array_equal(policy.rollout(DEMO)["actions"], icrl.Policy().rollout(DEMO)["actions"])
+    with pytest.raises(ValueError, match="no integrity seal"):
+        icrl.Policy(old, require_seal=True)
+    monkeypatch.setenv("ICRL_REQUIRE_SEAL", "1")
+    with pytest.raises(ValueError, match="no integrity seal"):
+        icrl.Policy(old)
+    # A sealed file loads under the requirement, silently.
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert icrl.Policy(ROOT / "models" / "tiny-synthetic" / "model.onnx", require_seal=True).info["digest"]
+    monkeypatch.setenv("ICRL_REQUIRE_SEAL", "maybe")
+    with pytest.raises(ValueError, match="ICRL_REQUIRE_SEAL"):
+        icrl.Policy(old)

@@ -22,6 +22,7 @@ use crate::error::{Error, Result};
 use crate::eval::{evaluate_policy, EvalSpec};
 use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
+use crate::seal_rule::SealRule;
 
 /// The newest `eval.json` version this runtime reads and writes.
 pub const EVAL_FORMAT_VERSION: u32 = 1;
@@ -32,21 +33,63 @@ pub const DATA_SET_TOLERANCE: f64 = 1e-4;
 /// shipped models with tract on AVX-512, capped at AVX2+FMA and capped below
 /// AVX (`TRACT_CPU_ISA`, docs/HARDENING.md) moved no recorded mean by more
 /// than 1.95e-7 (MAML after 16 steps, no-AVX path) and no one-shot mean by
-/// more than 3.4e-9. 2e-5 is 100 times the largest shift, and 100 times
-/// smaller than the smallest 95% half-width recorded (0.0020), so a real
-/// change fails long before an interval would show it.
+/// more than 3.4e-9. 2e-5 is 100 times the largest shift, and 55 times
+/// smaller than the smallest 95% half-width of a shipped model's figure
+/// (0.0011, tiny-synthetic's one-shot mean), so a real change fails long
+/// before an interval would show it.
 pub const DEFAULT_TOLERANCE: f64 = 2e-5;
+/// The largest tolerance the gate accepts, from `eval.json` or the command
+/// line: below that smallest half-width (0.0011), so that no tolerance lets
+/// through a change as large as the figure's own interval.
+pub const MAX_TOLERANCE: f64 = 1e-3;
 /// Default tolerance on each step of the recorded one-shot curve (absolute):
 /// the same measurement moved no per-step mean by more than 2.5e-8.
 pub const DEFAULT_CURVE_TOLERANCE: f64 = 2e-5;
 
-/// Tolerances given on the command line (they override `eval.json`'s).
+/// How the gate checks: tolerances given on the command line (they override
+/// `eval.json`'s), and what it accepts that it refuses by default.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct CheckOptions {
     /// On every mean distance.
     pub tolerance: Option<f64>,
     /// On each step of the one-shot curve.
     pub curve_tolerance: Option<f64>,
+    /// Check a file that carries no integrity seal instead of refusing it
+    /// (its [`ModelCheck::sealed`] is then false, and the CLI warns).
+    pub allow_unsealed: bool,
+}
+
+/// The seal rule of the gate: the seal is required unless `allow_unsealed`
+/// (and then still where the environment requires it).
+fn gate_rule(allow_unsealed: bool) -> Result<SealRule> {
+    if allow_unsealed {
+        SealRule::from_env()
+    } else {
+        Ok(SealRule::Required)
+    }
+}
+
+/// Loads a model file as either kind of policy under the gate's rule; an
+/// unsealed file is refused with the gate's own remedy.
+fn load_gated(
+    bytes: &[u8],
+    name: &str,
+    allow_unsealed: bool,
+) -> Result<std::result::Result<IcrlPolicy, MamlPolicy>> {
+    let rule = gate_rule(allow_unsealed)?;
+    let loaded = match IcrlPolicy::from_bytes_with(bytes, name, rule) {
+        Ok(p) => Ok(Ok(p)),
+        Err(Error::Foreign { .. }) => MamlPolicy::from_bytes_with(bytes, name, rule).map(Err),
+        Err(e) => Err(e),
+    };
+    loaded.map_err(|e| match e {
+        Error::Unsealed { path } if !allow_unsealed => Error::BadInput(format!(
+            "{path} carries no integrity seal, so damage to it cannot be detected: the gate \
+             refuses unsealed files (`icrl-run seal` adds the seal; --allow-unsealed checks it \
+             anyway)"
+        )),
+        e => e,
+    })
 }
 
 /// One figure compared with its recorded value.
@@ -85,6 +128,9 @@ pub struct ModelCheck {
     pub dir: String,
     /// `icrl-policy` or `maml-policy`, once the file loaded.
     pub kind: Option<String>,
+    /// Whether the file carries a valid seal (false: unsealed and allowed,
+    /// or not loaded).
+    pub sealed: bool,
     /// The verdict.
     pub status: Status,
     /// Why it is bad input or skipped.
@@ -142,6 +188,35 @@ struct Gate {
     curve_tolerance: Option<f64>,
 }
 
+/// Checks a tolerance: finite, non-negative and at most [`MAX_TOLERANCE`].
+pub fn validate_tolerance(what: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && (0.0..=MAX_TOLERANCE).contains(&value) {
+        Ok(value)
+    } else {
+        Err(Error::BadInput(format!(
+            "{what} is {value}: a tolerance must be finite, >= 0 and at most {MAX_TOLERANCE:e} \
+             (below the smallest 95% half-width of a shipped model's figure)"
+        )))
+    }
+}
+
+impl Gate {
+    /// The gate's fields of `recorded`; a field of the wrong type is an
+    /// error, never a silent fall-back to the defaults.
+    fn read(recorded: &serde_json::Value, path: &Path) -> Result<Gate> {
+        let gate: Gate = serde_json::from_value(recorded.clone()).map_err(|e| {
+            malformed(path, format!("format_version, tolerance or curve_tolerance: {e}"))
+        })?;
+        for (what, v) in [("tolerance", gate.tolerance), ("curve_tolerance", gate.curve_tolerance)]
+        {
+            if let Some(v) = v {
+                validate_tolerance(&format!("{}: {what}", path.display()), v)?;
+            }
+        }
+        Ok(gate)
+    }
+}
+
 fn io(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Io { path: path.display().to_string(), reason: e.to_string() }
 }
@@ -171,6 +246,7 @@ fn bad(
     ModelCheck {
         dir: dir.display().to_string(),
         kind,
+        sealed: false,
         status: Status::BadInput,
         message: Some(e.to_string()),
         figures,
@@ -198,18 +274,15 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         Err(e) => return bad(dir, None, Vec::new(), io(&onnx, e)),
     };
     let name = onnx.display().to_string();
-    let policy = match IcrlPolicy::from_bytes(&bytes, &name) {
-        Ok(p) => Ok(p),
-        Err(Error::Foreign { .. }) => match MamlPolicy::from_bytes(&bytes, &name) {
-            Ok(m) => Err(m),
-            Err(e) => return bad(dir, None, Vec::new(), e),
-        },
+    let policy = match load_gated(&bytes, &name, opts.allow_unsealed) {
+        Ok(p) => p,
         Err(e) => return bad(dir, None, Vec::new(), e),
     };
-    let kind = Some(match &policy {
-        Ok(p) => p.info().kind.clone(),
-        Err(m) => m.info().kind.clone(),
-    });
+    let info = match &policy {
+        Ok(p) => p.info(),
+        Err(m) => m.info(),
+    };
+    let (kind, sealed) = (Some(info.kind.clone()), info.digest.is_some());
     let mut figures = Vec::new();
     let sets = match data_sets(dir) {
         Ok(s) if s.is_empty() => {
@@ -243,7 +316,16 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
             Ok(v) => v,
             Err(e) => return bad(dir, kind, figures, e),
         };
-    let gate: Gate = serde_json::from_value(recorded.clone()).unwrap_or_default();
+    let gate = match Gate::read(&recorded, &eval_path) {
+        Ok(g) => g,
+        Err(e) => return bad(dir, kind, figures, e),
+    };
+    for (what, v) in [("--tolerance", opts.tolerance), ("--curve-tolerance", opts.curve_tolerance)]
+    {
+        if let Some(Err(e)) = v.map(|v| validate_tolerance(what, v)) {
+            return bad(dir, kind, figures, e);
+        }
+    }
     let version = gate.format_version.unwrap_or(1);
     if version == 0 || version > EVAL_FORMAT_VERSION as u64 {
         return bad(dir, kind, figures, format!("{}: format_version {version} is newer than this runtime reads ({EVAL_FORMAT_VERSION})", eval_path.display()));
@@ -258,6 +340,7 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         return ModelCheck {
             dir: dir.display().to_string(),
             kind,
+            sealed,
             status,
             message: Some("OMNIGLOT_DIR is unset: the recorded figures were not re-run".into()),
             figures,
@@ -272,7 +355,7 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         Err(e) => return bad(dir, kind, figures, e),
     }
     let status = if figures.iter().all(|f| f.pass) { Status::Pass } else { Status::Regressed };
-    ModelCheck { dir: dir.display().to_string(), kind, status, message: None, figures }
+    ModelCheck { dir: dir.display().to_string(), kind, sealed, status, message: None, figures }
 }
 
 fn malformed(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -375,6 +458,8 @@ pub struct BlessSpec {
     /// `test_data_set_N`): the inputs of `test_data_set_0` with the outputs
     /// tract computes for them now.
     pub data_set: bool,
+    /// Bless a file that carries no integrity seal instead of refusing it.
+    pub allow_unsealed: bool,
 }
 
 impl Default for BlessSpec {
@@ -388,6 +473,7 @@ impl Default for BlessSpec {
             maml_steps: 16,
             maml_episodes: 16,
             data_set: false,
+            allow_unsealed: false,
         }
     }
 }
@@ -395,30 +481,23 @@ impl Default for BlessSpec {
 /// Records `dir/eval.json` from the runtime's own evaluation, atomically
 /// (and with `spec.data_set` a new backend-test data set). Returns the files written.
 pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
-    if !(spec.tolerance.is_finite()
-        && spec.tolerance >= 0.0
-        && spec.curve_tolerance.is_finite()
-        && spec.curve_tolerance >= 0.0)
-    {
-        return Err(Error::BadInput("tolerances must be finite and non-negative".into()));
-    }
+    validate_tolerance("the tolerance", spec.tolerance)?;
+    validate_tolerance("the curve tolerance", spec.curve_tolerance)?;
     let onnx = dir.join("model.onnx");
     let bytes = std::fs::read(&onnx).map_err(|e| io(&onnx, e))?;
     let name = onnx.display().to_string();
-    let mut record = match IcrlPolicy::from_bytes(&bytes, &name) {
+    let mut record = match load_gated(&bytes, &name, spec.allow_unsealed)? {
         Ok(policy) => {
             let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed);
             serde_json::to_value(evaluate_policy(&policy, &eval, true)?)
                 .expect("a report serialises")
         }
-        Err(Error::Foreign { .. }) => {
-            let maml = MamlPolicy::from_bytes(&bytes, &name)?;
+        Err(maml) => {
             let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(50), spec.seed);
             let adapt = AdaptConfig { steps: spec.maml_steps, ..AdaptConfig::default() };
             serde_json::to_value(maml_record(&maml, &name, &eval, spec.maml_episodes, adapt)?)
                 .expect("a record serialises")
         }
-        Err(e) => return Err(e),
     };
     let obj = record.as_object_mut().expect("records are objects");
     obj.insert("format_version".into(), EVAL_FORMAT_VERSION.into());

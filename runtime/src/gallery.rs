@@ -171,8 +171,7 @@ pub fn attempt_gallery(
         for (j, (_, model)) in models.iter().enumerate() {
             let actors = vec![icrl_env::Actor::Policy; attempts];
             let seed = spec.seed.wrapping_add(i as u64);
-            let mut player =
-                icrl_env::Explore::new(model.session(), explore, attempts - 1, seed)?;
+            let mut player = icrl_env::Explore::new(model.session(), explore, attempts - 1, seed)?;
             let recs = icrl_env::rollout(&seq, &actors, &mut player, &set.env, seed)?;
             if j == 0 {
                 image::imageops::replace(&mut pic, &panel(&recs[0].goal, side, None), 0, y as i64);

@@ -16,6 +16,7 @@ use crate::info::ModelInfo;
 use crate::plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
+use crate::seal_rule::SealRule;
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.
@@ -45,17 +46,29 @@ enum Slot {
 }
 
 impl IcrlPolicy {
-    /// Loads and validates an exported policy file.
+    /// Loads and validates an exported policy file, under the seal rule of
+    /// the environment ([`SealRule::from_env`]).
     pub fn load(path: impl AsRef<Path>) -> Result<IcrlPolicy> {
+        IcrlPolicy::load_with(path, SealRule::from_env()?)
+    }
+
+    /// [`IcrlPolicy::load`] under an explicit seal rule.
+    pub fn load_with(path: impl AsRef<Path>, rule: SealRule) -> Result<IcrlPolicy> {
         let (bytes, name) = read_file(path.as_ref())?;
-        IcrlPolicy::from_bytes(&bytes, &name)
+        IcrlPolicy::from_bytes_with(&bytes, &name, rule)
     }
 
     /// Loads a policy from the bytes of an ONNX file; `name` labels errors.
     /// A sealed file must match its digest; an unsealed one loads with
-    /// `info().digest == None`.
+    /// `info().digest == None` unless the environment requires the seal
+    /// ([`SealRule::from_env`]).
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<IcrlPolicy> {
-        let digest = check_seal(bytes, name)?;
+        IcrlPolicy::from_bytes_with(bytes, name, SealRule::from_env()?)
+    }
+
+    /// [`IcrlPolicy::from_bytes`] under an explicit seal rule.
+    pub fn from_bytes_with(bytes: &[u8], name: &str, rule: SealRule) -> Result<IcrlPolicy> {
+        let digest = check_seal(bytes, name, rule)?;
         let (proto, metadata) = read_proto(bytes, name)?;
         let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
         if info.kind != contract::ICRL_KIND {

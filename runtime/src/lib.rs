@@ -40,6 +40,7 @@ pub mod kernels;
 pub mod maml;
 mod plan;
 pub mod regress;
+pub mod seal_rule;
 pub mod shipped;
 
 pub use demo::{run_demo, DemoRollout};
@@ -48,4 +49,5 @@ pub use eval::{evaluate_policy, EvalReport, EvalSpec};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};
+pub use seal_rule::SealRule;
 pub use shipped::default_policy;

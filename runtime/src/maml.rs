@@ -14,6 +14,7 @@ use crate::info::{ModelInfo, MAML_KIND};
 use crate::plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
+use crate::seal_rule::SealRule;
 use icrl_env::contract::{
     self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS,
 };
@@ -80,16 +81,28 @@ enum Slot {
 }
 
 impl MamlPolicy {
-    /// Loads and validates an exported MAML policy.
+    /// Loads and validates an exported MAML policy, under the seal rule of
+    /// the environment ([`SealRule::from_env`]).
     pub fn load(path: impl AsRef<Path>) -> Result<MamlPolicy> {
-        let (bytes, name) = read_file(path.as_ref())?;
-        MamlPolicy::from_bytes(&bytes, &name)
+        MamlPolicy::load_with(path, SealRule::from_env()?)
     }
 
-    /// Loads a MAML policy from the bytes of an ONNX file; `name` labels errors.
+    /// [`MamlPolicy::load`] under an explicit seal rule.
+    pub fn load_with(path: impl AsRef<Path>, rule: SealRule) -> Result<MamlPolicy> {
+        let (bytes, name) = read_file(path.as_ref())?;
+        MamlPolicy::from_bytes_with(&bytes, &name, rule)
+    }
+
+    /// Loads a MAML policy from the bytes of an ONNX file; `name` labels
+    /// errors. The seal is checked as by [`crate::IcrlPolicy::from_bytes`].
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<MamlPolicy> {
+        MamlPolicy::from_bytes_with(bytes, name, SealRule::from_env()?)
+    }
+
+    /// [`MamlPolicy::from_bytes`] under an explicit seal rule.
+    pub fn from_bytes_with(bytes: &[u8], name: &str, rule: SealRule) -> Result<MamlPolicy> {
         let foreign = |reason: String| Error::Foreign { path: name.to_string(), reason };
-        let digest = check_seal(bytes, name)?;
+        let digest = check_seal(bytes, name, rule)?;
         let (proto, metadata) = read_proto(bytes, name)?;
         let info = ModelInfo::from_metadata(name, metadata)?.with_digest(digest);
         if info.kind != MAML_KIND {

@@ -10,6 +10,7 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::guard::{guarded, Stage};
+use crate::seal_rule::SealRule;
 
 /// An optimised, runnable part.
 pub(crate) type Plan = Arc<TypedRunnableModel>;
@@ -32,11 +33,15 @@ pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
 }
 
 /// Checks the file's seal ([`icrl_env::integrity`]): its digest when it is
-/// sealed, `None` for an unsealed (older) export; a damaged file is an error.
-pub(crate) fn check_seal(bytes: &[u8], name: &str) -> Result<Option<String>> {
+/// sealed, `None` for an unsealed (older) export where `rule` allows one; a
+/// damaged file is an error under every rule.
+pub(crate) fn check_seal(bytes: &[u8], name: &str, rule: SealRule) -> Result<Option<String>> {
     match icrl_env::integrity::verify(bytes) {
         Ok(icrl_env::integrity::Integrity::Verified { digest }) => Ok(Some(digest)),
-        Ok(icrl_env::integrity::Integrity::Unsealed) => Ok(None),
+        Ok(icrl_env::integrity::Integrity::Unsealed) => match rule {
+            SealRule::Optional => Ok(None),
+            SealRule::Required => Err(Error::Unsealed { path: name.to_string() }),
+        },
         Err(damage) => Err(Error::Damaged { path: name.to_string(), reason: damage.to_string() }),
     }
 }

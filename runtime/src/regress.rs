@@ -53,7 +53,15 @@ pub fn replay_test_data_set(model_dir: &Path) -> Result<f64> {
 pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
 
 /// Runs every output of `onnx` in tract on `inputs` (in graph-input order).
+/// A panic inside tract (a damaged file, a data set that does not fit it) is
+/// caught and reported, as at every other call into tract.
 fn run_inputs(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
+    crate::guard::guarded(&onnx.display().to_string(), crate::guard::Stage::Run, || {
+        run_inputs_unguarded(onnx, inputs)
+    })
+}
+
+fn run_inputs_unguarded(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
     crate::kernels::apply()?;
     let mut model = tract_onnx::onnx().model_for_path(onnx)?;
     for (i, (_, dims, _)) in inputs.iter().enumerate() {

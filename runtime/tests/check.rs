@@ -160,7 +160,8 @@ fn slightly_changed_weights_regress_and_the_figure_is_named() {
     assert!(out.contains("REGRESSED") && out.contains("one_shot"), "{out}");
     // A tolerance on the command line wide enough for the eval figures still
     // leaves the data set's, which is fixed at 1e-4.
-    let (code, _) = run_check(&[dir.path()], &["--tolerance", "1", "--curve-tolerance", "1"]);
+    let (code, _) =
+        run_check(&[dir.path()], &["--tolerance", "0.001", "--curve-tolerance", "0.001"]);
     assert_eq!(code, Some(1));
 }
 
@@ -242,4 +243,74 @@ fn the_json_output_names_every_model_and_figure() {
             assert!(f.get(key).is_some(), "{key} missing in {f}");
         }
     }
+}
+
+#[test]
+fn malformed_or_loose_tolerances_are_bad_input() {
+    let dir = blessed_copy();
+    let path = dir.path().join("eval.json");
+    let good = std::fs::read_to_string(&path).unwrap();
+    let base: serde_json::Value = serde_json::from_str(&good).unwrap();
+    let max = icrl_runtime::check::MAX_TOLERANCE;
+    for (field, value) in [
+        ("tolerance", serde_json::json!("2e-5")),
+        ("tolerance", serde_json::json!(-1e-6)),
+        ("tolerance", serde_json::json!(max * 2.0)),
+        ("curve_tolerance", serde_json::json!([1])),
+        ("curve_tolerance", serde_json::json!(0.5)),
+        ("format_version", serde_json::json!("one")),
+    ] {
+        let mut eval = base.clone();
+        eval[field] = value.clone();
+        std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+        let c = check_model(dir.path(), &CheckOptions::default());
+        assert_eq!(c.status, Status::BadInput, "{field} = {value}: {c:?}");
+        assert!(c.message.as_deref().unwrap_or("").contains(field), "{field}: {c:?}");
+    }
+    std::fs::write(&path, &good).unwrap();
+    // The same limits on the command line, and in bless.
+    for args in [["--tolerance=-1"], ["--tolerance=NaN"], ["--curve-tolerance=0.01"]] {
+        let (code, out) = run_check(&[dir.path()], &args);
+        assert_eq!(code, Some(2), "{args:?}: {out}");
+        assert!(out.contains("a tolerance must be finite"), "{out}");
+    }
+    let err =
+        bless(dir.path(), &BlessSpec { tasks: Some(2), tolerance: 0.1, ..Default::default() })
+            .unwrap_err();
+    assert!(err.to_string().contains("at most"), "{err}");
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), good, "nothing written on an error");
+}
+
+#[test]
+fn a_skipped_model_is_not_a_pass() {
+    let dir = blessed_copy();
+    let path = dir.path().join("eval.json");
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    // Recorded on Omniglot: without OMNIGLOT_DIR its figures cannot be re-run.
+    eval["source"] = "omniglot".into();
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let run = |extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+            .arg("check")
+            .arg(dir.path())
+            .args(extra)
+            .env_remove("OMNIGLOT_DIR")
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        )
+    };
+    let (code, out) = run(&[]);
+    assert_eq!(code, Some(3), "{out}");
+    assert!(out.contains("0 passed, 0 regressed, 0 bad input, 1 skipped"), "{out}");
+    assert!(out.contains("--allow-skips"), "{out}");
+    let (code, out) = run(&["--allow-skips"]);
+    assert_eq!(code, Some(0), "{out}");
 }

@@ -12,7 +12,12 @@
 //! - `icrl-run seal m.onnx ...`: adds the integrity seal (a SHA-256 digest) to
 //!   exports made before sealing, so that damage to them is detected at load.
 //!
-//! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure.
+//! Every command loads unsealed model files with a warning, or refuses them
+//! with `--require-seal` or ICRL_REQUIRE_SEAL=1; `check` and `bless` refuse
+//! them unless `--allow-unsealed`.
+//!
+//! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure; `check`:
+//! 1 a figure regressed, 3 some models skipped (not re-run here).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -21,7 +26,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
 use icrl_runtime::compare::{compare, plot_comparison};
-use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
+use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy, SealRule};
 use serde::Serialize;
 
 /// One-shot in-context RL on the Omniglot stroke environment with an exported policy.
@@ -32,6 +37,10 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     run: RunArgs,
+    /// Refuse every model file that carries no integrity seal (as
+    /// ICRL_REQUIRE_SEAL=1 does); without it such a file runs with a warning.
+    #[arg(long, global = true)]
+    require_seal: bool,
 }
 
 #[derive(Args)]
@@ -170,18 +179,29 @@ enum Command {
     },
     /// The regression gate: for each model folder (model.onnx, test_data_set_*/,
     /// eval.json), load the file, replay every data set in tract and re-run the
-    /// recorded evaluation within its stated tolerance. Exit 0 all pass, 1 a
-    /// figure regressed, 2 bad input.
+    /// recorded evaluation within its stated tolerance. Unsealed files are
+    /// refused unless --allow-unsealed. Exit 0 all pass, 1 a figure
+    /// regressed, 2 bad input, 3 some models skipped (not re-run here).
     Check {
         /// Model folders (the layout of models/).
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// Tolerance on every recorded mean distance; default: eval.json's, else 1e-3.
+        /// Tolerance on every recorded mean distance; default: eval.json's,
+        /// else 2e-5 (at most 1e-3).
         #[arg(long)]
         tolerance: Option<f64>,
-        /// Tolerance on each step of the one-shot curve; default: eval.json's, else 5e-3.
+        /// Tolerance on each step of the one-shot curve; default: eval.json's,
+        /// else 2e-5 (at most 1e-3).
         #[arg(long)]
         curve_tolerance: Option<f64>,
+        /// Check model files that carry no integrity seal (with a warning)
+        /// instead of refusing them as bad input.
+        #[arg(long)]
+        allow_unsealed: bool,
+        /// Exit 0 even when some models could not be re-run here (an Omniglot
+        /// model without OMNIGLOT_DIR); without it a skip exits 3.
+        #[arg(long)]
+        allow_skips: bool,
         /// Print JSON instead of lines.
         #[arg(long)]
         json: bool,
@@ -208,6 +228,10 @@ enum Command {
         /// Also record a new backend-test data set: test_data_set_0's inputs with the outputs tract computes now.
         #[arg(long)]
         data_set: bool,
+        /// Bless a model file that carries no integrity seal (with a warning)
+        /// instead of refusing it.
+        #[arg(long)]
+        allow_unsealed: bool,
     },
     /// A gallery: one row per task (its demonstration and goal first), one
     /// column per model, each cell the character the model wrote closed loop
@@ -247,12 +271,18 @@ enum Command {
         json: bool,
     },
     /// Seal exported models made before sealing: add the SHA-256 digest that
-    /// the runtime checks at load (every other byte is kept). A sealed file is
-    /// left as it is; a damaged or unloadable one is refused.
+    /// the runtime checks at load (every other byte is kept). A file is sealed
+    /// only when it loads and replays every backend-test data set beside it
+    /// (test_data_set_*/ in its folder) within 1e-4; a file with none is
+    /// refused unless --without-data-set. A sealed file is left as it is.
     Seal {
         /// The policies (.onnx).
         #[arg(required = true)]
         models: Vec<PathBuf>,
+        /// Seal a file that has no backend-test data set beside it, checked
+        /// only by loading it (a damaged file that still loads gets sealed).
+        #[arg(long)]
+        without_data_set: bool,
     },
     /// Print a model's metadata and training configuration.
     Info {
@@ -307,9 +337,9 @@ impl AdaptArgs {
     }
 }
 
-fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
+fn load(model: &Option<PathBuf>, rule: SealRule) -> Result<IcrlPolicy> {
     Ok(match model {
-        Some(p) => load_icrl(p)?,
+        Some(p) => load_icrl(p, rule)?,
         None => icrl_runtime::default_policy()?,
     })
 }
@@ -317,34 +347,41 @@ fn load(model: &Option<PathBuf>) -> Result<IcrlPolicy> {
 /// Says so when a model file carries no seal: damage to it cannot be detected.
 fn warn_unsealed(info: &icrl_runtime::ModelInfo, path: &Path) {
     if info.digest.is_none() {
-        eprintln!("warning: {} carries no integrity seal (exported before sealing), so damage to it cannot be detected; `icrl-run seal {}` adds one", path.display(), path.display());
+        let path = path.display().to_string();
+        eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&path));
     }
 }
 
-fn load_icrl(path: &Path) -> Result<IcrlPolicy> {
-    let p = IcrlPolicy::load(path)?;
+fn load_icrl(path: &Path, rule: SealRule) -> Result<IcrlPolicy> {
+    let p = IcrlPolicy::load_with(path, rule)?;
     warn_unsealed(p.info(), path);
     Ok(p)
 }
 
-fn load_maml(path: &Path) -> Result<MamlPolicy> {
-    let p = MamlPolicy::load(path)?;
+fn load_maml(path: &Path, rule: SealRule) -> Result<MamlPolicy> {
+    let p = MamlPolicy::load_with(path, rule)?;
     warn_unsealed(p.info(), path);
     Ok(p)
 }
 
 /// Loads the bytes as either kind of policy and returns its metadata.
-fn load_any(bytes: &[u8], name: &str) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
-    match IcrlPolicy::from_bytes(bytes, name) {
+fn load_any(
+    bytes: &[u8],
+    name: &str,
+    rule: SealRule,
+) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
+    match IcrlPolicy::from_bytes_with(bytes, name, rule) {
         Ok(p) => Ok(p.info().clone()),
         Err(icrl_runtime::Error::Foreign { .. }) => {
-            Ok(MamlPolicy::from_bytes(bytes, name)?.info().clone())
+            Ok(MamlPolicy::from_bytes_with(bytes, name, rule)?.info().clone())
         }
         Err(e) => Err(e),
     }
 }
 
-fn seal(models: &[PathBuf]) -> Result<()> {
+/// Seals each file that loads and reproduces its backend-test data sets.
+fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
+    use icrl_runtime::check::{data_sets, DATA_SET_TOLERANCE};
     for path in models {
         let name = path.display().to_string();
         let bytes = std::fs::read(path)
@@ -353,13 +390,42 @@ fn seal(models: &[PathBuf]) -> Result<()> {
             icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
         })?;
         // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
-        let info = load_any(&sealed, &name)?;
+        let info = load_any(&sealed, &name, SealRule::Required)?;
         if sealed == bytes {
             eprintln!("{name} is already sealed (sha256 {})", info.digest.unwrap_or_default());
             continue;
         }
+        // Loading is not enough: a damaged weight still loads. The file must
+        // also compute what it computed when it was exported.
+        let folder = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let sets = data_sets(&folder)?;
+        if sets.is_empty() && !without_data_set {
+            return Err(icrl_runtime::Error::BadInput(format!(
+                "{name}: no backend-test data set (test_data_set_*/) beside it, so nothing shows \
+                 that it is undamaged; --without-data-set seals it after loading it only"
+            ))
+            .into());
+        }
+        for set in &sets {
+            let err = icrl_runtime::regress::replay_data_set(path, set)?;
+            if !(err <= DATA_SET_TOLERANCE) {
+                return Err(icrl_runtime::Error::BadInput(format!(
+                    "{name} is not sealed: it replays {} with relative error {err:e}, over \
+                     {DATA_SET_TOLERANCE:e}, so it no longer computes what was exported",
+                    set.display()
+                ))
+                .into());
+            }
+        }
         icrl_env::io::write_atomic(path, &sealed)?;
-        eprintln!("sealed {name} (sha256 {})", info.digest.unwrap_or_default());
+        eprintln!(
+            "sealed {name} (sha256 {}; {} data set(s) replayed)",
+            info.digest.unwrap_or_default(),
+            sets.len()
+        );
     }
     Ok(())
 }
@@ -383,9 +449,10 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    let rule = SealRule::required_or_env(cli.require_seal)?;
     match cli.command {
         Some(Command::Maml { model, tasks, steps, episodes, adapt, json }) => {
-            let maml = load_maml(&model)?;
+            let maml = load_maml(&model, rule)?;
             let spec = tasks.spec();
             let adapt = adapt.config(steps)?;
             let record = icrl_runtime::check::maml_record(
@@ -410,8 +477,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Compare { icrl, maml, tasks, steps, max_episodes, adapt, png, json }) => {
-            let icrl = load(&icrl)?;
-            let maml = load_maml(&maml)?;
+            let icrl = load(&icrl, rule)?;
+            let maml = load_maml(&maml, rule)?;
             let adapt = adapt.config(steps)?;
             if max_episodes > adapt.steps * adapt.batch_episodes {
                 eprintln!(
@@ -458,11 +525,30 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Some(Command::Check { dirs, tolerance, curve_tolerance, json }) => {
-            let opts = icrl_runtime::check::CheckOptions { tolerance, curve_tolerance };
-            Ok(check(&dirs, &opts, json)?)
+        Some(Command::Check {
+            dirs,
+            tolerance,
+            curve_tolerance,
+            allow_unsealed,
+            allow_skips,
+            json,
+        }) => {
+            refuse_contradiction(rule, allow_unsealed)?;
+            let opts =
+                icrl_runtime::check::CheckOptions { tolerance, curve_tolerance, allow_unsealed };
+            Ok(check(&dirs, &opts, allow_skips, json)?)
         }
-        Some(Command::Bless { dir, split, tasks, seed, tolerance, curve_tolerance, data_set }) => {
+        Some(Command::Bless {
+            dir,
+            split,
+            tasks,
+            seed,
+            tolerance,
+            curve_tolerance,
+            data_set,
+            allow_unsealed,
+        }) => {
+            refuse_contradiction(rule, allow_unsealed)?;
             let spec = icrl_runtime::check::BlessSpec {
                 split,
                 tasks,
@@ -470,8 +556,19 @@ fn run(cli: Cli) -> Result<()> {
                 tolerance,
                 curve_tolerance,
                 data_set,
+                allow_unsealed,
                 ..Default::default()
             };
+            let onnx = dir.join("model.onnx");
+            if let Ok(b) = std::fs::read(&onnx) {
+                if allow_unsealed
+                    && icrl_env::integrity::verify(&b)
+                        == Ok(icrl_env::integrity::Integrity::Unsealed)
+                {
+                    let name = onnx.display().to_string();
+                    eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&name));
+                }
+            }
             for path in icrl_runtime::check::bless(&dir, &spec)
                 .with_context(|| format!("while blessing {}", dir.display()))?
             {
@@ -487,6 +584,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             side,
             attempts,
+            attempt_noise,
             png,
             json,
         }) => {
@@ -507,14 +605,15 @@ fn run(cli: Cli) -> Result<()> {
                             .get(i)
                             .cloned()
                             .unwrap_or_else(|| icrl_runtime::gallery::default_label(p)),
-                        load_icrl(p)?,
+                        load_icrl(p, rule)?,
                     ))
                 })
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec::new(split, tasks, seed);
             if let Some(n) = attempts {
-                let (g, pic) = icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
-                    .context("while drawing the attempts gallery")?;
+                let (g, pic) =
+                    icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
+                        .context("while drawing the attempts gallery")?;
                 icrl_env::render::save_png(&pic, &png)?;
                 if json {
                     icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
@@ -547,7 +646,7 @@ fn run(cli: Cli) -> Result<()> {
                 reason: e.to_string(),
             })?;
             let name = model.display().to_string();
-            let info = &load_any(&bytes, &name)?;
+            let info = &load_any(&bytes, &name, rule)?;
             warn_unsealed(info, &model);
             #[derive(Serialize)]
             struct Out<'a> {
@@ -565,7 +664,7 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Some(Command::Seal { models }) => seal(&models),
+        Some(Command::Seal { models, without_data_set }) => seal(&models, without_data_set),
         Some(Command::Eval {
             model,
             split,
@@ -613,15 +712,18 @@ fn run(cli: Cli) -> Result<()> {
                 )
                 .into());
             }
-            eval(&load(&model)?, &spec, closeness, json, attempts_png.as_deref())
+            eval(&load(&model, rule)?, &spec, closeness, json, attempts_png.as_deref())
         }
         None => {
             let demo_path = cli
                 .run
                 .demo
-                .context("give --demo FILE (or a subcommand: eval, info; see --help)")
+                .context(
+                    "give --demo FILE, or a subcommand: eval, maml, compare, check, bless, \
+                     gallery, seal, info (see --help)",
+                )
                 .map_err(|e| anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string())))?;
-            let policy = load(&cli.run.model)?;
+            let policy = load(&cli.run.model, rule)?;
             let demo = DemoFile::read(&demo_path)?;
             let out = icrl_runtime::run_demo(&policy, &demo)?;
             if let Some(png) = &cli.run.png {
@@ -635,6 +737,21 @@ fn run(cli: Cli) -> Result<()> {
 
 /// Exit code of `check` when a figure regressed (bad input is 2, as everywhere).
 const EXIT_REGRESSED: u8 = 1;
+/// Exit code of `check` when every model checked passed but some could not
+/// be re-run here: a skip is not a pass.
+const EXIT_SKIPPED: u8 = 3;
+
+/// `--require-seal` (or ICRL_REQUIRE_SEAL=1) with `--allow-unsealed` asks for
+/// two opposite things.
+fn refuse_contradiction(rule: SealRule, allow_unsealed: bool) -> Result<()> {
+    if allow_unsealed && rule == SealRule::Required {
+        return Err(icrl_runtime::Error::BadInput(
+            "--allow-unsealed contradicts --require-seal (or ICRL_REQUIRE_SEAL=1)".into(),
+        )
+        .into());
+    }
+    Ok(())
+}
 
 /// A failure that carries its own exit code.
 #[derive(Debug)]
@@ -648,7 +765,12 @@ impl std::fmt::Display for Exit {
 
 impl std::error::Error for Exit {}
 
-fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool) -> Result<()> {
+fn check(
+    dirs: &[PathBuf],
+    opts: &icrl_runtime::check::CheckOptions,
+    allow_skips: bool,
+    json: bool,
+) -> Result<()> {
     use icrl_runtime::check::{check_model, Status};
     // `icrl-run check models/*` also names models/README.md: files are not model folders.
     let (files, dirs): (Vec<&PathBuf>, Vec<&PathBuf>) = dirs.iter().partition(|d| d.is_file());
@@ -659,6 +781,10 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
         return Err(icrl_runtime::Error::BadInput("no model folder to check".into()).into());
     }
     let results: Vec<_> = dirs.iter().map(|d| check_model(d, opts)).collect();
+    for r in results.iter().filter(|r| r.kind.is_some() && !r.sealed) {
+        let file = Path::new(&r.dir).join("model.onnx").display().to_string();
+        eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&file));
+    }
     let count = |s: Status| results.iter().filter(|r| r.status == s).count();
     let (pass, regressed, bad, skipped) = (
         count(Status::Pass),
@@ -705,6 +831,16 @@ fn check(dirs: &[PathBuf], opts: &icrl_runtime::check::CheckOptions, json: bool)
     }
     if regressed > 0 {
         return Err(Exit(EXIT_REGRESSED, format!("{regressed} model(s) regressed")).into());
+    }
+    if skipped > 0 && !allow_skips {
+        return Err(Exit(
+            EXIT_SKIPPED,
+            format!(
+                "{skipped} model(s) skipped, not checked (set OMNIGLOT_DIR, or --allow-skips to \
+                 accept the skips)"
+            ),
+        )
+        .into());
     }
     Ok(())
 }
