@@ -81,6 +81,17 @@ fn bad_input_exits_2_with_a_message() {
 
     let out = icrl_env().args(["baselines", "--n", "0"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
+
+    // A missing input file is bad input (exit 2), as in every binary of the project.
+    for args in [
+        &["render", "--demo", "/nonexistent/demo.json", "--out"][..],
+        &["demo", "--strokes", "/nonexistent/a.json", "--out"][..],
+    ] {
+        let out = icrl_env().args(args).arg(dir.path().join("y.json")).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("/nonexistent/"), "{args:?}: {err}");
+    }
 }
 
 #[test]

@@ -160,8 +160,10 @@ fn train_and_evaluate(plan: &Plan, p: &Point, opts: &PointOptions) -> Result<Poi
         Some(l) if l.step >= cfg.steps => l.dir.join("model.onnx"),
         _ => {
             let on_step = (opts.progress == Progress::Lines).then(progress_lines);
+            // A point's folder is its own run: always resumed, so that a
+            // point stopped before its first checkpoint starts again there.
             let topts = TrainOptions {
-                resume: resumed_from.is_some(),
+                resume: true,
                 progress: opts.progress == Progress::Bar,
                 on_step,
                 ..Default::default()

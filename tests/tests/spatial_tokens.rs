@@ -24,8 +24,8 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
     let params = Params::new(11);
     let model = build_model(&cfg, &params).unwrap();
     // Zero-initialised residual branches would hide encoder bugs: perturb every parameter.
-    for (_, v) in params.named() {
-        let noise = Tensor::randn(0f32, 0.05, v.shape(), &Device::Cpu).unwrap();
+    for (i, (_, v)) in params.named().into_iter().enumerate() {
+        let noise = seeded_randn(0.05, v.shape(), i as u64);
         v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
     }
     let dir = tempfile::tempdir().unwrap();
@@ -57,4 +57,16 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
     )
     .unwrap();
     assert_eq!(s.context_len(), 16);
+}
+
+/// Gaussian noise from a seeded generator: candle's `Tensor::randn` draws
+/// from an unseeded one, so a failure would not reproduce.
+fn seeded_randn(sd: f32, shape: impl Into<candle_core::Shape>, seed: u64) -> Tensor {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let shape = shape.into();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = rand_distr::Normal::new(0f32, sd).expect("a finite deviation");
+    let v: Vec<f32> = (0..shape.elem_count()).map(|_| normal.sample(&mut rng)).collect();
+    Tensor::from_vec(v, shape, &Device::Cpu).expect("the shape holds the values")
 }

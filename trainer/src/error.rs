@@ -38,9 +38,40 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
+    /// A fresh run into a folder that already holds a run.
+    #[error("{path} already holds a run ({found}): --resume continues it, --force replaces it, or choose another --out")]
+    RunExists {
+        /// The folder.
+        path: String,
+        /// The run files found in it.
+        found: String,
+    },
+    /// A resume under settings that differ from those the run was trained with.
+    #[error("{path} was trained under other settings, so resuming it would not continue the same run: {differences}")]
+    ResumeMismatch {
+        /// The folder.
+        path: String,
+        /// `key: the run's value, now's value`, separated by `; `.
+        differences: String,
+    },
     /// ONNX export or verification failed.
     #[error("ONNX export: {0}")]
     Export(String),
+}
+
+impl Error {
+    /// True for errors caused by what a user gave (a configuration, a
+    /// folder, a file, data the environment rejects), which the CLIs report
+    /// with exit code 2.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Error::Config(_)
+                | Error::Env(_)
+                | Error::RunExists { .. }
+                | Error::ResumeMismatch { .. }
+        )
+    }
 }
 
 /// The trainer's result type.

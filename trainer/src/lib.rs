@@ -42,6 +42,7 @@ pub mod policy;
 pub mod pretext;
 pub mod process;
 pub(crate) mod progress;
+pub mod run_folder;
 pub mod train;
 
 pub use config::TrainConfig;

@@ -216,8 +216,13 @@ pub type StepCallback = std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>;
 /// How to run [`train`].
 #[derive(Clone, Default)]
 pub struct TrainOptions {
-    /// Continue from `out/latest.json` when it exists.
+    /// Continue the run in `out` from `out/latest.json` when it exists (and
+    /// start it there when it has no checkpoint yet); the settings must be
+    /// the run's own, up to [`crate::run_folder::RESUMABLE_CHANGES`].
     pub resume: bool,
+    /// A fresh run (not `resume`) into a folder that holds another run
+    /// replaces that run's files; without it such a folder is refused.
+    pub overwrite: bool,
     /// Show a progress bar.
     pub progress: bool,
     /// Stop (after checkpointing) once this many steps are done, as if
@@ -231,6 +236,7 @@ impl std::fmt::Debug for TrainOptions {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("TrainOptions")
             .field("resume", &self.resume)
+            .field("overwrite", &self.overwrite)
             .field("progress", &self.progress)
             .field("stop_after", &self.stop_after)
             .field("on_step", &self.on_step.as_ref().map(|_| "callback"))
@@ -308,6 +314,15 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let mut batches = 0usize;
     let mut elapsed_before = 0f64;
     let latest = if resume { latest_checkpoint(out)? } else { None };
+    if !resume {
+        crate::run_folder::prepare_fresh(out, opts.overwrite)?;
+    } else if latest.is_none() && out.join("config.toml").exists() {
+        // A run stopped before its first checkpoint: it starts again in its
+        // folder, under its own settings only.
+        let path = out.join("config.toml");
+        let run = TrainConfig::read(&path)?;
+        crate::run_folder::check_resume(out, &run, cfg)?;
+    }
     if let Some(latest) = latest {
         let dir = latest.dir;
         let state_path = dir.join("state.json");
@@ -315,18 +330,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
             &std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?,
         )
         .map_err(|e| file_err(&state_path, e))?;
-        if state.config.kind != cfg.kind
-            || state.config.model != cfg.model
-            || state.config.maml != cfg.maml
-            || state.config.encoder != cfg.encoder
-            || state.config.pretext != cfg.pretext
-            || state.config.data != cfg.data
-        {
-            return Err(Error::Config(format!(
-                "{} was trained with another model or data configuration; resume with its config",
-                dir.display()
-            )));
-        }
+        crate::run_folder::check_resume(out, &state.config, cfg)?;
         let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
         params.load(&w)?;
         let o = candle_core::safetensors::load(dir.join("optimizer.safetensors"), &dev)?;
@@ -442,6 +446,16 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
             // Evaluation and export on the host (a copy of a GPU's weights).
             let copy = learner.host_copy(cfg, &params)?;
             let (host, host_params) = copy.as_ref().map_or((&learner, &params), |(l, p)| (l, p));
+            // Before anything of this step is recorded: a diverged step leaves
+            // no metrics record and no checkpoint, only the last good ones.
+            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| {
+                !v.as_tensor()
+                    .sum_all()
+                    .and_then(|t| t.to_scalar::<f32>())
+                    .is_ok_and(f32::is_finite)
+            }) {
+                return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
+            }
             let (trz, tro, tez, teo, tl) = evaluate_model(host, &s, cfg, done)?;
             let rec = EvalRecord {
                 step: done,
@@ -463,14 +477,6 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
                 rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
             ));
-            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| {
-                !v.as_tensor()
-                    .sum_all()
-                    .and_then(|t| t.to_scalar::<f32>())
-                    .is_ok_and(f32::is_finite)
-            }) {
-                return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
-            }
             let onnx = write_checkpoint(out, cfg, host, host_params, &opt, done, batches)?;
             last = Some((rec, onnx));
             if opts.stop_after.is_some_and(|n| done >= n) {

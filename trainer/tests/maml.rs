@@ -93,12 +93,29 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
                 assert!(s.is_finite() && s > 0.0, "{name}: |grad| sum {s}");
             }
         }
+        let before: Vec<candle_core::Tensor> = if step == 1 {
+            params.named().iter().map(|(_, v)| v.as_tensor().copy().unwrap()).collect()
+        } else {
+            Vec::new()
+        };
         // As the trainer does: clip the global norm to 1 (second-order
         // meta-gradients through three inner steps can be large).
         let grads: Vec<Option<candle_core::Tensor>> =
             params.named().iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
         let norm = icrl_trainer::optim::global_norm(&grads).unwrap();
         opt.step_with(&grads, 2e-3, if norm > 1.0 { 1.0 / norm } else { 1.0 }).unwrap();
+        // A gradient is not learning: every parameter also moves in the step.
+        for ((name, v), old) in params.named().iter().zip(&before) {
+            let moved: f32 = (v.as_tensor() - old)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(moved.is_finite() && moved > 0.0, "{name} did not change in a step: {moved}");
+        }
     }
     assert!(last < first * 0.3, "meta-loss {first} -> {last}: {trace:?}");
     // The adaptation itself helps: one inner step lowers the support loss.
@@ -109,7 +126,8 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
     assert!(lr.is_finite() && lr > 0.0);
     let (n, k, h, _) = mb.history.dims4().unwrap();
     let e = m.encoder.forward(&mb.images).unwrap().reshape((n, k, m.config().embed_dim)).unwrap();
-    let x = MamlModel::inputs(&e, &mb.history).unwrap().narrow(1, 0, k - 1).unwrap();
+    let x_all = MamlModel::inputs(&e, &mb.history).unwrap();
+    let x = x_all.narrow(1, 0, k - 1).unwrap();
     let d = x.dim(3).unwrap();
     let xs = x.reshape((n, (k - 1) * h, d)).unwrap();
     let ys = mb
@@ -137,6 +155,24 @@ fn meta_training_lowers_the_meta_loss_and_every_parameter_learns() {
         mean(&after)
     );
     assert!(lowered * 4 >= 3 * n, "the step lowers the support loss of most tasks: {lowered} of {n} ({before:?} -> {after:?})");
+    // What meta-training is for: the step adapted on the support episodes
+    // also lowers the loss on each task's held-out query episode (the last).
+    let xq = x_all.narrow(1, k - 1, 1).unwrap().reshape((n, h, d)).unwrap();
+    let yq =
+        mb.executed.narrow(1, k - 1, 1).unwrap().reshape((n, h, icrl_env::ACTION_DIM)).unwrap();
+    let query = |w: &[candle_core::Tensor]| -> Vec<f32> {
+        icrl_trainer::maml::mlp::mse(&icrl_trainer::maml::mlp::forward(w, &xq).unwrap().out, &yq)
+            .unwrap()
+            .to_vec1()
+            .unwrap()
+    };
+    let (qb, qa) = (query(&w0), query(&adapted));
+    assert!(
+        mean(&qa) < mean(&qb),
+        "one inner step on the support: held-out query loss {} -> {} ({qb:?} -> {qa:?})",
+        mean(&qb),
+        mean(&qa)
+    );
 }
 
 #[test]
@@ -161,5 +197,5 @@ fn a_maml_run_checkpoints_and_resumes() {
     )
     .unwrap_err()
     .to_string();
-    assert!(err.contains("another model"), "{err}");
+    assert!(err.contains("kind: \"maml\" in the run, \"icrl\" now"), "{err}");
 }

@@ -9,7 +9,7 @@ use icrl_trainer::model::IcrlModel;
 use icrl_trainer::optim::AdamW;
 use icrl_trainer::params::Params;
 use icrl_trainer::train::{batch_tensors, build_model, train, TrainOptions};
-use icrl_trainer::TrainConfig;
+use icrl_trainer::{Error, TrainConfig};
 use rand::SeedableRng;
 
 fn small_cfg(extra: &[&str]) -> TrainConfig {
@@ -109,6 +109,15 @@ fn every_parameter_learns(cfg: TrainConfig) {
         let grad = g.get(v.as_tensor()).unwrap_or_else(|| panic!("{name} gets no gradient"));
         let s: f32 = grad.abs().unwrap().sum_all().unwrap().to_scalar().unwrap();
         assert!(s.is_finite() && s > 0.0, "{name}: |grad| sum {s}");
+    }
+    // A gradient is not learning: every parameter also moves in the next step.
+    let before: Vec<Tensor> =
+        params.named().iter().map(|(_, v)| v.as_tensor().copy().unwrap()).collect();
+    opt.step(&g, 1e-3, 1.0).unwrap();
+    for ((name, v), old) in params.named().iter().zip(&before) {
+        let moved: f32 =
+            (v.as_tensor() - old).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        assert!(moved.is_finite() && moved > 0.0, "{name} did not change in a step: {moved}");
     }
 }
 
@@ -215,6 +224,29 @@ fn a_resumed_run_continues_the_same_curve() {
         assert!(ck.join(f).exists(), "{f} missing");
     }
     assert!(a.path().join("curves.png").exists());
+
+    // The finished run is not lost to a second run into its folder...
+    let metrics = std::fs::read(b.path().join("metrics.jsonl")).unwrap();
+    let err = train(&cfg, b.path(), &TrainOptions::default()).unwrap_err();
+    assert!(matches!(err, Error::RunExists { .. }) && err.is_bad_input(), "{err}");
+    assert!(err.to_string().contains("config.toml, metrics.jsonl, latest.json"), "{err}");
+    assert_eq!(std::fs::read(b.path().join("metrics.jsonl")).unwrap(), metrics);
+    // ...nor continued under other settings, which are listed...
+    let other = small_cfg(&["steps=6", "eval.every=3", "seed=5", "optim.lr=0.01"]);
+    let err =
+        train(&other, b.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap_err();
+    assert!(matches!(err, Error::ResumeMismatch { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(msg.contains("seed: 0 in the run, 5 now") && msg.contains("optim.lr:"), "{msg}");
+    assert_eq!(std::fs::read(b.path().join("metrics.jsonl")).unwrap(), metrics);
+    // ...and replaced only when told: no checkpoint of the old run is left beside the new one.
+    let short = small_cfg(&["steps=2", "eval.every=2"]);
+    train(&short, b.path(), &TrainOptions { overwrite: true, ..Default::default() }).unwrap();
+    let steps: Vec<String> = std::fs::read_dir(b.path().join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(steps, ["step_000002"], "{steps:?}");
 }
 
 #[test]
@@ -227,22 +259,33 @@ fn a_diverging_run_stops_and_keeps_the_last_good_checkpoint() {
         "optim.grad_clip=0.0",
     ]);
     let dir = tempfile::tempdir().unwrap();
-    let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err().to_string();
-    assert!(err.contains("non-finite") || err.contains("not finite"), "{err}");
-    if dir.path().join("latest.json").exists() {
-        let latest: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.path().join("latest.json")).unwrap())
-                .unwrap();
-        let w = candle_core::safetensors::load(
-            dir.path().join(latest["dir"].as_str().unwrap()).join("weights.safetensors"),
-            &Device::Cpu,
-        )
+    let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err();
+    // The steps that ended with finite parameters: each was checkpointed (eval.every = 1).
+    let good = match &err {
+        Error::NonFinite { step, .. } => *step,
+        Error::NonFiniteParameter { step, .. } => step - 1,
+        other => panic!("not a divergence error: {other}"),
+    };
+    assert!(err.to_string().contains("last good"), "{err}");
+    assert!(good >= 1, "the run must diverge after a good step for this test to test: {err}");
+    let latest = icrl_trainer::train::latest_checkpoint(dir.path()).unwrap().expect("latest.json");
+    assert_eq!(latest.step, good, "the last good checkpoint is the one kept: {err}");
+    let w = candle_core::safetensors::load(latest.dir.join("weights.safetensors"), &Device::Cpu)
         .unwrap();
-        for (k, t) in w {
-            let s: f32 = t.sum_all().unwrap().to_scalar().unwrap();
-            assert!(s.is_finite(), "the kept checkpoint has a non-finite {k}");
-        }
+    assert!(!w.is_empty());
+    for (k, t) in w {
+        let s: f32 = t.abs().unwrap().sum_all().unwrap().to_scalar().unwrap();
+        assert!(s.is_finite(), "the kept checkpoint has a non-finite {k}");
     }
+    let onnx = std::fs::read(latest.dir.join("model.onnx")).unwrap();
+    assert!(matches!(
+        icrl_env::integrity::verify(&onnx),
+        Ok(icrl_env::integrity::Integrity::Verified { .. })
+    ));
+    // No checkpoint of the diverged step, and one metrics record per good step.
+    assert!(!dir.path().join(format!("checkpoints/step_{:06}", good + 1)).exists());
+    let records = icrl_trainer::plot::read_records(&dir.path().join("metrics.jsonl")).unwrap();
+    assert_eq!(records.len(), good, "{records:?}");
 }
 
 #[test]
@@ -359,4 +402,53 @@ fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
             "{k}: gradient presence"
         );
     }
+}
+
+#[test]
+fn the_cli_refuses_to_overwrite_or_misresume_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    let small = [
+        "--set",
+        "data.batch_size=4",
+        "--set",
+        "eval.tasks=2",
+        "--set",
+        "eval.loss_sequences=2",
+        "--set",
+        "optim.warmup_steps=1",
+        "--set",
+        "eval.every=2",
+        "--steps",
+        "2",
+        "--quiet",
+    ];
+    let train = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_icrl-train"))
+            .args(args)
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let fresh: Vec<&str> = ["--out", out].iter().chain(small.iter()).copied().collect();
+    let (code, err) = train(&fresh);
+    assert_eq!(code, Some(0), "{err}");
+    let config = std::fs::read(dir.path().join("run/config.toml")).unwrap();
+    let (code, err) = train(&fresh);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("already holds a run") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read(dir.path().join("run/config.toml")).unwrap(), config);
+    let (code, err) = train(&["--resume", out, "--out", out]);
+    assert_eq!(code, Some(2), "--resume reads the run's own folder and config: {err}");
+    let (code, err) = train(&["--resume", out, "--set", "seed=3", "--quiet"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("seed: 0 in the run, 3 now"), "{err}");
+    // Another thread count is no other run: this one is only finished already.
+    let (code, err) = train(&["--resume", out, "--set", "threads=1", "--quiet"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("already at step 2") && !err.contains("other settings"), "{err}");
+    let forced: Vec<&str> = fresh.iter().copied().chain(["--force"]).collect();
+    let (code, err) = train(&forced);
+    assert_eq!(code, Some(0), "{err}");
 }

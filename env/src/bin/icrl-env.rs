@@ -207,10 +207,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            let bad_input = e.chain().any(|c| {
-                c.downcast_ref::<icrl_env::Error>()
-                    .is_some_and(|e| !matches!(e, icrl_env::Error::Io { .. }))
-            });
+            // A file that cannot be read or written is the user's input, as
+            // in every binary of the project: exit 2.
+            let bad_input = e.chain().any(|c| c.downcast_ref::<icrl_env::Error>().is_some());
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }

@@ -29,12 +29,17 @@ struct Args {
     /// Override the number of optimiser steps.
     #[arg(long)]
     steps: Option<usize>,
-    /// Output folder (metrics, checkpoints, curves).
+    /// Output folder (metrics, checkpoints, curves). A folder that already
+    /// holds a run is refused unless --force.
     #[arg(long, default_value = "runs/tiny")]
     out: PathBuf,
-    /// Continue the run in this folder from its latest checkpoint.
-    #[arg(long)]
+    /// Continue the run in this folder from its latest checkpoint, under its
+    /// own config.toml: --set may change only threads, device and eval.*.
+    #[arg(long, conflicts_with_all = ["config", "out", "force"])]
     resume: Option<PathBuf>,
+    /// Replace the run in --out (its config, metrics and checkpoints).
+    #[arg(long)]
+    force: bool,
     /// Override any config field: `--set optim.lr=3e-4 --set data.n=16`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
@@ -74,8 +79,12 @@ fn run(args: Args) -> anyhow::Result<()> {
         icrl_env::say!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let opts =
-        icrl_trainer::train::TrainOptions { resume, progress: !args.quiet, ..Default::default() };
+    let opts = icrl_trainer::train::TrainOptions {
+        resume,
+        overwrite: args.force,
+        progress: !args.quiet,
+        ..Default::default()
+    };
     let summary = icrl_trainer::train::train(&cfg, &out, &opts).context("while training")?;
     icrl_env::say!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
@@ -88,7 +97,8 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("error: {e:#}");
             let bad_input = e.chain().any(|c| {
-                matches!(c.downcast_ref::<Error>(), Some(Error::Config(_)) | Some(Error::Env(_)))
+                c.downcast_ref::<Error>().is_some_and(Error::is_bad_input)
+                    || c.downcast_ref::<icrl_env::Error>().is_some()
             });
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
