@@ -21,8 +21,8 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::kernels::buffers::f32_slice;
-use crate::kernels::isa::Isa;
+use crate::buffers::f32_slice;
+use crate::isa::Isa;
 
 /// Lanes of a tile row: one AVX-512 register, two AVX2 ones.
 const W: usize = 16;
@@ -339,10 +339,10 @@ fn scatter(src: &[f32], d: Dims, dst: &mut [f32], col: usize, stride: usize, sca
 fn causal_softmax(isa: Isa, s: &mut [f32], d: Dims) {
     for (i, row) in s.chunks_exact_mut(d.tp()).take(d.t).enumerate() {
         let (live, whole) = (i + 1, (i + 1).div_ceil(W) * W);
-        let m = crate::kernels::vector_math::max_lanes(&row[..live]);
+        let m = crate::vector_math::max_lanes(&row[..live]);
         row[live..whole].fill(f32::NEG_INFINITY);
         let (vectors, masked) = row.split_at_mut(whole);
-        let inv = 1.0 / crate::kernels::vector_math::exp_shifted_on(isa, vectors, m);
+        let inv = 1.0 / crate::vector_math::exp_shifted_on(isa, vectors, m);
         vectors.iter_mut().for_each(|v| *v *= inv);
         masked.fill(0.0);
     }
@@ -428,7 +428,7 @@ unsafe fn backward_body<S: Lanes, const R: usize>(
             p.chunks_exact(tp).zip(scr.dp.chunks_exact_mut(tp)).take(d.t).enumerate()
         {
             let (live, masked) = dr.split_at_mut(i + 1);
-            let dot = crate::kernels::vector_math::dot_lanes(&pr[..i + 1], live);
+            let dot = crate::vector_math::dot_lanes(&pr[..i + 1], live);
             live.iter_mut().zip(pr).for_each(|(dv, &pv)| *dv = pv * (*dv - dot));
             masked.fill(0.0);
         }
@@ -678,7 +678,7 @@ pub fn causal_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{check, var};
+    use crate::testing::{check, var};
     use candle_core::D;
     use proptest::prelude::*;
 
@@ -697,12 +697,16 @@ mod tests {
                 .unwrap()
         };
         let (q, k, v) = (split(0), split(1), split(2));
-        let mask = crate::model::causal_mask(t, 0, qkv.device()).unwrap();
+        // The trainer's causal mask: -1e9 above the diagonal.
+        let mask: Vec<f32> =
+            (0..t).flat_map(|i| (0..t).map(move |j| if j <= i { 0.0 } else { -1e9 })).collect();
+        let mask = Tensor::from_vec(mask, (t, t), qkv.device()).unwrap();
         let att = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (hd as f64).sqrt()))
             .unwrap()
             .broadcast_add(&mask)
             .unwrap();
-        let att = crate::ops::softmax_last(&att).unwrap();
+        let e = att.broadcast_sub(&att.max_keepdim(D::Minus1).unwrap()).unwrap().exp().unwrap();
+        let att = e.broadcast_div(&e.sum_keepdim(D::Minus1).unwrap()).unwrap();
         att.matmul(&v).unwrap().transpose(1, 2).unwrap().reshape((b, t, c)).unwrap()
     }
 
@@ -711,7 +715,7 @@ mod tests {
 
         #[test]
         fn attention_matches_the_composite(b in 1usize..4, t in 1usize..40, heads in 1usize..5, hd in 1usize..12, scale in 0.1f32..3.0, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let qkv = var(&[b, t, 3 * heads * hd], scale);
             check(&[qkv], |x| causal_attention(&x[0], heads).unwrap(), |x| composite(&x[0], heads));
         }
@@ -725,11 +729,10 @@ mod tests {
             [(3, 104, 4, 32), (2, 104, 4, 16), (2, 37, 3, 5), (1, 1, 1, 1), (2, 17, 2, 20)]
         {
             let d = Dims::new(t, heads * hd, heads).unwrap();
-            crate::kernels::testing::reseed(t as u64);
+            crate::testing::reseed(t as u64);
             let qkv: Vec<f32> =
-                crate::kernels::testing::randn(0.0, 1.0, (b * t * 3 * d.c,)).to_vec1().unwrap();
-            let g: Vec<f32> =
-                crate::kernels::testing::randn(0.0, 1.0, (b * t * d.c,)).to_vec1().unwrap();
+                crate::testing::randn(0.0, 1.0, (b * t * 3 * d.c,)).to_vec1().unwrap();
+            let g: Vec<f32> = crate::testing::randn(0.0, 1.0, (b * t * d.c,)).to_vec1().unwrap();
             let close = |a: &[f32], r: &[f32], what: &str, isa: Isa| {
                 let scale = r.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
                 let err = a.iter().zip(r).fold(0f32, |m, (x, y)| m.max((x - y).abs())) / scale;

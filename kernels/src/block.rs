@@ -21,10 +21,10 @@ use candle_core::{
     CpuStorage, CustomOp2, CustomOp3, Layout as TensorLayout, Result, Shape, Tensor,
 };
 
-use crate::kernels::attention::{attention_backward, attention_forward, Dims};
-use crate::kernels::buffers::f32_slice;
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
-use crate::kernels::fused::{
+use crate::attention::{attention_backward, attention_forward, Dims};
+use crate::buffers::f32_slice;
+use crate::dense::{rows_times, weight_and_bias_gradients_into, View};
+use crate::fused::{
     add_into, add_residual_and_bias, gelu_values_and_slopes, layer_norm_backward_rows,
     layer_norm_rows, mul_into,
 };
@@ -34,7 +34,7 @@ use crate::kernels::fused::{
 /// `attn.c_proj.weight (C, C), .bias (C)`, `ln_2.weight, ln_2.bias (C)`,
 /// `mlp.c_fc.weight (4C, C), .bias (4C)`, `mlp.c_proj.weight (C, 4C), .bias (C)`.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Layout {
+pub struct Layout {
     offsets: [usize; 13],
 }
 
@@ -44,7 +44,7 @@ impl Layout {
         [c, c, 3 * c * c, 3 * c, c * c, c, c, c, 4 * c * c, 4 * c, 4 * c * c, c]
     }
 
-    pub(crate) fn new(c: usize) -> Self {
+    pub fn new(c: usize) -> Self {
         let mut offsets = [0; 13];
         for (i, s) in Self::sizes(c).iter().enumerate() {
             offsets[i + 1] = offsets[i] + s;
@@ -53,7 +53,7 @@ impl Layout {
     }
 
     /// Values in the packed vector.
-    pub(crate) fn len(&self) -> usize {
+    pub fn len(&self) -> usize {
         self.offsets[12]
     }
 
@@ -253,7 +253,7 @@ impl CustomOp3 for BlockBackward {
 
 /// One decoder block on `x (B, T, C)` with its parameters packed in
 /// [`Layout`] order -> `(B, T, C)`.
-pub(crate) fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Result<Tensor> {
+pub fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Result<Tensor> {
     let (b, t, c) = x.dims3()?;
     let shape = BlockShape { b, t, c, heads, eps: eps as f32 };
     let layout = Layout::new(c);
@@ -266,64 +266,13 @@ pub(crate) fn block(x: &Tensor, params: &Tensor, heads: usize, eps: f64) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{EncoderConfig, GptConfig};
-    use crate::kernels::testing::rel;
-    use crate::model::IcrlModel;
-    use crate::params::Params;
-    use candle_core::{Device, Var};
-    use proptest::prelude::*;
 
-    /// The one-op blocks and the per-op path compute the same decoder:
-    /// output, input gradient and every decoder parameter's gradient within
-    /// 1e-4 (all parameters random, layer norms too).
-    fn one_op_matches_per_op(cfg: &GptConfig, b: usize, t: usize, seed: u64) {
-        let params = Params::new(seed);
-        let model =
-            IcrlModel::new(cfg, &EncoderConfig::tiny(), 8, params.var_builder(&Device::Cpu))
-                .unwrap();
-        for (_, v) in params.named() {
-            v.set(&crate::kernels::testing::randn(0.0, 0.2, v.shape())).unwrap();
-        }
-        let x = Var::from_tensor(&crate::kernels::testing::randn(0.0, 1.0, (b, t, cfg.n_embd)))
-            .unwrap();
-        let (fused, per_op) = (
-            model.decode_head_with(&x, None, true, false).unwrap().0,
-            model.decode_head_with(&x, None, true, true).unwrap().0,
-        );
-        assert!(rel(&fused, &per_op) < 1e-4, "forward differs by {}", rel(&fused, &per_op));
-        let up = crate::kernels::testing::randn(0.0, 1.0, per_op.shape());
-        let gf = (fused * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gp = (per_op * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let mut checked = 0;
-        for (name, v) in params.named().into_iter().chain([("x".to_string(), x)]) {
-            if let (Some(a), Some(b)) = (gf.get(v.as_tensor()), gp.get(v.as_tensor())) {
-                assert!(rel(a, b) < 1e-4, "gradient of {name} differs by {}", rel(a, b));
-                checked += 1;
-            }
-        }
-        // x, 12 per block, wpe, ln_f and head (weight, bias).
-        assert_eq!(checked, 1 + 12 * cfg.n_layer + 5, "a gradient is missing on one side");
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(24))]
-
-        #[test]
-        fn the_one_op_block_matches_the_per_op_block(
-            b in 1usize..4, t in 1usize..70, heads in 1usize..4, hd in 2usize..9, layers in 1usize..3, seed in 0u64..1000,
-        ) {
-            crate::kernels::testing::reseed(seed);
-            // Widths of at least 4: a layer norm over 1 or 2 features has an
-            // input gradient of zero up to rounding, which no relative check can compare.
-            prop_assume!(heads * hd >= 4);
-            let cfg = GptConfig { n_layer: layers, n_head: heads, n_embd: heads * hd, block_size: 72, ..GptConfig::tiny() };
-            one_op_matches_per_op(&cfg, b, t, seed);
-        }
-    }
+    // The one-op blocks against the per-op decoder, gradients included, are
+    // tested where the model is built: trainer/tests/fused_against_plain.rs.
 
     #[test]
-    fn the_tiny_preset_decoder_matches() {
-        one_op_matches_per_op(&GptConfig::tiny(), 2, 104, 3);
+    fn the_layout_packs_the_twelve_parameters_of_a_block() {
         assert_eq!(Layout::new(64).len(), 12 * 64 * 64 + 13 * 64);
+        assert_eq!(Layout::new(1).len(), 12 + 13);
     }
 }

@@ -17,15 +17,15 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::kernels::buffers::f32_slice;
+use crate::buffers::f32_slice;
 #[cfg(target_arch = "x86_64")]
-use crate::kernels::gemm_avx2::{self, Strided};
-use crate::kernels::isa::Isa;
+use crate::gemm_avx2::{self, Strided};
+use crate::isa::Isa;
 
 /// A row-major view of a matrix inside a flat buffer: element `(r, c)` is at
 /// `offset + r * rs + c * cs`.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct View {
+pub struct View {
     pub offset: usize,
     pub rs: usize,
     pub cs: usize,
@@ -148,7 +148,7 @@ unsafe fn gemm_raw(
 /// The product on this thread at `isa`: the `gemm` crate's own dispatch
 /// (AVX-512 where the CPU has it, the crate's `x86-v4` feature) at
 /// [`Isa::Avx512`]; at [`Isa::Avx2`] the packed kernel of
-/// [`gemm_avx2`](crate::kernels::gemm_avx2) where it suits the shape (both sides of the destination
+/// [`gemm_avx2`](crate::gemm_avx2) where it suits the shape (both sides of the destination
 /// at least 64: the decoder's products; `ICRL_AVX2_GEMM=crate` turns it
 /// off), else the crate's AVX2 + FMA
 /// kernels; the crate's scalar kernels at [`Isa::Portable`]. The crate's
@@ -285,7 +285,7 @@ fn row_blocks(rows: usize) -> Vec<(usize, usize)> {
 /// `dst (rows, n) = lhs (rows, k) @ rhs (k, n) (+ init on every row)`,
 /// row-major `lhs` and `dst`, `rhs` any view; blocks of rows in parallel.
 /// The result is written once: no zero-fill first.
-pub(crate) fn rows_times(
+pub fn rows_times(
     rows: usize,
     n: usize,
     k: usize,
@@ -578,7 +578,7 @@ pub fn dense(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{check, var};
+    use crate::testing::{check, var};
     use proptest::prelude::*;
 
     proptest! {
@@ -588,7 +588,7 @@ mod tests {
         /// from one row to several blocks of rows.
         #[test]
         fn dense_matches_matmul_and_bias(rows in 1usize..1200, cin in 1usize..40, cout in 1usize..40, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let (x, w, b) = (var(&[rows, cin], 1.0), var(&[cout, cin], 0.5), var(&[cout], 1.0));
             check(&[x.clone(), w.clone(), b], |t| dense(&t[0], &t[1], Some(&t[2])).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap().broadcast_add(&t[2]).unwrap());
             check(&[x, w], |t| dense(&t[0], &t[1], None).unwrap(), |t| t[0].matmul(&t[1].t().unwrap()).unwrap());
@@ -617,9 +617,8 @@ mod tests {
             }
         };
         let (d, l, r) = (view(m, n, td), view(m, k, tl), view(k, n, tr));
-        crate::kernels::testing::reseed(seed);
-        let values =
-            |len: usize| crate::kernels::testing::randn(0.0, 1.0, len).to_vec1::<f32>().unwrap();
+        crate::testing::reseed(seed);
+        let values = |len: usize| crate::testing::randn(0.0, 1.0, len).to_vec1::<f32>().unwrap();
         let (a, b, start) = (values(m * k), values(k * n), values(m * n));
         let mut want = start.clone();
         for i in 0..m {
@@ -671,12 +670,7 @@ mod tests {
             (64, 64, 1000, false),
         ] {
             #[cfg(target_arch = "x86_64")]
-            assert!(crate::kernels::gemm_avx2::suits(
-                m,
-                n,
-                if td { 1 } else { n },
-                if td { m } else { 1 }
-            ));
+            assert!(crate::gemm_avx2::suits(m, n, if td { 1 } else { n }, if td { m } else { 1 }));
             for isa in [Isa::Avx2, Isa::Avx512].into_iter().filter(|i| *i <= Isa::detected()) {
                 product_at(isa, m, n, k, td, false, true, false, 7);
             }

@@ -1,7 +1,7 @@
 //! Fused CPU operations with hand-written backward passes, as candle custom
 //! ops: softmax over the last axis, layer norm and the exact GELU
-//! (linear layers are in [`crate::kernels::dense`], the image encoder's convolutions
-//! in [`crate::kernels::trunk`]). candle's composite versions build many small nodes
+//! (linear layers are in [`crate::dense`], the image encoder's convolutions
+//! in [`crate::trunk`]). candle's composite versions build many small nodes
 //! whose backward passes reduce over leading axes on one thread; these run
 //! each pass as one loop over rows, split across threads, and reduce scale
 //! gradients with per-thread partial sums.
@@ -11,8 +11,8 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
-use crate::kernels::buffers::f32_slice;
-use crate::kernels::vector_math::{dot, gelu_and_slope_into, gelu_into, sum, sum_sq_dev};
+use crate::buffers::f32_slice;
+use crate::vector_math::{dot, gelu_and_slope_into, gelu_into, sum, sum_sq_dev};
 use rayon::prelude::*;
 
 /// Rows per parallel task: small enough to spread work, large enough to amortise.
@@ -464,13 +464,13 @@ pub fn add_positions(x: &Tensor, pos: &Tensor) -> Result<Tensor> {
 }
 
 /// A linear layer `x W^T + b` (W stored `(out, in)` as candle-nn holds it),
-/// as one [`crate::kernels::dense::dense`] product over all rows: the weight gradient
+/// as one [`crate::dense::dense`] product over all rows: the weight gradient
 /// is then one reduction instead of a batch of GEMMs summed over the leading axis.
 pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     let dims = x.dims().to_vec();
     let cin = *dims.last().unwrap_or(&1);
     let rows = x.elem_count() / cin.max(1);
-    let y = crate::kernels::dense::dense(&x.reshape((rows, cin))?, w, b)?;
+    let y = crate::dense::dense(&x.reshape((rows, cin))?, w, b)?;
     let mut out = dims;
     *out.last_mut().expect("rank >= 1") = w.dim(0)?;
     y.reshape(out)
@@ -479,7 +479,7 @@ pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{check, var};
+    use crate::testing::{check, var};
     use candle_core::{Device, Var, D};
     use proptest::prelude::*;
 
@@ -502,7 +502,7 @@ mod tests {
 
         #[test]
         fn softmax_matches_the_composite(rows in 1usize..300, c in 1usize..130, scale in 0.1f32..8.0, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let x = var(&[rows, c], scale);
             // The reference runs in f64: the f32 composite's own rounding alone
             // reached 1.6e-4 on large logits.
@@ -513,14 +513,14 @@ mod tests {
 
         #[test]
         fn positions_add_as_broadcast_add(b in 1usize..5, t in 1usize..40, c in 1usize..70, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let (x, pos) = (var(&[b, t, c], 1.0), var(&[t, c], 1.0));
             check(&[x, pos], |v| add_positions(&v[0], &v[1]).unwrap(), |v| v[0].broadcast_add(&v[1]).unwrap());
         }
 
         #[test]
         fn layer_norm_matches_the_composite(b in 1usize..4, rows in 1usize..200, c in 3usize..130, scale in 0.1f32..5.0, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             // Not c = 2: there x_hat is +-1 whatever x is, the input gradient is
             // zero up to epsilon's effect, and both versions return only rounding
             // noise, so a relative comparison measures nothing.
@@ -542,14 +542,14 @@ mod tests {
 
         #[test]
         fn gelu_matches_candle_gelu_erf(rows in 1usize..200, c in 1usize..100, scale in 0.1f32..6.0, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let x = var(&[rows, c], scale);
             check(&[x], |t| gelu(&t[0]).unwrap(), |t| t[0].gelu_erf().unwrap());
         }
 
         #[test]
         fn linear_matches_candle_nn(b in 1usize..4, rows in 1usize..100, cin in 1usize..70, cout in 1usize..70, seed in any::<u64>()) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             let (x, w, bias) = (var(&[b, rows, cin], 1.0), var(&[cout, cin], 0.3), var(&[cout], 1.0));
             check(
                 &[x, w, bias],

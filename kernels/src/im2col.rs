@@ -7,7 +7,7 @@
 //! then the bias. The product is one 2-D GEMM forward and one per gradient,
 //! the input gradient goes back through col2im (the adjoint scatter-add),
 //! and with channels last the output rows are already NHWC, so no transposes
-//! follow. [`crate::kernels::trunk`] runs the encoder's stack of them as one op; the
+//! follow. [`crate::trunk`] runs the encoder's stack of them as one op; the
 //! weight keeps the `(Cout, Cin, k, k)` layout of ONNX `Conv`, so the export
 //! does not change.
 
@@ -205,7 +205,7 @@ mod tests {
             n in 1usize..3, h in 1usize..10, w in 1usize..10, c in 1usize..5,
             k in 1usize..4, stride in 1usize..3, pad in 0usize..2, seed in any::<u64>(),
         ) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k);
             let g = Geometry::new(&[n, h, w, c], k, stride, pad).unwrap();
             let x: Vec<f32> = (0..n * h * w * c).map(|i| ((i * 7919) % 13) as f32 - 6.0).collect();
@@ -228,7 +228,7 @@ mod tests {
         fn the_transposed_geometry_gives_the_input_gradient(
             n in 1usize..3, h in 1usize..8, w in 1usize..8, cin in 1usize..4, cout in 1usize..4, k in 1usize..4, pad in 0usize..3, seed in any::<u64>(),
         ) {
-            crate::kernels::testing::reseed(seed);
+            crate::testing::reseed(seed);
             prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k && pad < k);
             let g = Geometry::new(&[n, h, w, cin], k, 1, pad).unwrap();
             let gt = g.input_gradient(cout).unwrap();

@@ -22,11 +22,10 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::config::EncoderConfig;
-use crate::kernels::buffers::f32_slice;
-use crate::kernels::dense::{rows_times, weight_and_bias_gradients_into, View};
-use crate::kernels::fused::add_into;
-use crate::kernels::im2col::Geometry;
+use crate::buffers::f32_slice;
+use crate::dense::{rows_times, weight_and_bias_gradients_into, View};
+use crate::fused::add_into;
+use crate::im2col::Geometry;
 
 /// Kernel side of every convolution of the encoder.
 const K: usize = 3;
@@ -49,9 +48,20 @@ impl Layer {
     }
 }
 
+/// The shape of an encoder's convolution stack: what [`Plan::new`] lays out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Channels {
+    /// Output channels of the stem convolution.
+    pub stem: usize,
+    /// Per stage: its output channels and its residual blocks.
+    pub stages: Vec<(usize, usize)>,
+    /// Two coordinate channels (x, y) beside the image.
+    pub coords: bool,
+}
+
 /// The layers of an encoder for `n` images of side `s`, in forward order.
 #[derive(Debug, Clone)]
-pub(crate) struct Plan {
+pub struct Plan {
     n: usize,
     s: usize,
     coords: bool,
@@ -62,9 +72,9 @@ pub(crate) struct Plan {
 impl Plan {
     /// The stem, then per stage a stride-2 convolution and its residual
     /// blocks (two convolutions, the second adding the block's input).
-    pub(crate) fn new(cfg: &EncoderConfig, n: usize, s: usize) -> Result<Plan> {
-        let mut plan = Plan { n, s, coords: cfg.coord_channels, layers: Vec::new(), params: 0 };
-        let (mut side, mut c) = (s, if cfg.coord_channels { 3 } else { 1 });
+    pub fn new(cfg: &Channels, n: usize, s: usize) -> Result<Plan> {
+        let mut plan = Plan { n, s, coords: cfg.coords, layers: Vec::new(), params: 0 };
+        let (mut side, mut c) = (s, if cfg.coords { 3 } else { 1 });
         let push = |plan: &mut Plan,
                     cin: usize,
                     cout: usize,
@@ -86,9 +96,9 @@ impl Plan {
             });
             Ok(())
         };
-        push(&mut plan, c, cfg.stem_channels, side, 1, None)?;
-        c = cfg.stem_channels;
-        for (&cout, &blocks) in cfg.stage_channels.iter().zip(&cfg.blocks_per_stage) {
+        push(&mut plan, c, cfg.stem, side, 1, None)?;
+        c = cfg.stem;
+        for &(cout, blocks) in &cfg.stages {
             push(&mut plan, c, cout, side, 2, None)?;
             side = side.div_ceil(2);
             c = cout;
@@ -102,8 +112,7 @@ impl Plan {
     }
 
     /// Values in the packed parameter vector.
-    #[cfg(test)]
-    pub(crate) fn param_count(&self) -> usize {
+    pub fn param_count(&self) -> usize {
         self.params
     }
 
@@ -377,7 +386,7 @@ impl CustomOp1 for TrunkBackward {
 /// The convolution stack on `images (N, 1, S, S)` with the packed
 /// parameters of [`Plan`] order -> the final map flattened in NCHW order
 /// `(N, C_last S' S')`.
-pub(crate) fn trunk(images: &Tensor, params: &Tensor, plan: Plan) -> Result<Tensor> {
+pub fn trunk(images: &Tensor, params: &Tensor, plan: Plan) -> Result<Tensor> {
     images
         .contiguous()?
         .apply_op2(&params.contiguous()?, Trunk { plan, saved: Arc::new(Mutex::new(None)) })
@@ -386,67 +395,19 @@ pub(crate) fn trunk(images: &Tensor, params: &Tensor, plan: Plan) -> Result<Tens
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::encoder::ImageEncoder;
-    use crate::kernels::testing::rel;
-    use crate::params::Params;
     use candle_core::Device;
-    use proptest::prelude::*;
 
-    /// The one-op stack and candle's layer-by-layer conv2d compute the same
-    /// encoder: forward and the gradient of every parameter within 1e-4, with
-    /// every weight random (the residual branches too, which start at zero).
-    fn fused_matches_composite(cfg: &EncoderConfig, n: usize, s: usize, seed: u64) {
-        let params = Params::new(seed);
-        let enc = ImageEncoder::new(cfg, s, 8, params.var_builder(&Device::Cpu)).unwrap();
-        for (_, v) in params.named() {
-            v.set(&crate::kernels::testing::randn(0.0, 0.3, v.shape())).unwrap();
-        }
-        let images = Tensor::rand(0f32, 1.0, (n, 1, s, s), &Device::Cpu).unwrap();
-        let (yf, yc) =
-            (enc.forward_fused(&images).unwrap(), enc.forward_composite(&images).unwrap());
-        assert!(rel(&yf, &yc) < 1e-4, "forward differs by {}", rel(&yf, &yc));
-        let up = crate::kernels::testing::randn(0.0, 1.0, yc.shape());
-        let gf = (yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        for (name, v) in params.named() {
-            let (a, b) = (
-                gf.get(v.as_tensor()).expect("fused gradient"),
-                gc.get(v.as_tensor()).expect("composite gradient"),
-            );
-            assert!(rel(a, b) < 1e-4, "gradient of {name} differs by {}", rel(a, b));
-        }
-        let plan = Plan::new(cfg, n, s).unwrap();
-        let packed: usize = params
-            .named()
-            .iter()
-            .filter(|(k, _)| !k.starts_with("proj"))
-            .map(|(_, v)| v.elem_count())
-            .sum();
-        assert_eq!(plan.param_count(), packed);
-    }
+    // The one-op stack against candle's conv2d layers, gradients included, is
+    // tested where the encoder is built: trainer/tests/fused_against_plain.rs.
 
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(24))]
-
-        #[test]
-        fn the_fused_stack_matches_candle_conv2d(
-            n in 1usize..4, s in 3usize..12, stem in 1usize..5, c1 in 1usize..5, c2 in 1usize..5,
-            b1 in 0usize..3, b2 in 0usize..2, coords: bool, seed in 0u64..1000,
-        ) {
-            crate::kernels::testing::reseed(seed);
-            let cfg = EncoderConfig { stem_channels: stem, stage_channels: vec![c1, c2], blocks_per_stage: vec![b1, b2], coord_channels: coords, spatial_tokens: false };
-            fused_matches_composite(&cfg, n, s, seed);
-        }
-    }
-
-    #[test]
-    fn the_tiny_preset_encoder_matches() {
-        fused_matches_composite(&EncoderConfig::tiny(), 3, 32, 7);
+    /// The tiny preset's stack: stem 16, stages 16, 32, 32 of one block each.
+    fn tiny() -> Channels {
+        Channels { stem: 16, stages: vec![(16, 1), (32, 1), (32, 1)], coords: true }
     }
 
     #[test]
     fn wrong_inputs_are_errors() {
-        let plan = Plan::new(&EncoderConfig::tiny(), 2, 8).unwrap();
+        let plan = Plan::new(&tiny(), 2, 8).unwrap();
         let images = Tensor::zeros((3, 1, 8, 8), candle_core::DType::F32, &Device::Cpu).unwrap();
         let params =
             Tensor::zeros(plan.param_count(), candle_core::DType::F32, &Device::Cpu).unwrap();
@@ -454,5 +415,19 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("expected 2 images"));
+    }
+
+    #[test]
+    fn the_parameter_count_is_every_convolution_s_weights_and_biases() {
+        // Stem 3 -> 16, then per stage a stride-2 convolution and two per block.
+        let conv = |cin: usize, cout: usize| cout * cin * 9 + cout;
+        let want = conv(3, 16)
+            + conv(16, 16)
+            + 2 * conv(16, 16)
+            + conv(16, 32)
+            + 2 * conv(32, 32)
+            + conv(32, 32)
+            + 2 * conv(32, 32);
+        assert_eq!(Plan::new(&tiny(), 1, 32).unwrap().param_count(), want);
     }
 }

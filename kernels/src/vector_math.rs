@@ -4,7 +4,7 @@
 //!
 //! Per value the GELU needs an `exp` and a rational approximation of `erfc`
 //! (Abramowitz and Stegun 7.1.26, as the scalar version in
-//! [`crate::kernels::fused`]); with libm's `expf` a call per element keeps the loop
+//! [`crate::fused`]); with libm's `expf` a call per element keeps the loop
 //! scalar, and the GELU and its backward were a ninth of the small preset's
 //! decoder time. Here `exp` is computed in registers: `x = n ln 2 + r` (Cody-
 //! Waite in two parts), `e^r` by its degree-6 Taylor polynomial (relative
@@ -13,7 +13,7 @@
 
 use std::mem::MaybeUninit;
 
-use crate::kernels::isa::Isa;
+use crate::isa::Isa;
 
 /// Lanes of the reductions below: sums kept in sixteen independent partial
 /// sums, which the compiler turns into vector adds (a single running `f32`
@@ -101,7 +101,7 @@ pub(crate) fn max_lanes(a: &[f32]) -> f32 {
 
 /// The dot product of two equally long slices, inlined (see [`max_lanes`]).
 #[inline(always)]
-pub(crate) fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
+pub fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
     reduce_pairs(a, b, |x, y| x * y)
 }
 
@@ -123,7 +123,7 @@ const INV_SQRT_2PI: f32 = 0.398_942_3;
 
 /// `out[i] = x[i] Phi(x[i])` (the GELU), or with `g`, `out[i] = g[i] (Phi(x[i])
 /// + x[i] phi(x[i]))` (its gradient). The slices must be equally long.
-pub(crate) fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
+pub fn gelu_into(x: &[f32], g: Option<&[f32]>, out: &mut [f32]) {
     gelu_into_on(Isa::active(), x, g, out)
 }
 

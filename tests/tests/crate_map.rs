@@ -1,4 +1,5 @@
-//! The crate map of the README holds: `env` has no ML dependency, `runtime` never
+//! The crate map of the README holds: `env` has no ML dependency, the kernels
+//! stand alone below the trainer, `runtime` never
 //! depends on candle, and only the sweep (and this unpublished test crate,
 //! whose fuzz harness feeds every crate) depends on `trainer`.
 
@@ -104,4 +105,17 @@ fn the_python_package_builds_on_the_runtime_and_env_never_on_candle() {
             "icrl-python depends on {d}"
         );
     }
+}
+
+#[test]
+fn the_kernels_stand_alone_below_the_trainer() {
+    let deps = names(&tree("icrl-kernels"));
+    assert!(deps.iter().any(|d| d == "candle-core"), "the kernels are candle ops");
+    for d in &deps {
+        assert!(!d.starts_with("icrl-") || d == "icrl-kernels", "icrl-kernels depends on {d}");
+        assert!(!d.starts_with("tract") && d != "candle-nn", "icrl-kernels depends on {d}");
+    }
+    assert!(names(&tree("icrl-trainer")).iter().any(|d| d == "icrl-kernels"));
+    // The runtime runs tract, never the trainer's kernels.
+    assert!(!names(&tree("icrl-runtime")).iter().any(|d| d == "icrl-kernels"));
 }

@@ -1,8 +1,6 @@
 //! The crates' room plans hold: no two modules of a crate import each other,
-//! directly or in a loop, nor do the Python package's files; in the trainer,
-//! the CPU kernels (`kernels/`) sit below the model (batch building in
-//! `data`, evaluation records in `metrics`, slice helpers in
-//! `kernels::buffers`).
+//! directly or in a loop, nor do the Python package's files; the CPU
+//! kernels (crate `icrl-kernels`) name nothing of the trainer.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -123,7 +121,7 @@ fn crate_src(name: &str) -> PathBuf {
 
 #[test]
 fn no_two_modules_of_a_crate_import_each_other_directly_or_in_a_loop() {
-    for name in ["env", "trainer", "runtime", "sweep", "python", "tests"] {
+    for name in ["env", "kernels", "trainer", "runtime", "sweep", "python", "tests"] {
         let graph = graph_of(&crate_src(name));
         assert!(!graph.is_empty(), "{name}: no module found: the map is not read");
         if let Some(cycle) = first_cycle(&graph) {
@@ -175,27 +173,19 @@ fn the_python_package_has_no_import_cycle() {
 }
 
 #[test]
-fn trainer_modules_import_each_other_without_cycles() {
-    let src = crate_src("trainer");
-    let known = modules(&src);
-    assert!(
-        known.contains_key("kernels::fused")
-            && known.contains_key("kernels::buffers")
-            && known.contains_key("metrics")
-    );
-    let graph = graph_of(&src);
-    if let Some(cycle) = first_cycle(&graph) {
-        panic!("import cycle in trainer/src: {}", cycle.join(" -> "));
+fn the_kernels_crate_imports_none_of_the_trainer() {
+    // Its modules are the kernels only; what picks them (ops, the model) is the trainer's.
+    let graph = graph_of(&crate_src("kernels"));
+    for m in ["fused", "dense", "attention", "trunk", "block", "buffers"] {
+        assert!(graph.contains_key(m), "kernels/src/{m}.rs missing: {:?}", graph.keys());
     }
-    // The kernels sit below the model: none of them imports the model, the loop or the config's users.
-    for (m, deps) in &graph {
-        if m.starts_with("kernels") {
-            for d in deps {
-                assert!(
-                    d.starts_with("kernels") || d == "config" || d == "params" || d == "error",
-                    "{m} imports {d}"
-                );
-            }
-        }
+    let text: String = modules(&crate_src("kernels"))
+        .values()
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect();
+    for trainer_module in
+        ["icrl_trainer", "crate::model", "crate::config", "crate::ops", "crate::params"]
+    {
+        assert!(!text.contains(trainer_module), "the kernels name {trainer_module}");
     }
 }

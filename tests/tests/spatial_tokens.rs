@@ -5,9 +5,9 @@
 
 use std::sync::Arc;
 
-use candle_core::{Device, Tensor};
 use icrl_env::eval::{evaluate, sample_eval_tasks};
 use icrl_env::{Corpus, Pairing, PoolSize, Split, TaskSampler};
+use icrl_kernels::testing::{randn, reseed};
 use icrl_trainer::params::Params;
 use icrl_trainer::policy::CandlePolicy;
 use icrl_trainer::train::build_model;
@@ -25,7 +25,8 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
     let model = build_model(&cfg, &params).unwrap();
     // Zero-initialised residual branches would hide encoder bugs: perturb every parameter.
     for (i, (_, v)) in params.named().into_iter().enumerate() {
-        let noise = seeded_randn(0.05, v.shape(), i as u64);
+        reseed(i as u64);
+        let noise = randn(0.0, 0.05, v.shape());
         v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
     }
     let dir = tempfile::tempdir().unwrap();
@@ -57,16 +58,4 @@ fn spatial_tokens_replay_in_the_runtime_as_in_candle() {
     )
     .unwrap();
     assert_eq!(s.context_len(), 16);
-}
-
-/// Gaussian noise from a seeded generator: candle's `Tensor::randn` draws
-/// from an unseeded one, so a failure would not reproduce.
-fn seeded_randn(sd: f32, shape: impl Into<candle_core::Shape>, seed: u64) -> Tensor {
-    use rand::SeedableRng;
-    use rand_distr::Distribution;
-    let shape = shape.into();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let normal = rand_distr::Normal::new(0f32, sd).expect("a finite deviation");
-    let v: Vec<f32> = (0..shape.elem_count()).map(|_| normal.sample(&mut rng)).collect();
-    Tensor::from_vec(v, shape, &Device::Cpu).expect("the shape holds the values")
 }

@@ -191,6 +191,21 @@ impl ImageEncoder {
         Ok(if self.frozen.load(std::sync::atomic::Ordering::Relaxed) { y.detach() } else { y })
     }
 
+    /// The convolution stack's shape, as the one-op kernel lays it out.
+    fn channels(&self) -> crate::kernels::trunk::Channels {
+        crate::kernels::trunk::Channels {
+            stem: self.cfg.stem_channels,
+            stages: self
+                .cfg
+                .stage_channels
+                .iter()
+                .copied()
+                .zip(self.cfg.blocks_per_stage.iter().copied())
+                .collect(),
+            coords: self.cfg.coord_channels,
+        }
+    }
+
     /// The convolutions' parameters packed in [`crate::kernels::trunk::Plan`] order.
     fn packed_params(&self) -> Result<Tensor> {
         let mut parts = Vec::new();
@@ -206,7 +221,8 @@ impl ImageEncoder {
 
     /// [`Self::forward`] through the one-op convolution stack.
     pub fn forward_fused(&self, images: &Tensor) -> Result<Tensor> {
-        let plan = crate::kernels::trunk::Plan::new(&self.cfg, images.dim(0)?, self.image_size)?;
+        let plan =
+            crate::kernels::trunk::Plan::new(&self.channels(), images.dim(0)?, self.image_size)?;
         let x = crate::kernels::trunk::trunk(images, &self.packed_params()?, plan)?;
         self.project(&x)
     }

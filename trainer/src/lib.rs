@@ -14,9 +14,9 @@
 //! training loop train either (`kind` in the config); [`device`] says where
 //! it runs (the CPU, or a CUDA GPU with the `cuda` feature).
 //!
-//! The CPU kernels behind the training step are in [`kernels`],
-//! each with a hand-written backward checked against candle's composite
-//! version. [`parallel`] runs
+//! The CPU kernels behind the training step are the crate `icrl-kernels`
+//! (re-exported as [`kernels`]), each with a hand-written backward checked
+//! against candle's composite version. [`parallel`] runs
 //! a training on rayon's workers and [`process`] holds the process-wide
 //! settings (candle's pool, the allocator) that training programs apply first.
 
@@ -26,7 +26,8 @@ pub mod device;
 pub mod encoder;
 pub mod error;
 pub mod export;
-pub mod kernels;
+/// The CPU kernels of the training step: the crate `icrl-kernels`.
+pub use icrl_kernels as kernels;
 pub mod learner;
 pub mod maml;
 pub mod metrics;

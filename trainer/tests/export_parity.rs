@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler, OBS_DIM};
+use icrl_kernels::testing::{randn, reseed};
 use icrl_trainer::export::verify::{relative_error, run_candle_onnx, run_tract, Named};
 use icrl_trainer::model::KvCache;
 use icrl_trainer::params::Params;
@@ -25,24 +26,13 @@ fn setup() -> (TrainConfig, Params, icrl_trainer::model::IcrlModel) {
     setup_with(TrainConfig::default())
 }
 
-/// Gaussian noise from a seeded generator: candle's `Tensor::randn` draws
-/// from an unseeded one, so a failure would not reproduce.
-fn seeded_randn(sd: f32, shape: impl Into<candle_core::Shape>, seed: u64) -> Tensor {
-    use rand::SeedableRng;
-    use rand_distr::Distribution;
-    let shape = shape.into();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let normal = rand_distr::Normal::new(0f32, sd).expect("a finite deviation");
-    let v: Vec<f32> = (0..shape.elem_count()).map(|_| normal.sample(&mut rng)).collect();
-    Tensor::from_vec(v, shape, &Device::Cpu).expect("the shape holds the values")
-}
-
 fn setup_with(cfg: TrainConfig) -> (TrainConfig, Params, icrl_trainer::model::IcrlModel) {
     let params = Params::new(7);
     let model = build_model(&cfg, &params).unwrap();
     // Zero-initialised conv2 weights would hide encoder bugs: perturb every parameter.
     for (i, (_, v)) in params.named().into_iter().enumerate() {
-        let noise = seeded_randn(0.05, v.shape(), i as u64);
+        reseed(i as u64);
+        let noise = randn(0.0, 0.05, v.shape());
         v.set(&(v.as_tensor() + noise).unwrap()).unwrap();
     }
     (cfg, params, model)
@@ -107,12 +97,13 @@ fn incremental_step_agrees(
     let c = cfg.model.n_embd;
 
     // A past of 6 random tokens, then 3 new tokens: image, step, step.
-    let past_emb = seeded_randn(1.0, (2, 6, c), 1001);
+    reseed(1001);
+    let past_emb = randn(0.0, 1.0, (2, 6, c));
     let (_, past) = model.decode(&past_emb, None, false).unwrap();
     let image: Vec<f32> = (0..s * s).map(|i| (i * 37 % 101) as f32 / 101.0).collect();
     let img_t = Tensor::from_slice(&image, (1, 1, s, s), &dev).unwrap();
     let emb = model.encode_images(&img_t).unwrap(); // (1, C)
-    let feats = seeded_randn(0.5, (2, 3, OBS_DIM), 1002);
+    let feats = randn(0.0, 0.5, (2, 3, OBS_DIM));
     let is_img = Tensor::from_slice(&[1f32, 0., 0., 0., 1., 0.], (2, 3, 1), &dev).unwrap();
     let img_emb =
         emb.unsqueeze(0).unwrap().broadcast_as((2, 3, c)).unwrap().broadcast_mul(&is_img).unwrap();
