@@ -10,6 +10,7 @@ share under 0.05; then the references of the first point on the same tasks.
 """
 import glob
 import json
+import re
 import statistics
 import sys
 
@@ -52,11 +53,15 @@ def main():
         cells = [f"{i['mean']:.4f}" for i in r["distance"]]
         print(f"| {r['policy']} | " + " | ".join(cells) + " | | |")
     # Across seeds: the mean of each point's means with a t interval, by coordinates without the seed.
+    # A grid point names its seed as `seed=N`, a listed point as a `-seed-N`
+    # suffix (its seed-0 point has none).
     groups = {}
     for pid, cells, _, _ in rows:
         coords = ",".join(c for c in pid.split(",") if not c.startswith("seed="))
+        coords = re.sub(r"-seed-\d+$", "", coords)
         groups.setdefault(coords, []).append([float(c.split(" ")[0]) for c in cells])
-    if all(len(c) < 2 for c in groups.values()):
+    groups = {k: v for k, v in groups.items() if len(v) > 1}
+    if not groups:
         return
     print()
     print("| across seeds | " + " | ".join(f"attempt {k + 1}" for k in range(n)) + " |")
