@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # The runtime itself runs tract's AVX2 + FMA kernels by default
-# (icrl_runtime::kernels); ISA=host gives tract its own choice
+# (icrl_runtime::tract_kernels); ISA=host gives tract its own choice
 # (ICRL_TRACT_KERNELS=host: AVX-512 where the CPU has it).
 if [ "${ISA:-}" = avx2 ]; then
   export TRACT_CPU_ISA=-avx512f,-avx512vnni,-avx512fp16

@@ -8,11 +8,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::eval::{Interval, SuccessRate};
 use crate::policy::Policy;
-use crate::pool::{Pairing, TaskSampler};
 use crate::reward_oracles::{InkPosterior, Trilateration};
 use crate::rollout::{rollout, Actor};
 use crate::stroke_env::EnvConfig;
 use crate::task::Task;
+use crate::task_sampler::{Pairing, TaskSampler};
 
 /// How a training sequence's earlier episodes come about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

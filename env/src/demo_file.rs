@@ -264,7 +264,7 @@ fn check_coords(v: &[f32], name: &str) -> std::result::Result<(), String> {
 mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
-    use crate::pool::{PoolSize, TaskSampler};
+    use crate::task_sampler::{PoolSize, TaskSampler};
     use std::sync::Arc;
 
     fn demo() -> DemoFile {

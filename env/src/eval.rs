@@ -7,12 +7,12 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
-use crate::fps::FpsPolicy;
+use crate::finite_posterior::FpsPolicy;
 use crate::policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
-use crate::pool::{Pairing, TaskSampler};
 use crate::rollout::{rollout, run_episode, Actor};
 use crate::stroke_env::{EnvConfig, StrokeEnv};
 use crate::task::Task;
+use crate::task_sampler::{Pairing, TaskSampler};
 
 /// A mean with its 95% normal interval over `n` values.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

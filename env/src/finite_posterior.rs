@@ -19,10 +19,10 @@
 use crate::corpus::Corpus;
 use crate::error::{Error, Result};
 use crate::policy::Policy;
-use crate::pool::Pairing;
 use crate::render::GoalImage;
 use crate::stroke_env::{clean_goal_image, EnvConfig, Observation};
 use crate::task::{Action, Task};
+use crate::task_sampler::Pairing;
 
 struct Atom {
     task: Task,

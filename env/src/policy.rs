@@ -1,6 +1,6 @@
 //! The policy interface (a policy reads the token stream of a sequence, exactly
 //! what the transformer sees) and the simple reference policies of DESIGN
-//! section 3: expert, copy and mean. F-PS lives in [`crate::fps`].
+//! section 3: expert, copy and mean. F-PS lives in [`crate::finite_posterior`].
 
 use crate::error::Result;
 use crate::render::GoalImage;

@@ -16,8 +16,8 @@
 use rand::Rng;
 
 use crate::error::Result;
-use crate::pool::TaskSampler;
 use crate::stroke_env::{EnvConfig, StrokeEnv};
+use crate::task_sampler::TaskSampler;
 
 /// Values per point target: x, y, lift.
 pub const POINT_DIM: usize = 3;
@@ -100,8 +100,8 @@ impl PretextBuilder {
 mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
-    use crate::pool::PoolSize;
     use crate::task::AugmentConfig;
+    use crate::task_sampler::PoolSize;
     use rand::SeedableRng;
     use std::sync::Arc;
 

@@ -155,7 +155,7 @@ mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
     use crate::policy::{CopyPolicy, ExpertPolicy};
-    use crate::pool::{PoolSize, TaskSampler};
+    use crate::task_sampler::{PoolSize, TaskSampler};
     use std::sync::Arc;
 
     fn tasks() -> Vec<Task> {

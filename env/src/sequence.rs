@@ -25,10 +25,10 @@ use crate::geometry::DYNAMICS_DIM;
 use crate::order_oracle::OrderOracle;
 use crate::policy::GoalBlanking;
 use crate::policy::Policy;
-use crate::pool::{Pairing, TaskSampler};
 use crate::stroke_env::Observation;
 use crate::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::task::{Action, Task};
+use crate::task_sampler::{Pairing, TaskSampler};
 
 /// How sequences are assembled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -480,7 +480,7 @@ impl SequenceBuilder {
 mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
-    use crate::pool::PoolSize;
+    use crate::task_sampler::PoolSize;
     use rand::SeedableRng;
     use std::sync::Arc;
 

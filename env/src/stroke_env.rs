@@ -271,7 +271,7 @@ pub fn clean_goal_image(task: &Task, cfg: &EnvConfig) -> GoalImage {
 mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
-    use crate::pool::{PoolSize, TaskSampler};
+    use crate::task_sampler::{PoolSize, TaskSampler};
     use std::sync::Arc;
 
     fn env() -> StrokeEnv {

@@ -10,9 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::pool::{Pairing, TaskSampler};
 use crate::stroke_env::{EnvConfig, EpisodeStart, Info, Step, StrokeEnv};
 use crate::task::{Action, Task};
+use crate::task_sampler::{Pairing, TaskSampler};
 
 /// Which task the next episode has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -123,7 +123,7 @@ impl TaskEnv {
 mod tests {
     use super::*;
     use crate::corpus::{Corpus, Split};
-    use crate::pool::PoolSize;
+    use crate::task_sampler::PoolSize;
     use std::sync::Arc;
 
     fn task_env() -> TaskEnv {

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use icrl_env::demo::DemoEpisode;
+use icrl_env::demo_file::DemoEpisode;
 use icrl_env::{DemoFile, GoalImage, Observation, Policy as _, OBS_DIM};
 use icrl_runtime::{EvalSpec, IcrlPolicy, SealRule, Session};
 use pyo3::prelude::*;
@@ -125,7 +125,7 @@ impl PolicyCore {
                     "the demonstration holds a non-finite value ({bad})"
                 )));
             }
-            let (steps, end) = icrl_runtime::demo::episode_observations(&episode);
+            let (steps, end) = icrl_runtime::demo_rollout::episode_observations(&episode);
             self.session.observe_episode(&goal, &steps, &end).map_err(env_error)
         })
     }

@@ -29,12 +29,12 @@ fn main() {
         .collect();
     let h = env.horizon as f64;
     let asked =
-        std::env::var(icrl_runtime::kernels::KERNELS_VAR).unwrap_or_else(|_| "unset".into());
+        std::env::var(icrl_runtime::tract_kernels::KERNELS_VAR).unwrap_or_else(|_| "unset".into());
     println!(
         "CPU: {}; tract kernels: {} ({}={asked}; TRACT_CPU_ISA edits it)",
         icrl_env::host::cpu_model(),
-        icrl_runtime::kernels::in_use(),
-        icrl_runtime::kernels::KERNELS_VAR
+        icrl_runtime::tract_kernels::in_use(),
+        icrl_runtime::tract_kernels::KERNELS_VAR
     );
     println!("tract, {} ({} layers x {}), one two-episode rollout = prefill 52 tokens + 51 single-token steps", model.display(), policy.info().n_layer, policy.info().n_embd);
     let report = |name: &str, cached: bool| -> f64 {

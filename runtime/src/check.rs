@@ -292,7 +292,7 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         Err(e) => return bad(dir, kind, figures, e),
     };
     for set in &sets {
-        match crate::regress::replay_data_set(&onnx, set) {
+        match crate::data_set_replay::replay_data_set(&onnx, set) {
             Ok(err) => figures.push(FigureCheck {
                 figure: set
                     .file_name()
@@ -516,7 +516,7 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
             .map(|i| dir.join(format!("test_data_set_{i}")))
             .find(|p| !p.exists())
             .expect("a free index");
-        crate::regress::record_data_set(&onnx, &first, &next)?;
+        crate::data_set_replay::record_data_set(&onnx, &first, &next)?;
         written.push(next);
     }
     let path = dir.join("eval.json");

@@ -62,7 +62,7 @@ fn run_inputs(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
 }
 
 fn run_inputs_unguarded(onnx: &Path, inputs: &[NamedTensor]) -> Result<Vec<NamedTensor>> {
-    crate::kernels::apply()?;
+    crate::tract_kernels::apply()?;
     let mut model = tract_onnx::onnx().model_for_path(onnx)?;
     for (i, (_, dims, _)) in inputs.iter().enumerate() {
         model.set_input_fact(i, f32::fact(dims).into())?;

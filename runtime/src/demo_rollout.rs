@@ -33,7 +33,9 @@ pub fn demo_observations(demo: &DemoFile) -> (Vec<Observation>, Observation) {
 
 /// The observations of one demonstrated episode (its horizon is its number of
 /// actions; pens and rewards must be as long).
-pub fn episode_observations(d: &icrl_env::demo::DemoEpisode) -> (Vec<Observation>, Observation) {
+pub fn episode_observations(
+    d: &icrl_env::demo_file::DemoEpisode,
+) -> (Vec<Observation>, Observation) {
     let horizon = d.actions.len();
     let h = horizon as f32;
     let mut obs = vec![Observation::default()];

@@ -11,7 +11,7 @@ use icrl_env::DemoFile;
 use image::{Rgb, RgbImage};
 use plotters::prelude::*;
 
-use crate::demo::run_demo;
+use crate::demo_rollout::run_demo;
 use crate::error::{Error, Result};
 use crate::eval::{task_set, EvalSpec};
 use crate::icrl::IcrlPolicy;

@@ -29,21 +29,21 @@
 pub mod attempts_plot;
 pub mod check;
 pub mod compare;
-pub mod demo;
+pub mod data_set_replay;
+pub mod demo_rollout;
 pub mod error;
 pub mod eval;
 pub mod gallery;
 pub mod guard;
 pub mod icrl;
 pub mod info;
-pub mod kernels;
 pub mod maml;
 mod plan;
-pub mod regress;
 pub mod seal_rule;
 pub mod shipped;
+pub mod tract_kernels;
 
-pub use demo::{run_demo, DemoRollout};
+pub use demo_rollout::{run_demo, DemoRollout};
 pub use error::{Error, Result};
 pub use eval::{evaluate_policy, EvalReport, EvalSpec};
 pub use icrl::{IcrlPolicy, Session};

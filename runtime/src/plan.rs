@@ -68,7 +68,7 @@ pub(crate) fn read_proto(
 
 /// tract's model of a parsed file.
 pub(crate) fn parse_model(proto: &ModelProto, name: &str) -> Result<InferenceModel> {
-    crate::kernels::apply()?;
+    crate::tract_kernels::apply()?;
     guarded(name, Stage::Load, || {
         tract_onnx::onnx().model_for_proto_model(proto).map_err(|e| Error::Model {
             path: name.to_string(),

@@ -126,7 +126,8 @@ fn bless_records_a_data_set_from_the_runtimes_own_outputs() {
     );
     // tract reproduces its own outputs exactly, and the exporter's within 1e-4.
     assert_eq!(
-        icrl_runtime::regress::replay_data_set(&dir.path().join("model.onnx"), &set).unwrap(),
+        icrl_runtime::data_set_replay::replay_data_set(&dir.path().join("model.onnx"), &set)
+            .unwrap(),
         0.0
     );
     let c = check_model(dir.path(), &CheckOptions::default());

@@ -1,21 +1,21 @@
 //! The runtime runs tract's AVX2 + FMA kernels unless told otherwise
-//! (`icrl_runtime::kernels`). Its own process: tract looks at the CPU once.
+//! (`icrl_runtime::tract_kernels`). Its own process: tract looks at the CPU once.
 
 #[test]
 fn loading_a_policy_leaves_tract_on_its_fma_kernels() {
     if std::env::var_os("TRACT_CPU_ISA").is_some()
-        || std::env::var_os(icrl_runtime::kernels::KERNELS_VAR).is_some()
+        || std::env::var_os(icrl_runtime::tract_kernels::KERNELS_VAR).is_some()
     {
         eprintln!(
             "skipped: TRACT_CPU_ISA or {} is set, so the default is not what runs",
-            icrl_runtime::kernels::KERNELS_VAR
+            icrl_runtime::tract_kernels::KERNELS_VAR
         );
         return;
     }
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../models/tiny-synthetic/model.onnx");
     let policy = icrl_runtime::IcrlPolicy::load(&model).unwrap();
-    let used = icrl_runtime::kernels::in_use();
+    let used = icrl_runtime::tract_kernels::in_use();
     assert!(!used.contains("avx512"), "tract dispatches on {used}");
     if cfg!(target_arch = "x86_64") && std::arch::is_x86_feature_detected!("fma") {
         assert!(used.contains("fma"), "{used}");

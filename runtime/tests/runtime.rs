@@ -84,8 +84,9 @@ fn the_cached_closed_loop_equals_a_full_recompute() {
     // recomputing the whole context from scratch at every step.
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let demo = DemoFile::read(demo_path()).unwrap();
-    let cached = icrl_runtime::demo::run_demo_in(policy.session(), &demo).unwrap();
-    let full = icrl_runtime::demo::run_demo_in(policy.session_without_cache(), &demo).unwrap();
+    let cached = icrl_runtime::demo_rollout::run_demo_in(policy.session(), &demo).unwrap();
+    let full =
+        icrl_runtime::demo_rollout::run_demo_in(policy.session_without_cache(), &demo).unwrap();
     assert_eq!(cached.actions.len(), demo.horizon);
     assert_eq!(cached.context_tokens, full.context_tokens);
     for (t, (a, b)) in cached.actions.iter().zip(&full.actions).enumerate() {
@@ -100,7 +101,7 @@ fn the_cached_closed_loop_equals_a_full_recompute() {
 fn a_prefilled_demonstration_equals_token_by_token_decoding() {
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let demo = DemoFile::read(demo_path()).unwrap();
-    let (steps, end) = icrl_runtime::demo::demo_observations(&demo);
+    let (steps, end) = icrl_runtime::demo_rollout::demo_observations(&demo);
     // A: prefill the demonstration in one call; B: token by token.
     let mut a = policy.session();
     a.reset().unwrap();

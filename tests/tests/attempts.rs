@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
 use icrl_env::{attempt_tasks, evaluate_attempts, Corpus, PoolSize, Split, TaskSampler};
+use icrl_trainer::candle_policy::CandlePolicy;
 use icrl_trainer::params::Params;
-use icrl_trainer::policy::CandlePolicy;
 use icrl_trainer::train::build_model;
 use icrl_trainer::TrainConfig;
 use rand::SeedableRng;

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use icrl_env::eval::{evaluate, sample_eval_tasks};
 use icrl_env::{Corpus, Pairing, PoolSize, Split, TaskSampler};
 use icrl_kernels::testing::{randn, reseed};
+use icrl_trainer::candle_policy::CandlePolicy;
 use icrl_trainer::params::Params;
-use icrl_trainer::policy::CandlePolicy;
 use icrl_trainer::train::build_model;
 use icrl_trainer::TrainConfig;
 

@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 use candle_core::{Device, Tensor};
 use icrl_env::{evaluate, Batch, EvalResult, Task};
 
+use crate::candle_policy::CandlePolicy;
 use crate::config::{ModelKind, TrainConfig};
 use crate::error::Result;
-use crate::maml::{policy::CandleMaml, MamlModel, MetaBatch};
+use crate::maml::{candle_maml::CandleMaml, MamlModel, MetaBatch};
 use crate::model::IcrlModel;
 use crate::params::Params;
-use crate::policy::CandlePolicy;
 
 /// The tolerance of the export check (max relative error, DESIGN section 5).
 pub const EXPORT_TOLERANCE: f64 = 1e-4;

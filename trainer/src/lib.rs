@@ -7,7 +7,7 @@
 //! Modules, in the order data flows: [`config`] (presets in `trainer/configs`),
 //! [`params`] (seeded parameters), [`ops`] (gradient-safe layer norm and
 //! softmax), [`encoder`] and [`model`] (the network), [`optim`] (AdamW and the
-//! schedule), [`data`] (background batches), [`policy`] (closed-loop
+//! schedule), [`data`] (background batches), [`candle_policy`] (closed-loop
 //! evaluation with a KV cache), [`pretext`] (the optional encoder
 //! pretraining), [`train`] (the loop), [`export`] (ONNX) and [`plot`]
 //! (curves). [`maml`] holds the MAML baseline, and [`learner`] lets the one
@@ -28,6 +28,7 @@ pub mod error;
 pub mod export;
 /// The CPU kernels of the training step: the crate `icrl-kernels`.
 pub use icrl_kernels as kernels;
+pub mod candle_policy;
 pub mod learner;
 pub mod maml;
 pub mod metrics;
@@ -39,7 +40,6 @@ pub mod parallel;
 pub mod params;
 pub mod player;
 pub mod plot;
-pub mod policy;
 pub mod pretext;
 pub mod process;
 pub(crate) mod progress;

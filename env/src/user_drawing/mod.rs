@@ -28,7 +28,7 @@ mod transform;
 
 use std::path::Path;
 
-use crate::demo::DemoFile;
+use crate::demo_file::DemoFile;
 use crate::drawing::Drawing;
 use crate::error::{Error, Result};
 use crate::geometry::Dynamics;

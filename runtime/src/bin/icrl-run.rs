@@ -410,7 +410,7 @@ fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
             .into());
         }
         for set in &sets {
-            let err = icrl_runtime::regress::replay_data_set(path, set)?;
+            let err = icrl_runtime::data_set_replay::replay_data_set(path, set)?;
             if !(err <= DATA_SET_TOLERANCE) {
                 return Err(icrl_runtime::Error::BadInput(format!(
                     "{name} is not sealed: it replays {} with relative error {err:e}, over \
