@@ -1,7 +1,9 @@
 //! A seeded mutation fuzzer over everything a user feeds the project: demo
-//! files, stroke files, training configs and `--set` overrides, sweep files,
-//! and ONNX model bytes (the shipped model sealed, and the same model with its
-//! seal stripped, so that tract itself sees damaged graphs).
+//! files, stroke files, drawings, training configs and `--set` overrides,
+//! sweep files, `--dynamics` strings, and ONNX model bytes (the shipped ICRL
+//! and MAML models sealed, and the ICRL model with its seal stripped, so that
+//! tract itself sees damaged graphs). Every refusal is counted by its cause:
+//! the seal, tract, or the project's own validation.
 //!
 //! Each case `i` of a run with seed `s` is a pure function of `(s, i)`: a
 //! failure prints both and replays alone. A case passes when the entry point
@@ -35,11 +37,15 @@ pub enum Target {
     /// The shipped model with its seal stripped: tract parses and plans the
     /// damage; a mutant that loads is rolled out once.
     UnsealedModel,
+    /// The sealed shipped MAML model's bytes, through the MAML loader.
+    SealedMaml,
+    /// A `--dynamics` string (`rotation=30,zoom=1.1,...`).
+    Dynamics,
 }
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 7] = [
+    pub const ALL: [Target; 9] = [
         Target::Demo,
         Target::Strokes,
         Target::Drawing,
@@ -47,7 +53,14 @@ impl Target {
         Target::Sweep,
         Target::SealedModel,
         Target::UnsealedModel,
+        Target::SealedMaml,
+        Target::Dynamics,
     ];
+
+    /// True for the targets whose every mutant is damage to a sealed file.
+    pub fn is_sealed(self) -> bool {
+        matches!(self, Target::SealedModel | Target::SealedMaml)
+    }
 
     /// How often a case picks the target, per 1000: the cheap parsers most,
     /// the model loads (tract planning, ~0.1 s) least.
@@ -56,10 +69,12 @@ impl Target {
             Target::Demo => 100,
             Target::Strokes => 150,
             Target::Drawing => 100,
-            Target::Config => 250,
-            Target::Sweep => 200,
+            Target::Config => 200,
+            Target::Sweep => 170,
             Target::SealedModel => 195,
             Target::UnsealedModel => 5,
+            Target::SealedMaml => 30,
+            Target::Dynamics => 50,
         }
     }
 
@@ -80,8 +95,8 @@ impl Target {
 pub enum Outcome {
     /// The input was accepted (and, where it applies, run).
     Accepted,
-    /// The input was refused with an error message.
-    Refused,
+    /// The input was refused with an error message, for this cause.
+    Refused(Cause),
     /// A panic inside a dependency (tract), caught at the runtime's boundary
     /// and reported as an error naming the file and stage: a refusal.
     CaughtPanic,
@@ -89,6 +104,18 @@ pub enum Outcome {
     Panicked(String),
     /// A damaged sealed model loaded: a bug.
     DamageAccepted,
+}
+
+/// Who refused an input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Cause {
+    /// The integrity seal, before tract saw the file.
+    Seal,
+    /// The ONNX parser or tract (loading or planning the graph).
+    Tract,
+    /// The project's own checks: a file of the wrong kind, a value out of
+    /// range, a parse error in a demo, config, sweep or drawing.
+    Validation,
 }
 
 impl Outcome {
@@ -108,12 +135,18 @@ pub struct Corpus {
     sweep: String,
     sealed: Vec<u8>,
     unsealed: Vec<u8>,
+    /// The sealed shipped MAML model.
+    maml: Vec<u8>,
     policy: icrl_runtime::IcrlPolicy,
     root: PathBuf,
 }
 
 /// A stroke file written out by hand (three strokes of a made-up character).
 const STROKES: &str = "START\n10.5,-20.25,0\n12,-22,16\n14.75,-25.5,33\n18,-27,50\nBREAK\n30,-10,66\n31,-40,83\n32,-70,100\nBREAK\n50,-50,116\n60,-50,133\n70,-52,150\n80,-55,166\nBREAK\n";
+
+/// The `--dynamics` strings a dynamics case mutates.
+const DYNAMICS: [&str; 4] =
+    ["rotation=30,zoom=1.1", "shear=0.2,shift=0.1:-0.05", "rotation=-12.5", "zoom=0.9,rotation=3"];
 
 /// The `--set` overrides a config case may apply.
 const OVERRIDES: [&str; 6] = [
@@ -157,6 +190,7 @@ impl Corpus {
             sweep: read("sweeps/smoke.toml")?,
             sealed,
             unsealed,
+            maml: std::fs::read(root.join("models/maml-tiny-synthetic/model.onnx"))?,
             policy,
             root: root.to_path_buf(),
         })
@@ -328,15 +362,18 @@ fn verdict<T, E>(r: Result<T, E>) -> Outcome {
     if r.is_ok() {
         Outcome::Accepted
     } else {
-        Outcome::Refused
+        Outcome::Refused(Cause::Validation)
     }
 }
 
-/// A refusal by the runtime, telling caught panics apart.
+/// A refusal by the runtime, by cause, telling caught panics apart.
 fn runtime_refusal(e: &icrl_runtime::Error) -> Outcome {
+    use icrl_runtime::Error as E;
     match e {
-        icrl_runtime::Error::Panicked { .. } => Outcome::CaughtPanic,
-        _ => Outcome::Refused,
+        E::Panicked { .. } => Outcome::CaughtPanic,
+        E::Damaged { .. } | E::Unsealed { .. } => Outcome::Refused(Cause::Seal),
+        E::NotOnnx { .. } | E::Model { .. } | E::Tract(_) => Outcome::Refused(Cause::Tract),
+        _ => Outcome::Refused(Cause::Validation),
     }
 }
 
@@ -443,10 +480,28 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             contained(|| match icrl_runtime::IcrlPolicy::from_bytes(&b, "fuzzed unsealed model") {
                 Ok(p) => match icrl_env::DemoFile::parse(&corpus.demo, "demo") {
                     Ok(d) => runtime_verdict(icrl_runtime::run_demo(&p, &d)),
-                    Err(_) => Outcome::Refused,
+                    Err(_) => Outcome::Refused(Cause::Validation),
                 },
                 Err(e) => runtime_refusal(&e),
             })
+        }
+        Target::SealedMaml => {
+            let mut b = corpus.maml.clone();
+            mutate_bytes(&mut b, rng);
+            while b == corpus.maml {
+                mutate_bytes(&mut b, rng);
+            }
+            contained(|| {
+                match icrl_runtime::MamlPolicy::from_bytes(&b, "fuzzed sealed MAML model") {
+                    Ok(_) => Outcome::DamageAccepted,
+                    Err(e) => runtime_refusal(&e),
+                }
+            })
+        }
+        Target::Dynamics => {
+            let original = DYNAMICS.choose(rng).expect("non-empty");
+            let text = mutate_text(original, rng, |_, _| None);
+            contained(|| verdict(icrl_env::user_drawing::parse_dynamics(&text)))
         }
     }
 }
@@ -458,6 +513,8 @@ pub struct Tally {
     pub cases: u64,
     /// Per target: (cases, accepted, refused).
     pub per_target: std::collections::BTreeMap<Target, (u64, u64, u64)>,
+    /// Per target and cause: refusals (caught panics count as tract's).
+    pub causes: std::collections::BTreeMap<(Target, Cause), u64>,
     /// Refusals that were panics inside tract caught at the boundary.
     pub caught_panics: u64,
     /// The failing cases: (index, target, outcome).
@@ -471,10 +528,14 @@ impl Tally {
         e.0 += 1;
         match &outcome {
             Outcome::Accepted => e.1 += 1,
-            Outcome::Refused => e.2 += 1,
+            Outcome::Refused(c) => {
+                e.2 += 1;
+                *self.causes.entry((target, *c)).or_default() += 1;
+            }
             Outcome::CaughtPanic => {
                 e.2 += 1;
                 self.caught_panics += 1;
+                *self.causes.entry((target, Cause::Tract)).or_default() += 1;
             }
             _ => self.failures.push((index, target, outcome)),
         }
@@ -488,6 +549,9 @@ impl Tally {
             e.0 += n;
             e.1 += a;
             e.2 += r;
+        }
+        for (k, n) in other.causes {
+            *self.causes.entry(k).or_default() += n;
         }
         self.failures.extend(other.failures);
         self.failures.sort_by_key(|f| f.0);

@@ -1,11 +1,13 @@
 //! The fuzz harness in the ordinary test run: a few thousand seeded cases over
-//! demo, stroke, drawing (SVG, JSON), config and sweep files and model bytes, with no panic and no
-//! damaged model accepted. The long run is `icrl-fuzz` (docs/HARDENING.md).
+//! demo, stroke, drawing (SVG, JSON), config and sweep files, `--dynamics`
+//! strings and model bytes (ICRL and MAML), with no panic, no damaged model
+//! accepted, every target reaching both its accepting and its refusing path,
+//! and every sealed mutant refused by the seal. The long run is `icrl-fuzz` (docs/HARDENING.md).
 
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_tests::fuzz::{run, Corpus, Target};
+use icrl_tests::fuzz::{run, Cause, Corpus, Target};
 
 #[test]
 fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
@@ -15,15 +17,29 @@ fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
     assert_eq!(tally.cases, 3000);
     assert!(tally.failures.is_empty(), "failing cases (seed 2026): {:?}", tally.failures);
     for t in Target::ALL {
-        let (n, _, refused) = tally.per_target.get(&t).copied().unwrap_or_default();
+        let (n, accepted, refused) = tally.per_target.get(&t).copied().unwrap_or_default();
         assert!(n > 0, "no case fed {t:?}");
-        // Every target sees both outcomes, or its mutants are not reaching the checks.
+        // Every target sees both outcomes, or its mutants are not reaching the
+        // checks (refusals) or the code behind them (acceptances). A sealed
+        // file accepts no mutant; the few unsealed-model cases need not include
+        // a refusal.
         if t != Target::UnsealedModel {
             assert!(refused > 0, "{t:?}: no mutant was refused");
         }
+        if t.is_sealed() {
+            assert_eq!(accepted, 0, "{t:?}: {n} mutants, {accepted} accepted");
+            // ... and the seal refuses them all, before tract parses anything.
+            let by_seal = tally.causes.get(&(t, Cause::Seal)).copied().unwrap_or(0);
+            assert_eq!(by_seal, refused, "{t:?}: {refused} refused, {by_seal} by the seal");
+        } else {
+            assert!(accepted > 0, "{t:?}: no mutant was accepted: the accepting path is never run");
+        }
     }
-    let (n, accepted, _) = tally.per_target[&Target::SealedModel];
-    assert_eq!(accepted, 0, "{n} sealed-model mutants, {accepted} accepted");
+    // tract sees damaged graphs only through the unsealed target.
+    assert!(Target::ALL
+        .iter()
+        .filter(|t| **t != Target::UnsealedModel)
+        .all(|t| !tally.causes.contains_key(&(*t, Cause::Tract))));
 }
 
 #[test]
