@@ -5,7 +5,7 @@
 
 use image::{Rgb, RgbImage};
 
-use crate::render::{disc, line, order_colour};
+use crate::picture::{disc, line, order_colour};
 
 /// Pixels per font pixel: glyphs are 16 pixels tall.
 pub const TEXT_SCALE: u32 = 2;

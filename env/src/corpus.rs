@@ -120,10 +120,15 @@ impl Corpus {
     pub fn from_config(cfg: &DataConfig, horizon: usize) -> Result<Corpus> {
         match cfg.source {
             SourceKind::Synthetic => Corpus::synthetic(cfg.synthetic.clone(), horizon),
+            #[cfg(feature = "omniglot")]
             SourceKind::Omniglot => {
                 let data = Omniglot::load(cfg.omniglot_path()?)?;
                 Corpus::omniglot(Arc::new(data), &cfg.test_alphabets, horizon)
             }
+            #[cfg(not(feature = "omniglot"))]
+            SourceKind::Omniglot => Err(Error::Config(
+                "the Omniglot source needs icrl-env built with its `omniglot` feature".into(),
+            )),
         }
     }
 

@@ -25,6 +25,7 @@ pub enum Error {
         reason: String,
     },
     /// A zip archive that cannot be read.
+    #[cfg(feature = "omniglot")]
     #[error("corrupt archive {path}: {source}")]
     Archive {
         /// The archive.

@@ -15,8 +15,6 @@
 //! Both entries are written at the byte level, so sealing an older export
 //! ([`seal`]) keeps every other byte of it: its weights and graph are unchanged.
 
-use sha2::{Digest, Sha256};
-
 /// The marker's metadata key.
 pub const MARKER_KEY: &str = "icrl.integrity";
 /// The marker's value: the sealing scheme.
@@ -102,7 +100,7 @@ fn digest_len() -> usize {
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
-    format!("{:x}", Sha256::digest(bytes))
+    hmac_sha256::Hash::hash(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Checks the seal of a model file's bytes.
@@ -162,6 +160,19 @@ pub fn unsealed_body(bytes: &[u8]) -> Option<&[u8]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_digest_is_sha256() {
+        // FIPS 180-2's examples: "abc" and the empty message.
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        assert_eq!(
+            sha256_hex(b""),
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+    }
 
     /// A stand-in for an ONNX file: any bytes work, the seal never parses them.
     fn body() -> Vec<u8> {

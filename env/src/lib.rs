@@ -42,7 +42,7 @@
 //! use icrl_env::{Corpus, EnvConfig, PoolSize, Split, StrokeEnv, TaskSampler};
 //! let corpus = Arc::new(Corpus::synthetic(Default::default(), 50)?);
 //! let sampler = TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, Default::default())?;
-//! let task = sampler.fresh_task(&mut rand::thread_rng())?;
+//! let task = sampler.fresh_task(&mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0))?;
 //! let mut env = StrokeEnv::new(task, EnvConfig::default())?;
 //! let (start, _info) = env.reset(42);
 //! assert_eq!(start.goal.pixels.len(), 32 * 32);
@@ -64,6 +64,7 @@ macro_rules! say {
 }
 
 pub mod attempts;
+#[cfg(feature = "png")]
 pub mod caption;
 pub mod closeness;
 pub mod compare;
@@ -81,8 +82,12 @@ pub mod integrity;
 pub mod io;
 pub mod maml_agent;
 pub mod omniglot;
+#[cfg(feature = "omniglot")]
+pub mod omniglot_archives;
 pub mod order_free;
 pub mod order_oracle;
+#[cfg(feature = "png")]
+pub mod picture;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod policy;
@@ -98,6 +103,7 @@ pub mod synthetic;
 pub mod task;
 pub mod task_env;
 pub mod task_sampler;
+pub mod token_bounds;
 pub mod user_drawing;
 
 pub use attempts::{

@@ -55,7 +55,8 @@ pub struct TaskEnv {
 
 impl TaskEnv {
     /// Over `sampler`'s tasks. Until the first seeded reset, the RNG is seeded
-    /// from the operating system, as Gymnasium's environments are.
+    /// from the operating system, as Gymnasium's environments are (feature
+    /// `entropy`; without it, with 0).
     pub fn new(sampler: TaskSampler, cfg: EnvConfig) -> Result<TaskEnv> {
         cfg.validate()?;
         if sampler.corpus().horizon() != cfg.horizon {
@@ -65,7 +66,11 @@ impl TaskEnv {
                 got: sampler.corpus().horizon(),
             });
         }
-        Ok(TaskEnv { sampler, cfg, rng: ChaCha8Rng::from_entropy(), env: None })
+        #[cfg(feature = "entropy")]
+        let rng = ChaCha8Rng::from_entropy();
+        #[cfg(not(feature = "entropy"))]
+        let rng = ChaCha8Rng::seed_from_u64(0);
+        Ok(TaskEnv { sampler, cfg, rng, env: None })
     }
 
     /// Starts an episode. `seed` reseeds the RNG first; `next` picks the task

@@ -36,6 +36,14 @@ class StrokeEnv(gymnasium.Env):
     unless ``lift >= 0.5``. Expert actions can leave the unit square; the box
     bounds what they need. The Rust environment takes any finite action.
 
+    With ``normalize_actions=True`` (recommended for RL libraries such as
+    Stable-Baselines3, which assume symmetric actions): the action space is
+    ``Box(-1, 1, (3,), float32)``, each action is clipped to it and mapped
+    affinely onto the box above (so ``lift >= 0`` lifts the pen), and the step
+    token gets finite bounds, which hold because every executed action lies in
+    the box (computed in Rust from the augmentation ranges). The step token
+    still holds the executed action, in the box's units.
+
     Reward: ``-||(x, y) - a*_t||``, the distance of the action to the expert's.
 
     Info: ``t``, ``pen`` (canvas position after the step), ``distance`` (minus
@@ -67,6 +75,7 @@ class StrokeEnv(gymnasium.Env):
         reveal_dynamics: bool = False,
         render_mode: Optional[str] = None,
         render_side: int = 256,
+        normalize_actions: bool = False,
     ):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -76,13 +85,17 @@ class StrokeEnv(gymnasium.Env):
         self.reveal_dynamics = bool(reveal_dynamics)
         self.render_mode = render_mode
         self.render_side = int(render_side)
-        self.observation_space = spaces.Dict(
-            {
-                "goal_image": spaces.Box(0.0, 1.0, (s, s), np.float32),
-                "step_token": spaces.Box(-np.inf, np.inf, (len(OBS_LAYOUT),), np.float32),
-            }
-        )
-        self.action_space = spaces.Box(np.array([-1.0, -1.0, 0.0], np.float32), np.array([2.0, 2.0, 1.0], np.float32), dtype=np.float32)
+        self._box_low = np.array([-1.0, -1.0, 0.0], np.float32)
+        self._box_high = np.array([2.0, 2.0, 1.0], np.float32)
+        self.normalize_actions = bool(normalize_actions)
+        if self.normalize_actions:
+            low, high = self._core.step_token_bounds(self._box_low.tolist(), self._box_high.tolist())
+            token_space = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        else:
+            token_space = spaces.Box(-np.inf, np.inf, (len(OBS_LAYOUT),), np.float32)
+            self.action_space = spaces.Box(self._box_low, self._box_high, dtype=np.float32)
+        self.observation_space = spaces.Dict({"goal_image": spaces.Box(0.0, 1.0, (s, s), np.float32), "step_token": token_space})
         self._goal: Optional[np.ndarray] = None
         self._expert: Optional[np.ndarray] = None
         self._last_expert: Optional[np.ndarray] = None
@@ -123,10 +136,17 @@ class StrokeEnv(gymnasium.Env):
         a = np.asarray(action, dtype=np.float32).reshape(-1)
         if a.shape != (3,):
             raise ValueError(f"an action is (x, y, lift): 3 numbers, got shape {np.shape(action)}")
+        if self.normalize_actions:
+            a = self.unnormalize(a)
         token, reward, terminated, truncated, t, pen = self._core.step([float(v) for v in a])
         if self._expert is not None:
             self._last_expert = self._expert[t - 1].copy()
         return self._obs(token), float(reward), bool(terminated), bool(truncated), self._info(t, pen, -float(reward))
+
+    def unnormalize(self, action) -> np.ndarray:
+        """A normalized action (clipped to [-1, 1]) in the environment's own units."""
+        a = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        return (self._box_low + (a + 1.0) * 0.5 * (self._box_high - self._box_low)).astype(np.float32)
 
     def expert_actions(self) -> np.ndarray:
         """The expert's actions of the current episode, ``(H, 3)``; only with ``reveal_dynamics=True``."""

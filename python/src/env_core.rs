@@ -5,7 +5,8 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use icrl_env::render::{panel, GoalImage};
+use icrl_env::picture::panel;
+use icrl_env::render::GoalImage;
 use icrl_env::{
     Action, Corpus, DataConfig, EnvConfig, NextTask, PoolSize, SourceKind, Split, TaskEnv,
     TaskSampler, OBS_DIM,
@@ -95,6 +96,21 @@ impl EnvCore {
             self.lifts.push(self.pens.len() == 1 || a.is_lift());
             Ok((s.obs.to_features(), s.reward, s.terminated, s.truncated, s.info.t, s.info.pen))
         })
+    }
+
+    /// Finite `(low, high)` of the step token for actions kept in the box
+    /// `[low, high]`, under this environment's augmentation ranges.
+    fn step_token_bounds(
+        &self,
+        action_low: [f32; 3],
+        action_high: [f32; 3],
+    ) -> PyResult<([f32; OBS_DIM], [f32; OBS_DIM])> {
+        icrl_env::token_bounds::step_token_bounds(
+            &self.env.config().augment,
+            action_low,
+            action_high,
+        )
+        .map_err(env_error)
     }
 
     /// The expert's actions for the current episode (hidden from the agent).

@@ -17,6 +17,39 @@ def test_the_registered_env_passes_gymnasiums_checker():
     assert "dynamics" not in info, "the hidden dynamics stay hidden unless asked for"
 
 
+def test_normalized_actions_pass_gymnasiums_checker_without_a_warning():
+    import warnings
+
+    env = gymnasium.make("icrl/Strokes-v0", normalize_actions=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert [str(w.message) for w in caught] == []
+    space = env.unwrapped.observation_space["step_token"]
+    assert np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    assert env.action_space.low.tolist() == [-1, -1, -1] and env.action_space.high.tolist() == [1, 1, 1]
+
+
+def test_normalized_actions_map_onto_the_box_and_keep_the_tokens_in_bounds():
+    plain = icrl.StrokeEnv(reveal_dynamics=True)
+    norm = icrl.StrokeEnv(reveal_dynamics=True, normalize_actions=True)
+    plain.reset(seed=5)
+    obs, _ = norm.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for t in range(norm.horizon):
+        # Beyond [-1, 1] too: clipped, so the executed action stays in the box.
+        a = rng.uniform(-1.5, 1.5, 3).astype(np.float32)
+        inner = norm.unwrapped.unnormalize(a)
+        o1, r1, *_ = plain.step(inner)
+        o2, r2, *_ = norm.step(a)
+        np.testing.assert_array_equal(o1["step_token"], o2["step_token"])
+        assert r1 == r2
+        assert norm.observation_space.contains(o2), (t, o2["step_token"])
+    assert norm.unwrapped.unnormalize([-1, -1, -1]).tolist() == [-1, -1, 0]
+    assert norm.unwrapped.unnormalize([1, 1, 1]).tolist() == [2, 2, 1]
+    assert norm.unwrapped.unnormalize([0, 0, 0])[2] == 0.5, "lift >= 0 lifts the pen"
+
+
 def test_the_same_seed_gives_the_episodes_of_the_rust_cli():
     # icrl-env episodes runs the same TaskEnv with the expert's actions.
     rust = cli_json("icrl-env", "episodes", "--split", "test", "--seed", "11", "--episodes", "3", "--next", "fresh")

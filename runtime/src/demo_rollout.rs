@@ -83,48 +83,17 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
         -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
     session.begin_episode(&demo.query_goal())?;
     let h = demo.horizon;
+    let mut world = QueryWorld::new(demo)?;
     let mut actions = Vec::with_capacity(h);
     let mut pens = Vec::with_capacity(h);
     let mut rewards = Vec::with_capacity(h);
     let mut obs = Observation::default();
-    match demo.query_task()? {
-        Some(task) => {
-            let cfg = EnvConfig { horizon: h, image_size: demo.image_size, ..EnvConfig::default() };
-            let mut env = StrokeEnv::new(task, cfg)?;
-            env.reset(0);
-            for _ in 0..h {
-                let a = session.act(&obs)?;
-                let step = env.step(&a).map_err(|e| {
-                    Error::BadInput(format!("the policy's action {:?}: {e}", a.to_array()))
-                })?;
-                actions.push(a.to_array());
-                pens.push(step.info.pen);
-                rewards.push(step.reward);
-                obs = step.obs;
-            }
-        }
-        None => {
-            let affine = demo.query.dynamics.affine();
-            let expected = -demo_distance as f32;
-            for t in 0..h {
-                let a = session.act(&obs)?;
-                if !a.is_finite() {
-                    return Err(Error::BadInput(format!(
-                        "the policy emitted a non-finite action {:?}",
-                        a.to_array()
-                    )));
-                }
-                let pen = affine.apply([a.x, a.y]);
-                actions.push(a.to_array());
-                pens.push(pen);
-                obs = Observation {
-                    prev_action: a,
-                    prev_pen: pen,
-                    prev_reward: expected,
-                    time: (t + 1) as f32 / h as f32,
-                };
-            }
-        }
+    for _ in 0..h {
+        let a = session.act(&obs)?;
+        obs = world.step(&a)?;
+        actions.push(a.to_array());
+        pens.push(obs.prev_pen);
+        rewards.push(obs.prev_reward);
     }
     session.end_episode(&obs)?;
     let known = demo.query.target.is_some();
@@ -137,4 +106,74 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
         demo_distance,
         context_tokens: session.context_len(),
     })
+}
+
+/// The query of a demo file as a world to act in: executes actions through
+/// the query's dynamics and returns the next observation. With a known target
+/// the rewards are the true ones; without, each is the demonstration's mean
+/// reward (what an expert-trained model expects; DESIGN section 6).
+pub struct QueryWorld {
+    horizon: usize,
+    t: usize,
+    kind: WorldKind,
+}
+
+enum WorldKind {
+    Known(Box<StrokeEnv>),
+    Blind { affine: icrl_env::geometry::Affine, expected: f32 },
+}
+
+impl QueryWorld {
+    /// At the query's first step.
+    pub fn new(demo: &DemoFile) -> Result<QueryWorld> {
+        let h = demo.horizon;
+        let kind = match demo.query_task()? {
+            Some(task) => {
+                let cfg =
+                    EnvConfig { horizon: h, image_size: demo.image_size, ..EnvConfig::default() };
+                let mut env = StrokeEnv::new(task, cfg)?;
+                env.reset(0);
+                WorldKind::Known(Box::new(env))
+            }
+            None => {
+                let mean =
+                    demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / h as f64;
+                WorldKind::Blind { affine: demo.query.dynamics.affine(), expected: mean as f32 }
+            }
+        };
+        Ok(QueryWorld { horizon: h, t: 0, kind })
+    }
+
+    /// Executes `a`; the observation `o_{t+1}` (after the last step, the END
+    /// token). A non-finite action, or a step past the horizon, is an error.
+    pub fn step(&mut self, a: &Action) -> Result<Observation> {
+        if self.t >= self.horizon {
+            return Err(Error::BadInput(format!("the query has only {} steps", self.horizon)));
+        }
+        let obs = match &mut self.kind {
+            WorldKind::Known(env) => {
+                env.step(a)
+                    .map_err(|e| {
+                        Error::BadInput(format!("the policy's action {:?}: {e}", a.to_array()))
+                    })?
+                    .obs
+            }
+            WorldKind::Blind { affine, expected } => {
+                if !a.is_finite() {
+                    return Err(Error::BadInput(format!(
+                        "the policy emitted a non-finite action {:?}",
+                        a.to_array()
+                    )));
+                }
+                Observation {
+                    prev_action: *a,
+                    prev_pen: affine.apply([a.x, a.y]),
+                    prev_reward: *expected,
+                    time: (self.t + 1) as f32 / self.horizon as f32,
+                }
+            }
+        };
+        self.t += 1;
+        Ok(obs)
+    }
 }

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use icrl_env::render::panel;
+use icrl_env::picture::panel;
 use icrl_env::DemoFile;
 use image::{Rgb, RgbImage};
 use plotters::prelude::*;

@@ -26,13 +26,17 @@
 //! ```
 #![warn(missing_docs)]
 
+#[cfg(feature = "plot")]
 pub mod attempts_plot;
 pub mod check;
 pub mod compare;
+#[cfg(feature = "plot")]
+pub mod compare_plot;
 pub mod data_set_replay;
 pub mod demo_rollout;
 pub mod error;
 pub mod eval;
+#[cfg(feature = "plot")]
 pub mod gallery;
 pub mod guard;
 pub mod icrl;

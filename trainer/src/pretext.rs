@@ -203,10 +203,10 @@ pub fn picture(sample: &PretextSample, n: usize) -> image::RgbImage {
         let goal = icrl_env::GoalImage { size: b.image_size, pixels: b.image_of(i).to_vec() };
         for pts in [b.points_of(i), &sample.predicted[i * per..(i + 1) * per]] {
             let (points, lifts) = trajectory(pts);
-            panels.push(icrl_env::render::panel(&goal, 160, Some((&points, &lifts))));
+            panels.push(icrl_env::picture::panel(&goal, 160, Some((&points, &lifts))));
         }
     }
-    icrl_env::render::side_by_side(&panels)
+    icrl_env::picture::side_by_side(&panels)
 }
 
 #[cfg(test)]

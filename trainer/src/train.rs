@@ -203,7 +203,7 @@ fn pretext_stage(
         serde_json::to_string_pretty(&report).expect("report serialises").as_bytes(),
     )?;
     if let Err(e) =
-        icrl_env::render::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png"))
+        icrl_env::picture::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png"))
     {
         eprintln!("warning: could not draw pretext.png: {e}");
     }

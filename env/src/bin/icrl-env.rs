@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::caption::titled_row;
 use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
-use icrl_env::render::{panel, save_png};
+use icrl_env::picture::{panel, save_png};
 use icrl_env::{
     AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize,
     SourceKind, Split, StrokeEnv, TaskSampler,

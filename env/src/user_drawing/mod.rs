@@ -22,8 +22,11 @@
 //! user's drawing looks like theirs to the model. Then it is resampled to the
 //! horizon like any drawing ([`Drawing::resample`]).
 
+#[cfg(feature = "svg")]
 mod path_data;
+#[cfg(feature = "svg")]
 mod svg;
+#[cfg(feature = "svg")]
 mod transform;
 
 use std::path::Path;
@@ -99,7 +102,12 @@ pub fn parse_drawing(text: &str, format: DrawingFormat, name: &str) -> Result<Dr
             let motor = stroke_file::parse(text, name)?;
             motor.iter().map(|s| s.iter().map(|p| [p.x, -p.y]).collect()).collect()
         }
+        #[cfg(feature = "svg")]
         DrawingFormat::Svg => svg::strokes(text).map_err(|r| bad(name, &r))?,
+        #[cfg(not(feature = "svg"))]
+        DrawingFormat::Svg => {
+            return Err(bad(name, "reading SVG drawings needs icrl-env's `svg` feature"))
+        }
         DrawingFormat::Json => json_strokes(text).map_err(|r| bad(name, &r))?,
     };
     normalise(&strokes, name)
@@ -303,6 +311,7 @@ mod tests {
         }
     }
 
+    #[cfg(feature = "svg")]
     #[test]
     fn the_three_formats_give_the_same_drawing() {
         // An L: down, then right; y downward in SVG and JSON, upward in the stroke file.

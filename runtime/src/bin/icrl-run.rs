@@ -25,7 +25,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
-use icrl_runtime::compare::{compare, plot_comparison};
+use icrl_runtime::compare::compare;
+use icrl_runtime::compare_plot::plot_comparison;
 use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy, SealRule};
 use serde::Serialize;
 
@@ -614,7 +615,7 @@ fn run(cli: Cli) -> Result<()> {
                 let (g, pic) =
                     icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
                         .context("while drawing the attempts gallery")?;
-                icrl_env::render::save_png(&pic, &png)?;
+                icrl_env::picture::save_png(&pic, &png)?;
                 if json {
                     icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
                 } else {
@@ -624,7 +625,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side)
                 .context("while drawing the gallery")?;
-            icrl_env::render::save_png(&pic, &png)?;
+            icrl_env::picture::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
             if json {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
@@ -945,7 +946,7 @@ fn eval(
 
 fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
     use icrl_env::caption::titled_row;
-    use icrl_env::render::{panel, save_png};
+    use icrl_env::picture::{panel, save_png};
     let side = 256u32;
     let demo_lifts: Vec<bool> = demo
         .demonstration
