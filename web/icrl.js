@@ -17,16 +17,18 @@ function imports(memory) {
 
 export class Runtime {
   static async load(url = new URL('./pkg/icrl_web.wasm', import.meta.url)) {
-    const bytes = await (await fetch(url)).arrayBuffer();
     let exports = null;
-    const { instance } = await WebAssembly.instantiate(bytes, imports(() => exports.memory));
+    const wanted = imports(() => exports.memory);
+    const response = fetch(url);
+    // Compiling while the module downloads, where the server says it is wasm.
+    const { instance } = await WebAssembly.instantiateStreaming(response, wanted).catch(async () =>
+      WebAssembly.instantiate(await (await fetch(url)).arrayBuffer(), wanted));
     exports = instance.exports;
-    return new Runtime(instance, bytes);
+    return new Runtime(instance);
   }
 
-  constructor(instance, bytes) {
+  constructor(instance) {
     this.instance = instance;
-    this.moduleBytes = bytes;
     this.exports = instance.exports;
   }
 

@@ -1,0 +1,135 @@
+//! The web page in a real browser: web/tests/page.mjs drives web/index.html
+//! in headless Chromium (draws by pointer events, sets the dynamics, writes,
+//! opens a damaged model), and the page's actions must equal the native
+//! runtime's for the same drawing and dynamics within 1e-4.
+//!
+//! Needs web/pkg/icrl_web.wasm (web/build.sh), Chromium and playwright-core
+//! (web/node_modules; .ci/run installs both). Where CI is set, a missing
+//! browser fails the test; elsewhere it skips with a notice.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use icrl_web::{write, WriteRequest};
+
+const WEB: &str = env!("CARGO_MANIFEST_DIR");
+
+fn newest(dir: &Path) -> std::time::SystemTime {
+    let mut t = std::time::SystemTime::UNIX_EPOCH;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let m = if path.is_dir() {
+            newest(&path)
+        } else {
+            path.metadata().unwrap().modified().unwrap()
+        };
+        t = t.max(m);
+    }
+    t
+}
+
+fn chromium() -> PathBuf {
+    std::env::var_os("CHROMIUM").map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from)
+}
+
+/// Whether the browser, node and playwright-core are here; `false` (with a
+/// notice) only outside CI.
+fn browser_available() -> bool {
+    let missing: Vec<String> = [
+        (chromium(), "Chromium (apt-get install chromium)"),
+        (Path::new(WEB).join("node_modules/playwright-core"), "playwright-core (cd web && npm ci)"),
+    ]
+    .into_iter()
+    .filter(|(p, _)| !p.exists())
+    .map(|(_, what)| what.to_string())
+    .chain(Command::new("node").arg("--version").output().is_err().then(|| "node".to_string()))
+    .collect();
+    if missing.is_empty() {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI installs the browser test's tools; missing: {missing:?}"
+    );
+    eprintln!("NOTICE: skipping the browser test: missing {missing:?}");
+    false
+}
+
+fn assert_close(page: &serde_json::Value, native: &[[f32; 3]], what: &str) {
+    let page: Vec<[f32; 3]> = serde_json::from_value(page.clone()).unwrap();
+    assert_eq!(page.len(), native.len(), "{what}");
+    for (t, (p, n)) in page.iter().zip(native).enumerate() {
+        for k in 0..3 {
+            assert!((p[k] - n[k]).abs() <= 1e-4, "{what} step {t}: page {p:?}, native {n:?}");
+        }
+    }
+}
+
+#[test]
+fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_model() {
+    if !browser_available() {
+        return;
+    }
+    let wasm = Path::new(WEB).join("pkg/icrl_web.wasm");
+    let sources = ["web/src", "runtime/src", "env/src", "models/tiny-synthetic"]
+        .iter()
+        .map(|d| newest(&Path::new(WEB).join("..").join(d)))
+        .max()
+        .unwrap();
+    let built = wasm.metadata().and_then(|m| m.modified());
+    assert!(
+        built.is_ok_and(|b| b >= sources),
+        "{} is missing or older than its sources: run `bash web/build.sh` (tools/test.sh does)",
+        wasm.display()
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes =
+        std::fs::read(Path::new(WEB).join("../models/tiny-synthetic/model.onnx")).unwrap();
+    let i = bytes.len() / 2;
+    bytes[i] ^= 0x40;
+    let damaged = dir.path().join("damaged.onnx");
+    std::fs::write(&damaged, bytes).unwrap();
+    let out = Command::new("node")
+        .arg(Path::new(WEB).join("tests/page.mjs"))
+        .arg("--damaged")
+        .arg(&damaged)
+        .arg("--screenshot")
+        .arg(dir.path().join("page.png"))
+        .output()
+        .expect("node runs");
+    assert!(
+        out.status.success(),
+        "web/tests/page.mjs: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert!(page["error"].is_null(), "{}", page["error"]);
+
+    // The same request, natively.
+    let request: WriteRequest = serde_json::from_value(page["request"].clone()).unwrap();
+    assert_eq!(request.strokes.as_array().map(Vec::len), Some(2), "two strokes drawn");
+    let policy = icrl_runtime::default_policy().unwrap();
+    let native = write(&policy, &request).unwrap();
+    let run = &page["run"];
+    assert_close(&run["one_shot"]["actions"], &native.one_shot.actions, "one-shot");
+    assert_close(&run["zero_shot"]["actions"], &native.zero_shot.actions, "zero-shot");
+    let d = run["one_shot"]["distance"].as_f64().unwrap();
+    assert!(
+        (d - native.one_shot.distance).abs() <= 1e-4,
+        "{d} against {}",
+        native.one_shot.distance
+    );
+    assert!(native.one_shot.distance < native.zero_shot.distance, "one-shot beats zero-shot");
+    assert_eq!(page["one_distance_shown"].as_str(), Some(format!("{d:.3}").as_str()));
+
+    let refused = page["damaged_status"].as_str().unwrap();
+    assert!(
+        refused.contains("damaged.onnx was not loaded") && refused.contains("refused"),
+        "{refused}"
+    );
+    let after = page["after_damaged_status"].as_str().unwrap();
+    assert!(after.starts_with("Written"), "the page still writes after the refusal: {after}");
+    assert!(dir.path().join("page.png").exists());
+}
