@@ -127,12 +127,24 @@ function show(run) {
   drawGoal($('goal'), run.query_goal, s, false);
   $('one-distance').textContent = run.one_shot.distance.toFixed(3);
   $('zero-distance').textContent = run.zero_shot.distance.toFixed(3);
+  // The attempts row: one panel an attempt.
+  const row = $('attempts');
+  row.replaceChildren(...run.attempts.map((w, k) => {
+    const fig = document.createElement('figure');
+    fig.className = 'panel';
+    fig.innerHTML = `<canvas id="attempt-${k}" width="176" height="176"></canvas><figcaption>attempt ${k + 1}: <span class="attempt-distance">${w.distance.toFixed(3)}</span></figcaption>`;
+    return fig;
+  }));
+  $('attempts-note').textContent = run.trained_on_attempts
+    ? 'Each attempt after its earlier attempts and their rewards: the learning curve from reward alone.'
+    : 'Each attempt after its earlier attempts and their rewards. This model was trained on demonstrations and leaves the reward channel unused; open a model trained on its own attempts (data.sequence.context = "attempts") to see the curve fall.';
+  const written = [['one', run.one_shot], ['zero', run.zero_shot], ...run.attempts.map((w, k) => [`attempt-${k}`, w])];
   // The writing, step by step: about 1.5 s for the whole episode.
   const h = run.one_shot.pens.length;
   const began = performance.now();
   const frame = (now) => {
     const t = Math.min(h, 1 + Math.floor(((now - began) / 1500) * h));
-    for (const [id, w] of [['one', run.one_shot], ['zero', run.zero_shot]]) {
+    for (const [id, w] of written) {
       drawGoal($(id), run.query_goal, s, true);
       drawStrokes($(id), w.pens, w.lifts, t);
     }

@@ -57,6 +57,14 @@ pub struct PageRun {
     pub one_shot: Written,
     /// The policy without it.
     pub zero_shot: Written,
+    /// The policy's own attempts at the query with no demonstration, each
+    /// after its earlier attempts and their rewards (as many as its context
+    /// holds): the learning curve from reward alone.
+    pub attempts: Vec<Written>,
+    /// Whether the model was trained on its own attempts
+    /// (`data.sequence.context = "attempts"`); others learn from
+    /// demonstrations and leave the reward channel unused.
+    pub trained_on_attempts: bool,
     /// The model's name and seal digest.
     pub model: String,
 }
@@ -104,6 +112,15 @@ pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Resul
     let mut session = policy.session();
     let zero_shot =
         episode(&mut session, &mut QueryWorld::new(&demo)?, &demo.query_goal(), cfg.horizon)?;
+    let mut session = policy.session();
+    let attempts = (0..info.episodes)
+        .map(|_| {
+            episode(&mut session, &mut QueryWorld::new(&demo)?, &demo.query_goal(), cfg.horizon)
+        })
+        .collect::<icrl_runtime::Result<Vec<_>>>()?;
+    let trained_on_attempts = info
+        .training_config()
+        .is_some_and(|c| c["data"]["sequence"]["context"].as_str() == Some("attempts"));
     let d = &demo.demonstration;
     Ok(PageRun {
         image_size: cfg.image_size,
@@ -114,6 +131,8 @@ pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Resul
         dynamics,
         one_shot,
         zero_shot,
+        attempts,
+        trained_on_attempts,
         model: describe(policy),
     })
 }

@@ -123,6 +123,23 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     );
     assert!(native.one_shot.distance < native.zero_shot.distance, "one-shot beats zero-shot");
     assert_eq!(page["one_distance_shown"].as_str(), Some(format!("{d:.3}").as_str()));
+    // The attempts row: as many attempts as the model's context holds.
+    let attempts = run["attempts"].as_array().unwrap();
+    assert_eq!(attempts.len(), policy.info().episodes);
+    assert_eq!(attempts.len(), native.attempts.len());
+    for (k, (p, n)) in attempts.iter().zip(&native.attempts).enumerate() {
+        assert_close(&p["actions"], &n.actions, &format!("attempt {}", k + 1));
+    }
+    let shown: Vec<String> =
+        serde_json::from_value(page["attempt_distances_shown"].clone()).unwrap();
+    let native_shown: Vec<String> =
+        native.attempts.iter().map(|w| format!("{:.3}", w.distance)).collect();
+    assert_eq!(shown, native_shown);
+    assert_eq!(
+        run["trained_on_attempts"],
+        serde_json::Value::Bool(false),
+        "the default model learns from demonstrations"
+    );
 
     let refused = page["damaged_status"].as_str().unwrap();
     assert!(

@@ -26,6 +26,7 @@ try {
     request: window.icrl.lastRequest, run: window.icrl.lastRun, timings: window.icrl.timings,
     error: window.icrl.error, status: document.getElementById('status').textContent,
     one_distance_shown: document.getElementById('one-distance').textContent,
+    attempt_distances_shown: [...document.querySelectorAll('.attempt-distance')].map((e) => e.textContent),
   })));
   await page.waitForFunction(() => window.icrl.timings.animated, null, { timeout: 10000 });
   const shot = option('--screenshot');
