@@ -3,7 +3,7 @@
 //! (H = 50) and raw strokes: the data behind `DEFAULT_PEN_WIDTH` (best: 0.05,
 //! IoU about 0.91). Takes about a minute on 2 cores.
 //! Run: OMNIGLOT_DIR=../shared/omniglot cargo run -p icrl-env --example iou_sweep
-use icrl_env::render::{ink_mask, iou, render_segments, OMNIGLOT_PIXEL_CENTRE_OFFSET};
+use icrl_env::world::render::{ink_mask, iou, render_segments, OMNIGLOT_PIXEL_CENTRE_OFFSET};
 use icrl_env::{Drawing, Omniglot, Point};
 
 type Segment = (Point, Point);

@@ -63,80 +63,48 @@ macro_rules! say {
     }};
 }
 
-pub mod attempts;
-#[cfg(feature = "png")]
-pub mod caption;
-pub mod closeness;
-pub mod compare;
-pub mod contract;
-pub mod corpus;
-pub mod demo_file;
-pub mod drawing;
+pub mod data;
 pub mod error;
-pub mod eval;
-pub mod finite_posterior;
-pub mod geometry;
-pub mod history;
-pub mod host;
-pub mod integrity;
-pub mod io;
-pub mod maml_agent;
-pub mod omniglot;
-#[cfg(feature = "omniglot")]
-pub mod omniglot_archives;
-pub mod order_free;
-pub mod order_oracle;
-#[cfg(feature = "png")]
-pub mod picture;
-#[cfg(feature = "plot")]
-pub mod plot;
-pub mod policy;
-pub mod pretext;
-pub mod render;
-pub mod reward_oracles;
-pub mod rollout;
-pub mod seed;
-pub mod sequence;
-pub mod stroke_env;
-pub mod stroke_file;
-pub mod synthetic;
-pub mod task;
-pub mod task_env;
-pub mod task_sampler;
-pub mod token_bounds;
-pub mod user_drawing;
+pub mod evaluation;
+pub mod model_file;
+pub mod policies;
+pub mod pretraining;
+pub mod shared;
+pub mod world;
 
-pub use attempts::{
+pub use data::corpus::{Corpus, DataConfig, SourceKind, Split};
+pub use data::demo_file::DemoFile;
+pub use data::drawing::{Drawing, Resampled, DEFAULT_HORIZON};
+pub use data::omniglot::Omniglot;
+pub use data::synthetic::{GlyphId, SyntheticConfig};
+pub use error::{Error, Result};
+pub use evaluation::attempts::{
     attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Context, Explore,
 };
-pub use closeness::Shadowed;
-pub use corpus::{Corpus, DataConfig, SourceKind, Split};
-pub use demo_file::DemoFile;
-pub use drawing::{Drawing, Resampled, DEFAULT_HORIZON};
-pub use error::{Error, Result};
-pub use eval::{
+pub use evaluation::closeness::Shadowed;
+pub use evaluation::eval::{
     evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks,
     EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS,
 };
-pub use finite_posterior::FpsPolicy;
-pub use geometry::{Dynamics, Point, DYNAMICS_DIM};
-pub use history::{history_at, HISTORY_DIM};
-pub use maml_agent::{DemoEpisode, MamlAgent, MamlBackend};
-pub use omniglot::Omniglot;
-pub use order_free::{evaluate_order_free, order_free_distance};
-pub use order_oracle::OrderOracle;
-pub use policy::{
+pub use evaluation::order_free::{evaluate_order_free, order_free_distance};
+pub use evaluation::rollout::{rollout, Actor, EpisodeRecord};
+pub use policies::finite_posterior::FpsPolicy;
+pub use policies::maml_agent::{DemoEpisode, MamlAgent, MamlBackend};
+pub use policies::order_oracle::OrderOracle;
+pub use policies::policy::{
     BlankGoal, ConstantReward, CopyPolicy, ExpertPolicy, GoalBlanking, MeanPolicy, Policy,
 };
-pub use pretext::{PretextBatch, PretextBuilder, POINT_DIM};
-pub use render::GoalImage;
-pub use reward_oracles::{InkPosterior, Trilateration};
-pub use rollout::{rollout, Actor, EpisodeRecord};
-pub use sequence::{Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy};
-pub use stroke_env::{
+pub use policies::reward_oracles::{InkPosterior, Trilateration};
+pub use pretraining::history::{history_at, HISTORY_DIM};
+pub use pretraining::pretext::{PretextBatch, PretextBuilder, POINT_DIM};
+pub use pretraining::sequence::{
+    Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy,
+};
+pub use world::geometry::{Dynamics, Point, DYNAMICS_DIM};
+pub use world::render::GoalImage;
+pub use world::stroke_env::{
     EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT,
 };
-pub use synthetic::{GlyphId, SyntheticConfig};
-pub use task::{Action, AugmentConfig, DrawingId, Task};
-pub use task_env::{NextTask, TaskEnv};
-pub use task_sampler::{Pairing, PoolSize, TaskSampler};
+pub use world::task::{Action, AugmentConfig, DrawingId, Task};
+pub use world::task_env::{NextTask, TaskEnv};
+pub use world::task_sampler::{Pairing, PoolSize, TaskSampler};

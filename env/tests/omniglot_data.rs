@@ -1,7 +1,7 @@
 //! Tests on the real Omniglot archives. They read OMNIGLOT_DIR and skip, with a
 //! printed notice, when it is unset.
 
-use icrl_env::render::{
+use icrl_env::world::render::{
     ink_mask, iou, render_segments, DEFAULT_PEN_WIDTH, OMNIGLOT_PIXEL_CENTRE_OFFSET,
 };
 use icrl_env::{Corpus, Omniglot, Split};

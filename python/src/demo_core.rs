@@ -1,7 +1,9 @@
 //! `make_demo_json`: a demo file from a user's drawing, as `icrl-env demo
 //! --strokes` writes it.
 
-use icrl_env::user_drawing::{demo_from_drawings, dynamics_or_sampled, normalise, read_drawing};
+use icrl_env::data::user_drawing::{
+    demo_from_drawings, dynamics_or_sampled, normalise, read_drawing,
+};
 use icrl_env::{Drawing, EnvConfig};
 use pyo3::prelude::*;
 

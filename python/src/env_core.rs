@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use icrl_env::picture::panel;
-use icrl_env::render::GoalImage;
+use icrl_env::shared::picture::panel;
+use icrl_env::world::render::GoalImage;
 use icrl_env::{
     Action, Corpus, DataConfig, EnvConfig, NextTask, PoolSize, SourceKind, Split, TaskEnv,
     TaskSampler, OBS_DIM,
@@ -105,7 +105,7 @@ impl EnvCore {
         action_low: [f32; 3],
         action_high: [f32; 3],
     ) -> PyResult<([f32; OBS_DIM], [f32; OBS_DIM])> {
-        icrl_env::token_bounds::step_token_bounds(
+        icrl_env::world::token_bounds::step_token_bounds(
             &self.env.config().augment,
             action_low,
             action_high,

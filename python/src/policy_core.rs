@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use icrl_env::demo_file::DemoEpisode;
+use icrl_env::data::demo_file::DemoEpisode;
 use icrl_env::{DemoFile, GoalImage, Observation, Policy as _, OBS_DIM};
 use icrl_runtime::{EvalSpec, IcrlPolicy, SealRule, Session};
 use pyo3::prelude::*;

@@ -35,7 +35,7 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let text = icrl_env::plot::ensure_font();
+        let text = icrl_env::shared::plot::ensure_font();
         let mut b = ChartBuilder::on(&root);
         b.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
             60
@@ -66,7 +66,7 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
                 [(90, 90, 90), (150, 110, 60), (160, 160, 160), (110, 140, 170)][(ref_i - 1) % 4]
             } else {
                 model_i += 1;
-                icrl_env::plot::category_colour(model_i - 1)
+                icrl_env::shared::plot::category_colour(model_i - 1)
             };
             let colour = RGBColor(r, g, bl);
             let width = if line.reference { 1 } else { 2 };
@@ -108,7 +108,7 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    icrl_env::plot::write_png(buf, w, h, path).map_err(Error::from)
+    icrl_env::shared::plot::write_png(buf, w, h, path).map_err(Error::from)
 }
 
 /// The lines of an attempts evaluation: the model's curve (labelled

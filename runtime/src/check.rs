@@ -521,7 +521,7 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     }
     let path = dir.join("eval.json");
     let text = serde_json::to_string_pretty(&record).expect("serialises") + "\n";
-    icrl_env::io::write_atomic(&path, text.as_bytes())?;
+    icrl_env::shared::io::write_atomic(&path, text.as_bytes())?;
     written.push(path);
     Ok(written)
 }

@@ -22,7 +22,7 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let text = icrl_env::plot::ensure_font();
+        let text = icrl_env::shared::plot::ensure_font();
         let mut b = ChartBuilder::on(&root);
         b.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
             55
@@ -115,6 +115,6 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    icrl_env::plot::write_png(buf, w, h, path)?;
+    icrl_env::shared::plot::write_png(buf, w, h, path)?;
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! writes the query closed loop, its actions executed through the query's
 //! dynamics and fed back.
 
-use icrl_env::geometry::Point;
+use icrl_env::world::geometry::Point;
 use icrl_env::{Action, DemoFile, EnvConfig, Observation, Policy, StrokeEnv};
 use serde::Serialize;
 
@@ -34,7 +34,7 @@ pub fn demo_observations(demo: &DemoFile) -> (Vec<Observation>, Observation) {
 /// The observations of one demonstrated episode (its horizon is its number of
 /// actions; pens and rewards must be as long).
 pub fn episode_observations(
-    d: &icrl_env::demo_file::DemoEpisode,
+    d: &icrl_env::data::demo_file::DemoEpisode,
 ) -> (Vec<Observation>, Observation) {
     let horizon = d.actions.len();
     let h = horizon as f32;
@@ -120,7 +120,7 @@ pub struct QueryWorld {
 
 enum WorldKind {
     Known(Box<StrokeEnv>),
-    Blind { affine: icrl_env::geometry::Affine, expected: f32 },
+    Blind { affine: icrl_env::world::geometry::Affine, expected: f32 },
 }
 
 impl QueryWorld {

@@ -3,7 +3,9 @@
 
 use std::sync::Arc;
 
-use icrl_env::eval::{evaluate, evaluate_demos, reference_policies, sample_eval_sequences};
+use icrl_env::evaluation::eval::{
+    evaluate, evaluate_demos, reference_policies, sample_eval_sequences,
+};
 use icrl_env::{
     attempt_references, evaluate_attempts, evaluate_order_free, AttemptCurve, AugmentConfig,
     BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, Explore, GoalBlanking, Interval,
@@ -61,7 +63,7 @@ pub struct EvalSpec {
     /// the last ([`icrl_env::Explore`]). 0: not measured.
     #[serde(default)]
     pub attempt_noise: f32,
-    /// Also score the one-shot trials order-free ([`icrl_env::order_free`]:
+    /// Also score the one-shot trials order-free ([`icrl_env::evaluation::order_free`]:
     /// against the ink in its best stroke order and directions), the model's
     /// and the references'.
     #[serde(default)]

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use icrl_env::picture::panel;
+use icrl_env::shared::picture::panel;
 use icrl_env::DemoFile;
 use image::{Rgb, RgbImage};
 use plotters::prelude::*;
@@ -199,7 +199,7 @@ pub fn attempt_gallery(
 
 /// Draws each caption into the strip at `(x, y)`; nothing when no font is found.
 fn write_captions(pic: &mut RgbImage, captions: &[(u32, u32, String)]) -> Result<()> {
-    if !icrl_env::plot::ensure_font() {
+    if !icrl_env::shared::plot::ensure_font() {
         return Ok(());
     }
     let (w, h) = pic.dimensions();

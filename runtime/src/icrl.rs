@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_env::contract::{
+use icrl_env::model_file::contract::{
     self, DYNAMICS, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE,
 };
 use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, DYNAMICS_DIM, OBS_DIM};

@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 
-pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION, ICRL_KIND, MAML_KIND};
+pub use icrl_env::model_file::contract::{FORMAT_NAME, FORMAT_VERSION, ICRL_KIND, MAML_KIND};
 
 /// What an exported policy says about itself.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -39,7 +39,7 @@ pub struct ModelInfo {
     /// Every metadata entry, raw (the training configuration is under `config`).
     pub metadata: BTreeMap<String, String>,
     /// The SHA-256 the file is sealed with and matches (see
-    /// [`icrl_env::integrity`]); `None` for an unsealed export, which cannot be
+    /// [`icrl_env::model_file::integrity`]); `None` for an unsealed export, which cannot be
     /// checked for damage.
     pub digest: Option<String>,
 }

@@ -15,7 +15,7 @@ use crate::plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
 use crate::seal_rule::SealRule;
-use icrl_env::contract::{
+use icrl_env::model_file::contract::{
     self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS,
 };
 
@@ -125,7 +125,7 @@ impl MamlPolicy {
             .get("history_layout")
             .and_then(|s| serde_json::from_str(s).ok())
             .unwrap_or_default();
-        if history != icrl_env::history::history_layout() {
+        if history != icrl_env::pretraining::history::history_layout() {
             return Err(foreign(format!(
                 "history layout {history:?} differs from this environment's"
             )));

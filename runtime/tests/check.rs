@@ -102,9 +102,11 @@ fn perturb(onnx: &Path, factor: f32) {
     );
     // Another model, not a damaged one: sealed anew, as an export would be.
     model.metadata_props.retain(|e| {
-        e.key != icrl_env::integrity::MARKER_KEY && e.key != icrl_env::integrity::DIGEST_KEY
+        e.key != icrl_env::model_file::integrity::MARKER_KEY
+            && e.key != icrl_env::model_file::integrity::DIGEST_KEY
     });
-    std::fs::write(onnx, icrl_env::integrity::seal(&model.encode_to_vec()).unwrap()).unwrap();
+    std::fs::write(onnx, icrl_env::model_file::integrity::seal(&model.encode_to_vec()).unwrap())
+        .unwrap();
 }
 
 #[test]

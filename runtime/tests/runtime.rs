@@ -28,7 +28,7 @@ fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
         err.to_string().contains("half.onnx") && err.to_string().contains("truncated"),
         "{err}"
     );
-    let unsealed = icrl_env::integrity::unsealed_body(&bytes).unwrap();
+    let unsealed = icrl_env::model_file::integrity::unsealed_body(&bytes).unwrap();
     let err = IcrlPolicy::from_bytes(&unsealed[..unsealed.len() / 3], "half.onnx").err().unwrap();
     assert!(
         matches!(err, Error::NotOnnx { .. }),
@@ -91,7 +91,7 @@ fn the_cached_closed_loop_equals_a_full_recompute() {
     assert_eq!(cached.context_tokens, full.context_tokens);
     for (t, (a, b)) in cached.actions.iter().zip(&full.actions).enumerate() {
         // NaN-aware: a non-finite action on either side fails the step.
-        let d = icrl_env::compare::max_abs_diff(a, b);
+        let d = icrl_env::evaluation::compare::max_abs_diff(a, b);
         assert!(d < 1e-4, "step {t}: cached {a:?} vs full recompute {b:?}");
     }
     assert!(cached.actions.iter().flatten().all(|v| v.is_finite()));

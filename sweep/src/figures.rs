@@ -20,11 +20,11 @@
 //!   the axis ends above the tallest seed, so a wide across-seed interval
 //!   (two seeds) is cut at the top, its end left open.
 //!
-//! Categories use the Okabe-Ito palette ([`icrl_env::plot::OKABE_ITO`]).
+//! Categories use the Okabe-Ito palette ([`icrl_env::shared::plot::OKABE_ITO`]).
 
 use std::path::{Path, PathBuf};
 
-use icrl_env::plot::{category_colour, ensure_font, write_png};
+use icrl_env::shared::plot::{category_colour, ensure_font, write_png};
 use icrl_env::{Pairing, Split};
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;

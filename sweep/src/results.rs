@@ -14,9 +14,9 @@ pub fn write(plan: &Plan) -> Result<(Report, Vec<PathBuf>)> {
     let dir = plan.results_dir();
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let csv_path = dir.join("summary.csv");
-    icrl_env::io::write_atomic(&csv_path, &to_csv(plan, &report)?)?;
+    icrl_env::shared::io::write_atomic(&csv_path, &to_csv(plan, &report)?)?;
     let json_path = dir.join("summary.json");
-    icrl_env::io::write_atomic(
+    icrl_env::shared::io::write_atomic(
         &json_path,
         (serde_json::to_string_pretty(&report).expect("the report serialises") + "\n").as_bytes(),
     )?;

@@ -110,7 +110,7 @@ pub fn write_script(path: &Path, text: &str) -> Result<PathBuf> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    icrl_env::io::write_atomic(path, text.as_bytes())?;
+    icrl_env::shared::io::write_atomic(path, text.as_bytes())?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;

@@ -216,7 +216,7 @@ pub fn write(plan: &Plan, p: &Point, s: &PointSummary) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    icrl_env::io::write_atomic(&path, s.to_json().as_bytes())?;
+    icrl_env::shared::io::write_atomic(&path, s.to_json().as_bytes())?;
     Ok(())
 }
 

@@ -197,7 +197,8 @@ fn an_ablation_gets_bars_per_point_with_the_base_as_a_line() {
     let img = image::open(bars).unwrap().to_rgb8();
     let has = |c: (u8, u8, u8)| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
     assert!(
-        has(icrl_env::plot::category_colour(0)) && has(icrl_env::plot::category_colour(1)),
+        has(icrl_env::shared::plot::category_colour(0))
+            && has(icrl_env::shared::plot::category_colour(1)),
         "a bar colour per N"
     );
     // A grid alone gets no bar chart.

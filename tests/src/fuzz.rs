@@ -130,7 +130,7 @@ pub struct Corpus {
     demo: String,
     strokes: String,
     /// SVG and JSON drawings (the fixtures of env/tests/fixtures/drawings).
-    drawings: Vec<(String, icrl_env::user_drawing::DrawingFormat)>,
+    drawings: Vec<(String, icrl_env::data::user_drawing::DrawingFormat)>,
     config: String,
     sweep: String,
     sealed: Vec<u8>,
@@ -165,7 +165,7 @@ impl Corpus {
             std::fs::read_to_string(root.join(p)).map_err(|e| anyhow::anyhow!("{p}: {e}"))
         };
         let sealed = std::fs::read(root.join("models/tiny-synthetic/model.onnx"))?;
-        let unsealed = icrl_env::integrity::unsealed_body(&sealed)
+        let unsealed = icrl_env::model_file::integrity::unsealed_body(&sealed)
             .ok_or_else(|| anyhow::anyhow!("the shipped model is not sealed"))?
             .to_vec();
         let policy = icrl_runtime::IcrlPolicy::from_bytes(&sealed, "shipped model")?;
@@ -175,15 +175,15 @@ impl Corpus {
             drawings: vec![
                 (
                     read("env/tests/fixtures/drawings/a.svg")?,
-                    icrl_env::user_drawing::DrawingFormat::Svg,
+                    icrl_env::data::user_drawing::DrawingFormat::Svg,
                 ),
                 (
                     read("env/tests/fixtures/drawings/s.svg")?,
-                    icrl_env::user_drawing::DrawingFormat::Svg,
+                    icrl_env::data::user_drawing::DrawingFormat::Svg,
                 ),
                 (
                     read("env/tests/fixtures/drawings/x.json")?,
-                    icrl_env::user_drawing::DrawingFormat::Json,
+                    icrl_env::data::user_drawing::DrawingFormat::Json,
                 ),
             ],
             config: read("trainer/configs/tiny.toml")?,
@@ -407,16 +407,15 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
         Target::Strokes => {
             let text = mutate_text(&corpus.strokes, rng, |_, _| None);
             contained(|| {
-                verdict(
-                    icrl_env::stroke_file::parse(&text, "fuzzed strokes")
-                        .and_then(|s| icrl_env::stroke_file::to_drawing(&s).validate().map(|_| ())),
-                )
+                verdict(icrl_env::data::stroke_file::parse(&text, "fuzzed strokes").and_then(|s| {
+                    icrl_env::data::stroke_file::to_drawing(&s).validate().map(|_| ())
+                }))
             })
         }
         Target::Drawing => {
             let (original, format) = corpus.drawings.choose(rng).expect("non-empty");
             let text = mutate_text(original, rng, |t, r| {
-                if *format == icrl_env::user_drawing::DrawingFormat::Json {
+                if *format == icrl_env::data::user_drawing::DrawingFormat::Json {
                     json_mutant(t, r)
                 } else {
                     None
@@ -424,9 +423,9 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             });
             contained(|| {
                 verdict(
-                    icrl_env::user_drawing::parse_drawing(&text, *format, "fuzzed drawing")
+                    icrl_env::data::user_drawing::parse_drawing(&text, *format, "fuzzed drawing")
                         .and_then(|d| {
-                            icrl_env::user_drawing::demo_from_drawings(
+                            icrl_env::data::user_drawing::demo_from_drawings(
                                 &d,
                                 None,
                                 icrl_env::Dynamics::IDENTITY,
@@ -501,7 +500,7 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
         Target::Dynamics => {
             let original = DYNAMICS.choose(rng).expect("non-empty");
             let text = mutate_text(original, rng, |_, _| None);
-            contained(|| verdict(icrl_env::user_drawing::parse_dynamics(&text)))
+            contained(|| verdict(icrl_env::data::user_drawing::parse_dynamics(&text)))
         }
     }
 }

@@ -25,7 +25,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Device;
-use icrl_env::host::cpu_model;
+use icrl_env::shared::host::cpu_model;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
 use icrl_trainer::device::DeviceChoice;
 use icrl_trainer::kernels::isa::Isa;

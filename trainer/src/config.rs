@@ -268,7 +268,7 @@ impl Default for EvalSection {
 /// The optional pretext stage (the paper's encoder pretraining): before the
 /// main training, the image encoder and a linear head learn to locate the
 /// task's stroke points `g_1..g_H` in its goal image (canvas coordinates and
-/// lifts, MSE; `icrl_env::pretext`), on the same training pool. The head is
+/// lifts, MSE; `icrl_env::pretraining::pretext`), on the same training pool. The head is
 /// dropped afterwards; the encoder keeps what it learned.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -304,7 +304,7 @@ pub enum ModelKind {
 }
 
 /// The MAML baseline of DESIGN section 4: an MLP over `[goal-image embedding,
-/// history]` (history: the last 5 actions and the time, `icrl_env::history`),
+/// history]` (history: the last 5 actions and the time, `icrl_env::pretraining::history`),
 /// meta-trained so that a few gradient steps on demonstrations adapt it.
 ///
 /// Meta-training reads sequences of `data.sequence.episodes` episodes per task:

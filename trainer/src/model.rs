@@ -403,7 +403,7 @@ impl IcrlModel {
     /// resumed run the masks of an uninterrupted one.
     pub fn set_dropout_draw(&self, run_seed: u64, draw: u64) {
         *self.dropout_state.lock().unwrap_or_else(|p| p.into_inner()) =
-            (icrl_env::seed::DROPOUT.at(run_seed, draw), 0);
+            (icrl_env::world::seed::DROPOUT.at(run_seed, draw), 0);
     }
 
     /// Inverted dropout with rate `cfg.dropout`, its mask drawn from the

@@ -8,7 +8,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::metrics::EvalRecord;
 
-pub use icrl_env::plot::ensure_font;
+pub use icrl_env::shared::plot::ensure_font;
 
 /// Reads the evaluation records of a `metrics.jsonl`.
 pub fn read_records(metrics: &Path) -> Result<Vec<EvalRecord>> {
@@ -83,6 +83,6 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    icrl_env::plot::write_png(buf, w, h, out)?;
+    icrl_env::shared::plot::write_png(buf, w, h, out)?;
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! off by default).
 //!
 //! A linear head over the encoder's embedding predicts the `H` points
-//! `(x, y, lift)` of the drawing (`icrl_env::pretext`), trained with MSE by
+//! `(x, y, lift)` of the drawing (`icrl_env::pretraining::pretext`), trained with MSE by
 //! AdamW on the policy's own training pool. The head lives in a parameter
 //! store of its own, so nothing of it reaches the policy's checkpoints or its
 //! ONNX export; the encoder's weights are what the stage leaves behind.
@@ -115,7 +115,7 @@ pub fn run(
     let p = &cfg.pretext;
     let h = cfg.env().horizon;
     let width = encoder.out_dim() * encoder.tokens();
-    let head_params = Params::new(icrl_env::seed::PRETEXT_HEAD.of(cfg.seed));
+    let head_params = Params::new(icrl_env::world::seed::PRETEXT_HEAD.of(cfg.seed));
     let vb = head_params.var_builder(encoder.device()).pp("pretext.head");
     let weight = vb.get_with_hints(
         (h * POINT_DIM, width),
@@ -136,7 +136,7 @@ pub fn run(
     };
     let mut opt = AdamW::new(vars.clone(), ocfg.clone())?;
 
-    let mut rng = ChaCha8Rng::seed_from_u64(icrl_env::seed::PRETEXT_DATA.of(cfg.seed));
+    let mut rng = ChaCha8Rng::seed_from_u64(icrl_env::world::seed::PRETEXT_DATA.of(cfg.seed));
     let held_out = test.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3))?;
     let reference =
         train.build(p.eval_images, &mut ChaCha8Rng::seed_from_u64(cfg.eval.seed + 4))?;
@@ -203,10 +203,10 @@ pub fn picture(sample: &PretextSample, n: usize) -> image::RgbImage {
         let goal = icrl_env::GoalImage { size: b.image_size, pixels: b.image_of(i).to_vec() };
         for pts in [b.points_of(i), &sample.predicted[i * per..(i + 1) * per]] {
             let (points, lifts) = trajectory(pts);
-            panels.push(icrl_env::picture::panel(&goal, 160, Some((&points, &lifts))));
+            panels.push(icrl_env::shared::picture::panel(&goal, 160, Some((&points, &lifts))));
         }
     }
-    icrl_env::picture::side_by_side(&panels)
+    icrl_env::shared::picture::side_by_side(&panels)
 }
 
 #[cfg(test)]

@@ -154,13 +154,13 @@ fn write_checkpoint(
     save_tensors(&weights, &dir.join("weights.safetensors"))?;
     save_tensors(&opt.state()?, &dir.join("optimizer.safetensors"))?;
     let state = StateFile { step, optimizer_t: opt.t, batches_drawn: batches, config: cfg.clone() };
-    icrl_env::io::write_atomic(
+    icrl_env::shared::io::write_atomic(
         dir.join("state.json"),
         serde_json::to_string_pretty(&state).expect("state serialises").as_bytes(),
     )?;
     // Only now does the checkpoint become the one to resume from.
     let latest = Latest { step, dir: format!("checkpoints/step_{step:06}") };
-    icrl_env::io::write_atomic(
+    icrl_env::shared::io::write_atomic(
         out.join("latest.json"),
         serde_json::to_string(&latest).expect("serialises").as_bytes(),
     )?;
@@ -198,13 +198,14 @@ fn pretext_stage(
         "pretext: {} steps in {:.0} s, held-out point distance {:.4} -> {:.4} (mean baseline {:.4}), lifts {:.1}% right",
         report.steps, report.seconds, report.test_distance_before, report.test_distance_after, report.test_distance_mean_baseline, 100.0 * report.test_lift_accuracy
     );
-    icrl_env::io::write_atomic(
+    icrl_env::shared::io::write_atomic(
         out.join("pretext.json"),
         serde_json::to_string_pretty(&report).expect("report serialises").as_bytes(),
     )?;
-    if let Err(e) =
-        icrl_env::picture::save_png(&crate::pretext::picture(&sample, 4), &out.join("pretext.png"))
-    {
+    if let Err(e) = icrl_env::shared::picture::save_png(
+        &crate::pretext::picture(&sample, 4),
+        &out.join("pretext.png"),
+    ) {
         eprintln!("warning: could not draw pretext.png: {e}");
     }
     Ok(())
@@ -276,7 +277,7 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
         .filter(|l| !serde_json::from_str::<EvalRecord>(l).is_ok_and(|r| r.step > step))
         .map(|l| format!("{l}\n"))
         .collect();
-    icrl_env::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)
+    icrl_env::shared::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)
 }
 
 /// Trains (or resumes, when `opts.resume` and `out/latest.json` exists) and
@@ -345,7 +346,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         eprintln!("resuming {} from step {start}", out.display());
     } else {
         let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
-        icrl_env::io::write_atomic(out.join("config.toml"), text.as_bytes())?;
+        icrl_env::shared::io::write_atomic(out.join("config.toml"), text.as_bytes())?;
         let _ = std::fs::remove_file(out.join("metrics.jsonl"));
     }
 
@@ -360,7 +361,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         s.builder.clone(),
         cfg.data.batch_size,
         cfg.data.prefetch,
-        icrl_env::seed::TRAIN_DATA.of(cfg.seed),
+        icrl_env::world::seed::TRAIN_DATA.of(cfg.seed),
         batches,
     );
     let mut metrics = std::fs::OpenOptions::new()

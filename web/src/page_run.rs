@@ -1,10 +1,10 @@
 //! What the page computes for one drawing: the demo built as `icrl-env demo
 //! --strokes` builds it, the one-shot and the zero-shot rollouts.
 
-use icrl_env::geometry::Point;
-use icrl_env::user_drawing::{
+use icrl_env::data::user_drawing::{
     demo_from_drawings, dynamics_or_sampled, parse_drawing, DrawingFormat,
 };
+use icrl_env::world::geometry::Point;
 use icrl_env::{Dynamics, EnvConfig, Observation, Policy};
 use icrl_runtime::demo_rollout::QueryWorld;
 use icrl_runtime::IcrlPolicy;

@@ -7,9 +7,9 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use icrl_env::caption::titled_row;
-use icrl_env::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
-use icrl_env::picture::{panel, save_png};
+use icrl_env::evaluation::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
+use icrl_env::shared::caption::titled_row;
+use icrl_env::shared::picture::{panel, save_png};
 use icrl_env::{
     AugmentConfig, Corpus, DataConfig, DemoFile, EnvConfig, Omniglot, Pairing, PoolSize,
     SourceKind, Split, StrokeEnv, TaskSampler,
@@ -220,7 +220,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Stats { data, test_alphabets, json } => stats(data, &test_alphabets, json),
         Command::Demo { task, strokes: Some(strokes), query_strokes, dynamics, out, .. } => {
             let demo = user_demo(&task, &strokes, query_strokes.as_deref(), dynamics.as_deref())?;
-            icrl_env::io::write_atomic(&out, demo.to_json().as_bytes())?;
+            icrl_env::shared::io::write_atomic(&out, demo.to_json().as_bytes())?;
             eprintln!("wrote {}", out.display());
             Ok(())
         }
@@ -236,7 +236,7 @@ fn run(cli: Cli) -> Result<()> {
                 corpus.describe(tasks[1].id)
             );
             let demo = DemoFile::from_tasks(&tasks, &cfg, task.seed, desc)?;
-            icrl_env::io::write_atomic(&out, demo.to_json().as_bytes())?;
+            icrl_env::shared::io::write_atomic(&out, demo.to_json().as_bytes())?;
             eprintln!("wrote {}", out.display());
             Ok(())
         }
@@ -334,7 +334,7 @@ fn user_demo(
     query: Option<&std::path::Path>,
     dynamics: Option<&str>,
 ) -> Result<DemoFile> {
-    use icrl_env::user_drawing::{demo_from_drawings, dynamics_or_sampled, read_drawing};
+    use icrl_env::data::user_drawing::{demo_from_drawings, dynamics_or_sampled, read_drawing};
     let cfg = task.data.env_config();
     let drawing = read_drawing(strokes)?;
     let query_drawing = query.map(read_drawing).transpose()?;
@@ -358,9 +358,9 @@ fn stats(data: Option<PathBuf>, test_alphabets: &[String], json: bool) -> Result
     let all: Vec<usize> = (0..o.drawings.len()).collect();
     #[derive(Serialize)]
     struct Stats {
-        all: icrl_env::omniglot::SplitStats,
-        train: icrl_env::omniglot::SplitStats,
-        test: icrl_env::omniglot::SplitStats,
+        all: icrl_env::data::omniglot::SplitStats,
+        train: icrl_env::data::omniglot::SplitStats,
+        test: icrl_env::data::omniglot::SplitStats,
     }
     let s = Stats { all: o.stats(&all), train: o.stats(&train), test: o.stats(&test) };
     if json {

@@ -387,7 +387,7 @@ fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
         let name = path.display().to_string();
         let bytes = std::fs::read(path)
             .map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
-        let sealed = icrl_env::integrity::seal(&bytes).map_err(|d| {
+        let sealed = icrl_env::model_file::integrity::seal(&bytes).map_err(|d| {
             icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
         })?;
         // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
@@ -421,7 +421,7 @@ fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
                 .into());
             }
         }
-        icrl_env::io::write_atomic(path, &sealed)?;
+        icrl_env::shared::io::write_atomic(path, &sealed)?;
         eprintln!(
             "sealed {name} (sha256 {}; {} data set(s) replayed)",
             info.digest.unwrap_or_default(),
@@ -563,8 +563,8 @@ fn run(cli: Cli) -> Result<()> {
             let onnx = dir.join("model.onnx");
             if let Ok(b) = std::fs::read(&onnx) {
                 if allow_unsealed
-                    && icrl_env::integrity::verify(&b)
-                        == Ok(icrl_env::integrity::Integrity::Unsealed)
+                    && icrl_env::model_file::integrity::verify(&b)
+                        == Ok(icrl_env::model_file::integrity::Integrity::Unsealed)
                 {
                     let name = onnx.display().to_string();
                     eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&name));
@@ -615,7 +615,7 @@ fn run(cli: Cli) -> Result<()> {
                 let (g, pic) =
                     icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
                         .context("while drawing the attempts gallery")?;
-                icrl_env::picture::save_png(&pic, &png)?;
+                icrl_env::shared::picture::save_png(&pic, &png)?;
                 if json {
                     icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
                 } else {
@@ -625,7 +625,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side)
                 .context("while drawing the gallery")?;
-            icrl_env::picture::save_png(&pic, &png)?;
+            icrl_env::shared::picture::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
             if json {
                 icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
@@ -945,8 +945,8 @@ fn eval(
 }
 
 fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Result<()> {
-    use icrl_env::caption::titled_row;
-    use icrl_env::picture::{panel, save_png};
+    use icrl_env::shared::caption::titled_row;
+    use icrl_env::shared::picture::{panel, save_png};
     let side = 256u32;
     let demo_lifts: Vec<bool> = demo
         .demonstration

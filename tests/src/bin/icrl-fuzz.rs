@@ -123,7 +123,7 @@ fn main() -> ExitCode {
             "targets": targets,
         });
         let text = serde_json::to_string_pretty(&record).expect("a record serialises") + "\n";
-        if let Err(e) = icrl_env::io::write_atomic(path, text.as_bytes()) {
+        if let Err(e) = icrl_env::shared::io::write_atomic(path, text.as_bytes()) {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }

@@ -27,8 +27,8 @@ use crate::config::TrainConfig;
 use crate::error::Result;
 use crate::params::Params;
 
-use icrl_env::contract::ICRL_KIND;
-pub use icrl_env::contract::{FORMAT_NAME, FORMAT_VERSION};
+use icrl_env::model_file::contract::ICRL_KIND;
+pub use icrl_env::model_file::contract::{FORMAT_NAME, FORMAT_VERSION};
 
 use crate::model::MASK_VALUE;
 

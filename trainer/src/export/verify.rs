@@ -77,8 +77,8 @@ pub fn run_candle_onnx(
 
 /// `max |a - b| / max(max |b|, 1e-6)`: the error relative to the reference's
 /// scale, infinite on a NaN or infinity on either side
-/// ([`icrl_env::compare::relative_error`]).
-pub use icrl_env::compare::relative_error;
+/// ([`icrl_env::evaluation::compare::relative_error`]).
+pub use icrl_env::evaluation::compare::relative_error;
 
 /// Writes `dir/test_data_set_0/input_{i}.pb` and `output_{j}.pb` as serialised
 /// `TensorProto`s named like the graph's inputs and outputs.
@@ -90,7 +90,7 @@ pub fn write_test_data_set(dir: &Path, inputs: &Named, outputs: &Named) -> Resul
         for (i, (name, dims, data)) in list.iter().enumerate() {
             let t = Tensor::from_slice(data, dims.as_slice(), &Device::Cpu)?;
             let proto = tensor_proto(name, &t)?;
-            icrl_env::io::write_atomic(
+            icrl_env::shared::io::write_atomic(
                 set.join(format!("{prefix}_{i}.pb")),
                 &proto.encode_to_vec(),
             )?;
@@ -160,7 +160,7 @@ pub fn reference_io(
     let mut inputs: Named = vec![("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec())];
     if model.reads_dynamics() {
         inputs.push((
-            icrl_env::contract::DYNAMICS.into(),
+            icrl_env::model_file::contract::DYNAMICS.into(),
             vec![1, icrl_env::DYNAMICS_DIM],
             dynamics.to_vec(),
         ));

@@ -26,7 +26,7 @@ use crate::export::graph::{attr_i, attr_ints, Dim};
 use crate::params::Params;
 
 /// `metadata_props["kind"]` of a MAML policy.
-pub const KIND: &str = icrl_env::contract::MAML_KIND;
+pub const KIND: &str = icrl_env::model_file::contract::MAML_KIND;
 
 /// The ONNX model of the current parameters.
 pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {
@@ -132,7 +132,7 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         .transpose()?
         .map_or(q.inner_lr, |v| (v[0] as f64).exp());
     let own = vec![
-        meta("history_layout", to_json(&icrl_env::history::history_layout())?),
+        meta("history_layout", to_json(&icrl_env::pretraining::history::history_layout())?),
         meta("embed_dim", e),
         meta("mlp_widths", to_json(&widths)?),
         meta("inner_lr", lr0),

@@ -1,0 +1,13 @@
+//! Where drawings come from: Omniglot (its archives behind the `omniglot`
+//! feature), seeded synthetic glyphs, stroke files, a user's own drawing, the
+//! corpus and its splits, resampling to the horizon, and the demo file format.
+
+pub mod corpus;
+pub mod demo_file;
+pub mod drawing;
+pub mod omniglot;
+#[cfg(feature = "omniglot")]
+pub mod omniglot_archives;
+pub mod stroke_file;
+pub mod synthetic;
+pub mod user_drawing;

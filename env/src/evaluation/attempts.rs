@@ -1,0 +1,250 @@
+//! Learning from one's own rewards (the `attempts` context, DESIGN section 2):
+//! no demonstration; the policy plays attempt 1 (zero-shot), then attempt 2
+//! with attempt 1 and its rewards in context, and so on. The figure is the
+//! distance of each attempt: the in-context learning curve from reward alone.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::evaluation::eval::{Interval, SuccessRate};
+use crate::evaluation::rollout::{rollout, Actor};
+use crate::policies::policy::Policy;
+use crate::policies::reward_oracles::{InkPosterior, Trilateration};
+use crate::world::stroke_env::EnvConfig;
+use crate::world::task::Task;
+use crate::world::task_sampler::{Pairing, TaskSampler};
+
+/// How a training sequence's earlier episodes come about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Context {
+    /// Expert demonstrations, then the trial (the paper's setting).
+    #[default]
+    Demonstrations,
+    /// No demonstration: every episode is an attempt at the same task played
+    /// closed loop by the model being trained (no gradient), each with its
+    /// true rewards in its step tokens; the targets of every episode are the
+    /// expert's points, the ones its rewards measure.
+    Attempts,
+}
+
+impl std::fmt::Display for Context {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Context::Demonstrations => "demonstrations",
+            Context::Attempts => "attempts",
+        })
+    }
+}
+
+/// One policy's distance per attempt on one task set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttemptCurve {
+    /// The policy's name.
+    pub policy: String,
+    /// The closed-loop distance of attempt 1, 2, ..., with 95% intervals over tasks.
+    pub distance: Vec<Interval>,
+    /// Each attempt's success rates at [`crate::SUCCESS_THRESHOLDS`].
+    pub success: Vec<Vec<SuccessRate>>,
+    /// Each task's distance per attempt (`per_task[i][k]`): paired comparisons
+    /// between attempts and policies.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub per_task: Vec<Vec<f64>>,
+}
+
+impl AttemptCurve {
+    /// The mean distance of each attempt.
+    pub fn means(&self) -> Vec<f64> {
+        self.distance.iter().map(|i| i.mean).collect()
+    }
+
+    /// The mean over tasks of `attempt k - attempt 1` with its 95% interval
+    /// (paired: each task against itself), for `k` = 2, 3, ....
+    pub fn gains(&self) -> Vec<Interval> {
+        let k = self.distance.len();
+        (1..k)
+            .map(|j| {
+                let d: Vec<f64> = self.per_task.iter().map(|t| t[j] - t[0]).collect();
+                Interval::of(&d)
+            })
+            .collect()
+    }
+}
+
+/// `count` held-out (or training) tasks for an attempts evaluation, drawn with
+/// `seed`: the first task of [`crate::sample_eval_tasks`]'s `same` sequences,
+/// so the tasks are those of the one-shot evaluation with the same seed.
+pub fn attempt_tasks(sampler: &TaskSampler, count: usize, seed: u64) -> Result<Vec<Task>> {
+    Ok(crate::evaluation::eval::sample_eval_tasks(sampler, Pairing::Same, count, seed)?
+        .into_iter()
+        .map(|mut s| s.swap_remove(0))
+        .collect())
+}
+
+/// Plays `attempts` closed-loop attempts at each task with `policy`, its
+/// context growing across them (reset once per task). Rollout `i` uses seed
+/// `seed + i` for its goal images' noise, so policies compared with the same
+/// seed see the same images.
+pub fn evaluate_attempts(
+    policy: &mut dyn Policy,
+    tasks: &[Task],
+    attempts: usize,
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<AttemptCurve> {
+    if attempts == 0 {
+        return Err(Error::Config("an attempts evaluation needs at least one attempt".into()));
+    }
+    let actors = vec![Actor::Policy; attempts];
+    let mut per_task = Vec::with_capacity(tasks.len());
+    for (i, task) in tasks.iter().enumerate() {
+        let seq = vec![task.clone(); attempts];
+        let recs = rollout(&seq, &actors, policy, cfg, seed.wrapping_add(i as u64))?;
+        per_task.push(recs.iter().map(|r| r.distance()).collect::<Vec<f64>>());
+    }
+    let column = |k: usize| per_task.iter().map(|t: &Vec<f64>| t[k]).collect::<Vec<f64>>();
+    Ok(AttemptCurve {
+        policy: policy.name(),
+        distance: (0..attempts).map(|k| Interval::of(&column(k))).collect(),
+        success: (0..attempts).map(|k| SuccessRate::all(&column(k))).collect(),
+        per_task,
+    })
+}
+
+/// The reference policies of an attempts evaluation, beside the model's
+/// curve: [`Trilateration`] (rewards only), [`InkPosterior`] (the ink and
+/// the rewards) and `mean` (the context-free mean policy of `train`'s pool,
+/// as in [`crate::evaluation::eval::reference_policies`]).
+pub fn attempt_references(
+    train: &TaskSampler,
+    cfg: &EnvConfig,
+    seed: u64,
+) -> Result<Vec<Box<dyn Policy>>> {
+    let mean = crate::evaluation::eval::reference_policies(train, Pairing::Same, cfg, seed)?
+        .into_iter()
+        .find(|p| p.name() == "mean")
+        .ok_or_else(|| Error::Config("the reference policies lack the mean policy".into()))?;
+    Ok(vec![Box::new(Trilateration::default()), Box::new(InkPosterior::default()), mean])
+}
+
+/// Exploration at evaluation: plays `inner` with Gaussian noise of deviation
+/// `sd` added to the (x, y) of every action of the first `noisy` episodes
+/// after each reset, the later ones as `inner` chose them. The environment
+/// executes the noisy actions, so their pen positions and rewards, which the
+/// next tokens carry, are those of what was executed (as in a training
+/// sequence with `attempt_noise`). The noise is seeded once, at construction.
+pub struct Explore<P> {
+    /// The policy that chooses the actions.
+    pub inner: P,
+    /// The noise's deviation.
+    pub sd: f32,
+    /// How many episodes after each reset are noisy.
+    pub noisy: usize,
+    rng: rand_chacha::ChaCha8Rng,
+    episode: usize,
+}
+
+impl<P: Policy> Explore<P> {
+    /// `inner` exploring with deviation `sd` in its first `noisy` episodes.
+    pub fn new(inner: P, sd: f32, noisy: usize, seed: u64) -> Result<Self> {
+        if !(sd.is_finite() && sd >= 0.0) {
+            return Err(Error::Config(format!(
+                "exploration noise must be finite and >= 0, got {sd}"
+            )));
+        }
+        let rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(
+            crate::world::seed::ROLLOUT_NOISE.of(seed),
+        );
+        Ok(Explore { inner, sd, noisy, rng, episode: 0 })
+    }
+}
+
+impl<P: Policy> Policy for Explore<P> {
+    fn name(&self) -> String {
+        format!("{} (explore {})", self.inner.name(), self.sd)
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.episode = 0;
+        self.inner.reset()
+    }
+    fn begin_episode(&mut self, goal: &crate::world::render::GoalImage) -> Result<()> {
+        self.episode += 1;
+        self.inner.begin_episode(goal)
+    }
+    fn act(
+        &mut self,
+        obs: &crate::world::stroke_env::Observation,
+    ) -> Result<crate::world::task::Action> {
+        use rand_distr::{Distribution, StandardNormal};
+        let mut a = self.inner.act(obs)?;
+        if self.episode <= self.noisy && self.sd > 0.0 {
+            let (nx, ny): (f32, f32) =
+                (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+            a.x += self.sd * nx;
+            a.y += self.sd * ny;
+        }
+        Ok(a)
+    }
+    fn end_episode(&mut self, last: &crate::world::stroke_env::Observation) -> Result<()> {
+        self.inner.end_episode(last)
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.inner.observe_task(task)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Corpus, PoolSize, Split};
+
+    #[test]
+    fn the_curve_holds_one_figure_per_attempt_and_the_references_fall() {
+        let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
+        let cfg = EnvConfig::default();
+        let test =
+            TaskSampler::new(corpus.clone(), Split::Test, PoolSize::All, 2, cfg.augment.clone())
+                .unwrap();
+        let train =
+            TaskSampler::new(corpus, Split::Train, PoolSize::Finite(64), 0, cfg.augment.clone())
+                .unwrap();
+        let tasks = attempt_tasks(&test, 12, 2).unwrap();
+        assert_eq!(tasks.len(), 12);
+        let same = crate::evaluation::eval::sample_eval_tasks(&test, Pairing::Same, 12, 2).unwrap();
+        assert_eq!(tasks[3], same[3][0], "the one-shot evaluation's tasks");
+        let refs = attempt_references(&train, &cfg, 0).unwrap();
+        let names: Vec<String> = refs.iter().map(|r| r.name()).collect();
+        assert_eq!(names, ["reward-trilateration", "reward-ink", "mean"]);
+        let curves: Vec<AttemptCurve> = refs
+            .into_iter()
+            .map(|mut p| evaluate_attempts(p.as_mut(), &tasks, 4, &cfg, 7).unwrap())
+            .collect();
+        for c in &curves {
+            assert_eq!((c.distance.len(), c.success.len(), c.per_task.len()), (4, 4, 12));
+            assert_eq!(c.gains().len(), 3);
+        }
+        let (tri, ink, mean) = (curves[0].means(), curves[1].means(), curves[2].means());
+        assert!(tri[3] < 1e-4 && ink[3] < 0.02, "{tri:?} {ink:?}");
+        assert!(ink[1] < ink[0] && ink[2] < ink[1], "the ink posterior falls: {ink:?}");
+        // The mean policy ignores its context: the same figure at every attempt.
+        assert!(mean.iter().all(|&m| (m - mean[0]).abs() < 1e-12), "{mean:?}");
+        assert!(curves[0].gains()[2].mean < -0.1, "paired gain of attempt 4 over 1");
+        let mut p = Trilateration::default();
+        assert!(evaluate_attempts(&mut p, &tasks, 0, &cfg, 7).is_err());
+        // Same seed, same curve.
+        assert_eq!(evaluate_attempts(&mut p, &tasks, 2, &cfg, 7).unwrap().per_task[0].len(), 2);
+        // Exploring, the mean policy's noisy attempts are worse and its last is its own.
+        let mut mean_policy =
+            crate::evaluation::eval::reference_policies(&train, Pairing::Same, &cfg, 0)
+                .unwrap()
+                .into_iter()
+                .find(|p| p.name() == "mean")
+                .unwrap();
+        let mut explore = Explore::new(mean_policy.as_mut(), 0.1, 2, 3).unwrap();
+        assert_eq!(explore.name(), "mean (explore 0.1)");
+        let e = evaluate_attempts(&mut explore, &tasks, 3, &cfg, 7).unwrap().means();
+        assert!(e[0] > mean[0] && e[1] > mean[1], "{e:?} vs {mean:?}");
+        assert!((e[2] - mean[2]).abs() < 1e-12, "the last attempt is not noised: {e:?}");
+        assert!(Explore::new(Trilateration::default(), f32::NAN, 1, 0).is_err());
+    }
+}

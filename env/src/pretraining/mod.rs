@@ -1,0 +1,6 @@
+//! What the trainer reads: the pretraining sequences (demonstrations, trials,
+//! attempts), the pretext batches and the action history.
+
+pub mod history;
+pub mod pretext;
+pub mod sequence;

@@ -1,0 +1,11 @@
+//! Helpers the binaries share: atomic file writes, the host's CPU name, plots,
+//! pictures and captions (behind the `plot` and `png` features).
+
+#[cfg(feature = "png")]
+pub mod caption;
+pub mod host;
+pub mod io;
+#[cfg(feature = "png")]
+pub mod picture;
+#[cfg(feature = "plot")]
+pub mod plot;
