@@ -216,19 +216,31 @@ fn the_cli_runs_the_shipped_model_and_rejects_bad_input_with_code_2() {
 
 #[test]
 fn closeness_to_copy_tracks_the_one_shot_distance() {
-    // Copy is within 0.007 of the expert, so the model's distance to copy's
-    // actions must be close to its one-shot distance to the expert's.
+    // Copy replays the demonstration, whose actions are the expert's with
+    // stroke noise, at every step whatever the state. So at each step the
+    // triangle inequality bounds |d(model, copy) - d(model, expert)| by
+    // d(copy, expert), and so do the means: the model's distance to copy's
+    // actions lies within copy's own one-shot distance of its one-shot
+    // distance to the expert's, on the same tasks and demonstrations.
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let spec = icrl_runtime::EvalSpec {
         n: Some(icrl_env::PoolSize::Finite(8)),
         ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
     };
-    let one =
-        icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows[0].one_shot.unwrap();
+    let rows = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap().rows;
+    let one = rows[0].one_shot.unwrap();
+    let copy = rows.iter().find(|r| r.policy == "copy").expect("copy is a reference").one_shot;
+    let copy = copy.unwrap().mean;
+    assert!(copy > 0.0 && copy < 0.01, "copy is the noisy demonstration: {copy}");
     let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
     let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, vec!["copy", "F-PS"]);
-    assert!((c[0].1.mean - one.mean).abs() < 0.02, "to copy {} vs one-shot {}", c[0].1, one);
+    assert!(
+        (c[0].1.mean - one.mean).abs() <= copy + 1e-6,
+        "to copy {} vs one-shot {}: more apart than copy's own distance {copy}",
+        c[0].1,
+        one
+    );
     assert!(
         c[1].1.mean > c[0].1.mean,
         "the N = all model is closer to copy than to an 8-task posterior"
