@@ -9,6 +9,8 @@ const $ = (id) => document.getElementById(id);
 const PALETTE = ['#0072b2', '#e69f00', '#009e73', '#d55e00', '#cc79a7', '#56b4e9'];
 const state = { strokes: [], current: null, runtime: null, animation: 0 };
 const icrl = (window.icrl = { lastRun: null, lastRequest: null, timings: {}, error: null, writes: 0 });
+// A demo file's rollout, for the browser test's comparison with `icrl-run --demo`.
+icrl.runDemo = (text) => state.runtime.runDemo(text);
 icrl.timings.start = performance.now();
 
 function status(text, error = false) {

@@ -64,6 +64,11 @@ export class Runtime {
     return this.call('icrl_load', new Uint8Array(bytes));
   }
 
+  // One-shot ICRL on a demo file's text, as `icrl-run --demo` runs it.
+  runDemo(text) {
+    return this.call('icrl_run_demo', new TextEncoder().encode(text));
+  }
+
   // { strokes: [[[x, y], ...], ...], dynamics: "rotation=..,shear=..,zoom=..,shift=X:Y" | null, seed }
   write(request) {
     return this.call('icrl_write', new TextEncoder().encode(JSON.stringify(request)));

@@ -100,6 +100,26 @@ pub unsafe extern "C" fn icrl_write(ptr: *const u8, len: usize) -> i32 {
     })())
 }
 
+/// One-shot ICRL on a demo file's text (docs/demo-format.md) at `ptr`, as
+/// `icrl-run --demo` runs it; answers the same JSON.
+///
+/// # Safety
+/// `ptr` points to `len` bytes the page wrote.
+#[no_mangle]
+pub unsafe extern "C" fn icrl_run_demo(ptr: *const u8, len: usize) -> i32 {
+    let bytes = if len == 0 { &[][..] } else { std::slice::from_raw_parts(ptr, len) };
+    answer((|| {
+        let text = std::str::from_utf8(bytes).map_err(|e| format!("the demo is not UTF-8: {e}"))?;
+        let demo = icrl_env::DemoFile::parse(text, "the demo").map_err(|e| e.to_string())?;
+        POLICY.with(|p| {
+            let p = p.borrow();
+            let policy = p.as_ref().ok_or("no model loaded")?;
+            let out = icrl_runtime::run_demo(policy, &demo).map_err(|e| e.to_string())?;
+            serde_json::to_string(&out).map_err(|e| e.to_string())
+        })
+    })())
+}
+
 #[cfg(target_arch = "wasm32")]
 mod entropy {
     #[link(wasm_import_module = "env")]

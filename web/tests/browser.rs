@@ -1,7 +1,8 @@
 //! The web page in a real browser: web/tests/page.mjs drives web/index.html
 //! in headless Chromium (draws by pointer events, sets the dynamics, writes,
 //! opens a damaged model), and the page's actions must equal the native
-//! runtime's for the same drawing and dynamics within 1e-4.
+//! runtime's for the same drawing and dynamics within 1e-4, as must its
+//! rollout of examples/demo.json.
 //!
 //! Needs web/pkg/icrl_web.wasm (web/build.sh), Chromium and playwright-core
 //! (web/node_modules; .ci/run installs both). Where CI is set, a missing
@@ -96,6 +97,8 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
         .arg(&damaged)
         .arg("--screenshot")
         .arg(dir.path().join("page.png"))
+        .arg("--demo")
+        .arg(Path::new(WEB).join("../examples/demo.json"))
         .output()
         .expect("node runs");
     assert!(
@@ -107,10 +110,15 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     let page: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     assert!(page["error"].is_null(), "{}", page["error"]);
 
+    // examples/demo.json, as `icrl-run --demo` rolls it out natively.
+    let demo = icrl_env::DemoFile::read(Path::new(WEB).join("../examples/demo.json")).unwrap();
+    let policy = icrl_runtime::default_policy().unwrap();
+    let native_demo = icrl_runtime::run_demo(&policy, &demo).unwrap();
+    assert_close(&page["demo_rollout"]["actions"], &native_demo.actions, "examples/demo.json");
+
     // The same request, natively.
     let request: WriteRequest = serde_json::from_value(page["request"].clone()).unwrap();
     assert_eq!(request.strokes.as_array().map(Vec::len), Some(2), "two strokes drawn");
-    let policy = icrl_runtime::default_policy().unwrap();
     let native = write(&policy, &request).unwrap();
     let run = &page["run"];
     assert_close(&run["one_shot"]["actions"], &native.one_shot.actions, "one-shot");

@@ -4,7 +4,8 @@
 // message, and takes a screenshot. Prints one JSON object on stdout;
 // web/tests/browser.rs checks it against the native runtime.
 //
-// node web/tests/page.mjs [--screenshot FILE] [--damaged FILE]
+// node web/tests/page.mjs [--screenshot FILE] [--damaged FILE] [--demo FILE]
+import { readFileSync } from 'node:fs';
 import { STROKES, draw, launch, openPage, serve, setDynamics } from './harness.mjs';
 
 const args = process.argv.slice(2);
@@ -18,6 +19,9 @@ const browser = await launch();
 const out = {};
 try {
   const { page, logs } = await openPage(browser, server.url);
+  // A demo file, rolled out in the page as `icrl-run --demo` rolls it out.
+  const demo = option('--demo');
+  if (demo) out.demo_rollout = await page.evaluate((text) => window.icrl.runDemo(text), readFileSync(demo, 'utf8'));
   await draw(page, STROKES);
   await setDynamics(page, { rotation: 40, zoom: 1.15, shear: -0.2, shiftx: 0.03, shifty: -0.02 }, 5);
   await page.locator('#write').click();
