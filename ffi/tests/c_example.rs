@@ -8,21 +8,6 @@ use std::process::Command;
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
-/// The newest modification time of the files under `dir`.
-fn newest(dir: &Path) -> std::time::SystemTime {
-    let mut t = std::time::SystemTime::UNIX_EPOCH;
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        let m = if path.is_dir() {
-            newest(&path)
-        } else {
-            path.metadata().unwrap().modified().unwrap()
-        };
-        t = t.max(m);
-    }
-    t
-}
-
 /// target/<profile>, where cargo puts libicrl.a and libicrl.so. `cargo test`
 /// builds only the rlib of a library, so the C libraries come from `cargo
 /// build --workspace --lib --tests` (tools/test.sh runs it first, with the
@@ -31,16 +16,15 @@ fn newest(dir: &Path) -> std::time::SystemTime {
 fn library_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>");
-    let sources = ["ffi/src", "ffi/include", "runtime/src", "env/src"]
+    let sources: Vec<PathBuf> = ["ffi/src", "ffi/include", "runtime/src", "env/src"]
         .iter()
-        .map(|d| newest(&Path::new(ROOT).join(d)))
-        .max()
-        .unwrap();
+        .map(|d| Path::new(ROOT).join(d))
+        .collect();
+    let sources: Vec<&Path> = sources.iter().map(PathBuf::as_path).collect();
     for lib in ["libicrl.a", "libicrl.so"] {
         let path = dir.join(lib);
-        let built = path.metadata().and_then(|m| m.modified());
         assert!(
-            built.is_ok_and(|b| b >= sources),
+            icrl_env::shared::freshness::is_fresh(&path, &sources).unwrap(),
             "{} is missing or older than its sources: run `cargo build --workspace --lib \
              --tests` first (tools/test.sh does)",
             path.display()

@@ -15,20 +15,6 @@ use icrl_web::{write, WriteRequest};
 
 const WEB: &str = env!("CARGO_MANIFEST_DIR");
 
-fn newest(dir: &Path) -> std::time::SystemTime {
-    let mut t = std::time::SystemTime::UNIX_EPOCH;
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        let m = if path.is_dir() {
-            newest(&path)
-        } else {
-            path.metadata().unwrap().modified().unwrap()
-        };
-        t = t.max(m);
-    }
-    t
-}
-
 fn chromium() -> PathBuf {
     std::env::var_os("CHROMIUM").map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from)
 }
@@ -72,14 +58,13 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
         return;
     }
     let wasm = Path::new(WEB).join("pkg/icrl_web.wasm");
-    let sources = ["web/src", "runtime/src", "env/src", "models/tiny-synthetic"]
+    let sources: Vec<PathBuf> = ["web/src", "runtime/src", "env/src", "models/tiny-synthetic"]
         .iter()
-        .map(|d| newest(&Path::new(WEB).join("..").join(d)))
-        .max()
-        .unwrap();
-    let built = wasm.metadata().and_then(|m| m.modified());
+        .map(|d| Path::new(WEB).join("..").join(d))
+        .collect();
+    let sources: Vec<&Path> = sources.iter().map(PathBuf::as_path).collect();
     assert!(
-        built.is_ok_and(|b| b >= sources),
+        icrl_env::shared::freshness::is_fresh(&wasm, &sources).unwrap(),
         "{} is missing or older than its sources: run `bash web/build.sh` (tools/test.sh does)",
         wasm.display()
     );

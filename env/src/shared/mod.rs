@@ -3,6 +3,7 @@
 
 #[cfg(feature = "png")]
 pub mod caption;
+pub mod freshness;
 pub mod host;
 pub mod io;
 #[cfg(feature = "png")]
