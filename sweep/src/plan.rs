@@ -5,7 +5,8 @@
 //! Order: the grid's cartesian product with the first axis outermost, then
 //! the `[[point]]` list (`points_mode = "extend"`), or every listed point
 //! crossed with the grid (`"cross"`). Ids: `key=value` pairs joined by `,`
-//! (`data.n=16,seed=0`), a listed point's id first.
+//! (`data.n=16,seed=0`), a listed point's id first; keys linked to an axis
+//! (`[links]`) take its value without entering the id.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -132,10 +133,16 @@ impl Plan {
         for (k, v) in &sweep.set {
             single(k, v, "[set]")?;
         }
+        let linked = |axis: &str| -> &[String] {
+            sweep.links.iter().find(|(a, _)| a == axis).map_or(&[], |(_, keys)| keys.as_slice())
+        };
         for (k, values) in &sweep.grid {
             for v in values {
                 value_label(v).map_err(|e| bad(format!("[grid] {k}: {e}")))?;
                 single(k, v, "[grid]")?;
+                for key in linked(k) {
+                    single(key, v, &format!("[links] {k} ->"))?;
+                }
             }
         }
         for (i, p) in sweep.points.iter().enumerate() {
@@ -222,6 +229,7 @@ impl Plan {
                 parts.push(part);
                 coords.push((k.clone(), label));
                 overrides.push((k.clone(), v.clone()));
+                overrides.extend(linked(k).iter().map(|key| (key.clone(), v.clone())));
             }
             let id = parts.join(",");
             if let Some(other) = seen.insert(id.clone(), index) {
@@ -368,6 +376,29 @@ mod tests {
         assert_eq!(again.points, p.points);
         assert_eq!(p.point(5).unwrap().id, "data.n=all,seed=2");
         assert!(p.point(6).unwrap_err().to_string().contains("0..5"));
+    }
+
+    #[test]
+    fn a_linked_key_takes_its_axis_value_and_stays_out_of_the_id() {
+        let p = plan("name = \"t\"\n[set]\nsteps = 10\n[grid]\n\"data.n\" = [16]\nseed = [0, 2]\n[links]\nseed = [\"data.pool_seed\"]\n").unwrap();
+        let ids: Vec<&str> = p.points.iter().map(|q| q.id.as_str()).collect();
+        assert_eq!(ids, ["data.n=16,seed=0", "data.n=16,seed=2"]);
+        for (q, seed) in p.points.iter().zip([0u64, 2]) {
+            assert_eq!((q.config.seed, q.config.data.pool_seed), (seed, seed), "{}", q.id);
+        }
+        let unlinked = plan("name = \"t\"\n[set]\nsteps = 10\n[grid]\nseed = [2]\n").unwrap();
+        assert_eq!(unlinked.points[0].config.data.pool_seed, 0, "without the link the pool stays");
+        for (links, needle) in [
+            ("[links]\n\"data.n\" = [\"data.pool_seed\"]\n", "not a [grid] axis"),
+            ("[links]\nseed = [\"seed\"]\n", "a [grid] axis itself"),
+            ("[links]\nseed = [\"data.pool_sed\"]\n", "data.pool_sed"),
+            ("[links]\nseed = [\"threads\"]\n", "cannot follow an axis"),
+        ] {
+            let e = plan(&format!("name = \"t\"\n[grid]\nseed = [0]\n{links}"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{links}: {e}");
+        }
     }
 
     #[test]

@@ -10,6 +10,8 @@
 //! [grid]                                   # the cartesian product, first axis outermost
 //! "data.n" = [16, 64, 256, 1024, 4096, "all"]
 //! "seed" = [0, 1, 2]
+//! [links]                                  # an axis's value also set on other keys
+//! seed = ["data.pool_seed"]                # (ids keep the axis alone)
 //! [[point]]                                # irregular points (after the grid, or crossed with it)
 //! id = "no-rotation"
 //! set = { "data.env.augment.rotation_deg" = 0.0 }
@@ -137,6 +139,10 @@ pub struct SweepFile {
     /// Axes whose cartesian product is the grid, first axis outermost.
     #[serde(default, deserialize_with = "ordered_axes")]
     pub grid: Vec<Axis>,
+    /// Keys that take a grid axis's value with it: `seed = ["data.pool_seed"]`
+    /// moves the task pool with the trainer's seed. Ids name the axis alone.
+    #[serde(default, deserialize_with = "ordered_links")]
+    pub links: Vec<(String, Vec<String>)>,
     /// Irregular points.
     #[serde(default, rename = "point")]
     pub points: Vec<PointSpec>,
@@ -190,6 +196,23 @@ impl SweepFile {
                 return Err(bad(format!(
                     "{key} cannot be an axis: it does not change what a point computes"
                 )));
+            }
+        }
+        for (axis, keys) in &sweep.links {
+            if !sweep.grid.iter().any(|(k, _)| k == axis) {
+                return Err(bad(format!("links.{axis}: {axis} is not a [grid] axis")));
+            }
+            for key in keys {
+                if key == axis || sweep.grid.iter().any(|(k, _)| k == key) {
+                    return Err(bad(format!(
+                        "links.{axis}: {key} is a [grid] axis itself; a linked key follows one axis"
+                    )));
+                }
+                if key == "threads" || key == "name" {
+                    return Err(bad(format!(
+                        "links.{axis}: {key} cannot follow an axis: it does not change what a point computes"
+                    )));
+                }
             }
         }
         if sweep.grid.is_empty() && sweep.points.is_empty() {
@@ -249,6 +272,12 @@ impl<'de, V: Deserialize<'de>> Deserialize<'de> for Ordered<V> {
 
 fn ordered_overrides<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Overrides, D::Error> {
     Ok(Ordered::<toml::Value>::deserialize(d)?.0)
+}
+
+fn ordered_links<'de, D: Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Vec<(String, Vec<String>)>, D::Error> {
+    Ok(Ordered::<Vec<String>>::deserialize(d)?.0)
 }
 
 fn ordered_axes<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Vec<Axis>, D::Error> {
