@@ -82,11 +82,7 @@ pub fn guard(body: impl FnOnce() -> Result<(), Failure>) -> i32 {
             code
         }
         Err(payload) => {
-            let what = payload
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| payload.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown".into());
+            let what = icrl_runtime::guard::panic_message(payload.as_ref());
             set_last_error(&format!("internal panic (a bug; please report it): {what}"));
             ICRL_ERR_PANIC
         }

@@ -20,13 +20,20 @@ pub(crate) fn guarded<T>(file: &str, stage: Stage, f: impl FnOnce() -> Result<T>
     let result = catch_unwind(AssertUnwindSafe(f));
     GUARDED.with(|g| g.set(outer));
     result.unwrap_or_else(|payload| {
-        let message = payload
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| payload.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "a panic without a message".into());
+        let message = panic_message(payload.as_ref());
         Err(Error::Panicked { path: file.to_string(), stage, message })
     })
+}
+
+/// The message a caught panic carries (`panic!("...")` gives a `&str` or a
+/// `String`); for the boundaries that report panics as errors (this one,
+/// Python's, C's).
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
 }
 
 /// Keeps the panic hook from printing the panics the runtime catches and
