@@ -188,6 +188,7 @@ impl PolicyCore {
                 oracles,
                 attempts,
                 attempt_noise: 0.0,
+                attempt_noise_learned: false,
                 order_free,
             };
             let report =

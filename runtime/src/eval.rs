@@ -63,6 +63,12 @@ pub struct EvalSpec {
     /// the last ([`icrl_env::Explore`]). 0: not measured.
     #[serde(default)]
     pub attempt_noise: f32,
+    /// With `attempts`: play the exploring curves with the model's own
+    /// learned deviations (metadata `attempt_scales`, a model trained with
+    /// `explore.learned`) instead of `attempt_noise`; the references explore
+    /// with the same deviations.
+    #[serde(default)]
+    pub attempt_noise_learned: bool,
     /// Also score the one-shot trials order-free ([`icrl_env::evaluation::order_free`]:
     /// against the ink in its best stroke order and directions), the model's
     /// and the references'.
@@ -87,6 +93,7 @@ impl EvalSpec {
             oracles: false,
             attempts: 0,
             attempt_noise: 0.0,
+            attempt_noise_learned: false,
             order_free: false,
         }
     }
@@ -241,15 +248,16 @@ pub fn evaluate_policy(
         }
     }
     let attempts = if spec.attempts > 0 {
-        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, 0.0)?
+        let none = Exploration::default();
+        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, none)?
     } else {
         Vec::new()
     };
-    let attempts_explored = if spec.attempts > 0 && spec.attempt_noise > 0.0 {
-        let sd = spec.attempt_noise;
-        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, sd)?
-    } else {
-        Vec::new()
+    let attempts_explored = match exploration(policy.info(), spec)? {
+        Some(explore) => {
+            attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, explore)?
+        }
+        None => Vec::new(),
     };
     Ok(EvalReport {
         split: spec.split,
@@ -267,9 +275,55 @@ pub fn evaluate_policy(
     })
 }
 
+/// How the exploring attempts curves explore: a deviation per attempt, and
+/// whether those are the model's own.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Exploration {
+    /// The deviation of each attempt's noise (the trial's is 0).
+    pub sds: Vec<f32>,
+    /// Whether they are the model's learned ones.
+    pub learned: bool,
+}
+
+/// The exploration [`EvalSpec`] asks for, if any: `attempt_noise` on every
+/// attempt but the last, or the model's learned deviations
+/// (`attempt_noise_learned`). Asking for both, or for learned deviations a
+/// model lacks or has too few of, is an error.
+pub fn exploration(info: &ModelInfo, spec: &EvalSpec) -> Result<Option<Exploration>> {
+    let noisy = spec.attempts.saturating_sub(1);
+    if !(spec.attempt_noise.is_finite() && spec.attempt_noise >= 0.0) {
+        return Err(crate::Error::BadInput(format!(
+            "the attempt noise must be finite and >= 0, got {}",
+            spec.attempt_noise
+        )));
+    }
+    if !spec.attempt_noise_learned {
+        return Ok((spec.attempts > 0 && spec.attempt_noise > 0.0)
+            .then(|| Exploration { sds: vec![spec.attempt_noise; noisy], learned: false }));
+    }
+    if spec.attempt_noise > 0.0 {
+        return Err(crate::Error::BadInput(
+            "the learned attempt noise replaces a given one: ask for one of them".into(),
+        ));
+    }
+    let Some(scales) = info.attempt_scales()? else {
+        return Err(crate::Error::BadInput(
+            "the model has no learned attempt noise (metadata attempt_scales; trained without explore.learned)".into(),
+        ));
+    };
+    if noisy > scales.len() {
+        return Err(crate::Error::BadInput(format!(
+            "{} attempts explore in {noisy}, but the model learned deviations for {}",
+            spec.attempts,
+            scales.len()
+        )));
+    }
+    Ok((spec.attempts > 0).then(|| Exploration { sds: scales[..noisy].to_vec(), learned: true }))
+}
+
 /// The attempts curves of [`EvalSpec::attempts`]: each sequence's first task
-/// played `spec.attempts` times, the model's curve first; with `explore > 0`
-/// every policy explores in all attempts but the last ([`Explore`]).
+/// played `spec.attempts` times, the model's curve first; with a non-empty
+/// `explore` every policy explores in all attempts but the last ([`Explore`]).
 #[allow(clippy::too_many_arguments)]
 fn attempt_curves(
     policy: &IcrlPolicy,
@@ -279,7 +333,7 @@ fn attempt_curves(
     pool_seed: u64,
     spec: &EvalSpec,
     references: bool,
-    explore: f32,
+    explore: Exploration,
 ) -> Result<Vec<AttemptCurve>> {
     let info = policy.info();
     let per_episode = info.horizon + 1 + info.image_tokens;
@@ -295,8 +349,8 @@ fn attempt_curves(
     let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
     let (n, seed) = (spec.attempts, spec.seed);
     let play = |p: &mut dyn icrl_env::Policy| -> Result<AttemptCurve> {
-        if explore > 0.0 {
-            let mut e = Explore::new(p, explore, n - 1, seed)?;
+        if explore.sds.iter().any(|&sd| sd > 0.0) {
+            let mut e = Explore::with_deviations(p, explore.sds.clone(), explore.learned, seed)?;
             Ok(evaluate_attempts(&mut e, &tasks, n, env, seed)?)
         } else {
             Ok(evaluate_attempts(p, &tasks, n, env, seed)?)

@@ -146,6 +146,26 @@ impl ModelInfo {
         ModelInfo { digest, ..self }
     }
 
+    /// The noise deviations of a model trained with a learned exploration
+    /// (metadata [`icrl_env::model_file::contract::ATTEMPT_SCALES`]), one
+    /// per attempt before the trial; `None` for every other model. A
+    /// malformed, negative or non-finite entry is an error.
+    pub fn attempt_scales(&self) -> Result<Option<Vec<f32>>> {
+        let key = icrl_env::model_file::contract::ATTEMPT_SCALES;
+        let Some(text) = self.metadata.get(key) else {
+            return Ok(None);
+        };
+        let scales: Vec<f32> = serde_json::from_str(text).map_err(|e| {
+            Error::BadInput(format!("the model's metadata {key} is not a list of numbers: {e}"))
+        })?;
+        if scales.is_empty() || scales.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return Err(Error::BadInput(format!(
+                "the model's metadata {key} must list finite deviations >= 0, got {text}"
+            )));
+        }
+        Ok(Some(scales))
+    }
+
     /// The training configuration, as JSON, when present.
     pub fn training_config(&self) -> Option<serde_json::Value> {
         self.metadata.get("config").and_then(|s| serde_json::from_str(s).ok())

@@ -204,6 +204,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 oracles: e.oracles,
                 attempts: if pairing == e.pairings[0] { e.attempts } else { 0 },
                 attempt_noise: e.attempt_noise,
+                attempt_noise_learned: e.attempt_noise_learned,
                 order_free: e.order_free,
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };

@@ -101,6 +101,10 @@ pub struct EvalPlan {
     /// With `attempts`: also play every policy's curve exploring, noise of
     /// this deviation on all attempts but the last. Default 0 (off).
     pub attempt_noise: f32,
+    /// With `attempts`: play the exploring curves with each model's own
+    /// learned deviations (`explore.learned`) instead of `attempt_noise`.
+    /// Default false.
+    pub attempt_noise_learned: bool,
     /// Also score the one-shot trials order-free (against the trial's ink in
     /// its best stroke order), the model's and the references'. Default false.
     pub order_free: bool,
@@ -119,6 +123,7 @@ impl Default for EvalPlan {
             oracles: false,
             attempts: 0,
             attempt_noise: 0.0,
+            attempt_noise_learned: false,
             order_free: false,
         }
     }

@@ -346,6 +346,41 @@ impl Default for MamlConfig {
     }
 }
 
+/// Exploration learned by policy gradient, for the attempts context
+/// (`data.sequence.context = "attempts"`): the attempts are played with
+/// Gaussian noise whose deviation, one per attempt, is a parameter trained by
+/// REINFORCE on the return of the later episodes (their mean reward), with a
+/// leave-one-out baseline over `group` plays of each task in the batch. The
+/// mean action keeps its imitation targets; the trial is played without
+/// noise. The learned deviations travel in the exported file's metadata
+/// (`attempt_scales`); the graph still computes the mean action.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExploreConfig {
+    /// Learn the attempts' noise deviations (off by default).
+    pub learned: bool,
+    /// Plays of each task per batch (the baseline's group); `data.batch_size`
+    /// must be a multiple of it. Default 2.
+    pub group: usize,
+    /// The deviation every attempt starts from. Default 0.15, the mean of
+    /// `attempt_noise = 0.3`'s uniform draw.
+    pub init_scale: f32,
+    /// The policy-gradient loss's weight beside the imitation loss. Default 1.
+    pub weight: f64,
+    /// The deviations' learning rate as a multiple of the schedule's. Adam
+    /// moves a parameter by about the rate per step at best, and a noisy
+    /// gradient by a fraction of it: at the tiny preset's 1e-3 a
+    /// log-deviation could move by little more than 0.2 in 2,000 steps.
+    /// Default 10.
+    pub lr_factor: f64,
+}
+
+impl Default for ExploreConfig {
+    fn default() -> Self {
+        Self { learned: false, group: 2, init_scale: 0.15, weight: 1.0, lr_factor: 10.0 }
+    }
+}
+
 /// Everything a training run needs; travels inside every exported ONNX file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -378,6 +413,8 @@ pub struct TrainConfig {
     pub data: DataSection,
     /// Evaluation.
     pub eval: EvalSection,
+    /// Exploration learned by policy gradient (attempts context; off by default).
+    pub explore: ExploreConfig,
 }
 
 impl Default for TrainConfig {
@@ -396,6 +433,7 @@ impl Default for TrainConfig {
             optim: OptimConfig::default(),
             data: DataSection::default(),
             eval: EvalSection::default(),
+            explore: ExploreConfig::default(),
         }
     }
 }
@@ -578,6 +616,36 @@ impl TrainConfig {
         }
         self.data.env.validate().map_err(Error::from)?;
         self.data.sequence.validate().map_err(Error::from)?;
+        self.validate_explore()
+    }
+
+    fn validate_explore(&self) -> Result<()> {
+        let (x, seq) = (&self.explore, &self.data.sequence);
+        if !x.learned {
+            return Ok(());
+        }
+        let bad = |m: String| Err(Error::Config(m));
+        if seq.context != icrl_env::Context::Attempts {
+            return bad("explore.learned is for data.sequence.context = \"attempts\"".into());
+        }
+        if seq.attempt_noise > 0.0 {
+            return bad("explore.learned replaces data.sequence.attempt_noise; set it to 0".into());
+        }
+        if x.group < 2 || self.data.batch_size % x.group != 0 {
+            return bad(format!(
+                "explore.group must be at least 2 and divide data.batch_size ({}), got {}",
+                self.data.batch_size, x.group
+            ));
+        }
+        if !(x.init_scale > 0.0 && x.init_scale <= 1.0)
+            || !(x.weight.is_finite() && x.weight >= 0.0)
+            || !(x.lr_factor.is_finite() && x.lr_factor > 0.0)
+        {
+            return bad(format!(
+                "explore.init_scale must be in (0, 1], explore.weight finite and >= 0 and explore.lr_factor finite and > 0, got {}, {} and {}",
+                x.init_scale, x.weight, x.lr_factor
+            ));
+        }
         Ok(())
     }
 

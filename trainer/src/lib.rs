@@ -25,6 +25,7 @@ pub mod data;
 pub mod device;
 pub mod encoder;
 pub mod error;
+pub mod explore;
 pub mod export;
 /// The CPU kernels of the training step: the crate `icrl-kernels`.
 pub use icrl_kernels as kernels;

@@ -108,6 +108,8 @@ struct Slot {
     var: Var,
     moments: Moments,
     decay: bool,
+    /// Its learning rate as a multiple of the schedule's (1 but where set).
+    lr_factor: f32,
 }
 
 /// The scalars of one AdamW step.
@@ -201,10 +203,22 @@ impl AdamW {
             .map(|(name, var)| {
                 let decay =
                     name.ends_with(".weight") && var.rank() >= 2 && !name.starts_with("wpe");
-                Ok(Slot { moments: Moments::zeros(&var)?, name, var, decay })
+                Ok(Slot { moments: Moments::zeros(&var)?, name, var, decay, lr_factor: 1.0 })
             })
             .collect::<Result<_>>()?;
         Ok(Self { slots, cfg, t: 0 })
+    }
+
+    /// Trains the parameter `name` at `factor` times the schedule's learning
+    /// rate (a parameter of another scale, such as a log-deviation learned
+    /// by policy gradient); an unknown name is an error.
+    pub fn set_lr_factor(&mut self, name: &str, factor: f64) -> Result<()> {
+        let slot = self.slots.iter_mut().find(|s| s.name == name);
+        let slot = slot.ok_or_else(|| {
+            candle_core::Error::Msg(format!("optimizer: no parameter {name} to set the rate of"))
+        })?;
+        slot.lr_factor = factor as f32;
+        Ok(())
     }
 
     /// One update from a `GradStore`.
@@ -233,6 +247,7 @@ impl AdamW {
         };
         for (s, g) in self.slots.iter_mut().zip(grads) {
             let Some(g) = g else { continue };
+            let k = StepScalars { lr: k.lr * s.lr_factor, ..k };
             let shrink = if s.decay && self.cfg.weight_decay > 0.0 {
                 1.0 - k.lr * self.cfg.weight_decay as f32
             } else {
@@ -356,6 +371,27 @@ mod tests {
             Tensor::zeros((3, 3), candle_core::DType::F32, &candle_core::Device::Cpu).unwrap();
         let e = tensor.step_with(&[Some(wrong)], 1e-2, 1.0).unwrap_err().to_string();
         assert!(e.contains("w.weight"), "{e}");
+    }
+
+    #[test]
+    fn a_rate_factor_scales_one_parameters_step() {
+        let dev = Device::Cpu;
+        let (a, b) = (
+            Var::zeros(3, candle_core::DType::F32, &dev).unwrap(),
+            Var::zeros(3, candle_core::DType::F32, &dev).unwrap(),
+        );
+        let cfg = OptimConfig { weight_decay: 0.0, ..Default::default() };
+        let mut opt =
+            AdamW::new(vec![("a".into(), a.clone()), ("b".into(), b.clone())], cfg).unwrap();
+        opt.set_lr_factor("b", 10.0).unwrap();
+        assert!(opt.set_lr_factor("c", 2.0).is_err());
+        let g = Tensor::new(&[1f32, -2.0, 0.5], &dev).unwrap();
+        opt.step_with(&[Some(g.clone()), Some(g)], 1e-3, 1.0).unwrap();
+        let (a, b): (Vec<f32>, Vec<f32>) =
+            (a.as_tensor().to_vec1().unwrap(), b.as_tensor().to_vec1().unwrap());
+        for (x, y) in a.iter().zip(&b) {
+            assert!((y - 10.0 * x).abs() < 1e-6 && x.abs() > 1e-4, "{a:?} {b:?}");
+        }
     }
 
     #[test]

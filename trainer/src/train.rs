@@ -309,8 +309,12 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let params = Params::new(cfg.seed);
     let learner = Learner::build(cfg, &params)?;
     let dev = learner.device().clone();
+    let log_scale = crate::explore::scale_param(cfg, &params, &dev)?;
     let trained = trainable(&params, cfg);
     let mut opt = AdamW::new(trained.clone(), cfg.optim.clone())?;
+    if log_scale.is_some() {
+        opt.set_lr_factor(crate::explore::SCALE_PARAM, cfg.explore.lr_factor)?;
+    }
     let mut start = 0usize;
     let mut batches = 0usize;
     let mut elapsed_before = 0f64;
@@ -390,8 +394,33 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         for micro in 0..cfg.optim.accumulation {
             let mut b = stream.next_batch()?;
             batches += 1;
+            let mut explore_loss = None;
             if let (Context::Attempts, Learner::Icrl(m)) = (cfg.data.sequence.context, &learner) {
-                crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
+                if let Some(ls) = &log_scale {
+                    let played = crate::explore::scales(ls)?;
+                    let draw = (step * cfg.optim.accumulation + micro) as u64;
+                    let seed = icrl_env::world::seed::EXPLORE_NOISE.at(cfg.seed, draw);
+                    crate::explore::into_groups(&mut b, cfg.explore.group, &played, seed)?;
+                    crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
+                    let rewards = crate::explore::episode_rewards(&b);
+                    let adv = crate::explore::advantages(
+                        &rewards,
+                        b.batch,
+                        b.episodes,
+                        cfg.explore.group,
+                    );
+                    let energy = crate::explore::noise_energy(&b);
+                    let pg = crate::explore::policy_gradient_loss(
+                        ls.as_tensor(),
+                        &played,
+                        &adv,
+                        &energy,
+                        b.horizon,
+                    )?;
+                    explore_loss = Some((pg * cfg.explore.weight)?);
+                } else {
+                    crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
+                }
             } else if let (TrialPolicy::Model, Learner::Icrl(m)) =
                 (cfg.data.sequence.trial_policy, &learner)
             {
@@ -403,7 +432,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 )?;
             }
             learner.set_dropout_draw(cfg.seed, (step * cfg.optim.accumulation + micro) as u64);
-            let loss = learner.loss(&b, true)?;
+            let mut loss = learner.loss(&b, true)?;
+            if let Some(pg) = explore_loss {
+                loss = (loss + pg)?;
+            }
             let lv = loss.to_scalar::<f32>()?;
             if !lv.is_finite() {
                 return Err(Error::NonFinite { step, loss: lv });

@@ -127,19 +127,20 @@ pub fn attempt_references(
     Ok(vec![Box::new(Trilateration::default()), Box::new(InkPosterior::default()), mean])
 }
 
-/// Exploration at evaluation: plays `inner` with Gaussian noise of deviation
-/// `sd` added to the (x, y) of every action of the first `noisy` episodes
-/// after each reset, the later ones as `inner` chose them. The environment
-/// executes the noisy actions, so their pen positions and rewards, which the
-/// next tokens carry, are those of what was executed (as in a training
-/// sequence with `attempt_noise`). The noise is seeded once, at construction.
+/// Exploration at evaluation: plays `inner` with Gaussian noise added to the
+/// (x, y) of every action of the first episodes after each reset, of
+/// deviation `sds[e]` in episode `e`, the later episodes as `inner` chose
+/// them. The environment executes the noisy actions, so their pen positions
+/// and rewards, which the next tokens carry, are those of what was executed
+/// (as in a training sequence with `attempt_noise`). The noise is seeded
+/// once, at construction.
 pub struct Explore<P> {
     /// The policy that chooses the actions.
     pub inner: P,
-    /// The noise's deviation.
-    pub sd: f32,
-    /// How many episodes after each reset are noisy.
-    pub noisy: usize,
+    /// The noise's deviation in each noisy episode after a reset.
+    pub sds: Vec<f32>,
+    /// Whether the deviations are the model's own (learned), for the name.
+    learned: bool,
     rng: rand_chacha::ChaCha8Rng,
     episode: usize,
 }
@@ -147,21 +148,34 @@ pub struct Explore<P> {
 impl<P: Policy> Explore<P> {
     /// `inner` exploring with deviation `sd` in its first `noisy` episodes.
     pub fn new(inner: P, sd: f32, noisy: usize, seed: u64) -> Result<Self> {
-        if !(sd.is_finite() && sd >= 0.0) {
+        Self::with_deviations(inner, vec![sd; noisy], false, seed)
+    }
+
+    /// `inner` exploring with deviation `sds[e]` in episode `e` after each
+    /// reset; `learned` says that they are the model's own (a model trained
+    /// with a learned exploration), which its name then says.
+    pub fn with_deviations(inner: P, sds: Vec<f32>, learned: bool, seed: u64) -> Result<Self> {
+        if let Some(bad) = sds.iter().find(|sd| !(sd.is_finite() && **sd >= 0.0)) {
             return Err(Error::Config(format!(
-                "exploration noise must be finite and >= 0, got {sd}"
+                "exploration noise must be finite and >= 0, got {bad}"
             )));
         }
         let rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(
             crate::world::seed::ROLLOUT_NOISE.of(seed),
         );
-        Ok(Explore { inner, sd, noisy, rng, episode: 0 })
+        Ok(Explore { inner, sds, learned, rng, episode: 0 })
     }
 }
 
 impl<P: Policy> Policy for Explore<P> {
     fn name(&self) -> String {
-        format!("{} (explore {})", self.inner.name(), self.sd)
+        match (self.learned, self.sds.first()) {
+            (true, _) => format!("{} (explore learned)", self.inner.name()),
+            (false, Some(sd)) if self.sds.iter().all(|s| s == sd) => {
+                format!("{} (explore {sd})", self.inner.name())
+            }
+            (false, _) => format!("{} (explore {:?})", self.inner.name(), self.sds),
+        }
     }
     fn reset(&mut self) -> Result<()> {
         self.episode = 0;
@@ -177,11 +191,12 @@ impl<P: Policy> Policy for Explore<P> {
     ) -> Result<crate::world::task::Action> {
         use rand_distr::{Distribution, StandardNormal};
         let mut a = self.inner.act(obs)?;
-        if self.episode <= self.noisy && self.sd > 0.0 {
+        let sd = self.episode.checked_sub(1).and_then(|e| self.sds.get(e)).copied().unwrap_or(0.0);
+        if sd > 0.0 {
             let (nx, ny): (f32, f32) =
                 (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
-            a.x += self.sd * nx;
-            a.y += self.sd * ny;
+            a.x += sd * nx;
+            a.y += sd * ny;
         }
         Ok(a)
     }
@@ -246,5 +261,20 @@ mod tests {
         assert!(e[0] > mean[0] && e[1] > mean[1], "{e:?} vs {mean:?}");
         assert!((e[2] - mean[2]).abs() < 1e-12, "the last attempt is not noised: {e:?}");
         assert!(Explore::new(Trilateration::default(), f32::NAN, 1, 0).is_err());
+        // Per-episode deviations: the same stream as one deviation where they agree,
+        // and a zero deviation leaves its episode as the policy chose it.
+        let mut same =
+            Explore::with_deviations(mean_policy.as_mut(), vec![0.1, 0.1], false, 3).unwrap();
+        assert_eq!(same.name(), "mean (explore 0.1)");
+        assert_eq!(evaluate_attempts(&mut same, &tasks, 3, &cfg, 7).unwrap().means(), e);
+        let mut first =
+            Explore::with_deviations(mean_policy.as_mut(), vec![0.1, 0.0], true, 3).unwrap();
+        assert_eq!(first.name(), "mean (explore learned)");
+        let f = evaluate_attempts(&mut first, &tasks, 3, &cfg, 7).unwrap();
+        let mut one = Explore::new(mean_policy.as_mut(), 0.1, 1, 3).unwrap();
+        let o = evaluate_attempts(&mut one, &tasks, 3, &cfg, 7).unwrap();
+        assert_eq!(f.per_task, o.per_task, "deviation 0 draws nothing: {:?}", f.means());
+        assert!((f.means()[1] - mean[1]).abs() < 1e-12 && f.means()[0] > mean[0]);
+        assert!(Explore::with_deviations(mean_policy.as_mut(), vec![0.1, -1.0], true, 0).is_err());
     }
 }

@@ -14,6 +14,12 @@ pub const ICRL_KIND: &str = "icrl-policy";
 /// `metadata_props["kind"]` of a MAML baseline.
 pub const MAML_KIND: &str = "maml-policy";
 
+/// `metadata_props[ATTEMPT_SCALES]`, in a model trained with a learned
+/// exploration (`explore.learned`): the JSON list of the noise deviations of
+/// its attempts, one per attempt before the trial. The graph computes the
+/// mean action.
+pub const ATTEMPT_SCALES: &str = "attempt_scales";
+
 /// `metadata_props["action_layout"]`: the three action components, in order.
 pub const ACTION_LAYOUT: [&str; 3] = ["x", "y", "lift"];
 

@@ -116,6 +116,23 @@ pub struct EpisodeSetup {
     pub noise_seed: u64,
 }
 
+impl EpisodeSetup {
+    /// The standard normal draws behind a replay's noise, `(x, y)` per step
+    /// for `horizon` steps: a replay executes `action + noise_sd * draw`.
+    /// Empty when `noise_sd` is 0 (no draw is made). A policy gradient on
+    /// the noise's scale needs them again after the replay.
+    pub fn noise_draws(&self, horizon: usize) -> Vec<[f32; 2]> {
+        if self.noise_sd <= 0.0 {
+            return Vec::new();
+        }
+        let mut rng =
+            <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(self.noise_seed);
+        (0..horizon)
+            .map(|_| [StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng)])
+            .collect()
+    }
+}
+
 impl Default for SequenceConfig {
     fn default() -> Self {
         Self {
@@ -434,11 +451,8 @@ impl SequenceBuilder {
             let mut env = StrokeEnv::new(setup.task.clone(), self.env.clone())?;
             obs.push(env.reset(setup.reset_seed).0.obs);
             envs.push(env);
-            let sd = if noisy { setup.noise_sd } else { 0.0 };
-            noise.push((
-                sd,
-                <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(setup.noise_seed),
-            ));
+            let draws = if noisy { setup.noise_draws(h) } else { Vec::new() };
+            noise.push((setup.noise_sd, draws));
         }
         for t in 0..h {
             for (&b, o) in seqs.iter().zip(&obs) {
@@ -457,13 +471,11 @@ impl SequenceBuilder {
                 let at = (episode(b) * h + t) * ACTION_DIM;
                 batch.targets[at..at + ACTION_DIM]
                     .copy_from_slice(&envs[i].expert_actions()[t].to_array());
-                let (sd, rng) = &mut noise[i];
+                let (sd, draws) = &noise[i];
                 let mut executed = *action;
-                if *sd > 0.0 {
-                    let nx: f32 = StandardNormal.sample(rng);
-                    let ny: f32 = StandardNormal.sample(rng);
-                    executed.x += *sd * nx;
-                    executed.y += *sd * ny;
+                if let Some([nx, ny]) = draws.get(t) {
+                    executed.x += sd * nx;
+                    executed.y += sd * ny;
                 }
                 obs[i] = envs[i].step(&executed)?.obs;
             }

@@ -46,6 +46,9 @@ pub const PRETEXT_HEAD: SeedStream = SeedStream::new("pretext head weights", 0x9
 pub const PRETEXT_DATA: SeedStream = SeedStream::new("pretext batches", 0x9E7E_DA7A);
 /// The trainer's dropout masks (one draw per optimiser step and micro-batch).
 pub const DROPOUT: SeedStream = SeedStream::new("dropout masks", 0xD209_0A7C);
+/// The trainer's exploration noise on played attempts (`explore.learned`;
+/// one draw per optimiser step and micro-batch).
+pub const EXPLORE_NOISE: SeedStream = SeedStream::new("learned exploration noise", 0xE8F1_0E5C);
 
 #[cfg(test)]
 mod tests {
@@ -54,8 +57,15 @@ mod tests {
     #[test]
     fn streams_keep_their_historical_seeds_and_differ_from_each_other() {
         assert_eq!(TRAIN_DATA.of(3), 3 ^ 0xDA7A);
-        let all =
-            [ROLLOUT_NOISE, MEAN_POLICY_TASKS, TRAIN_DATA, PRETEXT_HEAD, PRETEXT_DATA, DROPOUT];
+        let all = [
+            ROLLOUT_NOISE,
+            MEAN_POLICY_TASKS,
+            TRAIN_DATA,
+            PRETEXT_HEAD,
+            PRETEXT_DATA,
+            DROPOUT,
+            EXPLORE_NOISE,
+        ];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {
                 assert_ne!(a.of(0), b.of(0), "{} and {} collide", a.name, b.name);

@@ -119,6 +119,11 @@ enum Command {
         /// the last.
         #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "attempts")]
         attempt_noise: f32,
+        /// With --attempts: play the exploring curves with the model's own
+        /// learned deviations (a model trained with `explore.learned`; its
+        /// metadata `attempt_scales`), the references with the same ones.
+        #[arg(long, requires = "attempts", conflicts_with = "attempt_noise")]
+        attempt_noise_learned: bool,
         /// Also score the one-shot trials order-free: against the trial's ink
         /// in its best stroke order and directions (which a goal image does
         /// not show), for the model and the references.
@@ -682,6 +687,7 @@ fn run(cli: Cli) -> Result<()> {
             attempts,
             attempts_png,
             attempt_noise,
+            attempt_noise_learned,
             order_free,
             json,
         }) => {
@@ -699,6 +705,7 @@ fn run(cli: Cli) -> Result<()> {
                 oracles,
                 attempts,
                 attempt_noise,
+                attempt_noise_learned,
                 order_free,
             };
             if !(attempt_noise.is_finite() && attempt_noise >= 0.0) {
@@ -918,10 +925,16 @@ fn eval(
             icrl_env::say!("{:<24} {cells}", c.policy);
         }
         if !r.attempts_explored.is_empty() {
-            icrl_env::say!(
-                "the same, exploring (noise {} on all attempts but the last):",
-                spec.attempt_noise
-            );
+            if spec.attempt_noise_learned {
+                icrl_env::say!(
+                    "the same, exploring with the model's learned noise on all attempts but the last:"
+                );
+            } else {
+                icrl_env::say!(
+                    "the same, exploring (noise {} on all attempts but the last):",
+                    spec.attempt_noise
+                );
+            }
             for c in &r.attempts_explored {
                 let cells: String =
                     c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();

@@ -173,7 +173,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     );
 
     let graph = x.g.finish("icrl_policy")?;
-    let own = vec![
+    let mut own = vec![
         meta("episodes", cfg.data.sequence.episodes),
         meta(
             "token_order",
@@ -199,6 +199,11 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         meta("pairing", to_json(&cfg.data.sequence.pairing)?.trim_matches('"')),
         meta("dynamics_input", m.dynamics_input),
     ];
+    // The learned exploration: a deviation per attempt, beside the graph's mean action.
+    if let Some(log_scale) = weights.get(crate::explore::SCALE_PARAM) {
+        let scales: Vec<f32> = log_scale.exp()?.to_vec1()?;
+        own.push(meta(icrl_env::model_file::contract::ATTEMPT_SCALES, to_json(&scales)?));
+    }
     let metadata_props = policy_metadata(cfg, ICRL_KIND, step, own)?;
     Ok(model_proto(
         graph,
