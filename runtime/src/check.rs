@@ -263,6 +263,85 @@ fn compare(figure: impl Into<String>, now: f64, recorded: f64, tolerance: f64) -
     }
 }
 
+/// An `eval.json` as the gate reads it before it re-runs anything.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    /// The whole record.
+    pub value: serde_json::Value,
+    /// The tolerance on every mean distance (the command line's, else the
+    /// record's, else [`DEFAULT_TOLERANCE`]).
+    pub tolerance: f64,
+    /// The tolerance on each step of the one-shot curve.
+    pub curve_tolerance: f64,
+}
+
+/// Reads `text`, the contents of `path` (an `eval.json`), as the gate does
+/// before it re-runs anything: valid JSON, the gate's fields and their
+/// tolerances (and `opts`' overrides), a format version this runtime reads,
+/// and a record of the model's kind (`icrl`: `icrl-run eval --json`, else
+/// `icrl-run maml --json`). Every problem is a [`Error::BadInput`] naming
+/// the file.
+pub fn read_recorded(text: &str, path: &Path, icrl: bool, opts: &CheckOptions) -> Result<Recorded> {
+    let value: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| Error::BadInput(format!("{} is not valid JSON: {e}", path.display())))?;
+    let gate = Gate::read(&value, path)?;
+    for (what, v) in [("--tolerance", opts.tolerance), ("--curve-tolerance", opts.curve_tolerance)]
+    {
+        if let Some(v) = v {
+            validate_tolerance(what, v)?;
+        }
+    }
+    let version = gate.format_version.unwrap_or(1);
+    if version == 0 || version > EVAL_FORMAT_VERSION as u64 {
+        return Err(malformed(
+            path,
+            format!(
+                "format_version {version} is newer than this runtime reads ({EVAL_FORMAT_VERSION})"
+            ),
+        ));
+    }
+    if icrl {
+        icrl_plan(&value, path)?;
+    } else {
+        read_maml_record(&value, path)?;
+    }
+    Ok(Recorded {
+        tolerance: opts.tolerance.or(gate.tolerance).unwrap_or(DEFAULT_TOLERANCE),
+        curve_tolerance: opts
+            .curve_tolerance
+            .or(gate.curve_tolerance)
+            .unwrap_or(DEFAULT_CURVE_TOLERANCE),
+        value,
+    })
+}
+
+/// The evaluation an ICRL record asks for, and the model's recorded row.
+fn icrl_plan(
+    recorded: &serde_json::Value,
+    path: &Path,
+) -> Result<(EvalSpec, Interval, Interval, Vec<f64>)> {
+    let r: IcrlRecord = serde_json::from_value(recorded.clone())
+        .map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
+    let want = r.rows.into_iter().next().ok_or_else(|| malformed(path, "no rows"))?;
+    let (Some(zero), Some(one)) = (want.zero_shot, want.one_shot) else {
+        return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot"));
+    };
+    let n = r.n.parse().map_err(|e| malformed(path, e))?;
+    let spec = EvalSpec {
+        source: Some(r.source),
+        n: Some(n),
+        pairing: Some(r.pairing),
+        ..EvalSpec::new(r.split, r.tasks, r.seed)
+    };
+    Ok((spec, zero, one, want.one_shot_by_step))
+}
+
+/// A MAML record.
+fn read_maml_record(recorded: &serde_json::Value, path: &Path) -> Result<MamlRecord> {
+    serde_json::from_value(recorded.clone())
+        .map_err(|e| malformed(path, format!("not an `icrl-run maml --json` record ({e})")))
+}
+
 /// Checks one model folder.
 pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     let onnx = dir.join("model.onnx");
@@ -307,32 +386,15 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         }
     }
     let eval_path = dir.join("eval.json");
-    let recorded: serde_json::Value =
-        match std::fs::read_to_string(&eval_path).map_err(|e| io(&eval_path, e)).and_then(|t| {
-            serde_json::from_str(&t).map_err(|e| {
-                Error::BadInput(format!("{} is not valid JSON: {e}", eval_path.display()))
-            })
-        }) {
-            Ok(v) => v,
+    let text = match std::fs::read_to_string(&eval_path) {
+        Ok(t) => t,
+        Err(e) => return bad(dir, kind, figures, io(&eval_path, e)),
+    };
+    let Recorded { value: recorded, tolerance: tol, curve_tolerance: curve_tol } =
+        match read_recorded(&text, &eval_path, policy.is_ok(), opts) {
+            Ok(r) => r,
             Err(e) => return bad(dir, kind, figures, e),
         };
-    let gate = match Gate::read(&recorded, &eval_path) {
-        Ok(g) => g,
-        Err(e) => return bad(dir, kind, figures, e),
-    };
-    for (what, v) in [("--tolerance", opts.tolerance), ("--curve-tolerance", opts.curve_tolerance)]
-    {
-        if let Some(Err(e)) = v.map(|v| validate_tolerance(what, v)) {
-            return bad(dir, kind, figures, e);
-        }
-    }
-    let version = gate.format_version.unwrap_or(1);
-    if version == 0 || version > EVAL_FORMAT_VERSION as u64 {
-        return bad(dir, kind, figures, format!("{}: format_version {version} is newer than this runtime reads ({EVAL_FORMAT_VERSION})", eval_path.display()));
-    }
-    let tol = opts.tolerance.or(gate.tolerance).unwrap_or(DEFAULT_TOLERANCE);
-    let curve_tol =
-        opts.curve_tolerance.or(gate.curve_tolerance).unwrap_or(DEFAULT_CURVE_TOLERANCE);
     let source = recorded.get("source").and_then(|s| s.as_str()).unwrap_or("synthetic");
     if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
         let status =
@@ -369,22 +431,7 @@ fn rerun_icrl(
     tol: f64,
     curve_tol: f64,
 ) -> Result<Vec<FigureCheck>> {
-    let r: IcrlRecord = serde_json::from_value(recorded.clone())
-        .map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
-    let want = r.rows.first().ok_or_else(|| malformed(path, "no rows"))?;
-    let (want_zero, want_one) = match (want.zero_shot, want.one_shot) {
-        (Some(z), Some(o)) => (z, o),
-        _ => {
-            return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot"))
-        }
-    };
-    let n = r.n.parse().map_err(|e| malformed(path, e))?;
-    let spec = EvalSpec {
-        source: Some(r.source),
-        n: Some(n),
-        pairing: Some(r.pairing),
-        ..EvalSpec::new(r.split, r.tasks, r.seed)
-    };
+    let (spec, want_zero, want_one, want_by_step) = icrl_plan(recorded, path)?;
     let now = evaluate_policy(policy, &spec, false)?;
     let got = &now.rows[0];
     let missing = || Error::BadInput("the evaluation produced no figure".into());
@@ -392,26 +439,25 @@ fn rerun_icrl(
         compare("zero_shot", got.zero_shot.ok_or_else(missing)?.mean, want_zero.mean, tol),
         compare("one_shot", got.one_shot.ok_or_else(missing)?.mean, want_one.mean, tol),
     ];
-    if !want.one_shot_by_step.is_empty() {
-        if want.one_shot_by_step.len() != got.one_shot_by_step.len() {
+    if !want_by_step.is_empty() {
+        if want_by_step.len() != got.one_shot_by_step.len() {
             return Err(malformed(
                 path,
                 format!(
                     "one_shot_by_step has {} steps, the model's horizon {}",
-                    want.one_shot_by_step.len(),
+                    want_by_step.len(),
                     got.one_shot_by_step.len()
                 ),
             ));
         }
         // The curve as one figure: its worst step.
-        let diff = |t: usize| (got.one_shot_by_step[t] - want.one_shot_by_step[t]).abs();
-        let step = (0..want.one_shot_by_step.len())
-            .max_by(|&a, &b| diff(a).total_cmp(&diff(b)))
-            .unwrap_or(0);
+        let diff = |t: usize| (got.one_shot_by_step[t] - want_by_step[t]).abs();
+        let step =
+            (0..want_by_step.len()).max_by(|&a, &b| diff(a).total_cmp(&diff(b))).unwrap_or(0);
         out.push(compare(
             format!("one_shot_step_{}", step + 1),
             got.one_shot_by_step[step],
-            want.one_shot_by_step[step],
+            want_by_step[step],
             curve_tol,
         ));
     }
@@ -424,8 +470,7 @@ fn rerun_maml(
     path: &Path,
     tol: f64,
 ) -> Result<Vec<FigureCheck>> {
-    let r: MamlRecord = serde_json::from_value(recorded.clone())
-        .map_err(|e| malformed(path, format!("not an `icrl-run maml --json` record ({e})")))?;
+    let r = read_maml_record(recorded, path)?;
     let steps: Vec<usize> = r.by_steps.iter().map(|p| p.x).collect();
     let now = adaptation_curve(policy, &r.spec, r.episodes, &steps, r.adapt)?;
     Ok(now

@@ -14,13 +14,19 @@ fn read_tensor(path: &Path) -> Result<(String, Vec<usize>, Vec<f32>)> {
         .map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
     let t = TensorProto::decode(&bytes[..])
         .map_err(|e| Error::NotOnnx { path: path.display().to_string(), reason: e.to_string() })?;
-    let dims: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
+    let bad_dims = || Error::BadInput(format!("{}: a bad shape {:?}", path.display(), t.dims));
+    let dims: Vec<usize> = t
+        .dims
+        .iter()
+        .map(|&d| usize::try_from(d).map_err(|_| bad_dims()))
+        .collect::<Result<_>>()?;
+    let count = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).ok_or_else(bad_dims)?;
     let data: Vec<f32> = if !t.raw_data.is_empty() {
         t.raw_data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
     } else {
         t.float_data.clone()
     };
-    if data.len() != dims.iter().product::<usize>() {
+    if data.len() != count {
         return Err(Error::BadInput(format!(
             "{}: {} values for shape {dims:?}",
             path.display(),

@@ -1,9 +1,11 @@
 //! A seeded mutation fuzzer over everything a user feeds the project: demo
 //! files, stroke files, drawings, training configs and `--set` overrides,
-//! sweep files, `--dynamics` strings, and ONNX model bytes (the shipped ICRL
+//! sweep files, `--dynamics` strings, ONNX model bytes (the shipped ICRL
 //! and MAML models sealed, and the ICRL model with its seal stripped, so that
-//! tract itself sees damaged graphs). Every refusal is counted by its cause:
-//! the seal, tract, or the project's own validation.
+//! tract itself sees damaged graphs), the regression gate's inputs (a model
+//! folder's `eval.json` and its backend-test data set), and the command
+//! lines of `icrl-run` and `icrl-env`, run as processes. Every refusal is
+//! counted by its cause: the seal, tract, or the project's own validation.
 //!
 //! Each case `i` of a run with seed `s` is a pure function of `(s, i)`: a
 //! failure prints both and replays alone. A case passes when the entry point
@@ -41,11 +43,21 @@ pub enum Target {
     SealedMaml,
     /// A `--dynamics` string (`rotation=30,zoom=1.1,...`).
     Dynamics,
+    /// A model folder's `eval.json`, read as the regression gate reads it
+    /// before re-running anything ([`icrl_runtime::check::read_recorded`]).
+    GateRecord,
+    /// One file of the shipped model's backend-test data set, replayed in
+    /// tract as the gate replays it.
+    DataSet,
+    /// A mutated command line of `icrl-run` or `icrl-env` (the binaries
+    /// beside this one), run as a process in a folder of its own: a panic
+    /// (exit 101), a signal or a hang of 60 s fails.
+    Cli,
 }
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 9] = [
+    pub const ALL: [Target; 12] = [
         Target::Demo,
         Target::Strokes,
         Target::Drawing,
@@ -55,6 +67,9 @@ impl Target {
         Target::UnsealedModel,
         Target::SealedMaml,
         Target::Dynamics,
+        Target::GateRecord,
+        Target::DataSet,
+        Target::Cli,
     ];
 
     /// True for the targets whose every mutant is damage to a sealed file.
@@ -67,14 +82,18 @@ impl Target {
     fn weight(self) -> u32 {
         match self {
             Target::Demo => 100,
-            Target::Strokes => 150,
+            Target::Strokes => 140,
             Target::Drawing => 100,
-            Target::Config => 200,
-            Target::Sweep => 170,
+            Target::Config => 190,
+            Target::Sweep => 160,
             Target::SealedModel => 195,
             Target::UnsealedModel => 5,
             Target::SealedMaml => 30,
-            Target::Dynamics => 50,
+            Target::Dynamics => 45,
+            Target::GateRecord => 30,
+            // A tract plan per case (~0.1 s), and a process per case.
+            Target::DataSet => 3,
+            Target::Cli => 2,
         }
     }
 
@@ -137,6 +156,12 @@ pub struct Corpus {
     unsealed: Vec<u8>,
     /// The sealed shipped MAML model.
     maml: Vec<u8>,
+    /// The shipped models' `eval.json` texts (ICRL, MAML).
+    records: [String; 2],
+    /// The shipped model's backend-test data set: (file name, bytes).
+    data_set: Vec<(String, Vec<u8>)>,
+    /// `icrl-run` and `icrl-env`, beside this binary.
+    binaries: [PathBuf; 2],
     policy: icrl_runtime::IcrlPolicy,
     root: PathBuf,
 }
@@ -191,9 +216,193 @@ impl Corpus {
             sealed,
             unsealed,
             maml: std::fs::read(root.join("models/maml-tiny-synthetic/model.onnx"))?,
+            records: [
+                read("models/tiny-synthetic/eval.json")?,
+                read("models/maml-tiny-synthetic/eval.json")?,
+            ],
+            data_set: data_set(&root.join("models/tiny-synthetic/test_data_set_0"))?,
+            binaries: [sibling_binary("icrl-run")?, sibling_binary("icrl-env")?],
             policy,
             root: root.to_path_buf(),
         })
+    }
+}
+
+/// The files of a backend-test data set, sorted by name.
+fn data_set(dir: &Path) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))? {
+        let path = entry?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        files.push((name, std::fs::read(&path)?));
+    }
+    files.sort();
+    anyhow::ensure!(!files.is_empty(), "{} holds no data set", dir.display());
+    Ok(files)
+}
+
+/// A binary of the workspace's build beside the running one (a test's
+/// executable lives one folder down, in `deps/`).
+fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let mut dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    if dir.ends_with("deps") {
+        dir.pop();
+    }
+    let path = dir.join(name);
+    anyhow::ensure!(
+        path.is_file(),
+        "{} is missing: the CLI cases run the workspace's binaries (cargo build --workspace --bins)",
+        path.display()
+    );
+    Ok(path)
+}
+
+/// The command lines a CLI case mutates: fast commands over copies of the
+/// inputs in the case's own folder (relative paths from it). Never `seal`,
+/// `bless` or `check`, which rewrite model folders.
+const COMMANDS: [(usize, &[&str]); 8] = [
+    (0, &["--demo", "demo.json"]),
+    (0, &["--model", "model.onnx", "--demo", "demo.json", "--png", "out.png"]),
+    (0, &["info", "model.onnx"]),
+    (0, &["eval", "--model", "model.onnx", "--tasks", "2", "--seed", "1", "--json"]),
+    (0, &["eval", "--tasks", "2", "--attempts", "2", "--attempt-noise", "0.1"]),
+    (1, &["demo", "--strokes", "x.json", "--dynamics", "rotation=30,zoom=1.1", "--out", "d.json"]),
+    (1, &["render", "--demo", "demo.json", "--panel", "64", "--out", "r.png"]),
+    (1, &["episodes", "--episodes", "2", "--seed", "3"]),
+];
+
+/// Flags a CLI case may insert.
+const FLAGS: [&str; 18] = [
+    "--model",
+    "--demo",
+    "--png",
+    "--json",
+    "--tasks",
+    "--seed",
+    "--split",
+    "--pairing",
+    "--attempts",
+    "--attempt-noise",
+    "--require-seal",
+    "--help",
+    "-V",
+    "--strokes",
+    "--dynamics",
+    "--out",
+    "--n",
+    "--no-augment",
+];
+
+/// Values a CLI case may put in an argument's place. Of the absolute paths
+/// only ones that cannot be written.
+const ODD_ARGS: [&str; 16] = [
+    "",
+    "-1",
+    "0",
+    "nan",
+    "inf",
+    "-inf",
+    "1e-300",
+    "abc",
+    "\u{2603}",
+    "/",
+    "/nonexistent/x",
+    ".",
+    "missing.json",
+    "--",
+    "-",
+    "same",
+];
+
+/// A mutant of a command line: arguments dropped, repeated, swapped,
+/// inserted, replaced by odd values, or damaged byte by byte.
+fn mutate_args(args: &mut Vec<Vec<u8>>, rng: &mut ChaCha8Rng) {
+    for _ in 0..1 + rng.gen_range(0..2) {
+        let n = args.len();
+        match rng.gen_range(0..6) {
+            0 if n > 0 => {
+                args.remove(rng.gen_range(0..n));
+            }
+            1 if n > 0 => {
+                let i = rng.gen_range(0..n);
+                args.insert(i, args[i].clone());
+            }
+            2 if n > 1 => args.swap(rng.gen_range(0..n), rng.gen_range(0..n)),
+            3 => {
+                let flag = FLAGS.choose(rng).expect("non-empty").as_bytes().to_vec();
+                args.insert(rng.gen_range(0..=n), flag);
+            }
+            4 if n > 0 => {
+                let odd = if rng.gen_bool(0.1) {
+                    "x".repeat(5000)
+                } else {
+                    ODD_ARGS.choose(rng).expect("non-empty").to_string()
+                };
+                args[rng.gen_range(0..n)] = odd.into_bytes();
+            }
+            _ if n > 0 => {
+                let i = rng.gen_range(0..n);
+                mutate_bytes(&mut args[i], rng);
+            }
+            _ => {}
+        }
+    }
+    // A damaged path must not reach outside the case's folder: an absolute
+    // path that could be written loses its leading slash. A NUL byte cannot
+    // be passed to a process (nor typed by a user): it goes too.
+    for a in args.iter_mut() {
+        a.retain(|&b| b != 0);
+        while a.first() == Some(&b'/') && !(a == b"/" || a.starts_with(b"/nonexistent/")) {
+            a.remove(0);
+        }
+    }
+}
+
+/// Runs a command line in `dir` as a process, by its exit.
+fn run_cli(binary: &Path, args: &[Vec<u8>], dir: &Path) -> Outcome {
+    use std::os::unix::ffi::OsStrExt;
+    let mut cmd = std::process::Command::new(binary);
+    cmd.args(args.iter().map(|a| std::ffi::OsStr::from_bytes(a)))
+        .current_dir(dir)
+        .env_remove("OMNIGLOT_DIR")
+        .env_remove("ICRL_REQUIRE_SEAL")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => return Outcome::Panicked(format!("cannot start {}: {e}", binary.display())),
+    };
+    let stderr = child.stderr.take();
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        if let Some(mut s) = stderr {
+            let _ = std::io::Read::read_to_string(&mut s, &mut text);
+        }
+        text
+    });
+    let start = std::time::Instant::now();
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break Some(status),
+            Ok(None) if start.elapsed() > std::time::Duration::from_secs(60) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(5)),
+            Err(e) => return Outcome::Panicked(format!("waiting for the process: {e}")),
+        }
+    };
+    let stderr = reader.join().unwrap_or_default();
+    let last = stderr.lines().last().unwrap_or_default().to_string();
+    match status.map(|s| s.code()) {
+        None => Outcome::Panicked("hung: killed after 60 s".into()),
+        Some(Some(0)) => Outcome::Accepted,
+        Some(Some(1..=3)) => Outcome::Refused(Cause::Validation),
+        Some(Some(101)) => Outcome::Panicked(format!("exit 101: {last}")),
+        Some(code) => Outcome::Panicked(format!("exit {code:?}: {last}")),
     }
 }
 
@@ -501,6 +710,56 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             let original = DYNAMICS.choose(rng).expect("non-empty");
             let text = mutate_text(original, rng, |_, _| None);
             contained(|| verdict(icrl_env::data::user_drawing::parse_dynamics(&text)))
+        }
+        Target::GateRecord => {
+            let icrl = rng.gen_bool(0.7);
+            let original = &corpus.records[usize::from(!icrl)];
+            let text = mutate_text(original, rng, json_mutant);
+            let path = Path::new("fuzzed/eval.json");
+            let opts = icrl_runtime::check::CheckOptions::default();
+            contained(|| {
+                runtime_verdict(icrl_runtime::check::read_recorded(&text, path, icrl, &opts))
+            })
+        }
+        Target::DataSet => {
+            let mut files = corpus.data_set.clone();
+            let i = rng.gen_range(0..files.len());
+            mutate_bytes(&mut files[i].1, rng);
+            contained(|| {
+                let dir = match tempfile::tempdir() {
+                    Ok(d) => d,
+                    Err(e) => return Outcome::Panicked(format!("no temporary folder: {e}")),
+                };
+                let set = dir.path().join("test_data_set_0");
+                let written = std::fs::create_dir(&set).and_then(|_| {
+                    files.iter().try_for_each(|(name, b)| std::fs::write(set.join(name), b))
+                });
+                if let Err(e) = written {
+                    return Outcome::Panicked(format!("cannot write the data set: {e}"));
+                }
+                let onnx = corpus.root.join("models/tiny-synthetic/model.onnx");
+                runtime_verdict(icrl_runtime::data_set_replay::replay_data_set(&onnx, &set))
+            })
+        }
+        Target::Cli => {
+            let (binary, template) = COMMANDS.choose(rng).expect("non-empty");
+            let mut args: Vec<Vec<u8>> = template.iter().map(|a| a.as_bytes().to_vec()).collect();
+            mutate_args(&mut args, rng);
+            let dir = match tempfile::tempdir() {
+                Ok(d) => d,
+                Err(e) => return Outcome::Panicked(format!("no temporary folder: {e}")),
+            };
+            let inputs = [
+                ("demo.json", corpus.demo.as_bytes()),
+                ("model.onnx", &corpus.sealed[..]),
+                ("x.json", corpus.drawings[2].0.as_bytes()),
+            ];
+            for (name, bytes) in inputs {
+                if let Err(e) = std::fs::write(dir.path().join(name), bytes) {
+                    return Outcome::Panicked(format!("cannot write {name}: {e}"));
+                }
+            }
+            run_cli(&corpus.binaries[*binary], &args, dir.path())
         }
     }
 }

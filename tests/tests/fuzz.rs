@@ -1,13 +1,14 @@
 //! The fuzz harness in the ordinary test run: a few thousand seeded cases over
 //! demo, stroke, drawing (SVG, JSON), config and sweep files, `--dynamics`
-//! strings and model bytes (ICRL and MAML), with no panic, no damaged model
+//! strings, model bytes (ICRL and MAML), the gate's `eval.json` and data set,
+//! and `icrl-run` / `icrl-env` command lines, with no panic, no damaged model
 //! accepted, every target reaching both its accepting and its refusing path,
 //! and the sealed mutants refused by the seal. The long run is `icrl-fuzz` (docs/HARDENING.md).
 
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_tests::fuzz::{run, Cause, Corpus, Target};
+use icrl_tests::fuzz::{run, Cause, Corpus, Outcome, Target};
 
 #[test]
 fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
@@ -19,6 +20,11 @@ fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
     for t in Target::ALL {
         let (n, accepted, refused) = tally.per_target.get(&t).copied().unwrap_or_default();
         assert!(n > 0, "no case fed {t:?}");
+        // The rare targets (a tract plan or a process per case) see both
+        // outcomes in their own test below.
+        if matches!(t, Target::DataSet | Target::Cli) {
+            continue;
+        }
         // Every target sees both outcomes, or its mutants are not reaching the
         // checks (refusals) or the code behind them (acceptances). A sealed
         // file accepts no mutant; the few unsealed-model cases need not include
@@ -43,10 +49,34 @@ fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
         } else {
             assert!(accepted > 0, "{t:?}: no mutant was accepted: the accepting path is never run");
         }
-        // tract sees graphs only through the model targets.
-        if !matches!(t, Target::SealedModel | Target::SealedMaml | Target::UnsealedModel) {
+        // tract sees graphs only through the model targets and the data set
+        // it replays (a damaged tensor file is tract's protobuf to refuse).
+        if !matches!(
+            t,
+            Target::SealedModel | Target::SealedMaml | Target::UnsealedModel | Target::DataSet
+        ) {
             assert_eq!(by(Cause::Tract), 0, "{t:?} reached tract");
         }
+    }
+}
+
+#[test]
+fn the_gates_data_set_and_the_command_lines_reach_both_paths() {
+    use rand::SeedableRng;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let corpus = Corpus::load(&root).unwrap();
+    for (target, cases) in [(Target::DataSet, 40), (Target::Cli, 60)] {
+        let (mut accepted, mut refused) = (0, 0);
+        for i in 0..cases {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + i);
+            let outcome = icrl_tests::fuzz::run_target(&corpus, target, &mut rng);
+            assert!(!outcome.is_failure(), "{target:?} case {i}: {outcome:?}");
+            match outcome {
+                Outcome::Accepted => accepted += 1,
+                _ => refused += 1,
+            }
+        }
+        assert!(accepted > 0 && refused > 0, "{target:?}: {accepted} accepted, {refused} refused");
     }
 }
 
