@@ -5,8 +5,8 @@ StrokeEnv, reset, step, evaluate) with arguments drawn from a list of odd
 values (NaN, infinities, wrong shapes and types, huge integers, damaged
 demo files and model bytes). A case passes when the call returns or raises
 one of the package's documented errors (ValueError, TypeError, OSError,
-RuntimeError, with Rust's message, or Python's own KeyError / OverflowError
-on a wrong-typed argument); it fails when a Rust panic crosses the boundary
+RuntimeError, with Rust's message, Python's own KeyError / OverflowError /
+IndexError on a wrong-typed argument, or Gymnasium's error on a bad seed); it fails when a Rust panic crosses the boundary
 (pyo3's PanicException, a BaseException) or anything else escapes.
 """
 
@@ -14,6 +14,7 @@ import copy
 import json
 import warnings
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -22,7 +23,11 @@ from conftest import ROOT
 
 DEMO = json.loads((ROOT / "examples" / "demo.json").read_text())
 MODEL = (ROOT / "models" / "tiny-synthetic" / "model.onnx").read_bytes()
-ALLOWED = (ValueError, TypeError, OSError, RuntimeError, KeyError, OverflowError, IndexError)
+# Gymnasium's own error is what its seeding raises on a seed that is not an integer.
+ALLOWED = (
+    ValueError, TypeError, OSError, RuntimeError, KeyError, OverflowError, IndexError,
+    gymnasium.error.Error,
+)
 ODD = [
     float("nan"), float("inf"), -float("inf"), -1, 0, 2**70, -(2**70), 1e-300, "", "abc", None,
     [], [[1, 2]], {}, {"x": 1}, True, np.zeros(0), np.full(7, np.nan), np.zeros((3, 3, 3)),

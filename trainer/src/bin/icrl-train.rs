@@ -29,6 +29,10 @@ struct Args {
     /// Override the number of optimiser steps.
     #[arg(long)]
     steps: Option<usize>,
+    /// Override the run's seed (weights, data stream, dropout; the config's
+    /// `seed`, 0 in every preset).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Output folder (metrics, checkpoints, curves). A folder that already
     /// holds a run is refused unless --force.
     #[arg(long, default_value = "runs/tiny")]
@@ -71,6 +75,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     let mut overrides = args.overrides.clone();
+    if let Some(s) = args.seed {
+        overrides.push(format!("seed={s}"));
+    }
     if let Some(s) = args.steps {
         overrides.push(format!("steps={s}"));
     }
