@@ -1,0 +1,47 @@
+//! The tables in README.md and docs/RESULTS.md that a command writes from the
+//! committed summaries (between `<!-- generated: ... -->` markers) equal that
+//! command's output now (`tools/doc_tables.py`), and the check catches a
+//! table edited by hand.
+
+use std::path::Path;
+use std::process::Command;
+
+fn check(files: &[&Path]) -> (bool, String) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = Command::new("python3")
+        .arg(root.join("tools/doc_tables.py"))
+        .args(files)
+        .current_dir(&root)
+        .output()
+        .expect("python3 runs tools/doc_tables.py");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned()
+        + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+#[test]
+fn generated_tables_match_their_summaries_and_an_edit_is_caught() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let (readme, results) = (root.join("README.md"), root.join("docs/RESULTS.md"));
+    let (ok, text) = check(&[&readme, &results]);
+    assert!(ok, "{text}");
+    let blocks: usize = text
+        .split_whitespace()
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count in {text:?}"));
+    assert!(blocks >= 11, "only {blocks} generated tables: {text}");
+
+    // A figure edited by hand inside a generated block fails the check.
+    let doc = std::fs::read_to_string(&results).unwrap();
+    let at = doc.find("\n<!-- generated: ").unwrap();
+    let cell = at + doc[at..].find(" ± ").unwrap() - 1;
+    let mut edited = doc.clone();
+    let digit = if &doc[cell..cell + 1] == "9" { "8" } else { "9" };
+    edited.replace_range(cell..cell + 1, digit);
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("RESULTS.md");
+    std::fs::write(&copy, edited).unwrap();
+    let (ok, text) = check(&[&copy]);
+    assert!(!ok && text.contains("differs from its summaries"), "{text}");
+}
