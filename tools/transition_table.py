@@ -1,0 +1,63 @@
+#!/usr/bin/env python3
+"""The task-diversity transition as a markdown table (docs/RESULTS.md,
+"transition-synthetic" and "transition-omniglot"), read from a sweep's
+committed summary.csv.
+
+    python3 tools/transition_table.py docs/results/transition-synthetic [--success]
+
+One row per pool size N (numeric order, `all` last): the seeds, the held-out
+one-shot distance (mean across seeds, 95% Student-t interval), each seed's,
+the training tasks' one-shot (the test rows' `train_one_shot`), the held-out
+zero-shot mean, with --success each seed's share of held-out trials under
+0.05, and the mean action distance to F-PS and to copy.
+"""
+import csv
+import statistics
+import sys
+
+
+def t975(df):
+    table = [12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281]
+    return table[df - 1] if df <= len(table) else 1.96
+
+
+def interval(values):
+    m = statistics.mean(values)
+    if len(values) < 2:
+        return f"{m:.4f}"
+    return f"{m:.4f} ± {t975(len(values) - 1) * statistics.stdev(values) / len(values) ** 0.5:.4f}"
+
+
+def percent(rate):
+    p = 100 * rate
+    return f"{p:.0f}%" if abs(p - round(p)) < 1e-9 else f"{p:.1f}%"
+
+
+def main():
+    args = sys.argv[1:]
+    folder, success = args[0], "--success" in args
+    rows = [r for r in csv.DictReader(open(f"{folder}/summary.csv")) if r["status"] == "done" and r["split"] == "test"]
+    by_n = {}
+    for r in sorted(rows, key=lambda r: int(r["seed"])):
+        by_n.setdefault(r["data.n"], []).append(r)
+    order = sorted(by_n, key=lambda n: (n == "all", int(n) if n != "all" else 0))
+    head = "| N | seeds | held-out one-shot | per seed | training-task one-shot | held-out zero-shot |"
+    head += " held-out success < 0.05 |" if success else ""
+    head += " distance to F-PS / copy (held-out) |"
+    print(head)
+    print("|---" * (head.count("|") - 1) + "|")
+    for n in order:
+        rs = by_n[n]
+        f = lambda k: [float(r[k]) for r in rs if r[k] != ""]
+        cells = [n, str(len(rs)), interval(f("one_shot")), ", ".join(f"{v:.3f}" for v in f("one_shot")),
+                 interval(f("train_one_shot")), f"{statistics.mean(f('zero_shot')):.3f}"]
+        if success:
+            cells.append(", ".join(percent(float(r["success_05"])) for r in rs))
+        fps, copy = f("closeness_fps"), f("closeness_copy")
+        fps_cell = f"{statistics.mean(fps):.3f}" if fps and n != "all" else "-"
+        cells.append(f"{fps_cell} / {statistics.mean(copy):.3f}")
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
