@@ -14,8 +14,8 @@ fn check(files: &[&Path]) -> (bool, String) {
         .current_dir(&root)
         .output()
         .expect("python3 runs tools/doc_tables.py");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned()
-        + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     (out.status.success(), text)
 }
 
