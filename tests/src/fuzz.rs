@@ -243,7 +243,7 @@ fn data_set(dir: &Path) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
 
 /// A binary of the workspace's build beside the running one (a test's
 /// executable lives one folder down, in `deps/`).
-fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
+pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe()?;
     let mut dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
     if dir.ends_with("deps") {

@@ -4,20 +4,12 @@
 //! draws one example or a training run. Read from each command's `--help`,
 //! so a new command or a changed default has to take a side.
 
-use std::path::PathBuf;
 use std::process::Command;
 
-fn binary(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let mut dir = exe.parent().unwrap().to_path_buf();
-    if dir.ends_with("deps") {
-        dir.pop();
-    }
-    dir.join(name)
-}
+use icrl_tests::fuzz::sibling_binary;
 
 fn help(bin: &str, sub: &[&str]) -> String {
-    let out = Command::new(binary(bin)).args(sub).arg("--help").output().unwrap();
+    let out = Command::new(sibling_binary(bin).unwrap()).args(sub).arg("--help").output().unwrap();
     assert!(out.status.success(), "{bin} {sub:?} --help: {out:?}");
     String::from_utf8(out.stdout).unwrap()
 }
