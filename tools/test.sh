@@ -10,4 +10,7 @@ bash web/build.sh
 # does not build, for ffi/tests/c_example.rs; with the test build's features.
 cargo build --workspace --lib --bins --tests
 cargo test --workspace
+# The host-dependent tests again with the instruction sets capped, so that an
+# AVX-512 host also holds the AVX2 and AVX paths (tools/isa-caps.sh).
+bash tools/isa-caps.sh
 bash python/tests/run.sh

@@ -11,6 +11,14 @@
 //! precedence over both; a program that has configured tract's
 //! `TRACT_CPU_ISA` itself keeps its own setting. Elsewhere than on x86-64
 //! nothing is changed.
+//!
+//! The edit removes exactly the AVX-512 features tract's f32 kernels are
+//! chosen by. AVX-VNNI stays: tract places it on the same rung of its ladder
+//! as AVX-512F (and nicknames that rung "avx512"), but only its int8 kernels
+//! need it, and no exported policy multiplies int8, so removing it would
+//! change no kernel this runtime runs. That is also why what is in use is
+//! reported as tract's feature list and the f32 kernel it picks
+//! ([`in_use`]), never as the rung's nickname.
 
 use std::sync::Once;
 
@@ -65,10 +73,54 @@ pub(crate) fn apply() -> Result<()> {
     Ok(())
 }
 
-/// What tract dispatches on in this process, e.g. `fma (x86_64,avx,avx2,fma,f16c)`.
-pub fn in_use() -> String {
-    let isa = tract_onnx::prelude::tract_linalg::isa::native();
-    format!("{} ({isa:?})", isa.nickname())
+/// What tract dispatches on in this process: the instruction-set features
+/// it sees (after any edit) and the f32 matrix kernel it picks for a product
+/// of the exported policies' shape (one token against a 64-wide layer).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KernelsInUse {
+    /// tract's feature names, e.g. `["x86_64", "avx", "avx2", "fma", "f16c"]`.
+    pub features: Vec<&'static str>,
+    /// The f32 kernel's name, e.g. `fma_mmm_f32_16x6` (`none` if tract has none).
+    pub f32_kernel: String,
+    /// The features that kernel needs, e.g. `["avx2", "fma"]`.
+    pub f32_kernel_needs: Vec<&'static str>,
+}
+
+impl KernelsInUse {
+    /// Whether any AVX-512 feature is in the set tract dispatches on.
+    pub fn sees_avx512(&self) -> bool {
+        self.features.iter().any(|f| f.starts_with("avx512"))
+    }
+
+    /// Whether the f32 kernel needs an AVX-512 feature.
+    pub fn f32_kernel_is_avx512(&self) -> bool {
+        self.f32_kernel_needs.iter().any(|f| f.starts_with("avx512"))
+    }
+}
+
+impl std::fmt::Display for KernelsInUse {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let needs = if self.f32_kernel_needs.is_empty() {
+            "any".into()
+        } else {
+            self.f32_kernel_needs.join("+")
+        };
+        write!(f, "f32 {} (needs {needs}) on {}", self.f32_kernel, self.features.join(","))
+    }
+}
+
+/// What tract dispatches on in this process (see [`KernelsInUse`]).
+pub fn in_use() -> KernelsInUse {
+    use tract_onnx::prelude::tract_linalg::{self, mmm::Query};
+    let isa = tract_linalg::isa::native();
+    let query = Query::plain(tract_onnx::prelude::DatumType::F32, Some(192), Some(64), Some(1));
+    let kernel = tract_linalg::MmmDispatch::native().pick(&query).map(|(mmm, _, _)| mmm);
+    KernelsInUse {
+        features: isa.iter().map(|i| i.name()).collect(),
+        f32_kernel: kernel.as_ref().map_or_else(|| "none".into(), |k| k.name().to_string()),
+        f32_kernel_needs: kernel
+            .map_or_else(Vec::new, |k| k.isa().needs.iter().map(|i| i.name()).collect()),
+    }
 }
 
 #[cfg(test)]
