@@ -98,7 +98,7 @@ pub use policies::reward_oracles::{InkPosterior, Trilateration};
 pub use pretraining::history::{history_at, HISTORY_DIM};
 pub use pretraining::pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use pretraining::sequence::{
-    Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy,
+    AttemptTeacher, Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy,
 };
 pub use world::geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use world::render::GoalImage;

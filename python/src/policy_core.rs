@@ -189,6 +189,7 @@ impl PolicyCore {
                 attempts,
                 attempt_noise: 0.0,
                 attempt_noise_learned: false,
+                attempts_reward_ablation: false,
                 order_free,
             };
             let report =

@@ -69,6 +69,12 @@ pub struct EvalSpec {
     /// with the same deviations.
     #[serde(default)]
     pub attempt_noise_learned: bool,
+    /// With `attempts`: also play the model's curve with every reward it
+    /// reads replaced by one constant, the mean reward of its own curve
+    /// played first ([`icrl_env::ConstantReward`]): what is left of the gain
+    /// is what the rewards do not carry.
+    #[serde(default)]
+    pub attempts_reward_ablation: bool,
     /// Also score the one-shot trials order-free ([`icrl_env::evaluation::order_free`]:
     /// against the ink in its best stroke order and directions), the model's
     /// and the references'.
@@ -94,6 +100,7 @@ impl EvalSpec {
             attempts: 0,
             attempt_noise: 0.0,
             attempt_noise_learned: false,
+            attempts_reward_ablation: false,
             order_free: false,
         }
     }
@@ -129,6 +136,11 @@ pub struct EvalReport {
     /// With [`EvalSpec::attempt_noise`]: the same curves played exploring.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub attempts_explored: Vec<AttemptCurve>,
+    /// With [`EvalSpec::attempts_reward_ablation`]: the model's curve with
+    /// every reward replaced by the mean reward of its own curve (played
+    /// deterministically, as [`EvalReport::attempts`]' first).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attempts_rewards_replaced: Option<AttemptCurve>,
     /// With [`EvalSpec::order_free`]: each policy's order-free one-shot
     /// distance, the model first.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -253,6 +265,12 @@ pub fn evaluate_policy(
     } else {
         Vec::new()
     };
+    let attempts_rewards_replaced = match attempts.first() {
+        Some(own) if spec.attempts_reward_ablation => {
+            Some(rewards_replaced(policy, own, &set, &env, spec)?)
+        }
+        _ => None,
+    };
     let attempts_explored = match exploration(policy.info(), spec)? {
         Some(explore) => {
             attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, explore)?
@@ -271,8 +289,33 @@ pub fn evaluate_policy(
         closeness: Vec::new(),
         attempts,
         attempts_explored,
+        attempts_rewards_replaced,
         order_free,
     })
+}
+
+/// The model's attempts curve again with every reward it reads replaced by
+/// the mean reward of `own` (its curve with true rewards, over every attempt
+/// and task): the reward tokens then carry nothing but their usual level.
+fn rewards_replaced(
+    policy: &IcrlPolicy,
+    own: &AttemptCurve,
+    set: &[Vec<Task>],
+    env: &EnvConfig,
+    spec: &EvalSpec,
+) -> Result<AttemptCurve> {
+    let means = own.means();
+    let value = -(means.iter().sum::<f64>() / means.len().max(1) as f64) as f32;
+    if !value.is_finite() {
+        return Err(crate::Error::BadInput(format!(
+            "the model's own attempts curve has a non-finite mean reward ({value}): nothing to replace the rewards with"
+        )));
+    }
+    let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
+    let mut ablated = icrl_env::ConstantReward { inner: policy.session(), value };
+    let mut curve = evaluate_attempts(&mut ablated, &tasks, spec.attempts, env, spec.seed)?;
+    curve.policy = format!("{} (rewards replaced by {value:.4})", own.policy);
+    Ok(curve)
 }
 
 /// How the exploring attempts curves explore: a deviation per attempt, and

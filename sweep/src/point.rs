@@ -205,6 +205,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 attempts: if pairing == e.pairings[0] { e.attempts } else { 0 },
                 attempt_noise: e.attempt_noise,
                 attempt_noise_learned: e.attempt_noise_learned,
+                attempts_reward_ablation: e.attempts_reward_ablation,
                 order_free: e.order_free,
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };
@@ -244,6 +245,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 augment: if split == Split::Test { e.augment.clone() } else { None },
                 attempts: report.attempts.clone(),
                 attempts_explored: report.attempts_explored.clone(),
+                attempts_rewards_replaced: report.attempts_rewards_replaced.clone(),
                 order_free: report.order_free.clone(),
             });
         }

@@ -105,6 +105,10 @@ pub struct EvalPlan {
     /// learned deviations (`explore.learned`) instead of `attempt_noise`.
     /// Default false.
     pub attempt_noise_learned: bool,
+    /// With `attempts`: also play the model's curve with every reward
+    /// replaced by the mean reward of its own curve (the rewards ablation).
+    /// Default false.
+    pub attempts_reward_ablation: bool,
     /// Also score the one-shot trials order-free (against the trial's ink in
     /// its best stroke order), the model's and the references'. Default false.
     pub order_free: bool,
@@ -124,6 +128,7 @@ impl Default for EvalPlan {
             attempts: 0,
             attempt_noise: 0.0,
             attempt_noise_learned: false,
+            attempts_reward_ablation: false,
             order_free: false,
         }
     }

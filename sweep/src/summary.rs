@@ -85,6 +85,10 @@ pub struct Evaluation {
     /// With `eval.attempt_noise`: the same curves played exploring.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub attempts_explored: Vec<icrl_env::AttemptCurve>,
+    /// With `eval.attempts_reward_ablation`: the model's curve with every
+    /// reward replaced by the mean reward of its own curve.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub attempts_rewards_replaced: Option<icrl_env::AttemptCurve>,
     /// With `eval.order_free`: the order-free one-shot distance (the trial's
     /// ink in its best stroke order) of the model, then the references.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

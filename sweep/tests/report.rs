@@ -35,6 +35,7 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
             curve("mean", [0.24, 0.24, 0.24]),
         ],
         attempts_explored: Vec::new(),
+        attempts_rewards_replaced: None,
         order_free: Vec::new(),
     }
 }

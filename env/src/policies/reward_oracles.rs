@@ -28,9 +28,9 @@ use crate::world::task::{Action, Task};
 
 /// One attempt's evidence at one step: the action played and its distance to `a*_t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Circle {
-    centre: [f64; 2],
-    radius: f64,
+pub(crate) struct Circle {
+    pub(crate) centre: [f64; 2],
+    pub(crate) radius: f64,
 }
 
 /// The evidence of every attempt so far, step by step, and the step counter
@@ -107,7 +107,7 @@ impl Default for Trilateration {
 
 /// The two points where circles `a` and `b` meet (equal when they touch;
 /// when they do not meet, the closest point of `a`'s circle to `b`'s, twice).
-fn intersections(a: &Circle, b: &Circle) -> [[f64; 2]; 2] {
+pub(crate) fn intersections(a: &Circle, b: &Circle) -> [[f64; 2]; 2] {
     let (dx, dy) = (b.centre[0] - a.centre[0], b.centre[1] - a.centre[1]);
     let d = (dx * dx + dy * dy).sqrt();
     if d < 1e-12 {

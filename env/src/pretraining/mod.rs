@@ -3,4 +3,5 @@
 
 pub mod history;
 pub mod pretext;
+pub mod probe_teacher;
 pub mod sequence;

@@ -78,6 +78,41 @@ pub struct SequenceConfig {
     /// of that deviation to every action it executes (the step tokens hold
     /// the executed actions and their rewards). Default 0 (off).
     pub attempt_noise: f32,
+    /// Who plays the attempts after the first in the attempts context: the
+    /// model itself, every attempt targeting the expert (`model`, default),
+    /// or a probing teacher that the model learns to imitate
+    /// ([`AttemptTeacher::Trilateration`], `crate::pretraining::probe_teacher`).
+    pub attempt_teacher: AttemptTeacher,
+    /// The teacher's first probe: this far to the right of the first
+    /// attempt's executed point, in action space. Default 0.1.
+    pub probe_step: f32,
+    /// The deviation of Gaussian noise on the teacher's executed probes
+    /// (their targets stay clean), so that the later attempts learn from
+    /// probes a little off where the teacher put them, as the model's own
+    /// will be. Default 0.02.
+    pub probe_noise: f32,
+}
+
+/// Who plays the attempts after the first in the attempts context.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AttemptTeacher {
+    /// The model, with the exploration noise of `attempt_noise`; every
+    /// attempt's target is the expert.
+    #[default]
+    Model,
+    /// Attempts 2 and 3 are the probes of
+    /// [`crate::pretraining::probe_teacher::probe_point`] around the model's
+    /// own first attempt, executed by the teacher (with `probe_noise`) and
+    /// targeted; the model plays attempt 1 and attempts 4 on, which target
+    /// the expert.
+    Trilateration,
+    /// The same targets, but the model executes its own attempts 2 and 3
+    /// (with the `attempt_noise` exploration) and the teacher only labels
+    /// them, from the circles the attempts before them actually drew (in
+    /// the manner of DAgger): the later attempts then learn from the probes
+    /// the model really plays, not the teacher's.
+    TrilaterationLabels,
 }
 
 /// Who acts in a training sequence's last episode.
@@ -146,6 +181,9 @@ impl Default for SequenceConfig {
             model_trial_share: 1.0,
             context: Context::Demonstrations,
             attempt_noise: 0.0,
+            attempt_teacher: AttemptTeacher::Model,
+            probe_step: 0.1,
+            probe_noise: 0.02,
         }
     }
 }
@@ -183,10 +221,33 @@ impl SequenceConfig {
                     "context = \"attempts\" plays every episode with the model: trial_policy must stay \"expert\"".into(),
                 ));
             }
+            if self.attempt_teacher != AttemptTeacher::Model && self.episodes < 4 {
+                return Err(Error::Config(format!(
+                    "attempt_teacher = \"trilateration\" probes in attempts 2 and 3 and needs an attempt of the model's after them: episodes must be at least 4, got {}",
+                    self.episodes
+                )));
+            }
         } else if self.attempt_noise > 0.0 {
             return Err(Error::Config(
                 "attempt_noise is the exploration of context = \"attempts\"; it has no effect on demonstrations".into(),
             ));
+        }
+        if self.attempt_teacher != AttemptTeacher::Model && self.context != Context::Attempts {
+            return Err(Error::Config(
+                "attempt_teacher plays the attempts of context = \"attempts\"; it has no effect on demonstrations".into(),
+            ));
+        }
+        if !(self.probe_step.is_finite() && self.probe_step > 0.0 && self.probe_step <= 1.0) {
+            return Err(Error::Config(format!(
+                "probe_step must be in (0, 1], got {}",
+                self.probe_step
+            )));
+        }
+        if !(self.probe_noise.is_finite() && (0.0..=0.1).contains(&self.probe_noise)) {
+            return Err(Error::Config(format!(
+                "probe_noise must be in [0, 0.1], got {}",
+                self.probe_noise
+            )));
         }
         if !(self.model_trial_share.is_finite() && (0.0..=1.0).contains(&self.model_trial_share)) {
             return Err(Error::Config(format!(
@@ -317,12 +378,20 @@ impl SequenceBuilder {
                     .copy_from_slice(&env.task().dynamics.features());
                 let reset_seed = rng.gen();
                 // Drawn only in the attempts context: other batches keep their random stream.
-                let (noise_sd, noise_seed) = match self.seq.context {
+                let (mut noise_sd, mut noise_seed) = match self.seq.context {
                     Context::Attempts if self.seq.attempt_noise > 0.0 => {
                         (rng.gen_range(0.0..=self.seq.attempt_noise), rng.gen())
                     }
                     _ => (0.0, 0),
                 };
+                if self.probes(e) && self.seq.attempt_teacher == AttemptTeacher::Trilateration {
+                    // The teacher's probes carry their own small noise; the draws
+                    // above stay made, so the random stream is the model-played one's.
+                    noise_sd = self.seq.probe_noise;
+                    if self.seq.attempt_noise == 0.0 {
+                        noise_seed = crate::world::seed::PROBE_NOISE.at(reset_seed, e as u64);
+                    }
+                }
                 out.setups.push(EpisodeSetup {
                     task: env.task().clone(),
                     reset_seed,
@@ -409,6 +478,13 @@ impl SequenceBuilder {
     /// expert's actions (the points the rewards measure); images, mask and
     /// the other episodes are unchanged. Replaying episodes in order, each
     /// after the model has read the ones before, is the attempts context.
+    ///
+    /// With the probing teacher ([`AttemptTeacher::Trilateration`]), episodes
+    /// 1 and 2 execute the teacher's points instead of `act`'s actions, and
+    /// those points are their targets; `act` still sees every observation
+    /// (a model's cache then holds the tokens as played). With
+    /// [`AttemptTeacher::TrilaterationLabels`] `act`'s actions are executed
+    /// and the teacher's points are only the targets.
     pub fn replay_episode(
         &self,
         batch: &mut Batch,
@@ -417,6 +493,31 @@ impl SequenceBuilder {
         act: &mut dyn FnMut(usize, &[Observation]) -> Result<Vec<Action>>,
     ) -> Result<()> {
         self.replay(batch, seqs, e, true, act)
+    }
+
+    /// Whether the probing teacher plays episode `e` of this builder's sequences.
+    fn probes(&self, e: usize) -> bool {
+        self.seq.context == Context::Attempts
+            && self.seq.attempt_teacher != AttemptTeacher::Model
+            && crate::pretraining::probe_teacher::PROBE_EPISODES.contains(&e)
+    }
+
+    /// The teacher's action at step `t` of episode `e` of sequence `b`, from
+    /// the executed points and rewards of the episodes before it (their step
+    /// tokens: step `t`'s action and reward are in token `t + 1`, or END).
+    fn probe_action(&self, batch: &Batch, b: usize, e: usize, t: usize, expert: Action) -> Action {
+        let (k, h) = (batch.episodes, batch.horizon);
+        let earlier: Vec<([f32; 2], f32)> = (0..e)
+            .map(|j| {
+                let at = ((b * k + j) * (h + 1) + t + 1) * OBS_DIM;
+                let f = &batch.steps[at..at + OBS_DIM];
+                ([f[0], f[1]], -f[5])
+            })
+            .collect();
+        match crate::pretraining::probe_teacher::probe_point(&earlier, self.seq.probe_step) {
+            Some([x, y]) => Action { x, y, lift: expert.lift },
+            None => expert,
+        }
     }
 
     fn replay(
@@ -445,6 +546,7 @@ impl SequenceBuilder {
             )));
         }
         let episode = |b: usize| b * k + e;
+        let probe = self.probes(e);
         let mut envs = Vec::with_capacity(seqs.len());
         let mut obs = Vec::with_capacity(seqs.len());
         let mut noise = Vec::with_capacity(seqs.len());
@@ -471,10 +573,16 @@ impl SequenceBuilder {
             }
             for (i, (&b, action)) in seqs.iter().zip(&actions).enumerate() {
                 let at = (episode(b) * h + t) * ACTION_DIM;
-                batch.targets[at..at + ACTION_DIM]
-                    .copy_from_slice(&envs[i].expert_actions()[t].to_array());
+                let expert = envs[i].expert_actions()[t];
+                let teacher =
+                    if probe { Some(self.probe_action(batch, b, e, t, expert)) } else { None };
+                let target = teacher.unwrap_or(expert);
+                batch.targets[at..at + ACTION_DIM].copy_from_slice(&target.to_array());
                 let (sd, draws) = &noise[i];
-                let mut executed = *action;
+                let mut executed = match self.seq.attempt_teacher {
+                    AttemptTeacher::Trilateration => teacher.unwrap_or(*action),
+                    AttemptTeacher::Model | AttemptTeacher::TrilaterationLabels => *action,
+                };
                 if let Some([nx, ny]) = draws.get(t) {
                     executed.x += sd * nx;
                     executed.y += sd * ny;
@@ -556,6 +664,128 @@ mod tests {
         // A wrong guess happens at stroke starts only, a few steps in a hundred.
         assert!(differ > 0 && differ * 10 < steps, "{differ} of {steps} steps off the expert");
         assert_eq!(expert.targets.len(), search.targets.len());
+    }
+
+    #[test]
+    fn a_probing_teacher_plays_attempts_two_and_three_around_the_first_and_targets_them() {
+        let seq = SequenceConfig {
+            episodes: 4,
+            context: Context::Attempts,
+            attempt_teacher: AttemptTeacher::Trilateration,
+            probe_noise: 0.0,
+            ..Default::default()
+        };
+        let b = builder_with(seq.clone());
+        let mut batch = b.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let (h, k) = (batch.horizon, batch.episodes);
+        let guess = Action { x: 0.45, y: 0.55, lift: 0.0 };
+        let mut seen = 0;
+        for e in 0..k {
+            b.replay_episode(&mut batch, &[0, 1], e, &mut |_, obs| {
+                seen += 1;
+                Ok(vec![guess; obs.len()])
+            })
+            .unwrap();
+        }
+        assert_eq!(seen, k * h, "the actor sees every step, the probes' too");
+        let token = |b: usize, e: usize, t: usize| {
+            let at = ((b * k + e) * (h + 1) + t + 1) * OBS_DIM;
+            batch.steps[at..at + OBS_DIM].to_vec()
+        };
+        let target = |b: usize, e: usize, t: usize| {
+            let at = ((b * k + e) * h + t) * ACTION_DIM;
+            batch.targets[at..at + ACTION_DIM].to_vec()
+        };
+        for s in 0..2 {
+            let expert = StrokeEnv::new(batch.setups[s * k].task.clone(), b.env_config().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
+            for t in 0..h {
+                let star = [expert[t].x, expert[t].y];
+                // Attempts 1 and 4: the actor's action, the expert's target.
+                for e in [0, 3] {
+                    assert_eq!(token(s, e, t)[..2], [guess.x, guess.y]);
+                    assert_eq!(target(s, e, t), expert[t].to_array().to_vec());
+                }
+                // Attempt 2: 0.1 to the right of attempt 1, executed and targeted.
+                let second = token(s, 1, t);
+                assert!((second[0] - guess.x - 0.1).abs() < 1e-6 && second[1] == guess.y);
+                assert_eq!(target(s, 1, t)[..2], second[..2]);
+                assert_eq!(target(s, 1, t)[2], expert[t].lift, "the lift is the expert's");
+                // Attempt 3: where the first two circles meet: the point or its mirror.
+                let third = token(s, 2, t);
+                let d =
+                    |p: [f32; 2]| ((third[0] - p[0]).powi(2) + (third[1] - p[1]).powi(2)).sqrt();
+                let mirror = [star[0], 2.0 * guess.y - star[1]];
+                assert!(d(star).min(d(mirror)) < 1e-3, "step {t}: {third:?} vs {star:?}");
+                assert_eq!(target(s, 2, t)[..2], third[..2]);
+                // Every reward is the distance of the executed point to the expert's.
+                assert!((third[5] + d(star)).abs() < 1e-5);
+            }
+        }
+        // With probe noise, the executed probes move and their targets do not.
+        let noisy = builder_with(SequenceConfig { probe_noise: 0.02, ..seq.clone() });
+        let mut nb = noisy.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        for e in 0..k {
+            noisy
+                .replay_episode(&mut nb, &[0, 1], e, &mut |_, o| Ok(vec![guess; o.len()]))
+                .unwrap();
+        }
+        let at = ((h + 1) + 1) * OBS_DIM; // sequence 0, attempt 2, step 0's action
+        let executed = nb.steps[at];
+        let aimed = nb.targets[h * ACTION_DIM];
+        assert!((aimed - guess.x - 0.1).abs() < 1e-6 && (executed - aimed).abs() > 1e-6);
+        assert!((executed - aimed).abs() < 0.1);
+        // The teacher needs an attempt of the model's after its probes, and the attempts context.
+        assert!(SequenceConfig { episodes: 3, ..seq.clone() }.validate().is_err());
+        let demos = SequenceConfig { context: Context::Demonstrations, episodes: 4, ..seq.clone() };
+        assert!(demos.validate().is_err());
+        assert!(SequenceConfig { probe_step: 0.0, ..seq.clone() }.validate().is_err());
+        assert!(SequenceConfig { probe_noise: f32::NAN, ..seq }.validate().is_err());
+    }
+
+    #[test]
+    fn a_labelling_teacher_leaves_the_models_probes_executed_and_targets_its_own_points() {
+        let seq = SequenceConfig {
+            episodes: 4,
+            context: Context::Attempts,
+            attempt_teacher: AttemptTeacher::TrilaterationLabels,
+            ..Default::default()
+        };
+        let b = builder_with(seq);
+        let mut batch = b.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
+        let (h, k) = (batch.horizon, batch.episodes);
+        // The model plays a different point in every attempt.
+        let plays = [[0.45, 0.55], [0.5, 0.5], [0.3, 0.6], [0.2, 0.2]];
+        for (e, p) in plays.iter().enumerate() {
+            let a = Action { x: p[0], y: p[1], lift: 0.0 };
+            b.replay_episode(&mut batch, &[0], e, &mut |_, o| Ok(vec![a; o.len()])).unwrap();
+        }
+        let expert = StrokeEnv::new(batch.setups[0].task.clone(), b.env_config().clone())
+            .unwrap()
+            .expert_actions()
+            .to_vec();
+        for t in 0..h {
+            let token = |e: usize| {
+                let at = (e * (h + 1) + t + 1) * OBS_DIM;
+                batch.steps[at..at + OBS_DIM].to_vec()
+            };
+            let target = |e: usize| batch.targets[(e * h + t) * ACTION_DIM..][..2].to_vec();
+            for (e, p) in plays.iter().enumerate() {
+                assert_eq!(token(e)[..2], p[..], "attempt {} executes the model's point", e + 1);
+            }
+            // Attempt 2's label: 0.1 right of what attempt 1 executed.
+            assert!((target(1)[0] - 0.55).abs() < 1e-6 && (target(1)[1] - 0.55).abs() < 1e-6);
+            // Attempt 3's label: on both circles attempts 1 and 2 drew, from their executed points.
+            let circles = [
+                ([plays[0][0], plays[0][1]], -token(0)[5]),
+                ([plays[1][0], plays[1][1]], -token(1)[5]),
+            ];
+            let want = crate::pretraining::probe_teacher::probe_point(&circles, 0.1).unwrap();
+            assert_eq!(target(2), want.to_vec());
+            assert_eq!(target(3), vec![expert[t].x, expert[t].y], "the trial targets the expert");
+        }
     }
 
     #[test]

@@ -49,6 +49,9 @@ pub const DROPOUT: SeedStream = SeedStream::new("dropout masks", 0xD209_0A7C);
 /// The trainer's exploration noise on played attempts (`explore.learned`;
 /// one draw per optimiser step and micro-batch).
 pub const EXPLORE_NOISE: SeedStream = SeedStream::new("learned exploration noise", 0xE8F1_0E5C);
+/// The noise on a probing teacher's executed probes when the attempts draw
+/// no exploration noise of their own (per episode reset seed and episode).
+pub const PROBE_NOISE: SeedStream = SeedStream::new("probe noise", 0x960B_E5EE);
 
 #[cfg(test)]
 mod tests {
@@ -65,6 +68,7 @@ mod tests {
             PRETEXT_DATA,
             DROPOUT,
             EXPLORE_NOISE,
+            PROBE_NOISE,
         ];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {

@@ -124,6 +124,11 @@ enum Command {
         /// metadata `attempt_scales`), the references with the same ones.
         #[arg(long, requires = "attempts", conflicts_with = "attempt_noise")]
         attempt_noise_learned: bool,
+        /// With --attempts: also play the model's curve with every reward it
+        /// reads replaced by the mean reward of its own curve (the rewards
+        /// ablation: what is left of the gain is not the rewards').
+        #[arg(long, requires = "attempts")]
+        ablate_rewards: bool,
         /// Also score the one-shot trials order-free: against the trial's ink
         /// in its best stroke order and directions (which a goal image does
         /// not show), for the model and the references.
@@ -688,6 +693,7 @@ fn run(cli: Cli) -> Result<()> {
             attempts_png,
             attempt_noise,
             attempt_noise_learned,
+            ablate_rewards,
             order_free,
             json,
         }) => {
@@ -706,6 +712,7 @@ fn run(cli: Cli) -> Result<()> {
                 attempts,
                 attempt_noise,
                 attempt_noise_learned,
+                attempts_reward_ablation: ablate_rewards,
                 order_free,
             };
             if !(attempt_noise.is_finite() && attempt_noise >= 0.0) {
@@ -940,6 +947,12 @@ fn eval(
                     c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();
                 icrl_env::say!("{:<24} {cells}", c.policy);
             }
+        }
+        if let Some(c) = &r.attempts_rewards_replaced {
+            icrl_env::say!("the model again, every reward it reads replaced by one constant:");
+            let cells: String =
+                c.distance.iter().map(|i| format!("{:>17}", i.to_string())).collect();
+            icrl_env::say!("{:<24} {cells}", c.policy);
         }
         if let Some(model) = r.attempts.first() {
             let gains: Vec<String> = model
