@@ -3,7 +3,7 @@
 import json
 import os
 import warnings
-from typing import Any, Dict, Iterable, Mapping, Optional, Union
+from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -137,7 +137,7 @@ class Policy:
         return self._core.context_len()
 
 
-def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0, order_free: bool = False) -> Dict[str, Any]:
+def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0, order_free: bool = False, ablate_rewards: bool = False, demo_noise: Sequence[float] = ()) -> Dict[str, Any]:
     """Closed-loop evaluation of ``policy`` with the reference policies on the
     same tasks: the dict ``icrl-run eval --json`` prints (``rows`` with each
     policy's zero- and one-shot distances, intervals and success rates).
@@ -155,7 +155,15 @@ def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 
     then ``reward-trilateration``, ``reward-ink`` and ``mean``), each with the
     distance of attempt 1..N. ``order_free`` also scores each one-shot trial
     against its ink in the best stroke order and directions (``order_free``
-    in the result: ``[policy, interval]`` pairs, the model first)."""
+    in the result: ``[policy, interval]`` pairs, the model first).
+    ``ablate_rewards`` (with ``attempts``) also plays the model's curve with
+    every reward replaced by the mean reward of its own curve
+    (``attempts_rewards_replaced``). ``demo_noise`` (deviations, e.g.
+    ``[0.05, 0.1, 0.2, 0.3]``) prompts the model with suboptimal
+    demonstrations, the expert's actions with that much noise executed and
+    their rewards true (``suboptimal_demos``: per level the demonstrations'
+    distance, the trial's, their paired difference, and the trial with the
+    rewards replaced by the demonstrations' mean)."""
     if not isinstance(policy, Policy):
         raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
-    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts), bool(order_free)))
+    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts), bool(order_free), bool(ablate_rewards), [float(v) for v in demo_noise]))

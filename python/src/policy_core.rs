@@ -154,7 +154,7 @@ impl PolicyCore {
     }
 
     /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0, order_free=false))]
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0, order_free=false, ablate_rewards=false, demo_noise=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn evaluate_json(
         &self,
@@ -170,6 +170,8 @@ impl PolicyCore {
         oracles: bool,
         attempts: usize,
         order_free: bool,
+        ablate_rewards: bool,
+        demo_noise: Vec<f32>,
     ) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
@@ -189,7 +191,8 @@ impl PolicyCore {
                 attempts,
                 attempt_noise: 0.0,
                 attempt_noise_learned: false,
-                attempts_reward_ablation: false,
+                attempts_reward_ablation: ablate_rewards,
+                demo_noise,
                 order_free,
             };
             let report =

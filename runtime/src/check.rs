@@ -178,6 +178,25 @@ struct IcrlRecord {
     pairing: icrl_env::Pairing,
     seed: u64,
     rows: Vec<IcrlRow>,
+    /// `icrl-run eval --attempts N`: the model's curve is the first.
+    #[serde(default)]
+    attempts: Vec<RecordedCurve>,
+}
+
+/// A recorded attempts curve: the distance of each attempt.
+#[derive(Debug, Clone, Deserialize)]
+struct RecordedCurve {
+    distance: Vec<Interval>,
+}
+
+/// What [`icrl_plan`] reads from an ICRL record.
+struct IcrlPlan {
+    spec: EvalSpec,
+    zero: Interval,
+    one: Interval,
+    by_step: Vec<f64>,
+    /// The model's recorded distance per attempt (empty: none recorded).
+    attempts: Vec<f64>,
 }
 
 /// The gate's own fields of an `eval.json`.
@@ -316,10 +335,7 @@ pub fn read_recorded(text: &str, path: &Path, icrl: bool, opts: &CheckOptions) -
 }
 
 /// The evaluation an ICRL record asks for, and the model's recorded row.
-fn icrl_plan(
-    recorded: &serde_json::Value,
-    path: &Path,
-) -> Result<(EvalSpec, Interval, Interval, Vec<f64>)> {
+fn icrl_plan(recorded: &serde_json::Value, path: &Path) -> Result<IcrlPlan> {
     let r: IcrlRecord = serde_json::from_value(recorded.clone())
         .map_err(|e| malformed(path, format!("not an `icrl-run eval --json` record ({e})")))?;
     let want = r.rows.into_iter().next().ok_or_else(|| malformed(path, "no rows"))?;
@@ -327,13 +343,21 @@ fn icrl_plan(
         return Err(malformed(path, "the model's row (the first) lacks zero_shot or one_shot"));
     };
     let n = r.n.parse().map_err(|e| malformed(path, e))?;
+    let attempts: Vec<f64> = match r.attempts.first() {
+        Some(c) if c.distance.is_empty() => {
+            return Err(malformed(path, "the model's attempts curve (the first) has no attempt"))
+        }
+        Some(c) => c.distance.iter().map(|i| i.mean).collect(),
+        None => Vec::new(),
+    };
     let spec = EvalSpec {
         source: Some(r.source),
         n: Some(n),
         pairing: Some(r.pairing),
+        attempts: attempts.len(),
         ..EvalSpec::new(r.split, r.tasks, r.seed)
     };
-    Ok((spec, zero, one, want.one_shot_by_step))
+    Ok(IcrlPlan { spec, zero, one, by_step: want.one_shot_by_step, attempts })
 }
 
 /// A MAML record.
@@ -431,7 +455,13 @@ fn rerun_icrl(
     tol: f64,
     curve_tol: f64,
 ) -> Result<Vec<FigureCheck>> {
-    let (spec, want_zero, want_one, want_by_step) = icrl_plan(recorded, path)?;
+    let IcrlPlan {
+        spec,
+        zero: want_zero,
+        one: want_one,
+        by_step: want_by_step,
+        attempts: want_attempts,
+    } = icrl_plan(recorded, path)?;
     let now = evaluate_policy(policy, &spec, false)?;
     let got = &now.rows[0];
     let missing = || Error::BadInput("the evaluation produced no figure".into());
@@ -460,6 +490,12 @@ fn rerun_icrl(
             want_by_step[step],
             curve_tol,
         ));
+    }
+    if !want_attempts.is_empty() {
+        let got = now.attempts.first().ok_or_else(missing)?.means();
+        for (k, (g, w)) in got.iter().zip(&want_attempts).enumerate() {
+            out.push(compare(format!("attempt_{}", k + 1), *g, *w, tol));
+        }
     }
     Ok(out)
 }
@@ -505,6 +541,9 @@ pub struct BlessSpec {
     pub data_set: bool,
     /// Bless a file that carries no integrity seal instead of refusing it.
     pub allow_unsealed: bool,
+    /// ICRL: also record the model's curve over this many attempts with no
+    /// demonstration (0: none), which the gate then re-plays attempt by attempt.
+    pub attempts: usize,
 }
 
 impl Default for BlessSpec {
@@ -519,6 +558,7 @@ impl Default for BlessSpec {
             maml_episodes: 16,
             data_set: false,
             allow_unsealed: false,
+            attempts: 0,
         }
     }
 }
@@ -533,7 +573,10 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     let name = onnx.display().to_string();
     let mut record = match load_gated(&bytes, &name, spec.allow_unsealed)? {
         Ok(policy) => {
-            let eval = EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed);
+            let eval = EvalSpec {
+                attempts: spec.attempts,
+                ..EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed)
+            };
             serde_json::to_value(evaluate_policy(&policy, &eval, true)?)
                 .expect("a report serialises")
         }

@@ -75,6 +75,14 @@ pub struct EvalSpec {
     /// is what the rewards do not carry.
     #[serde(default)]
     pub attempts_reward_ablation: bool,
+    /// Also prompt the model with suboptimal demonstrations (the paper's
+    /// section 3.1): at each of these deviations, the demonstrations are the
+    /// expert's actions with Gaussian noise of that deviation executed, their
+    /// rewards true, and the trial is the model's; each level is played
+    /// again with every reward replaced by the demonstrations' mean reward
+    /// ([`SuboptimalDemo`]). Empty: not measured.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub demo_noise: Vec<f32>,
     /// Also score the one-shot trials order-free ([`icrl_env::evaluation::order_free`]:
     /// against the ink in its best stroke order and directions), the model's
     /// and the references'.
@@ -101,6 +109,7 @@ impl EvalSpec {
             attempt_noise: 0.0,
             attempt_noise_learned: false,
             attempts_reward_ablation: false,
+            demo_noise: Vec::new(),
             order_free: false,
         }
     }
@@ -141,6 +150,10 @@ pub struct EvalReport {
     /// deterministically, as [`EvalReport::attempts`]' first).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub attempts_rewards_replaced: Option<AttemptCurve>,
+    /// With [`EvalSpec::demo_noise`]: the trial after suboptimal
+    /// demonstrations, one entry per level.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub suboptimal_demos: Vec<SuboptimalDemo>,
     /// With [`EvalSpec::order_free`]: each policy's order-free one-shot
     /// distance, the model first.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -271,6 +284,11 @@ pub fn evaluate_policy(
         }
         _ => None,
     };
+    let suboptimal_demos = spec
+        .demo_noise
+        .iter()
+        .map(|&sd| suboptimal_demo(policy, &set, &env, sd, spec.seed))
+        .collect::<Result<Vec<_>>>()?;
     let attempts_explored = match exploration(policy.info(), spec)? {
         Some(explore) => {
             attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, explore)?
@@ -290,7 +308,81 @@ pub fn evaluate_policy(
         attempts,
         attempts_explored,
         attempts_rewards_replaced,
+        suboptimal_demos,
         order_free,
+    })
+}
+
+/// The trial after suboptimal demonstrations at one noise level
+/// ([`EvalSpec::demo_noise`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SuboptimalDemo {
+    /// The deviation of the noise on the demonstrations' executed actions.
+    pub demo_noise: f32,
+    /// The demonstrations' own distance (their mean per task): what copying
+    /// them would score.
+    pub demonstration: Interval,
+    /// The model's trial after them.
+    pub trial: Interval,
+    /// Per task, the trial's distance less the demonstrations' (paired;
+    /// negative: the model wrote better than its demonstrator).
+    pub trial_less_demonstration: Interval,
+    /// The trial with every reward the model reads (the demonstrations' and
+    /// its own) replaced by [`SuboptimalDemo::replaced_by`].
+    pub trial_rewards_replaced: Interval,
+    /// The constant: the demonstrations' mean reward over all tasks.
+    pub replaced_by: f32,
+}
+
+/// Plays [`SuboptimalDemo`] at deviation `sd` on `set` (each sequence's
+/// earlier episodes demonstrated, its last the model's trial). Task `i` is
+/// played with seed `seed + i`, as [`icrl_env::evaluation::eval::evaluate`]
+/// does, so the tasks, images and noise are those of the one-shot figure,
+/// the demonstrations' noise excepted.
+pub fn suboptimal_demo(
+    policy: &IcrlPolicy,
+    set: &[Vec<Task>],
+    env: &EnvConfig,
+    sd: f32,
+    seed: u64,
+) -> Result<SuboptimalDemo> {
+    if !(sd.is_finite() && (0.0..=1.0).contains(&sd)) {
+        return Err(crate::Error::BadInput(format!(
+            "a demonstration noise must be finite and in [0, 1], got {sd}"
+        )));
+    }
+    // The executed-action noise of a demonstration is the environment's
+    // stroke noise, which acts on demonstrated episodes only.
+    let mut noisy = env.clone();
+    noisy.augment.stroke_noise = sd;
+    let play = |p: &mut dyn icrl_env::Policy| -> Result<Vec<(f64, f64)>> {
+        set.iter()
+            .enumerate()
+            .map(|(i, seq)| {
+                let mut actors = vec![icrl_env::Actor::Demonstrator; seq.len().saturating_sub(1)];
+                actors.push(icrl_env::Actor::Policy);
+                let recs = icrl_env::rollout(seq, &actors, p, &noisy, seed.wrapping_add(i as u64))?;
+                let (demos, trial) = recs.split_at(recs.len() - 1);
+                let demo =
+                    demos.iter().map(|r| r.distance()).sum::<f64>() / demos.len().max(1) as f64;
+                Ok((demo, trial[0].distance()))
+            })
+            .collect()
+    };
+    let own = play(&mut policy.session())?;
+    let demo: Vec<f64> = own.iter().map(|p| p.0).collect();
+    let trial: Vec<f64> = own.iter().map(|p| p.1).collect();
+    let diff: Vec<f64> = own.iter().map(|p| p.1 - p.0).collect();
+    let replaced_by = -(demo.iter().sum::<f64>() / demo.len().max(1) as f64) as f32;
+    let mut ablated = icrl_env::ConstantReward { inner: policy.session(), value: replaced_by };
+    let replaced: Vec<f64> = play(&mut ablated)?.iter().map(|p| p.1).collect();
+    Ok(SuboptimalDemo {
+        demo_noise: sd,
+        demonstration: Interval::of(&demo),
+        trial: Interval::of(&trial),
+        trial_less_demonstration: Interval::of(&diff),
+        trial_rewards_replaced: Interval::of(&replaced),
+        replaced_by,
     })
 }
 

@@ -317,3 +317,32 @@ fn a_skipped_model_is_not_a_pass() {
     let (code, out) = run(&["--allow-skips"]);
     assert_eq!(code, Some(0), "{out}");
 }
+
+#[test]
+fn a_recorded_attempts_curve_is_replayed_attempt_by_attempt() {
+    let dir = blessed_copy();
+    // Re-bless with the curve over two attempts (what the default model's context holds).
+    bless(dir.path(), &BlessSpec { tasks: Some(20), attempts: 2, ..Default::default() }).unwrap();
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert_eq!(c.status, Status::Pass, "{c:?}");
+    let names: Vec<&str> = c.figures.iter().map(|f| f.figure.as_str()).collect();
+    assert!(names.ends_with(&["attempt_1", "attempt_2"]), "{names:?}");
+    // Attempt 1 is the zero-shot rollout of the same tasks.
+    let zero = c.figures.iter().find(|f| f.figure == "zero_shot").unwrap().now;
+    assert!((c.figures[names.len() - 2].now - zero).abs() < 1e-12);
+    // An attempt edited to a better number regresses, named.
+    let path = dir.path().join("eval.json");
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let better = eval["attempts"][0]["distance"][1]["mean"].as_f64().unwrap() * 0.9;
+    eval["attempts"][0]["distance"][1]["mean"] = better.into();
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.lines().any(|l| l.starts_with("REGRESSED") && l.contains("attempt_2")), "{out}");
+    // A curve with no attempt is bad input, not a pass.
+    eval["attempts"][0]["distance"] = serde_json::json!([]);
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+}

@@ -387,3 +387,38 @@ fn an_augmentation_override_redraws_the_held_out_tasks_only() {
     let one = report.rows[0].one_shot.unwrap().mean;
     assert!(one > 0.0 && one < 0.2, "one-shot on undistorted tasks {one}");
 }
+
+#[test]
+fn suboptimal_demonstrations_are_played_noisy_and_the_rewards_ablation_reads_a_constant() {
+    let policy = IcrlPolicy::load(model_path()).unwrap();
+    let spec = icrl_runtime::EvalSpec {
+        demo_noise: vec![0.2],
+        attempts: 2,
+        attempts_reward_ablation: true,
+        ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
+    };
+    let r = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap();
+    let s = &r.suboptimal_demos[0];
+    // The demonstrator executes the expert's actions plus N(0, 0.2^2 I):
+    // E||noise|| = 0.2 sqrt(pi / 2) = 0.2507.
+    assert!((s.demonstration.mean - 0.2507).abs() < 0.03, "{s:?}");
+    let paired = s.trial.mean - s.demonstration.mean;
+    assert!((s.trial_less_demonstration.mean - paired).abs() < 1e-9, "{s:?}");
+    assert!((s.replaced_by + s.demonstration.mean as f32).abs() < 1e-5, "{s:?}");
+    assert!(s.trial.mean < s.demonstration.mean, "the model smooths the noise: {s:?}");
+    assert_ne!(s.trial.mean, s.trial_rewards_replaced.mean, "the constant reaches the model");
+    // The attempts ablation: the model's own curve, its rewards replaced by their mean.
+    let own = &r.attempts[0];
+    let ablated = r.attempts_rewards_replaced.as_ref().unwrap();
+    let mean_reward = -(own.means().iter().sum::<f64>() / 2.0);
+    assert!(ablated.policy.contains(&format!("{mean_reward:.4}")), "{}", ablated.policy);
+    assert_eq!(ablated.distance.len(), 2);
+    // Even attempt 1 reads its own earlier steps' rewards.
+    assert_ne!(ablated.means(), own.means(), "the constant reaches the model");
+    // A level out of range is bad input.
+    let bad = icrl_runtime::EvalSpec { demo_noise: vec![f32::NAN], ..spec };
+    assert!(matches!(
+        icrl_runtime::evaluate_policy(&policy, &bad, false),
+        Err(icrl_runtime::Error::BadInput(_))
+    ));
+}

@@ -206,6 +206,11 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 attempt_noise: e.attempt_noise,
                 attempt_noise_learned: e.attempt_noise_learned,
                 attempts_reward_ablation: e.attempts_reward_ablation,
+                demo_noise: if pairing == e.pairings[0] {
+                    e.demo_noise.clone()
+                } else {
+                    Vec::new()
+                },
                 order_free: e.order_free,
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };
@@ -246,6 +251,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 attempts: report.attempts.clone(),
                 attempts_explored: report.attempts_explored.clone(),
                 attempts_rewards_replaced: report.attempts_rewards_replaced.clone(),
+                suboptimal_demos: report.suboptimal_demos.clone(),
                 order_free: report.order_free.clone(),
             });
         }

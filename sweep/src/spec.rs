@@ -109,6 +109,10 @@ pub struct EvalPlan {
     /// replaced by the mean reward of its own curve (the rewards ablation).
     /// Default false.
     pub attempts_reward_ablation: bool,
+    /// Also prompt each model with suboptimal demonstrations at these
+    /// deviations of executed-action noise (the paper's section 3.1), each
+    /// again with the rewards replaced by their mean. Default none.
+    pub demo_noise: Vec<f32>,
     /// Also score the one-shot trials order-free (against the trial's ink in
     /// its best stroke order), the model's and the references'. Default false.
     pub order_free: bool,
@@ -129,6 +133,7 @@ impl Default for EvalPlan {
             attempt_noise: 0.0,
             attempt_noise_learned: false,
             attempts_reward_ablation: false,
+            demo_noise: Vec::new(),
             order_free: false,
         }
     }

@@ -89,6 +89,10 @@ pub struct Evaluation {
     /// reward replaced by the mean reward of its own curve.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub attempts_rewards_replaced: Option<icrl_env::AttemptCurve>,
+    /// With `eval.demo_noise`: the trial after suboptimal demonstrations,
+    /// one entry per level.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub suboptimal_demos: Vec<icrl_runtime::eval::SuboptimalDemo>,
     /// With `eval.order_free`: the order-free one-shot distance (the trial's
     /// ink in its best stroke order) of the model, then the references.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

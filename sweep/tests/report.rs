@@ -36,6 +36,7 @@ fn eval(split: Split, one_shot: f64) -> Evaluation {
         ],
         attempts_explored: Vec::new(),
         attempts_rewards_replaced: None,
+        suboptimal_demos: Vec::new(),
         order_free: Vec::new(),
     }
 }

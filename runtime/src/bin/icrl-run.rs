@@ -129,6 +129,12 @@ enum Command {
         /// ablation: what is left of the gain is not the rewards').
         #[arg(long, requires = "attempts")]
         ablate_rewards: bool,
+        /// Also prompt the model with suboptimal demonstrations: at each of
+        /// these deviations (comma-separated), the expert's actions with
+        /// that much Gaussian noise executed, rewards true; each level again
+        /// with the rewards replaced by their mean (the paper's section 3.1).
+        #[arg(long, value_name = "SD,..", value_delimiter = ',')]
+        demo_noise: Vec<f32>,
         /// Also score the one-shot trials order-free: against the trial's ink
         /// in its best stroke order and directions (which a goal image does
         /// not show), for the model and the references.
@@ -243,6 +249,11 @@ enum Command {
         /// instead of refusing it.
         #[arg(long)]
         allow_unsealed: bool,
+        /// Also record the model's curve over N attempts with no
+        /// demonstration (a model trained on its own attempts); the gate then
+        /// re-plays each attempt's distance.
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        attempts: usize,
     },
     /// A gallery: one row per task (its demonstration and goal first), one
     /// column per model, each cell the character the model wrote closed loop
@@ -558,6 +569,7 @@ fn run(cli: Cli) -> Result<()> {
             curve_tolerance,
             data_set,
             allow_unsealed,
+            attempts,
         }) => {
             refuse_contradiction(rule, allow_unsealed)?;
             let spec = icrl_runtime::check::BlessSpec {
@@ -568,6 +580,7 @@ fn run(cli: Cli) -> Result<()> {
                 curve_tolerance,
                 data_set,
                 allow_unsealed,
+                attempts,
                 ..Default::default()
             };
             let onnx = dir.join("model.onnx");
@@ -694,6 +707,7 @@ fn run(cli: Cli) -> Result<()> {
             attempt_noise,
             attempt_noise_learned,
             ablate_rewards,
+            demo_noise,
             order_free,
             json,
         }) => {
@@ -713,6 +727,7 @@ fn run(cli: Cli) -> Result<()> {
                 attempt_noise,
                 attempt_noise_learned,
                 attempts_reward_ablation: ablate_rewards,
+                demo_noise,
                 order_free,
             };
             if !(attempt_noise.is_finite() && attempt_noise >= 0.0) {
@@ -917,6 +932,27 @@ fn eval(
     }
     for (name, i) in &r.order_free {
         icrl_env::say!("order-free one-shot distance (best stroke order) of {name}: {i}");
+    }
+    if !r.suboptimal_demos.is_empty() {
+        icrl_env::say!("suboptimal demonstrations (the expert's actions with noise executed, rewards true): distance ± 95% interval");
+        icrl_env::say!(
+            "{:>10} {:>17} {:>17} {:>20} {:>22}",
+            "demo noise",
+            "demonstration",
+            "trial",
+            "trial - demo",
+            "trial, rewards mean"
+        );
+        for s in &r.suboptimal_demos {
+            icrl_env::say!(
+                "{:>10} {:>17} {:>17} {:>20} {:>22}",
+                s.demo_noise,
+                s.demonstration.to_string(),
+                s.trial.to_string(),
+                s.trial_less_demonstration.to_string(),
+                s.trial_rewards_replaced.to_string()
+            );
+        }
     }
     if !r.attempts.is_empty() {
         icrl_env::say!("attempts (no demonstration; each after the policy's own earlier attempts and rewards): distance ± 95% interval");
