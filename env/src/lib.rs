@@ -89,6 +89,7 @@ pub use evaluation::eval::{
 pub use evaluation::order_free::{evaluate_order_free, order_free_distance};
 pub use evaluation::rollout::{rollout, Actor, EpisodeRecord};
 pub use policies::finite_posterior::FpsPolicy;
+pub use policies::image_oracle::ImageOracle;
 pub use policies::maml_agent::{DemoEpisode, MamlAgent, MamlBackend};
 pub use policies::order_oracle::OrderOracle;
 pub use policies::policy::{

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::evaluation::eval::{Interval, SuccessRate};
 use crate::evaluation::rollout::{rollout, Actor};
+use crate::policies::image_oracle::ImageOracle;
 use crate::policies::policy::Policy;
 use crate::policies::reward_oracles::{InkPosterior, Trilateration};
 use crate::world::stroke_env::EnvConfig;
@@ -112,7 +113,9 @@ pub fn evaluate_attempts(
 }
 
 /// The reference policies of an attempts evaluation, beside the model's
-/// curve: [`Trilateration`] (rewards only), [`InkPosterior`] (the ink and
+/// curve: [`Trilateration`] (rewards only), [`ImageOracle`] (what the model
+/// is told: the goal image, its own actions, pens and rewards),
+/// [`InkPosterior`] (privileged: the clean ink through the true dynamics, and
 /// the rewards) and `mean` (the context-free mean policy of `train`'s pool,
 /// as in [`crate::evaluation::eval::reference_policies`]).
 pub fn attempt_references(
@@ -124,7 +127,12 @@ pub fn attempt_references(
         .into_iter()
         .find(|p| p.name() == "mean")
         .ok_or_else(|| Error::Config("the reference policies lack the mean policy".into()))?;
-    Ok(vec![Box::new(Trilateration::default()), Box::new(InkPosterior::default()), mean])
+    Ok(vec![
+        Box::new(Trilateration::default()),
+        Box::new(ImageOracle::default()),
+        Box::new(InkPosterior::default()),
+        mean,
+    ])
 }
 
 /// Exploration at evaluation: plays `inner` with Gaussian noise added to the
@@ -229,7 +237,7 @@ mod tests {
         assert_eq!(tasks[3], same[3][0], "the one-shot evaluation's tasks");
         let refs = attempt_references(&train, &cfg, 0).unwrap();
         let names: Vec<String> = refs.iter().map(|r| r.name()).collect();
-        assert_eq!(names, ["reward-trilateration", "reward-ink", "mean"]);
+        assert_eq!(names, ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
         let curves: Vec<AttemptCurve> = refs
             .into_iter()
             .map(|mut p| evaluate_attempts(p.as_mut(), &tasks, 4, &cfg, 7).unwrap())
@@ -238,11 +246,19 @@ mod tests {
             assert_eq!((c.distance.len(), c.success.len(), c.per_task.len()), (4, 4, 12));
             assert_eq!(c.gains().len(), 3);
         }
-        let (tri, ink, mean) = (curves[0].means(), curves[1].means(), curves[2].means());
+        let (tri, image, ink, mean) =
+            (curves[0].means(), curves[1].means(), curves[2].means(), curves[3].means());
         assert!(tri[3] < 1e-4 && ink[3] < 0.02, "{tri:?} {ink:?}");
         assert!(ink[1] < ink[0] && ink[2] < ink[1], "the ink posterior falls: {ink:?}");
+        // Told only the image and its own steps, it falls at every attempt and
+        // its own probes fix the point by attempt 4; it cannot beat the oracle
+        // that is given the clean ink and the dynamics before attempt 4.
+        assert!(image.windows(2).all(|w| w[1] < w[0]), "{image:?}");
+        assert!(image[3] < 1e-3, "{image:?}");
+        assert!(image[1] >= ink[1] - 0.01, "{image:?} {ink:?}");
         // The mean policy ignores its context: the same figure at every attempt.
         assert!(mean.iter().all(|&m| (m - mean[0]).abs() < 1e-12), "{mean:?}");
+        eprintln!("reward-image {image:?}, reward-ink {ink:?}, trilateration {tri:?}");
         assert!(curves[0].gains()[2].mean < -0.1, "paired gain of attempt 4 over 1");
         let mut p = Trilateration::default();
         assert!(evaluate_attempts(&mut p, &tasks, 0, &cfg, 7).is_err());

@@ -1,8 +1,9 @@
 //! The policy interface and the reference policies and oracles: copy, mean and
 //! expert, the finite posterior (F-PS), the MAML agent's host side, the order
-//! oracle and the reward oracles.
+//! oracle and the reward oracles (the image oracle told only what a model is told).
 
 pub mod finite_posterior;
+pub mod image_oracle;
 pub mod maml_agent;
 pub mod order_oracle;
 pub mod policy;

@@ -36,27 +36,27 @@ pub(crate) struct Circle {
 /// The evidence of every attempt so far, step by step, and the step counter
 /// of the current attempt.
 #[derive(Debug, Clone, Default)]
-struct Attempts {
+pub(crate) struct Attempts {
     /// `circles[t]`: one circle per finished (or running) attempt at step `t`.
     circles: Vec<Vec<Circle>>,
     /// The actions of the current attempt (their count is the step).
-    played: Vec<Action>,
+    pub(crate) played: Vec<Action>,
     /// Attempts begun in this sequence.
     begun: usize,
 }
 
 impl Attempts {
-    fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         *self = Attempts::default();
     }
 
-    fn begin(&mut self) {
+    pub(crate) fn begin(&mut self) {
         self.played.clear();
         self.begun += 1;
     }
 
     /// Records the reward of the previous step, which `obs` carries.
-    fn observe(&mut self, obs: &Observation) -> Result<()> {
+    pub(crate) fn observe(&mut self, obs: &Observation) -> Result<()> {
         let t = self.played.len();
         if t == 0 {
             return Ok(());
@@ -83,7 +83,7 @@ impl Attempts {
     }
 
     /// The circles of earlier attempts at step `t` (0-based).
-    fn at(&self, t: usize) -> &[Circle] {
+    pub(crate) fn at(&self, t: usize) -> &[Circle] {
         self.circles.get(t).map_or(&[], Vec::as_slice)
     }
 }
@@ -124,7 +124,7 @@ pub(crate) fn intersections(a: &Circle, b: &Circle) -> [[f64; 2]; 2] {
 /// The point whose distances to the circles' centres best match their radii
 /// (least squares on the linearised equations `|x - c_j|^2 = r_j^2` less the
 /// first); `None` when the centres are (nearly) collinear.
-fn solve(circles: &[Circle]) -> Option<[f64; 2]> {
+pub(crate) fn solve(circles: &[Circle]) -> Option<[f64; 2]> {
     let c0 = circles.first()?;
     let (mut ata, mut atb) = ([[0.0f64; 2]; 2], [0.0f64; 2]);
     for c in &circles[1..] {
@@ -151,7 +151,7 @@ fn solve(circles: &[Circle]) -> Option<[f64; 2]> {
 }
 
 /// How badly `x` fits the circles: the sum of squared radius errors.
-fn misfit(x: [f64; 2], circles: &[Circle]) -> f64 {
+pub(crate) fn misfit(x: [f64; 2], circles: &[Circle]) -> f64 {
     circles
         .iter()
         .map(|c| {

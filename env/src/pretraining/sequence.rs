@@ -755,7 +755,7 @@ mod tests {
         };
         let b = builder_with(seq);
         let mut batch = b.build(1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
-        let (h, k) = (batch.horizon, batch.episodes);
+        let h = batch.horizon;
         // The model plays a different point in every attempt.
         let plays = [[0.45, 0.55], [0.5, 0.5], [0.3, 0.6], [0.2, 0.2]];
         for (e, p) in plays.iter().enumerate() {
