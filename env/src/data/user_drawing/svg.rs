@@ -22,8 +22,73 @@ const NOT_DRAWN: [&str; 11] = [
 ];
 const REFUSED: [&str; 6] = ["rect", "circle", "ellipse", "text", "use", "image"];
 
+/// The deepest nesting of elements read. The XML parser recurses once per
+/// level, so tens of thousands of nested `<g>` (a few hundred kilobytes)
+/// would overflow the stack, an abort no caller could catch; drawing
+/// programs nest a few levels.
+pub const MAX_DEPTH: usize = 256;
+
+/// The deepest nesting of elements in `text`, read before the XML parser
+/// sees it: start tags less end tags, skipping comments, CDATA, processing
+/// instructions and declarations, and quoted attribute values (which may
+/// hold `>`). Malformed text is left to the parser to refuse.
+fn nesting_depth(text: &str) -> usize {
+    let b = text.as_bytes();
+    let (mut i, mut depth, mut deepest) = (0usize, 0usize, 0usize);
+    let skip_to = |from: usize, end: &[u8]| {
+        b[from..]
+            .windows(end.len())
+            .position(|w| w == end)
+            .map_or(b.len(), |p| from + p + end.len())
+    };
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        let rest = &b[i..];
+        if rest.starts_with(b"<!--") {
+            i = skip_to(i + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = skip_to(i + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = skip_to(i + 2, b"?>");
+        } else if rest.starts_with(b"<!") {
+            // A declaration; an internal DTD subset ends with "]>".
+            let close = skip_to(i + 2, b">");
+            let open = b[i..close].contains(&b'[');
+            i = if open { skip_to(i + 2, b"]>") } else { close };
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = skip_to(i + 2, b">");
+        } else {
+            // A start tag: to its '>' outside quotes; "/>" closes it at once.
+            let (mut j, mut quote) = (i + 1, None);
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (None, b'"' | b'\'') => quote = Some(b[j]),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            if !(j > i + 1 && b[j - 1] == b'/') {
+                depth += 1;
+                deepest = deepest.max(depth);
+            }
+            i = j + 1;
+        }
+    }
+    deepest
+}
+
 /// The strokes of an SVG document, in user space after transforms.
 pub fn strokes(text: &str) -> Result<Vec<Vec<UserPoint>>, String> {
+    let depth = nesting_depth(text);
+    if depth > MAX_DEPTH {
+        return Err(format!("elements nested {depth} levels deep: at most {MAX_DEPTH} are read"));
+    }
     let doc = roxmltree::Document::parse(text).map_err(|e| format!("not well-formed XML: {e}"))?;
     let root = doc.root_element();
     if root.tag_name().name() != "svg" {
@@ -33,7 +98,14 @@ pub fn strokes(text: &str) -> Result<Vec<Vec<UserPoint>>, String> {
         return Err("preserveAspectRatio=\"none\" stretches the drawing unevenly: not supported (remove it)".into());
     }
     let mut out = Vec::new();
-    collect(root, Transform::IDENTITY, true, &mut out)?;
+    // Depth first in document order, on a stack of its own rather than the
+    // call stack: tens of thousands of nested <g> (a few hundred kilobytes)
+    // would overflow that, an abort no caller could catch.
+    let mut pending = vec![(root, Transform::IDENTITY)];
+    while let Some((node, parent)) = pending.pop() {
+        let is_root = node == root;
+        visit(node, parent, is_root, &mut out, &mut pending)?;
+    }
     Ok(out)
 }
 
@@ -41,11 +113,14 @@ fn in_svg_namespace(node: &roxmltree::Node) -> bool {
     matches!(node.tag_name().namespace(), None | Some(SVG_NS))
 }
 
-fn collect(
-    node: roxmltree::Node,
+/// Reads one element: its strokes into `out`, or its drawn children onto
+/// `pending` (last first, so that they pop in document order).
+fn visit<'a, 'input>(
+    node: roxmltree::Node<'a, 'input>,
     parent: Transform,
     is_root: bool,
     out: &mut Vec<Vec<UserPoint>>,
+    pending: &mut Vec<(roxmltree::Node<'a, 'input>, Transform)>,
 ) -> Result<(), String> {
     let name = node.tag_name().name();
     let here = match node.attribute("transform") {
@@ -86,6 +161,7 @@ fn collect(
         }
         _ => {}
     }
+    let first = pending.len();
     for child in node.children().filter(|c| c.is_element()) {
         if !in_svg_namespace(&child)
             || NOT_DRAWN.contains(&child.tag_name().name())
@@ -93,8 +169,9 @@ fn collect(
         {
             continue;
         }
-        collect(child, here, false, out)?;
+        pending.push((child, here));
     }
+    pending[first..].reverse();
     Ok(())
 }
 
@@ -138,6 +215,32 @@ mod tests {
         format!(
             r#"<?xml version="1.0"?><svg xmlns="http://www.w3.org/2000/svg" width="10cm" height="10cm" viewBox="0 0 100 100">{body}</svg>"#
         )
+    }
+
+    #[test]
+    fn the_depth_scan_skips_what_is_not_a_tag() {
+        let text = r#"<?xml version="1.0"?><!DOCTYPE svg [ <!ENTITY a "<g>"> ]>
+            <svg><!-- <g><g> --><g a=">" b='/>'><![CDATA[<g>]]><path/></g></svg>"#;
+        assert_eq!(nesting_depth(text), 2);
+        assert_eq!(nesting_depth("<svg><g/><g><g></g></g></svg>"), 3);
+    }
+
+    #[test]
+    fn deep_nesting_is_refused_or_walked_without_overflowing_the_stack() {
+        let deep = |n: usize| {
+            format!(
+                "<svg xmlns=\"http://www.w3.org/2000/svg\">{}<path d=\"M0 0 L1 1\"/>{}<line x2=\"1\"/></svg>",
+                "<g transform=\"translate(1 0)\">".repeat(n),
+                "</g>".repeat(n)
+            )
+        };
+        // 20,000 levels (about 700 KB) once aborted the process in the parser.
+        let err = strokes(&deep(20_000)).unwrap_err();
+        assert!(err.contains("20001 levels deep") && err.contains("256"), "{err}");
+        let s = strokes(&deep(MAX_DEPTH - 1)).unwrap();
+        assert_eq!(s.len(), 2, "both strokes, in document order");
+        assert_eq!(s[0][0], [255.0, 0.0], "every ancestor's transform applied");
+        assert_eq!(s[1], vec![[0.0, 0.0], [1.0, 0.0]]);
     }
 
     #[test]
