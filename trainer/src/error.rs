@@ -46,6 +46,15 @@ pub enum Error {
         /// The run files found in it.
         found: String,
     },
+    /// Another process is writing the run in this folder (it holds the
+    /// folder's lock, [`crate::run_folder::LOCK_FILE`]).
+    #[error("{path} is being written by another training process ({holder}): wait for it, or choose another --out")]
+    RunBusy {
+        /// The folder.
+        path: String,
+        /// What the lock file says of its holder.
+        holder: String,
+    },
     /// A resume under settings that differ from those the run was trained with.
     #[error("{path} was trained under other settings, so resuming it would not continue the same run: {differences}")]
     ResumeMismatch {
@@ -69,6 +78,7 @@ impl Error {
             Error::Config(_)
                 | Error::Env(_)
                 | Error::RunExists { .. }
+                | Error::RunBusy { .. }
                 | Error::ResumeMismatch { .. }
         )
     }

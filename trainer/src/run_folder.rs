@@ -8,6 +8,24 @@ use std::path::Path;
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 
+/// The lock a training process holds on its run folder for the whole run,
+/// so that two processes never write one run (two fresh runs into one
+/// empty folder, two resumes of one run). Not a run file: `--force` keeps it.
+pub const LOCK_FILE: &str = ".run.lock";
+
+/// Takes the run folder's lock ([`LOCK_FILE`]), or says who holds it.
+pub fn lock(out: &Path) -> Result<icrl_env::shared::lock::FileLock> {
+    use icrl_env::shared::lock::{FileLock, LockFailure};
+    let path = out.join(LOCK_FILE);
+    FileLock::acquire(&path).map_err(|e| match e {
+        LockFailure::Held(holder) => Error::RunBusy { path: out.display().to_string(), holder },
+        LockFailure::Io(e) => Error::File {
+            path: path.display().to_string(),
+            reason: format!("cannot lock the run folder: {e}"),
+        },
+    })
+}
+
 /// The files and folders a training run writes into its folder.
 pub const RUN_FILES: [&str; 7] = [
     "config.toml",

@@ -265,18 +265,45 @@ pub fn latest_checkpoint(out: &Path) -> Result<Option<LatestCheckpoint>> {
     Ok(Some(LatestCheckpoint { step: latest.step, dir: out.join(latest.dir) }))
 }
 
+/// Appends one record to `metrics.jsonl` as a whole line or not at all: a
+/// write that fails part way (a full disk) is cut back to the file's length
+/// before it, so that a strict JSONL reader never meets half a record.
+fn append_record(file: &mut std::fs::File, rec: &EvalRecord) -> std::io::Result<()> {
+    let before = file.metadata()?.len();
+    let line = format!("{}\n", serde_json::to_string(rec).expect("record serialises"));
+    match file.write_all(line.as_bytes()).and_then(|_| file.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) => {
+            let _ = file.set_len(before);
+            Err(e)
+        }
+    }
+}
+
 /// Drops the evaluation records of `metrics.jsonl` after `step` (a resumed run
 /// re-evaluates what came after its checkpoint), rewriting the file atomically.
+/// A line that is not a whole JSON record (one cut by a crash or a full disk
+/// in an older run) is dropped too, and said so.
 fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
     let text = std::fs::read_to_string(path).map_err(|e| file_err(path, e))?;
+    let mut cut = 0usize;
     let kept: String = text
         .lines()
-        .filter(|l| !serde_json::from_str::<EvalRecord>(l).is_ok_and(|r| r.step > step))
+        .filter(|l| match serde_json::from_str::<serde_json::Value>(l) {
+            Ok(v) => !serde_json::from_value::<EvalRecord>(v).is_ok_and(|r| r.step > step),
+            Err(_) => {
+                cut += 1;
+                false
+            }
+        })
         .map(|l| format!("{l}\n"))
         .collect();
+    if cut > 0 {
+        eprintln!("{}: dropped {cut} line(s) that are not whole JSON records", path.display());
+    }
     icrl_env::shared::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)
 }
 
@@ -305,6 +332,8 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     std::fs::write(&probe, b"")
         .map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
     let _ = std::fs::remove_file(&probe);
+    // Held until the run returns: its checks and writes are one process's.
+    let _lock = crate::run_folder::lock(out)?;
 
     let params = Params::new(cfg.seed);
     let learner = Learner::build(cfg, &params)?;
@@ -504,7 +533,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
                 elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
             };
             window = (0.0, 0);
-            writeln!(metrics, "{}", serde_json::to_string(&rec).expect("record serialises"))
+            append_record(&mut metrics, &rec)
                 .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
             bar.println(format!(
                 "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",

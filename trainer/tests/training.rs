@@ -452,3 +452,41 @@ fn the_cli_refuses_to_overwrite_or_misresume_a_run() {
     let (code, err) = train(&forced);
     assert_eq!(code, Some(0), "{err}");
 }
+
+#[test]
+fn a_run_folder_another_process_is_writing_is_refused_before_anything_is_written() {
+    let cfg = small_cfg(&["steps=2", "eval.every=2", "eval.tasks=2"]);
+    let dir = tempfile::tempdir().unwrap();
+    // Another trainer holds the folder (here: this process, through the same lock).
+    let held = icrl_trainer::run_folder::lock(dir.path()).unwrap();
+    for resume in [false, true] {
+        let err =
+            train(&cfg, dir.path(), &TrainOptions { resume, ..Default::default() }).unwrap_err();
+        assert!(matches!(err, icrl_trainer::Error::RunBusy { .. }), "{err}");
+        assert!(err.is_bad_input());
+        assert!(err.to_string().contains(&format!("pid {}", std::process::id())), "{err}");
+    }
+    assert!(icrl_trainer::run_folder::run_files_in(dir.path()).is_empty(), "nothing written");
+    drop(held);
+    train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
+}
+
+#[test]
+fn a_cut_last_line_of_the_metrics_is_dropped_on_resume() {
+    let cfg = small_cfg(&["steps=4", "eval.every=2", "eval.tasks=2"]);
+    let dir = tempfile::tempdir().unwrap();
+    train(&cfg, dir.path(), &TrainOptions { stop_after: Some(2), ..Default::default() }).unwrap();
+    // A crash or a full disk in the middle of a record.
+    let metrics = dir.path().join("metrics.jsonl");
+    let mut text = std::fs::read_to_string(&metrics).unwrap();
+    text.push_str("{\"step\":3,\"train_zero");
+    std::fs::write(&metrics, &text).unwrap();
+    train(&cfg, dir.path(), &TrainOptions { resume: true, ..Default::default() }).unwrap();
+    let text = std::fs::read_to_string(&metrics).unwrap();
+    let steps: Vec<u64> = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("every line a whole record"))
+        .filter_map(|v| v["step"].as_u64())
+        .collect();
+    assert_eq!(steps, [2, 4], "{text}");
+}

@@ -1,4 +1,4 @@
-//! Helpers the binaries share: atomic file writes, the host's CPU name, plots,
+//! Helpers the binaries share: atomic file writes, file locks, the host's CPU name, plots,
 //! pictures and captions (behind the `plot` and `png` features).
 
 #[cfg(feature = "png")]
@@ -6,6 +6,7 @@ pub mod caption;
 pub mod freshness;
 pub mod host;
 pub mod io;
+pub mod lock;
 #[cfg(feature = "png")]
 pub mod picture;
 #[cfg(feature = "plot")]
