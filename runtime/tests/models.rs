@@ -15,8 +15,13 @@ use icrl_runtime::check::{check_model, CheckOptions, Status};
 
 /// The shipped model folders, one test each so that the test harness checks
 /// them in parallel (each check is one sequential closed-loop evaluation).
-const SHIPPED: [&str; 4] =
-    ["tiny-synthetic", "tiny-omniglot", "maml-tiny-synthetic", "maml-tiny-omniglot"];
+const SHIPPED: [&str; 5] = [
+    "tiny-synthetic",
+    "tiny-omniglot",
+    "maml-tiny-synthetic",
+    "maml-tiny-omniglot",
+    "tiny-attempts-synthetic",
+];
 
 fn models_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
@@ -94,4 +99,9 @@ fn maml_tiny_synthetic_replays_its_test_data_and_its_curve() {
 #[test]
 fn maml_tiny_omniglot_replays_its_test_data_and_its_curve() {
     check_shipped(SHIPPED[3]);
+}
+
+#[test]
+fn tiny_attempts_synthetic_replays_its_test_data_its_figures_and_its_attempts() {
+    check_shipped(SHIPPED[4]);
 }
