@@ -44,7 +44,9 @@ class UnsealedModelWarning(UserWarning):
 class Policy:
     """An exported ICRL model (``model.onnx`` written by ``icrl-train``).
 
-    ``Policy()`` loads the shipped default model (models/tiny-synthetic).
+    ``Policy()`` loads the shipped default model (models/tiny-synthetic),
+    ``Policy(shipped="attempts")`` the shipped model that learns from its own
+    attempts and rewards with no demonstration (models/tiny-attempts-synthetic).
     A file without the integrity seal (an export from before sealing) loads
     with an :class:`UnsealedModelWarning`; ``require_seal=True`` (or the
     environment variable ``ICRL_REQUIRE_SEAL=1``) refuses it with a
@@ -67,8 +69,8 @@ class Policy:
     time, from one thread.
     """
 
-    def __init__(self, path: Optional[Union[str, "os.PathLike[str]"]] = None, require_seal: bool = False):
-        self._core = _icrl.PolicyCore(None if path is None else os.fspath(path), bool(require_seal))
+    def __init__(self, path: Optional[Union[str, "os.PathLike[str]"]] = None, require_seal: bool = False, shipped: str = "default"):
+        self._core = _icrl.PolicyCore(None if path is None else os.fspath(path), bool(require_seal), str(shipped))
         self.info: Dict[str, Any] = json.loads(self._core.info_json())
         if self.info.get("digest") is None:
             # An unsealed file (an export from before sealing) loads unless the
@@ -97,6 +99,21 @@ class Policy:
         for key in ("actions", "pens", "rewards"):
             if out.get(key) is not None:
                 out[key] = np.asarray(out[key], dtype=np.float32)
+        return out
+
+    def attempts(self, demo: DemoLike, attempts: int = 4) -> list:
+        """Learning from its own rewards on a demo's query, with no
+        demonstration: ``attempts`` attempts in one context, each after the
+        ones before it and their rewards. Returns one dict per attempt, as
+        :meth:`rollout` does (``actions``, ``pens``, ``rewards``, ``distance``).
+        The query's drawing must be known (its rewards are the teacher) and
+        the model's context must hold the attempts (4 for the shipped
+        attempts model)."""
+        text, name = _demo_text(demo)
+        out = json.loads(self._core.attempts_json(text, name, int(attempts)))
+        for a in out:
+            for key in ("actions", "pens", "rewards"):
+                a[key] = np.asarray(a[key], dtype=np.float32)
         return out
 
     def reset(self, goal_image, demonstration: Union[None, Mapping[str, Any], Iterable[Mapping[str, Any]]] = None) -> None:

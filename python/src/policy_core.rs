@@ -51,17 +51,25 @@ fn finite_token(obs: [f32; OBS_DIM]) -> PyResult<Observation> {
 
 #[pymethods]
 impl PolicyCore {
-    /// Loads an exported model; None loads the shipped default model.
-    /// `require_seal` refuses a file without the integrity seal, as
-    /// ICRL_REQUIRE_SEAL=1 does (`icrl.Policy` warns when it accepts one).
+    /// Loads an exported model; None loads a shipped one: `shipped` names
+    /// which ("default": models/tiny-synthetic, "attempts":
+    /// models/tiny-attempts-synthetic). `require_seal` refuses a file without
+    /// the integrity seal, as ICRL_REQUIRE_SEAL=1 does (`icrl.Policy` warns
+    /// when it accepts one).
     #[new]
-    #[pyo3(signature = (path=None, require_seal=false))]
-    fn new(path: Option<PathBuf>, require_seal: bool) -> PyResult<Self> {
+    #[pyo3(signature = (path=None, require_seal=false, shipped="default"))]
+    fn new(path: Option<PathBuf>, require_seal: bool, shipped: &str) -> PyResult<Self> {
         guarded(|| {
             let rule = SealRule::required_or_env(require_seal).map_err(runtime_error)?;
-            let policy = match path {
-                Some(p) => IcrlPolicy::load_with(&p, rule),
-                None => icrl_runtime::default_policy(),
+            let policy = match (path, shipped) {
+                (Some(p), _) => IcrlPolicy::load_with(&p, rule),
+                (None, "default") => icrl_runtime::default_policy(),
+                (None, "attempts") => icrl_runtime::attempts_policy(),
+                (None, other) => {
+                    return Err(value_error(format!(
+                        "shipped={other:?}: the shipped models are \"default\" and \"attempts\""
+                    )))
+                }
             }
             .map_err(runtime_error)?;
             let policy = Arc::new(policy);
@@ -82,6 +90,18 @@ impl PolicyCore {
         guarded(|| {
             let demo = DemoFile::parse(demo_text, name).map_err(env_error)?;
             let out = icrl_runtime::run_demo(&self.policy, &demo).map_err(runtime_error)?;
+            json(&out)
+        })
+    }
+
+    /// Learning from its own rewards on a demo file's query (`name` labels
+    /// errors): `attempts` attempts with no demonstration, as JSON (one
+    /// rollout each). Uses a fresh context; the step-wise one is untouched.
+    fn attempts_json(&self, demo_text: &str, name: &str, attempts: usize) -> PyResult<String> {
+        guarded(|| {
+            let demo = DemoFile::parse(demo_text, name).map_err(env_error)?;
+            let out =
+                icrl_runtime::run_attempts(&self.policy, &demo, attempts).map_err(runtime_error)?;
             json(&out)
         })
     }

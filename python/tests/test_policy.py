@@ -105,7 +105,7 @@ def test_evaluate_adds_the_drawing_order_oracles_as_the_cli_does():
 def test_evaluate_plays_own_attempts_as_the_cli_does():
     rust = cli_json("icrl-run", "eval", "--tasks", "3", "--seed", "2", "--attempts", "2", "--json")
     ours = icrl.evaluate(icrl.Policy(), tasks=3, seed=2, attempts=2)
-    assert [c["policy"] for c in ours["attempts"]][1:] == ["reward-trilateration", "reward-ink", "mean"]
+    assert [c["policy"] for c in ours["attempts"]][1:] == ["reward-trilateration", "reward-image", "reward-ink", "mean"]
     for a, b in zip(ours["attempts"], rust["attempts"]):
         assert len(a["distance"]) == 2
         for x, y in zip(a["distance"], b["distance"]):
@@ -115,6 +115,33 @@ def test_evaluate_plays_own_attempts_as_the_cli_does():
     # The shipped model's block holds two episodes: three attempts are refused.
     with pytest.raises(ValueError, match="block_size"):
         icrl.evaluate(icrl.Policy(), tasks=2, attempts=3)
+
+
+def test_the_shipped_attempts_model_plays_its_attempts_as_the_cli_does():
+    demo = ROOT / "examples" / "demo.json"
+    rust = cli_json("icrl-run", "--demo", str(demo), "--attempts", "4", "--json")
+    ours = icrl.Policy(shipped="attempts").attempts(demo, attempts=4)
+    assert len(ours) == 4
+    for a, b in zip(ours, rust):
+        assert a["actions"].shape == (50, 3)
+        assert abs(a["distance"] - b["distance"]) <= 1e-9
+    # It learns from its rewards: the fourth attempt beats the first.
+    assert ours[3]["distance"] < ours[0]["distance"]
+    with pytest.raises(ValueError, match="holds 1 to 4"):
+        icrl.Policy(shipped="attempts").attempts(demo, attempts=5)
+    with pytest.raises(ValueError, match="shipped models"):
+        icrl.Policy(shipped="nope")
+
+
+def test_evaluate_prompts_with_suboptimal_demonstrations_and_ablates_the_rewards():
+    rust = cli_json("icrl-run", "eval", "--tasks", "3", "--seed", "2", "--demo-noise", "0.2", "--json")
+    ours = icrl.evaluate(icrl.Policy(), tasks=3, seed=2, demo_noise=[0.2])
+    (a,), (b,) = ours["suboptimal_demos"], rust["suboptimal_demos"]
+    for key in ("demonstration", "trial", "trial_rewards_replaced"):
+        assert abs(a[key]["mean"] - b[key]["mean"]) <= 1e-9
+    assert a["trial"]["mean"] < a["demonstration"]["mean"]
+    ablated = icrl.evaluate(icrl.Policy(), tasks=2, seed=2, attempts=2, ablate_rewards=True)
+    assert "rewards replaced" in ablated["attempts_rewards_replaced"]["policy"]
 
 
 def test_bad_models_demos_and_observations_raise_python_errors(tmp_path):

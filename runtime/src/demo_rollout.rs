@@ -108,6 +108,68 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
     })
 }
 
+/// Learning from its own rewards on a demo file's query, with no
+/// demonstration: the policy plays `attempts` attempts at the query in one
+/// context, each after the attempts before it and their rewards (the
+/// demonstration is not read). Each attempt's figures are a
+/// [`DemoRollout`] (its `demo_distance` the demonstration's, for scale).
+/// The query's target must be known (the rewards are the policy's only
+/// teacher), and the model's context must hold the attempts.
+pub fn run_attempts(
+    policy: &IcrlPolicy,
+    demo: &DemoFile,
+    attempts: usize,
+) -> Result<Vec<DemoRollout>> {
+    let info = policy.info();
+    if demo.horizon != info.horizon || demo.image_size != info.image_size {
+        return Err(Error::BadInput(format!(
+            "the demo's horizon and image size are {} and {}, the model's {} and {}",
+            demo.horizon, demo.image_size, info.horizon, info.image_size
+        )));
+    }
+    let fits = info.block_size / (info.horizon + 1 + info.image_tokens).max(1);
+    if attempts == 0 || attempts > fits {
+        return Err(Error::BadInput(format!(
+            "{attempts} attempts: the model's context holds 1 to {fits} episodes"
+        )));
+    }
+    if demo.query.target.is_none() {
+        return Err(Error::BadInput(
+            "the demo's query has no known drawing, so there are no rewards to learn from: attempts need a demo made from a known task (icrl-env demo)".into(),
+        ));
+    }
+    let demo_distance =
+        -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
+    let mut session = policy.session();
+    session.reset()?;
+    let h = demo.horizon;
+    let mut out = Vec::with_capacity(attempts);
+    for _ in 0..attempts {
+        session.begin_episode(&demo.query_goal())?;
+        let mut world = QueryWorld::new(demo)?;
+        let (mut actions, mut pens, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
+        let mut obs = Observation::default();
+        for _ in 0..h {
+            let a = session.act(&obs)?;
+            obs = world.step(&a)?;
+            actions.push(a.to_array());
+            pens.push(obs.prev_pen);
+            rewards.push(obs.prev_reward);
+        }
+        session.end_episode(&obs)?;
+        let distance = -rewards.iter().map(|&r| r as f64).sum::<f64>() / h as f64;
+        out.push(DemoRollout {
+            actions,
+            pens,
+            rewards: Some(rewards),
+            distance: Some(distance),
+            demo_distance,
+            context_tokens: session.context_len(),
+        });
+    }
+    Ok(out)
+}
+
 /// The query of a demo file as a world to act in: executes actions through
 /// the query's dynamics and returns the next observation. With a known target
 /// the rewards are the true ones; without, each is the demonstration's mean

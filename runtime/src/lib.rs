@@ -47,11 +47,11 @@ pub mod seal_rule;
 pub mod shipped;
 pub mod tract_kernels;
 
-pub use demo_rollout::{run_demo, DemoRollout};
+pub use demo_rollout::{run_attempts, run_demo, DemoRollout};
 pub use error::{Error, Result};
 pub use eval::{evaluate_policy, EvalReport, EvalSpec};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};
 pub use seal_rule::SealRule;
-pub use shipped::default_policy;
+pub use shipped::{attempts_policy, default_policy};

@@ -422,3 +422,28 @@ fn suboptimal_demonstrations_are_played_noisy_and_the_rewards_ablation_reads_a_c
         Err(icrl_runtime::Error::BadInput(_))
     ));
 }
+
+#[test]
+fn the_shipped_attempts_model_learns_from_its_own_rewards_on_a_demo_query() {
+    let policy = icrl_runtime::attempts_policy().unwrap();
+    let demo = DemoFile::read(&demo_path()).unwrap();
+    let out = icrl_runtime::run_attempts(&policy, &demo, 4).unwrap();
+    let d: Vec<f64> = out.iter().map(|a| a.distance.unwrap()).collect();
+    assert!(d[3] < 0.5 * d[0], "attempt 4 after three of its own: {d:?}");
+    // Each attempt's distance is its rewards' mean, and the context grows.
+    for (a, w) in out.iter().zip(out.iter().skip(1)) {
+        let r = a.rewards.as_ref().unwrap();
+        assert!((a.distance.unwrap() + r.iter().map(|&v| v as f64).sum::<f64>() / 50.0).abs() < 1e-9);
+        assert!(w.context_tokens > a.context_tokens);
+    }
+    // More attempts than its context holds, or none, are refused; so is a
+    // query without a known drawing (no rewards to learn from).
+    for n in [0, 5] {
+        let err = icrl_runtime::run_attempts(&policy, &demo, n).unwrap_err().to_string();
+        assert!(err.contains("holds 1 to 4 episodes"), "{err}");
+    }
+    let mut blind = demo.clone();
+    blind.query.target = None;
+    let err = icrl_runtime::run_attempts(&policy, &blind, 2).unwrap_err().to_string();
+    assert!(err.contains("no rewards to learn from"), "{err}");
+}

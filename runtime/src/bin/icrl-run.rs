@@ -55,6 +55,16 @@ struct RunArgs {
     /// Also render to this PNG: the demonstration | the query goal | the written character over the faded goal.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Learn from its own rewards instead: play N attempts at the demo's
+    /// query with no demonstration, each after the attempts before it and
+    /// their rewards (default model: the shipped attempts model,
+    /// models/tiny-attempts-synthetic); prints a table of the attempts, the
+    /// JSON with --json, and with --png the goal | attempt 1 | ... | attempt N.
+    #[arg(long, value_name = "N", requires = "demo")]
+    attempts: Option<usize>,
+    /// With --attempts: print JSON instead of a table.
+    #[arg(long, requires = "attempts")]
+    json: bool,
 }
 
 #[derive(Subcommand)]
@@ -753,8 +763,15 @@ fn run(cli: Cli) -> Result<()> {
                      gallery, seal, info (see --help)",
                 )
                 .map_err(|e| anyhow::Error::from(icrl_runtime::Error::BadInput(e.to_string())))?;
-            let policy = load(&cli.run.model, rule)?;
             let demo = DemoFile::read(&demo_path)?;
+            if let Some(n) = cli.run.attempts {
+                let policy = match &cli.run.model {
+                    Some(p) => load_icrl(p, rule)?,
+                    None => icrl_runtime::attempts_policy()?,
+                };
+                return attempts(&policy, &demo, n, cli.run.png.as_deref(), cli.run.json);
+            }
+            let policy = load(&cli.run.model, rule)?;
             let out = icrl_runtime::run_demo(&policy, &demo)?;
             if let Some(png) = &cli.run.png {
                 render(&demo, &out, png)?;
@@ -1002,6 +1019,60 @@ fn eval(
                 model.success.iter().map(|s| format!("{:.0}%", 100.0 * s[0].rate)).collect();
             icrl_env::say!("model, share of attempts under {lo}: {}", below.join(" / "));
         }
+    }
+    Ok(())
+}
+
+/// `icrl-run --demo F --attempts N`: the attempts at the demo's query, as a
+/// table (or JSON) and a picture.
+fn attempts(
+    policy: &IcrlPolicy,
+    demo: &DemoFile,
+    n: usize,
+    png: Option<&Path>,
+    json: bool,
+) -> Result<()> {
+    let out = icrl_runtime::run_attempts(policy, demo, n)?;
+    if json {
+        icrl_env::say!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        icrl_env::say!(
+            "{n} attempts at the demo's query, no demonstration, each after the attempts before it and their rewards:"
+        );
+        for (k, a) in out.iter().enumerate() {
+            icrl_env::say!(
+                "attempt {}: mean distance {:.4} per step to the expert's actions",
+                k + 1,
+                a.distance.unwrap_or(f64::NAN)
+            );
+        }
+    }
+    if let Some(path) = png {
+        use icrl_env::shared::caption::titled_row;
+        use icrl_env::shared::picture::{panel, save_png};
+        let side = 192u32;
+        let lifts = |a: &icrl_runtime::DemoRollout| -> Vec<bool> {
+            a.actions
+                .iter()
+                .enumerate()
+                .map(|(t, x)| t == 0 || icrl_env::Action::from_array(*x).is_lift())
+                .collect()
+        };
+        let all: Vec<Vec<bool>> = out.iter().map(lifts).collect();
+        let titles: Vec<String> = (1..=n).map(|k| format!("attempt {k}")).collect();
+        let mut panels = vec![(panel(&demo.query_goal(), side, None), "goal")];
+        for ((a, l), t) in out.iter().zip(&all).zip(&titles) {
+            panels.push((panel(&demo.query_goal(), side, Some((&a.pens, l))), t.as_str()));
+        }
+        let curve: Vec<String> =
+            out.iter().map(|a| format!("{:.3}", a.distance.unwrap_or(f64::NAN))).collect();
+        let caption = [format!(
+            "mean distance per step, attempt 1 to {n}: {} (no demonstration; the rewards are its only teacher)",
+            curve.join(", ")
+        )];
+        let strokes = all.iter().map(|l| l.iter().filter(|&&x| x).count()).max().unwrap_or(1);
+        save_png(&titled_row(&panels, &caption, strokes), path)?;
+        eprintln!("wrote {}", path.display());
     }
     Ok(())
 }
