@@ -1,5 +1,5 @@
 //! Tests on the real Omniglot archives. They read OMNIGLOT_DIR and skip, with a
-//! printed notice, when it is unset.
+//! printed notice, when it is unset (and fail under CI, which sets it).
 
 use icrl_env::world::render::{
     ink_mask, iou, render_segments, DEFAULT_PEN_WIDTH, OMNIGLOT_PIXEL_CENTRE_OFFSET,
@@ -7,10 +7,7 @@ use icrl_env::world::render::{
 use icrl_env::{Corpus, Omniglot, Split};
 
 fn data() -> Option<Omniglot> {
-    let Some(dir) = std::env::var_os("OMNIGLOT_DIR") else {
-        eprintln!("NOTICE: OMNIGLOT_DIR is unset; skipping the Omniglot data test");
-        return None;
-    };
+    let dir = icrl_env::shared::test_input::omniglot_dir("the Omniglot data test")?;
     Some(Omniglot::load(dir).expect("OMNIGLOT_DIR should hold the Omniglot archives"))
 }
 

@@ -124,6 +124,8 @@ def test_omniglot_source_reads_omniglot_dir(capsys):
     import os
 
     if not os.environ.get("OMNIGLOT_DIR"):
+        # CI provides the data: a skip there would hide a broken install step.
+        assert os.environ.get("CI", "") in ("", "0", "false"), "OMNIGLOT_DIR is unset under CI"
         with capsys.disabled():
             print("\nOMNIGLOT_DIR is not set: skipping the Omniglot environment test")
         pytest.skip("OMNIGLOT_DIR is not set")

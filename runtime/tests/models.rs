@@ -51,9 +51,10 @@ fn check_shipped(name: &str) {
     }
     match c.status {
         Status::Pass => {}
-        Status::Skipped => {
-            eprintln!("NOTICE: {}: {}", dir.display(), c.message.unwrap_or_default())
-        }
+        Status::Skipped => icrl_env::shared::test_input::missing(
+            &dir.display().to_string(),
+            &c.message.unwrap_or_default(),
+        ),
         _ => panic!(
             "{}: {:?} {:?}\n{:#?}",
             dir.display(),

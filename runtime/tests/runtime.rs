@@ -433,7 +433,9 @@ fn the_shipped_attempts_model_learns_from_its_own_rewards_on_a_demo_query() {
     // Each attempt's distance is its rewards' mean, and the context grows.
     for (a, w) in out.iter().zip(out.iter().skip(1)) {
         let r = a.rewards.as_ref().unwrap();
-        assert!((a.distance.unwrap() + r.iter().map(|&v| v as f64).sum::<f64>() / 50.0).abs() < 1e-9);
+        assert!(
+            (a.distance.unwrap() + r.iter().map(|&v| v as f64).sum::<f64>() / 50.0).abs() < 1e-9
+        );
         assert!(w.context_tokens > a.context_tokens);
     }
     // More attempts than its context holds, or none, are refused; so is a

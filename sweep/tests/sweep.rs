@@ -283,10 +283,9 @@ fn every_committed_sweep_file_plans() {
     for entry in std::fs::read_dir(root.join("sweeps")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            if std::env::var_os("OMNIGLOT_DIR").is_none()
-                && std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"")
+            if std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"")
+                && icrl_env::shared::test_input::omniglot_dir(&path.display().to_string()).is_none()
             {
-                eprintln!("skipping {}: OMNIGLOT_DIR is not set", path.display());
                 continue;
             }
             let plan =

@@ -11,3 +11,4 @@ pub mod lock;
 pub mod picture;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod test_input;
