@@ -138,8 +138,8 @@ function show(run) {
     return fig;
   }));
   $('attempts-note').textContent = run.trained_on_attempts
-    ? 'Each attempt after its earlier attempts and their rewards: the learning curve from reward alone.'
-    : 'Each attempt after its earlier attempts and their rewards. This model was trained on demonstrations and leaves the reward channel unused; open a model trained on its own attempts (data.sequence.context = "attempts") to see the curve fall.';
+    ? `Played by ${run.attempts_model}, trained on its own attempts: no demonstration, each attempt after its earlier attempts and their rewards, the learning curve from reward alone.`
+    : `Played by ${run.attempts_model}, which was trained on demonstrations and leaves the reward channel unused.`;
   const written = [['one', run.one_shot], ['zero', run.zero_shot], ...run.attempts.map((w, k) => [`attempt-${k}`, w])];
   // The writing, step by step: about 1.5 s for the whole episode.
   const h = run.one_shot.pens.length;
@@ -165,8 +165,9 @@ async function recover(e) {
   return ' (the runtime was restarted with the default model)';
 }
 
-$('write').addEventListener('click', async () => {
-  const request = { strokes: state.strokes, dynamics: dynamicsSpec(), seed: Number($('seed').value) || 0 };
+// Writes the pad's drawing (or `strokes`) under the sliders' dynamics.
+async function writeIt(strokes = state.strokes) {
+  const request = { strokes, dynamics: dynamicsSpec(), seed: Number($('seed').value) || 0 };
   try {
     const t0 = performance.now();
     const run = state.runtime.write(request);
@@ -180,7 +181,14 @@ $('write').addEventListener('click', async () => {
   } catch (e) {
     status(`Could not write it: ${e.message}${await recover(e)}`, true);
   }
-});
+}
+$('write').addEventListener('click', () => writeIt());
+
+// What the page shows before anything is drawn: a two-stroke example, written.
+const EXAMPLE = [
+  [[90, 70], [90, 160], [95, 240], [170, 245], [240, 240]],
+  [[170, 90], [215, 110], [250, 150]],
+];
 
 $('file').addEventListener('change', async () => {
   const file = $('file').files[0];
@@ -202,8 +210,9 @@ try {
   state.runtime = await Runtime.load();
   $('model').textContent = state.runtime.loadDefault().model;
   icrl.timings.ready = performance.now();
-  status('Ready: draw a character, then press "Write it".');
   drawPad();
+  await writeIt(EXAMPLE);
+  if (!icrl.error) status('An example, written: draw your own character, then press "Write it".');
 } catch (e) {
   status(`The runtime did not load: ${e.message}`, true);
 }

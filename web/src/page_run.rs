@@ -1,5 +1,6 @@
 //! What the page computes for one drawing: the demo built as `icrl-env demo
-//! --strokes` builds it, the one-shot and the zero-shot rollouts.
+//! --strokes` builds it, the one-shot and the zero-shot rollouts, and the
+//! attempts model's own attempts with no demonstration.
 
 use icrl_env::data::user_drawing::{
     demo_from_drawings, dynamics_or_sampled, parse_drawing, DrawingFormat,
@@ -57,14 +58,16 @@ pub struct PageRun {
     pub one_shot: Written,
     /// The policy without it.
     pub zero_shot: Written,
-    /// The policy's own attempts at the query with no demonstration, each
-    /// after its earlier attempts and their rewards (as many as its context
-    /// holds): the learning curve from reward alone.
+    /// The attempts model's own attempts at the query with no
+    /// demonstration, each after its earlier attempts and their rewards (as
+    /// many as its context holds): the learning curve from reward alone.
     pub attempts: Vec<Written>,
-    /// Whether the model was trained on its own attempts
+    /// Whether the attempts model was trained on its own attempts
     /// (`data.sequence.context = "attempts"`); others learn from
     /// demonstrations and leave the reward channel unused.
     pub trained_on_attempts: bool,
+    /// The model that played the attempts, as the page labels it.
+    pub attempts_model: String,
     /// The model's name and seal digest.
     pub model: String,
 }
@@ -91,8 +94,12 @@ fn episode(
     Ok(Written { actions, pens, lifts, distance: distance / horizon as f64 })
 }
 
-/// Builds the demo from the request's drawing and lets `policy` write it.
-pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Result<PageRun> {
+/// The demo the page builds from a request for `policy` (as `icrl-env demo
+/// --strokes` builds it), and the environment it is played in.
+pub fn demo_of(
+    policy: &IcrlPolicy,
+    request: &WriteRequest,
+) -> icrl_runtime::Result<(icrl_env::DemoFile, EnvConfig)> {
     let info = policy.info();
     let cfg =
         EnvConfig { horizon: info.horizon, image_size: info.image_size, ..EnvConfig::default() };
@@ -101,6 +108,19 @@ pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Resul
     let description =
         format!("a drawing from the web page, dynamics {dynamics:?}, noise seed {}", request.seed);
     let demo = demo_from_drawings(&drawing, None, dynamics, &cfg, request.seed, description)?;
+    Ok((demo, cfg))
+}
+
+/// Builds the demo from the request's drawing and lets `policy` write it
+/// (one-shot and zero-shot), and `attempts` play its own attempts at it.
+pub fn write(
+    policy: &IcrlPolicy,
+    attempts: &IcrlPolicy,
+    request: &WriteRequest,
+) -> icrl_runtime::Result<PageRun> {
+    let info = policy.info();
+    let (demo, cfg) = demo_of(policy, request)?;
+    let dynamics = demo.query.dynamics;
 
     let one = icrl_runtime::run_demo(policy, &demo)?;
     let one_shot = Written {
@@ -112,15 +132,20 @@ pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Resul
     let mut session = policy.session();
     let zero_shot =
         episode(&mut session, &mut QueryWorld::new(&demo)?, &demo.query_goal(), cfg.horizon)?;
-    let mut session = policy.session();
-    let attempts = (0..info.episodes)
+    let (player, played) = (attempts, attempts.info());
+    if (played.horizon, played.image_size) != (info.horizon, info.image_size) {
+        return Err(icrl_runtime::Error::BadInput(format!(
+            "the attempts model writes {} steps at {} pixels, the model {} at {}",
+            played.horizon, played.image_size, info.horizon, info.image_size
+        )));
+    }
+    let mut session = player.session();
+    let attempts = (0..played.episodes)
         .map(|_| {
             episode(&mut session, &mut QueryWorld::new(&demo)?, &demo.query_goal(), cfg.horizon)
         })
         .collect::<icrl_runtime::Result<Vec<_>>>()?;
-    let trained_on_attempts = info
-        .training_config()
-        .is_some_and(|c| c["data"]["sequence"]["context"].as_str() == Some("attempts"));
+    let trained_on_attempts = trained_on_attempts(player);
     let d = &demo.demonstration;
     Ok(PageRun {
         image_size: cfg.image_size,
@@ -133,8 +158,18 @@ pub fn write(policy: &IcrlPolicy, request: &WriteRequest) -> icrl_runtime::Resul
         zero_shot,
         attempts,
         trained_on_attempts,
+        attempts_model: describe(player),
         model: describe(policy),
     })
+}
+
+/// Whether `policy` was trained on its own attempts
+/// (`data.sequence.context = "attempts"`).
+pub fn trained_on_attempts(policy: &IcrlPolicy) -> bool {
+    policy
+        .info()
+        .training_config()
+        .is_some_and(|c| c["data"]["sequence"]["context"].as_str() == Some("attempts"))
 }
 
 /// The model's name and seal, as the page labels it.

@@ -4,13 +4,17 @@
 //! on success, the error message on failure) at [`icrl_output_ptr`].
 
 use std::cell::RefCell;
+use std::rc::Rc;
 
 use icrl_runtime::{IcrlPolicy, SealRule};
 
-use crate::page_run::{describe, write, WriteRequest};
+use crate::page_run::{describe, trained_on_attempts, write, WriteRequest};
 
 thread_local! {
-    static POLICY: RefCell<Option<IcrlPolicy>> = const { RefCell::new(None) };
+    static POLICY: RefCell<Option<Rc<IcrlPolicy>>> = const { RefCell::new(None) };
+    // Plays the attempts row: the shipped attempts model, or an opened
+    // model that was trained on its own attempts.
+    static ATTEMPTS: RefCell<Option<Rc<IcrlPolicy>>> = const { RefCell::new(None) };
     static OUTPUT: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
 }
 
@@ -55,16 +59,28 @@ pub extern "C" fn icrl_output_len() -> usize {
     OUTPUT.with(|o| o.borrow().len())
 }
 
+/// Installs `policy` for the one- and zero-shot panels; one trained on its
+/// own attempts plays the attempts row too (else the shipped attempts model
+/// keeps it). Answers `{"model": label, "attempts_model": label}`.
 fn install(policy: icrl_runtime::Result<IcrlPolicy>) -> Result<String, String> {
-    let policy = policy.map_err(|e| e.to_string())?;
+    let policy = Rc::new(policy.map_err(|e| e.to_string())?);
     let label = describe(&policy);
+    if trained_on_attempts(&policy) {
+        ATTEMPTS.with(|a| *a.borrow_mut() = Some(policy.clone()));
+    } else if ATTEMPTS.with(|a| a.borrow().is_none()) {
+        let shipped = icrl_runtime::attempts_policy().map_err(|e| e.to_string())?;
+        ATTEMPTS.with(|a| *a.borrow_mut() = Some(Rc::new(shipped)));
+    }
     POLICY.with(|p| *p.borrow_mut() = Some(policy));
-    Ok(serde_json::json!({ "model": label }).to_string())
+    let attempts = ATTEMPTS.with(|a| a.borrow().as_ref().map(|p| describe(p)));
+    Ok(serde_json::json!({ "model": label, "attempts_model": attempts }).to_string())
 }
 
-/// Loads the built-in default model; answers `{"model": label}`.
+/// Loads the built-in default model (and the shipped attempts model for the
+/// attempts row); answers `{"model": label, "attempts_model": label}`.
 #[no_mangle]
 pub extern "C" fn icrl_load_default() -> i32 {
+    ATTEMPTS.with(|a| *a.borrow_mut() = None);
     answer(install(icrl_runtime::default_policy()))
 }
 
@@ -92,10 +108,13 @@ pub unsafe extern "C" fn icrl_write(ptr: *const u8, len: usize) -> i32 {
         let request: WriteRequest =
             serde_json::from_slice(bytes).map_err(|e| format!("the request: {e}"))?;
         POLICY.with(|p| {
-            let p = p.borrow();
-            let policy = p.as_ref().ok_or("no model loaded")?;
-            let run = write(policy, &request).map_err(|e| e.to_string())?;
-            serde_json::to_string(&run).map_err(|e| e.to_string())
+            ATTEMPTS.with(|a| {
+                let (p, a) = (p.borrow(), a.borrow());
+                let policy = p.as_ref().ok_or("no model loaded")?;
+                let attempts = a.as_ref().ok_or("no attempts model loaded")?;
+                let run = write(policy, attempts, &request).map_err(|e| e.to_string())?;
+                serde_json::to_string(&run).map_err(|e| e.to_string())
+            })
         })
     })())
 }

@@ -42,6 +42,37 @@ fn browser_available() -> bool {
     false
 }
 
+/// The page's attempts replayed natively, each step given the page's own
+/// history (its executed actions, their pens and rewards): the native
+/// action at every step must equal the page's within 1e-4. Closed loop, a
+/// difference in the last float digit compounds over the 200 steps of four
+/// attempts; given the same history, each step is one computation.
+fn assert_attempts_step_for_step(page_run: &serde_json::Value, request: &WriteRequest, what: &str) {
+    use icrl_env::Policy;
+    let attempts_model = icrl_runtime::attempts_policy().unwrap();
+    let (demo, _) = icrl_web::page_run::demo_of(&attempts_model, request).unwrap();
+    let mut session = attempts_model.session();
+    session.reset().unwrap();
+    for (k, attempt) in page_run["attempts"].as_array().unwrap().iter().enumerate() {
+        let page: Vec<[f32; 3]> = serde_json::from_value(attempt["actions"].clone()).unwrap();
+        let mut world = icrl_runtime::demo_rollout::QueryWorld::new(&demo).unwrap();
+        session.begin_episode(&demo.query_goal()).unwrap();
+        let mut obs = icrl_env::Observation::default();
+        for (t, p) in page.iter().enumerate() {
+            let n = session.act(&obs).unwrap().to_array();
+            for i in 0..3 {
+                assert!(
+                    (p[i] - n[i]).abs() <= 1e-4,
+                    "{what} attempt {} step {t}, same history: page {p:?}, native {n:?}",
+                    k + 1
+                );
+            }
+            obs = world.step(&icrl_env::Action::from_array(*p)).unwrap();
+        }
+        session.end_episode(&obs).unwrap();
+    }
+}
+
 fn assert_close(page: &serde_json::Value, native: &[[f32; 3]], what: &str) {
     let page: Vec<[f32; 3]> = serde_json::from_value(page.clone()).unwrap();
     assert_eq!(page.len(), native.len(), "{what}");
@@ -58,10 +89,16 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
         return;
     }
     let wasm = Path::new(WEB).join("pkg/icrl_web.wasm");
-    let sources: Vec<PathBuf> = ["web/src", "runtime/src", "env/src", "models/tiny-synthetic"]
-        .iter()
-        .map(|d| Path::new(WEB).join("..").join(d))
-        .collect();
+    let sources: Vec<PathBuf> = [
+        "web/src",
+        "runtime/src",
+        "env/src",
+        "models/tiny-synthetic",
+        "models/tiny-attempts-synthetic",
+    ]
+    .iter()
+    .map(|d| Path::new(WEB).join("..").join(d))
+    .collect();
     let sources: Vec<&Path> = sources.iter().map(PathBuf::as_path).collect();
     assert!(
         icrl_env::shared::freshness::is_fresh(&wasm, &sources).unwrap(),
@@ -104,7 +141,8 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     // The same request, natively.
     let request: WriteRequest = serde_json::from_value(page["request"].clone()).unwrap();
     assert_eq!(request.strokes.as_array().map(Vec::len), Some(2), "two strokes drawn");
-    let native = write(&policy, &request).unwrap();
+    let attempts_model = icrl_runtime::attempts_policy().unwrap();
+    let native = write(&policy, &attempts_model, &request).unwrap();
     let run = &page["run"];
     assert_close(&run["one_shot"]["actions"], &native.one_shot.actions, "one-shot");
     assert_close(&run["zero_shot"]["actions"], &native.zero_shot.actions, "zero-shot");
@@ -116,23 +154,39 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     );
     assert!(native.one_shot.distance < native.zero_shot.distance, "one-shot beats zero-shot");
     assert_eq!(page["one_distance_shown"].as_str(), Some(format!("{d:.3}").as_str()));
-    // The attempts row: as many attempts as the model's context holds.
+    // The attempts row: the shipped attempts model's, as many attempts as
+    // its context holds, each step as native given the same history, its
+    // closed-loop distances as native's, and its curve falls.
     let attempts = run["attempts"].as_array().unwrap();
-    assert_eq!(attempts.len(), policy.info().episodes);
+    assert_eq!(attempts.len(), attempts_model.info().episodes);
     assert_eq!(attempts.len(), native.attempts.len());
-    for (k, (p, n)) in attempts.iter().zip(&native.attempts).enumerate() {
-        assert_close(&p["actions"], &n.actions, &format!("attempt {}", k + 1));
+    assert_attempts_step_for_step(run, &request, "the drawing's");
+    let shown: Vec<f64> =
+        serde_json::from_value::<Vec<String>>(page["attempt_distances_shown"].clone())
+            .unwrap()
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
+    for (k, (s, n)) in shown.iter().zip(&native.attempts).enumerate() {
+        assert!(
+            (s - n.distance).abs() <= 2e-3,
+            "attempt {} shown {s}, native {}",
+            k + 1,
+            n.distance
+        );
     }
-    let shown: Vec<String> =
-        serde_json::from_value(page["attempt_distances_shown"].clone()).unwrap();
-    let native_shown: Vec<String> =
-        native.attempts.iter().map(|w| format!("{:.3}", w.distance)).collect();
-    assert_eq!(shown, native_shown);
     assert_eq!(
         run["trained_on_attempts"],
-        serde_json::Value::Bool(false),
-        "the default model learns from demonstrations"
+        serde_json::Value::Bool(true),
+        "the attempts row is played by a model trained on its own attempts"
     );
+    let curve: Vec<f64> = native.attempts.iter().map(|w| w.distance).collect();
+    assert!(curve[curve.len() - 1] < curve[0], "the curve falls: {curve:?}");
+    // The page opened with an example already written, before anything was drawn.
+    let example = &page["example"];
+    assert!(example["run"]["attempts"].as_array().is_some_and(|a| a.len() == 4), "{example}");
+    let request: WriteRequest = serde_json::from_value(example["request"].clone()).unwrap();
+    assert_attempts_step_for_step(&example["run"], &request, "the example's");
 
     let refused = page["damaged_status"].as_str().unwrap();
     assert!(

@@ -19,13 +19,17 @@ const browser = await launch();
 const out = {};
 try {
   const { page, logs } = await openPage(browser, server.url);
+  // The page opens with an example already written.
+  await page.waitForFunction(() => window.icrl.writes >= 1 || window.icrl.error, null, { timeout: 60000 });
+  out.example = await page.evaluate(() => ({ request: window.icrl.lastRequest, run: window.icrl.lastRun }));
+  const before = await page.evaluate(() => window.icrl.writes);
   // A demo file, rolled out in the page as `icrl-run --demo` rolls it out.
   const demo = option('--demo');
   if (demo) out.demo_rollout = await page.evaluate((text) => window.icrl.runDemo(text), readFileSync(demo, 'utf8'));
   await draw(page, STROKES);
   await setDynamics(page, { rotation: 40, zoom: 1.15, shear: -0.2, shiftx: 0.03, shifty: -0.02 }, 5);
   await page.locator('#write').click();
-  await page.waitForFunction(() => window.icrl.lastRun || window.icrl.error, null, { timeout: 60000 });
+  await page.waitForFunction((n) => window.icrl.writes > n || window.icrl.error, before, { timeout: 60000 });
   Object.assign(out, await page.evaluate(() => ({
     request: window.icrl.lastRequest, run: window.icrl.lastRun, timings: window.icrl.timings,
     error: window.icrl.error, status: document.getElementById('status').textContent,
