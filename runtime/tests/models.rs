@@ -15,12 +15,13 @@ use icrl_runtime::check::{check_model, CheckOptions, Status};
 
 /// The shipped model folders, one test each so that the test harness checks
 /// them in parallel (each check is one sequential closed-loop evaluation).
-const SHIPPED: [&str; 5] = [
+const SHIPPED: [&str; 6] = [
     "tiny-synthetic",
     "tiny-omniglot",
     "maml-tiny-synthetic",
     "maml-tiny-omniglot",
     "tiny-attempts-synthetic",
+    "tiny-attempts-omniglot",
 ];
 
 fn models_root() -> std::path::PathBuf {
@@ -105,4 +106,9 @@ fn maml_tiny_omniglot_replays_its_test_data_and_its_curve() {
 #[test]
 fn tiny_attempts_synthetic_replays_its_test_data_its_figures_and_its_attempts() {
     check_shipped(SHIPPED[4]);
+}
+
+#[test]
+fn tiny_attempts_omniglot_replays_its_test_data_its_figures_and_its_attempts() {
+    check_shipped(SHIPPED[5]);
 }
