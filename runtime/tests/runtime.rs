@@ -426,7 +426,7 @@ fn suboptimal_demonstrations_are_played_noisy_and_the_rewards_ablation_reads_a_c
 #[test]
 fn the_shipped_attempts_model_learns_from_its_own_rewards_on_a_demo_query() {
     let policy = icrl_runtime::attempts_policy().unwrap();
-    let demo = DemoFile::read(&demo_path()).unwrap();
+    let demo = DemoFile::read(demo_path()).unwrap();
     let out = icrl_runtime::run_attempts(&policy, &demo, 4).unwrap();
     let d: Vec<f64> = out.iter().map(|a| a.distance.unwrap()).collect();
     assert!(d[3] < 0.5 * d[0], "attempt 4 after three of its own: {d:?}");

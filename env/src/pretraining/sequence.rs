@@ -701,18 +701,18 @@ mod tests {
                 .unwrap()
                 .expert_actions()
                 .to_vec();
-            for t in 0..h {
-                let star = [expert[t].x, expert[t].y];
+            for (t, x) in expert.iter().enumerate().take(h) {
+                let star = [x.x, x.y];
                 // Attempts 1 and 4: the actor's action, the expert's target.
                 for e in [0, 3] {
                     assert_eq!(token(s, e, t)[..2], [guess.x, guess.y]);
-                    assert_eq!(target(s, e, t), expert[t].to_array().to_vec());
+                    assert_eq!(target(s, e, t), x.to_array().to_vec());
                 }
                 // Attempt 2: 0.1 to the right of attempt 1, executed and targeted.
                 let second = token(s, 1, t);
                 assert!((second[0] - guess.x - 0.1).abs() < 1e-6 && second[1] == guess.y);
                 assert_eq!(target(s, 1, t)[..2], second[..2]);
-                assert_eq!(target(s, 1, t)[2], expert[t].lift, "the lift is the expert's");
+                assert_eq!(target(s, 1, t)[2], x.lift, "the lift is the expert's");
                 // Attempt 3: where the first two circles meet: the point or its mirror.
                 let third = token(s, 2, t);
                 let d =
@@ -766,7 +766,7 @@ mod tests {
             .unwrap()
             .expert_actions()
             .to_vec();
-        for t in 0..h {
+        for (t, star) in expert.iter().enumerate().take(h) {
             let token = |e: usize| {
                 let at = (e * (h + 1) + t + 1) * OBS_DIM;
                 batch.steps[at..at + OBS_DIM].to_vec()
@@ -784,7 +784,7 @@ mod tests {
             ];
             let want = crate::pretraining::probe_teacher::probe_point(&circles, 0.1).unwrap();
             assert_eq!(target(2), want.to_vec());
-            assert_eq!(target(3), vec![expert[t].x, expert[t].y], "the trial targets the expert");
+            assert_eq!(target(3), vec![star.x, star.y], "the trial targets the expert");
         }
     }
 
