@@ -219,10 +219,57 @@ pub fn validate_tolerance(what: &str, value: f64) -> Result<f64> {
     }
 }
 
+/// The top-level keys an `eval.json` may hold: the gate's own, those of an
+/// `icrl-run eval --json` report and those of an `icrl-run maml --json`
+/// record. Any other is refused, so that a misspelled gate key
+/// (`tolerance_typo`) is an error instead of being ignored.
+const RECORD_KEYS: [&str; 23] = [
+    "format_version",
+    "tolerance",
+    "curve_tolerance",
+    "split",
+    "tasks",
+    "source",
+    "n",
+    "pairing",
+    "seed",
+    "augment",
+    "rows",
+    "closeness",
+    "attempts",
+    "attempts_explored",
+    "attempts_rewards_replaced",
+    "suboptimal_demos",
+    "order_free",
+    "model",
+    "spec",
+    "episodes",
+    "adapt",
+    "meta_inner_lr",
+    "by_steps",
+];
+
 impl Gate {
     /// The gate's fields of `recorded`; a field of the wrong type is an
-    /// error, never a silent fall-back to the defaults.
+    /// error, never a silent fall-back to the defaults, and an unknown key
+    /// is an error too.
     fn read(recorded: &serde_json::Value, path: &Path) -> Result<Gate> {
+        if let Some(obj) = recorded.as_object() {
+            let unknown: Vec<&str> = obj
+                .keys()
+                .map(String::as_str)
+                .filter(|k| !RECORD_KEYS.contains(k))
+                .collect();
+            if !unknown.is_empty() {
+                return Err(malformed(
+                    path,
+                    format!(
+                        "unknown key(s) {}: the gate reads format_version, tolerance and curve_tolerance beside an evaluation record",
+                        unknown.join(", ")
+                    ),
+                ));
+            }
+        }
         let gate: Gate = serde_json::from_value(recorded.clone()).map_err(|e| {
             malformed(path, format!("format_version, tolerance or curve_tolerance: {e}"))
         })?;
@@ -247,9 +294,15 @@ pub fn data_sets(dir: &Path) -> Result<Vec<PathBuf>> {
         let path = entry.map_err(|e| io(dir, e))?.path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
         if let Some(i) = name.strip_prefix("test_data_set_").and_then(|i| i.parse::<usize>().ok()) {
-            if path.is_dir() {
-                sets.push((i, path));
+            // A data set that is not a folder (a plain file, a broken or
+            // looping link) is an error, not a set silently left unchecked.
+            if !path.is_dir() {
+                return Err(Error::BadInput(format!(
+                    "{} is not a folder of input_*.pb / output_*.pb (a file, or a link that does not resolve)",
+                    path.display()
+                )));
             }
+            sets.push((i, path));
         }
     }
     sets.sort();

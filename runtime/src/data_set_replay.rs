@@ -114,6 +114,22 @@ fn read_inputs_and_outputs(set: &Path) -> Result<(Vec<NamedTensor>, Vec<NamedTen
 pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
     let (inputs, outputs) = read_inputs_and_outputs(set)?;
     let got = run_inputs(onnx, &inputs)?;
+    // Every output of the model is checked: a data set missing one (a
+    // deleted output_3.pb) would otherwise pass with that output unchecked.
+    let unchecked: Vec<&str> = got
+        .iter()
+        .map(|(l, _, _)| l.as_str())
+        .filter(|l| !outputs.iter().any(|(name, _, _)| name == l))
+        .collect();
+    if !unchecked.is_empty() {
+        return Err(Error::BadInput(format!(
+            "{} records {} of the model's {} outputs: {} unchecked",
+            set.display(),
+            outputs.len(),
+            got.len(),
+            unchecked.join(", ")
+        )));
+    }
     let mut worst = 0f64;
     for (name, _, want) in &outputs {
         let (_, _, g) = got

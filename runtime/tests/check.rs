@@ -346,3 +346,41 @@ fn a_recorded_attempts_curve_is_replayed_attempt_by_attempt() {
     let (code, out) = run_check(&[dir.path()], &[]);
     assert_eq!(code, Some(2), "{out}");
 }
+
+#[test]
+fn unchecked_outputs_odd_data_sets_and_unknown_keys_are_bad_input_not_a_pass() {
+    // A deleted output leaves that output unchecked.
+    let dir = blessed_copy();
+    let set = dir.path().join("test_data_set_0");
+    let last = std::fs::read_dir(&set)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("output_"))
+        .max()
+        .unwrap();
+    std::fs::remove_file(&last).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("unchecked"), "{out}");
+    // A data set that is a plain file, or a link that loops.
+    let dir = blessed_copy();
+    std::fs::write(dir.path().join("test_data_set_1"), b"not a folder").unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("test_data_set_1 is not a folder"), "{out}");
+    let dir = blessed_copy();
+    let link = dir.path().join("test_data_set_2");
+    std::os::unix::fs::symlink(&link, &link).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    // A misspelled gate key.
+    let dir = blessed_copy();
+    let path = dir.path().join("eval.json");
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    eval["tolerance_typo"] = 0.5.into();
+    std::fs::write(&path, serde_json::to_string(&eval).unwrap()).unwrap();
+    let (code, out) = run_check(&[dir.path()], &[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("unknown key(s) tolerance_typo"), "{out}");
+}
