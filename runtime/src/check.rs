@@ -309,16 +309,19 @@ pub fn data_sets(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(sets.into_iter().map(|(_, p)| p).collect())
 }
 
+/// A check that stopped on bad input; `sealed` as far as the file was read
+/// (false before it loaded), so that a sealed model is never reported unsealed.
 fn bad(
     dir: &Path,
     kind: Option<String>,
+    sealed: bool,
     figures: Vec<FigureCheck>,
     e: impl std::fmt::Display,
 ) -> ModelCheck {
     ModelCheck {
         dir: dir.display().to_string(),
         kind,
-        sealed: false,
+        sealed,
         status: Status::BadInput,
         message: Some(e.to_string()),
         figures,
@@ -423,16 +426,16 @@ fn read_maml_record(recorded: &serde_json::Value, path: &Path) -> Result<MamlRec
 pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     let onnx = dir.join("model.onnx");
     if !onnx.is_file() {
-        return bad(dir, None, Vec::new(), format!("{} holds no model.onnx", dir.display()));
+        return bad(dir, None, false, Vec::new(), format!("{} holds no model.onnx", dir.display()));
     }
     let bytes = match std::fs::read(&onnx) {
         Ok(b) => b,
-        Err(e) => return bad(dir, None, Vec::new(), io(&onnx, e)),
+        Err(e) => return bad(dir, None, false, Vec::new(), io(&onnx, e)),
     };
     let name = onnx.display().to_string();
     let policy = match load_gated(&bytes, &name, opts.allow_unsealed) {
         Ok(p) => p,
-        Err(e) => return bad(dir, None, Vec::new(), e),
+        Err(e) => return bad(dir, None, false, Vec::new(), e),
     };
     let info = match &policy {
         Ok(p) => p.info(),
@@ -442,10 +445,10 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     let mut figures = Vec::new();
     let sets = match data_sets(dir) {
         Ok(s) if s.is_empty() => {
-            return bad(dir, kind, figures, format!("{} holds no backend-test data set (test_data_set_*/, written beside every exported checkpoint)", dir.display()))
+            return bad(dir, kind, sealed, figures, format!("{} holds no backend-test data set (test_data_set_*/, written beside every exported checkpoint)", dir.display()))
         }
         Ok(s) => s,
-        Err(e) => return bad(dir, kind, figures, e),
+        Err(e) => return bad(dir, kind, sealed, figures, e),
     };
     for set in &sets {
         match crate::data_set_replay::replay_data_set(&onnx, set) {
@@ -459,18 +462,18 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
                 tolerance: DATA_SET_TOLERANCE,
                 pass: err <= DATA_SET_TOLERANCE,
             }),
-            Err(e) => return bad(dir, kind, figures, e),
+            Err(e) => return bad(dir, kind, sealed, figures, e),
         }
     }
     let eval_path = dir.join("eval.json");
     let text = match std::fs::read_to_string(&eval_path) {
         Ok(t) => t,
-        Err(e) => return bad(dir, kind, figures, io(&eval_path, e)),
+        Err(e) => return bad(dir, kind, sealed, figures, io(&eval_path, e)),
     };
     let Recorded { value: recorded, tolerance: tol, curve_tolerance: curve_tol } =
         match read_recorded(&text, &eval_path, policy.is_ok(), opts) {
             Ok(r) => r,
-            Err(e) => return bad(dir, kind, figures, e),
+            Err(e) => return bad(dir, kind, sealed, figures, e),
         };
     let source = recorded.get("source").and_then(|s| s.as_str()).unwrap_or("synthetic");
     if source == "omniglot" && std::env::var_os("OMNIGLOT_DIR").is_none() {
@@ -491,7 +494,7 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     };
     match rerun {
         Ok(f) => figures.extend(f),
-        Err(e) => return bad(dir, kind, figures, e),
+        Err(e) => return bad(dir, kind, sealed, figures, e),
     }
     let status = if figures.iter().all(|f| f.pass) { Status::Pass } else { Status::Regressed };
     ModelCheck { dir: dir.display().to_string(), kind, sealed, status, message: None, figures }

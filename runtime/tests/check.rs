@@ -383,4 +383,9 @@ fn unchecked_outputs_odd_data_sets_and_unknown_keys_are_bad_input_not_a_pass() {
     let (code, out) = run_check(&[dir.path()], &[]);
     assert_eq!(code, Some(2), "{out}");
     assert!(out.contains("unknown key(s) tolerance_typo"), "{out}");
+    // Bad input after the model loaded: the sealed file is still reported sealed.
+    assert!(!out.contains("carries no integrity seal"), "{out}");
+    let c = check_model(dir.path(), &CheckOptions::default());
+    assert_eq!(c.status, Status::BadInput);
+    assert!(c.sealed, "{c:?}");
 }
