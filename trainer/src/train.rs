@@ -334,6 +334,9 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let _ = std::fs::remove_file(&probe);
     // Held until the run returns: its checks and writes are one process's.
     let _lock = crate::run_folder::lock(out)?;
+    // The data first: a source that cannot be read (a wrong OMNIGLOT_DIR)
+    // fails before the run writes anything, so its folder needs no --force.
+    let s = setup(cfg)?;
 
     let params = Params::new(cfg.seed);
     let learner = Learner::build(cfg, &params)?;
@@ -383,7 +386,6 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let _ = std::fs::remove_file(out.join("metrics.jsonl"));
     }
 
-    let s = setup(cfg)?;
     if start == 0 && cfg.pretext.steps > 0 {
         pretext_stage(cfg, &learner, &params, &s, out, progress)?;
     }

@@ -490,3 +490,14 @@ fn a_cut_last_line_of_the_metrics_is_dropped_on_resume() {
         .collect();
     assert_eq!(steps, [2, 4], "{text}");
 }
+
+#[test]
+fn a_start_that_cannot_read_its_data_leaves_no_run_behind() {
+    let mut cfg = small_cfg(&["steps=2", "eval.every=2", "eval.tasks=2"]);
+    cfg.data.corpus.source = icrl_env::SourceKind::Omniglot;
+    cfg.data.corpus.omniglot_dir = Some("/etc".into());
+    let dir = tempfile::tempdir().unwrap();
+    let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err();
+    assert!(err.is_bad_input(), "{err}");
+    assert!(icrl_trainer::run_folder::run_files_in(dir.path()).is_empty(), "no config.toml left");
+}
