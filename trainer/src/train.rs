@@ -326,6 +326,12 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
 /// [`train`] after validation, on a rayon worker.
 fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
     let (resume, progress) = (opts.resume, opts.progress);
+    if out.exists() && !out.is_dir() {
+        return Err(Error::Config(format!(
+            "the output folder {} is a file: choose a folder for --out",
+            out.display()
+        )));
+    }
     std::fs::create_dir_all(out)
         .map_err(|e| file_err(out, format!("cannot create the output folder: {e}")))?;
     let probe = out.join(".write-probe");

@@ -500,4 +500,10 @@ fn a_start_that_cannot_read_its_data_leaves_no_run_behind() {
     let err = train(&cfg, dir.path(), &TrainOptions::default()).unwrap_err();
     assert!(err.is_bad_input(), "{err}");
     assert!(icrl_trainer::run_folder::run_files_in(dir.path()).is_empty(), "no config.toml left");
+    // An output "folder" that is a file is bad input too (exit 2), and stays as it was.
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"mine").unwrap();
+    let err = train(&small_cfg(&["steps=2"]), &file, &TrainOptions::default()).unwrap_err();
+    assert!(err.is_bad_input() && err.to_string().contains("is a file"), "{err}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"mine");
 }
