@@ -255,11 +255,8 @@ impl Gate {
     /// is an error too.
     fn read(recorded: &serde_json::Value, path: &Path) -> Result<Gate> {
         if let Some(obj) = recorded.as_object() {
-            let unknown: Vec<&str> = obj
-                .keys()
-                .map(String::as_str)
-                .filter(|k| !RECORD_KEYS.contains(k))
-                .collect();
+            let unknown: Vec<&str> =
+                obj.keys().map(String::as_str).filter(|k| !RECORD_KEYS.contains(k)).collect();
             if !unknown.is_empty() {
                 return Err(malformed(
                     path,

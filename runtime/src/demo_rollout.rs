@@ -81,21 +81,8 @@ pub fn run_demo_in(mut session: Session<'_>, demo: &DemoFile) -> Result<DemoRoll
     session.observe_episode(&demo.demo_goal(), &steps, &end)?;
     let demo_distance =
         -demo.demonstration.rewards.iter().map(|&r| r as f64).sum::<f64>() / demo.horizon as f64;
-    session.begin_episode(&demo.query_goal())?;
     let h = demo.horizon;
-    let mut world = QueryWorld::new(demo)?;
-    let mut actions = Vec::with_capacity(h);
-    let mut pens = Vec::with_capacity(h);
-    let mut rewards = Vec::with_capacity(h);
-    let mut obs = Observation::default();
-    for _ in 0..h {
-        let a = session.act(&obs)?;
-        obs = world.step(&a)?;
-        actions.push(a.to_array());
-        pens.push(obs.prev_pen);
-        rewards.push(obs.prev_reward);
-    }
-    session.end_episode(&obs)?;
+    let (actions, pens, rewards) = write_query(&mut session, demo)?;
     let known = demo.query.target.is_some();
     let distance = known.then(|| -rewards.iter().map(|&r| r as f64).sum::<f64>() / h as f64);
     Ok(DemoRollout {
@@ -145,18 +132,7 @@ pub fn run_attempts(
     let h = demo.horizon;
     let mut out = Vec::with_capacity(attempts);
     for _ in 0..attempts {
-        session.begin_episode(&demo.query_goal())?;
-        let mut world = QueryWorld::new(demo)?;
-        let (mut actions, mut pens, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
-        let mut obs = Observation::default();
-        for _ in 0..h {
-            let a = session.act(&obs)?;
-            obs = world.step(&a)?;
-            actions.push(a.to_array());
-            pens.push(obs.prev_pen);
-            rewards.push(obs.prev_reward);
-        }
-        session.end_episode(&obs)?;
+        let (actions, pens, rewards) = write_query(&mut session, demo)?;
         let distance = -rewards.iter().map(|&r| r as f64).sum::<f64>() / h as f64;
         out.push(DemoRollout {
             actions,
@@ -168,6 +144,29 @@ pub fn run_attempts(
         });
     }
     Ok(out)
+}
+
+/// One episode of the query in `session`'s context, closed loop: the
+/// executed actions, their pens and rewards.
+fn write_query(
+    session: &mut Session<'_>,
+    demo: &DemoFile,
+) -> Result<(Vec<[f32; 3]>, Vec<Point>, Vec<f32>)> {
+    let h = demo.horizon;
+    session.begin_episode(&demo.query_goal())?;
+    let mut world = QueryWorld::new(demo)?;
+    let (mut actions, mut pens, mut rewards) =
+        (Vec::with_capacity(h), Vec::with_capacity(h), Vec::with_capacity(h));
+    let mut obs = Observation::default();
+    for _ in 0..h {
+        let a = session.act(&obs)?;
+        obs = world.step(&a)?;
+        actions.push(a.to_array());
+        pens.push(obs.prev_pen);
+        rewards.push(obs.prev_reward);
+    }
+    session.end_episode(&obs)?;
+    Ok((actions, pens, rewards))
 }
 
 /// The query of a demo file as a world to act in: executes actions through
