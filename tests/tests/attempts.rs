@@ -61,7 +61,7 @@ fn attempts_replay_in_the_runtime_as_in_candle() {
         icrl_runtime::EvalSpec { attempts: 3, ..icrl_runtime::EvalSpec::new(Split::Test, 2, 4) };
     let report = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     let names: Vec<&str> = report.attempts.iter().map(|c| c.policy.as_str()).collect();
-    assert_eq!(names[1..], ["reward-trilateration", "reward-ink", "mean"]);
+    assert_eq!(names[1..], ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
     assert!(report.attempts.iter().all(|c| c.distance.len() == 3));
     let too_many = icrl_runtime::EvalSpec { attempts: 4, ..spec };
     let err = icrl_runtime::evaluate_policy(&policy, &too_many, false).unwrap_err();

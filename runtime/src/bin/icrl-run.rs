@@ -120,7 +120,9 @@ enum Command {
         /// Also play N attempts at each task with no demonstration, each after
         /// the model's own earlier attempts and their rewards (attempt 1 is
         /// zero-shot), with the reward-learning references on the same tasks:
-        /// `reward-trilateration` (rewards only), `reward-ink` (told the ink)
+        /// `reward-trilateration` (rewards only), `reward-image` (told what the
+        /// model is told: the image and its own actions, pens and rewards),
+        /// `reward-ink` (privileged: told the ink through the true dynamics)
         /// and `mean`. The model's block_size must hold N episodes.
         #[arg(long, value_name = "N", default_value_t = 0)]
         attempts: usize,
