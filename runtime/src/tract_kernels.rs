@@ -132,7 +132,7 @@ mod tests {
         assert_eq!(TractKernels::parse("fma").unwrap(), TractKernels::Fma);
         assert_eq!(TractKernels::parse(" HOST ").unwrap(), TractKernels::Host);
         assert_eq!(TractKernels::parse("").unwrap(), TractKernels::Fma);
-        let err = TractKernels::parse("avx512").unwrap_err().to_string();
-        assert!(err.contains(KERNELS_VAR) && err.contains("avx512"), "{err}");
+        let err = TractKernels::parse("fastest").unwrap_err().to_string();
+        assert!(err.contains(KERNELS_VAR) && err.contains("fastest"), "{err}");
     }
 }

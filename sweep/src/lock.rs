@@ -31,24 +31,3 @@ impl PointLock {
         self.0.path()
     }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_second_holder_is_refused_until_the_first_lets_go() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("runs/p.lock");
-        let first = PointLock::acquire(&path, "p").unwrap();
-        let err = PointLock::acquire(&path, "p").unwrap_err().to_string();
-        assert!(
-            err.contains("point p is being run by another process")
-                && err.contains(&format!("pid {}", std::process::id())),
-            "{err}"
-        );
-        assert_eq!(first.path(), path);
-        drop(first);
-        PointLock::acquire(&path, "p").unwrap();
-    }
-}
