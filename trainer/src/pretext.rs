@@ -147,7 +147,7 @@ pub fn run(
     };
     let (before, _, _) = evaluate(&model)?;
 
-    let bar = crate::progress::step_bar(progress, p.steps, "pretext ");
+    let mut bar = crate::progress::StepProgress::new(progress, p.steps, "pretext ");
     let t0 = Instant::now();
     let tenth = (p.steps / 10).max(1);
     let (mut first, mut last) = ((0f64, 0usize), (0f64, 0usize));
@@ -170,10 +170,9 @@ pub fn run(
         if step + tenth >= p.steps {
             last = (last.0 + lv as f64, last.1 + 1);
         }
-        bar.set_message(format!("point loss {lv:.5}"));
-        bar.inc(1);
+        bar.step(format!("point loss {lv:.5}"));
     }
-    bar.finish_and_clear();
+    bar.finish();
     let (after, lift, predicted) = evaluate(&model)?;
     let (baseline, _) = point_errors(&mean_points(&reference, held_out.batch), &held_out.points);
     let mean = |(s, n): (f64, usize)| if n == 0 { f64::NAN } else { s / n as f64 };

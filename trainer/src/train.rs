@@ -224,7 +224,7 @@ pub struct TrainOptions {
     /// A fresh run (not `resume`) into a folder that holds another run
     /// replaces that run's files; without it such a folder is refused.
     pub overwrite: bool,
-    /// Show a progress bar.
+    /// Show progress: a bar on a terminal, a plain line every 30 s in a log.
     pub progress: bool,
     /// Stop (after checkpointing) once this many steps are done, as if
     /// interrupted; the schedule still follows `cfg.steps`. For tests.
@@ -410,7 +410,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         .append(true)
         .open(out.join("metrics.jsonl"))
         .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-    let bar = crate::progress::step_bar(progress, cfg.steps, "");
+    let mut bar = crate::progress::StepProgress::new(progress, cfg.steps, "");
     bar.set_position(start as u64);
     eprintln!(
         "{} ({:?}): {} parameters, {} tokens per sequence, on {}",
@@ -504,8 +504,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let loss = loss_sum / acc;
         window.0 += loss;
         window.1 += 1;
-        bar.set_message(format!("loss {loss:.5} lr {lr:.2e}"));
-        bar.inc(1);
+        bar.step(format!("loss {loss:.5} lr {lr:.2e}"));
         if let Some(report) = &opts.on_step {
             report(step + 1, cfg.steps);
         }
@@ -554,7 +553,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
             }
         }
     }
-    bar.finish_and_clear();
+    bar.finish();
     let (last, onnx) = match last {
         Some(l) => l,
         None => {

@@ -454,6 +454,34 @@ fn the_cli_refuses_to_overwrite_or_misresume_a_run() {
 }
 
 #[test]
+fn a_run_logged_to_a_pipe_prints_plain_progress_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, quiet: bool| {
+        let out = dir.path().join(name);
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_icrl-train"));
+        cmd.args(["--out", out.to_str().unwrap(), "--steps", "3"]);
+        for set in ["data.batch_size=4", "eval.tasks=2", "eval.loss_sequences=2", "eval.every=3"] {
+            cmd.args(["--set", set]);
+        }
+        if quiet {
+            cmd.arg("--quiet");
+        }
+        let o = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        err
+    };
+    // stderr is a pipe here, as in a Slurm log: no bar is drawn, lines are.
+    let err = run("logged", false);
+    let lines: Vec<&str> = err.lines().filter(|l| l.contains("steps/s")).collect();
+    assert!(lines.first().is_some_and(|l| l.starts_with("step 1/3  loss ")), "{err}");
+    assert!(lines.last().is_some_and(|l| l.starts_with("step 3/3  loss ")), "{err}");
+    assert!(lines.iter().all(|l| l.contains(" left") && l.contains(" lr ")), "{err}");
+    assert!(err.contains("step 3: closed loop train"), "the evaluation is logged too: {err}");
+    assert!(!run("quiet", true).contains("steps/s"), "--quiet prints no progress");
+}
+
+#[test]
 fn a_run_folder_another_process_is_writing_is_refused_before_anything_is_written() {
     let cfg = small_cfg(&["steps=2", "eval.every=2", "eval.tasks=2"]);
     let dir = tempfile::tempdir().unwrap();

@@ -50,7 +50,7 @@ struct Args {
     /// Print the resolved configuration and exit.
     #[arg(long)]
     print_config: bool,
-    /// No progress bar.
+    /// No progress bar (or, when stderr is not a terminal, no progress lines).
     #[arg(long)]
     quiet: bool,
 }
