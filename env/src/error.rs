@@ -105,4 +105,14 @@ impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io { path: path.into(), source }
     }
+
+    /// A policy's failure named by the evaluation task it happened in (task
+    /// `i`, played with `seed`), so that a user can replay that one task;
+    /// other errors are not the policy's and pass unchanged.
+    pub fn at_task(self, i: usize, seed: u64) -> Self {
+        match self {
+            Error::Policy(msg) => Error::Policy(format!("task {i} (seed {seed}): {msg}")),
+            other => other,
+        }
+    }
 }

@@ -7,7 +7,9 @@
   inside your own loop.
 - :func:`make_demo`: a demo from your own drawing (stroke file, SVG, JSON or a
   list of strokes), the same as ``icrl-env demo --strokes``.
-- :func:`evaluate`: the closed-loop evaluation of ``icrl-run eval --json``.
+- :func:`evaluate`: the closed-loop evaluation of ``icrl-run eval --json``,
+  of an ``icrl.Policy`` or of any policy that follows :mod:`icrl.protocol`
+  (a model from PyTorch, JAX or an RL library).
 
 Everything is computed by the project's Rust crates (the native module
 ``icrl._icrl``); this package turns their values into numpy arrays and
@@ -16,13 +18,13 @@ Gymnasium's types. Errors from Rust arrive as ``ValueError`` (bad input),
 message.
 """
 
-from . import _icrl
+from . import _icrl, protocol
 from .demo import make_demo
 from .env import StrokeEnv
 from .policy import Policy, UnsealedModelWarning, evaluate
 
 __version__ = _icrl.VERSION
-__all__ = ["StrokeEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "__version__"]
+__all__ = ["StrokeEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "protocol", "__version__"]
 
 
 def _register() -> None:

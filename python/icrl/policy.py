@@ -7,7 +7,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from . import _icrl
+from . import _icrl, protocol
 
 DemoLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
 
@@ -154,11 +154,22 @@ class Policy:
         return self._core.context_len()
 
 
-def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0, order_free: bool = False, ablate_rewards: bool = False, demo_noise: Sequence[float] = ()) -> Dict[str, Any]:
+def evaluate(policy: Any, tasks: int = 200, split: str = "test", seed: int = 1, source: Optional[str] = None, n: Optional[Union[str, int]] = None, pairing: Optional[str] = None, constant_reward: bool = False, blank_goal: Optional[str] = None, standard_augment: bool = False, oracles: bool = False, attempts: int = 0, order_free: bool = False, ablate_rewards: bool = False, demo_noise: Sequence[float] = (), like: Optional[Policy] = None) -> Dict[str, Any]:
     """Closed-loop evaluation of ``policy`` with the reference policies on the
     same tasks: the dict ``icrl-run eval --json`` prints (``rows`` with each
     policy's zero- and one-shot distances, intervals and success rates).
     Unset settings default to those the model was trained with.
+
+    ``policy`` is an :class:`icrl.Policy` or any object that follows the
+    policy protocol (:mod:`icrl.protocol`: ``reset``, ``act``,
+    ``end_episode``, ``begin_episode``, numpy in and out), such as a model
+    trained in PyTorch or JAX. Such a policy is scored on the tasks that the
+    training settings of ``like`` draw (default: the shipped default model,
+    whose settings the committed tables use), with the same seeds, pairings,
+    references and report as ``icrl-run eval --json``; every option below
+    applies to it too. A failure of the policy (an exception, a non-finite
+    action, an action of the wrong shape) is raised with the task, episode
+    and step named, the original exception chained.
     ``constant_reward`` adds a row with every fed-back reward replaced by the
     expert's; ``blank_goal`` (``"trial"`` or ``"all"``) adds a row with the
     goal images of the written episodes (or of every episode) blanked;
@@ -181,6 +192,14 @@ def evaluate(policy: Policy, tasks: int = 200, split: str = "test", seed: int = 
     their rewards true (``suboptimal_demos``: per level the demonstrations'
     distance, the trial's, their paired difference, and the trial with the
     rewards replaced by the demonstrations' mean)."""
-    if not isinstance(policy, Policy):
-        raise ValueError(f"evaluate takes an icrl.Policy, got {type(policy).__name__}")
-    return json.loads(policy._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts), bool(order_free), bool(ablate_rewards), [float(v) for v in demo_noise]))
+    if like is not None and not isinstance(like, Policy):
+        raise ValueError(f"like takes an icrl.Policy (whose training settings draw the tasks), got {type(like).__name__}")
+    if isinstance(policy, Policy):
+        if like is not None:
+            raise ValueError("like is for policies from outside the project; an icrl.Policy is scored on its own training settings")
+        settings, driver, name = policy, None, ""
+    else:
+        name = protocol.check(policy)
+        settings = like if like is not None else Policy()
+        driver = protocol._ProtocolDriver(policy, name, settings.image_size)
+    return json.loads(settings._core.evaluate_json(str(split), int(tasks), int(seed), source, None if n is None else str(n), pairing, bool(constant_reward), blank_goal, bool(standard_augment), bool(oracles), int(attempts), bool(order_free), bool(ablate_rewards), [float(v) for v in demo_noise], driver, name))

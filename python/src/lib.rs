@@ -7,6 +7,7 @@ mod demo_core;
 mod env_core;
 mod errors;
 mod policy_core;
+mod protocol;
 
 use pyo3::prelude::*;
 

@@ -7,10 +7,11 @@ use std::sync::Arc;
 
 use icrl_env::data::demo_file::DemoEpisode;
 use icrl_env::{DemoFile, GoalImage, Observation, Policy as _, OBS_DIM};
-use icrl_runtime::{EvalSpec, IcrlPolicy, SealRule, Session};
+use icrl_runtime::{EvalSpec, Evaluand, IcrlPolicy, SealRule, Session};
 use pyo3::prelude::*;
 
 use crate::errors::{env_error, guarded, runtime_error, value_error};
+use crate::protocol::{Failure, ProtocolPolicy};
 
 /// A loaded policy and one rollout state (its context so far). Not shared
 /// between threads: the tract state it holds is single-threaded.
@@ -173,11 +174,15 @@ impl PolicyCore {
         self.session.context_len()
     }
 
-    /// Closed-loop evaluation as `icrl-run eval --json` prints it.
-    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0, order_free=false, ablate_rewards=false, demo_noise=Vec::new()))]
+    /// Closed-loop evaluation as `icrl-run eval --json` prints it. With a
+    /// `protocol` driver (`icrl.policy._ProtocolDriver` around a user's
+    /// policy, named `protocol_name`), that policy is scored instead, on the
+    /// tasks this model's settings draw.
+    #[pyo3(signature = (split, tasks, seed, source=None, n=None, pairing=None, constant_reward=false, blank_goal=None, standard_augment=false, oracles=false, attempts=0, order_free=false, ablate_rewards=false, demo_noise=Vec::new(), protocol=None, protocol_name=String::new()))]
     #[allow(clippy::too_many_arguments)]
     fn evaluate_json(
         &self,
+        py: Python<'_>,
         split: &str,
         tasks: usize,
         seed: u64,
@@ -192,6 +197,8 @@ impl PolicyCore {
         order_free: bool,
         ablate_rewards: bool,
         demo_noise: Vec<f32>,
+        protocol: Option<Py<PyAny>>,
+        protocol_name: String,
     ) -> PyResult<String> {
         guarded(|| {
             if tasks == 0 {
@@ -215,9 +222,32 @@ impl PolicyCore {
                 demo_noise,
                 order_free,
             };
-            let report =
-                icrl_runtime::evaluate_policy(&self.policy, &spec, true).map_err(runtime_error)?;
-            json(&report)
+            let Some(driver) = protocol else {
+                let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true)
+                    .map_err(runtime_error)?;
+                return json(&report);
+            };
+            let failure = Failure::default();
+            let open = || {
+                let driver = Python::attach(|py| driver.clone_ref(py));
+                Box::new(ProtocolPolicy::new(driver, protocol_name.clone(), failure.clone()))
+                    as Box<dyn icrl_env::Policy>
+            };
+            let model =
+                Evaluand { settings: self.policy.info(), open: &open, holds_episodes: None };
+            match icrl_runtime::evaluate_evaluand(&model, &spec, true) {
+                Ok(report) => json(&report),
+                // The policy's own exception, as the user's type, with the
+                // task, episode and step named and its traceback chained.
+                Err(e) => Err(match failure.borrow_mut().take() {
+                    Some(cause) => {
+                        let err = PyErr::from_type(cause.get_type(py), e.to_string());
+                        err.set_cause(py, Some(cause));
+                        err
+                    }
+                    None => runtime_error(e),
+                }),
+            }
         })
     }
 }

@@ -218,6 +218,23 @@ pub fn task_set(info: &ModelInfo, spec: &EvalSpec) -> Result<TaskSet> {
     Ok(TaskSet { tasks, env, train, source: corpus_cfg.source, n, pool_seed, pairing })
 }
 
+/// The policy an evaluation scores (its report's first row and curves):
+/// fresh contexts of it, and the model whose training settings the tasks are
+/// drawn with. An [`IcrlPolicy`] is its own settings model
+/// ([`evaluate_policy`]); a policy from elsewhere (a Python object through
+/// the policy protocol) borrows one's, so that it is scored on the very
+/// tasks of that model's committed tables.
+pub struct Evaluand<'a> {
+    /// Whose settings (source, pool, pairing, episodes, environment) the
+    /// tasks use, and whose learned exploration an exploring curve plays.
+    pub settings: &'a ModelInfo,
+    /// A player with an empty context.
+    pub open: &'a dyn Fn() -> Box<dyn icrl_env::Policy + 'a>,
+    /// How many episodes one context holds, when it is bounded (a model's
+    /// block size): more attempts than that are refused up front.
+    pub holds_episodes: Option<usize>,
+}
+
 /// Evaluates `policy` closed loop (and, with `references`, the reference
 /// policies) on the tasks `spec` names.
 pub fn evaluate_policy(
@@ -225,21 +242,40 @@ pub fn evaluate_policy(
     spec: &EvalSpec,
     references: bool,
 ) -> Result<EvalReport> {
+    let info = policy.info();
+    let open = || Box::new(policy.session()) as Box<dyn icrl_env::Policy + '_>;
+    let holds = info.block_size / (info.horizon + 1 + info.image_tokens).max(1);
+    evaluate_evaluand(
+        &Evaluand { settings: info, open: &open, holds_episodes: Some(holds) },
+        spec,
+        references,
+    )
+}
+
+/// Evaluates any [`Evaluand`] as [`evaluate_policy`] does a model: the same
+/// tasks, seeds, references and report.
+pub fn evaluate_evaluand(
+    model: &Evaluand<'_>,
+    spec: &EvalSpec,
+    references: bool,
+) -> Result<EvalReport> {
     let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } =
-        task_set(policy.info(), spec)?;
-    let mut rows = vec![evaluate(&mut policy.session(), &set, &env, spec.seed)?];
+        task_set(model.settings, spec)?;
+    let mut rows = vec![evaluate((model.open)().as_mut(), &set, &env, spec.seed)?];
     if spec.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
+        let mut player = (model.open)();
         rows.push(evaluate(
-            &mut icrl_env::ConstantReward { inner: policy.session(), value },
+            &mut icrl_env::ConstantReward { inner: player.as_mut(), value },
             &set,
             &env,
             spec.seed,
         )?);
     }
     if let Some(which) = spec.blank_goal {
+        let mut player = (model.open)();
         rows.push(evaluate(
-            &mut BlankGoal { inner: policy.session(), which },
+            &mut BlankGoal { inner: player.as_mut(), which },
             &set,
             &env,
             spec.seed,
@@ -257,10 +293,9 @@ pub fn evaluate_policy(
     }
     let mut order_free = Vec::new();
     if spec.order_free {
-        let mut model = policy.session();
         order_free.push((
             rows[0].policy.clone(),
-            evaluate_order_free(&mut model, &set, &env, spec.seed)?,
+            evaluate_order_free((model.open)().as_mut(), &set, &env, spec.seed)?,
         ));
         if references {
             for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
@@ -274,24 +309,24 @@ pub fn evaluate_policy(
     }
     let attempts = if spec.attempts > 0 {
         let none = Exploration::default();
-        attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, none)?
+        attempt_curves(model, &set, &env, &train, pool_seed, spec, references, none)?
     } else {
         Vec::new()
     };
     let attempts_rewards_replaced = match attempts.first() {
         Some(own) if spec.attempts_reward_ablation => {
-            Some(rewards_replaced(policy, own, &set, &env, spec)?)
+            Some(rewards_replaced(model, own, &set, &env, spec)?)
         }
         _ => None,
     };
     let suboptimal_demos = spec
         .demo_noise
         .iter()
-        .map(|&sd| suboptimal_demo(policy, &set, &env, sd, spec.seed))
+        .map(|&sd| suboptimal_demo(model, &set, &env, sd, spec.seed))
         .collect::<Result<Vec<_>>>()?;
-    let attempts_explored = match exploration(policy.info(), spec)? {
+    let attempts_explored = match exploration(model.settings, spec)? {
         Some(explore) => {
-            attempt_curves(policy, &set, &env, &train, pool_seed, spec, references, explore)?
+            attempt_curves(model, &set, &env, &train, pool_seed, spec, references, explore)?
         }
         None => Vec::new(),
     };
@@ -340,7 +375,7 @@ pub struct SuboptimalDemo {
 /// does, so the tasks, images and noise are those of the one-shot figure,
 /// the demonstrations' noise excepted.
 pub fn suboptimal_demo(
-    policy: &IcrlPolicy,
+    model: &Evaluand<'_>,
     set: &[Vec<Task>],
     env: &EnvConfig,
     sd: f32,
@@ -361,7 +396,9 @@ pub fn suboptimal_demo(
             .map(|(i, seq)| {
                 let mut actors = vec![icrl_env::Actor::Demonstrator; seq.len().saturating_sub(1)];
                 actors.push(icrl_env::Actor::Policy);
-                let recs = icrl_env::rollout(seq, &actors, p, &noisy, seed.wrapping_add(i as u64))?;
+                let s = seed.wrapping_add(i as u64);
+                let recs =
+                    icrl_env::rollout(seq, &actors, p, &noisy, s).map_err(|e| e.at_task(i, s))?;
                 let (demos, trial) = recs.split_at(recs.len() - 1);
                 let demo =
                     demos.iter().map(|r| r.distance()).sum::<f64>() / demos.len().max(1) as f64;
@@ -369,12 +406,13 @@ pub fn suboptimal_demo(
             })
             .collect()
     };
-    let own = play(&mut policy.session())?;
+    let own = play((model.open)().as_mut())?;
     let demo: Vec<f64> = own.iter().map(|p| p.0).collect();
     let trial: Vec<f64> = own.iter().map(|p| p.1).collect();
     let diff: Vec<f64> = own.iter().map(|p| p.1 - p.0).collect();
     let replaced_by = -(demo.iter().sum::<f64>() / demo.len().max(1) as f64) as f32;
-    let mut ablated = icrl_env::ConstantReward { inner: policy.session(), value: replaced_by };
+    let mut player = (model.open)();
+    let mut ablated = icrl_env::ConstantReward { inner: player.as_mut(), value: replaced_by };
     let replaced: Vec<f64> = play(&mut ablated)?.iter().map(|p| p.1).collect();
     Ok(SuboptimalDemo {
         demo_noise: sd,
@@ -390,7 +428,7 @@ pub fn suboptimal_demo(
 /// the mean reward of `own` (its curve with true rewards, over every attempt
 /// and task): the reward tokens then carry nothing but their usual level.
 fn rewards_replaced(
-    policy: &IcrlPolicy,
+    model: &Evaluand<'_>,
     own: &AttemptCurve,
     set: &[Vec<Task>],
     env: &EnvConfig,
@@ -404,7 +442,8 @@ fn rewards_replaced(
         )));
     }
     let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
-    let mut ablated = icrl_env::ConstantReward { inner: policy.session(), value };
+    let mut player = (model.open)();
+    let mut ablated = icrl_env::ConstantReward { inner: player.as_mut(), value };
     let mut curve = evaluate_attempts(&mut ablated, &tasks, spec.attempts, env, spec.seed)?;
     curve.policy = format!("{} (rewards replaced by {value:.4})", own.policy);
     Ok(curve)
@@ -461,7 +500,7 @@ pub fn exploration(info: &ModelInfo, spec: &EvalSpec) -> Result<Option<Explorati
 /// `explore` every policy explores in all attempts but the last ([`Explore`]).
 #[allow(clippy::too_many_arguments)]
 fn attempt_curves(
-    policy: &IcrlPolicy,
+    model: &Evaluand<'_>,
     set: &[Vec<Task>],
     env: &EnvConfig,
     train: &TaskSampler,
@@ -470,10 +509,9 @@ fn attempt_curves(
     references: bool,
     explore: Exploration,
 ) -> Result<Vec<AttemptCurve>> {
-    let info = policy.info();
-    let per_episode = info.horizon + 1 + info.image_tokens;
-    let fits = info.block_size / per_episode.max(1);
-    if spec.attempts > fits {
+    if let Some(fits) = model.holds_episodes.filter(|&fits| spec.attempts > fits) {
+        let info = model.settings;
+        let per_episode = info.horizon + 1 + info.image_tokens;
         return Err(crate::Error::BadInput(format!(
             "{} attempts need {} tokens, but the model's block_size is {}: it holds {fits} episodes",
             spec.attempts,
@@ -491,7 +529,7 @@ fn attempt_curves(
             Ok(evaluate_attempts(p, &tasks, n, env, seed)?)
         }
     };
-    let mut out = vec![play(&mut policy.session())?];
+    let mut out = vec![play((model.open)().as_mut())?];
     if references {
         for mut r in attempt_references(train, env, pool_seed)? {
             out.push(play(r.as_mut())?);

@@ -49,7 +49,7 @@ pub mod tract_kernels;
 
 pub use demo_rollout::{run_attempts, run_demo, DemoRollout};
 pub use error::{Error, Result};
-pub use eval::{evaluate_policy, EvalReport, EvalSpec};
+pub use eval::{evaluate_evaluand, evaluate_policy, EvalReport, EvalSpec, Evaluand};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};

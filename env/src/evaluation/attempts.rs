@@ -100,7 +100,8 @@ pub fn evaluate_attempts(
     let mut per_task = Vec::with_capacity(tasks.len());
     for (i, task) in tasks.iter().enumerate() {
         let seq = vec![task.clone(); attempts];
-        let recs = rollout(&seq, &actors, policy, cfg, seed.wrapping_add(i as u64))?;
+        let s = seed.wrapping_add(i as u64);
+        let recs = rollout(&seq, &actors, policy, cfg, s).map_err(|e| e.at_task(i, s))?;
         per_task.push(recs.iter().map(|r| r.distance()).collect::<Vec<f64>>());
     }
     let column = |k: usize| per_task.iter().map(|t: &Vec<f64>| t[k]).collect::<Vec<f64>>();

@@ -181,7 +181,8 @@ pub fn evaluate(
     for (i, seq) in tasks.iter().enumerate() {
         let s = seed.wrapping_add(i as u64);
         if !policy.needs_demonstration() {
-            let r = rollout(&seq[..1], &[Actor::Policy], policy, cfg, s)?;
+            let r = rollout(&seq[..1], &[Actor::Policy], policy, cfg, s)
+                .map_err(|e| e.at_task(i, s))?;
             zero.push(r[0].distance());
         }
         if seq.len() < 2 {
@@ -193,7 +194,7 @@ pub fn evaluate(
         }
         let mut actors = vec![Actor::Demonstrator; seq.len() - 1];
         actors.push(Actor::Policy);
-        let r = rollout(seq, &actors, policy, cfg, s)?;
+        let r = rollout(seq, &actors, policy, cfg, s).map_err(|e| e.at_task(i, s))?;
         let trial = &r[seq.len() - 1];
         one.push(trial.distance());
         returns.push(trial.rewards.iter().map(|&v| v as f64).sum::<f64>());

@@ -63,7 +63,7 @@ pub fn evaluate_order_free(
         let s = seed.wrapping_add(i as u64);
         let mut actors = vec![Actor::Demonstrator; seq.len() - 1];
         actors.push(Actor::Policy);
-        let r = rollout(seq, &actors, policy, cfg, s)?;
+        let r = rollout(seq, &actors, policy, cfg, s).map_err(|e| e.at_task(i, s))?;
         let trial = seq.last().expect("checked above");
         out.push(order_free_distance(trial, &r[seq.len() - 1].actions, s)?);
     }

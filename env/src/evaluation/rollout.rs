@@ -145,7 +145,10 @@ pub fn rollout(
         .enumerate()
         .map(|(e, (task, &actor))| {
             let mut env = StrokeEnv::new(task.clone(), cfg.clone())?;
-            run_episode(&mut env, policy, actor, episode_seed(seed, e))
+            run_episode(&mut env, policy, actor, episode_seed(seed, e)).map_err(|err| match err {
+                Error::Policy(msg) => Error::Policy(format!("episode {}: {msg}", e + 1)),
+                other => other,
+            })
         })
         .collect()
 }
