@@ -132,6 +132,15 @@ impl IcrlPolicy {
             };
             return Err(Error::Foreign { path: name.to_string(), reason: why.into() });
         }
+        let mut dec_outputs = vec![contract::ACTIONS.to_string()];
+        for i in 0..info.n_layer {
+            dec_outputs.push(contract::present_key(i));
+            dec_outputs.push(contract::present_value(i));
+        }
+        let contract_outputs: Vec<String> = std::iter::once(IMAGE_EMBEDDING.to_string())
+            .chain(dec_outputs.iter().cloned())
+            .collect();
+        crate::graph_contract::check_graph(&proto, &contract_outputs, name)?;
         let model = parse_model(&proto, name)?;
         let (s, c, h, hd) = (info.image_size, info.n_embd, info.n_head, info.head_dim());
 
@@ -155,11 +164,6 @@ impl IcrlPolicy {
         // The decoder plan: T new tokens after P cached ones, both symbolic.
         let tt = model.sym("T");
         let pp = model.sym("P");
-        let mut dec_outputs = vec![contract::ACTIONS.to_string()];
-        for i in 0..info.n_layer {
-            dec_outputs.push(contract::present_key(i));
-            dec_outputs.push(contract::present_value(i));
-        }
         let decoder = plan(
             &model,
             &inputs,
@@ -174,6 +178,8 @@ impl IcrlPolicy {
             &dec_outputs,
             name,
         )?;
+        crate::graph_contract::check_plan(&encoder, info.block_size, "encoder", name)?;
+        crate::graph_contract::check_plan(&decoder, info.block_size, "decoder", name)?;
         Ok(IcrlPolicy { info, file: name.to_string(), encoder, decoder, slots, dec_outputs })
     }
 

@@ -38,6 +38,7 @@ pub mod error;
 pub mod eval;
 #[cfg(feature = "plot")]
 pub mod gallery;
+pub mod graph_contract;
 pub mod guard;
 pub mod icrl;
 pub mod info;

@@ -1,0 +1,120 @@
+//! A resource bomb in a re-sealed (or unsealed) model file is refused before
+//! it allocates: the graph is held to the contract (outputs, operators,
+//! stored tensors, nothing folded from constants) and its planned shapes are
+//! bounded at the block size.
+
+use std::path::Path;
+
+use icrl_runtime::{IcrlPolicy, SealRule};
+use prost::Message;
+use tract_onnx::pb::{tensor_proto, ModelProto, NodeProto, TensorProto, ValueInfoProto};
+
+fn shipped_graph() -> ModelProto {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
+    let bytes = std::fs::read(path).unwrap();
+    let body = icrl_env::model_file::integrity::unsealed_body(&bytes).unwrap();
+    ModelProto::decode(body).unwrap()
+}
+
+fn load(model: &ModelProto) -> Result<IcrlPolicy, String> {
+    IcrlPolicy::from_bytes_with(&model.encode_to_vec(), "bomb.onnx", SealRule::Optional)
+        .map_err(|e| e.to_string())
+}
+
+fn refused(model: &ModelProto, wanted: &str) {
+    match load(model) {
+        Ok(_) => panic!("loaded a graph that should be refused ({wanted})"),
+        Err(e) => assert!(e.contains(wanted) && e.contains("bomb.onnx"), "{e}"),
+    }
+}
+
+fn int64s(name: &str, dims: &[i64], values: &[i64]) -> TensorProto {
+    TensorProto {
+        name: name.into(),
+        dims: dims.to_vec(),
+        data_type: tensor_proto::DataType::Int64 as i32,
+        int64_data: values.to_vec(),
+        ..Default::default()
+    }
+}
+
+fn node(op: &str, inputs: &[&str], output: &str) -> NodeProto {
+    NodeProto {
+        op_type: op.into(),
+        name: output.into(),
+        input: inputs.iter().map(|s| s.to_string()).collect(),
+        output: vec![output.into()],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn the_shipped_graph_is_within_the_contract() {
+    load(&shipped_graph()).unwrap();
+}
+
+#[test]
+fn an_extra_output_is_refused() {
+    // The reported bomb: an output computed from ConstantOfShape [20000, 20000].
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("bomb_shape", &[2], &[20000, 20000]));
+    g.node.push(node("ConstantOfShape", &["bomb_shape"], "bomb"));
+    g.output.push(ValueInfoProto { name: "bomb".into(), ..Default::default() });
+    refused(&m, "an output \"bomb\" that the contract does not name");
+}
+
+#[test]
+fn an_operator_the_exporter_never_writes_is_refused() {
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("bomb_shape", &[2], &[20000, 20000]));
+    g.node.insert(0, node("ConstantOfShape", &["bomb_shape"], "bomb"));
+    refused(&m, "is a ConstantOfShape, an operator the exporter never writes");
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    let mut custom = node("Relu", &["image"], "custom");
+    custom.domain = "com.example".into();
+    g.node.insert(0, custom);
+    refused(&m, "(domain \"com.example\")");
+}
+
+#[test]
+fn a_tensor_folded_from_constants_is_refused() {
+    // Expand of a small stored tensor to [20000, 20000]: folded at load.
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("one", &[1], &[1]));
+    g.initializer.push(int64s("bomb_shape", &[2], &[20000, 20000]));
+    g.node.insert(0, node("Expand", &["one", "bomb_shape"], "bomb"));
+    refused(
+        &m,
+        "node \"bomb\" (Expand) computes from constants alone a tensor of up to 400000000 elements",
+    );
+}
+
+#[test]
+fn a_stored_tensor_over_the_bound_is_refused_from_its_dimensions() {
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    // Only the dimensions are given: the bound is checked before any data is read.
+    g.initializer.push(int64s("huge", &[20000, 20000], &[]));
+    refused(&m, "the initializer \"huge\" has dimensions [20000, 20000] (400000000 elements)");
+    let mut m = shipped_graph();
+    m.graph.as_mut().unwrap().initializer.push(int64s("negative", &[-1, 4], &[]));
+    refused(&m, "(overflowing)");
+}
+
+#[test]
+fn a_context_length_stretched_past_the_bound_is_refused_after_planning() {
+    // The causal mask's key range made a billion longer: an input-dependent
+    // size, so it is the planned shapes at the block size that catch it.
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    let at = g.node.iter().rposition(|n| n.op_type == "Range").expect("the mask's Range");
+    let limit = g.node[at].input[1].clone();
+    g.initializer.push(int64s("billion", &[], &[1_000_000_000]));
+    g.node.insert(at, node("Add", &[&limit, "billion"], "stretched"));
+    g.node[at + 1].input[1] = "stretched".into();
+    refused(&m, "at a context of 104 tokens");
+}
