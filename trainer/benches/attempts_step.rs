@@ -4,8 +4,11 @@
 //! mode is a block of steps (one warm-up, then 7 timed), each step building
 //! its batch: `expert` trains on the builder's expert episodes; `attempts`
 //! first plays all 4 episodes of all 32 sequences closed loop with the model
-//! (`icrl_trainer::on_policy::play_attempts`), then trains. Prints the medians,
-//! the time spent playing, and the ratio attempts / expert.
+//! (`icrl_trainer::on_policy::play_attempts`), then trains; `teacher` is the
+//! attempts context of the shipped attempts models (`attempt_teacher =
+//! "trilateration"`), where attempts 2 and 3 are the probing teacher's and
+//! are read in one pass, the model playing attempt 1 and the trial. Prints
+//! the medians, the time spent playing, and each ratio to the expert step.
 //! Run: cargo bench --profile dev -p icrl-trainer --bench attempts_step
 
 #[global_allocator]
@@ -43,10 +46,14 @@ fn run() {
         candle_core::utils::get_num_threads()
     );
     let mut medians = Vec::new();
-    for attempts in [false, true] {
+    for name in ["expert", "attempts", "teacher"] {
+        let attempts = name != "expert";
         let mut cfg = base.clone();
         if attempts {
             cfg.data.sequence.context = icrl_env::Context::Attempts;
+        }
+        if name == "teacher" {
+            cfg.data.sequence.attempt_teacher = icrl_env::AttemptTeacher::Trilateration;
         }
         let params = Params::new(0);
         let model = build_model(&cfg, &params).expect("model");
@@ -79,7 +86,6 @@ fn run() {
             }
         }
         let (t, p) = (median(total), median(play));
-        let name = if attempts { "attempts" } else { "expert" };
         println!(
             "tiny, 4 episodes, batch {}: {name:<8} step {:.0} ms (playing {:.0} ms)",
             cfg.data.batch_size,
@@ -89,7 +95,11 @@ fn run() {
         println!("RESULT {name} {:.1}", t * 1e3);
         medians.push(t);
     }
-    println!("attempts step / expert step: {:.2}x (median of 7 each)", medians[1] / medians[0]);
+    println!(
+        "attempts step / expert step: {:.2}x; with the teacher's probes: {:.2}x (median of 7 each)",
+        medians[1] / medians[0],
+        medians[2] / medians[0]
+    );
 }
 
 fn main() {

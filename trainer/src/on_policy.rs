@@ -108,6 +108,30 @@ pub fn play_attempts(
         let img: Vec<f32> = img.flatten_all()?.to_vec1()?; // (n, K, P, C)
         let mut player = Player::new(model, n, k * (h + 1 + p))?;
         for e in 0..k {
+            if builder.teacher_plays(e) {
+                // The teacher's actions do not depend on the model's: the
+                // episode is played without it, then read in one pass (the
+                // previous END, the image tokens, the H step tokens).
+                let mut unread =
+                    |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
+                        Ok(vec![Action::default(); obs.len()])
+                    };
+                builder.replay_episode(batch, &seqs, e, &mut unread)?;
+                let first = if e > 0 { 0 } else { 1 };
+                let per = (h + 1 + p) - first;
+                let mut x = Vec::with_capacity(n * per * c);
+                for b in 0..n {
+                    let at = (b * k + e) * (h + 1) * OBS_DIM;
+                    if e > 0 {
+                        let end = ((b * k + e - 1) * (h + 1) + h) * OBS_DIM;
+                        x.extend(player.embed_rows(&batch.steps[end..end + OBS_DIM], 1));
+                    }
+                    x.extend_from_slice(&img[(b * k + e) * p * c..][..p * c]);
+                    x.extend(player.embed_rows(&batch.steps[at..at + h * OBS_DIM], h));
+                }
+                player.prefill(&x, per)?;
+                continue;
+            }
             if e > 0 {
                 let end = player.embed_steps(&end_features(batch, e - 1));
                 player.step(&end)?;

@@ -187,43 +187,73 @@ impl Player {
 
     /// The step-token embeddings of `features` (`(B, OBS_DIM)` rows).
     pub fn embed_steps(&self, features: &[f32]) -> Vec<f32> {
-        self.dec.wte.apply(features, self.batch)
+        self.embed_rows(features, self.batch)
+    }
+
+    /// The step-token embeddings of `rows` rows of `features`.
+    pub fn embed_rows(&self, features: &[f32], rows: usize) -> Vec<f32> {
+        self.dec.wte.apply(features, rows)
     }
 
     /// Reads one token per sequence (`x`: `(B, C)` embeddings without
     /// positions) and returns the actions it predicts, `(B, ACTION_DIM)`.
     pub fn step(&mut self, x: &[f32]) -> Result<Vec<f32>> {
+        let h = self.forward(x, 1)?;
+        Ok(self.dec.head.apply(&self.dec.ln_f.apply(&h), self.batch))
+    }
+
+    /// Reads `t` tokens per sequence in one pass (`x`: `(B, t, C)`
+    /// embeddings without positions, causal among themselves), predicting
+    /// nothing: for tokens that do not depend on the model's actions (an
+    /// episode its teacher plays), whose products then run as one batch of
+    /// `B t` rows instead of `t` batches of `B`.
+    pub fn prefill(&mut self, x: &[f32], t: usize) -> Result<()> {
+        self.forward(x, t).map(|_| ())
+    }
+
+    /// The blocks over `t` new tokens per sequence: the hidden states
+    /// `(B t, C)` after the last block, the cache grown by `t`.
+    fn forward(&mut self, x: &[f32], t: usize) -> Result<Vec<f32>> {
         let (b, c, pos) = (self.batch, self.dec.n_embd, self.len);
-        if x.len() != b * c {
-            candle_core::bail!("player: {} values for {b} tokens of width {c}", x.len());
+        if t == 0 || x.len() != b * t * c {
+            candle_core::bail!("player: {} values for {b} x {t} tokens of width {c}", x.len());
         }
-        if pos >= self.capacity {
-            candle_core::bail!("player: context of {} tokens exceeds its capacity", pos + 1);
+        if pos + t > self.capacity {
+            candle_core::bail!("player: context of {} tokens exceeds its capacity", pos + t);
         }
+        let rows = b * t;
         let (heads, hd) = (self.dec.n_head, c / self.dec.n_head);
-        let wpe = &self.dec.wpe[pos * c..(pos + 1) * c];
-        let mut h: Vec<f32> =
-            x.chunks_exact(c).flat_map(|row| row.iter().zip(wpe).map(|(a, p)| a + p)).collect();
+        let wpe = &self.dec.wpe;
+        let mut h: Vec<f32> = x
+            .chunks_exact(c)
+            .enumerate()
+            .flat_map(|(r, row)| {
+                let p = &wpe[(pos + r % t) * c..][..c];
+                row.iter().zip(p).map(|(a, p)| a + p)
+            })
+            .collect();
         let scale = 1.0 / (hd as f32).sqrt();
         let cap = self.capacity;
         for (l, blk) in self.dec.blocks.iter().enumerate() {
-            let qkv = blk.c_attn.apply(&blk.ln_1.apply(&h), b); // (B, 3C)
+            let qkv = blk.c_attn.apply(&blk.ln_1.apply(&h), rows); // (B t, 3C)
             let (keys, values) = (&mut self.keys[l], &mut self.values[l]);
-            for s in 0..b {
+            for r in 0..rows {
+                let (s, i) = (r / t, r % t);
                 for hh in 0..heads {
-                    let at = ((s * heads + hh) * cap + pos) * hd;
-                    let src = s * 3 * c + hh * hd;
+                    let at = ((s * heads + hh) * cap + pos + i) * hd;
+                    let src = r * 3 * c + hh * hd;
                     keys[at..at + hd].copy_from_slice(&qkv[src + c..src + c + hd]);
                     values[at..at + hd].copy_from_slice(&qkv[src + 2 * c..src + 2 * c + hd]);
                 }
             }
             let (keys, values) = (&*keys, &*values);
-            // Attention of the new token over the cache, a sequence per task.
-            let mut y = vec![0f32; b * c];
-            y.par_chunks_mut(c).enumerate().for_each(|(s, ys)| {
-                let mut scores = vec![0f32; pos + 1];
+            // Attention of each new token over the cache up to itself.
+            let mut y = vec![0f32; rows * c];
+            y.par_chunks_mut(c).enumerate().for_each(|(r, ys)| {
+                let (s, i) = (r / t, r % t);
+                let mut scores = vec![0f32; pos + i + 1];
                 for hh in 0..heads {
-                    let q = &qkv[s * 3 * c + hh * hd..][..hd];
+                    let q = &qkv[r * 3 * c + hh * hd..][..hd];
                     let base = (s * heads + hh) * cap * hd;
                     for (j, sc) in scores.iter_mut().enumerate() {
                         *sc = dot_lanes(q, &keys[base + j * hd..][..hd]) * scale;
@@ -244,16 +274,16 @@ impl Player {
                     out.iter_mut().for_each(|o| *o /= sum);
                 }
             });
-            let a = blk.attn_proj.apply(&y, b);
+            let a = blk.attn_proj.apply(&y, rows);
             h.iter_mut().zip(&a).for_each(|(x, d)| *x += d);
-            let mut m = blk.c_fc.apply(&blk.ln_2.apply(&h), b);
+            let mut m = blk.c_fc.apply(&blk.ln_2.apply(&h), rows);
             let pre = m.clone();
             gelu_into(&pre, None, &mut m);
-            let m = blk.mlp_proj.apply(&m, b);
+            let m = blk.mlp_proj.apply(&m, rows);
             h.iter_mut().zip(&m).for_each(|(x, d)| *x += d);
         }
-        self.len += 1;
-        Ok(self.dec.head.apply(&self.dec.ln_f.apply(&h), b))
+        self.len += t;
+        Ok(h)
     }
 }
 
@@ -307,6 +337,31 @@ mod tests {
             }
         }
         assert_eq!(player.len(), t);
+        // Read in one pass, the first tokens leave the cache as read one by
+        // one: the next token's actions agree.
+        let mut stepped = Player::new(&model, b, 20).unwrap();
+        let mut prefilled = Player::new(&model, b, 20).unwrap();
+        let first: Vec<f32> =
+            (0..b).flat_map(|s| x[s * t * c..(s * t + t - 1) * c].to_vec()).collect();
+        for k in 0..t - 1 {
+            let row: Vec<f32> =
+                (0..b).flat_map(|s| x[(s * t + k) * c..(s * t + k + 1) * c].to_vec()).collect();
+            stepped.step(&row).unwrap();
+        }
+        prefilled.prefill(&first, t - 1).unwrap();
+        assert_eq!(prefilled.len(), t - 1);
+        let last: Vec<f32> =
+            (0..b).flat_map(|s| x[(s * t + t - 1) * c..(s * t + t) * c].to_vec()).collect();
+        let (a, z) = (stepped.step(&last).unwrap(), prefilled.step(&last).unwrap());
+        let gap = a
+            .iter()
+            .zip(&z)
+            .map(
+                |(p, q)| if p.is_finite() && q.is_finite() { (p - q).abs() } else { f32::INFINITY },
+            )
+            .fold(0f32, |m, d| if d > m { d } else { m });
+        assert!(gap < 1e-5, "prefilled and stepped caches differ: actions by {gap}");
+        assert!(prefilled.prefill(&vec![0.0; b * 12 * c], 12).is_err(), "past its capacity");
         // Step embeddings are the model's.
         let f: Vec<f32> = (0..b * 7).map(|i| i as f32 / 10.0).collect();
         let theirs = host(

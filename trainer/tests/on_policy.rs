@@ -175,6 +175,56 @@ fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
 }
 
 #[test]
+fn attempts_after_the_teachers_probes_read_in_one_pass_are_the_models_closed_loop() {
+    let ov: Vec<String> = [
+        "data.batch_size=3",
+        "data.sequence.episodes=4",
+        "data.sequence.context=\"attempts\"",
+        "data.sequence.attempt_teacher=\"trilateration\"",
+        "data.sequence.attempt_noise=0.0",
+        "data.sequence.probe_noise=0.0",
+        "model.block_size=208",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+    let model = build_model(&cfg, &Params::new(8)).unwrap();
+    let b = builder(&cfg);
+    assert!(!b.teacher_plays(0) && b.teacher_plays(1) && b.teacher_plays(2) && !b.teacher_plays(3));
+    let mut played = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
+    play_attempts(&model, &b, &mut played).unwrap();
+    let (k, h) = (played.episodes, played.horizon);
+    let (img, steps, _, _) = batch_tensors(&played, &Device::Cpu).unwrap();
+    let pred: Vec<f32> = model
+        .forward_sequences(&img, &steps, None, false)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    for ep in 0..3 * k {
+        let (mut executed, mut predicted, mut targets) = (Vec::new(), Vec::new(), Vec::new());
+        for t in 0..h {
+            executed
+                .extend_from_slice(&played.steps[(ep * (h + 1) + t + 1) * OBS_DIM..][..ACTION_DIM]);
+            predicted.extend_from_slice(&pred[(ep * h + t) * ACTION_DIM..][..ACTION_DIM]);
+            targets.extend_from_slice(&played.targets[(ep * h + t) * ACTION_DIM..][..ACTION_DIM]);
+        }
+        if b.teacher_plays(ep % k) {
+            // The teacher's probe is executed (no noise is configured) and is the target.
+            assert_eq!(executed, targets, "episode {ep}");
+        } else {
+            // The first attempt and the trial are the model's own, the trial
+            // after probes read in one pass: teacher forcing from scratch
+            // gives the same actions.
+            let gap = worst_gap(&executed, &predicted);
+            assert!(gap < 1e-4, "episode {ep}: teacher forcing differs by {gap}");
+        }
+    }
+}
+
+#[test]
 fn a_run_trains_on_its_own_attempts_and_the_settings_are_checked() {
     let ov: Vec<String> = [
         "steps=3",

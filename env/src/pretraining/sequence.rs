@@ -495,6 +495,15 @@ impl SequenceBuilder {
         self.replay(batch, seqs, e, true, act)
     }
 
+    /// Whether episode `e` of this builder's sequences is executed by the
+    /// probing teacher (`attempt_teacher = "trilateration"`), whatever the
+    /// model answers: its tokens then do not depend on the model's actions,
+    /// so a player may read the episode in one pass after
+    /// [`SequenceBuilder::replay_episode`] (with any actions).
+    pub fn teacher_plays(&self, e: usize) -> bool {
+        self.probes(e) && self.seq.attempt_teacher == AttemptTeacher::Trilateration
+    }
+
     /// Whether the probing teacher plays episode `e` of this builder's sequences.
     fn probes(&self, e: usize) -> bool {
         self.seq.context == Context::Attempts
