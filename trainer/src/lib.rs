@@ -30,6 +30,7 @@ pub mod export;
 /// The CPU kernels of the training step: the crate `icrl-kernels`.
 pub use icrl_kernels as kernels;
 pub mod candle_policy;
+pub mod checkpoint_digests;
 pub mod learner;
 pub mod maml;
 pub mod metrics;

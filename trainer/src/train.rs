@@ -158,6 +158,7 @@ fn write_checkpoint(
         dir.join("state.json"),
         serde_json::to_string_pretty(&state).expect("state serialises").as_bytes(),
     )?;
+    crate::checkpoint_digests::write(&dir)?;
     // Only now does the checkpoint become the one to resume from.
     let latest = Latest { step, dir: format!("checkpoints/step_{step:06}") };
     icrl_env::shared::io::write_atomic(
@@ -368,16 +369,35 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     }
     if let Some(latest) = latest {
         let dir = latest.dir;
+        if crate::checkpoint_digests::verify(&dir)?
+            == crate::checkpoint_digests::Verified::Unrecorded
+        {
+            eprintln!(
+                "warning: {} records no digests of its files (written before they were): resuming from it unchecked",
+                dir.display()
+            );
+        }
         let state_path = dir.join("state.json");
         let state: StateFile = serde_json::from_str(
             &std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?,
         )
         .map_err(|e| file_err(&state_path, e))?;
+        if state.step != latest.step {
+            return Err(file_err(
+                &state_path,
+                format!(
+                    "says step {}, but latest.json names the checkpoint of step {}",
+                    state.step, latest.step
+                ),
+            ));
+        }
         crate::run_folder::check_resume(out, &state.config, cfg)?;
-        let w = candle_core::safetensors::load(dir.join("weights.safetensors"), &dev)?;
-        params.load(&w)?;
-        let o = candle_core::safetensors::load(dir.join("optimizer.safetensors"), &dev)?;
-        opt.load_state(&o, state.optimizer_t)?;
+        let load = |name: &str| {
+            let path = dir.join(name);
+            candle_core::safetensors::load(&path, &dev).map_err(|e| file_err(&path, e))
+        };
+        params.load(&load("weights.safetensors")?)?;
+        opt.load_state(&load("optimizer.safetensors")?, state.optimizer_t)?;
         start = state.step;
         batches = state.batches_drawn;
         truncate_metrics(&out.join("metrics.jsonl"), start)?;

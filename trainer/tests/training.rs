@@ -520,6 +520,41 @@ fn a_cut_last_line_of_the_metrics_is_dropped_on_resume() {
 }
 
 #[test]
+fn a_damaged_checkpoint_is_refused_on_resume_naming_its_file() {
+    let cfg = small_cfg(&["steps=4", "eval.every=2", "eval.tasks=2"]);
+    let dir = tempfile::tempdir().unwrap();
+    train(&cfg, dir.path(), &TrainOptions { stop_after: Some(2), ..Default::default() }).unwrap();
+    let ckpt = dir.path().join("checkpoints/step_000002");
+    assert!(ckpt.join("digests.json").exists());
+    let resume = || train(&cfg, dir.path(), &TrainOptions { resume: true, ..Default::default() });
+    let damage = |name: &str, f: &dyn Fn(&mut Vec<u8>)| {
+        let path = ckpt.join(name);
+        let good = std::fs::read(&path).unwrap();
+        let mut bad = good.clone();
+        f(&mut bad);
+        std::fs::write(&path, &bad).unwrap();
+        let e = resume().unwrap_err().to_string();
+        assert!(e.contains(name) && e.contains("damaged"), "{name}: {e}");
+        std::fs::write(&path, &good).unwrap();
+    };
+    // One bit of one weight; a cut optimizer state; the step edited.
+    damage("weights.safetensors", &|b| {
+        let at = b.len() - 5;
+        b[at] ^= 1;
+    });
+    damage("optimizer.safetensors", &|b| b.truncate(b.len() / 2));
+    damage("state.json", &|b| {
+        *b = String::from_utf8(b.clone())
+            .unwrap()
+            .replace("\"step\": 2", "\"step\": 25")
+            .into_bytes()
+    });
+    // Undamaged, it resumes; without digests (an older checkpoint) too.
+    std::fs::remove_file(ckpt.join("digests.json")).unwrap();
+    resume().unwrap();
+}
+
+#[test]
 fn a_start_that_cannot_read_its_data_leaves_no_run_behind() {
     let mut cfg = small_cfg(&["steps=2", "eval.every=2", "eval.tasks=2"]);
     cfg.data.corpus.source = icrl_env::SourceKind::Omniglot;
