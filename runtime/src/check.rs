@@ -425,10 +425,11 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
     if !onnx.is_file() {
         return bad(dir, None, false, Vec::new(), format!("{} holds no model.onnx", dir.display()));
     }
-    let bytes = match std::fs::read(&onnx) {
-        Ok(b) => b,
-        Err(e) => return bad(dir, None, false, Vec::new(), io(&onnx, e)),
-    };
+    let bytes =
+        match icrl_env::shared::io::read_bounded(&onnx, icrl_env::shared::io::FileKind::Model) {
+            Ok(b) => b,
+            Err(e) => return bad(dir, None, false, Vec::new(), io(&onnx, e)),
+        };
     let name = onnx.display().to_string();
     let policy = match load_gated(&bytes, &name, opts.allow_unsealed) {
         Ok(p) => p,
@@ -463,7 +464,10 @@ pub fn check_model(dir: &Path, opts: &CheckOptions) -> ModelCheck {
         }
     }
     let eval_path = dir.join("eval.json");
-    let text = match std::fs::read_to_string(&eval_path) {
+    let text = match icrl_env::shared::io::read_text_bounded(
+        &eval_path,
+        icrl_env::shared::io::FileKind::Json,
+    ) {
         Ok(t) => t,
         Err(e) => return bad(dir, kind, sealed, figures, io(&eval_path, e)),
     };
@@ -622,7 +626,8 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     validate_tolerance("the tolerance", spec.tolerance)?;
     validate_tolerance("the curve tolerance", spec.curve_tolerance)?;
     let onnx = dir.join("model.onnx");
-    let bytes = std::fs::read(&onnx).map_err(|e| io(&onnx, e))?;
+    let bytes = icrl_env::shared::io::read_bounded(&onnx, icrl_env::shared::io::FileKind::Model)
+        .map_err(|e| io(&onnx, e))?;
     let name = onnx.display().to_string();
     let mut record = match load_gated(&bytes, &name, spec.allow_unsealed)? {
         Ok(policy) => {

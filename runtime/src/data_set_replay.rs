@@ -10,7 +10,7 @@ use tract_onnx::prelude::*;
 use crate::error::{Error, Result};
 
 fn read_tensor(path: &Path) -> Result<(String, Vec<usize>, Vec<f32>)> {
-    let bytes = std::fs::read(path)
+    let bytes = icrl_env::shared::io::read_bounded(path, icrl_env::shared::io::FileKind::Model)
         .map_err(|e| Error::Io { path: path.display().to_string(), reason: e.to_string() })?;
     let t = TensorProto::decode(&bytes[..])
         .map_err(|e| Error::NotOnnx { path: path.display().to_string(), reason: e.to_string() })?;

@@ -27,8 +27,8 @@ pub(crate) fn input_names(proto: &ModelProto) -> Vec<String> {
 /// The bytes of a model file and its name for errors.
 pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
     let name = path.display().to_string();
-    let bytes =
-        std::fs::read(path).map_err(|e| Error::Io { path: name.clone(), reason: e.to_string() })?;
+    let bytes = icrl_env::shared::io::read_bounded(path, icrl_env::shared::io::FileKind::Model)
+        .map_err(|e| Error::Io { path: name.clone(), reason: e.to_string() })?;
     Ok((bytes, name))
 }
 

@@ -192,8 +192,9 @@ impl SweepFile {
     /// Parses and checks a sweep file's text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<SweepFile> {
         let bad = |reason: String| Error::Sweep { file: origin.to_string(), reason };
-        let sweep: SweepFile =
-            toml::from_str(text).map_err(|e| bad(e.to_string().trim_end().to_string()))?;
+        let sweep: SweepFile = toml::from_str(text).map_err(|e| {
+            bad(icrl_env::shared::io::bounded_message(e.to_string().trim_end(), 2000))
+        })?;
         if sweep.name.is_empty()
             || !sweep.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
             || sweep.name.starts_with('.')
@@ -250,10 +251,12 @@ impl SweepFile {
 
     /// Reads a sweep file.
     pub fn read(path: &Path) -> Result<SweepFile> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Sweep {
-            file: path.display().to_string(),
-            reason: format!("cannot read the sweep file: {e}"),
-        })?;
+        let text =
+            icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Config)
+                .map_err(|e| Error::Sweep {
+                file: path.display().to_string(),
+                reason: format!("cannot read the sweep file: {e}"),
+            })?;
         SweepFile::parse(&text, &path.display().to_string())
     }
 }

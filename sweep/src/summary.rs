@@ -188,7 +188,8 @@ pub fn read(plan: &Plan, p: &Point) -> Result<Option<PointSummary>> {
 
 fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
     let bad = |reason: String| Error::BadSummary { path: path.display().to_string(), reason };
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Json)
+        .map_err(|e| Error::io(path, e))?;
     let head: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(format!("not a complete JSON file ({e})")))?;
     if head.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {

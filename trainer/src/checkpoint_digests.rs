@@ -21,7 +21,8 @@ fn file_err(path: &Path, reason: impl std::fmt::Display) -> Error {
 }
 
 fn sha256_of(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| file_err(path, e))?;
+    let bytes = icrl_env::shared::io::read_bounded(path, icrl_env::shared::io::FileKind::Model)
+        .map_err(|e| file_err(path, e))?;
     Ok(hmac_sha256::Hash::hash(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }
 
@@ -54,7 +55,8 @@ pub fn verify(dir: &Path) -> Result<Verified> {
     if !path.exists() {
         return Ok(Verified::Unrecorded);
     }
-    let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+    let text = icrl_env::shared::io::read_text_bounded(&path, icrl_env::shared::io::FileKind::Json)
+        .map_err(|e| file_err(&path, e))?;
     let digests: BTreeMap<String, String> = serde_json::from_str(&text)
         .map_err(|e| file_err(&path, format!("not a digest file ({e})")))?;
     for name in COVERED {

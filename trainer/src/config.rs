@@ -442,16 +442,21 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Parses TOML text and validates it. `origin` names the text in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<TrainConfig> {
-        let cfg: TrainConfig =
-            toml::from_str(text).map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| {
+            Error::Config(format!(
+                "{origin}: {}",
+                icrl_env::shared::io::bounded_message(&e.to_string(), 2000)
+            ))
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Reads a TOML preset.
     pub fn read(path: &Path) -> Result<TrainConfig> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
+        let text =
+            icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Config)
+                .map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
         TrainConfig::from_toml(&text, &path.display().to_string())
     }
 

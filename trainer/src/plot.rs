@@ -12,8 +12,11 @@ pub use icrl_env::shared::plot::ensure_font;
 
 /// Reads the evaluation records of a `metrics.jsonl`.
 pub fn read_records(metrics: &Path) -> Result<Vec<EvalRecord>> {
-    let text = std::fs::read_to_string(metrics)
-        .map_err(|e| Error::File { path: metrics.display().to_string(), reason: e.to_string() })?;
+    let text = icrl_env::shared::io::read_text_bounded(
+        metrics,
+        icrl_env::shared::io::FileKind::Metrics,
+    )
+    .map_err(|e| Error::File { path: metrics.display().to_string(), reason: e.to_string() })?;
     Ok(text.lines().filter_map(|l| serde_json::from_str::<EvalRecord>(l).ok()).collect())
 }
 

@@ -261,7 +261,8 @@ pub fn latest_checkpoint(out: &Path) -> Result<Option<LatestCheckpoint>> {
     if !path.exists() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+    let text = icrl_env::shared::io::read_text_bounded(&path, icrl_env::shared::io::FileKind::Json)
+        .map_err(|e| file_err(&path, e))?;
     let latest: Latest = serde_json::from_str(&text).map_err(|e| file_err(&path, e))?;
     Ok(Some(LatestCheckpoint { step: latest.step, dir: out.join(latest.dir) }))
 }
@@ -289,7 +290,9 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
-    let text = std::fs::read_to_string(path).map_err(|e| file_err(path, e))?;
+    let text =
+        icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Metrics)
+            .map_err(|e| file_err(path, e))?;
     let mut cut = 0usize;
     let kept: String = text
         .lines()
@@ -379,7 +382,11 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         }
         let state_path = dir.join("state.json");
         let state: StateFile = serde_json::from_str(
-            &std::fs::read_to_string(&state_path).map_err(|e| file_err(&state_path, e))?,
+            &icrl_env::shared::io::read_text_bounded(
+                &state_path,
+                icrl_env::shared::io::FileKind::Json,
+            )
+            .map_err(|e| file_err(&state_path, e))?,
         )
         .map_err(|e| file_err(&state_path, e))?;
         if state.step != latest.step {

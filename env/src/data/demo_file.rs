@@ -149,7 +149,8 @@ impl DemoFile {
     /// Reads and validates a demo file.
     pub fn read(path: impl AsRef<std::path::Path>) -> Result<DemoFile> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::shared::io::read_text_bounded(path, crate::shared::io::FileKind::Json)
+            .map_err(|e| Error::io(path, e))?;
         DemoFile::parse(&text, &path.display().to_string())
     }
 

@@ -19,6 +19,7 @@
 //! Exit codes: 0 success, 2 bad usage or bad input, 1 other failure; `check`:
 //! 1 a figure regressed, 3 some models skipped (not re-run here).
 
+use icrl_env::shared::io::{read_bounded, FileKind};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -418,7 +419,7 @@ fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
     use icrl_runtime::check::{data_sets, DATA_SET_TOLERANCE};
     for path in models {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path)
+        let bytes = read_bounded(path, FileKind::Model)
             .map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
         let sealed = icrl_env::model_file::integrity::seal(&bytes).map_err(|d| {
             icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
@@ -596,7 +597,7 @@ fn run(cli: Cli) -> Result<()> {
                 ..Default::default()
             };
             let onnx = dir.join("model.onnx");
-            if let Ok(b) = std::fs::read(&onnx) {
+            if let Ok(b) = read_bounded(&onnx, FileKind::Model) {
                 if allow_unsealed
                     && icrl_env::model_file::integrity::verify(&b)
                         == Ok(icrl_env::model_file::integrity::Integrity::Unsealed)
@@ -677,9 +678,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Some(Command::Info { model }) => {
-            let bytes = std::fs::read(&model).map_err(|e| icrl_runtime::Error::Io {
-                path: model.display().to_string(),
-                reason: e.to_string(),
+            let bytes = read_bounded(&model, FileKind::Model).map_err(|e| {
+                icrl_runtime::Error::Io { path: model.display().to_string(), reason: e.to_string() }
             })?;
             let name = model.display().to_string();
             let info = &load_any(&bytes, &name, rule)?;

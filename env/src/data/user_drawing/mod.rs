@@ -84,7 +84,8 @@ impl DrawingFormat {
 /// Reads a drawing file and normalises it into the canvas.
 pub fn read_drawing(path: impl AsRef<Path>) -> Result<Drawing> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::shared::io::read_bounded(path, crate::shared::io::FileKind::Drawing)
+        .map_err(|e| Error::io(path, e))?;
     let name = path.display().to_string();
     let text = String::from_utf8(bytes)
         .map_err(|_| bad(&name, "not UTF-8 text (a stroke file, SVG or JSON is expected)"))?;
