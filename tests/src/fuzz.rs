@@ -39,6 +39,11 @@ pub enum Target {
     /// The shipped model with its seal stripped: tract parses and plans the
     /// damage; a mutant that loads is rolled out once.
     UnsealedModel,
+    /// The shipped model's graph edited as a graph (an extra output, a node
+    /// of any operator, a huge stored tensor) and re-sealed, as a stranger
+    /// could: refused by the graph contract, or within it and rolled out
+    /// once ([`crate::graph_mutants`]).
+    ResealedGraph,
     /// The sealed shipped MAML model's bytes, through the MAML loader.
     SealedMaml,
     /// A `--dynamics` string (`rotation=30,zoom=1.1,...`).
@@ -57,7 +62,7 @@ pub enum Target {
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 12] = [
+    pub const ALL: [Target; 13] = [
         Target::Demo,
         Target::Strokes,
         Target::Drawing,
@@ -65,6 +70,7 @@ impl Target {
         Target::Sweep,
         Target::SealedModel,
         Target::UnsealedModel,
+        Target::ResealedGraph,
         Target::SealedMaml,
         Target::Dynamics,
         Target::GateRecord,
@@ -86,7 +92,8 @@ impl Target {
             Target::Drawing => 100,
             Target::Config => 190,
             Target::Sweep => 160,
-            Target::SealedModel => 195,
+            Target::SealedModel => 165,
+            Target::ResealedGraph => 30,
             Target::UnsealedModel => 5,
             Target::SealedMaml => 30,
             Target::Dynamics => 45,
@@ -686,6 +693,18 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             let mut b = corpus.unsealed.clone();
             mutate_bytes(&mut b, rng);
             contained(|| match icrl_runtime::IcrlPolicy::from_bytes(&b, "fuzzed unsealed model") {
+                Ok(p) => match icrl_env::DemoFile::parse(&corpus.demo, "demo") {
+                    Ok(d) => runtime_verdict(icrl_runtime::run_demo(&p, &d)),
+                    Err(_) => Outcome::Refused(Cause::Validation),
+                },
+                Err(e) => runtime_refusal(&e),
+            })
+        }
+        Target::ResealedGraph => {
+            let Some(b) = crate::graph_mutants::mutant(&corpus.unsealed, rng) else {
+                return Outcome::Refused(Cause::Validation);
+            };
+            contained(|| match icrl_runtime::IcrlPolicy::from_bytes(&b, "re-sealed graph") {
                 Ok(p) => match icrl_env::DemoFile::parse(&corpus.demo, "demo") {
                     Ok(d) => runtime_verdict(icrl_runtime::run_demo(&p, &d)),
                     Err(_) => Outcome::Refused(Cause::Validation),

@@ -6,3 +6,4 @@
 #![warn(missing_docs)]
 
 pub mod fuzz;
+pub mod graph_mutants;

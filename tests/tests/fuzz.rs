@@ -1,6 +1,6 @@
 //! The fuzz harness in the ordinary test run: a few thousand seeded cases over
 //! demo, stroke, drawing (SVG, JSON), config and sweep files, `--dynamics`
-//! strings, model bytes (ICRL and MAML), the gate's `eval.json` and data set,
+//! strings, model bytes (ICRL and MAML), re-sealed graphs beyond the contract, the gate's `eval.json` and data set,
 //! and `icrl-run` / `icrl-env` command lines, with no panic, no damaged model
 //! accepted, every target reaching both its accepting and its refusing path,
 //! and the sealed mutants refused by the seal. The long run is `icrl-fuzz` (docs/HARDENING.md).
@@ -53,7 +53,11 @@ fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
         // it replays (a damaged tensor file is tract's protobuf to refuse).
         if !matches!(
             t,
-            Target::SealedModel | Target::SealedMaml | Target::UnsealedModel | Target::DataSet
+            Target::SealedModel
+                | Target::SealedMaml
+                | Target::UnsealedModel
+                | Target::ResealedGraph
+                | Target::DataSet
         ) {
             assert_eq!(by(Cause::Tract), 0, "{t:?} reached tract");
         }
