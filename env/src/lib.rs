@@ -66,7 +66,6 @@ macro_rules! say {
 pub mod data;
 pub mod error;
 pub mod evaluation;
-pub mod model_file;
 pub mod policies;
 pub mod pretraining;
 pub mod shared;

@@ -74,8 +74,8 @@ fn damaged_and_unsealed_models_are_refused_with_a_message() {
 #[test]
 fn an_unsealed_model_is_refused_where_the_seal_is_required() {
     let bytes = std::fs::read(MODEL).unwrap();
-    let unsealed = icrl_env::model_file::integrity::unsealed_body(&bytes)
-        .expect("the shipped model is sealed");
+    let unsealed =
+        icrl_model_file::integrity::unsealed_body(&bytes).expect("the shipped model is sealed");
     let (code, p) = load(unsealed, 1);
     assert_eq!(code, ICRL_ERR_MODEL);
     assert!(p.is_null());

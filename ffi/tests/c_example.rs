@@ -16,10 +16,11 @@ const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 fn library_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>");
-    let sources: Vec<PathBuf> = ["ffi/src", "ffi/include", "runtime/src", "env/src"]
-        .iter()
-        .map(|d| Path::new(ROOT).join(d))
-        .collect();
+    let sources: Vec<PathBuf> =
+        ["ffi/src", "ffi/include", "runtime/src", "model-file/src", "env/src"]
+            .iter()
+            .map(|d| Path::new(ROOT).join(d))
+            .collect();
     let sources: Vec<&Path> = sources.iter().map(PathBuf::as_path).collect();
     for lib in ["libicrl.a", "libicrl.so"] {
         let path = dir.join(lib);

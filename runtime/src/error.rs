@@ -28,7 +28,7 @@ pub enum Error {
         reason: String,
     },
     /// A sealed model file whose bytes no longer match its digest (see
-    /// [`icrl_env::model_file::integrity`]): it is refused, not run.
+    /// [`icrl_model_file::integrity`]): it is refused, not run.
     #[error("{path} is refused: {reason}")]
     Damaged {
         /// The file.

@@ -5,10 +5,10 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use icrl_env::model_file::contract::{
+use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, DYNAMICS_DIM, OBS_DIM};
+use icrl_model_file::contract::{
     self, DYNAMICS, IMAGE, IMAGE_EMBEDDING, TOKEN_FEATURES, TOKEN_IMAGE_EMBEDDING, TOKEN_IS_IMAGE,
 };
-use icrl_env::{Action, GoalImage, Observation, ACTION_DIM, DYNAMICS_DIM, OBS_DIM};
 use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};

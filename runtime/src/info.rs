@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 
-pub use icrl_env::model_file::contract::{FORMAT_NAME, FORMAT_VERSION, ICRL_KIND, MAML_KIND};
+pub use icrl_model_file::contract::{FORMAT_NAME, FORMAT_VERSION, ICRL_KIND, MAML_KIND};
 
 /// What an exported policy says about itself.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -39,7 +39,7 @@ pub struct ModelInfo {
     /// Every metadata entry, raw (the training configuration is under `config`).
     pub metadata: BTreeMap<String, String>,
     /// The SHA-256 the file is sealed with and matches (see
-    /// [`icrl_env::model_file::integrity`]); `None` for an unsealed export, which cannot be
+    /// [`icrl_model_file::integrity`]); `None` for an unsealed export, which cannot be
     /// checked for damage.
     pub digest: Option<String>,
 }
@@ -147,11 +147,11 @@ impl ModelInfo {
     }
 
     /// The noise deviations of a model trained with a learned exploration
-    /// (metadata [`icrl_env::model_file::contract::ATTEMPT_SCALES`]), one
+    /// (metadata [`icrl_model_file::contract::ATTEMPT_SCALES`]), one
     /// per attempt before the trial; `None` for every other model. A
     /// malformed, negative or non-finite entry is an error.
     pub fn attempt_scales(&self) -> Result<Option<Vec<f32>>> {
-        let key = icrl_env::model_file::contract::ATTEMPT_SCALES;
+        let key = icrl_model_file::contract::ATTEMPT_SCALES;
         let Some(text) = self.metadata.get(key) else {
             return Ok(None);
         };

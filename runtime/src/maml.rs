@@ -15,7 +15,7 @@ use crate::plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
 use crate::seal_rule::SealRule;
-use icrl_env::model_file::contract::{
+use icrl_model_file::contract::{
     self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS,
 };
 

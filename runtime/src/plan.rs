@@ -32,13 +32,13 @@ pub(crate) fn read_file(path: &std::path::Path) -> Result<(Vec<u8>, String)> {
     Ok((bytes, name))
 }
 
-/// Checks the file's seal ([`icrl_env::model_file::integrity`]): its digest when it is
+/// Checks the file's seal ([`icrl_model_file::integrity`]): its digest when it is
 /// sealed, `None` for an unsealed (older) export where `rule` allows one; a
 /// damaged file is an error under every rule.
 pub(crate) fn check_seal(bytes: &[u8], name: &str, rule: SealRule) -> Result<Option<String>> {
-    match icrl_env::model_file::integrity::verify(bytes) {
-        Ok(icrl_env::model_file::integrity::Integrity::Verified { digest }) => Ok(Some(digest)),
-        Ok(icrl_env::model_file::integrity::Integrity::Unsealed) => match rule {
+    match icrl_model_file::integrity::verify(bytes) {
+        Ok(icrl_model_file::integrity::Integrity::Verified { digest }) => Ok(Some(digest)),
+        Ok(icrl_model_file::integrity::Integrity::Unsealed) => match rule {
             SealRule::Optional => Ok(None),
             SealRule::Required => Err(Error::Unsealed { path: name.to_string() }),
         },

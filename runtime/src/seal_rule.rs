@@ -1,4 +1,4 @@
-//! Whether a model file must carry the integrity seal ([`icrl_env::model_file::integrity`])
+//! Whether a model file must carry the integrity seal ([`icrl_model_file::integrity`])
 //! to load. An unsealed file is an export from before sealing: damage to it
 //! cannot be detected, so a deployment that wants every file checked says so,
 //! with [`SealRule::Required`], `icrl-run --require-seal`, Python's

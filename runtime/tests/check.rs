@@ -102,10 +102,10 @@ fn perturb(onnx: &Path, factor: f32) {
     );
     // Another model, not a damaged one: sealed anew, as an export would be.
     model.metadata_props.retain(|e| {
-        e.key != icrl_env::model_file::integrity::MARKER_KEY
-            && e.key != icrl_env::model_file::integrity::DIGEST_KEY
+        e.key != icrl_model_file::integrity::MARKER_KEY
+            && e.key != icrl_model_file::integrity::DIGEST_KEY
     });
-    std::fs::write(onnx, icrl_env::model_file::integrity::seal(&model.encode_to_vec()).unwrap())
+    std::fs::write(onnx, icrl_model_file::integrity::seal(&model.encode_to_vec()).unwrap())
         .unwrap();
 }
 

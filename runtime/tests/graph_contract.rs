@@ -12,7 +12,7 @@ use tract_onnx::pb::{tensor_proto, ModelProto, NodeProto, TensorProto, ValueInfo
 fn shipped_graph() -> ModelProto {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-synthetic/model.onnx");
     let bytes = std::fs::read(path).unwrap();
-    let body = icrl_env::model_file::integrity::unsealed_body(&bytes).unwrap();
+    let body = icrl_model_file::integrity::unsealed_body(&bytes).unwrap();
     ModelProto::decode(body).unwrap()
 }
 

@@ -33,8 +33,8 @@ fn check_shipped(name: &str) {
     let bytes = std::fs::read(dir.join("model.onnx")).unwrap();
     assert!(
         matches!(
-            icrl_env::model_file::integrity::verify(&bytes),
-            Ok(icrl_env::model_file::integrity::Integrity::Verified { .. })
+            icrl_model_file::integrity::verify(&bytes),
+            Ok(icrl_model_file::integrity::Integrity::Verified { .. })
         ),
         "{}: a shipped model must carry a valid seal (`icrl-run seal`)",
         dir.display()

@@ -28,7 +28,7 @@ fn truncated_foreign_newer_and_missing_files_are_clear_errors() {
         err.to_string().contains("half.onnx") && err.to_string().contains("truncated"),
         "{err}"
     );
-    let unsealed = icrl_env::model_file::integrity::unsealed_body(&bytes).unwrap();
+    let unsealed = icrl_model_file::integrity::unsealed_body(&bytes).unwrap();
     let err = IcrlPolicy::from_bytes(&unsealed[..unsealed.len() / 3], "half.onnx").err().unwrap();
     assert!(
         matches!(err, Error::NotOnnx { .. }),

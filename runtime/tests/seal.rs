@@ -21,9 +21,7 @@ fn demo() -> PathBuf {
 
 fn unsealed(name: &str) -> Vec<u8> {
     let bytes = std::fs::read(shipped(name).join("model.onnx")).unwrap();
-    icrl_env::model_file::integrity::unsealed_body(&bytes)
-        .expect("shipped models are sealed")
-        .to_vec()
+    icrl_model_file::integrity::unsealed_body(&bytes).expect("shipped models are sealed").to_vec()
 }
 
 /// A model folder holding the shipped default model without its seal, its
@@ -189,7 +187,7 @@ fn seal_seals_only_a_file_that_replays_its_own_data_sets() {
     assert!(text(&o).contains("1 data set(s) replayed"), "{}", text(&o));
     let sealed = std::fs::read(&model).unwrap();
     assert_eq!(
-        icrl_env::model_file::integrity::unsealed_body(&sealed),
+        icrl_model_file::integrity::unsealed_body(&sealed),
         Some(&unsealed("tiny-synthetic")[..])
     );
 
@@ -217,7 +215,7 @@ fn seal_seals_only_a_file_that_replays_its_own_data_sets() {
     let o = icrl_run(&["seal", model.to_str().unwrap(), "--without-data-set"], &[]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(matches!(
-        icrl_env::model_file::integrity::verify(&std::fs::read(&model).unwrap()),
-        Ok(icrl_env::model_file::integrity::Integrity::Verified { .. })
+        icrl_model_file::integrity::verify(&std::fs::read(&model).unwrap()),
+        Ok(icrl_model_file::integrity::Integrity::Verified { .. })
     ));
 }

@@ -197,7 +197,7 @@ impl Corpus {
             std::fs::read_to_string(root.join(p)).map_err(|e| anyhow::anyhow!("{p}: {e}"))
         };
         let sealed = std::fs::read(root.join("models/tiny-synthetic/model.onnx"))?;
-        let unsealed = icrl_env::model_file::integrity::unsealed_body(&sealed)
+        let unsealed = icrl_model_file::integrity::unsealed_body(&sealed)
             .ok_or_else(|| anyhow::anyhow!("the shipped model is not sealed"))?
             .to_vec();
         let policy = icrl_runtime::IcrlPolicy::from_bytes(&sealed, "shipped model")?;

@@ -104,5 +104,5 @@ pub fn mutant(body: &[u8], rng: &mut ChaCha8Rng) -> Option<Vec<u8>> {
             _ => {}
         }
     }
-    icrl_env::model_file::integrity::seal(&model.encode_to_vec()).ok()
+    icrl_model_file::integrity::seal(&model.encode_to_vec()).ok()
 }

@@ -279,8 +279,8 @@ fn a_diverging_run_stops_and_keeps_the_last_good_checkpoint() {
     }
     let onnx = std::fs::read(latest.dir.join("model.onnx")).unwrap();
     assert!(matches!(
-        icrl_env::model_file::integrity::verify(&onnx),
-        Ok(icrl_env::model_file::integrity::Integrity::Verified { .. })
+        icrl_model_file::integrity::verify(&onnx),
+        Ok(icrl_model_file::integrity::Integrity::Verified { .. })
     ));
     // No checkpoint of the diverged step, and one metrics record per good step.
     assert!(!dir.path().join(format!("checkpoints/step_{:06}", good + 1)).exists());

@@ -92,6 +92,7 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     let sources: Vec<PathBuf> = [
         "web/src",
         "runtime/src",
+        "model-file/src",
         "env/src",
         "models/tiny-synthetic",
         "models/tiny-attempts-synthetic",

@@ -421,7 +421,7 @@ fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
         let name = path.display().to_string();
         let bytes = read_bounded(path, FileKind::Model)
             .map_err(|e| icrl_runtime::Error::Io { path: name.clone(), reason: e.to_string() })?;
-        let sealed = icrl_env::model_file::integrity::seal(&bytes).map_err(|d| {
+        let sealed = icrl_model_file::integrity::seal(&bytes).map_err(|d| {
             icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
         })?;
         // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
@@ -599,8 +599,8 @@ fn run(cli: Cli) -> Result<()> {
             let onnx = dir.join("model.onnx");
             if let Ok(b) = read_bounded(&onnx, FileKind::Model) {
                 if allow_unsealed
-                    && icrl_env::model_file::integrity::verify(&b)
-                        == Ok(icrl_env::model_file::integrity::Integrity::Unsealed)
+                    && icrl_model_file::integrity::verify(&b)
+                        == Ok(icrl_model_file::integrity::Integrity::Unsealed)
                 {
                     let name = onnx.display().to_string();
                     eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&name));

@@ -10,7 +10,7 @@ use candle_onnx::onnx::{
     tensor_proto::DataType, GraphProto, ModelProto, OperatorSetIdProto, StringStringEntryProto,
 };
 
-use icrl_env::model_file::contract::{ACTION_LAYOUT, FORMAT_NAME, FORMAT_VERSION};
+use icrl_model_file::contract::{ACTION_LAYOUT, FORMAT_NAME, FORMAT_VERSION};
 use prost::Message;
 
 use super::graph::{attr_i, attr_ints, Dim, GraphBuilder};
@@ -144,7 +144,7 @@ pub(crate) fn encoder_graph(
     };
     if dynamics {
         let d = x.g.input(
-            icrl_env::model_file::contract::DYNAMICS,
+            icrl_model_file::contract::DYNAMICS,
             F,
             &[Dim::Named("n_images"), Dim::Fixed(icrl_env::DYNAMICS_DIM)],
         );
@@ -171,7 +171,7 @@ pub(crate) fn meta(k: &str, v: impl ToString) -> StringStringEntryProto {
 }
 
 /// The metadata of a policy of `kind` (the contract in
-/// [`icrl_env::model_file::contract`]): what every kind carries first, then the kind's own
+/// [`icrl_model_file::contract`]): what every kind carries first, then the kind's own
 /// entries, then the provenance (data, seed, step, name and configuration).
 pub(crate) fn policy_metadata(
     cfg: &TrainConfig,
@@ -206,10 +206,10 @@ pub(crate) fn to_json<T: serde::Serialize + ?Sized>(v: &T) -> Result<String> {
     serde_json::to_string(v).map_err(|e| Error::Export(e.to_string()))
 }
 
-/// Writes `proto` to `path` sealed with its digest ([`icrl_env::model_file::integrity`]),
+/// Writes `proto` to `path` sealed with its digest ([`icrl_model_file::integrity`]),
 /// atomically.
 pub(crate) fn write_sealed(proto: &ModelProto, path: &Path) -> Result<()> {
-    let sealed = icrl_env::model_file::integrity::seal(&proto.encode_to_vec())
+    let sealed = icrl_model_file::integrity::seal(&proto.encode_to_vec())
         .map_err(|e| Error::Export(format!("sealing {}: {e}", path.display())))?;
     icrl_env::shared::io::write_atomic(path, &sealed)?;
     Ok(())

@@ -27,8 +27,8 @@ use crate::config::TrainConfig;
 use crate::error::Result;
 use crate::params::Params;
 
-use icrl_env::model_file::contract::ICRL_KIND;
-pub use icrl_env::model_file::contract::{FORMAT_NAME, FORMAT_VERSION};
+use icrl_model_file::contract::ICRL_KIND;
+pub use icrl_model_file::contract::{FORMAT_NAME, FORMAT_VERSION};
 
 use crate::model::MASK_VALUE;
 
@@ -202,7 +202,7 @@ pub fn icrl_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
     // The learned exploration: a deviation per attempt, beside the graph's mean action.
     if let Some(log_scale) = weights.get(crate::explore::SCALE_PARAM) {
         let scales: Vec<f32> = log_scale.exp()?.to_vec1()?;
-        own.push(meta(icrl_env::model_file::contract::ATTEMPT_SCALES, to_json(&scales)?));
+        own.push(meta(icrl_model_file::contract::ATTEMPT_SCALES, to_json(&scales)?));
     }
     let metadata_props = policy_metadata(cfg, ICRL_KIND, step, own)?;
     Ok(model_proto(

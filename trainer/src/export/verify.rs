@@ -160,7 +160,7 @@ pub fn reference_io(
     let mut inputs: Named = vec![("image".into(), vec![1, 1, s, s], b.images[..s * s].to_vec())];
     if model.reads_dynamics() {
         inputs.push((
-            icrl_env::model_file::contract::DYNAMICS.into(),
+            icrl_model_file::contract::DYNAMICS.into(),
             vec![1, icrl_env::DYNAMICS_DIM],
             dynamics.to_vec(),
         ));

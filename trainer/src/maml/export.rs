@@ -26,7 +26,7 @@ use crate::export::graph::{attr_i, attr_ints, Dim};
 use crate::params::Params;
 
 /// `metadata_props["kind"]` of a MAML policy.
-pub const KIND: &str = icrl_env::model_file::contract::MAML_KIND;
+pub const KIND: &str = icrl_model_file::contract::MAML_KIND;
 
 /// The ONNX model of the current parameters.
 pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Result<ModelProto> {

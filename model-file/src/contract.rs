@@ -28,7 +28,7 @@ pub const IMAGE: &str = "image";
 /// The encoder's output `(N, C)` of both kinds.
 pub const IMAGE_EMBEDDING: &str = "image_embedding";
 /// The input `(N, DYNAMICS_DIM)` of a model that reads the true dynamics
-/// ([`crate::Dynamics::features`]; metadata `dynamics_input = true`): added,
+/// (`icrl_env::Dynamics::features`; metadata `dynamics_input = true`): added,
 /// projected, to the image embedding. Ceiling references only.
 pub const DYNAMICS: &str = "dynamics";
 /// The predicted actions output.
