@@ -1,7 +1,9 @@
 """In-context reinforcement learning on the Omniglot stroke environment.
 
 - :class:`StrokeEnv`: the environment as a ``gymnasium.Env``, registered as
-  ``icrl/Strokes-v0`` (``gymnasium.make("icrl/Strokes-v0")``).
+  ``icrl/Strokes-v0`` (``gymnasium.make("icrl/Strokes-v0")``); N of them
+  stepped in one Rust call: :class:`StrokeVectorEnv`
+  (``gymnasium.make_vec("icrl/Strokes-v0", num_envs=N)``).
 - :class:`Policy`: an exported ICRL model run by the tract runtime (the shipped
   default model when no path is given): whole demo rollouts, or step by step
   inside your own loop.
@@ -21,17 +23,18 @@ message.
 from . import _icrl, protocol
 from .demo import make_demo
 from .env import StrokeEnv
+from .vector_env import StrokeVectorEnv
 from .policy import Policy, UnsealedModelWarning, evaluate
 
 __version__ = _icrl.VERSION
-__all__ = ["StrokeEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "protocol", "__version__"]
+__all__ = ["StrokeEnv", "StrokeVectorEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "protocol", "__version__"]
 
 
 def _register() -> None:
     import gymnasium
 
     if "icrl/Strokes-v0" not in gymnasium.registry:
-        gymnasium.register(id="icrl/Strokes-v0", entry_point="icrl.env:StrokeEnv")
+        gymnasium.register(id="icrl/Strokes-v0", entry_point="icrl.env:StrokeEnv", vector_entry_point="icrl.vector_env:StrokeVectorEnv")
 
 
 _register()

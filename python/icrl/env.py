@@ -12,6 +12,29 @@ from ._config import env_config_json
 #: The step token's features, in order.
 OBS_LAYOUT = tuple(_icrl.OBS_LAYOUT)
 _NEXT_TASKS = ("fresh", "same", "cross", "transfer")
+#: The action box ``(x, y, lift)``: what the expert's actions need.
+BOX_LOW = np.array([-1.0, -1.0, 0.0], np.float32)
+BOX_HIGH = np.array([2.0, 2.0, 1.0], np.float32)
+
+
+def spaces_of(core, normalize_actions: bool):
+    """One environment's observation and action spaces for a native core
+    (``EnvCore`` or ``VecEnvCore``), as :class:`StrokeEnv` documents them."""
+    s = core.image_size
+    if normalize_actions:
+        low, high = core.step_token_bounds(BOX_LOW.tolist(), BOX_HIGH.tolist())
+        token_space = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
+        action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    else:
+        token_space = spaces.Box(-np.inf, np.inf, (len(OBS_LAYOUT),), np.float32)
+        action_space = spaces.Box(BOX_LOW, BOX_HIGH, dtype=np.float32)
+    return spaces.Dict({"goal_image": spaces.Box(0.0, 1.0, (s, s), np.float32), "step_token": token_space}), action_space
+
+
+def unnormalize(action) -> np.ndarray:
+    """Normalized actions (clipped to [-1, 1], any leading axes) in the environment's own units."""
+    a = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+    return (BOX_LOW + (a + 1.0) * 0.5 * (BOX_HIGH - BOX_LOW)).astype(np.float32)
 
 
 class StrokeEnv(gymnasium.Env):
@@ -80,22 +103,12 @@ class StrokeEnv(gymnasium.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._core = _icrl.EnvCore(str(source), str(split), env_config_json(image_size, horizon, augment), str(n), int(pool_seed), None if data is None else str(data))
-        s = self._core.image_size
         self.horizon = self._core.horizon
         self.reveal_dynamics = bool(reveal_dynamics)
         self.render_mode = render_mode
         self.render_side = int(render_side)
-        self._box_low = np.array([-1.0, -1.0, 0.0], np.float32)
-        self._box_high = np.array([2.0, 2.0, 1.0], np.float32)
         self.normalize_actions = bool(normalize_actions)
-        if self.normalize_actions:
-            low, high = self._core.step_token_bounds(self._box_low.tolist(), self._box_high.tolist())
-            token_space = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
-            self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        else:
-            token_space = spaces.Box(-np.inf, np.inf, (len(OBS_LAYOUT),), np.float32)
-            self.action_space = spaces.Box(self._box_low, self._box_high, dtype=np.float32)
-        self.observation_space = spaces.Dict({"goal_image": spaces.Box(0.0, 1.0, (s, s), np.float32), "step_token": token_space})
+        self.observation_space, self.action_space = spaces_of(self._core, self.normalize_actions)
         self._goal: Optional[np.ndarray] = None
         self._expert: Optional[np.ndarray] = None
         self._last_expert: Optional[np.ndarray] = None
@@ -145,8 +158,7 @@ class StrokeEnv(gymnasium.Env):
 
     def unnormalize(self, action) -> np.ndarray:
         """A normalized action (clipped to [-1, 1]) in the environment's own units."""
-        a = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
-        return (self._box_low + (a + 1.0) * 0.5 * (self._box_high - self._box_low)).astype(np.float32)
+        return unnormalize(action)
 
     def expert_actions(self) -> np.ndarray:
         """The expert's actions of the current episode, ``(H, 3)``; only with ``reveal_dynamics=True``."""

@@ -8,6 +8,7 @@ mod env_core;
 mod errors;
 mod policy_core;
 mod protocol;
+mod vec_env_core;
 
 use pyo3::prelude::*;
 
@@ -16,6 +17,7 @@ use pyo3::prelude::*;
 fn _icrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     icrl_runtime::guard::silence_caught_panics();
     m.add_class::<env_core::EnvCore>()?;
+    m.add_class::<vec_env_core::VecEnvCore>()?;
     m.add_class::<policy_core::PolicyCore>()?;
     m.add_function(wrap_pyfunction!(demo_core::make_demo_json, m)?)?;
     m.add("OBS_LAYOUT", icrl_env::OBS_LAYOUT.to_vec())?;
