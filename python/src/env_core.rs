@@ -31,6 +31,38 @@ fn parse<T: std::str::FromStr<Err = icrl_env::Error>>(s: &str) -> PyResult<T> {
     s.parse().map_err(env_error)
 }
 
+/// The environment settings (`config_json`: an `EnvConfig` as JSON), the
+/// corpus of `source` (Omniglot from `data`, else `$OMNIGLOT_DIR`) and the
+/// sampler of `split`'s tasks (pool size `n`, "all" or a number, drawn with
+/// `pool_seed`): what one environment, or each of a vector's, is built on.
+pub(crate) fn task_sampler(
+    source: &str,
+    split: &str,
+    config_json: &str,
+    n: &str,
+    pool_seed: u64,
+    data: Option<PathBuf>,
+) -> PyResult<(EnvConfig, Arc<Corpus>, TaskSampler)> {
+    let cfg: EnvConfig = serde_json::from_str(config_json)
+        .map_err(|e| value_error(format!("environment settings: {e}")))?;
+    cfg.validate().map_err(env_error)?;
+    let data_cfg = DataConfig {
+        source: parse::<SourceKind>(source)?,
+        omniglot_dir: data,
+        ..DataConfig::default()
+    };
+    let corpus = Arc::new(Corpus::from_config(&data_cfg, cfg.horizon).map_err(env_error)?);
+    let sampler = TaskSampler::new(
+        corpus.clone(),
+        parse::<Split>(split)?,
+        parse::<PoolSize>(n)?,
+        pool_seed,
+        cfg.augment.clone(),
+    )
+    .map_err(env_error)?;
+    Ok((cfg, corpus, sampler))
+}
+
 #[pymethods]
 impl EnvCore {
     /// `config_json` is an `EnvConfig` as JSON (horizon, image_size, pen_width,
@@ -47,23 +79,8 @@ impl EnvCore {
         data: Option<PathBuf>,
     ) -> PyResult<Self> {
         guarded(|| {
-            let cfg: EnvConfig = serde_json::from_str(config_json)
-                .map_err(|e| value_error(format!("environment settings: {e}")))?;
-            cfg.validate().map_err(env_error)?;
-            let data_cfg = DataConfig {
-                source: parse::<SourceKind>(source)?,
-                omniglot_dir: data,
-                ..DataConfig::default()
-            };
-            let corpus = Arc::new(Corpus::from_config(&data_cfg, cfg.horizon).map_err(env_error)?);
-            let sampler = TaskSampler::new(
-                corpus.clone(),
-                parse::<Split>(split)?,
-                parse::<PoolSize>(n)?,
-                pool_seed,
-                cfg.augment.clone(),
-            )
-            .map_err(env_error)?;
+            let (cfg, corpus, sampler) =
+                task_sampler(source, split, config_json, n, pool_seed, data)?;
             let env = TaskEnv::new(sampler, cfg).map_err(env_error)?;
             Ok(EnvCore { env, corpus, goal: None, pens: Vec::new(), lifts: Vec::new() })
         })

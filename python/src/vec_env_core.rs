@@ -11,12 +11,8 @@
 //! 0 and neither flag set.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
-use icrl_env::{
-    Action, Corpus, DataConfig, EnvConfig, NextTask, PoolSize, SourceKind, Split, TaskEnv,
-    TaskSampler, OBS_DIM,
-};
+use icrl_env::{Action, NextTask, TaskEnv, OBS_DIM};
 use pyo3::prelude::*;
 use pyo3::types::PyByteArray;
 
@@ -33,10 +29,6 @@ pub struct VecEnvCore {
     /// Environments whose episode ended at the last step: reset at the next.
     ended: Vec<bool>,
     size: usize,
-}
-
-fn parse<T: std::str::FromStr<Err = icrl_env::Error>>(s: &str) -> PyResult<T> {
-    s.parse().map_err(env_error)
 }
 
 /// `v` as the bytes of a float32 array: one copy, into the Python object.
@@ -84,23 +76,8 @@ impl VecEnvCore {
             if num_envs == 0 {
                 return Err(value_error("num_envs must be at least 1"));
             }
-            let cfg: EnvConfig = serde_json::from_str(config_json)
-                .map_err(|e| value_error(format!("environment settings: {e}")))?;
-            cfg.validate().map_err(env_error)?;
-            let data_cfg = DataConfig {
-                source: parse::<SourceKind>(source)?,
-                omniglot_dir: data,
-                ..DataConfig::default()
-            };
-            let corpus = Arc::new(Corpus::from_config(&data_cfg, cfg.horizon).map_err(env_error)?);
-            let sampler = TaskSampler::new(
-                corpus,
-                parse::<Split>(split)?,
-                parse::<PoolSize>(n)?,
-                pool_seed,
-                cfg.augment.clone(),
-            )
-            .map_err(env_error)?;
+            let (cfg, _, sampler) =
+                crate::env_core::task_sampler(source, split, config_json, n, pool_seed, data)?;
             let size = cfg.image_size;
             let envs = (0..num_envs)
                 .map(|_| TaskEnv::new(sampler.clone(), cfg.clone()).map_err(env_error))

@@ -116,6 +116,19 @@ fn worst_gap(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, |m: f32, d| if d > m { d } else { m })
 }
 
+/// Teacher forcing of the whole batch: the model's action at every step of
+/// every episode, `(B K H, ACTION_DIM)` flattened.
+fn teacher_forced(model: &icrl_trainer::model::IcrlModel, batch: &icrl_env::Batch) -> Vec<f32> {
+    let (img, steps, _, _) = batch_tensors(batch, &Device::Cpu).unwrap();
+    model
+        .forward_sequences(&img, &steps, None, false)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap()
+}
+
 #[test]
 fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
     for extra in [&[][..], &["encoder.spatial_tokens=true", "model.block_size=201"][..]] {
@@ -136,14 +149,7 @@ fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
         let mut played = original.clone();
         play_attempts(&model, &b, &mut played).unwrap();
         let (k, h) = (played.episodes, played.horizon);
-        let (img, steps, _, _) = batch_tensors(&played, &Device::Cpu).unwrap();
-        let pred: Vec<f32> = model
-            .forward_sequences(&img, &steps, None, false)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let pred = teacher_forced(&model, &played);
         for ep in 0..3 * k {
             let expert = StrokeEnv::new(played.setups[ep].task.clone(), cfg.env().clone())
                 .unwrap()
@@ -195,14 +201,7 @@ fn attempts_after_the_teachers_probes_read_in_one_pass_are_the_models_closed_loo
     let mut played = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
     play_attempts(&model, &b, &mut played).unwrap();
     let (k, h) = (played.episodes, played.horizon);
-    let (img, steps, _, _) = batch_tensors(&played, &Device::Cpu).unwrap();
-    let pred: Vec<f32> = model
-        .forward_sequences(&img, &steps, None, false)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let pred = teacher_forced(&model, &played);
     for ep in 0..3 * k {
         let (mut executed, mut predicted, mut targets) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..h {
