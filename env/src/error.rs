@@ -57,8 +57,9 @@ pub enum Error {
     /// A drawing that cannot be used (no strokes, non-finite points).
     #[error("invalid drawing: {0}")]
     InvalidDrawing(String),
-    /// An action with a non-finite coordinate.
-    #[error("invalid action {action:?}: every component must be finite")]
+    /// An action with a non-finite coordinate, or one so far out that the
+    /// pen position or the reward it gives is not finite.
+    #[error("invalid action {action:?}: every component must be finite, and the pen position and reward it gives too")]
     InvalidAction {
         /// The offending action, as (x, y, lift).
         action: [f32; 3],
@@ -79,6 +80,10 @@ pub enum Error {
     /// A policy failed or produced something unusable.
     #[error("policy error: {0}")]
     Policy(String),
+    /// A policy was called with what it cannot take from its caller: a
+    /// context past its block size, an action asked outside an episode.
+    #[error("{0}")]
+    BadCall(String),
     /// A user's drawing file (stroke file, SVG, JSON strokes) that cannot be used.
     #[error("bad drawing {path}: {reason}")]
     BadDrawingFile {

@@ -95,7 +95,10 @@ pub unsafe extern "C" fn icrl_session_observe_episode(
     guard(|| {
         let session = handle_mut(session, "session")?;
         let goal = goal(session, slice(goal_pixels, goal_len, "goal")?)?;
-        let flat = slice(steps, n_steps * OBS_DIM, "steps")?;
+        let len = n_steps.checked_mul(OBS_DIM).ok_or_else(|| {
+            Failure::argument(format!("n_steps = {n_steps}: {n_steps} x {OBS_DIM} floats overflow"))
+        })?;
+        let flat = slice(steps, len, "steps")?;
         let steps: Vec<Observation> =
             flat.chunks(OBS_DIM).map(observation).collect::<Result<_, _>>()?;
         let end = observation(slice(end, OBS_DIM, "end")?)?;

@@ -100,20 +100,43 @@ fn bad_inputs_are_input_errors_and_the_session_survives_them() {
         icrl_policy_free(policy); // the session shares it
         let side = 32;
         let goal = vec![0.0f32; side * side];
+        // An action asked before an episode began is the caller's error.
+        let (zero, mut action) = ([0.0f32; 7], [0.0f32; 3]);
+        assert_eq!(icrl_session_act(s, zero.as_ptr(), action.as_mut_ptr()), ICRL_ERR_INPUT);
+        assert!(last_error().contains("begin_episode"), "{}", last_error());
+        // A step count whose float count overflows: an argument error, no panic.
+        let code = icrl_session_observe_episode(
+            s,
+            goal.as_ptr(),
+            goal.len(),
+            zero.as_ptr(),
+            usize::MAX / 7 + 1,
+            zero.as_ptr(),
+        );
+        assert_eq!(code, ICRL_ERR_ARGUMENT, "{}", last_error());
+        assert!(last_error().contains("overflow"), "{}", last_error());
         assert_eq!(icrl_session_begin_episode(s, goal.as_ptr(), 10), ICRL_ERR_INPUT);
         assert!(last_error().contains("pixels"), "{}", last_error());
         let mut over = goal.clone();
         over[3] = 2.0;
         assert_eq!(icrl_session_begin_episode(s, over.as_ptr(), over.len()), ICRL_ERR_INPUT);
         assert_eq!(icrl_session_begin_episode(s, goal.as_ptr(), goal.len()), ICRL_OK);
-        let mut action = [0.0f32; 3];
         let nan = [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         assert_eq!(icrl_session_act(s, nan.as_ptr(), action.as_mut_ptr()), ICRL_ERR_INPUT);
         assert!(last_error().contains("finite"), "{}", last_error());
-        let zero = [0.0f32; 7];
         assert_eq!(icrl_session_act(s, zero.as_ptr(), action.as_mut_ptr()), ICRL_OK);
         assert!(action.iter().all(|v| v.is_finite()), "{action:?}");
         assert!(icrl_session_context_len(s) > 0);
+        // Writing past the block size: the caller's input, not a runtime failure.
+        let mut code = ICRL_OK;
+        for _ in 0..200 {
+            code = icrl_session_act(s, zero.as_ptr(), action.as_mut_ptr());
+            if code != ICRL_OK {
+                break;
+            }
+        }
+        assert_eq!(code, ICRL_ERR_INPUT, "{}", last_error());
+        assert!(last_error().contains("block_size"), "{}", last_error());
         icrl_session_free(s);
     }
 }
@@ -134,6 +157,10 @@ fn the_query_world_ends_at_its_horizon() {
         assert_eq!(icrl_demo_query_step(demo, a.as_ptr(), obs.as_mut_ptr()), ICRL_ERR_INPUT);
         assert_eq!(icrl_demo_query_reset(demo), ICRL_OK);
         assert_eq!(icrl_demo_query_step(demo, a.as_ptr(), obs.as_mut_ptr()), ICRL_OK);
+        // Finite but so far out that its distance overflows: refused, not a reward of -inf.
+        let far = [1e30f32, 1e30, 0.0];
+        assert_eq!(icrl_demo_query_step(demo, far.as_ptr(), obs.as_mut_ptr()), ICRL_ERR_INPUT);
+        assert!(obs.iter().all(|v| v.is_finite()), "{obs:?}");
         let mut small = [0.0f32; 4];
         let mut steps = vec![0.0f32; h * 7];
         let mut end = [0.0f32; 7];

@@ -207,6 +207,7 @@ impl IcrlPolicy {
             name: self.info.metadata.get("name").cloned().unwrap_or_else(|| "icrl".into()),
             recompute: None,
             dynamics: None,
+            in_episode: false,
         }
     }
 
@@ -321,9 +322,23 @@ pub struct Session<'p> {
     recompute: Option<Vec<OwnedToken>>,
     /// The current task's dynamics (`observe_task`), for a model that reads them.
     dynamics: Option<[f32; DYNAMICS_DIM]>,
+    /// Whether an episode the policy writes has begun and not ended: an
+    /// action is asked only there (a step token outside it would be read
+    /// without its episode's image before it).
+    in_episode: bool,
 }
 
 impl<'p> Session<'p> {
+    fn require_episode(&self, call: &str) -> icrl_env::Result<()> {
+        if self.in_episode {
+            Ok(())
+        } else {
+            Err(icrl_env::Error::BadCall(format!(
+                "{call} outside an episode: call begin_episode with the episode's goal image first"
+            )))
+        }
+    }
+
     /// The policy this session runs.
     pub fn policy(&self) -> &IcrlPolicy {
         &self.policy
@@ -427,6 +442,8 @@ impl<'p> Session<'p> {
 fn env_err(e: Error) -> icrl_env::Error {
     match e {
         Error::Env(e) => e,
+        // The caller's doing (a context past the block size): input, not a failure of the model.
+        Error::BadInput(m) => icrl_env::Error::BadCall(m),
         other => icrl_env::Error::Policy(other.to_string()),
     }
 }
@@ -439,6 +456,7 @@ impl icrl_env::Policy for Session<'_> {
     fn reset(&mut self) -> icrl_env::Result<()> {
         self.cache = None;
         self.past = 0;
+        self.in_episode = false;
         if let Some(h) = self.recompute.as_mut() {
             h.clear();
         }
@@ -455,16 +473,22 @@ impl icrl_env::Policy for Session<'_> {
     fn begin_episode(&mut self, goal: &GoalImage) -> icrl_env::Result<()> {
         let e = self.policy.encode_with(goal, self.dynamics.as_ref()).map_err(env_err)?;
         let toks: Vec<Token> = e.chunks(self.policy.info.n_embd).map(Token::Image).collect();
-        self.feed(&toks).map(|_| ()).map_err(env_err)
+        self.feed(&toks).map(|_| ()).map_err(env_err)?;
+        self.in_episode = true;
+        Ok(())
     }
 
     fn act(&mut self, obs: &Observation) -> icrl_env::Result<Action> {
+        self.require_episode("act")?;
         let a = self.feed(&[Token::Step(obs.to_features())]).map_err(env_err)?;
         Ok(a[0])
     }
 
     fn end_episode(&mut self, last: &Observation) -> icrl_env::Result<()> {
-        self.feed(&[Token::Step(last.to_features())]).map(|_| ()).map_err(env_err)
+        self.require_episode("end_episode")?;
+        self.feed(&[Token::Step(last.to_features())]).map(|_| ()).map_err(env_err)?;
+        self.in_episode = false;
+        Ok(())
     }
 
     /// Prefill: the whole demonstrated episode in one decoder call.

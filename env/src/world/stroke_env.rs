@@ -239,11 +239,17 @@ impl StrokeEnv {
         }
         let expert = self.expert[self.t];
         let pen = self.task.pen_for(action);
+        // A finite action so far out (1e30) that its pen or its distance
+        // overflows would put infinities in the tokens: refused alike, before
+        // the episode moves.
+        let reward = -action.xy_distance(&expert);
+        if !(reward.is_finite() && pen.iter().all(|v| v.is_finite())) {
+            return Err(Error::InvalidAction { action: action.to_array() });
+        }
         if self.t > 0 && !action.is_lift() {
             self.ink.push((self.pen, pen));
         }
         self.pen = pen;
-        let reward = -action.xy_distance(&expert);
         self.t += 1;
         let obs = Observation {
             prev_action: *action,
@@ -331,6 +337,12 @@ mod tests {
             e.step(&Action { x: f32::NAN, y: 0.0, lift: 0.0 }),
             Err(Error::InvalidAction { .. })
         ));
+        // Finite, but its distance overflows: refused, and the episode stays at step 0.
+        assert!(matches!(
+            e.step(&Action { x: 1e30, y: 1e30, lift: 0.0 }),
+            Err(Error::InvalidAction { .. })
+        ));
+        assert!(e.step(&Action::default()).unwrap().reward.is_finite());
         let task = e.task().clone();
         assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 0, ..Default::default() })
             .is_err());
