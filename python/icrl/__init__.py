@@ -7,6 +7,8 @@
 - :class:`Policy`: an exported ICRL model run by the tract runtime (the shipped
   default model when no path is given): whole demo rollouts, or step by step
   inside your own loop.
+- :mod:`icrl.data`: the trainer's training sequences as numpy batches
+  (``icrl.data.sequences(config, seed)``), byte for byte ``icrl-train``'s.
 - :func:`make_demo`: a demo from your own drawing (stroke file, SVG, JSON or a
   list of strokes), the same as ``icrl-env demo --strokes``.
 - :func:`evaluate`: the closed-loop evaluation of ``icrl-run eval --json``,
@@ -20,14 +22,14 @@ Gymnasium's types. Errors from Rust arrive as ``ValueError`` (bad input),
 message.
 """
 
-from . import _icrl, protocol
+from . import _icrl, data, protocol
 from .demo import make_demo
 from .env import StrokeEnv
 from .vector_env import StrokeVectorEnv
 from .policy import Policy, UnsealedModelWarning, evaluate
 
 __version__ = _icrl.VERSION
-__all__ = ["StrokeEnv", "StrokeVectorEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "protocol", "__version__"]
+__all__ = ["StrokeEnv", "StrokeVectorEnv", "Policy", "UnsealedModelWarning", "make_demo", "evaluate", "protocol", "data", "__version__"]
 
 
 def _register() -> None:

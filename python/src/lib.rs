@@ -3,6 +3,7 @@
 //! numpy-facing API on these classes; everything they compute is computed here,
 //! by the project's Rust crates.
 
+mod data_core;
 mod demo_core;
 mod env_core;
 mod errors;
@@ -18,6 +19,7 @@ fn _icrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     icrl_runtime::guard::silence_caught_panics();
     m.add_class::<env_core::EnvCore>()?;
     m.add_class::<vec_env_core::VecEnvCore>()?;
+    m.add_class::<data_core::DataCore>()?;
     m.add_class::<policy_core::PolicyCore>()?;
     m.add_function(wrap_pyfunction!(demo_core::make_demo_json, m)?)?;
     m.add("OBS_LAYOUT", icrl_env::OBS_LAYOUT.to_vec())?;

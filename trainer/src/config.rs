@@ -5,7 +5,8 @@
 
 use std::path::Path;
 
-use icrl_env::{DataConfig, EnvConfig, PoolSize, SequenceConfig};
+pub use icrl_env::pretraining::data_section::DataSection;
+use icrl_env::EnvConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::device::DeviceChoice;
@@ -207,41 +208,6 @@ impl Default for OptimConfig {
             eps: 1e-8,
             grad_clip: 1.0,
             accumulation: 1,
-        }
-    }
-}
-
-/// What the model is trained on.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DataSection {
-    /// The drawing source and split.
-    pub corpus: DataConfig,
-    /// Number of pretraining tasks N (a number or "all"). Default "all".
-    pub n: PoolSize,
-    /// Seed of the task pool. Default 0.
-    pub pool_seed: u64,
-    /// Environment settings (horizon, image size, augmentations).
-    pub env: EnvConfig,
-    /// Episodes per sequence and pairing.
-    pub sequence: SequenceConfig,
-    /// Sequences per micro-batch. Default 32.
-    pub batch_size: usize,
-    /// Batches prepared ahead by the background data thread. Default 4.
-    pub prefetch: usize,
-}
-
-impl Default for DataSection {
-    fn default() -> Self {
-        Self {
-            corpus: DataConfig::default(),
-            n: PoolSize::All,
-            pool_seed: 0,
-            env: EnvConfig::default(),
-            // tiny.toml's: extra noise on executed actions against closed-loop drift.
-            sequence: SequenceConfig { input_noise_max: 0.1, ..SequenceConfig::default() },
-            batch_size: 32,
-            prefetch: 4,
         }
     }
 }
@@ -742,7 +708,7 @@ mod tests {
         let ok = base
             .with_overrides(&["data.n=16".into(), "optim.lr=3e-4".into(), "name=run".into()])
             .unwrap();
-        assert_eq!(ok.data.n, PoolSize::Finite(16));
+        assert_eq!(ok.data.n, icrl_env::PoolSize::Finite(16));
         assert_eq!(ok.optim.lr, 3e-4);
         assert_eq!(ok.name, "run");
     }

@@ -6,8 +6,6 @@ use std::thread::JoinHandle;
 
 use candle_core::{Device, Tensor};
 use icrl_env::{Batch, SequenceBuilder};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
 
@@ -19,8 +17,10 @@ pub struct BatchStream {
 
 impl BatchStream {
     /// Starts the worker: `prefetch` batches of `batch_size` sequences are kept
-    /// ready. The stream is determined by `seed` and the number of batches
-    /// `skip`ped first (so a resumed run sees the data it would have seen).
+    /// ready. The stream is the one a run of seed `seed` draws
+    /// ([`icrl_env::pretraining::data_section::DataSection::training_stream`],
+    /// as `icrl.data` draws it), after the number of batches `skip`ped first
+    /// (so a resumed run sees the data it would have seen).
     pub fn start(
         builder: SequenceBuilder,
         batch_size: usize,
@@ -30,7 +30,7 @@ impl BatchStream {
     ) -> BatchStream {
         let (tx, rx) = sync_channel(prefetch.max(1));
         let worker = std::thread::spawn(move || {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut rng = icrl_env::pretraining::data_section::DataSection::training_stream(seed);
             // Skipping re-derives the stream position by generating (cheap: ~30 us a sequence).
             let mut scratch = Batch::default();
             for _ in 0..skip {
@@ -73,4 +73,21 @@ pub fn batch_tensors(b: &Batch, dev: &Device) -> Result<(Tensor, Tensor, Tensor,
 /// Each episode's true dynamics `(B, K, DYNAMICS_DIM)` (for models that read them).
 pub fn dynamics_tensor(b: &Batch, dev: &Device) -> Result<Tensor> {
     Ok(Tensor::from_slice(&b.dynamics, (b.batch, b.episodes, icrl_env::DYNAMICS_DIM), dev)?)
+}
+
+/// The SHA-256 (hex) of each array of a batch, its float32 values as
+/// little-endian bytes: how `icrl-train --data-digest` shows the stream, and
+/// how a test holds another reader of it (`icrl.data`) to the same bytes.
+pub fn batch_digest(b: &Batch) -> serde_json::Value {
+    let sha = |v: &[f32]| -> String {
+        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        hmac_sha256::Hash::hash(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+    };
+    serde_json::json!({
+        "images": sha(&b.images),
+        "steps": sha(&b.steps),
+        "targets": sha(&b.targets),
+        "mask": sha(&b.mask),
+        "dynamics": sha(&b.dynamics),
+    })
 }

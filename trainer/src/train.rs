@@ -79,8 +79,13 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
         cfg.data.pool_seed,
         env.augment.clone(),
     )?;
-    let test =
-        TaskSampler::new(corpus, Split::Test, PoolSize::All, cfg.eval.seed, env.augment.clone())?;
+    let test = TaskSampler::new(
+        corpus.clone(),
+        Split::Test,
+        PoolSize::All,
+        cfg.eval.seed,
+        env.augment.clone(),
+    )?;
     let pairing = cfg.data.sequence.pairing;
     let episodes = cfg.data.sequence.episodes.max(2);
     let train_eval =
@@ -90,7 +95,8 @@ fn setup(cfg: &TrainConfig) -> Result<Setup> {
     let test_builder = SequenceBuilder::new(test.clone(), env.clone(), cfg.data.sequence.clone())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 2);
     let test_loss_batch = test_builder.build(cfg.eval.loss_sequences.max(1), &mut rng)?;
-    let builder = SequenceBuilder::new(train, env, cfg.data.sequence.clone())?;
+    // The stream's builder, as icrl.data builds it (its pool is `train`'s).
+    let builder = cfg.data.training_builder_on(corpus)?;
     let train_loss_batch = builder.build(
         cfg.eval.loss_sequences.max(1),
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.eval.seed + 3),
@@ -429,7 +435,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         s.builder.clone(),
         cfg.data.batch_size,
         cfg.data.prefetch,
-        icrl_env::world::seed::TRAIN_DATA.of(cfg.seed),
+        cfg.seed,
         batches,
     );
     let mut metrics = std::fs::OpenOptions::new()

@@ -50,6 +50,11 @@ struct Args {
     /// Print the resolved configuration and exit.
     #[arg(long)]
     print_config: bool,
+    /// Print the SHA-256 of each array (images, steps, targets, mask,
+    /// dynamics) of the run's first N training batches, as its data stream
+    /// draws them, as JSON, and exit (what `icrl.data` must reproduce).
+    #[arg(long, value_name = "N")]
+    data_digest: Option<usize>,
     /// No progress bar (or, when stderr is not a terminal, no progress lines).
     #[arg(long)]
     quiet: bool,
@@ -84,6 +89,17 @@ fn run(args: Args) -> anyhow::Result<()> {
     cfg = cfg.with_overrides(&overrides)?;
     if args.print_config {
         icrl_env::say!("{}", toml::to_string(&cfg)?);
+        return Ok(());
+    }
+    if let Some(n) = args.data_digest {
+        let builder = cfg.data.training_builder()?;
+        let mut rng = icrl_trainer::config::DataSection::training_stream(cfg.seed);
+        let digests = (0..n)
+            .map(|_| {
+                Ok(icrl_trainer::data::batch_digest(&builder.build(cfg.data.batch_size, &mut rng)?))
+            })
+            .collect::<Result<Vec<_>, icrl_env::Error>>()?;
+        icrl_env::say!("{}", serde_json::to_string_pretty(&digests)?);
         return Ok(());
     }
     let opts = icrl_trainer::train::TrainOptions {
