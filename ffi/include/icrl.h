@@ -76,13 +76,16 @@ void icrl_session_free(icrl_session *session);
 /* Empties the context: the next episode is zero-shot. */
 int icrl_session_reset(icrl_session *session);
 /* A demonstrated episode into the context: goal, n_steps * 7 step floats
- * (o_1..o_H) and the END token (7 floats). */
+ * (o_1..o_H) and the END token (7 floats); an n_steps whose float count
+ * overflows size_t is ICRL_ERR_ARGUMENT. */
 int icrl_session_observe_episode(icrl_session *session, const float *goal_pixels,
                                  size_t goal_len, const float *steps, size_t n_steps,
                                  const float *end);
 int icrl_session_begin_episode(icrl_session *session, const float *goal_pixels,
                                size_t goal_len);
-/* obs: ICRL_OBS_DIM floats in; action_out: ICRL_ACTION_DIM floats out. */
+/* obs: ICRL_OBS_DIM floats in; action_out: ICRL_ACTION_DIM floats out.
+ * Between icrl_session_begin_episode and icrl_session_end_episode only, and
+ * within the model's block size: else ICRL_ERR_INPUT. */
 int icrl_session_act(icrl_session *session, const float *obs, float *action_out);
 /* The END token (the last action, pen and reward, time 1) closes the episode. */
 int icrl_session_end_episode(icrl_session *session, const float *end);
@@ -99,7 +102,9 @@ int icrl_demo_demonstration(const icrl_demo *demo, float *goal_out, size_t goal_
                             float *steps_out, size_t steps_len, float *end_out);
 int icrl_demo_query_goal(const icrl_demo *demo, float *goal_out, size_t goal_len);
 int icrl_demo_query_reset(icrl_demo *demo);
-/* action: 3 floats in; obs_out: the next observation, 7 floats out. */
+/* action: 3 floats in; obs_out: the next observation, 7 floats out. An
+ * action that is not finite, or so far out that its pen position or reward
+ * is not, is ICRL_ERR_INPUT and the world does not move. */
 int icrl_demo_query_step(icrl_demo *demo, const float *action, float *obs_out);
 
 #ifdef __cplusplus
