@@ -1,5 +1,5 @@
-//! Every file a tool reads has a size bound suited to its kind, and every
-//! error message a bounded length: a path to `/dev/zero` (or a symlink to
+//! Every file a tool reads has a size bound suited to its kind, every
+//! error message a bounded length, and every thread count a bound: a path to `/dev/zero` (or a symlink to
 //! it) is refused at once, exit 2, naming the file; a config whose one line
 //! is most of a megabyte does not come back as a megabyte of error.
 
@@ -49,4 +49,18 @@ fn a_parse_error_on_a_huge_line_is_cut() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{}", &err[..err.len().min(500)]);
     assert!(err.len() < 5000 && err.contains("more characters)"), "{} bytes", err.len());
+}
+
+#[test]
+fn a_thread_count_past_the_bound_is_refused_before_any_pool_starts() {
+    for (value, wanted) in [("100000", "at most 1024 threads"), ("many", "is not a number")] {
+        let o = Command::new(sibling_binary("icrl-train").unwrap())
+            .args(["--print-config"])
+            .env("RAYON_NUM_THREADS", value)
+            .output()
+            .unwrap();
+        refused(&o, &format!("RAYON_NUM_THREADS={value}"), wanted);
+    }
+    let o = run("icrl-train", &["--print-config", "--set", "threads=100000"]);
+    refused(&o, "threads=100000", "threads = 100000: at most 1024");
 }

@@ -480,6 +480,13 @@ impl TrainConfig {
     pub fn validate_settings(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
         self.device.check_built()?;
+        if self.threads > crate::process::MAX_THREADS {
+            return bad(format!(
+                "threads = {}: at most {} (0: all cores)",
+                self.threads,
+                crate::process::MAX_THREADS
+            ));
+        }
         let m = &self.model;
         if m.n_layer == 0 || m.n_head == 0 || m.n_embd == 0 {
             return bad(format!(

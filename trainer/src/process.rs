@@ -25,6 +25,27 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 /// candle's variable for its pool worker's spin limit.
 const SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
 
+/// The most worker threads a pool may be given (`threads`,
+/// `RAYON_NUM_THREADS`): far above any host's cores, far below where
+/// spawning them fails and aborts the process.
+pub const MAX_THREADS: usize = 1024;
+
+/// What is wrong with the thread variables of the environment, if anything:
+/// `RAYON_NUM_THREADS` must be a whole number of at most [`MAX_THREADS`]
+/// (rayon would abort the process on 100000, and ignore a word). Checked
+/// before any pool starts.
+pub fn thread_settings_problem() -> Option<String> {
+    let value = std::env::var_os("RAYON_NUM_THREADS")?;
+    let text = value.to_string_lossy();
+    match text.trim().parse::<usize>() {
+        Ok(n) if n <= MAX_THREADS => None,
+        Ok(n) => {
+            Some(format!("RAYON_NUM_THREADS={n}: at most {MAX_THREADS} threads (0: all cores)"))
+        }
+        Err(_) => Some(format!("RAYON_NUM_THREADS={text:?} is not a number of threads")),
+    }
+}
+
 /// Applies the settings above. Call it first thing in `main`, before any
 /// other thread exists: it sets a process environment variable, which candle
 /// reads when it starts its pool. An explicitly set `CANDLE_BARRIER_POOL_SPIN_LIMIT`

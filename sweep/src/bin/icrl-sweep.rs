@@ -130,6 +130,10 @@ fn load_for_reading(c: &Common) -> anyhow::Result<Plan> {
 }
 
 fn main() -> ExitCode {
+    if let Some(problem) = icrl_trainer::process::thread_settings_problem() {
+        eprintln!("error: {problem}");
+        return ExitCode::from(2);
+    }
     icrl_trainer::process::configure(); // before any thread starts
     match run(Cli::parse()) {
         Ok(code) => code,

@@ -114,6 +114,10 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    if let Some(problem) = icrl_trainer::process::thread_settings_problem() {
+        eprintln!("error: {problem}");
+        return ExitCode::from(2);
+    }
     icrl_trainer::process::configure(); // before any thread starts
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
