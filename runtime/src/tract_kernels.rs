@@ -53,7 +53,14 @@ impl TractKernels {
 
     /// The family [`KERNELS_VAR`] asks for (`fma` when unset).
     pub fn requested() -> Result<TractKernels> {
-        std::env::var(KERNELS_VAR).map_or(Ok(TractKernels::Fma), |v| Self::parse(&v))
+        match std::env::var(KERNELS_VAR) {
+            Ok(v) => Self::parse(&v),
+            Err(std::env::VarError::NotPresent) => Ok(TractKernels::Fma),
+            // Not ignored: the user asked for something, just not in UTF-8.
+            Err(std::env::VarError::NotUnicode(v)) => Err(Error::BadInput(format!(
+                "{KERNELS_VAR}={v:?} is not UTF-8: expected \"fma\" (the default) or \"host\""
+            ))),
+        }
     }
 }
 

@@ -64,3 +64,15 @@ fn a_thread_count_past_the_bound_is_refused_before_any_pool_starts() {
     let o = run("icrl-train", &["--print-config", "--set", "threads=100000"]);
     refused(&o, "threads=100000", "threads = 100000: at most 1024");
 }
+
+#[test]
+fn a_kernel_choice_that_is_not_utf8_is_refused_not_ignored() {
+    use std::os::unix::ffi::OsStrExt;
+    let demo = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/demo.json");
+    let o = Command::new(sibling_binary("icrl-run").unwrap())
+        .args(["--demo", demo])
+        .env("ICRL_TRACT_KERNELS", std::ffi::OsStr::from_bytes(b"ho\xffst"))
+        .output()
+        .unwrap();
+    refused(&o, "ICRL_TRACT_KERNELS not UTF-8", "is not UTF-8");
+}
