@@ -180,18 +180,27 @@ pub fn override_lines(p: &Point) -> Vec<String> {
 /// overrides are errors (nothing is overwritten).
 pub fn read(plan: &Plan, p: &Point) -> Result<Option<PointSummary>> {
     let path = plan.summary_path(p);
-    if !path.exists() {
-        return Ok(None);
+    // Not `exists()`, which follows links: a link that loops or points
+    // nowhere is a summary that cannot be read, not a missing one.
+    match std::fs::symlink_metadata(&path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        _ => read_file(&path, plan, p).map(Some),
     }
-    read_file(&path, plan, p).map(Some)
 }
 
 fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
     let bad = |reason: String| Error::BadSummary { path: path.display().to_string(), reason };
     let text = icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Json)
-        .map_err(|e| Error::io(path, e))?;
-    let head: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| bad(format!("not a complete JSON file ({e})")))?;
+        .map_err(|e| bad(format!("cannot be read as a file ({e})")))?;
+    let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        bad(if e.is_eof() {
+            format!("not a complete JSON file ({e})")
+        } else if ["NaN", "Infinity"].iter().any(|w| text.contains(w)) {
+            format!("holds NaN or an infinity, which JSON has no number for ({e})")
+        } else {
+            format!("not valid JSON ({e})")
+        })
+    })?;
     if head.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
         return Err(bad(format!("not an icrl-sweep point summary (format is not {FORMAT:?})")));
     }
@@ -209,6 +218,7 @@ fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
     if s.id != p.id {
         return Err(bad(format!("it is the summary of point {:?}, not {:?}", s.id, p.id)));
     }
+    check_figures(&s).map_err(bad)?;
     let ours = override_lines(p);
     if s.overrides != ours {
         return Err(bad(format!(
@@ -217,6 +227,26 @@ fn read_file(path: &Path, plan: &Plan, p: &Point) -> Result<PointSummary> {
         )));
     }
     Ok(s)
+}
+
+/// The figures a report would draw from: every evaluation over at least
+/// one task, its distances finite and not negative.
+fn check_figures(s: &PointSummary) -> std::result::Result<(), String> {
+    for e in &s.evals {
+        if e.tasks == 0 {
+            return Err(format!("its {:?} evaluation has tasks: 0", e.split));
+        }
+        for (what, i) in [("zero_shot", &e.zero_shot), ("one_shot", &e.one_shot)] {
+            let fine = |v: f64| v.is_finite() && v >= 0.0;
+            if !(fine(i.mean) && fine(i.half_width)) {
+                return Err(format!(
+                    "its {:?} evaluation's {what} is {} ± {}: a distance is finite and not negative",
+                    e.split, i.mean, i.half_width
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Writes a summary atomically (temp file, then rename).

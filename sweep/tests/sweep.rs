@@ -190,6 +190,7 @@ fn bad_summaries_stop_the_run_and_are_left_untouched() {
         (&b"{\"format\": \"icrl-sweep-point\", \"vers"[..], "not a complete JSON file"),
         (br#"{"format": "something-else"}"#, "not an icrl-sweep point summary"),
         (br#"{"format": "icrl-sweep-point", "version": 99}"#, "version 99"),
+        (br#"{"format": "icrl-sweep-point", "version": 1, "x": NaN}"#, "holds NaN or an infinity"),
     ] {
         std::fs::write(&path, content).unwrap();
         let err = run_all(&plan, &local(1)).unwrap_err().to_string();
@@ -199,6 +200,17 @@ fn bad_summaries_stop_the_run_and_are_left_untouched() {
         assert_eq!(o.status.code(), Some(2), "{}", text(&o));
         assert!(!plan.run_dir(&plan.points[0]).exists(), "nothing ran");
     }
+    // A folder, or a link that loops, where the summary should be: unreadable, not missing.
+    std::fs::remove_file(&path).unwrap();
+    std::fs::create_dir(&path).unwrap();
+    let o = cli(root.path(), &["run", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("cannot be read as a file"), "{}", text(&o));
+    std::fs::remove_dir(&path).unwrap();
+    std::os::unix::fs::symlink(&path, &path).unwrap();
+    let err = run_all(&plan, &local(1)).unwrap_err().to_string();
+    assert!(err.contains("cannot be read as a file"), "a looping link: {err}");
+    std::fs::remove_file(&path).unwrap();
     // Another sweep's summary, complete and valid.
     let mut s = icrl_sweep::point::failed_summary(&plan, &plan.points[1], 1, "x");
     s.sweep = "other".into();
@@ -211,6 +223,18 @@ fn bad_summaries_stop_the_run_and_are_left_untouched() {
     std::fs::write(&path, s.to_json()).unwrap();
     let err = run_all(&plan, &local(1)).unwrap_err().to_string();
     assert!(err.contains("overrides"), "{err}");
+    // A figure no evaluation can give: a negative distance over no tasks.
+    let mut v: serde_json::Value = serde_json::from_str(&s.to_json()).unwrap();
+    v["overrides"] = serde_json::json!(icrl_sweep::summary::override_lines(&plan.points[1]));
+    v["evals"] = serde_json::json!([{
+        "split": "test", "pairing": "same", "tasks": 0, "seed": 1,
+        "zero_shot": {"mean": -1.0, "half_width": 0.0, "n": 0},
+        "one_shot": {"mean": 0.1, "half_width": 0.0, "n": 0},
+        "one_shot_by_step": [], "references": []
+    }]);
+    std::fs::write(&path, v.to_string()).unwrap();
+    let err = run_all(&plan, &local(1)).unwrap_err().to_string();
+    assert!(err.contains("tasks: 0"), "{err}");
 }
 
 #[test]
