@@ -71,6 +71,32 @@ pub fn prepare_fresh(out: &Path, overwrite: bool) -> Result<()> {
     Ok(())
 }
 
+/// Removes what writers killed before their rename left behind in the run
+/// folder and its checkpoints: the temporary files of atomic writes
+/// (`.NAME.PID.tmp`) and of tensor saves (`NAME.safetensors.tmp`). Called
+/// under the run's lock, when no other writer can own one. Returns how many
+/// were removed.
+pub fn remove_stale_temp_files(out: &Path) -> usize {
+    let is_temp = |name: &str| {
+        (name.starts_with('.') && name.ends_with(".tmp")) || name.ends_with(".safetensors.tmp")
+    };
+    let mut dirs = vec![out.to_path_buf()];
+    if let Ok(entries) = std::fs::read_dir(out.join("checkpoints")) {
+        dirs.extend(entries.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
+    let mut removed = 0;
+    for dir in dirs {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if is_temp(&name) && e.path().is_file() && std::fs::remove_file(e.path()).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
 /// Every setting in which `now` differs from `run` (the run's recorded
 /// configuration), as `key: run's value -> now's value`, leaving out
 /// [`RESUMABLE_CHANGES`].
@@ -132,6 +158,22 @@ mod tests {
         assert_eq!(d.len(), 2, "{d:?}");
         assert!(d[0].starts_with("optim.lr: ") && d[1].starts_with("seed: "), "{d:?}");
         assert!(d[1].contains(&format!("{} in the run, {} now", run.seed, now.seed)), "{d:?}");
+    }
+
+    #[test]
+    fn a_killed_writers_temporary_files_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let ckpt = dir.path().join("checkpoints/step_000010");
+        std::fs::create_dir_all(&ckpt).unwrap();
+        for f in [".model.onnx.4242.tmp", "weights.safetensors.tmp", "model.onnx", "notes.tmp"] {
+            std::fs::write(ckpt.join(f), b"x").unwrap();
+        }
+        std::fs::write(dir.path().join(".metrics.jsonl.17.tmp"), b"x").unwrap();
+        std::fs::write(dir.path().join("mine.txt"), b"x").unwrap();
+        assert_eq!(remove_stale_temp_files(dir.path()), 3);
+        assert!(ckpt.join("model.onnx").exists() && ckpt.join("notes.tmp").exists());
+        assert!(dir.path().join("mine.txt").exists());
+        assert!(!ckpt.join(".model.onnx.4242.tmp").exists());
     }
 
     #[test]

@@ -350,6 +350,10 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let _ = std::fs::remove_file(&probe);
     // Held until the run returns: its checks and writes are one process's.
     let _lock = crate::run_folder::lock(out)?;
+    let stale = crate::run_folder::remove_stale_temp_files(out);
+    if stale > 0 {
+        eprintln!("removed {stale} temporary file(s) a killed run left in {}", out.display());
+    }
     // The data first: a source that cannot be read (a wrong OMNIGLOT_DIR)
     // fails before the run writes anything, so its folder needs no --force.
     let s = setup(cfg)?;
