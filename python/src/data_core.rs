@@ -7,9 +7,9 @@
 use icrl_env::pretraining::data_section::DataSection;
 use icrl_env::{Context, SequenceBuilder, TrialPolicy};
 use pyo3::prelude::*;
-use pyo3::types::PyByteArray;
 
 use crate::errors::{env_error, guarded, value_error};
+use crate::numpy_bytes::{f32_bytes, FiveArrays};
 
 /// A seeded stream of training batches.
 #[pyclass(module = "icrl._icrl", unsendable)]
@@ -18,15 +18,6 @@ pub struct DataCore {
     rng: rand_chacha::ChaCha8Rng,
     section: DataSection,
 }
-
-/// One batch as numpy reads it: images, steps, targets, mask, dynamics.
-type BatchBytes<'py> = (
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-);
 
 #[pymethods]
 impl DataCore {
@@ -52,11 +43,11 @@ impl DataCore {
     }
 
     /// The next batch of `data.batch_size` sequences.
-    fn next_batch<'py>(&mut self, py: Python<'py>) -> PyResult<BatchBytes<'py>> {
+    fn next_batch<'py>(&mut self, py: Python<'py>) -> PyResult<FiveArrays<'py>> {
         guarded(|| {
             let b =
                 self.builder.build(self.section.batch_size, &mut self.rng).map_err(env_error)?;
-            let bytes = |v: &[f32]| PyByteArray::new(py, bytemuck::cast_slice(v));
+            let bytes = |v: &[f32]| f32_bytes(py, v);
             Ok((
                 bytes(&b.images),
                 bytes(&b.steps),

@@ -7,6 +7,7 @@ mod data_core;
 mod demo_core;
 mod env_core;
 mod errors;
+mod numpy_bytes;
 mod policy_core;
 mod protocol;
 mod vec_env_core;

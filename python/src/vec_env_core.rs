@@ -17,6 +17,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyByteArray;
 
 use crate::errors::{env_error, guarded, value_error};
+use crate::numpy_bytes::{f32_bytes, FiveArrays};
 
 /// N environments over one split's tasks.
 #[pyclass(module = "icrl._icrl")]
@@ -30,21 +31,6 @@ pub struct VecEnvCore {
     ended: Vec<bool>,
     size: usize,
 }
-
-/// `v` as the bytes of a float32 array: one copy, into the Python object.
-fn f32_bytes<'py>(py: Python<'py>, v: &[f32]) -> PyResult<Bound<'py, PyByteArray>> {
-    Ok(PyByteArray::new(py, bytemuck::cast_slice(v)))
-}
-
-/// The batch as numpy reads it: goal images, step tokens, rewards,
-/// terminated and truncated flags.
-type StepBytes<'py> = (
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-    Bound<'py, PyByteArray>,
-);
 
 impl VecEnvCore {
     fn start(&mut self, i: usize, seed: Option<u64>) -> PyResult<()> {
@@ -113,7 +99,7 @@ impl VecEnvCore {
             for i in 0..self.envs.len() {
                 self.start(i, seeds.as_ref().map(|s| s[i]))?;
             }
-            Ok((f32_bytes(py, &self.goals)?, f32_bytes(py, &self.tokens)?))
+            Ok((f32_bytes(py, &self.goals), f32_bytes(py, &self.tokens)))
         })
     }
 
@@ -121,7 +107,7 @@ impl VecEnvCore {
     /// (their bytes): `(goal images, step tokens, rewards, terminated,
     /// truncated)`, an environment whose episode ended at the last step
     /// starting its next episode instead.
-    fn step<'py>(&mut self, py: Python<'py>, actions: &[u8]) -> PyResult<StepBytes<'py>> {
+    fn step<'py>(&mut self, py: Python<'py>, actions: &[u8]) -> PyResult<FiveArrays<'py>> {
         guarded(|| {
             let n = self.envs.len();
             if actions.len() != n * 3 * 4 {
@@ -160,9 +146,9 @@ impl VecEnvCore {
                 self.ended[i] = s.terminated || s.truncated;
             }
             Ok((
-                f32_bytes(py, &self.goals)?,
-                f32_bytes(py, &self.tokens)?,
-                f32_bytes(py, &rewards)?,
+                f32_bytes(py, &self.goals),
+                f32_bytes(py, &self.tokens),
+                f32_bytes(py, &rewards),
                 PyByteArray::new(py, &terminated),
                 PyByteArray::new(py, &truncated),
             ))
