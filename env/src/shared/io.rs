@@ -77,13 +77,23 @@ impl FileKind {
 /// [`std::io::ErrorKind::InvalidData`] error saying so.
 pub fn read_bounded(path: impl AsRef<Path>, kind: FileKind) -> std::io::Result<Vec<u8>> {
     let bound = kind.bound();
-    let mut bytes = Vec::new();
-    std::fs::File::open(path.as_ref())?.take(bound + 1).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > bound {
-        return Err(std::io::Error::new(
+    let too_large = || {
+        std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             format!("larger than the {bound} bytes a {} may hold", kind.name()),
-        ));
+        )
+    };
+    let file = std::fs::File::open(path.as_ref())?;
+    // A regular file says its size: refused without reading it. Devices and
+    // pipes do not: read up to the bound.
+    let meta = file.metadata()?;
+    if meta.is_file() && meta.len() > bound {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::new();
+    file.take(bound + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > bound {
+        return Err(too_large());
     }
     Ok(bytes)
 }
