@@ -96,7 +96,7 @@ fn bad_input_exits_2_with_a_message() {
 
 #[test]
 fn stats_reports_the_omniglot_counts() {
-    if icrl_env::shared::test_input::omniglot_dir("the stats check").is_none() {
+    if icrl_test_support::test_input::omniglot_dir("the stats check").is_none() {
         return;
     }
     let out = icrl_env().args(["stats", "--json"]).output().unwrap();

@@ -7,7 +7,7 @@ use icrl_env::world::render::{
 use icrl_env::{Corpus, Omniglot, Split};
 
 fn data() -> Option<Omniglot> {
-    let dir = icrl_env::shared::test_input::omniglot_dir("the Omniglot data test")?;
+    let dir = icrl_test_support::test_input::omniglot_dir("the Omniglot data test")?;
     Some(Omniglot::load(dir).expect("OMNIGLOT_DIR should hold the Omniglot archives"))
 }
 

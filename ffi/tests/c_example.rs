@@ -25,7 +25,7 @@ fn library_dir() -> PathBuf {
     for lib in ["libicrl.a", "libicrl.so"] {
         let path = dir.join(lib);
         assert!(
-            icrl_env::shared::freshness::is_fresh(&path, &sources).unwrap(),
+            icrl_test_support::freshness::is_fresh(&path, &sources).unwrap(),
             "{} is missing or older than its sources: run `cargo build --workspace --lib \
              --tests` first (tools/test.sh does)",
             path.display()

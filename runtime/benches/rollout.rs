@@ -32,7 +32,7 @@ fn main() {
         std::env::var(icrl_runtime::tract_kernels::KERNELS_VAR).unwrap_or_else(|_| "unset".into());
     println!(
         "CPU: {}; tract kernels: {} ({}={asked}; TRACT_CPU_ISA edits it)",
-        icrl_env::shared::host::cpu_model(),
+        icrl_test_support::host::cpu_model(),
         icrl_runtime::tract_kernels::in_use(),
         icrl_runtime::tract_kernels::KERNELS_VAR
     );

@@ -52,7 +52,7 @@ fn check_shipped(name: &str) {
     }
     match c.status {
         Status::Pass => {}
-        Status::Skipped => icrl_env::shared::test_input::missing(
+        Status::Skipped => icrl_test_support::test_input::missing(
             &dir.display().to_string(),
             &c.message.unwrap_or_default(),
         ),

@@ -308,7 +308,8 @@ fn every_committed_sweep_file_plans() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             if std::fs::read_to_string(&path).unwrap().contains("\"omniglot\"")
-                && icrl_env::shared::test_input::omniglot_dir(&path.display().to_string()).is_none()
+                && icrl_test_support::test_input::omniglot_dir(&path.display().to_string())
+                    .is_none()
             {
                 continue;
             }

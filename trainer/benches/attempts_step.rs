@@ -18,8 +18,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use icrl_env::shared::host::cpu_model;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
+use icrl_test_support::host::cpu_model;
 use icrl_trainer::kernels::isa::Isa;
 use icrl_trainer::optim::AdamW;
 use icrl_trainer::params::Params;

@@ -25,8 +25,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Device;
-use icrl_env::shared::host::cpu_model;
 use icrl_env::{Corpus, PoolSize, SequenceBuilder, Split, TaskSampler};
+use icrl_test_support::host::cpu_model;
 use icrl_trainer::device::DeviceChoice;
 use icrl_trainer::kernels::isa::Isa;
 use icrl_trainer::optim::AdamW;

@@ -34,11 +34,7 @@ fn browser_available() -> bool {
     if missing.is_empty() {
         return true;
     }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI installs the browser test's tools; missing: {missing:?}"
-    );
-    eprintln!("NOTICE: skipping the browser test: missing {missing:?}");
+    icrl_test_support::test_input::missing("the browser test", &format!("missing {missing:?}"));
     false
 }
 
@@ -102,7 +98,7 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     .collect();
     let sources: Vec<&Path> = sources.iter().map(PathBuf::as_path).collect();
     assert!(
-        icrl_env::shared::freshness::is_fresh(&wasm, &sources).unwrap(),
+        icrl_test_support::freshness::is_fresh(&wasm, &sources).unwrap(),
         "{} is missing or older than its sources: run `bash web/build.sh` (tools/test.sh does)",
         wasm.display()
     );
