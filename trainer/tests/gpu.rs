@@ -1,8 +1,10 @@
 //! Training on a CUDA GPU (`--features cuda`, `device = "cuda"`): the same
 //! loss and gradients as on the CPU, AdamW on the device, and a short run
 //! whose checkpoints export and verify as a CPU run's and resume. Without the
-//! feature these tests do not exist; with it on a machine without a GPU they
-//! skip with a notice.
+//! feature these tests do not exist. With it they are ignored unless asked for
+//! (`cargo test -p icrl-trainer --features cuda --test gpu -- --ignored`, on a
+//! machine with a GPU), and asked for without a GPU they fail: a GPU test
+//! never passes by skipping.
 #![cfg(feature = "cuda")]
 
 use std::sync::Arc;
@@ -26,15 +28,9 @@ fn cfg(device: DeviceChoice) -> TrainConfig {
     TrainConfig { device, ..TrainConfig::default().with_overrides(&ov).unwrap() }
 }
 
-/// The GPU, or `None` with a notice when there is none.
-fn gpu() -> Option<Device> {
-    match Device::new_cuda(0) {
-        Ok(d) => Some(d),
-        Err(e) => {
-            eprintln!("skipping: no CUDA GPU ({e})");
-            None
-        }
-    }
+/// The GPU; a test asked for without one fails, naming why.
+fn gpu() -> Device {
+    Device::new_cuda(0).unwrap_or_else(|e| panic!("this test needs a CUDA GPU: {e}"))
 }
 
 fn batch(cfg: &TrainConfig) -> icrl_env::Batch {
@@ -48,8 +44,9 @@ fn batch(cfg: &TrainConfig) -> icrl_env::Batch {
 }
 
 #[test]
+#[ignore = "needs a CUDA GPU: run with --ignored where one is present"]
 fn the_gpu_computes_the_cpu_loss_and_step() {
-    let Some(_) = gpu() else { return };
+    gpu();
     let (on_cpu, on_gpu) = (cfg(DeviceChoice::Cpu), cfg(DeviceChoice::Cuda(0)));
     let b = batch(&on_cpu);
     let (pc, pg) = (Params::new(5), Params::new(5));
@@ -91,8 +88,9 @@ fn the_gpu_computes_the_cpu_loss_and_step() {
 }
 
 #[test]
+#[ignore = "needs a CUDA GPU: run with --ignored where one is present"]
 fn a_gpu_run_exports_verified_checkpoints_and_resumes() {
-    let Some(_) = gpu() else { return };
+    gpu();
     let dir = tempfile::tempdir().unwrap();
     let c = TrainConfig { steps: 4, ..cfg(DeviceChoice::Cuda(0)) };
     let c = c.with_overrides(&["eval.every=2".into()]).unwrap();
