@@ -69,16 +69,16 @@ pub mod evaluation;
 pub mod policies;
 pub mod pretraining;
 pub mod shared;
+pub mod tasks;
 pub mod world;
 
 pub use data::corpus::{Corpus, DataConfig, SourceKind, Split};
 pub use data::demo_file::DemoFile;
-pub use data::drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use data::omniglot::Omniglot;
-pub use data::synthetic::{GlyphId, SyntheticConfig};
+pub use data::synthetic::SyntheticConfig;
 pub use error::{Error, Result};
 pub use evaluation::attempts::{
-    attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Context, Explore,
+    attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Explore,
 };
 pub use evaluation::closeness::Shadowed;
 pub use evaluation::eval::{
@@ -90,21 +90,23 @@ pub use evaluation::rollout::{rollout, Actor, EpisodeRecord};
 pub use policies::finite_posterior::FpsPolicy;
 pub use policies::image_oracle::ImageOracle;
 pub use policies::maml_agent::{DemoEpisode, MamlAgent, MamlBackend};
+pub use policies::maml_history::{history_at, HISTORY_DIM};
 pub use policies::order_oracle::OrderOracle;
 pub use policies::policy::{
     BlankGoal, ConstantReward, CopyPolicy, ExpertPolicy, GoalBlanking, MeanPolicy, Policy,
 };
 pub use policies::reward_oracles::{InkPosterior, Trilateration};
-pub use pretraining::history::{history_at, HISTORY_DIM};
+pub use pretraining::context::Context;
 pub use pretraining::pretext::{PretextBatch, PretextBuilder, POINT_DIM};
 pub use pretraining::sequence::{
     AttemptTeacher, Batch, EpisodeSetup, SequenceBuilder, SequenceConfig, TrialPolicy,
 };
+pub use tasks::task_env::{NextTask, TaskEnv};
+pub use tasks::task_sampler::{Pairing, PoolSize, TaskSampler};
+pub use world::drawing::{Drawing, Resampled, DEFAULT_HORIZON};
 pub use world::geometry::{Dynamics, Point, DYNAMICS_DIM};
 pub use world::render::GoalImage;
 pub use world::stroke_env::{
     EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT,
 };
-pub use world::task::{Action, AugmentConfig, DrawingId, Task};
-pub use world::task_env::{NextTask, TaskEnv};
-pub use world::task_sampler::{Pairing, PoolSize, TaskSampler};
+pub use world::task::{Action, AugmentConfig, DrawingId, GlyphId, Task};

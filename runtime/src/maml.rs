@@ -125,7 +125,7 @@ impl MamlPolicy {
             .get("history_layout")
             .and_then(|s| serde_json::from_str(s).ok())
             .unwrap_or_default();
-        if history != icrl_env::pretraining::history::history_layout() {
+        if history != icrl_env::policies::maml_history::history_layout() {
             return Err(foreign(format!(
                 "history layout {history:?} differs from this environment's"
             )));

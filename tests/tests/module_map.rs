@@ -189,3 +189,36 @@ fn the_kernels_crate_imports_none_of_the_trainer() {
         assert!(!text.contains(trainer_module), "the kernels name {trainer_module}");
     }
 }
+
+/// env/'s folders from the ground up: each may import only the folders
+/// before it (and `error`), so no two of them import each other.
+const ENV_FLOORS: [&str; 8] =
+    ["error", "world", "shared", "data", "tasks", "policies", "pretraining", "evaluation"];
+
+#[test]
+fn env_folders_stand_in_floors_and_import_only_those_below_them_tests_included() {
+    let src = crate_src("env");
+    let mut checked = 0;
+    for (module, path) in modules(&src) {
+        let floor_of = |m: &str| ENV_FLOORS.iter().position(|f| *f == m);
+        let top = module.split("::").next().unwrap();
+        let mine = floor_of(top)
+            .unwrap_or_else(|| panic!("env/src/{top} is no floor of {ENV_FLOORS:?}: give it one"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().starts_with("//")) {
+            for (i, _) in line.match_indices("crate::") {
+                let rest = &line[i + "crate::".len()..];
+                let name: String =
+                    rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                let at = format!("{}:{}", path.display(), n + 1);
+                // A name re-exported at the crate root hides which floor it comes from.
+                let theirs = floor_of(&name).unwrap_or_else(|| {
+                    panic!("{at} imports `crate::{name}` through the crate root; name its module")
+                });
+                assert!(theirs <= mine, "{at}: {top}/ imports {name}/, a floor above it");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100, "only {checked} imports read: the map is not read");
+}

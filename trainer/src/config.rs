@@ -271,7 +271,7 @@ pub enum ModelKind {
 }
 
 /// The MAML baseline of DESIGN section 4: an MLP over `[goal-image embedding,
-/// history]` (history: the last 5 actions and the time, `icrl_env::pretraining::history`),
+/// history]` (history: the last 5 actions and the time, `icrl_env::policies::maml_history`),
 /// meta-trained so that a few gradient steps on demonstrations adapt it.
 ///
 /// Meta-training reads sequences of `data.sequence.episodes` episodes per task:

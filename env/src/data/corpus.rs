@@ -8,11 +8,12 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::drawing::{Drawing, Resampled};
 use crate::data::omniglot::{Omniglot, DEFAULT_TEST_ALPHABETS};
-use crate::data::synthetic::{GlyphId, SyntheticConfig, TEST_SEED_START};
+use crate::data::synthetic::{SyntheticConfig, TEST_SEED_START};
 use crate::error::{Error, Result};
+use crate::world::drawing::{Drawing, Resampled};
 use crate::world::task::DrawingId;
+use crate::world::task::GlyphId;
 
 /// Training or held-out drawings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -1,10 +1,9 @@
 //! Where drawings come from: Omniglot (its archives behind the `omniglot`
 //! feature), seeded synthetic glyphs, stroke files, a user's own drawing, the
-//! corpus and its splits, resampling to the horizon, and the demo file format.
+//! corpus and its splits and the demo file format.
 
 pub mod corpus;
 pub mod demo_file;
-pub mod drawing;
 pub mod omniglot;
 #[cfg(feature = "omniglot")]
 pub mod omniglot_archives;

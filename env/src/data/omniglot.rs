@@ -10,8 +10,8 @@
 
 use std::path::PathBuf;
 
-use crate::data::drawing::Drawing;
 use crate::error::{Error, Result};
+use crate::world::drawing::Drawing;
 
 /// The alphabets held out for evaluation by default (DESIGN section 2).
 pub const DEFAULT_TEST_ALPHABETS: [&str; 2] = ["Korean", "Tagalog"];

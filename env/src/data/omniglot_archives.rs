@@ -6,10 +6,10 @@ use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use crate::data::drawing::Drawing;
 use crate::data::omniglot::{Character, Location, Omniglot, OmniglotDrawing, IMAGE_PIXELS};
 use crate::data::stroke_file;
 use crate::error::{Error, Result};
+use crate::world::drawing::Drawing;
 
 impl Omniglot {
     /// Loads every stroke file under `root` (archives or folders) and indexes the

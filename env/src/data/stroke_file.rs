@@ -6,11 +6,10 @@
 //! nothing before `START`, no empty stroke) and lenient about layout (blank lines,
 //! CRLF, surrounding whitespace, a last stroke without its `BREAK`).
 
-use crate::data::drawing::Drawing;
 use crate::error::{Error, Result};
+use crate::world::drawing::Drawing;
 
-/// The side of an Omniglot image in pixels; motor coordinates are divided by it.
-pub const OMNIGLOT_PIXELS: f32 = 105.0;
+use crate::world::geometry::OMNIGLOT_PIXELS;
 
 /// One point of a stroke file, in its own units.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -12,8 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::data::drawing::Drawing;
+use crate::world::drawing::Drawing;
 use crate::world::geometry::Point;
+use crate::world::task::GlyphId;
 
 /// Seeds of training characters are `0..TEST_SEED_START`.
 pub const TEST_SEED_START: u64 = 1 << 32;
@@ -54,18 +55,9 @@ impl Default for SyntheticConfig {
     }
 }
 
-/// Identifies one synthetic drawing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub struct GlyphId {
-    /// The character's seed.
-    pub seed: u64,
-    /// The drawer, `0..drawers`.
-    pub drawer: u32,
-}
-
 impl SyntheticConfig {
     /// Checks that the parameters describe a possible generator.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub fn validate(&self) -> crate::error::Result<()> {
         let ok = self.max_strokes >= 1
             && self.min_control_points >= 2
             && self.max_control_points >= self.min_control_points
@@ -76,7 +68,9 @@ impl SyntheticConfig {
         if ok {
             Ok(())
         } else {
-            Err(crate::Error::Config(format!("impossible synthetic glyph parameters: {self:?}")))
+            Err(crate::error::Error::Config(format!(
+                "impossible synthetic glyph parameters: {self:?}"
+            )))
         }
     }
 

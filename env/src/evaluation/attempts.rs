@@ -11,32 +11,9 @@ use crate::evaluation::rollout::{rollout, Actor};
 use crate::policies::image_oracle::ImageOracle;
 use crate::policies::policy::Policy;
 use crate::policies::reward_oracles::{InkPosterior, Trilateration};
+use crate::tasks::task_sampler::{Pairing, TaskSampler};
 use crate::world::stroke_env::EnvConfig;
 use crate::world::task::Task;
-use crate::world::task_sampler::{Pairing, TaskSampler};
-
-/// How a training sequence's earlier episodes come about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Context {
-    /// Expert demonstrations, then the trial (the paper's setting).
-    #[default]
-    Demonstrations,
-    /// No demonstration: every episode is an attempt at the same task played
-    /// closed loop by the model being trained (no gradient), each with its
-    /// true rewards in its step tokens; the targets of every episode are the
-    /// expert's points, the ones its rewards measure.
-    Attempts,
-}
-
-impl std::fmt::Display for Context {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Context::Demonstrations => "demonstrations",
-            Context::Attempts => "attempts",
-        })
-    }
-}
 
 /// One policy's distance per attempt on one task set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -45,7 +22,7 @@ pub struct AttemptCurve {
     pub policy: String,
     /// The closed-loop distance of attempt 1, 2, ..., with 95% intervals over tasks.
     pub distance: Vec<Interval>,
-    /// Each attempt's success rates at [`crate::SUCCESS_THRESHOLDS`].
+    /// Each attempt's success rates at [`crate::evaluation::eval::SUCCESS_THRESHOLDS`].
     pub success: Vec<Vec<SuccessRate>>,
     /// Each task's distance per attempt (`per_task[i][k]`): paired comparisons
     /// between attempts and policies.
@@ -73,7 +50,7 @@ impl AttemptCurve {
 }
 
 /// `count` held-out (or training) tasks for an attempts evaluation, drawn with
-/// `seed`: the first task of [`crate::sample_eval_tasks`]'s `same` sequences,
+/// `seed`: the first task of [`crate::evaluation::eval::sample_eval_tasks`]'s `same` sequences,
 /// so the tasks are those of the one-shot evaluation with the same seed.
 pub fn attempt_tasks(sampler: &TaskSampler, count: usize, seed: u64) -> Result<Vec<Task>> {
     Ok(crate::evaluation::eval::sample_eval_tasks(sampler, Pairing::Same, count, seed)?
@@ -220,7 +197,8 @@ impl<P: Policy> Policy for Explore<P> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Corpus, PoolSize, Split};
+    use crate::data::corpus::{Corpus, Split};
+    use crate::tasks::task_sampler::PoolSize;
 
     #[test]
     fn the_curve_holds_one_figure_per_attempt_and_the_references_fall() {

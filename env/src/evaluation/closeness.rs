@@ -82,9 +82,11 @@ impl Policy for Shadowed<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::data::corpus::{Corpus, Split};
     use crate::evaluation::eval::{evaluate_demos, sample_eval_tasks};
     use crate::policies::policy::{CopyPolicy, MeanPolicy};
-    use crate::{Corpus, EnvConfig, Pairing, PoolSize, Split, TaskSampler};
+    use crate::tasks::task_sampler::{Pairing, PoolSize, TaskSampler};
+    use crate::world::stroke_env::EnvConfig;
 
     #[test]
     fn a_policy_is_at_distance_zero_from_itself_and_not_from_another() {

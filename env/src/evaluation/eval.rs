@@ -10,9 +10,9 @@ use crate::error::Result;
 use crate::evaluation::rollout::{rollout, run_episode, Actor};
 use crate::policies::finite_posterior::FpsPolicy;
 use crate::policies::policy::{CopyPolicy, ExpertPolicy, MeanPolicy, Policy};
+use crate::tasks::task_sampler::{Pairing, TaskSampler};
 use crate::world::stroke_env::{EnvConfig, StrokeEnv};
 use crate::world::task::Task;
-use crate::world::task_sampler::{Pairing, TaskSampler};
 
 /// A mean with its 95% normal interval over `n` values.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -151,7 +151,7 @@ pub fn sample_eval_sequences(
     seed: u64,
 ) -> Result<Vec<Vec<Task>>> {
     if episodes < 2 {
-        return Err(crate::Error::Config(format!("an evaluation sequence needs a demonstration and a trial: 2 episodes or more, got {episodes}")));
+        return Err(crate::error::Error::Config(format!("an evaluation sequence needs a demonstration and a trial: 2 episodes or more, got {episodes}")));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..count)
@@ -186,7 +186,7 @@ pub fn evaluate(
             zero.push(r[0].distance());
         }
         if seq.len() < 2 {
-            return Err(crate::Error::ShapeMismatch {
+            return Err(crate::error::Error::ShapeMismatch {
                 what: "episode tasks per evaluation sequence (at least)".into(),
                 expected: 2,
                 got: seq.len(),
@@ -240,7 +240,7 @@ pub fn evaluate_demos(
         let (demo_task, trial_task) = match seq.as_slice() {
             [a, b, ..] => (a, b),
             _ => {
-                return Err(crate::Error::ShapeMismatch {
+                return Err(crate::error::Error::ShapeMismatch {
                     what: "episode tasks per evaluation sequence".into(),
                     expected: 2,
                     got: seq.len(),
@@ -304,12 +304,14 @@ mod tests {
 
     #[test]
     fn one_demonstration_reproduces_the_one_shot_figure() {
-        let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
+        let corpus = std::sync::Arc::new(
+            crate::data::corpus::Corpus::synthetic(Default::default(), 50).unwrap(),
+        );
         let cfg = EnvConfig::default();
         let s = TaskSampler::new(
             corpus,
-            crate::Split::Test,
-            crate::PoolSize::All,
+            crate::data::corpus::Split::Test,
+            crate::tasks::task_sampler::PoolSize::All,
             4,
             cfg.augment.clone(),
         )
@@ -353,12 +355,14 @@ mod tests {
 
     #[test]
     fn n_shot_sequences_end_in_the_trial_and_transfer_defeats_copy() {
-        let corpus = std::sync::Arc::new(crate::Corpus::synthetic(Default::default(), 50).unwrap());
+        let corpus = std::sync::Arc::new(
+            crate::data::corpus::Corpus::synthetic(Default::default(), 50).unwrap(),
+        );
         let cfg = EnvConfig::default();
         let s = TaskSampler::new(
             corpus,
-            crate::Split::Test,
-            crate::PoolSize::All,
+            crate::data::corpus::Split::Test,
+            crate::tasks::task_sampler::PoolSize::All,
             4,
             cfg.augment.clone(),
         )

@@ -1,10 +1,11 @@
 //! Closed-loop rollouts and their scores: the one-shot and zero-shot
 //! evaluation, the attempts curve, closeness to the references, comparisons,
-//! and the order-free score.
+//! the order-free score, and demo files recorded from the expert.
 
 pub mod attempts;
 pub mod closeness;
 pub mod compare;
+pub mod demo_record;
 pub mod eval;
 pub mod order_free;
 pub mod rollout;

@@ -43,7 +43,7 @@ pub fn order_free_distance(task: &Task, actions: &[Action], seed: u64) -> Result
     Ok(scores.into_iter().fold(f64::INFINITY, f64::min))
 }
 
-/// [`crate::evaluate`]'s one-shot trials again (the same seeds, so the same
+/// [`crate::evaluation::eval::evaluate`]'s one-shot trials again (the same seeds, so the same
 /// episodes), each scored by [`order_free_distance`] against its own task.
 pub fn evaluate_order_free(
     policy: &mut dyn Policy,
@@ -73,7 +73,8 @@ pub fn evaluate_order_free(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Corpus, PoolSize, Split, TaskSampler};
+    use crate::data::corpus::{Corpus, Split};
+    use crate::tasks::task_sampler::{PoolSize, TaskSampler};
 
     #[test]
     fn the_ink_in_another_order_scores_zero_and_never_more_than_per_step() {
@@ -110,10 +111,18 @@ mod tests {
         let cfg = EnvConfig::default();
         let s =
             TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, cfg.augment.clone()).unwrap();
-        let tasks =
-            crate::evaluation::eval::sample_eval_tasks(&s, crate::Pairing::Transfer, 6, 4).unwrap();
-        let mut copy = crate::CopyPolicy::default();
-        let per_step = crate::evaluate(&mut copy, &tasks, &cfg, 4).unwrap().one_shot.unwrap();
+        let tasks = crate::evaluation::eval::sample_eval_tasks(
+            &s,
+            crate::tasks::task_sampler::Pairing::Transfer,
+            6,
+            4,
+        )
+        .unwrap();
+        let mut copy = crate::policies::policy::CopyPolicy::default();
+        let per_step = crate::evaluation::eval::evaluate(&mut copy, &tasks, &cfg, 4)
+            .unwrap()
+            .one_shot
+            .unwrap();
         let free = evaluate_order_free(&mut copy, &tasks, &cfg, 4).unwrap();
         assert!(free.mean <= per_step.mean + 1e-12 && free.n == 6, "{free:?} {per_step:?}");
     }

@@ -158,7 +158,7 @@ mod tests {
     use super::*;
     use crate::data::corpus::{Corpus, Split};
     use crate::policies::policy::{CopyPolicy, ExpertPolicy};
-    use crate::world::task_sampler::{PoolSize, TaskSampler};
+    use crate::tasks::task_sampler::{PoolSize, TaskSampler};
     use std::sync::Arc;
 
     fn tasks() -> Vec<Task> {

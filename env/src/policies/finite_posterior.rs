@@ -19,10 +19,10 @@
 use crate::data::corpus::Corpus;
 use crate::error::{Error, Result};
 use crate::policies::policy::Policy;
+use crate::tasks::task_sampler::Pairing;
 use crate::world::render::GoalImage;
 use crate::world::stroke_env::{clean_goal_image, EnvConfig, Observation};
 use crate::world::task::{Action, Task};
-use crate::world::task_sampler::Pairing;
 
 struct Atom {
     task: Task,

@@ -1,14 +1,14 @@
 //! A gradient-based learner (the MAML baseline) as a [`Policy`]: it collects
 //! each demonstrated episode as training rows, adapts its weights on them when
 //! the next episode it acts in begins, and acts from the goal-image embedding
-//! and the history of [`crate::pretraining::history`].
+//! and the history of [`crate::policies::maml_history`].
 //!
 //! The network itself (candle in the trainer, tract in the runtime) is a
 //! [`MamlBackend`]; the bookkeeping here is shared by both.
 
 use crate::error::Result;
+use crate::policies::maml_history::{episode_history, executed_actions, history_at, HISTORY_DIM};
 use crate::policies::policy::Policy;
-use crate::pretraining::history::{episode_history, executed_actions, history_at, HISTORY_DIM};
 use crate::world::render::GoalImage;
 use crate::world::stroke_env::{Observation, OBS_DIM};
 use crate::world::task::Action;
@@ -135,62 +135,5 @@ impl<B: MamlBackend> Policy for MamlAgent<B> {
         self.demos.push(DemoEpisode::from_tokens(embedding, steps, end));
         self.stale = true;
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::evaluation::eval::{evaluate, sample_eval_tasks};
-    use crate::{Corpus, EnvConfig, Pairing, PoolSize, Split, TaskSampler};
-    use std::sync::Arc;
-
-    /// A "network" that memorises the demonstrated actions by step index.
-    #[derive(Default)]
-    struct Lookup {
-        table: Vec<[f32; 3]>,
-        adapted: usize,
-    }
-
-    impl MamlBackend for Lookup {
-        fn name(&self) -> String {
-            "lookup".into()
-        }
-        fn encode(&mut self, goal: &GoalImage) -> Result<Vec<f32>> {
-            Ok(vec![goal.pixels.iter().sum()])
-        }
-        fn reset_weights(&mut self) -> Result<()> {
-            self.table.clear();
-            Ok(())
-        }
-        fn adapt(&mut self, demos: &[DemoEpisode]) -> Result<()> {
-            self.adapted += 1;
-            let d = &demos[0];
-            self.table = d.actions.chunks_exact(3).map(|a| [a[0], a[1], a[2]]).collect();
-            Ok(())
-        }
-        fn act(&mut self, _e: &[f32], history: &[f32; HISTORY_DIM]) -> Result<Action> {
-            let t = (history[HISTORY_DIM - 1] * 50.0).round() as usize;
-            Ok(self.table.get(t).map(|a| Action::from_array(*a)).unwrap_or(Action {
-                x: 0.5,
-                y: 0.5,
-                lift: 1.0,
-            }))
-        }
-    }
-
-    #[test]
-    fn the_agent_adapts_once_per_demonstrated_task_and_copies_well() {
-        let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let cfg = EnvConfig::default();
-        let s =
-            TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
-        let tasks = sample_eval_tasks(&s, Pairing::Same, 6, 3).unwrap();
-        let mut agent = MamlAgent::new(Lookup::default());
-        let r = evaluate(&mut agent, &tasks, &cfg, 3).unwrap();
-        assert_eq!(agent.backend.adapted, 6);
-        // Replaying the demonstration (as copy does) is far better than acting unadapted.
-        let (zero, one) = (r.zero_shot.unwrap().mean, r.one_shot.unwrap().mean);
-        assert!(one < 0.02 && zero > 0.1, "zero-shot {zero}, one-shot {one}");
     }
 }

@@ -42,15 +42,15 @@
 //!   wrong guess at a stroke's start costs one step and its reward tells
 //!   where the stroke is; its choices depend only on the ink, the dynamics
 //!   and the rewards, so a model can learn to imitate it (the `order-search`
-//!   trial policy of [`crate::SequenceConfig::trial_policy`]).
+//!   trial policy of the pretraining sequences' `SequenceConfig::trial_policy`).
 
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::drawing::Resampled;
 use crate::error::Result;
 use crate::policies::policy::Policy;
+use crate::world::drawing::Resampled;
 use crate::world::render::GoalImage;
 use crate::world::stroke_env::Observation;
 use crate::world::task::{Action, Task};
@@ -410,18 +410,15 @@ impl Policy for OrderOracle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::drawing::Drawing;
-    use crate::evaluation::eval::{evaluate, sample_eval_tasks};
+    use crate::world::drawing::Drawing;
     use crate::world::geometry::Dynamics;
-    use crate::world::stroke_env::EnvConfig;
     use crate::world::task::DrawingId;
-    use crate::{Corpus, Pairing, PoolSize, Split, TaskSampler};
     use proptest::prelude::*;
 
     fn task_of(strokes: Vec<Vec<[f32; 2]>>) -> Task {
         let target = Drawing { strokes }.resample(50).unwrap();
         Task::new(
-            DrawingId::Synthetic(crate::GlyphId { seed: 1, drawer: 0 }),
+            DrawingId::Synthetic(crate::world::task::GlyphId { seed: 1, drawer: 0 }),
             target,
             Dynamics::default(),
         )
@@ -449,8 +446,8 @@ mod tests {
     proptest! {
         #[test]
         fn every_candidate_is_the_same_ink_and_the_truth_is_among_them(seed in 0u64..1000) {
-            let cfg = crate::SyntheticConfig::default();
-            let task = task_of(cfg.glyph(crate::GlyphId { seed, drawer: 0 }).strokes);
+            let cfg = crate::data::synthetic::SyntheticConfig::default();
+            let task = task_of(cfg.glyph(crate::world::task::GlyphId { seed, drawer: 0 }).strokes);
             let expert = task.expert_actions();
             let cands = candidate_orders(&task, &mut ChaCha8Rng::seed_from_u64(0));
             let k = stroke_ranges(&task.target).len();
@@ -480,60 +477,5 @@ mod tests {
         blind.begin_episode(&GoalImage { size: 1, pixels: vec![0.0] }).unwrap();
         let first = blind.act(&Observation::default()).unwrap();
         assert!((first.x - 0.5).abs() < 0.05 && (first.y - 0.5).abs() < 1e-4, "{first:?}");
-    }
-
-    #[test]
-    fn searching_by_reward_beats_the_blind_median_which_beats_the_candidates_mean_and_the_mean_policy(
-    ) {
-        let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let cfg = EnvConfig::default();
-        let s =
-            TaskSampler::new(corpus, Split::Test, PoolSize::All, 3, cfg.augment.clone()).unwrap();
-        let tasks = sample_eval_tasks(&s, Pairing::Transfer, 40, 5).unwrap();
-        let blind =
-            evaluate(&mut OrderOracle::blind(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let search =
-            evaluate(&mut OrderOracle::search(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let squared =
-            evaluate(&mut OrderOracle::mean(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        let mean = evaluate(
-            &mut crate::MeanPolicy::from_tasks(tasks.iter().map(|t| &t[1])),
-            &tasks,
-            &cfg,
-            5,
-        )
-        .unwrap()
-        .one_shot
-        .unwrap();
-        assert!(blind.mean > 0.0 && blind.mean < mean.mean, "blind {blind} mean {mean}");
-        assert!(search.mean < blind.mean, "search {search} blind {blind}");
-        // Under `same` the demonstration gives the expert's order back.
-        let same = sample_eval_tasks(&s, Pairing::Same, 40, 5).unwrap();
-        let demo = evaluate(&mut OrderOracle::demo_order(1), &same, &cfg, 5).unwrap();
-        assert!(demo.one_shot.unwrap().mean < 0.2 * blind.mean, "{demo:?}");
-        assert!(
-            (demo.zero_shot.unwrap().mean
-                - evaluate(&mut OrderOracle::blind(1), &same, &cfg, 5)
-                    .unwrap()
-                    .zero_shot
-                    .unwrap()
-                    .mean)
-                .abs()
-                < 1e-9
-        );
-        // The deterministic search does about as well as posterior sampling.
-        let canonical =
-            evaluate(&mut OrderOracle::canonical(1), &tasks, &cfg, 5).unwrap().one_shot.unwrap();
-        assert!(canonical.mean < 0.25 * blind.mean, "canonical {canonical} blind {blind}");
-        assert_eq!(
-            canonical,
-            evaluate(&mut OrderOracle::canonical(9), &tasks, &cfg, 5).unwrap().one_shot.unwrap(),
-            "deterministic"
-        );
-        // The median minimises the mean distance, the mean does not.
-        assert!(
-            blind.mean < squared.mean && squared.mean < mean.mean,
-            "blind {blind} squared {squared} mean {mean}"
-        );
     }
 }

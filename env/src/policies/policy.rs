@@ -61,7 +61,7 @@ pub trait Policy {
 }
 
 /// A borrowed policy is a policy: wrappers ([`BlankGoal`],
-/// [`crate::Explore`], ...) can hold `&mut dyn Policy`.
+/// the evaluation's `Explore`, ...) can hold `&mut dyn Policy`.
 impl<P: Policy + ?Sized> Policy for &mut P {
     fn name(&self) -> String {
         (**self).name()
@@ -335,12 +335,12 @@ impl GoalBlanking {
 }
 
 impl std::str::FromStr for GoalBlanking {
-    type Err = crate::Error;
+    type Err = crate::error::Error;
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "trial" => Ok(GoalBlanking::Trial),
             "all" => Ok(GoalBlanking::All),
-            other => Err(crate::Error::Config(format!(
+            other => Err(crate::error::Error::Config(format!(
                 "goal blanking `{other}`: expected `trial` or `all`"
             ))),
         }
@@ -351,7 +351,7 @@ impl std::str::FromStr for GoalBlanking {
 /// renderer's empty canvas) in place of the true one, in the episodes that
 /// `which` names. The episodes the policy acts in start with
 /// [`Policy::begin_episode`]; demonstrations are read with
-/// [`Policy::observe_episode`] (see [`crate::evaluation::rollout::run_episode`]).
+/// [`Policy::observe_episode`] (as the evaluation's `run_episode` does).
 pub struct BlankGoal<P> {
     /// The wrapped policy.
     pub inner: P,

@@ -347,43 +347,6 @@ mod tests {
     }
 
     #[test]
-    fn trilateration_writes_exactly_from_its_fourth_attempt_on_a_real_task() {
-        use crate::evaluation::rollout::{rollout, Actor};
-        use crate::{Corpus, EnvConfig, PoolSize, Split, TaskSampler};
-        let corpus = std::sync::Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let cfg = EnvConfig::default();
-        let s = TaskSampler::new(corpus, Split::Test, PoolSize::Finite(1), 3, cfg.augment.clone())
-            .unwrap();
-        let task = s.pool().unwrap()[0].clone();
-        let d = |p: &mut dyn Policy| -> Vec<f64> {
-            rollout(
-                &[task.clone(), task.clone(), task.clone(), task.clone()],
-                &[Actor::Policy; 4],
-                p,
-                &cfg,
-                5,
-            )
-            .unwrap()
-            .iter()
-            .map(|r| r.distance())
-            .collect()
-        };
-        let tri = d(&mut Trilateration::default());
-        assert!(tri[0] > 0.05 && tri[1] > 0.05, "probes are far: {tri:?}");
-        // f32 rewards: exact to about 1e-6 relative.
-        assert!(tri[3] < 1e-4, "the fourth attempt solves every step: {tri:?}");
-        assert!(tri[2] < tri[1], "the third is exact half the time: {tri:?}");
-        let ink = d(&mut InkPosterior::default());
-        // One circle leaves the few points where it crosses the ink; their
-        // mean is still far off. Two or three leave about one.
-        assert!(ink[1] < ink[0] && ink[2] < 0.5 * ink[1] && ink[3] < 0.01, "{ink:?}");
-        // A policy that was not told the task cannot act.
-        let mut blind = InkPosterior::default();
-        blind.reset().unwrap();
-        assert!(blind.act(&Observation::from_features([0.0; 7])).is_err());
-    }
-
-    #[test]
     fn the_ink_posterior_picks_the_ink_point_on_every_circle() {
         // Ink points (0, 0) and (1, 0); a circle of radius 1 around (0, 1)...
         let p = InkPosterior {

@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::corpus::DataConfig;
 use crate::pretraining::sequence::SequenceConfig;
+use crate::tasks::task_sampler::PoolSize;
 use crate::world::stroke_env::EnvConfig;
-use crate::world::task_sampler::PoolSize;
 
 /// What the model is trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,8 +50,10 @@ impl DataSection {
     /// The builder of the training sequences this section describes: the
     /// corpus, the training pool of `n` tasks drawn with `pool_seed`, the
     /// environment and the sequence settings, as the trainer builds it.
-    pub fn training_builder(&self) -> crate::Result<crate::SequenceBuilder> {
-        let corpus = crate::Corpus::from_config(&self.corpus, self.env.horizon)?;
+    pub fn training_builder(
+        &self,
+    ) -> crate::error::Result<crate::pretraining::sequence::SequenceBuilder> {
+        let corpus = crate::data::corpus::Corpus::from_config(&self.corpus, self.env.horizon)?;
         self.training_builder_on(std::sync::Arc::new(corpus))
     }
 
@@ -59,20 +61,24 @@ impl DataSection {
     /// be this section's).
     pub fn training_builder_on(
         &self,
-        corpus: std::sync::Arc<crate::Corpus>,
-    ) -> crate::Result<crate::SequenceBuilder> {
-        let train = crate::TaskSampler::new(
+        corpus: std::sync::Arc<crate::data::corpus::Corpus>,
+    ) -> crate::error::Result<crate::pretraining::sequence::SequenceBuilder> {
+        let train = crate::tasks::task_sampler::TaskSampler::new(
             corpus,
-            crate::Split::Train,
+            crate::data::corpus::Split::Train,
             self.n,
             self.pool_seed,
             self.env.augment.clone(),
         )?;
-        crate::SequenceBuilder::new(train, self.env.clone(), self.sequence.clone())
+        crate::pretraining::sequence::SequenceBuilder::new(
+            train,
+            self.env.clone(),
+            self.sequence.clone(),
+        )
     }
 
     /// The random stream a run of seed `seed` draws its training batches
-    /// from, batch after batch ([`crate::SequenceBuilder::build`]).
+    /// from, batch after batch ([`crate::pretraining::sequence::SequenceBuilder::build`]).
     pub fn training_stream(seed: u64) -> rand_chacha::ChaCha8Rng {
         use rand::SeedableRng;
         rand_chacha::ChaCha8Rng::seed_from_u64(crate::world::seed::TRAIN_DATA.of(seed))

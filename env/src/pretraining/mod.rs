@@ -1,8 +1,9 @@
 //! What the trainer reads: the pretraining sequences (demonstrations, trials,
-//! attempts), the pretext batches and the action history.
+//! attempts, and which of them precede the trial), the probing teacher and the
+//! pretext batches.
 
+pub mod context;
 pub mod data_section;
-pub mod history;
 pub mod pretext;
 pub mod probe_teacher;
 pub mod sequence;

@@ -16,8 +16,8 @@
 use rand::Rng;
 
 use crate::error::Result;
+use crate::tasks::task_sampler::TaskSampler;
 use crate::world::stroke_env::{EnvConfig, StrokeEnv};
-use crate::world::task_sampler::TaskSampler;
 
 /// Values per point target: x, y, lift.
 pub const POINT_DIM: usize = 3;
@@ -64,7 +64,7 @@ impl PretextBuilder {
     pub fn new(sampler: TaskSampler, env: EnvConfig) -> Result<PretextBuilder> {
         env.validate()?;
         if sampler.corpus().horizon() != env.horizon {
-            return Err(crate::Error::ShapeMismatch {
+            return Err(crate::error::Error::ShapeMismatch {
                 what: "corpus horizon".into(),
                 expected: env.horizon,
                 got: sampler.corpus().horizon(),
@@ -100,8 +100,8 @@ impl PretextBuilder {
 mod tests {
     use super::*;
     use crate::data::corpus::{Corpus, Split};
+    use crate::tasks::task_sampler::PoolSize;
     use crate::world::task::AugmentConfig;
-    use crate::world::task_sampler::PoolSize;
     use rand::SeedableRng;
     use std::sync::Arc;
 

@@ -10,7 +10,7 @@
 //!   (in the trial, the [`TrialPolicy`]'s actions).
 //! - `mask`:    `(B, K, H)`: 1 where a target exists (every step of expert data).
 //! - `dynamics`: `(B, K, DYNAMICS_DIM)`: episode `k`'s true dynamics
-//!   ([`crate::Dynamics::features`]), read only by ceiling models.
+//!   ([`crate::world::geometry::Dynamics::features`]), read only by ceiling models.
 //!
 //! The model's token order is `[IMG_1, o_1..o_H, END_1, IMG_2, ..., END_K]`:
 //! `K (H + 2)` tokens, of which the `o_t` tokens predict `a*_t`.
@@ -20,15 +20,15 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::evaluation::attempts::Context;
 use crate::policies::order_oracle::OrderOracle;
 use crate::policies::policy::GoalBlanking;
 use crate::policies::policy::Policy;
+use crate::pretraining::context::Context;
+use crate::tasks::task_sampler::{Pairing, TaskSampler};
 use crate::world::geometry::DYNAMICS_DIM;
 use crate::world::stroke_env::Observation;
 use crate::world::stroke_env::{EnvConfig, StrokeEnv, ACTION_DIM, OBS_DIM};
 use crate::world::task::{Action, Task};
-use crate::world::task_sampler::{Pairing, TaskSampler};
 
 /// How sequences are assembled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -123,7 +123,7 @@ pub enum TrialPolicy {
     #[default]
     Expert,
     /// Experimental (docs/USAGE.md, "Experimental settings").
-    /// [`crate::OrderOracle::canonical`]: told the trial's ink and dynamics,
+    /// [`crate::policies::order_oracle::OrderOracle::canonical`]: told the trial's ink and dynamics,
     /// it searches the stroke order by reward, deterministically; a model can
     /// learn it from the image, the demonstrations and its rewards.
     OrderSearch,
@@ -611,7 +611,7 @@ impl SequenceBuilder {
 mod tests {
     use super::*;
     use crate::data::corpus::{Corpus, Split};
-    use crate::world::task_sampler::PoolSize;
+    use crate::tasks::task_sampler::PoolSize;
     use rand::SeedableRng;
     use std::sync::Arc;
 

@@ -44,10 +44,10 @@ pub fn side_by_side(panels: &[RgbImage]) -> RgbImage {
 }
 
 /// Writes a picture as PNG, atomically.
-pub fn save_png(pic: &RgbImage, path: &std::path::Path) -> crate::Result<()> {
+pub fn save_png(pic: &RgbImage, path: &std::path::Path) -> crate::error::Result<()> {
     let mut bytes = Vec::new();
     pic.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| {
-        crate::Error::BadImage { path: path.display().to_string(), reason: e.to_string() }
+        crate::error::Error::BadImage { path: path.display().to_string(), reason: e.to_string() }
     })?;
     crate::shared::io::write_atomic(path, &bytes)
 }

@@ -3,6 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The side of an Omniglot image in pixels: the canvas's unit is this many
+/// pixels, and motor coordinates and pixel shifts are divided by it.
+pub const OMNIGLOT_PIXELS: f32 = 105.0;
+
 /// A point in canvas or action coordinates (unit square, origin top-left, y down).
 pub type Point = [f32; 2];
 

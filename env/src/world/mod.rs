@@ -1,12 +1,11 @@
-//! The environment itself: tasks and their hidden dynamics, the goal image, the
-//! step loop and its observations, task pools, the Gymnasium-style task
-//! environment, the step token's bounds and the seed streams.
+//! The environment itself: drawings and their resampling, tasks and their
+//! hidden dynamics, the goal image, the step loop and its observations, the
+//! step token's bounds and the seed streams.
 
+pub mod drawing;
 pub mod geometry;
 pub mod render;
 pub mod seed;
 pub mod stroke_env;
 pub mod task;
-pub mod task_env;
-pub mod task_sampler;
 pub mod token_bounds;

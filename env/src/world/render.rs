@@ -1,6 +1,6 @@
 //! Goal-image rendering: anti-aliased pen-down segments at S x S (ink = 1,
 //! background = 0) and Gaussian image noise. Colour pictures of trajectories
-//! are [`crate::shared::picture`]'s (feature `png`).
+//! are the `shared::picture` module's (feature `png`).
 //!
 //! A pixel's ink is its coverage by the pen: with `d` the distance (in pixels)
 //! from the pixel centre to the nearest segment and `w` the pen width in pixels,

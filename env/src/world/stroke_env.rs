@@ -5,8 +5,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::drawing::DEFAULT_HORIZON;
 use crate::error::{Error, Result};
+use crate::world::drawing::DEFAULT_HORIZON;
 use crate::world::geometry::Point;
 use crate::world::render::{
     add_noise, render_segments, GoalImage, DEFAULT_IMAGE_SIZE, DEFAULT_PEN_WIDTH, MAX_IMAGE_SIZE,
@@ -271,83 +271,4 @@ impl StrokeEnv {
 /// The noise-free goal image of a task: its resampled drawing's pen-down segments.
 pub fn clean_goal_image(task: &Task, cfg: &EnvConfig) -> GoalImage {
     render_segments(task.target.segments(), cfg.image_size, cfg.pen_width)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::data::corpus::{Corpus, Split};
-    use crate::world::task_sampler::{PoolSize, TaskSampler};
-    use std::sync::Arc;
-
-    fn env() -> StrokeEnv {
-        let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let s = TaskSampler::new(
-            corpus,
-            Split::Train,
-            PoolSize::Finite(4),
-            0,
-            AugmentConfig::default(),
-        )
-        .unwrap();
-        StrokeEnv::new(s.pool().unwrap()[1].clone(), EnvConfig::default()).unwrap()
-    }
-
-    #[test]
-    fn the_expert_earns_zero_and_episodes_end_at_h() {
-        let mut e = env();
-        let (start, _) = e.reset(3);
-        assert_eq!(start.obs, Observation::default());
-        assert_eq!(start.goal.pixels.len(), 32 * 32);
-        let expert = e.expert_actions().to_vec();
-        for (t, a) in expert.iter().enumerate() {
-            let s = e.step(a).unwrap();
-            assert!(s.reward.abs() < 1e-6);
-            assert_eq!(s.terminated, t == 49);
-            assert!(crate::world::geometry::distance(s.info.pen, e.task().target.points[t]) < 1e-5);
-        }
-        assert!(matches!(e.step(&expert[0]), Err(Error::EpisodeOver)));
-        // The written ink is the goal's pen-down segments.
-        assert_eq!(e.ink().len(), e.task().target.segments().count());
-    }
-
-    #[test]
-    fn same_seed_same_trajectory() {
-        let run = |seed| {
-            let mut e = env();
-            let (s, _) = e.reset(seed);
-            let mut obs = vec![s.obs];
-            for t in 0..50 {
-                let a =
-                    Action { x: 0.3 + t as f32 * 0.01, y: 0.5, lift: (t % 7 == 0) as u8 as f32 };
-                obs.push(e.step(&a).unwrap().obs);
-            }
-            (s.goal, obs)
-        };
-        assert_eq!(run(11), run(11));
-        assert_ne!(run(11).0, run(12).0);
-    }
-
-    #[test]
-    fn bad_actions_and_configs_are_errors() {
-        let mut e = env();
-        assert!(matches!(e.step(&Action::default()), Err(Error::EpisodeOver)));
-        e.reset(0);
-        assert!(matches!(
-            e.step(&Action { x: f32::NAN, y: 0.0, lift: 0.0 }),
-            Err(Error::InvalidAction { .. })
-        ));
-        // Finite, but its distance overflows: refused, and the episode stays at step 0.
-        assert!(matches!(
-            e.step(&Action { x: 1e30, y: 1e30, lift: 0.0 }),
-            Err(Error::InvalidAction { .. })
-        ));
-        assert!(e.step(&Action::default()).unwrap().reward.is_finite());
-        let task = e.task().clone();
-        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 0, ..Default::default() })
-            .is_err());
-        assert!(StrokeEnv::new(task.clone(), EnvConfig { image_size: 106, ..Default::default() })
-            .is_err());
-        assert!(StrokeEnv::new(task, EnvConfig { horizon: 40, ..Default::default() }).is_err());
-    }
 }

@@ -4,11 +4,9 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::drawing::Resampled;
-use crate::data::stroke_file::OMNIGLOT_PIXELS;
-use crate::data::synthetic::GlyphId;
 use crate::error::{Error, Result};
-use crate::world::geometry::{Affine, Dynamics};
+use crate::world::drawing::Resampled;
+use crate::world::geometry::{Affine, Dynamics, OMNIGLOT_PIXELS};
 
 /// One action `a_t = (x, y, lift)`; the pen lifts (moves without ink) when
 /// `lift >= 0.5`.
@@ -133,11 +131,20 @@ impl AugmentConfig {
     }
 }
 
+/// Identifies one synthetic drawing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct GlyphId {
+    /// The character's seed.
+    pub seed: u64,
+    /// The drawer, `0..drawers`.
+    pub drawer: u32,
+}
+
 /// Which drawing a task uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DrawingId {
-    /// Index into [`crate::data::omniglot::Omniglot::drawings`].
+    /// Index into the Omniglot drawings (`data::omniglot::Omniglot::drawings`).
     Omniglot(usize),
     /// A synthetic glyph.
     Synthetic(GlyphId),
@@ -206,7 +213,7 @@ mod tests {
 
     #[test]
     fn expert_pen_lands_on_the_drawing() {
-        let target = crate::data::drawing::Drawing {
+        let target = crate::world::drawing::Drawing {
             strokes: vec![vec![[0.1, 0.2], [0.9, 0.7]], vec![[0.4, 0.4], [0.5, 0.9]]],
         }
         .resample(50)

@@ -10,9 +10,9 @@
 //! expert's `a* = A^-1(g)` for a drawing point `g`. Drawing points lie in the
 //! unit canvas; the bound allows them half a canvas beyond it on every side.
 
-use crate::data::stroke_file::OMNIGLOT_PIXELS;
 use crate::error::{Error, Result};
 use crate::world::geometry::CENTRE;
+use crate::world::geometry::OMNIGLOT_PIXELS;
 use crate::world::stroke_env::OBS_DIM;
 use crate::world::task::AugmentConfig;
 
@@ -71,85 +71,4 @@ pub fn step_token_bounds(
         1.0,
     ];
     Ok((low, high))
-}
-
-#[cfg(test)]
-mod tests {
-    use std::sync::Arc;
-
-    use rand::{Rng, SeedableRng};
-
-    use super::*;
-    use crate::data::corpus::{Corpus, Split};
-    use crate::world::stroke_env::{EnvConfig, StrokeEnv};
-    use crate::world::task::Action;
-    use crate::world::task_sampler::{PoolSize, TaskSampler};
-
-    const LOW: [f32; 3] = [-1.0, -1.0, 0.0];
-    const HIGH: [f32; 3] = [2.0, 2.0, 1.0];
-
-    #[test]
-    fn every_token_of_random_box_actions_lies_within_the_bounds() {
-        let augment = AugmentConfig::default();
-        let (low, high) = step_token_bounds(&augment, LOW, HIGH).unwrap();
-        assert!(low.iter().chain(&high).all(|v| v.is_finite()));
-        let corpus = Arc::new(Corpus::synthetic(Default::default(), 50).unwrap());
-        let sampler =
-            TaskSampler::new(corpus, Split::Test, PoolSize::All, 0, augment.clone()).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for episode in 0..200 {
-            let task = sampler.fresh_task(&mut rng).unwrap();
-            let mut env = StrokeEnv::new(task, EnvConfig::default()).unwrap();
-            env.reset(episode);
-            // Corners of the box as well as its inside: the worst cases.
-            for t in 0..50 {
-                let pick = |rng: &mut rand_chacha::ChaCha8Rng, k: usize| {
-                    if t % 3 == 0 {
-                        if rng.gen_bool(0.5) {
-                            LOW[k]
-                        } else {
-                            HIGH[k]
-                        }
-                    } else {
-                        rng.gen_range(LOW[k]..=HIGH[k])
-                    }
-                };
-                let a =
-                    Action { x: pick(&mut rng, 0), y: pick(&mut rng, 1), lift: pick(&mut rng, 2) };
-                let f = env.step(&a).unwrap().obs.to_features();
-                for k in 0..OBS_DIM {
-                    assert!(
-                        (low[k]..=high[k]).contains(&f[k]),
-                        "feature {k} = {} outside [{}, {}] (episode {episode}, step {t})",
-                        f[k],
-                        low[k],
-                        high[k]
-                    );
-                }
-            }
-            // The expert's own actions lie in the box the bound assumes.
-            for e in env.expert_actions() {
-                assert!(
-                    (LOW[0]..=HIGH[0]).contains(&e.x) && (LOW[1]..=HIGH[1]).contains(&e.y),
-                    "{e:?}"
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn without_augmentation_the_pen_stays_where_the_actions_are() {
-        let (low, high) = step_token_bounds(&AugmentConfig::none(), LOW, HIGH).unwrap();
-        // Identity dynamics: the pen's reach is the action's radius about the centre.
-        let radius = (1.5f32).hypot(1.5);
-        assert!((high[3] - (0.5 + radius)).abs() < 1e-6, "{high:?}");
-        assert!((low[4] - (0.5 - radius)).abs() < 1e-6, "{low:?}");
-    }
-
-    #[test]
-    fn a_bad_box_is_an_error() {
-        let a = AugmentConfig::default();
-        assert!(step_token_bounds(&a, [0.0, 0.0, 0.0], [f32::INFINITY, 1.0, 1.0]).is_err());
-        assert!(step_token_bounds(&a, [1.0, 0.0, 0.0], [0.0, 1.0, 1.0]).is_err());
-    }
 }

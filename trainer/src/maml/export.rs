@@ -132,7 +132,7 @@ pub fn maml_model_proto(params: &Params, cfg: &TrainConfig, step: usize) -> Resu
         .transpose()?
         .map_or(q.inner_lr, |v| (v[0] as f64).exp());
     let own = vec![
-        meta("history_layout", to_json(&icrl_env::pretraining::history::history_layout())?),
+        meta("history_layout", to_json(&icrl_env::policies::maml_history::history_layout())?),
         meta("embed_dim", e),
         meta("mlp_widths", to_json(&widths)?),
         meta("inner_lr", lr0),

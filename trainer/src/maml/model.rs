@@ -5,7 +5,7 @@
 
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
-use icrl_env::pretraining::history::{episode_history, executed_actions};
+use icrl_env::policies::maml_history::{episode_history, executed_actions};
 use icrl_env::{Batch, ACTION_DIM, HISTORY_DIM, OBS_DIM};
 
 use super::mlp;

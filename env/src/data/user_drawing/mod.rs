@@ -32,9 +32,9 @@ mod transform;
 use std::path::Path;
 
 use crate::data::demo_file::DemoFile;
-use crate::data::drawing::Drawing;
 use crate::data::stroke_file;
 use crate::error::{Error, Result};
+use crate::world::drawing::Drawing;
 use crate::world::geometry::Dynamics;
 use crate::world::stroke_env::EnvConfig;
 use crate::world::task::{DrawingId, Task};

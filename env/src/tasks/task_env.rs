@@ -10,9 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::tasks::task_sampler::{Pairing, TaskSampler};
 use crate::world::stroke_env::{EnvConfig, EpisodeStart, Info, Step, StrokeEnv};
 use crate::world::task::{Action, Task};
-use crate::world::task_sampler::{Pairing, TaskSampler};
 
 /// Which task the next episode has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -128,7 +128,7 @@ impl TaskEnv {
 mod tests {
     use super::*;
     use crate::data::corpus::{Corpus, Split};
-    use crate::world::task_sampler::PoolSize;
+    use crate::tasks::task_sampler::PoolSize;
     use std::sync::Arc;
 
     fn task_env() -> TaskEnv {

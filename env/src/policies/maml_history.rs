@@ -26,7 +26,7 @@ pub fn history_layout() -> Vec<String> {
 
 /// The history features of step `t` (0-based) of an episode whose step tokens
 /// `o_1, o_2, ..` are `tokens` (flat, [`OBS_DIM`] floats each, in
-/// [`crate::OBS_LAYOUT`] order; at least `t + 1` of them). Token `o_j` holds
+/// [`crate::world::stroke_env::OBS_LAYOUT`] order; at least `t + 1` of them). Token `o_j` holds
 /// `a_{j-1}`, so the history of step `t` is the previous actions of tokens
 /// `t, t - 1, .., t - 4`.
 pub fn history_at(tokens: &[f32], t: usize) -> [f32; HISTORY_DIM] {
