@@ -12,8 +12,9 @@
 //!
 //! A [`MamlPolicy`] (the MAML baseline) adapts to a task by running the
 //! adaptation step exported in its file (one gradient step as graph
-//! operations) on demonstrations, then acts closed loop; [`compare`] sets the
-//! two side by side against the number of demonstrated episodes.
+//! operations) on demonstrations, then acts closed loop; `report::icrl_vs_maml`
+//! (feature `cli`) sets the two side by side against the number of
+//! demonstrated episodes.
 //!
 //! ```no_run
 //! use icrl_env::{rollout, Actor, DemoFile, EnvConfig, Policy};
@@ -26,24 +27,18 @@
 //! ```
 #![warn(missing_docs)]
 
-#[cfg(feature = "plot")]
-pub mod attempts_plot;
-pub mod check;
-pub mod compare;
-#[cfg(feature = "plot")]
-pub mod compare_plot;
 pub mod data_set_replay;
 pub mod demo_rollout;
 pub mod error;
 pub mod eval;
-#[cfg(feature = "plot")]
-pub mod gallery;
 pub mod graph_contract;
 pub mod guard;
 pub mod icrl;
 pub mod info;
 pub mod maml;
 mod plan;
+#[cfg(feature = "cli")]
+pub mod report;
 pub mod seal_rule;
 pub mod shipped;
 pub mod tract_kernels;

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use icrl_runtime::check::{bless, check_model, BlessSpec, CheckOptions, Status};
+use icrl_runtime::report::check::{bless, check_model, BlessSpec, CheckOptions, Status};
 use prost::Message;
 
 fn shipped() -> PathBuf {
@@ -48,7 +48,7 @@ fn a_blessed_model_passes_and_reproduces_its_figures_exactly_here() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap())
             .unwrap();
     assert_eq!(eval["format_version"], 1);
-    assert_eq!(eval["tolerance"], icrl_runtime::check::DEFAULT_TOLERANCE);
+    assert_eq!(eval["tolerance"], icrl_runtime::report::check::DEFAULT_TOLERANCE);
     assert_eq!(eval["tasks"], 20);
     let c = check_model(dir.path(), &CheckOptions::default());
     assert_eq!(c.status, Status::Pass, "{c:?}");
@@ -254,7 +254,7 @@ fn malformed_or_loose_tolerances_are_bad_input() {
     let path = dir.path().join("eval.json");
     let good = std::fs::read_to_string(&path).unwrap();
     let base: serde_json::Value = serde_json::from_str(&good).unwrap();
-    let max = icrl_runtime::check::MAX_TOLERANCE;
+    let max = icrl_runtime::report::check::MAX_TOLERANCE;
     for (field, value) in [
         ("tolerance", serde_json::json!("2e-5")),
         ("tolerance", serde_json::json!(-1e-6)),

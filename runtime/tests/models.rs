@@ -1,5 +1,5 @@
 //! Regression tests over every model in models/, through the same gate users
-//! run (`icrl-run check models/*`, [`icrl_runtime::check`]): each file loads,
+//! run (`icrl-run check models/*`, [`icrl_runtime::report::check`]): each file loads,
 //! its backend-test data sets replay in tract within 1e-4, and its recorded
 //! evaluation (`eval.json`; for a MAML model the adaptation curve) is
 //! reproduced on the same seeds within the tolerance the gate states
@@ -11,7 +11,7 @@
 
 use std::path::Path;
 
-use icrl_runtime::check::{check_model, CheckOptions, Status};
+use icrl_runtime::report::check::{check_model, CheckOptions, Status};
 
 /// The shipped model folders, one test each so that the test harness checks
 /// them in parallel (each check is one sequential closed-loop evaluation).

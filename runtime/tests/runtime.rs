@@ -255,7 +255,7 @@ fn the_gallery_shows_every_model_on_the_same_tasks() {
         ("b".to_string(), IcrlPolicy::load(&shipped).unwrap()),
     ];
     let spec = icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 2, 5);
-    let (g, pic) = icrl_runtime::gallery::gallery(&models, &spec, 64).unwrap();
+    let (g, pic) = icrl_runtime::report::gallery::gallery(&models, &spec, 64).unwrap();
     assert_eq!(
         pic.dimensions(),
         (4 * 64, 24 + 2 * (64 + 24)),
@@ -268,16 +268,16 @@ fn the_gallery_shows_every_model_on_the_same_tasks() {
         assert_eq!(row[0], row[1]);
         assert!(row[0] > 0.0 && row[0] < 1.0);
     }
-    let err = icrl_runtime::gallery::gallery(&[], &spec, 64).err().unwrap().to_string();
+    let err = icrl_runtime::report::gallery::gallery(&[], &spec, 64).err().unwrap().to_string();
     assert!(err.contains("at least one model"), "{err}");
     assert_eq!(
-        icrl_runtime::gallery::default_label(Path::new(
+        icrl_runtime::report::gallery::default_label(Path::new(
             "runs/sweeps/x/data.n=16,seed=0/checkpoints/step_002000/model.onnx"
         )),
         "data.n=16,seed=0"
     );
     assert_eq!(
-        icrl_runtime::gallery::default_label(Path::new("models/tiny-synthetic/model.onnx")),
+        icrl_runtime::report::gallery::default_label(Path::new("models/tiny-synthetic/model.onnx")),
         "tiny-synthetic"
     );
     // The command line writes the PNG and refuses a label count that does not match.

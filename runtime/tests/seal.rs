@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use icrl_runtime::check::{bless, check_model, BlessSpec, CheckOptions, Status};
+use icrl_runtime::report::check::{bless, check_model, BlessSpec, CheckOptions, Status};
 use icrl_runtime::{Error, IcrlPolicy, MamlPolicy, SealRule};
 use prost::Message;
 

@@ -141,7 +141,7 @@ fn attempts(
     how: &str,
     path: &Path,
 ) -> Result<()> {
-    use icrl_runtime::attempts_plot::{plot_attempt_curves, CurveLine};
+    use icrl_runtime::report::attempts_plot::{plot_attempt_curves, CurveLine};
     let groups: Vec<&crate::report::AttemptGroup> =
         all.iter().filter(|g| g.split == Split::Test).collect();
     let mut lines: Vec<CurveLine> = groups

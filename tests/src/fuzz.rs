@@ -49,7 +49,7 @@ pub enum Target {
     /// A `--dynamics` string (`rotation=30,zoom=1.1,...`).
     Dynamics,
     /// A model folder's `eval.json`, read as the regression gate reads it
-    /// before re-running anything ([`icrl_runtime::check::read_recorded`]).
+    /// before re-running anything ([`icrl_runtime::report::check::read_recorded`]).
     GateRecord,
     /// One file of the shipped model's backend-test data set, replayed in
     /// tract as the gate replays it.
@@ -735,9 +735,11 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             let original = &corpus.records[usize::from(!icrl)];
             let text = mutate_text(original, rng, json_mutant);
             let path = Path::new("fuzzed/eval.json");
-            let opts = icrl_runtime::check::CheckOptions::default();
+            let opts = icrl_runtime::report::check::CheckOptions::default();
             contained(|| {
-                runtime_verdict(icrl_runtime::check::read_recorded(&text, path, icrl, &opts))
+                runtime_verdict(icrl_runtime::report::check::read_recorded(
+                    &text, path, icrl, &opts,
+                ))
             })
         }
         Target::DataSet => {

@@ -26,8 +26,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use icrl_env::{DemoFile, Pairing, PoolSize, SourceKind, Split};
-use icrl_runtime::compare::compare;
-use icrl_runtime::compare_plot::plot_comparison;
+use icrl_runtime::report::icrl_vs_maml::compare;
+use icrl_runtime::report::icrl_vs_maml_plot::plot_comparison;
 use icrl_runtime::{evaluate_policy, AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy, SealRule};
 use serde::Serialize;
 
@@ -250,10 +250,10 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Tolerance recorded for every mean distance.
-        #[arg(long, default_value_t = icrl_runtime::check::DEFAULT_TOLERANCE)]
+        #[arg(long, default_value_t = icrl_runtime::report::check::DEFAULT_TOLERANCE)]
         tolerance: f64,
         /// Tolerance recorded for each step of the one-shot curve.
-        #[arg(long, default_value_t = icrl_runtime::check::DEFAULT_CURVE_TOLERANCE)]
+        #[arg(long, default_value_t = icrl_runtime::report::check::DEFAULT_CURVE_TOLERANCE)]
         curve_tolerance: f64,
         /// Also record a new backend-test data set: test_data_set_0's inputs with the outputs tract computes now.
         #[arg(long)]
@@ -416,7 +416,7 @@ fn load_any(
 
 /// Seals each file that loads and reproduces its backend-test data sets.
 fn seal(models: &[PathBuf], without_data_set: bool) -> Result<()> {
-    use icrl_runtime::check::{data_sets, DATA_SET_TOLERANCE};
+    use icrl_runtime::report::check::{data_sets, DATA_SET_TOLERANCE};
     for path in models {
         let name = path.display().to_string();
         let bytes = read_bounded(path, FileKind::Model)
@@ -490,7 +490,7 @@ fn run(cli: Cli) -> Result<()> {
             let maml = load_maml(&model, rule)?;
             let spec = tasks.spec();
             let adapt = adapt.config(steps)?;
-            let record = icrl_runtime::check::maml_record(
+            let record = icrl_runtime::report::check::maml_record(
                 &maml,
                 &model.display().to_string(),
                 &spec,
@@ -569,8 +569,11 @@ fn run(cli: Cli) -> Result<()> {
             json,
         }) => {
             refuse_contradiction(rule, allow_unsealed)?;
-            let opts =
-                icrl_runtime::check::CheckOptions { tolerance, curve_tolerance, allow_unsealed };
+            let opts = icrl_runtime::report::check::CheckOptions {
+                tolerance,
+                curve_tolerance,
+                allow_unsealed,
+            };
             Ok(check(&dirs, &opts, allow_skips, json)?)
         }
         Some(Command::Bless {
@@ -585,7 +588,7 @@ fn run(cli: Cli) -> Result<()> {
             attempts,
         }) => {
             refuse_contradiction(rule, allow_unsealed)?;
-            let spec = icrl_runtime::check::BlessSpec {
+            let spec = icrl_runtime::report::check::BlessSpec {
                 split,
                 tasks,
                 seed,
@@ -606,7 +609,7 @@ fn run(cli: Cli) -> Result<()> {
                     eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&name));
                 }
             }
-            for path in icrl_runtime::check::bless(&dir, &spec)
+            for path in icrl_runtime::report::check::bless(&dir, &spec)
                 .with_context(|| format!("while blessing {}", dir.display()))?
             {
                 eprintln!("wrote {}", path.display());
@@ -641,16 +644,21 @@ fn run(cli: Cli) -> Result<()> {
                         labels
                             .get(i)
                             .cloned()
-                            .unwrap_or_else(|| icrl_runtime::gallery::default_label(p)),
+                            .unwrap_or_else(|| icrl_runtime::report::gallery::default_label(p)),
                         load_icrl(p, rule)?,
                     ))
                 })
                 .collect::<Result<Vec<_>>>()?;
             let spec = EvalSpec::new(split, tasks, seed);
             if let Some(n) = attempts {
-                let (g, pic) =
-                    icrl_runtime::gallery::attempt_gallery(&loaded, &spec, n, attempt_noise, side)
-                        .context("while drawing the attempts gallery")?;
+                let (g, pic) = icrl_runtime::report::gallery::attempt_gallery(
+                    &loaded,
+                    &spec,
+                    n,
+                    attempt_noise,
+                    side,
+                )
+                .context("while drawing the attempts gallery")?;
                 icrl_env::shared::picture::save_png(&pic, &png)?;
                 if json {
                     icrl_env::say!("{}", serde_json::to_string_pretty(&g)?);
@@ -659,7 +667,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 return Ok(());
             }
-            let (g, pic) = icrl_runtime::gallery::gallery(&loaded, &spec, side)
+            let (g, pic) = icrl_runtime::report::gallery::gallery(&loaded, &spec, side)
                 .context("while drawing the gallery")?;
             icrl_env::shared::picture::save_png(&pic, &png)?;
             eprintln!("wrote {}", png.display());
@@ -816,11 +824,11 @@ impl std::error::Error for Exit {}
 
 fn check(
     dirs: &[PathBuf],
-    opts: &icrl_runtime::check::CheckOptions,
+    opts: &icrl_runtime::report::check::CheckOptions,
     allow_skips: bool,
     json: bool,
 ) -> Result<()> {
-    use icrl_runtime::check::{check_model, Status};
+    use icrl_runtime::report::check::{check_model, Status};
     // `icrl-run check models/*` also names models/README.md: files are not model folders.
     let (files, dirs): (Vec<&PathBuf>, Vec<&PathBuf>) = dirs.iter().partition(|d| d.is_file());
     for f in files {
@@ -907,7 +915,7 @@ fn eval(
             icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
     }
     if let Some(png) = attempts_png {
-        use icrl_runtime::attempts_plot::{lines_of, plot_attempt_curves};
+        use icrl_runtime::report::attempts_plot::{lines_of, plot_attempt_curves};
         let title = format!(
             "{} tasks ({}, seed {}): distance per attempt, no demonstration",
             r.split, r.tasks, r.seed

@@ -17,11 +17,11 @@ use std::path::{Path, PathBuf};
 use icrl_env::{Interval, SourceKind};
 use serde::{Deserialize, Serialize};
 
-use crate::compare::{adaptation_curve, doubling, Point};
 use crate::error::{Error, Result};
 use crate::eval::{evaluate_policy, EvalSpec};
 use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
+use crate::report::icrl_vs_maml::{adaptation_curve, doubling, Point};
 use crate::seal_rule::SealRule;
 
 /// The newest `eval.json` version this runtime reads and writes.

@@ -1,11 +1,11 @@
-//! The comparison of [`crate::compare`] as a figure (feature `plot`).
+//! The comparison of [`crate::report::icrl_vs_maml`] as a figure.
 
 use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::compare::{Comparison, Point};
 use crate::error::{Error, Result};
+use crate::report::icrl_vs_maml::{Comparison, Point};
 
 /// Draws the comparison: distance (with 95% intervals) against demonstrated
 /// episodes on a log2 axis (0 drawn at the left edge).
