@@ -1,0 +1,62 @@
+//! Loading model files as every subcommand does: the seal rule applied, a
+//! warning for an unsealed file, either kind of policy.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use icrl_runtime::{IcrlPolicy, MamlPolicy, SealRule};
+
+/// The ICRL policy at `model`, or the shipped default model.
+pub fn load(model: &Option<PathBuf>, rule: SealRule) -> Result<IcrlPolicy> {
+    Ok(match model {
+        Some(p) => load_icrl(p, rule)?,
+        None => icrl_runtime::default_policy()?,
+    })
+}
+
+/// Says so when a model file carries no seal: damage to it cannot be detected.
+pub fn warn_unsealed(info: &icrl_runtime::ModelInfo, path: &Path) {
+    if info.digest.is_none() {
+        let path = path.display().to_string();
+        eprintln!("warning: {}", icrl_runtime::seal_rule::unsealed_warning(&path));
+    }
+}
+
+pub fn load_icrl(path: &Path, rule: SealRule) -> Result<IcrlPolicy> {
+    let p = IcrlPolicy::load_with(path, rule)?;
+    warn_unsealed(p.info(), path);
+    Ok(p)
+}
+
+pub fn load_maml(path: &Path, rule: SealRule) -> Result<MamlPolicy> {
+    let p = MamlPolicy::load_with(path, rule)?;
+    warn_unsealed(p.info(), path);
+    Ok(p)
+}
+
+/// Loads the bytes as either kind of policy and returns its metadata.
+pub fn load_any(
+    bytes: &[u8],
+    name: &str,
+    rule: SealRule,
+) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
+    match IcrlPolicy::from_bytes_with(bytes, name, rule) {
+        Ok(p) => Ok(p.info().clone()),
+        Err(icrl_runtime::Error::Foreign { .. }) => {
+            Ok(MamlPolicy::from_bytes_with(bytes, name, rule)?.info().clone())
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// `--require-seal` (or ICRL_REQUIRE_SEAL=1) with `--allow-unsealed` asks for
+/// two opposite things.
+pub fn refuse_contradiction(rule: SealRule, allow_unsealed: bool) -> Result<()> {
+    if allow_unsealed && rule == SealRule::Required {
+        return Err(icrl_runtime::Error::BadInput(
+            "--allow-unsealed contradicts --require-seal (or ICRL_REQUIRE_SEAL=1)".into(),
+        )
+        .into());
+    }
+    Ok(())
+}
