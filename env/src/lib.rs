@@ -81,7 +81,7 @@ pub use evaluation::attempts::{
     attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Explore,
 };
 pub use evaluation::closeness::Shadowed;
-pub use evaluation::eval::{
+pub use evaluation::one_shot::{
     evaluate, evaluate_demos, reference_policies, sample_eval_sequences, sample_eval_tasks,
     EvalResult, Interval, SuccessRate, SUCCESS_THRESHOLDS,
 };

@@ -510,7 +510,7 @@ mod tests {
                 false,
             )
         };
-        let worst = icrl_env::evaluation::compare::max_abs_diff(&got, &want);
+        let worst = icrl_env::evaluation::nan_safe::max_abs_diff(&got, &want);
         assert!(worst < 1e-3, "largest difference {worst}");
     }
 }

@@ -144,7 +144,7 @@ pub fn replay_data_set(onnx: &Path, set: &Path) -> Result<f64> {
             )));
         }
         // NaN-aware: a non-finite output is an infinite error, never a match.
-        let e = icrl_env::evaluation::compare::relative_error(g, want);
+        let e = icrl_env::evaluation::nan_safe::relative_error(g, want);
         if !(e <= worst) {
             worst = e;
         }

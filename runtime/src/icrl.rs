@@ -13,10 +13,10 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
-use crate::plan::{
+use crate::seal_rule::SealRule;
+use crate::tract_plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
-use crate::seal_rule::SealRule;
 
 /// A loaded policy: metadata plus two tract plans. Cheap to share; make a
 /// [`Session`] per rollout.

@@ -30,24 +30,24 @@
 pub mod data_set_replay;
 pub mod demo_rollout;
 pub mod error;
-pub mod eval;
 pub mod graph_contract;
 pub mod guard;
 pub mod icrl;
 pub mod info;
 pub mod maml;
-mod plan;
+pub mod policy_eval;
 #[cfg(feature = "cli")]
 pub mod report;
 pub mod seal_rule;
 pub mod shipped;
 pub mod tract_kernels;
+mod tract_plan;
 
 pub use demo_rollout::{run_attempts, run_demo, DemoRollout};
 pub use error::{Error, Result};
-pub use eval::{evaluate_evaluand, evaluate_policy, EvalReport, EvalSpec, Evaluand};
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};
+pub use policy_eval::{evaluate_evaluand, evaluate_policy, EvalReport, EvalSpec, Evaluand};
 pub use seal_rule::SealRule;
 pub use shipped::{attempts_policy, default_policy};

@@ -11,10 +11,10 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::{ModelInfo, MAML_KIND};
-use crate::plan::{
+use crate::seal_rule::SealRule;
+use crate::tract_plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
 };
-use crate::seal_rule::SealRule;
 use icrl_model_file::contract::{
     self, IMAGE, IMAGE_EMBEDDING, MAML_EMBEDDING, MAML_HISTORY, MAML_INNER_LR, MAML_TARGETS,
 };

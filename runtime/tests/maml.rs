@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use icrl_env::{evaluate_demos, Policy};
-use icrl_runtime::eval::task_set;
+use icrl_runtime::policy_eval::task_set;
 use icrl_runtime::{AdaptConfig, EvalSpec, IcrlPolicy, MamlPolicy};
 
 fn maml_path() -> PathBuf {

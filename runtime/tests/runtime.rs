@@ -91,7 +91,7 @@ fn the_cached_closed_loop_equals_a_full_recompute() {
     assert_eq!(cached.context_tokens, full.context_tokens);
     for (t, (a, b)) in cached.actions.iter().zip(&full.actions).enumerate() {
         // NaN-aware: a non-finite action on either side fails the step.
-        let d = icrl_env::evaluation::compare::max_abs_diff(a, b);
+        let d = icrl_env::evaluation::nan_safe::max_abs_diff(a, b);
         assert!(d < 1e-4, "step {t}: cached {a:?} vs full recompute {b:?}");
     }
     assert!(cached.actions.iter().flatten().all(|v| v.is_finite()));
@@ -232,7 +232,7 @@ fn closeness_to_copy_tracks_the_one_shot_distance() {
     let copy = rows.iter().find(|r| r.policy == "copy").expect("copy is a reference").one_shot;
     let copy = copy.unwrap().mean;
     assert!(copy > 0.0 && copy < 0.01, "copy is the noisy demonstration: {copy}");
-    let c = icrl_runtime::eval::closeness(&policy, &spec).unwrap();
+    let c = icrl_runtime::policy_eval::closeness(&policy, &spec).unwrap();
     let names: Vec<&str> = c.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, vec!["copy", "F-PS"]);
     assert!(
@@ -361,13 +361,13 @@ fn an_augmentation_override_redraws_the_held_out_tasks_only() {
         n: Some(icrl_env::PoolSize::Finite(8)),
         ..icrl_runtime::EvalSpec::new(split, 6, 5)
     };
-    let held_out = icrl_runtime::eval::task_set(policy.info(), &none(Split::Test)).unwrap();
+    let held_out = icrl_runtime::policy_eval::task_set(policy.info(), &none(Split::Test)).unwrap();
     assert!(
         held_out.tasks.iter().flatten().all(|t| t.dynamics == Dynamics::default()),
         "every held-out task drawn without augmentations"
     );
     assert_eq!(held_out.env.augment, AugmentConfig::none());
-    let trained = icrl_runtime::eval::task_set(
+    let trained = icrl_runtime::policy_eval::task_set(
         policy.info(),
         &icrl_runtime::EvalSpec { augment: None, ..none(Split::Test) },
     )
@@ -376,7 +376,7 @@ fn an_augmentation_override_redraws_the_held_out_tasks_only() {
         trained.tasks.iter().flatten().any(|t| t.dynamics != Dynamics::default()),
         "by default the model's own augmentations"
     );
-    let train = icrl_runtime::eval::task_set(policy.info(), &none(Split::Train)).unwrap();
+    let train = icrl_runtime::policy_eval::task_set(policy.info(), &none(Split::Train)).unwrap();
     assert!(
         train.tasks.iter().flatten().all(|t| t.dynamics != Dynamics::default()),
         "the training pool keeps its dynamics"

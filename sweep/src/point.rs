@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use icrl_env::Split;
-use icrl_runtime::eval::closeness;
+use icrl_runtime::policy_eval::closeness;
 use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
 use icrl_trainer::train::{latest_checkpoint, train, StepCallback, TrainOptions};
 

@@ -92,7 +92,7 @@ pub struct Evaluation {
     /// With `eval.demo_noise`: the trial after suboptimal demonstrations,
     /// one entry per level.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub suboptimal_demos: Vec<icrl_runtime::eval::SuboptimalDemo>,
+    pub suboptimal_demos: Vec<icrl_runtime::policy_eval::SuboptimalDemo>,
     /// With `eval.order_free`: the order-free one-shot distance (the trial's
     /// ink in its best stroke order) of the model, then the references.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -67,9 +67,11 @@ fn the_deviations_train_resume_export_and_play() {
     // Asking for both explorations, or for more attempts than it learned, is refused.
     let both = EvalSpec { attempt_noise: 0.1, ..spec.clone() };
     assert!(icrl_runtime::evaluate_policy(&policy, &both, false).is_err());
-    let err =
-        icrl_runtime::eval::exploration(policy.info(), &EvalSpec { attempts: 4, ..spec.clone() })
-            .unwrap_err();
+    let err = icrl_runtime::policy_eval::exploration(
+        policy.info(),
+        &EvalSpec { attempts: 4, ..spec.clone() },
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("learned deviations for 2"), "{err}");
 }
 

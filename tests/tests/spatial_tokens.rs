@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use icrl_env::evaluation::eval::{evaluate, sample_eval_tasks};
+use icrl_env::evaluation::one_shot::{evaluate, sample_eval_tasks};
 use icrl_env::{Corpus, Pairing, PoolSize, Split, TaskSampler};
 use icrl_kernels::testing::{randn, reseed};
 use icrl_trainer::candle_policy::CandlePolicy;

@@ -85,9 +85,9 @@ impl Learner {
         let dev = self.device();
         Ok(match self {
             Learner::Icrl(m) => {
-                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
+                let (img, steps, tgt, mask) = crate::batch_stream::batch_tensors(b, dev)?;
                 let dynamics = if m.reads_dynamics() {
-                    Some(crate::data::dynamics_tensor(b, dev)?)
+                    Some(crate::batch_stream::dynamics_tensor(b, dev)?)
                 } else {
                     None
                 };
@@ -103,9 +103,9 @@ impl Learner {
         let dev = self.device();
         Ok(match self {
             Learner::Icrl(m) => {
-                let (img, steps, tgt, mask) = crate::data::batch_tensors(b, dev)?;
+                let (img, steps, tgt, mask) = crate::batch_stream::batch_tensors(b, dev)?;
                 let dynamics = if m.reads_dynamics() {
-                    Some(crate::data::dynamics_tensor(b, dev)?)
+                    Some(crate::batch_stream::dynamics_tensor(b, dev)?)
                 } else {
                     None
                 };

@@ -20,8 +20,8 @@
 //! a training on rayon's workers and [`process`] holds the process-wide
 //! settings (candle's pool, the allocator) that training programs apply first.
 
+pub mod batch_stream;
 pub mod config;
-pub mod data;
 pub mod device;
 pub mod encoder;
 pub mod error;
@@ -42,7 +42,7 @@ pub mod parallel;
 pub mod params;
 pub mod player;
 pub mod plot;
-pub mod pretext;
+pub mod pretext_stage;
 pub mod process;
 pub(crate) mod progress;
 pub mod run_folder;

@@ -24,8 +24,8 @@ use icrl_env::{
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+pub use crate::batch_stream::batch_tensors;
 use crate::config::TrainConfig;
-pub use crate::data::batch_tensors;
 use crate::error::{Error, Result};
 use crate::learner::Learner;
 pub use crate::metrics::EvalRecord;
@@ -200,7 +200,7 @@ fn pretext_stage(
     let encoder_vars =
         params.named().into_iter().filter(|(name, _)| name.starts_with("enc.")).collect();
     let (report, sample) =
-        crate::pretext::run(cfg, learner.encoder(), encoder_vars, &train, &test, progress)?;
+        crate::pretext_stage::run(cfg, learner.encoder(), encoder_vars, &train, &test, progress)?;
     eprintln!(
         "pretext: {} steps in {:.0} s, held-out point distance {:.4} -> {:.4} (mean baseline {:.4}), lifts {:.1}% right",
         report.steps, report.seconds, report.test_distance_before, report.test_distance_after, report.test_distance_mean_baseline, 100.0 * report.test_lift_accuracy
@@ -210,7 +210,7 @@ fn pretext_stage(
         serde_json::to_string_pretty(&report).expect("report serialises").as_bytes(),
     )?;
     if let Err(e) = icrl_env::shared::picture::save_png(
-        &crate::pretext::picture(&sample, 4),
+        &crate::pretext_stage::picture(&sample, 4),
         &out.join("pretext.png"),
     ) {
         eprintln!("warning: could not draw pretext.png: {e}");
@@ -435,7 +435,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     if cfg.pretext.freeze_encoder {
         learner.encoder().freeze(); // after the pretext stage, which trains it
     }
-    let stream = crate::data::BatchStream::start(
+    let stream = crate::batch_stream::BatchStream::start(
         s.builder.clone(),
         cfg.data.batch_size,
         cfg.data.prefetch,

@@ -39,7 +39,7 @@ fn loss_and_grads(
     let (img, steps, tgt, mask) = batch_tensors(b, &Device::Cpu).unwrap();
     let dynamics = model
         .reads_dynamics()
-        .then(|| icrl_trainer::data::dynamics_tensor(b, &Device::Cpu).unwrap());
+        .then(|| icrl_trainer::batch_stream::dynamics_tensor(b, &Device::Cpu).unwrap());
     let loss = model.objective(&img, &steps, dynamics.as_ref(), &tgt, &mask, true).unwrap();
     (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
 }
@@ -319,7 +319,7 @@ fn the_pretext_stage_learns_to_locate_stroke_points() {
         .unwrap()
     };
     let enc = params.named().into_iter().filter(|(n, _)| n.starts_with("enc.")).collect();
-    let (r, sample) = icrl_trainer::pretext::run(
+    let (r, sample) = icrl_trainer::pretext_stage::run(
         &cfg,
         model.encoder(),
         enc,
@@ -356,7 +356,7 @@ fn a_frozen_pretrained_encoder_stays_fixed_and_its_head_is_not_exported() {
     ]);
     let dir = tempfile::tempdir().unwrap();
     train(&cfg, dir.path(), &TrainOptions::default()).unwrap();
-    let report: icrl_trainer::pretext::PretextReport =
+    let report: icrl_trainer::pretext_stage::PretextReport =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("pretext.json")).unwrap())
             .unwrap();
     assert_eq!(report.steps, 3);

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use icrl_env::evaluation::eval::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
+use icrl_env::evaluation::one_shot::{evaluate, reference_policies, sample_eval_tasks, EvalResult};
 use icrl_env::shared::caption::titled_row;
 use icrl_env::shared::picture::{panel, save_png};
 use icrl_env::{

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::evaluation::eval::{Interval, SuccessRate};
+use crate::evaluation::one_shot::{Interval, SuccessRate};
 use crate::evaluation::rollout::{rollout, Actor};
 use crate::policies::image_oracle::ImageOracle;
 use crate::policies::policy::Policy;
@@ -22,7 +22,7 @@ pub struct AttemptCurve {
     pub policy: String,
     /// The closed-loop distance of attempt 1, 2, ..., with 95% intervals over tasks.
     pub distance: Vec<Interval>,
-    /// Each attempt's success rates at [`crate::evaluation::eval::SUCCESS_THRESHOLDS`].
+    /// Each attempt's success rates at [`crate::evaluation::one_shot::SUCCESS_THRESHOLDS`].
     pub success: Vec<Vec<SuccessRate>>,
     /// Each task's distance per attempt (`per_task[i][k]`): paired comparisons
     /// between attempts and policies.
@@ -50,10 +50,10 @@ impl AttemptCurve {
 }
 
 /// `count` held-out (or training) tasks for an attempts evaluation, drawn with
-/// `seed`: the first task of [`crate::evaluation::eval::sample_eval_tasks`]'s `same` sequences,
+/// `seed`: the first task of [`crate::evaluation::one_shot::sample_eval_tasks`]'s `same` sequences,
 /// so the tasks are those of the one-shot evaluation with the same seed.
 pub fn attempt_tasks(sampler: &TaskSampler, count: usize, seed: u64) -> Result<Vec<Task>> {
-    Ok(crate::evaluation::eval::sample_eval_tasks(sampler, Pairing::Same, count, seed)?
+    Ok(crate::evaluation::one_shot::sample_eval_tasks(sampler, Pairing::Same, count, seed)?
         .into_iter()
         .map(|mut s| s.swap_remove(0))
         .collect())
@@ -95,13 +95,13 @@ pub fn evaluate_attempts(
 /// is told: the goal image, its own actions, pens and rewards),
 /// [`InkPosterior`] (privileged: the clean ink through the true dynamics, and
 /// the rewards) and `mean` (the context-free mean policy of `train`'s pool,
-/// as in [`crate::evaluation::eval::reference_policies`]).
+/// as in [`crate::evaluation::one_shot::reference_policies`]).
 pub fn attempt_references(
     train: &TaskSampler,
     cfg: &EnvConfig,
     seed: u64,
 ) -> Result<Vec<Box<dyn Policy>>> {
-    let mean = crate::evaluation::eval::reference_policies(train, Pairing::Same, cfg, seed)?
+    let mean = crate::evaluation::one_shot::reference_policies(train, Pairing::Same, cfg, seed)?
         .into_iter()
         .find(|p| p.name() == "mean")
         .ok_or_else(|| Error::Config("the reference policies lack the mean policy".into()))?;
@@ -212,7 +212,8 @@ mod tests {
                 .unwrap();
         let tasks = attempt_tasks(&test, 12, 2).unwrap();
         assert_eq!(tasks.len(), 12);
-        let same = crate::evaluation::eval::sample_eval_tasks(&test, Pairing::Same, 12, 2).unwrap();
+        let same =
+            crate::evaluation::one_shot::sample_eval_tasks(&test, Pairing::Same, 12, 2).unwrap();
         assert_eq!(tasks[3], same[3][0], "the one-shot evaluation's tasks");
         let refs = attempt_references(&train, &cfg, 0).unwrap();
         let names: Vec<String> = refs.iter().map(|r| r.name()).collect();
@@ -245,7 +246,7 @@ mod tests {
         assert_eq!(evaluate_attempts(&mut p, &tasks, 2, &cfg, 7).unwrap().per_task[0].len(), 2);
         // Exploring, the mean policy's noisy attempts are worse and its last is its own.
         let mut mean_policy =
-            crate::evaluation::eval::reference_policies(&train, Pairing::Same, &cfg, 0)
+            crate::evaluation::one_shot::reference_policies(&train, Pairing::Same, &cfg, 0)
                 .unwrap()
                 .into_iter()
                 .find(|p| p.name() == "mean")

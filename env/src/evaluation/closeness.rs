@@ -83,7 +83,7 @@ impl Policy for Shadowed<'_> {
 mod tests {
     use super::*;
     use crate::data::corpus::{Corpus, Split};
-    use crate::evaluation::eval::{evaluate_demos, sample_eval_tasks};
+    use crate::evaluation::one_shot::{evaluate_demos, sample_eval_tasks};
     use crate::policies::policy::{CopyPolicy, MeanPolicy};
     use crate::tasks::task_sampler::{Pairing, PoolSize, TaskSampler};
     use crate::world::stroke_env::EnvConfig;

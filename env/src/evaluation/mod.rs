@@ -4,8 +4,8 @@
 
 pub mod attempts;
 pub mod closeness;
-pub mod compare;
 pub mod demo_record;
-pub mod eval;
+pub mod nan_safe;
+pub mod one_shot;
 pub mod order_free;
 pub mod rollout;

@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
-use crate::evaluation::eval::Interval;
+use crate::evaluation::one_shot::Interval;
 use crate::evaluation::rollout::{rollout, Actor};
 use crate::policies::order_oracle::candidate_orders;
 use crate::policies::policy::Policy;
@@ -43,7 +43,7 @@ pub fn order_free_distance(task: &Task, actions: &[Action], seed: u64) -> Result
     Ok(scores.into_iter().fold(f64::INFINITY, f64::min))
 }
 
-/// [`crate::evaluation::eval::evaluate`]'s one-shot trials again (the same seeds, so the same
+/// [`crate::evaluation::one_shot::evaluate`]'s one-shot trials again (the same seeds, so the same
 /// episodes), each scored by [`order_free_distance`] against its own task.
 pub fn evaluate_order_free(
     policy: &mut dyn Policy,
@@ -111,7 +111,7 @@ mod tests {
         let cfg = EnvConfig::default();
         let s =
             TaskSampler::new(corpus, Split::Test, PoolSize::All, 2, cfg.augment.clone()).unwrap();
-        let tasks = crate::evaluation::eval::sample_eval_tasks(
+        let tasks = crate::evaluation::one_shot::sample_eval_tasks(
             &s,
             crate::tasks::task_sampler::Pairing::Transfer,
             6,
@@ -119,7 +119,7 @@ mod tests {
         )
         .unwrap();
         let mut copy = crate::policies::policy::CopyPolicy::default();
-        let per_step = crate::evaluation::eval::evaluate(&mut copy, &tasks, &cfg, 4)
+        let per_step = crate::evaluation::one_shot::evaluate(&mut copy, &tasks, &cfg, 4)
             .unwrap()
             .one_shot
             .unwrap();

@@ -18,9 +18,9 @@ use icrl_env::{Interval, SourceKind};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::eval::{evaluate_policy, EvalSpec};
 use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
+use crate::policy_eval::{evaluate_policy, EvalSpec};
 use crate::report::icrl_vs_maml::{adaptation_curve, doubling, Point};
 use crate::seal_rule::SealRule;
 
@@ -681,7 +681,7 @@ pub fn maml_record(
     adapt: AdaptConfig,
 ) -> Result<MamlRecord> {
     let by_steps = adaptation_curve(maml, spec, episodes, &doubling(adapt.steps), adapt)?;
-    let source = spec.source.unwrap_or(crate::eval::trained_on(maml.info()).0.source);
+    let source = spec.source.unwrap_or(crate::policy_eval::trained_on(maml.info()).0.source);
     Ok(MamlRecord {
         model: model.to_string(),
         source,

@@ -13,8 +13,8 @@ use plotters::prelude::*;
 
 use crate::demo_rollout::run_demo;
 use crate::error::{Error, Result};
-use crate::eval::{task_set, EvalSpec};
 use crate::icrl::IcrlPolicy;
+use crate::policy_eval::{task_set, EvalSpec};
 
 /// Height of the title row and of each caption strip, in pixels.
 const STRIP: u32 = 24;

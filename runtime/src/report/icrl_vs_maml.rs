@@ -8,9 +8,9 @@ use icrl_env::{evaluate_demos, Interval};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::eval::{task_set, EvalSpec};
 use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
+use crate::policy_eval::{task_set, EvalSpec};
 
 /// One point of a curve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]

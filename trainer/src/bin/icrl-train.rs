@@ -96,7 +96,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         let mut rng = icrl_trainer::config::DataSection::training_stream(cfg.seed);
         let digests = (0..n)
             .map(|_| {
-                Ok(icrl_trainer::data::batch_digest(&builder.build(cfg.data.batch_size, &mut rng)?))
+                Ok(icrl_trainer::batch_stream::batch_digest(
+                    &builder.build(cfg.data.batch_size, &mut rng)?,
+                ))
             })
             .collect::<Result<Vec<_>, icrl_env::Error>>()?;
         icrl_env::say!("{}", serde_json::to_string_pretty(&digests)?);

@@ -77,8 +77,8 @@ pub fn run_candle_onnx(
 
 /// `max |a - b| / max(max |b|, 1e-6)`: the error relative to the reference's
 /// scale, infinite on a NaN or infinity on either side
-/// ([`icrl_env::evaluation::compare::relative_error`]).
-pub use icrl_env::evaluation::compare::relative_error;
+/// ([`icrl_env::evaluation::nan_safe::relative_error`]).
+pub use icrl_env::evaluation::nan_safe::relative_error;
 
 /// Writes `dir/test_data_set_0/input_{i}.pb` and `output_{j}.pb` as serialised
 /// `TensorProto`s named like the graph's inputs and outputs.

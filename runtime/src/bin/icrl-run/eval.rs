@@ -171,8 +171,8 @@ fn evaluate_and_print(
 ) -> Result<()> {
     let mut r = evaluate_policy(policy, spec, true).context("while evaluating")?;
     if closeness {
-        r.closeness =
-            icrl_runtime::eval::closeness(policy, spec).context("while measuring closeness")?;
+        r.closeness = icrl_runtime::policy_eval::closeness(policy, spec)
+            .context("while measuring closeness")?;
     }
     if let Some(png) = attempts_png {
         use icrl_runtime::report::attempts_plot::{lines_of, plot_attempt_curves};

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use icrl_env::evaluation::eval::{
+use icrl_env::evaluation::one_shot::{
     evaluate, evaluate_demos, reference_policies, sample_eval_sequences,
 };
 use icrl_env::{
@@ -371,7 +371,7 @@ pub struct SuboptimalDemo {
 
 /// Plays [`SuboptimalDemo`] at deviation `sd` on `set` (each sequence's
 /// earlier episodes demonstrated, its last the model's trial). Task `i` is
-/// played with seed `seed + i`, as [`icrl_env::evaluation::eval::evaluate`]
+/// played with seed `seed + i`, as [`icrl_env::evaluation::one_shot::evaluate`]
 /// does, so the tasks, images and noise are those of the one-shot figure,
 /// the demonstrations' noise excepted.
 pub fn suboptimal_demo(
