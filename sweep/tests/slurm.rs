@@ -1,8 +1,9 @@
 //! The Slurm path against a real Slurm (tools/slurm-local.sh starts a
 //! single-node cluster): a micro sweep submitted as a job array with
 //! `sbatch --wait`, then the report as a job that depends on the array.
-//! Skipped with a notice where `sbatch` does not work, unless
-//! `ICRL_REQUIRE_SLURM=1` (set by .ci/run once the cluster is up) makes that a failure.
+//! Skipped with a notice where `sbatch` does not work, except under CI (`CI`
+//! set: .ci/run starts the cluster, so a missing one is a broken install) or
+//! with `ICRL_REQUIRE_SLURM=1`, where that is a failure.
 
 mod common;
 
@@ -37,8 +38,9 @@ fn a_micro_sweep_runs_as_a_slurm_array_and_reports_as_a_dependent_job() {
             std::env::var("ICRL_REQUIRE_SLURM").map_or(true, |v| v != "1"),
             "ICRL_REQUIRE_SLURM=1 but {why}"
         );
-        println!(
-            "skipping the Slurm test: {why} (start a cluster with: bash tools/slurm-local.sh)"
+        icrl_test_support::test_input::missing(
+            "the Slurm test",
+            &format!("{why} (start a cluster with: bash tools/slurm-local.sh)"),
         );
         return;
     }
