@@ -24,7 +24,7 @@
 
 use std::path::{Path, PathBuf};
 
-use icrl_env::shared::plot::{category_colour, ensure_font, write_png};
+use icrl_env::shared::plot::{category_colour, DrawResult};
 use icrl_env::{Pairing, Split};
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
@@ -79,10 +79,6 @@ use crate::report::label_of as label;
 
 fn matches(g: &Group, c: &Coords) -> bool {
     c.iter().all(|(k, v)| value_of(&g.coords, k) == Some(v.as_str()))
-}
-
-fn plot_err(path: &Path) -> impl Fn(String) -> Error + '_ {
-    move |e| Error::io(path, format!("drawing: {e}"))
 }
 
 /// Draws every figure the sweep's shape allows; returns the files written.
@@ -233,15 +229,10 @@ fn legend_line(colour: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32
 fn two_panels(
     path: &Path,
     caption: impl Fn(&str) -> String,
-    mut draw: impl FnMut(usize, &mut ChartBuilder<BitMapBackend>, bool) -> Result<()>,
+    mut draw: impl FnMut(usize, &mut ChartBuilder<BitMapBackend>, bool) -> DrawResult,
 ) -> Result<()> {
-    let err = plot_err(path);
     let (w, h) = (1200u32, 480u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let text = ensure_font();
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
         for (pi, panel) in root.split_evenly((1, 2)).iter().enumerate() {
             let mut b = ChartBuilder::on(panel);
             b.margin(12).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
@@ -257,9 +248,8 @@ fn two_panels(
             }
             draw(pi, &mut b, text)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    write_png(buf, w, h, path)?;
+        Ok(())
+    })?;
     Ok(())
 }
 
@@ -275,7 +265,6 @@ fn episode_losses(r: &icrl_trainer::train::EvalRecord, held_out: bool) -> &[f64]
 /// Teacher-forced loss per episode position against step, log scale.
 fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
     let mut colours = PointColours::new(plan);
-    let err = plot_err(path);
     let max_step = max_step(finished);
     let all = || {
         finished.iter().flat_map(|(_, s)| {
@@ -292,14 +281,12 @@ fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
         path,
         |what| format!("{what} sequences: teacher-forced loss per episode"),
         |pi, b, text| {
-            let mut chart = b
-                .build_cartesian_2d(0f64..max_step, (lo..hi).log_scale())
-                .map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d(0f64..max_step, (lo..hi).log_scale())?;
             let mut mesh = chart.configure_mesh();
             if text {
                 mesh.x_desc("step").y_desc("loss (episode 1 solid, later dashed)");
             }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
+            mesh.draw()?;
             colours.new_panel();
             for (_, s) in finished {
                 let (colour, name) = colours.of(&s.coords);
@@ -316,27 +303,23 @@ fn losses(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
                         })
                         .collect();
                     if e == 0 {
-                        let series = chart
-                            .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-                            .map_err(|e| err(e.to_string()))?;
+                        let series =
+                            chart.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?;
                         if let (true, Some(name)) = (text, &name) {
                             series.label(name).legend(legend_line(colour));
                         }
                     } else {
-                        chart
-                            .draw_series(DashedLineSeries::new(pts, 8, 5, colour.stroke_width(2)))
-                            .map_err(|e| err(e.to_string()))?;
+                        chart.draw_series(DashedLineSeries::new(
+                            pts,
+                            8,
+                            5,
+                            colour.stroke_width(2),
+                        ))?;
                     }
                 }
             }
             if text {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| err(e.to_string()))?;
+                icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
             }
             Ok(())
         },
@@ -411,14 +394,9 @@ fn bars(
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };
     let mut oracle_labelled = [false; ORACLE_MARKS.len()];
-    let err = plot_err(path);
     let (w, h) = ((160 * variants.len().max(1) as u32 + 160).max(900), 520u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let text = ensure_font();
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let mut b = ChartBuilder::on(&root);
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
+        let mut b = ChartBuilder::on(root);
         b.margin(14).x_label_area_size(if text { 50 } else { 5 }).y_label_area_size(if text {
             60
         } else {
@@ -434,8 +412,7 @@ fn bars(
             );
         }
         let n = variants.len().max(1) as f64;
-        let mut chart =
-            b.build_cartesian_2d(-0.5f64..n - 0.5, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut chart = b.build_cartesian_2d(-0.5f64..n - 0.5, 0f64..ymax)?;
         let mut mesh = chart.configure_mesh();
         mesh.disable_x_mesh().x_labels(0);
         if text {
@@ -443,7 +420,7 @@ fn bars(
         } else {
             mesh.disable_x_axis().disable_y_axis();
         }
-        mesh.draw().map_err(|e| err(e.to_string()))?;
+        mesh.draw()?;
         let width = 0.8 / series.len().max(1) as f64;
         for (si, sc) in series.iter().enumerate() {
             let colour = rgb(category_colour(si));
@@ -452,12 +429,10 @@ fn bars(
                 let Some(g) = find(v, sc) else { continue };
                 let x0 = vi as f64 - 0.4 + si as f64 * width;
                 let (x1, y) = (x0 + width * 0.9, g.one_shot.mean);
-                let s = chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x0, 0.0), (x1, y)],
-                        colour.filled(),
-                    )))
-                    .map_err(|e| err(e.to_string()))?;
+                let s = chart.draw_series(std::iter::once(Rectangle::new(
+                    [(x0, 0.0), (x1, y)],
+                    colour.filled(),
+                )))?;
                 if text && !labelled {
                     labelled = true;
                     s.label(label(sc)).legend(move |(x, y)| {
@@ -485,13 +460,12 @@ fn bars(
                     if y + hw <= ymax {
                         parts.push(whisker(high));
                     }
-                    chart.draw_series(parts).map_err(|e| err(e.to_string()))?;
+                    chart.draw_series(parts)?;
                 }
                 for (oi, (name, colour)) in ORACLE_MARKS.iter().enumerate() {
                     let Some(y) = oracle_of(g, name).filter(|&y| y <= ymax) else { continue };
                     let mark = PathElement::new(vec![(x0, y), (x1, y)], colour.stroke_width(3));
-                    let s =
-                        chart.draw_series(std::iter::once(mark)).map_err(|e| err(e.to_string()))?;
+                    let s = chart.draw_series(std::iter::once(mark))?;
                     if text && !oracle_labelled[oi] {
                         oracle_labelled[oi] = true;
                         let colour = *colour;
@@ -505,14 +479,14 @@ fn bars(
                     let dots = seeds
                         .iter()
                         .map(|&(m, _)| Circle::new((xm + width * 0.25, m), 3, BLACK.filled()));
-                    chart.draw_series(dots).map_err(|e| err(e.to_string()))?;
+                    chart.draw_series(dots)?;
                 }
             }
             if let Some(base) = find(BASE_POINT, sc) {
                 let y = base.one_shot.mean;
                 let line =
                     DashedLineSeries::new([(-0.5, y), (n - 0.5, y)], 10, 6, colour.stroke_width(2));
-                let s = chart.draw_series(line).map_err(|e| err(e.to_string()))?;
+                let s = chart.draw_series(line)?;
                 if text {
                     let seeds = base.one_shot.n;
                     s.label(format!(
@@ -533,20 +507,12 @@ fn bars(
                         plotters::style::text_anchor::VPos::Top,
                     ),
                 );
-                root.draw(&Text::new(v.clone(), (px, py + 8), style))
-                    .map_err(|e| err(e.to_string()))?;
+                root.draw(&Text::new(v.clone(), (px, py + 8), style))?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    write_png(buf, w, h, path)?;
+        Ok(())
+    })?;
     Ok(())
 }
 
@@ -556,13 +522,8 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
     let xs: Vec<String> = x_axis.as_ref().map_or(vec!["all".into()], |a| axis_values(plan, a));
     let series = combinations(plan, &axes.iter().skip(1).cloned().collect::<Vec<_>>());
     let series: Vec<Coords> = series.into_iter().take(8).collect();
-    let err = plot_err(path);
     let (w, h) = (1200u32, 520u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let text = ensure_font();
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
         let ymax = report
             .groups
             .iter()
@@ -591,9 +552,7 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                     ("sans-serif", 17),
                 );
             }
-            let mut chart = b
-                .build_cartesian_2d((0..xs.len() - 1).into_segmented(), 0f64..ymax)
-                .map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d((0..xs.len() - 1).into_segmented(), 0f64..ymax)?;
             let names = xs.clone();
             let fmt = move |v: &SegmentValue<usize>| match v {
                 SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
@@ -609,7 +568,7 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
+            mesh.draw()?;
             // References: copy (the ideal one-shot learner in `same`) and the mean policy.
             for (name, colour, f) in [
                 (
@@ -624,12 +583,10 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                     continue;
                 }
                 let y = v.iter().sum::<f64>() / v.len() as f64;
-                let s = chart
-                    .draw_series(LineSeries::new(
-                        [(SegmentValue::Exact(0), y), (SegmentValue::Last, y)],
-                        colour.stroke_width(2),
-                    ))
-                    .map_err(|e| err(e.to_string()))?;
+                let s = chart.draw_series(LineSeries::new(
+                    [(SegmentValue::Exact(0), y), (SegmentValue::Last, y)],
+                    colour.stroke_width(2),
+                ))?;
                 if text {
                     s.label(format!("{name} {y:.3}")).legend(legend_line(colour));
                 }
@@ -662,16 +619,12 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                 poly.extend(pts.iter().rev().map(|(i, g)| {
                     (SegmentValue::CenterOf(*i), (g.one_shot.mean - band(g)).max(0.0))
                 }));
-                chart
-                    .draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2).filled())))
-                    .map_err(|e| err(e.to_string()))?;
+                chart.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2).filled())))?;
                 let line: Vec<(SegmentValue<usize>, f64)> = pts
                     .iter()
                     .map(|(i, g)| (SegmentValue::CenterOf(*i), g.one_shot.mean))
                     .collect();
-                let s = chart
-                    .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
-                    .map_err(|e| err(e.to_string()))?;
+                let s = chart.draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))?;
                 if text {
                     let seeds = pts.iter().map(|(_, g)| g.one_shot.n).max().unwrap_or(1);
                     s.label(format!(
@@ -681,22 +634,14 @@ fn one_shot_lines(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -
                     ))
                     .legend(legend_line(colour));
                 }
-                chart
-                    .draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled())))
-                    .map_err(|e| err(e.to_string()))?;
+                chart.draw_series(line.into_iter().map(|p| Circle::new(p, 4, colour.filled())))?;
             }
             if text {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| err(e.to_string()))?;
+                icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
             }
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    write_png(buf, w, h, path)?;
+        Ok(())
+    })?;
     Ok(())
 }
 
@@ -711,14 +656,9 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
     let (lo, hi) =
         values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1e-3, lo + 1e-3) };
-    let err = plot_err(path);
     let side = 460u32;
     let (w, h) = (side * facets.len().max(1) as u32, side + 20);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let text = ensure_font();
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
         let panels = root.split_evenly((1, facets.len().max(1)));
         for (panel, facet) in panels.iter().zip(facets.iter()) {
             let mut b = ChartBuilder::on(panel);
@@ -730,12 +670,10 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
             if text {
                 b.caption(format!("held-out one-shot, {}", label(facet)), ("sans-serif", 16));
             }
-            let mut chart = b
-                .build_cartesian_2d(
-                    (0..cols.len() - 1).into_segmented(),
-                    (0..rows.len() - 1).into_segmented(),
-                )
-                .map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d(
+                (0..cols.len() - 1).into_segmented(),
+                (0..rows.len() - 1).into_segmented(),
+            )?;
             let (cn, rn) = (cols.clone(), rows.clone());
             let xf = move |v: &SegmentValue<usize>| {
                 if let SegmentValue::CenterOf(i) = v {
@@ -760,7 +698,7 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
             if text {
                 mesh.x_desc(col_axis.as_str()).y_desc(row_axis.as_str());
             }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
+            mesh.draw()?;
             for (ri, r) in rows.iter().enumerate() {
                 for (ci, c) in cols.iter().enumerate() {
                     let cell = [(row_axis.clone(), r.clone()), (col_axis.clone(), c.clone())];
@@ -783,12 +721,10 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
                         }
                         None => (RGBColor(220, 220, 220), "n/a".to_string(), false),
                     };
-                    chart
-                        .draw_series(std::iter::once(Rectangle::new(
-                            [(x0, y0), (x1, y1)],
-                            fill.filled(),
-                        )))
-                        .map_err(|e| err(e.to_string()))?;
+                    chart.draw_series(std::iter::once(Rectangle::new(
+                        [(x0, y0), (x1, y1)],
+                        fill.filled(),
+                    )))?;
                     if text {
                         let colour = if dark { WHITE } else { BLACK };
                         for (li, line) in caption.lines().enumerate() {
@@ -809,22 +745,19 @@ fn heatmap(plan: &Plan, report: &Report, pairing: Pairing, path: &Path) -> Resul
                                     py + 16 * li as i32 - 8 * (caption.lines().count() as i32 - 1),
                                 ),
                                 style,
-                            ))
-                            .map_err(|e| err(e.to_string()))?;
+                            ))?;
                         }
                     }
                 }
             }
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    write_png(buf, w, h, path)?;
+        Ok(())
+    })?;
     Ok(())
 }
 
 fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
     let mut colours = PointColours::new(plan);
-    let err = plot_err(path);
     let max_step = max_step(finished);
     let ymax = finished
         .iter()
@@ -836,13 +769,12 @@ fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
         path,
         |what| format!("{what} one-shot during training (closed loop)"),
         |pi, b, text| {
-            let mut chart =
-                b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+            let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax)?;
             let mut mesh = chart.configure_mesh();
             if text {
                 mesh.x_desc("step").y_desc("mean per-step distance");
             }
-            mesh.draw().map_err(|e| err(e.to_string()))?;
+            mesh.draw()?;
             colours.new_panel();
             for (_, s) in finished {
                 let (colour, name) = colours.of(&s.coords);
@@ -850,24 +782,16 @@ fn curves(plan: &Plan, finished: &Finished, path: &Path) -> Result<()> {
                 let pts = s.curve.iter().map(|r| {
                     (r.step as f64, if pi == 0 { r.test_one_shot } else { r.train_one_shot })
                 });
-                let series = chart
-                    .draw_series(LineSeries::new(
-                        pts,
-                        colour.mix(if seed_offset { 0.8 } else { 1.0 }).stroke_width(2),
-                    ))
-                    .map_err(|e| err(e.to_string()))?;
+                let series = chart.draw_series(LineSeries::new(
+                    pts,
+                    colour.mix(if seed_offset { 0.8 } else { 1.0 }).stroke_width(2),
+                ))?;
                 if let (true, Some(name)) = (text, name) {
                     series.label(name).legend(legend_line(colour));
                 }
             }
             if text {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerLeft)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| err(e.to_string()))?;
+                icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
             }
             Ok(())
         },

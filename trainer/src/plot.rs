@@ -27,19 +27,14 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
         return Err(Error::Export("no evaluation records to plot".into()));
     }
     let (w, h) = (800u32, 500u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let err = |e: String| Error::Export(format!("plot: {e}"));
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let text = ensure_font();
+    icrl_env::shared::plot::draw_png(w, h, out, |root, text| {
         let max_step = recs.iter().map(|r| r.step).max().unwrap_or(1) as f64;
         let ymax = recs
             .iter()
             .flat_map(|r| [r.train_zero_shot, r.train_one_shot, r.test_zero_shot, r.test_one_shot])
             .fold(0.05f64, f64::max)
             * 1.1;
-        let mut b = ChartBuilder::on(&root);
+        let mut b = ChartBuilder::on(root);
         b.margin(15).x_label_area_size(if text { 35 } else { 5 }).y_label_area_size(if text {
             50
         } else {
@@ -48,15 +43,14 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
         if text {
             b.caption("closed-loop mean per-step distance", ("sans-serif", 20));
         }
-        let mut chart =
-            b.build_cartesian_2d(0f64..max_step, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut chart = b.build_cartesian_2d(0f64..max_step, 0f64..ymax)?;
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("step").y_desc("distance");
         } else {
             mesh.disable_x_axis().disable_y_axis();
         }
-        mesh.draw().map_err(|e| err(e.to_string()))?;
+        mesh.draw()?;
         let series: [(&str, RGBColor, fn(&EvalRecord) -> f64); 4] = [
             ("train zero-shot", RGBColor(120, 160, 230), |r| r.train_zero_shot),
             ("train one-shot", RGBColor(20, 60, 200), |r| r.train_one_shot),
@@ -64,12 +58,10 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
             ("test one-shot", RGBColor(200, 30, 20), |r| r.test_one_shot),
         ];
         for (name, colour, f) in series {
-            let s = chart
-                .draw_series(LineSeries::new(
-                    recs.iter().map(|r| (r.step as f64, f(r))),
-                    colour.stroke_width(2),
-                ))
-                .map_err(|e| err(e.to_string()))?;
+            let s = chart.draw_series(LineSeries::new(
+                recs.iter().map(|r| (r.step as f64, f(r))),
+                colour.stroke_width(2),
+            ))?;
             if text {
                 s.label(name).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
@@ -77,15 +69,9 @@ pub fn plot_curves(metrics: &Path, out: &Path) -> Result<()> {
             }
         }
         if text {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    icrl_env::shared::plot::write_png(buf, w, h, out)?;
+        Ok(())
+    })?;
     Ok(())
 }

@@ -1,9 +1,13 @@
 //! What every plot of the project shares (feature `plot`): a system font for
-//! the text, and the bitmap written as a PNG atomically.
+//! the text, the figure drawn on a white bitmap and written as a PNG
+//! atomically, and the legend's style.
 
 use std::path::Path;
 
-use plotters::style::FontStyle;
+use plotters::chart::{ChartContext, SeriesLabelPosition};
+use plotters::coord::{CoordTranslate, Shift};
+use plotters::prelude::{BitMapBackend, Color, DrawingArea, DrawingBackend, IntoDrawingArea};
+use plotters::style::{FontStyle, BLACK, WHITE};
 
 use crate::error::{Error, Result};
 
@@ -28,6 +32,48 @@ pub fn ensure_font() -> bool {
         }
         false
     })
+}
+
+/// What a figure's drawing returns: any plotters error, named once by [`draw_png`].
+pub type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+/// Draws a figure of `w x h` pixels and writes it as a PNG at `path`
+/// (atomically): the white bitmap, the font, the present and the write that
+/// every plot needs, around `draw`, which gets the drawing area and whether a
+/// font was found (without one, plots are drawn without text).
+pub fn draw_png(
+    w: u32,
+    h: u32,
+    path: &Path,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>, bool) -> DrawResult,
+) -> Result<()> {
+    let failed = |e: &dyn std::fmt::Display| Error::Config(format!("plot {}: {e}", path.display()));
+    let mut buf = vec![0u8; (w as usize) * (h as usize) * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| failed(&e))?;
+        draw(&root, ensure_font()).map_err(|e| failed(&e))?;
+        root.present().map_err(|e| failed(&e))?;
+    }
+    write_png(buf, w, h, path)
+}
+
+/// Draws the chart's legend (its series labels) at `position`, on a white,
+/// slightly transparent box with a black border, as every figure here does.
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
 }
 
 /// Writes an RGB bitmap of `w x h` pixels as a PNG at `path` (atomically).

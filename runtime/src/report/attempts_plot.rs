@@ -22,8 +22,6 @@ pub struct CurveLine {
 /// Draws `lines` into a PNG at `path` (atomically), titled `title`.
 pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Result<()> {
     let (w, h) = (820u32, 520u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let err = |e: String| Error::BadInput(format!("attempts plot: {e}"));
     let attempts = lines.iter().map(|l| l.points.len()).max().unwrap_or(0).max(1);
     let top = lines
         .iter()
@@ -32,11 +30,8 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
         .filter(|v| v.is_finite())
         .fold(0.05f64, f64::max)
         * 1.1;
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let text = icrl_env::shared::plot::ensure_font();
-        let mut b = ChartBuilder::on(&root);
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
+        let mut b = ChartBuilder::on(root);
         b.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
             60
         } else {
@@ -45,9 +40,7 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
         if text {
             b.caption(title, ("sans-serif", 18));
         }
-        let mut chart = b
-            .build_cartesian_2d(0.7f64..attempts as f64 + 0.3, 0f64..top)
-            .map_err(|e| err(e.to_string()))?;
+        let mut chart = b.build_cartesian_2d(0.7f64..attempts as f64 + 0.3, 0f64..top)?;
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("attempt (1 = zero-shot; each after the ones before and their rewards)")
@@ -57,7 +50,7 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
         } else {
             mesh.disable_x_axis().disable_y_axis();
         }
-        mesh.draw().map_err(|e| err(e.to_string()))?;
+        mesh.draw()?;
         let (mut model_i, mut ref_i) = (0usize, 0usize);
         for line in lines {
             let (r, g, bl) = if line.reference {
@@ -72,43 +65,32 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
             let width = if line.reference { 1 } else { 2 };
             let pts: Vec<(f64, f64)> =
                 line.points.iter().enumerate().map(|(k, i)| ((k + 1) as f64, i.mean)).collect();
-            let series = chart
-                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(width)))
-                .map_err(|e| err(e.to_string()))?;
+            let series =
+                chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(width)))?;
             if text {
                 series.label(line.label.clone()).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(width))
                 });
             }
-            chart
-                .draw_series(line.points.iter().enumerate().map(|(k, i)| {
-                    let x = (k + 1) as f64;
-                    ErrorBar::new_vertical(
-                        x,
-                        i.mean - i.half_width,
-                        i.mean,
-                        i.mean + i.half_width,
-                        colour.filled(),
-                        8,
-                    )
-                }))
-                .map_err(|e| err(e.to_string()))?;
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-                .map_err(|e| err(e.to_string()))?;
+            chart.draw_series(line.points.iter().enumerate().map(|(k, i)| {
+                let x = (k + 1) as f64;
+                ErrorBar::new_vertical(
+                    x,
+                    i.mean - i.half_width,
+                    i.mean,
+                    i.mean + i.half_width,
+                    colour.filled(),
+                    8,
+                )
+            }))?;
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
         }
         if text {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    icrl_env::shared::plot::write_png(buf, w, h, path).map_err(Error::from)
+        Ok(())
+    })
+    .map_err(Error::from)
 }
 
 /// The lines of an attempts evaluation: the model's curve (labelled

@@ -4,26 +4,21 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::report::icrl_vs_maml::{Comparison, Point};
 
 /// Draws the comparison: distance (with 95% intervals) against demonstrated
 /// episodes on a log2 axis (0 drawn at the left edge).
 pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
     let (w, h) = (800u32, 500u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    let err = |e: String| Error::BadInput(format!("plot: {e}"));
     // x position: 0 episodes at -1, then log2(e).
     let xpos = |e: usize| if e == 0 { -1.0 } else { (e as f64).log2() };
     let all: Vec<&Point> = c.icrl.iter().chain(&c.maml).chain(&c.maml_one_pass).collect();
     let xmax = all.iter().map(|p| xpos(p.x)).fold(1.0, f64::max) + 0.5;
     let ymax =
         all.iter().map(|p| p.distance.mean + p.distance.half_width).fold(0.05, f64::max) * 1.15;
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let text = icrl_env::shared::plot::ensure_font();
-        let mut b = ChartBuilder::on(&root);
+    icrl_env::shared::plot::draw_png(w, h, path, |root, text| {
+        let mut b = ChartBuilder::on(root);
         b.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
             55
         } else {
@@ -38,8 +33,7 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
                 ("sans-serif", 20),
             );
         }
-        let mut chart =
-            b.build_cartesian_2d(-1.5f64..xmax, 0f64..ymax).map_err(|e| err(e.to_string()))?;
+        let mut chart = b.build_cartesian_2d(-1.5f64..xmax, 0f64..ymax)?;
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("demonstrated episodes")
@@ -55,7 +49,7 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
         } else {
             mesh.disable_x_axis().disable_y_axis();
         }
-        mesh.draw().map_err(|e| err(e.to_string()))?;
+        mesh.draw()?;
         let fixed = format!("MAML, {} steps", c.adapt.steps);
         let pass = format!("MAML, one pass ({} episodes a step)", c.adapt.batch_episodes);
         let curves = [
@@ -64,41 +58,32 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
             ("ICRL", RGBColor(210, 40, 30), &c.icrl),
         ];
         for (name, colour, pts) in curves {
-            let s = chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|p| (xpos(p.x), p.distance.mean)),
-                    colour.stroke_width(2),
-                ))
-                .map_err(|e| err(e.to_string()))?;
+            let s = chart.draw_series(LineSeries::new(
+                pts.iter().map(|p| (xpos(p.x), p.distance.mean)),
+                colour.stroke_width(2),
+            ))?;
             if text {
                 s.label(name).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
             }
-            chart
-                .draw_series(pts.iter().map(|p| {
-                    let (x, m, hw) = (xpos(p.x), p.distance.mean, p.distance.half_width);
-                    ErrorBar::new_vertical(x, m - hw, m, m + hw, colour.filled(), 8)
-                }))
-                .map_err(|e| err(e.to_string()))?;
-            chart
-                .draw_series(
-                    pts.iter()
-                        .map(|p| Circle::new((xpos(p.x), p.distance.mean), 4, colour.filled())),
-                )
-                .map_err(|e| err(e.to_string()))?;
+            chart.draw_series(pts.iter().map(|p| {
+                let (x, m, hw) = (xpos(p.x), p.distance.mean, p.distance.half_width);
+                ErrorBar::new_vertical(x, m - hw, m, m + hw, colour.filled(), 8)
+            }))?;
+            chart.draw_series(
+                pts.iter().map(|p| Circle::new((xpos(p.x), p.distance.mean), 4, colour.filled())),
+            )?;
         }
         for (name, r) in &c.references {
             if name != "mean" {
                 continue;
             }
             let grey = RGBColor(110, 110, 110);
-            let s = chart
-                .draw_series(LineSeries::new(
-                    [(-1.5, r.mean), (xmax, r.mean)],
-                    grey.stroke_width(1),
-                ))
-                .map_err(|e| err(e.to_string()))?;
+            let s = chart.draw_series(LineSeries::new(
+                [(-1.5, r.mean), (xmax, r.mean)],
+                grey.stroke_width(1),
+            ))?;
             if text {
                 s.label("mean baseline").legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1))
@@ -106,15 +91,9 @@ pub fn plot_comparison(c: &Comparison, path: &Path) -> Result<()> {
             }
         }
         if text {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            icrl_env::shared::plot::draw_legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    icrl_env::shared::plot::write_png(buf, w, h, path)?;
+        Ok(())
+    })?;
     Ok(())
 }
