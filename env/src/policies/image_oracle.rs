@@ -212,13 +212,10 @@ impl Policy for ImageOracle {
         Ok(())
     }
     fn act(&mut self, obs: &Observation) -> Result<Action> {
-        self.attempts.observe(obs)?;
+        let t = self.attempts.step(obs)?;
         self.learn(obs);
-        let t = self.attempts.played.len();
         let [x, y] = self.guess(self.attempts.at(t), t);
-        let a = Action { x: x as f32, y: y as f32, lift: 0.0 };
-        self.attempts.played.push(a);
-        Ok(a)
+        Ok(self.attempts.record(Action { x: x as f32, y: y as f32, lift: 0.0 }))
     }
     fn end_episode(&mut self, last: &Observation) -> Result<()> {
         self.attempts.observe(last)?;

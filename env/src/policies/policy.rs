@@ -120,24 +120,32 @@ pub struct ExpertPolicy {
     replay: Replay,
 }
 
+/// The episode methods of a policy that replays its `replay` field from the
+/// start of every episode, whatever it observes.
+macro_rules! replayed_episodes {
+    () => {
+        fn reset(&mut self) -> Result<()> {
+            self.replay.restart();
+            Ok(())
+        }
+        fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
+            self.replay.restart();
+            Ok(())
+        }
+        fn act(&mut self, _obs: &Observation) -> Result<Action> {
+            Ok(self.replay.next())
+        }
+        fn end_episode(&mut self, _last: &Observation) -> Result<()> {
+            Ok(())
+        }
+    };
+}
+
 impl Policy for ExpertPolicy {
     fn name(&self) -> String {
         "expert".into()
     }
-    fn reset(&mut self) -> Result<()> {
-        self.replay.restart();
-        Ok(())
-    }
-    fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
-        self.replay.restart();
-        Ok(())
-    }
-    fn act(&mut self, _obs: &Observation) -> Result<Action> {
-        Ok(self.replay.next())
-    }
-    fn end_episode(&mut self, _last: &Observation) -> Result<()> {
-        Ok(())
-    }
+    replayed_episodes!();
     fn observe_task(&mut self, task: &Task) {
         self.replay.actions = task.expert_actions();
     }
@@ -232,20 +240,7 @@ impl Policy for MeanPolicy {
     fn name(&self) -> String {
         "mean".into()
     }
-    fn reset(&mut self) -> Result<()> {
-        self.replay.restart();
-        Ok(())
-    }
-    fn begin_episode(&mut self, _goal: &GoalImage) -> Result<()> {
-        self.replay.restart();
-        Ok(())
-    }
-    fn act(&mut self, _obs: &Observation) -> Result<Action> {
-        Ok(self.replay.next())
-    }
-    fn end_episode(&mut self, _last: &Observation) -> Result<()> {
-        Ok(())
-    }
+    replayed_episodes!();
 }
 
 /// Wraps a policy so that every reward it reads is replaced by a constant

@@ -82,6 +82,19 @@ impl Attempts {
         Ok(())
     }
 
+    /// Records the reward `obs` carries and returns the step the next action
+    /// is for (0-based): the start of every oracle's `act`.
+    pub(crate) fn step(&mut self, obs: &Observation) -> Result<usize> {
+        self.observe(obs)?;
+        Ok(self.played.len())
+    }
+
+    /// Records the action chosen for the current step and returns it.
+    pub(crate) fn record(&mut self, a: Action) -> Action {
+        self.played.push(a);
+        a
+    }
+
     /// The circles of earlier attempts at step `t` (0-based).
     pub(crate) fn at(&self, t: usize) -> &[Circle] {
         self.circles.get(t).map_or(&[], Vec::as_slice)
@@ -198,12 +211,9 @@ impl Policy for Trilateration {
         Ok(())
     }
     fn act(&mut self, obs: &Observation) -> Result<Action> {
-        self.attempts.observe(obs)?;
-        let t = self.attempts.played.len();
+        let t = self.attempts.step(obs)?;
         let [x, y] = self.guess(self.attempts.at(t));
-        let a = Action { x: x as f32, y: y as f32, lift: 0.0 };
-        self.attempts.played.push(a);
-        Ok(a)
+        Ok(self.attempts.record(Action { x: x as f32, y: y as f32, lift: 0.0 }))
     }
     fn end_episode(&mut self, last: &Observation) -> Result<()> {
         self.attempts.observe(last)
@@ -268,12 +278,10 @@ impl Policy for InkPosterior {
         Ok(())
     }
     fn act(&mut self, obs: &Observation) -> Result<Action> {
-        self.attempts.observe(obs)?;
-        let t = self.attempts.played.len();
+        let t = self.attempts.step(obs)?;
         let [x, y, lift] = self.guess(self.attempts.at(t))?;
-        let a = Action { x: x as f32, y: y as f32, lift: if lift >= 0.5 { 1.0 } else { 0.0 } };
-        self.attempts.played.push(a);
-        Ok(a)
+        let lift = if lift >= 0.5 { 1.0 } else { 0.0 };
+        Ok(self.attempts.record(Action { x: x as f32, y: y as f32, lift }))
     }
     fn end_episode(&mut self, last: &Observation) -> Result<()> {
         self.attempts.observe(last)
