@@ -17,12 +17,36 @@
 
 use candle_core::{Device, Tensor, Var};
 use candle_nn::Init;
-use icrl_env::{Batch, OBS_DIM};
+use icrl_env::{Batch, SequenceBuilder, OBS_DIM};
 use rand::{Rng, SeedableRng};
 
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
+use crate::model::IcrlModel;
 use crate::params::Params;
+
+/// Plays the attempts of `batch` exploring with the learned deviations
+/// (`log_scale`): the sequences made into groups with noise of draw `draw`,
+/// played by the model, and scored; returns the weighted policy-gradient loss
+/// of the deviations.
+pub fn play_exploring(
+    model: &IcrlModel,
+    builder: &SequenceBuilder,
+    batch: &mut Batch,
+    log_scale: &Var,
+    cfg: &TrainConfig,
+    draw: u64,
+) -> Result<Tensor> {
+    let played = scales(log_scale)?;
+    let seed = icrl_env::world::seed::EXPLORE_NOISE.at(cfg.seed, draw);
+    into_groups(batch, cfg.explore.group, &played, seed)?;
+    crate::on_policy::play_attempts(model, builder, batch)?;
+    let rewards = episode_rewards(batch);
+    let adv = advantages(&rewards, batch.batch, batch.episodes, cfg.explore.group);
+    let energy = noise_energy(batch);
+    let pg = policy_gradient_loss(log_scale.as_tensor(), &played, &adv, &energy, batch.horizon)?;
+    Ok((pg * cfg.explore.weight)?)
+}
 
 /// The parameter holding the attempts' log-deviations, one per attempt.
 pub const SCALE_PARAM: &str = "explore.log_scale";

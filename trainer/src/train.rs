@@ -333,9 +333,32 @@ pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<Train
     pool.install(|| train_on_workers(cfg, out, opts))
 }
 
-/// [`train`] after validation, on a rayon worker.
-fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
-    let (resume, progress) = (opts.resume, opts.progress);
+/// A run opened in its folder: the folder locked, the data set up, the
+/// model and its optimiser at the step the run starts from (0, or its latest
+/// checkpoint's).
+struct OpenRun {
+    /// Held until the run returns: its checks and writes are one process's.
+    _lock: icrl_env::shared::lock::FileLock,
+    s: Setup,
+    params: Params,
+    learner: Learner,
+    /// The learned exploration's log-deviations (`explore.learned`).
+    log_scale: Option<candle_core::Var>,
+    trained: Vec<(String, candle_core::Var)>,
+    opt: AdamW,
+    /// The first step to run.
+    start: usize,
+    /// Batches drawn from the stream so far (the stream resumes after them).
+    batches: usize,
+    /// Training time before this process (a resumed run's), in seconds.
+    elapsed_before: f64,
+}
+
+/// Opens `out` for the run of `cfg`: checks and locks the folder, sets up
+/// the data, builds the model, and either starts afresh (writing the config)
+/// or resumes from the latest checkpoint, verified against its digests and
+/// its config.
+fn open_or_resume(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<OpenRun> {
     if out.exists() && !out.is_dir() {
         return Err(Error::Config(format!(
             "the output folder {} is a file: choose a folder for --out",
@@ -348,8 +371,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     std::fs::write(&probe, b"")
         .map_err(|e| file_err(out, format!("the output folder is not writable: {e}")))?;
     let _ = std::fs::remove_file(&probe);
-    // Held until the run returns: its checks and writes are one process's.
-    let _lock = crate::run_folder::lock(out)?;
+    let lock = crate::run_folder::lock(out)?;
     let stale = crate::run_folder::remove_stale_temp_files(out);
     if stale > 0 {
         eprintln!("removed {stale} temporary file(s) a killed run left in {}", out.display());
@@ -367,94 +389,243 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     if log_scale.is_some() {
         opt.set_lr_factor(crate::explore::SCALE_PARAM, cfg.explore.lr_factor)?;
     }
-    let mut start = 0usize;
-    let mut batches = 0usize;
-    let mut elapsed_before = 0f64;
-    let latest = if resume { latest_checkpoint(out)? } else { None };
-    if !resume {
+    let mut run = OpenRun {
+        _lock: lock,
+        s,
+        params,
+        learner,
+        log_scale,
+        trained,
+        opt,
+        start: 0,
+        batches: 0,
+        elapsed_before: 0.0,
+    };
+    let latest = if opts.resume { latest_checkpoint(out)? } else { None };
+    if !opts.resume {
         crate::run_folder::prepare_fresh(out, opts.overwrite)?;
     } else if latest.is_none() && out.join("config.toml").exists() {
         // A run stopped before its first checkpoint: it starts again in its
         // folder, under its own settings only.
         let path = out.join("config.toml");
-        let run = TrainConfig::read(&path)?;
-        crate::run_folder::check_resume(out, &run, cfg)?;
+        let stopped = TrainConfig::read(&path)?;
+        crate::run_folder::check_resume(out, &stopped, cfg)?;
     }
-    if let Some(latest) = latest {
-        let dir = latest.dir;
-        if crate::checkpoint_digests::verify(&dir)?
-            == crate::checkpoint_digests::Verified::Unrecorded
-        {
-            eprintln!(
-                "warning: {} records no digests of its files (written before they were): resuming from it unchecked",
-                dir.display()
-            );
+    match latest {
+        Some(latest) => resume_from(&mut run, cfg, out, &latest.dir, latest.step, &dev)?,
+        None => {
+            let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
+            icrl_env::shared::io::write_atomic(out.join("config.toml"), text.as_bytes())?;
+            let _ = std::fs::remove_file(out.join("metrics.jsonl"));
         }
-        let state_path = dir.join("state.json");
-        let state: StateFile = serde_json::from_str(
-            &icrl_env::shared::io::read_text_bounded(
-                &state_path,
-                icrl_env::shared::io::FileKind::Json,
-            )
-            .map_err(|e| file_err(&state_path, e))?,
-        )
-        .map_err(|e| file_err(&state_path, e))?;
-        if state.step != latest.step {
-            return Err(file_err(
-                &state_path,
-                format!(
-                    "says step {}, but latest.json names the checkpoint of step {}",
-                    state.step, latest.step
-                ),
-            ));
-        }
-        crate::run_folder::check_resume(out, &state.config, cfg)?;
-        let load = |name: &str| {
-            let path = dir.join(name);
-            candle_core::safetensors::load(&path, &dev).map_err(|e| file_err(&path, e))
-        };
-        params.load(&load("weights.safetensors")?)?;
-        opt.load_state(&load("optimizer.safetensors")?, state.optimizer_t)?;
-        start = state.step;
-        batches = state.batches_drawn;
-        truncate_metrics(&out.join("metrics.jsonl"), start)?;
-        // Training time carries over: the records after a resume count from the time already spent.
-        elapsed_before = crate::plot::read_records(&out.join("metrics.jsonl"))?
-            .last()
-            .map_or(0.0, |r| r.elapsed_s);
-        eprintln!("resuming {} from step {start}", out.display());
-    } else {
-        let text = toml::to_string(cfg).map_err(|e| Error::Config(e.to_string()))?;
-        icrl_env::shared::io::write_atomic(out.join("config.toml"), text.as_bytes())?;
-        let _ = std::fs::remove_file(out.join("metrics.jsonl"));
     }
+    Ok(run)
+}
 
+/// Loads the checkpoint in `dir` (of step `step`) into `run`: its digests and
+/// state checked, the weights and optimiser state read, the metrics after it
+/// dropped.
+fn resume_from(
+    run: &mut OpenRun,
+    cfg: &TrainConfig,
+    out: &Path,
+    dir: &Path,
+    step: usize,
+    dev: &candle_core::Device,
+) -> Result<()> {
+    if crate::checkpoint_digests::verify(dir)? == crate::checkpoint_digests::Verified::Unrecorded {
+        eprintln!(
+            "warning: {} records no digests of its files (written before they were): resuming from it unchecked",
+            dir.display()
+        );
+    }
+    let state_path = dir.join("state.json");
+    let state: StateFile = serde_json::from_str(
+        &icrl_env::shared::io::read_text_bounded(&state_path, icrl_env::shared::io::FileKind::Json)
+            .map_err(|e| file_err(&state_path, e))?,
+    )
+    .map_err(|e| file_err(&state_path, e))?;
+    if state.step != step {
+        return Err(file_err(
+            &state_path,
+            format!(
+                "says step {}, but latest.json names the checkpoint of step {step}",
+                state.step
+            ),
+        ));
+    }
+    crate::run_folder::check_resume(out, &state.config, cfg)?;
+    let load = |name: &str| {
+        let path = dir.join(name);
+        candle_core::safetensors::load(&path, dev).map_err(|e| file_err(&path, e))
+    };
+    run.params.load(&load("weights.safetensors")?)?;
+    run.opt.load_state(&load("optimizer.safetensors")?, state.optimizer_t)?;
+    run.start = state.step;
+    run.batches = state.batches_drawn;
+    truncate_metrics(&out.join("metrics.jsonl"), run.start)?;
+    // Training time carries over: the records after a resume count from the time already spent.
+    run.elapsed_before =
+        crate::plot::read_records(&out.join("metrics.jsonl"))?.last().map_or(0.0, |r| r.elapsed_s);
+    eprintln!("resuming {} from step {}", out.display(), run.start);
+    Ok(())
+}
+
+/// Plays what the recipe has the model play in batch `b` before its loss
+/// (its own attempts, exploring when the exploration is learned, or its own
+/// trials); returns the exploration's policy-gradient loss where there is one.
+fn play(
+    cfg: &TrainConfig,
+    run: &OpenRun,
+    b: &mut icrl_env::Batch,
+    draw: u64,
+) -> Result<Option<Tensor>> {
+    let Learner::Icrl(m) = &run.learner else { return Ok(None) };
+    if cfg.data.sequence.context == Context::Attempts {
+        return match &run.log_scale {
+            Some(ls) => {
+                crate::explore::play_exploring(m, &run.s.builder, b, ls, cfg, draw).map(Some)
+            }
+            None => crate::on_policy::play_attempts(m, &run.s.builder, b).map(|_| None),
+        };
+    }
+    if cfg.data.sequence.trial_policy == TrialPolicy::Model {
+        crate::on_policy::play_trials(m, &run.s.builder, b, cfg.data.sequence.model_trial_share)?;
+    }
+    Ok(None)
+}
+
+/// One optimiser step (`step`, 0-based): the micro-batches drawn and played,
+/// their gradients summed, clipped and applied at the step's learning rate.
+/// Returns the mean loss.
+fn optimiser_step(
+    cfg: &TrainConfig,
+    run: &mut OpenRun,
+    stream: &crate::batch_stream::BatchStream,
+    step: usize,
+    lr: f64,
+) -> Result<f64> {
+    let mut grads: Option<Vec<Option<Tensor>>> = None;
+    let mut loss_sum = 0.0f64;
+    for micro in 0..cfg.optim.accumulation {
+        let mut b = stream.next_batch()?;
+        run.batches += 1;
+        let draw = (step * cfg.optim.accumulation + micro) as u64;
+        let explore_loss = play(cfg, run, &mut b, draw)?;
+        run.learner.set_dropout_draw(cfg.seed, draw);
+        let mut loss = run.learner.loss(&b, true)?;
+        if let Some(pg) = explore_loss {
+            loss = (loss + pg)?;
+        }
+        let lv = loss.to_scalar::<f32>()?;
+        if !lv.is_finite() {
+            return Err(Error::NonFinite { step, loss: lv });
+        }
+        loss_sum += lv as f64;
+        let g = loss.backward()?;
+        let these: Vec<Option<Tensor>> =
+            run.trained.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
+        grads = Some(match grads {
+            None => these,
+            Some(acc) => acc
+                .into_iter()
+                .zip(these)
+                .map(|(a, b)| match (a, b) {
+                    (Some(a), Some(b)) => Ok(Some((a + b)?)),
+                    (a, b) => Ok(a.or(b)),
+                })
+                .collect::<Result<_>>()?,
+        });
+    }
+    let grads = grads.expect("at least one micro-batch");
+    let acc = cfg.optim.accumulation as f64;
+    let norm = crate::optim::global_norm(&grads)? / acc;
+    if !norm.is_finite() {
+        return Err(Error::NonFinite { step, loss: norm as f32 });
+    }
+    let clip = crate::optim::clip_factor(norm, cfg.optim.grad_clip);
+    run.opt.step_with(&grads, lr, clip / acc)?;
+    Ok(loss_sum / acc)
+}
+
+/// After step `done`: the model evaluated closed loop on the host (a copy of
+/// a GPU's weights), the record appended to `metrics.jsonl`, the checkpoint
+/// written. A diverged model leaves no record and no checkpoint.
+fn evaluate_and_checkpoint(
+    cfg: &TrainConfig,
+    out: &Path,
+    run: &OpenRun,
+    done: usize,
+    train_loss: f64,
+    t0: Instant,
+    metrics: &mut std::fs::File,
+    bar: &crate::progress::StepProgress,
+) -> Result<(EvalRecord, PathBuf)> {
+    let copy = run.learner.host_copy(cfg, &run.params)?;
+    let (host, host_params) = copy.as_ref().map_or((&run.learner, &run.params), |(l, p)| (l, p));
+    // Before anything of this step is recorded: a diverged step leaves
+    // no metrics record and no checkpoint, only the last good ones.
+    if let Some((name, _)) = host_params.named().iter().find(|(_, v)| {
+        !v.as_tensor().sum_all().and_then(|t| t.to_scalar::<f32>()).is_ok_and(f32::is_finite)
+    }) {
+        return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
+    }
+    let s = &run.s;
+    let (trz, tro, tez, teo, tl) = evaluate_model(host, s, cfg, done)?;
+    let rec = EvalRecord {
+        step: done,
+        train_zero_shot: trz.mean,
+        train_one_shot: tro.mean,
+        test_zero_shot: tez.mean,
+        test_one_shot: teo.mean,
+        test_one_shot_ci: teo.half_width,
+        test_loss_teacher_forced: tl,
+        train_loss,
+        test_loss_by_episode: host.loss_by_episode(&s.test_loss_batch)?,
+        train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
+        elapsed_s: run.elapsed_before + t0.elapsed().as_secs_f64(),
+    };
+    append_record(metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+    bar.println(format!(
+        "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
+        rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
+    ));
+    let onnx = write_checkpoint(out, cfg, host, host_params, &run.opt, done, run.batches)?;
+    Ok((rec, onnx))
+}
+
+/// [`train`] after validation, on a rayon worker: open or resume the run,
+/// then step, evaluating and checkpointing when due.
+fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
+    let mut run = open_or_resume(cfg, out, opts)?;
+    let start = run.start;
     if start == 0 && cfg.pretext.steps > 0 {
-        pretext_stage(cfg, &learner, &params, &s, out, progress)?;
+        pretext_stage(cfg, &run.learner, &run.params, &run.s, out, opts.progress)?;
     }
     if cfg.pretext.freeze_encoder {
-        learner.encoder().freeze(); // after the pretext stage, which trains it
+        run.learner.encoder().freeze(); // after the pretext stage, which trains it
     }
     let stream = crate::batch_stream::BatchStream::start(
-        s.builder.clone(),
+        run.s.builder.clone(),
         cfg.data.batch_size,
         cfg.data.prefetch,
         cfg.seed,
-        batches,
+        run.batches,
     );
+    let metrics_path = out.join("metrics.jsonl");
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(out.join("metrics.jsonl"))
-        .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-    let mut bar = crate::progress::StepProgress::new(progress, cfg.steps, "");
+        .open(&metrics_path)
+        .map_err(|e| file_err(&metrics_path, e))?;
+    let mut bar = crate::progress::StepProgress::new(opts.progress, cfg.steps, "");
     bar.set_position(start as u64);
     eprintln!(
         "{} ({:?}): {} parameters, {} tokens per sequence, on {}",
         cfg.name,
         cfg.kind,
-        params.count(),
-        s.builder.tokens_per_sequence(),
+        run.params.count(),
+        run.s.builder.tokens_per_sequence(),
         cfg.device
     );
 
@@ -463,128 +634,27 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
     let mut last: Option<(EvalRecord, PathBuf)> = None;
     for step in start..cfg.steps {
         let lr = lr_at(&cfg.optim, step, cfg.steps);
-        let mut grads: Option<Vec<Option<Tensor>>> = None;
-        let mut loss_sum = 0.0f64;
-        for micro in 0..cfg.optim.accumulation {
-            let mut b = stream.next_batch()?;
-            batches += 1;
-            let mut explore_loss = None;
-            if let (Context::Attempts, Learner::Icrl(m)) = (cfg.data.sequence.context, &learner) {
-                if let Some(ls) = &log_scale {
-                    let played = crate::explore::scales(ls)?;
-                    let draw = (step * cfg.optim.accumulation + micro) as u64;
-                    let seed = icrl_env::world::seed::EXPLORE_NOISE.at(cfg.seed, draw);
-                    crate::explore::into_groups(&mut b, cfg.explore.group, &played, seed)?;
-                    crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
-                    let rewards = crate::explore::episode_rewards(&b);
-                    let adv = crate::explore::advantages(
-                        &rewards,
-                        b.batch,
-                        b.episodes,
-                        cfg.explore.group,
-                    );
-                    let energy = crate::explore::noise_energy(&b);
-                    let pg = crate::explore::policy_gradient_loss(
-                        ls.as_tensor(),
-                        &played,
-                        &adv,
-                        &energy,
-                        b.horizon,
-                    )?;
-                    explore_loss = Some((pg * cfg.explore.weight)?);
-                } else {
-                    crate::on_policy::play_attempts(m, &s.builder, &mut b)?;
-                }
-            } else if let (TrialPolicy::Model, Learner::Icrl(m)) =
-                (cfg.data.sequence.trial_policy, &learner)
-            {
-                crate::on_policy::play_trials(
-                    m,
-                    &s.builder,
-                    &mut b,
-                    cfg.data.sequence.model_trial_share,
-                )?;
-            }
-            learner.set_dropout_draw(cfg.seed, (step * cfg.optim.accumulation + micro) as u64);
-            let mut loss = learner.loss(&b, true)?;
-            if let Some(pg) = explore_loss {
-                loss = (loss + pg)?;
-            }
-            let lv = loss.to_scalar::<f32>()?;
-            if !lv.is_finite() {
-                return Err(Error::NonFinite { step, loss: lv });
-            }
-            loss_sum += lv as f64;
-            let g = loss.backward()?;
-            let these: Vec<Option<Tensor>> =
-                trained.iter().map(|(_, v)| g.get(v.as_tensor()).cloned()).collect();
-            grads = Some(match grads {
-                None => these,
-                Some(acc) => acc
-                    .into_iter()
-                    .zip(these)
-                    .map(|(a, b)| match (a, b) {
-                        (Some(a), Some(b)) => Ok(Some((a + b)?)),
-                        (a, b) => Ok(a.or(b)),
-                    })
-                    .collect::<Result<_>>()?,
-            });
-        }
-        let grads = grads.expect("at least one micro-batch");
-        let acc = cfg.optim.accumulation as f64;
-        let norm = crate::optim::global_norm(&grads)? / acc;
-        if !norm.is_finite() {
-            return Err(Error::NonFinite { step, loss: norm as f32 });
-        }
-        let clip = crate::optim::clip_factor(norm, cfg.optim.grad_clip);
-        opt.step_with(&grads, lr, clip / acc)?;
-        let loss = loss_sum / acc;
+        let loss = optimiser_step(cfg, &mut run, &stream, step, lr)?;
         window.0 += loss;
         window.1 += 1;
         bar.step(format!("loss {loss:.5} lr {lr:.2e}"));
         if let Some(report) = &opts.on_step {
             report(step + 1, cfg.steps);
         }
-
         let done = step + 1;
-        let due = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
-        if due {
-            // Evaluation and export on the host (a copy of a GPU's weights).
-            let copy = learner.host_copy(cfg, &params)?;
-            let (host, host_params) = copy.as_ref().map_or((&learner, &params), |(l, p)| (l, p));
-            // Before anything of this step is recorded: a diverged step leaves
-            // no metrics record and no checkpoint, only the last good ones.
-            if let Some((name, _)) = host_params.named().iter().find(|(_, v)| {
-                !v.as_tensor()
-                    .sum_all()
-                    .and_then(|t| t.to_scalar::<f32>())
-                    .is_ok_and(f32::is_finite)
-            }) {
-                return Err(Error::NonFiniteParameter { name: name.to_string(), step: done });
-            }
-            let (trz, tro, tez, teo, tl) = evaluate_model(host, &s, cfg, done)?;
-            let rec = EvalRecord {
-                step: done,
-                train_zero_shot: trz.mean,
-                train_one_shot: tro.mean,
-                test_zero_shot: tez.mean,
-                test_one_shot: teo.mean,
-                test_one_shot_ci: teo.half_width,
-                test_loss_teacher_forced: tl,
-                train_loss: window.0 / window.1.max(1) as f64,
-                test_loss_by_episode: host.loss_by_episode(&s.test_loss_batch)?,
-                train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
-                elapsed_s: elapsed_before + t0.elapsed().as_secs_f64(),
-            };
+        if (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps {
+            let train_loss = window.0 / window.1.max(1) as f64;
+            last = Some(evaluate_and_checkpoint(
+                cfg,
+                out,
+                &run,
+                done,
+                train_loss,
+                t0,
+                &mut metrics,
+                &bar,
+            )?);
             window = (0.0, 0);
-            append_record(&mut metrics, &rec)
-                .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-            bar.println(format!(
-                "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
-                rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
-            ));
-            let onnx = write_checkpoint(out, cfg, host, host_params, &opt, done, batches)?;
-            last = Some((rec, onnx));
             if opts.stop_after.is_some_and(|n| done >= n) {
                 break;
             }
@@ -601,7 +671,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
             )))
         }
     };
-    if let Err(e) = crate::plot::plot_curves(&out.join("metrics.jsonl"), &out.join("curves.png")) {
+    if let Err(e) = crate::plot::plot_curves(&metrics_path, &out.join("curves.png")) {
         eprintln!("warning: could not draw curves.png: {e}");
     }
     let ran = (last.step - start) as f64;
