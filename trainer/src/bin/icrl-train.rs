@@ -79,14 +79,15 @@ fn run(args: Args) -> anyhow::Result<()> {
             (cfg, args.out.clone(), false)
         }
     };
-    let mut overrides = args.overrides.clone();
+    // --seed and --steps set their fields after the --set overrides, so they win over them.
+    cfg = cfg.with_overrides_unvalidated(&args.overrides)?;
     if let Some(s) = args.seed {
-        overrides.push(format!("seed={s}"));
+        cfg.seed = s;
     }
     if let Some(s) = args.steps {
-        overrides.push(format!("steps={s}"));
+        cfg.steps = s;
     }
-    cfg = cfg.with_overrides(&overrides)?;
+    cfg.validate()?;
     if args.print_config {
         icrl_env::say!("{}", toml::to_string(&cfg)?);
         return Ok(());
