@@ -557,9 +557,7 @@ fn evaluate_and_checkpoint(
     run: &OpenRun,
     done: usize,
     train_loss: f64,
-    t0: Instant,
-    metrics: &mut std::fs::File,
-    bar: &crate::progress::StepProgress,
+    log: &mut RunLog,
 ) -> Result<(EvalRecord, PathBuf)> {
     let copy = run.learner.host_copy(cfg, &run.params)?;
     let (host, host_params) = copy.as_ref().map_or((&run.learner, &run.params), |(l, p)| (l, p));
@@ -583,15 +581,23 @@ fn evaluate_and_checkpoint(
         train_loss,
         test_loss_by_episode: host.loss_by_episode(&s.test_loss_batch)?,
         train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
-        elapsed_s: run.elapsed_before + t0.elapsed().as_secs_f64(),
+        elapsed_s: run.elapsed_before + log.t0.elapsed().as_secs_f64(),
     };
-    append_record(metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
-    bar.println(format!(
+    append_record(&mut log.metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+    log.bar.println(format!(
         "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
         rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
     ));
     let onnx = write_checkpoint(out, cfg, host, host_params, &run.opt, done, run.batches)?;
     Ok((rec, onnx))
+}
+
+/// Where a run records its progress: `metrics.jsonl`, the progress bar (or
+/// lines), and the clock its records' `elapsed_s` counts from.
+struct RunLog {
+    metrics: std::fs::File,
+    bar: crate::progress::StepProgress,
+    t0: Instant,
 }
 
 /// [`train`] after validation, on a rayon worker: open or resume the run,
@@ -613,7 +619,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         run.batches,
     );
     let metrics_path = out.join("metrics.jsonl");
-    let mut metrics = std::fs::OpenOptions::new()
+    let metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&metrics_path)
@@ -629,7 +635,7 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         cfg.device
     );
 
-    let t0 = Instant::now();
+    let mut log = RunLog { metrics, bar, t0: Instant::now() };
     let mut window = (0.0f64, 0usize);
     let mut last: Option<(EvalRecord, PathBuf)> = None;
     for step in start..cfg.steps {
@@ -637,30 +643,21 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         let loss = optimiser_step(cfg, &mut run, &stream, step, lr)?;
         window.0 += loss;
         window.1 += 1;
-        bar.step(format!("loss {loss:.5} lr {lr:.2e}"));
+        log.bar.step(format!("loss {loss:.5} lr {lr:.2e}"));
         if let Some(report) = &opts.on_step {
             report(step + 1, cfg.steps);
         }
         let done = step + 1;
         if (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps {
             let train_loss = window.0 / window.1.max(1) as f64;
-            last = Some(evaluate_and_checkpoint(
-                cfg,
-                out,
-                &run,
-                done,
-                train_loss,
-                t0,
-                &mut metrics,
-                &bar,
-            )?);
+            last = Some(evaluate_and_checkpoint(cfg, out, &run, done, train_loss, &mut log)?);
             window = (0.0, 0);
             if opts.stop_after.is_some_and(|n| done >= n) {
                 break;
             }
         }
     }
-    bar.finish();
+    log.bar.finish();
     let (last, onnx) = match last {
         Some(l) => l,
         None => {
@@ -675,5 +672,5 @@ fn train_on_workers(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Resul
         eprintln!("warning: could not draw curves.png: {e}");
     }
     let ran = (last.step - start) as f64;
-    Ok(TrainSummary { last, onnx, steps_per_s: ran / t0.elapsed().as_secs_f64() })
+    Ok(TrainSummary { last, onnx, steps_per_s: ran / log.t0.elapsed().as_secs_f64() })
 }
