@@ -211,16 +211,17 @@ impl PolicyCore {
                 n: n.map(str::parse).transpose().map_err(env_error)?,
                 pairing: pairing.map(str::parse).transpose().map_err(env_error)?,
                 seed,
-                constant_reward,
-                blank_goal: blank_goal.map(str::parse).transpose().map_err(env_error)?,
                 augment: standard_augment.then(icrl_env::AugmentConfig::default),
-                oracles,
-                attempts,
-                attempt_noise: 0.0,
-                attempt_noise_learned: false,
-                attempts_reward_ablation: ablate_rewards,
-                demo_noise,
-                order_free,
+                measures: icrl_runtime::EvalMeasures {
+                    constant_reward,
+                    blank_goal: blank_goal.map(str::parse).transpose().map_err(env_error)?,
+                    oracles,
+                    attempts,
+                    attempts_reward_ablation: ablate_rewards,
+                    demo_noise,
+                    order_free,
+                    ..Default::default()
+                },
             };
             let Some(driver) = protocol else {
                 let report = icrl_runtime::evaluate_policy(&self.policy, &spec, true)

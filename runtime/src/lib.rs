@@ -30,6 +30,7 @@
 pub mod data_set_replay;
 pub mod demo_rollout;
 pub mod error;
+pub mod eval_measures;
 pub mod graph_contract;
 pub mod guard;
 pub mod icrl;
@@ -45,6 +46,7 @@ mod tract_plan;
 
 pub use demo_rollout::{run_attempts, run_demo, DemoRollout};
 pub use error::{Error, Result};
+pub use eval_measures::EvalMeasures;
 pub use icrl::{IcrlPolicy, Session};
 pub use info::ModelInfo;
 pub use maml::{AdaptConfig, MamlPolicy};

@@ -8,12 +8,13 @@ use icrl_env::evaluation::one_shot::{
 };
 use icrl_env::{
     attempt_references, evaluate_attempts, evaluate_order_free, AttemptCurve, AugmentConfig,
-    BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, Explore, GoalBlanking, Interval,
-    OrderOracle, Pairing, PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler,
+    BlankGoal, Corpus, DataConfig, EnvConfig, EvalResult, Explore, Interval, OrderOracle, Pairing,
+    PoolSize, Shadowed, SourceKind, Split, Task, TaskSampler,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
+use crate::eval_measures::EvalMeasures;
 use crate::icrl::IcrlPolicy;
 use crate::info::ModelInfo;
 
@@ -32,14 +33,6 @@ pub struct EvalSpec {
     pub pairing: Option<Pairing>,
     /// Seed of the evaluation tasks and their noise.
     pub seed: u64,
-    /// Also evaluate the model with every fed-back reward replaced by the
-    /// expert's expected reward ([`icrl_env::ConstantReward`]).
-    #[serde(default)]
-    pub constant_reward: bool,
-    /// Also evaluate the model with goal images blanked (the no-goal-image
-    /// ablation: [`icrl_env::BlankGoal`]).
-    #[serde(default)]
-    pub blank_goal: Option<GoalBlanking>,
     /// The held-out split's augmentations (its tasks' dynamics and the
     /// image and stroke noise of its episodes) instead of the model's trained
     /// ones: an ablation trained without, say, rotation is scored on the
@@ -48,46 +41,10 @@ pub struct EvalSpec {
     /// augmentations (they are what the model saw).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub augment: Option<AugmentConfig>,
-    /// Also evaluate the drawing-order oracles ([`icrl_env::OrderOracle`]:
-    /// told the trial's dynamics and ink, not its order) on the same tasks.
-    #[serde(default)]
-    pub oracles: bool,
-    /// Also play this many attempts at each task with no demonstration, each
-    /// after the model's own earlier attempts and their rewards (the learning
-    /// curve from reward alone, [`icrl_env::evaluate_attempts`]), with the
-    /// reward-learning references on the same tasks. 0: not measured.
-    #[serde(default)]
-    pub attempts: usize,
-    /// With `attempts`: also play every policy's curve exploring, with
-    /// Gaussian noise of this deviation on the actions of all attempts but
-    /// the last ([`icrl_env::Explore`]). 0: not measured.
-    #[serde(default)]
-    pub attempt_noise: f32,
-    /// With `attempts`: play the exploring curves with the model's own
-    /// learned deviations (metadata `attempt_scales`, a model trained with
-    /// `explore.learned`) instead of `attempt_noise`; the references explore
-    /// with the same deviations.
-    #[serde(default)]
-    pub attempt_noise_learned: bool,
-    /// With `attempts`: also play the model's curve with every reward it
-    /// reads replaced by one constant, the mean reward of its own curve
-    /// played first ([`icrl_env::ConstantReward`]): what is left of the gain
-    /// is what the rewards do not carry.
-    #[serde(default)]
-    pub attempts_reward_ablation: bool,
-    /// Also prompt the model with suboptimal demonstrations (the paper's
-    /// section 3.1): at each of these deviations, the demonstrations are the
-    /// expert's actions with Gaussian noise of that deviation executed, their
-    /// rewards true, and the trial is the model's; each level is played
-    /// again with every reward replaced by the demonstrations' mean reward
-    /// ([`SuboptimalDemo`]). Empty: not measured.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub demo_noise: Vec<f32>,
-    /// Also score the one-shot trials order-free ([`icrl_env::evaluation::order_free`]:
-    /// against the ink in its best stroke order and directions), the model's
-    /// and the references'.
-    #[serde(default)]
-    pub order_free: bool,
+    /// What the evaluation measures beyond the table (flattened: the same
+    /// keys as before in JSON).
+    #[serde(flatten)]
+    pub measures: EvalMeasures,
 }
 
 impl EvalSpec {
@@ -101,16 +58,8 @@ impl EvalSpec {
             n: None,
             pairing: None,
             seed,
-            constant_reward: false,
-            blank_goal: None,
             augment: None,
-            oracles: false,
-            attempts: 0,
-            attempt_noise: 0.0,
-            attempt_noise_learned: false,
-            attempts_reward_ablation: false,
-            demo_noise: Vec::new(),
-            order_free: false,
+            measures: EvalMeasures::default(),
         }
     }
 }
@@ -259,10 +208,11 @@ pub fn evaluate_evaluand(
     spec: &EvalSpec,
     references: bool,
 ) -> Result<EvalReport> {
+    spec.measures.validate()?;
     let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } =
         task_set(model.settings, spec)?;
     let mut rows = vec![evaluate((model.open)().as_mut(), &set, &env, spec.seed)?];
-    if spec.constant_reward {
+    if spec.measures.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
         let mut player = (model.open)();
         rows.push(evaluate(
@@ -272,7 +222,7 @@ pub fn evaluate_evaluand(
             spec.seed,
         )?);
     }
-    if let Some(which) = spec.blank_goal {
+    if let Some(which) = spec.measures.blank_goal {
         let mut player = (model.open)();
         rows.push(evaluate(
             &mut BlankGoal { inner: player.as_mut(), which },
@@ -286,13 +236,13 @@ pub fn evaluate_evaluand(
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
         }
     }
-    if spec.oracles {
+    if spec.measures.oracles {
         for mut oracle in OrderOracle::all(spec.seed) {
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
     }
     let mut order_free = Vec::new();
-    if spec.order_free {
+    if spec.measures.order_free {
         order_free.push((
             rows[0].policy.clone(),
             evaluate_order_free((model.open)().as_mut(), &set, &env, spec.seed)?,
@@ -307,19 +257,20 @@ pub fn evaluate_evaluand(
             }
         }
     }
-    let attempts = if spec.attempts > 0 {
+    let attempts = if spec.measures.attempts > 0 {
         let none = Exploration::default();
         attempt_curves(model, &set, &env, &train, pool_seed, spec, references, none)?
     } else {
         Vec::new()
     };
     let attempts_rewards_replaced = match attempts.first() {
-        Some(own) if spec.attempts_reward_ablation => {
+        Some(own) if spec.measures.attempts_reward_ablation => {
             Some(rewards_replaced(model, own, &set, &env, spec)?)
         }
         _ => None,
     };
     let suboptimal_demos = spec
+        .measures
         .demo_noise
         .iter()
         .map(|&sd| suboptimal_demo(model, &set, &env, sd, spec.seed))
@@ -381,11 +332,6 @@ pub fn suboptimal_demo(
     sd: f32,
     seed: u64,
 ) -> Result<SuboptimalDemo> {
-    if !(sd.is_finite() && (0.0..=1.0).contains(&sd)) {
-        return Err(crate::Error::BadInput(format!(
-            "a demonstration noise must be finite and in [0, 1], got {sd}"
-        )));
-    }
     // The executed-action noise of a demonstration is the environment's
     // stroke noise, which acts on demonstrated episodes only.
     let mut noisy = env.clone();
@@ -444,7 +390,8 @@ fn rewards_replaced(
     let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
     let mut player = (model.open)();
     let mut ablated = icrl_env::ConstantReward { inner: player.as_mut(), value };
-    let mut curve = evaluate_attempts(&mut ablated, &tasks, spec.attempts, env, spec.seed)?;
+    let mut curve =
+        evaluate_attempts(&mut ablated, &tasks, spec.measures.attempts, env, spec.seed)?;
     curve.policy = format!("{} (rewards replaced by {value:.4})", own.policy);
     Ok(curve)
 }
@@ -464,21 +411,12 @@ pub struct Exploration {
 /// (`attempt_noise_learned`). Asking for both, or for learned deviations a
 /// model lacks or has too few of, is an error.
 pub fn exploration(info: &ModelInfo, spec: &EvalSpec) -> Result<Option<Exploration>> {
-    let noisy = spec.attempts.saturating_sub(1);
-    if !(spec.attempt_noise.is_finite() && spec.attempt_noise >= 0.0) {
-        return Err(crate::Error::BadInput(format!(
-            "the attempt noise must be finite and >= 0, got {}",
-            spec.attempt_noise
-        )));
-    }
-    if !spec.attempt_noise_learned {
-        return Ok((spec.attempts > 0 && spec.attempt_noise > 0.0)
-            .then(|| Exploration { sds: vec![spec.attempt_noise; noisy], learned: false }));
-    }
-    if spec.attempt_noise > 0.0 {
-        return Err(crate::Error::BadInput(
-            "the learned attempt noise replaces a given one: ask for one of them".into(),
-        ));
+    let noisy = spec.measures.attempts.saturating_sub(1);
+    spec.measures.validate()?;
+    if !spec.measures.attempt_noise_learned {
+        return Ok((spec.measures.attempts > 0 && spec.measures.attempt_noise > 0.0).then(|| {
+            Exploration { sds: vec![spec.measures.attempt_noise; noisy], learned: false }
+        }));
     }
     let Some(scales) = info.attempt_scales()? else {
         return Err(crate::Error::BadInput(
@@ -488,15 +426,16 @@ pub fn exploration(info: &ModelInfo, spec: &EvalSpec) -> Result<Option<Explorati
     if noisy > scales.len() {
         return Err(crate::Error::BadInput(format!(
             "{} attempts explore in {noisy}, but the model learned deviations for {}",
-            spec.attempts,
+            spec.measures.attempts,
             scales.len()
         )));
     }
-    Ok((spec.attempts > 0).then(|| Exploration { sds: scales[..noisy].to_vec(), learned: true }))
+    Ok((spec.measures.attempts > 0)
+        .then(|| Exploration { sds: scales[..noisy].to_vec(), learned: true }))
 }
 
 /// The attempts curves of [`EvalSpec::attempts`]: each sequence's first task
-/// played `spec.attempts` times, the model's curve first; with a non-empty
+/// played `spec.measures.attempts` times, the model's curve first; with a non-empty
 /// `explore` every policy explores in all attempts but the last ([`Explore`]).
 #[allow(clippy::too_many_arguments)]
 fn attempt_curves(
@@ -509,18 +448,18 @@ fn attempt_curves(
     references: bool,
     explore: Exploration,
 ) -> Result<Vec<AttemptCurve>> {
-    if let Some(fits) = model.holds_episodes.filter(|&fits| spec.attempts > fits) {
+    if let Some(fits) = model.holds_episodes.filter(|&fits| spec.measures.attempts > fits) {
         let info = model.settings;
         let per_episode = info.horizon + 1 + info.image_tokens;
         return Err(crate::Error::BadInput(format!(
             "{} attempts need {} tokens, but the model's block_size is {}: it holds {fits} episodes",
-            spec.attempts,
-            spec.attempts * per_episode,
+            spec.measures.attempts,
+            spec.measures.attempts * per_episode,
             info.block_size
         )));
     }
     let tasks: Vec<Task> = set.iter().map(|s| s[0].clone()).collect();
-    let (n, seed) = (spec.attempts, spec.seed);
+    let (n, seed) = (spec.measures.attempts, spec.seed);
     let play = |p: &mut dyn icrl_env::Policy| -> Result<AttemptCurve> {
         if explore.sds.iter().any(|&sd| sd > 0.0) {
             let mut e = Explore::with_deviations(p, explore.sds.clone(), explore.learned, seed)?;

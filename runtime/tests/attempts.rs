@@ -13,7 +13,10 @@ fn shipped() -> PathBuf {
 #[test]
 fn own_attempts_are_played_after_each_other_beside_the_references() {
     let policy = IcrlPolicy::load(shipped()).unwrap();
-    let spec = EvalSpec { attempts: 2, ..EvalSpec::new(icrl_env::Split::Test, 6, 5) };
+    let spec = EvalSpec {
+        measures: icrl_runtime::EvalMeasures { attempts: 2, ..Default::default() },
+        ..EvalSpec::new(icrl_env::Split::Test, 6, 5)
+    };
     let r = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     let names: Vec<&str> = r.attempts.iter().map(|c| c.policy.as_str()).collect();
     assert_eq!(names[1..], ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
@@ -30,11 +33,18 @@ fn own_attempts_are_played_after_each_other_beside_the_references() {
     let image = &r.attempts[2];
     assert!(image.distance[1].mean < image.distance[0].mean, "{image:?}");
     // The shipped model's block holds two episodes: a third attempt is bad input.
-    let three = EvalSpec { attempts: 3, ..spec.clone() };
+    let three = EvalSpec {
+        measures: icrl_runtime::EvalMeasures { attempts: 3, ..spec.measures.clone() },
+        ..spec.clone()
+    };
     let err = icrl_runtime::evaluate_policy(&policy, &three, false).unwrap_err();
     assert!(err.is_bad_input() && err.to_string().contains("block_size"), "{err}");
     // The order-free score is never above the per-step one.
-    let free = EvalSpec { order_free: true, pairing: Some(icrl_env::Pairing::Transfer), ..spec };
+    let free = EvalSpec {
+        pairing: Some(icrl_env::Pairing::Transfer),
+        measures: icrl_runtime::EvalMeasures { order_free: true, ..spec.measures.clone() },
+        ..spec
+    };
     let r = icrl_runtime::evaluate_policy(&policy, &free, true).unwrap();
     assert_eq!(r.order_free[0].0, r.rows[0].policy);
     assert!(r.order_free[0].1.mean <= r.rows[0].one_shot.unwrap().mean + 1e-12);

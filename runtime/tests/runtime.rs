@@ -307,7 +307,10 @@ fn a_blanked_goal_image_is_an_extra_row_that_changes_what_the_model_reads() {
     // docs/RESULTS.md, so by little), while staying a valid evaluation.
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let spec = icrl_runtime::EvalSpec {
-        blank_goal: Some(icrl_env::GoalBlanking::All),
+        measures: icrl_runtime::EvalMeasures {
+            blank_goal: Some(icrl_env::GoalBlanking::All),
+            ..Default::default()
+        },
         ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 16, 5)
     };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
@@ -331,7 +334,10 @@ fn the_drawing_order_oracles_are_extra_rows_on_the_same_tasks() {
         pairing: Some(icrl_env::Pairing::Transfer),
         ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
     };
-    let spec = icrl_runtime::EvalSpec { oracles: true, ..plain.clone() };
+    let spec = icrl_runtime::EvalSpec {
+        measures: icrl_runtime::EvalMeasures { oracles: true, ..plain.measures.clone() },
+        ..plain.clone()
+    };
     let rows = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap().rows;
     let names: Vec<&str> = rows.iter().map(|r| r.policy.as_str()).collect();
     assert_eq!(
@@ -392,9 +398,12 @@ fn an_augmentation_override_redraws_the_held_out_tasks_only() {
 fn suboptimal_demonstrations_are_played_noisy_and_the_rewards_ablation_reads_a_constant() {
     let policy = IcrlPolicy::load(model_path()).unwrap();
     let spec = icrl_runtime::EvalSpec {
-        demo_noise: vec![0.2],
-        attempts: 2,
-        attempts_reward_ablation: true,
+        measures: icrl_runtime::EvalMeasures {
+            demo_noise: vec![0.2],
+            attempts: 2,
+            attempts_reward_ablation: true,
+            ..Default::default()
+        },
         ..icrl_runtime::EvalSpec::new(icrl_env::Split::Test, 12, 5)
     };
     let r = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap();
@@ -416,7 +425,13 @@ fn suboptimal_demonstrations_are_played_noisy_and_the_rewards_ablation_reads_a_c
     // Even attempt 1 reads its own earlier steps' rewards.
     assert_ne!(ablated.means(), own.means(), "the constant reaches the model");
     // A level out of range is bad input.
-    let bad = icrl_runtime::EvalSpec { demo_noise: vec![f32::NAN], ..spec };
+    let bad = icrl_runtime::EvalSpec {
+        measures: icrl_runtime::EvalMeasures {
+            demo_noise: vec![f32::NAN],
+            ..spec.measures.clone()
+        },
+        ..spec
+    };
     assert!(matches!(
         icrl_runtime::evaluate_policy(&policy, &bad, false),
         Err(icrl_runtime::Error::BadInput(_))

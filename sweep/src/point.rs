@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use icrl_env::Split;
 use icrl_runtime::policy_eval::closeness;
-use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy};
+use icrl_runtime::{evaluate_policy, EvalMeasures, EvalSpec, IcrlPolicy};
 use icrl_trainer::train::{latest_checkpoint, train, StepCallback, TrainOptions};
 
 use crate::error::{Error, Result};
@@ -197,26 +197,23 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for &split in &e.splits {
         for &pairing in &e.pairings {
+            // The attempts curve and the suboptimal demonstrations do not
+            // depend on the pairing: measured on the first one only.
+            let first = pairing == e.pairings[0];
+            let measures = EvalMeasures {
+                attempts: if first { e.measures.attempts } else { 0 },
+                demo_noise: if first { e.measures.demo_noise.clone() } else { Vec::new() },
+                ..e.measures.clone()
+            };
             let spec = EvalSpec {
                 pairing: Some(pairing),
-                blank_goal: e.blank_goal,
                 augment: e.augment.clone(),
-                oracles: e.oracles,
-                attempts: if pairing == e.pairings[0] { e.attempts } else { 0 },
-                attempt_noise: e.attempt_noise,
-                attempt_noise_learned: e.attempt_noise_learned,
-                attempts_reward_ablation: e.attempts_reward_ablation,
-                demo_noise: if pairing == e.pairings[0] {
-                    e.demo_noise.clone()
-                } else {
-                    Vec::new()
-                },
-                order_free: e.order_free,
+                measures,
                 ..EvalSpec::new(split, e.tasks, e.seed)
             };
             let report = evaluate_policy(&policy, &spec, true)?;
             // With blanking, the blanked row (second) is the model's figure.
-            let (model, refs) = match e.blank_goal {
+            let (model, refs) = match e.measures.blank_goal {
                 None => (&report.rows[0], &report.rows[1..]),
                 Some(_) => (&report.rows[1], &report.rows[2..]),
             };
@@ -246,7 +243,7 @@ pub fn evaluate(plan: &Plan, onnx: &Path) -> Result<Vec<Evaluation>> {
                 closeness_copy: find("copy"),
                 one_shot_success: model.one_shot_success.clone(),
                 one_shot_return: model.one_shot_return,
-                blank_goal: e.blank_goal,
+                blank_goal: e.measures.blank_goal,
                 augment: if split == Split::Test { e.augment.clone() } else { None },
                 attempts: report.attempts.clone(),
                 attempts_explored: report.attempts_explored.clone(),

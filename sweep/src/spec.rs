@@ -28,7 +28,8 @@
 
 use std::path::{Path, PathBuf};
 
-use icrl_env::{AugmentConfig, GoalBlanking, Pairing, Split};
+use icrl_env::{AugmentConfig, Pairing, Split};
+use icrl_runtime::EvalMeasures;
 use serde::de::{MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -65,7 +66,7 @@ pub struct PointSpec {
 
 /// The final evaluation of every point, by the runtime on the point's last ONNX file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(default, try_from = "RawEvalPlan")]
 pub struct EvalPlan {
     /// Tasks per split and pairing. Default 200.
     pub tasks: usize,
@@ -78,44 +79,21 @@ pub struct EvalPlan {
     /// Also measure how close the model's one-shot actions are to F-PS's (finite
     /// pools) and copy's. Default true.
     pub closeness: bool,
-    /// Score the model with goal images blanked (`"trial"`: the episodes it
-    /// writes; `"all"`: every episode), as for a model trained with
-    /// `data.sequence.blank_goal`. The references are unchanged (none reads
-    /// the image). Not with `closeness`. Default none.
-    pub blank_goal: Option<GoalBlanking>,
     /// Draw the held-out tasks with these augmentations instead of each
     /// point's trained ones, so that an augmentation ablation is scored on the
     /// same standard tasks at every point (`[eval.augment]` with no keys: the
     /// standard augmentations; a key changes one of them). The training split
     /// keeps the trained ones. Default none.
     pub augment: Option<AugmentConfig>,
-    /// Also score the drawing-order oracles (`icrl_env::OrderOracle`: told
-    /// each trial's dynamics and ink, not its order) among the references.
-    /// Default false.
-    pub oracles: bool,
-    /// Also play this many attempts at each task with no demonstration, each
-    /// after the model's own earlier attempts and rewards (the learning curve
-    /// from reward alone), with the reward-learning references; the report
-    /// draws `attempts.png`. Once per split, whatever the pairings. Default 0 (off).
-    pub attempts: usize,
-    /// With `attempts`: also play every policy's curve exploring, noise of
-    /// this deviation on all attempts but the last. Default 0 (off).
-    pub attempt_noise: f32,
-    /// With `attempts`: play the exploring curves with each model's own
-    /// learned deviations (`explore.learned`) instead of `attempt_noise`.
-    /// Default false.
-    pub attempt_noise_learned: bool,
-    /// With `attempts`: also play the model's curve with every reward
-    /// replaced by the mean reward of its own curve (the rewards ablation).
-    /// Default false.
-    pub attempts_reward_ablation: bool,
-    /// Also prompt each model with suboptimal demonstrations at these
-    /// deviations of executed-action noise (the paper's section 3.1), each
-    /// again with the rewards replaced by their mean. Default none.
-    pub demo_noise: Vec<f32>,
-    /// Also score the one-shot trials order-free (against the trial's ink in
-    /// its best stroke order), the model's and the references'. Default false.
-    pub order_free: bool,
+    /// What each evaluation measures beyond the table, in the same keys as
+    /// `icrl-run eval`'s flags (`attempts = 4`, `attempt_noise = 0.1`,
+    /// `blank_goal = "trial"`, `demo_noise = [0.1, 0.2]`, ...; the rewards
+    /// ablation is `attempts_reward_ablation`). The attempts curve and the
+    /// suboptimal demonstrations are measured once per split, on the first
+    /// pairing; `blank_goal` scores the model blanked (the references are
+    /// unchanged: none reads the image) and excludes `closeness`.
+    #[serde(flatten)]
+    pub measures: EvalMeasures,
 }
 
 impl Default for EvalPlan {
@@ -126,16 +104,64 @@ impl Default for EvalPlan {
             splits: vec![Split::Test, Split::Train],
             pairings: vec![Pairing::Same],
             closeness: true,
-            blank_goal: None,
             augment: None,
-            oracles: false,
-            attempts: 0,
-            attempt_noise: 0.0,
-            attempt_noise_learned: false,
-            attempts_reward_ablation: false,
-            demo_noise: Vec::new(),
-            order_free: false,
+            measures: EvalMeasures::default(),
         }
+    }
+}
+
+/// `[eval]` as written: [`EvalPlan`]'s keys, and whatever else the table
+/// holds, so that an unknown key is refused by name (`deny_unknown_fields`
+/// does not work beside `flatten`).
+#[derive(Deserialize)]
+#[serde(default)]
+struct RawEvalPlan {
+    tasks: usize,
+    seed: u64,
+    splits: Vec<Split>,
+    pairings: Vec<Pairing>,
+    closeness: bool,
+    augment: Option<AugmentConfig>,
+    #[serde(flatten)]
+    measures: EvalMeasures,
+    #[serde(flatten)]
+    unknown: std::collections::BTreeMap<String, toml::Value>,
+}
+
+impl Default for RawEvalPlan {
+    fn default() -> Self {
+        let p = EvalPlan::default();
+        RawEvalPlan {
+            tasks: p.tasks,
+            seed: p.seed,
+            splits: p.splits,
+            pairings: p.pairings,
+            closeness: p.closeness,
+            augment: p.augment,
+            measures: p.measures,
+            unknown: Default::default(),
+        }
+    }
+}
+
+impl TryFrom<RawEvalPlan> for EvalPlan {
+    type Error = String;
+
+    fn try_from(r: RawEvalPlan) -> std::result::Result<EvalPlan, String> {
+        if let Some(key) = r.unknown.keys().next() {
+            let mut known = vec!["tasks", "seed", "splits", "pairings", "closeness", "augment"];
+            known.extend(EvalMeasures::KEYS);
+            return Err(format!("unknown field `{key}` in [eval], expected one of {known:?}"));
+        }
+        Ok(EvalPlan {
+            tasks: r.tasks,
+            seed: r.seed,
+            splits: r.splits,
+            pairings: r.pairings,
+            closeness: r.closeness,
+            augment: r.augment,
+            measures: r.measures,
+        })
     }
 }
 
@@ -243,7 +269,8 @@ impl SweepFile {
         if let Some(augment) = &e.augment {
             augment.validate().map_err(|err| bad(format!("eval.augment: {err}")))?;
         }
-        if e.closeness && e.blank_goal.is_some() {
+        e.measures.validate().map_err(|err| bad(format!("[eval]: {err}")))?;
+        if e.closeness && e.measures.blank_goal.is_some() {
             return Err(bad("eval.closeness is measured with the goal images shown: set it to false with eval.blank_goal".into()));
         }
         Ok(sweep)
@@ -343,12 +370,22 @@ mod tests {
             "name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"some\"\ncloseness = false\n"
         )
         .contains("some"));
+        // [eval] takes the evaluation's measurements beside its own keys, and
+        // refuses an unknown key, or a deviation no evaluation can play, by name.
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\nattempt = 4\n")
+            .contains("unknown field `attempt` in [eval]"));
+        assert!(err(
+            "name = \"x\"\n[grid]\nseed = [1]\n[eval]\nattempts = 2\nattempt_noise = -1.0\n"
+        )
+        .contains("attempt noise must be finite"));
+        assert!(err("name = \"x\"\n[grid]\nseed = [1]\n[eval]\ndemo_noise = [0.1, 2.0]\n")
+            .contains("demonstration noise"));
         let ok = SweepFile::parse(
             "name = \"x\"\n[grid]\nseed = [1]\n[eval]\nblank_goal = \"trial\"\ncloseness = false\n",
             "ok.toml",
         )
         .unwrap();
-        assert_eq!(ok.eval.blank_goal, Some(GoalBlanking::Trial));
+        assert_eq!(ok.eval.measures.blank_goal, Some(icrl_env::GoalBlanking::Trial));
         assert_eq!(ok.eval.augment, None);
         let standard =
             SweepFile::parse("name = \"x\"\n[grid]\nseed = [1]\n[eval.augment]\n", "ok.toml")

@@ -57,13 +57,18 @@ fn attempts_replay_in_the_runtime_as_in_candle() {
     assert!(ours.per_task.iter().any(|t| (t[0] - t[2]).abs() > 1e-6), "{:?}", ours.per_task);
 
     // The runtime's evaluation plays them too, and refuses more than the block holds.
-    let spec =
-        icrl_runtime::EvalSpec { attempts: 3, ..icrl_runtime::EvalSpec::new(Split::Test, 2, 4) };
+    let spec = icrl_runtime::EvalSpec {
+        measures: icrl_runtime::EvalMeasures { attempts: 3, ..Default::default() },
+        ..icrl_runtime::EvalSpec::new(Split::Test, 2, 4)
+    };
     let report = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     let names: Vec<&str> = report.attempts.iter().map(|c| c.policy.as_str()).collect();
     assert_eq!(names[1..], ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
     assert!(report.attempts.iter().all(|c| c.distance.len() == 3));
-    let too_many = icrl_runtime::EvalSpec { attempts: 4, ..spec };
+    let too_many = icrl_runtime::EvalSpec {
+        measures: icrl_runtime::EvalMeasures { attempts: 4, ..spec.measures.clone() },
+        ..spec
+    };
     let err = icrl_runtime::evaluate_policy(&policy, &too_many, false).unwrap_err();
     assert!(err.to_string().contains("block_size"), "{err}");
 }

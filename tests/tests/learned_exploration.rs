@@ -56,8 +56,14 @@ fn the_deviations_train_resume_export_and_play() {
 
     // The runtime plays the exploring curves with them; every policy is named so.
     let policy = IcrlPolicy::load(&full.onnx).unwrap();
-    let spec =
-        EvalSpec { attempts: 3, attempt_noise_learned: true, ..EvalSpec::new(Split::Test, 2, 4) };
+    let spec = EvalSpec {
+        measures: icrl_runtime::EvalMeasures {
+            attempts: 3,
+            attempt_noise_learned: true,
+            ..Default::default()
+        },
+        ..EvalSpec::new(Split::Test, 2, 4)
+    };
     let report = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     assert_eq!(report.attempts_explored.len(), report.attempts.len());
     assert!(report.attempts_explored.iter().all(|c| c.policy.ends_with("(explore learned)")));
@@ -65,11 +71,17 @@ fn the_deviations_train_resume_export_and_play() {
     let explored = report.attempts_explored[0].means();
     assert_ne!(deterministic[0], explored[0], "attempt 1 is played with noise");
     // Asking for both explorations, or for more attempts than it learned, is refused.
-    let both = EvalSpec { attempt_noise: 0.1, ..spec.clone() };
+    let both = EvalSpec {
+        measures: icrl_runtime::EvalMeasures { attempt_noise: 0.1, ..spec.measures.clone() },
+        ..spec.clone()
+    };
     assert!(icrl_runtime::evaluate_policy(&policy, &both, false).is_err());
     let err = icrl_runtime::policy_eval::exploration(
         policy.info(),
-        &EvalSpec { attempts: 4, ..spec.clone() },
+        &EvalSpec {
+            measures: icrl_runtime::EvalMeasures { attempts: 4, ..spec.measures.clone() },
+            ..spec.clone()
+        },
     )
     .unwrap_err();
     assert!(err.to_string().contains("learned deviations for 2"), "{err}");
@@ -82,8 +94,14 @@ fn a_model_without_learned_deviations_is_refused_and_bad_settings_are_errors() {
     let run = train(&plain, dir.path(), &TrainOptions::default()).unwrap();
     let policy = IcrlPolicy::load(&run.onnx).unwrap();
     assert_eq!(policy.info().attempt_scales().unwrap(), None);
-    let spec =
-        EvalSpec { attempts: 3, attempt_noise_learned: true, ..EvalSpec::new(Split::Test, 2, 4) };
+    let spec = EvalSpec {
+        measures: icrl_runtime::EvalMeasures {
+            attempts: 3,
+            attempt_noise_learned: true,
+            ..Default::default()
+        },
+        ..EvalSpec::new(Split::Test, 2, 4)
+    };
     let err = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap_err().to_string();
     assert!(err.contains("no learned attempt noise"), "{err}");
 

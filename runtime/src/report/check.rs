@@ -18,6 +18,7 @@ use icrl_env::{Interval, SourceKind};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::eval_measures::EvalMeasures;
 use crate::icrl::IcrlPolicy;
 use crate::maml::{AdaptConfig, MamlPolicy};
 use crate::policy_eval::{evaluate_policy, EvalSpec};
@@ -407,7 +408,7 @@ fn icrl_plan(recorded: &serde_json::Value, path: &Path) -> Result<IcrlPlan> {
         source: Some(r.source),
         n: Some(n),
         pairing: Some(r.pairing),
-        attempts: attempts.len(),
+        measures: EvalMeasures { attempts: attempts.len(), ..Default::default() },
         ..EvalSpec::new(r.split, r.tasks, r.seed)
     };
     Ok(IcrlPlan { spec, zero, one, by_step: want.one_shot_by_step, attempts })
@@ -632,7 +633,7 @@ pub fn bless(dir: &Path, spec: &BlessSpec) -> Result<Vec<PathBuf>> {
     let mut record = match load_gated(&bytes, &name, spec.allow_unsealed)? {
         Ok(policy) => {
             let eval = EvalSpec {
-                attempts: spec.attempts,
+                measures: EvalMeasures { attempts: spec.attempts, ..Default::default() },
                 ..EvalSpec::new(spec.split, spec.tasks.unwrap_or(200), spec.seed)
             };
             serde_json::to_value(evaluate_policy(&policy, &eval, true)?)

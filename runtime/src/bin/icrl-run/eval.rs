@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use icrl_env::{Pairing, PoolSize, SourceKind, Split};
-use icrl_runtime::{evaluate_policy, EvalSpec, IcrlPolicy, SealRule};
+use icrl_runtime::{evaluate_policy, EvalMeasures, EvalSpec, IcrlPolicy, SealRule};
 
 use crate::load::load;
 
@@ -34,13 +34,6 @@ pub struct EvalArgs {
     /// Seed of the evaluation tasks.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Also evaluate with every fed-back reward replaced by the expert's expected reward.
-    #[arg(long)]
-    constant_reward: bool,
-    /// Also evaluate with blank goal images: `trial` (the episodes the
-    /// model writes; demonstrations keep theirs) or `all`.
-    #[arg(long, value_name = "trial|all")]
-    blank_goal: Option<icrl_env::GoalBlanking>,
     /// Draw the held-out tasks with the standard augmentations (the
     /// paper's Table 1, DESIGN section 1) instead of the model's trained
     /// ones: scores a model trained with an augmentation removed on the
@@ -50,50 +43,8 @@ pub struct EvalArgs {
     /// Also measure how close the model's one-shot actions are to F-PS's and copy's.
     #[arg(long)]
     closeness: bool,
-    /// Also evaluate the drawing-order oracles, told each trial's dynamics
-    /// and ink but not its stroke order: `order-blind` (the geometric
-    /// median over all orders, open loop), `order-mean` (their mean, the
-    /// squared-error optimum), `order-demo` (in the order the
-    /// demonstration suggests), `order-search` (posterior
-    /// sampling over orders, updated by the rewards) and `order-canonical`
-    /// (the same search, deterministic).
-    #[arg(long)]
-    oracles: bool,
-    /// Also play N attempts at each task with no demonstration, each after
-    /// the model's own earlier attempts and their rewards (attempt 1 is
-    /// zero-shot), with the reward-learning references on the same tasks:
-    /// `reward-trilateration` (rewards only), `reward-image` (told what the
-    /// model is told: the image and its own actions, pens and rewards),
-    /// `reward-ink` (privileged: told the ink through the true dynamics)
-    /// and `mean`. The model's block_size must hold N episodes.
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    attempts: usize,
-    /// With --attempts: also play every policy's curve exploring, with
-    /// Gaussian noise of this deviation on the actions of all attempts but
-    /// the last.
-    #[arg(long, value_name = "SD", default_value_t = 0.0, requires = "attempts")]
-    attempt_noise: f32,
-    /// With --attempts: play the exploring curves with the model's own
-    /// learned deviations (a model trained with `explore.learned`; its
-    /// metadata `attempt_scales`), the references with the same ones.
-    #[arg(long, requires = "attempts", conflicts_with = "attempt_noise")]
-    attempt_noise_learned: bool,
-    /// With --attempts: also play the model's curve with every reward it
-    /// reads replaced by the mean reward of its own curve (the rewards
-    /// ablation: what is left of the gain is not the rewards').
-    #[arg(long, requires = "attempts")]
-    ablate_rewards: bool,
-    /// Also prompt the model with suboptimal demonstrations: at each of
-    /// these deviations (comma-separated), the expert's actions with
-    /// that much Gaussian noise executed, rewards true; each level again
-    /// with the rewards replaced by their mean (the paper's section 3.1).
-    #[arg(long, value_name = "SD,..", value_delimiter = ',')]
-    demo_noise: Vec<f32>,
-    /// Also score the one-shot trials order-free: against the trial's ink
-    /// in its best stroke order and directions (which a goal image does
-    /// not show), for the model and the references.
-    #[arg(long)]
-    order_free: bool,
+    #[command(flatten)]
+    measures: EvalMeasures,
     /// With --attempts: draw the curves (distance against attempt) to this PNG.
     #[arg(long, value_name = "FILE", requires = "attempts")]
     attempts_png: Option<PathBuf>,
@@ -112,52 +63,20 @@ pub fn run(args: EvalArgs, rule: SealRule) -> Result<()> {
         n,
         pairing,
         seed,
-        constant_reward,
-        blank_goal,
         standard_augment,
         closeness,
-        oracles,
-        attempts,
+        measures,
         attempts_png,
-        attempt_noise,
-        attempt_noise_learned,
-        ablate_rewards,
-        demo_noise,
-        order_free,
         json,
     } = args;
-
-    let augment = standard_augment.then(icrl_env::AugmentConfig::default);
-    let spec = EvalSpec {
-        split,
-        tasks,
-        source,
-        n,
-        pairing,
-        seed,
-        constant_reward,
-        blank_goal,
-        augment,
-        oracles,
-        attempts,
-        attempt_noise,
-        attempt_noise_learned,
-        attempts_reward_ablation: ablate_rewards,
-        demo_noise,
-        order_free,
-    };
-    if !(attempt_noise.is_finite() && attempt_noise >= 0.0) {
-        return Err(icrl_runtime::Error::BadInput(format!(
-            "--attempt-noise must be finite and >= 0, got {attempt_noise}"
-        ))
-        .into());
-    }
-    if attempts_png.is_some() && attempts == 0 {
+    if attempts_png.is_some() && measures.attempts == 0 {
         return Err(icrl_runtime::Error::BadInput(
             "--attempts-png needs --attempts N (N >= 1)".into(),
         )
         .into());
     }
+    let augment = standard_augment.then(icrl_env::AugmentConfig::default);
+    let spec = EvalSpec { split, tasks, source, n, pairing, seed, augment, measures };
     evaluate_and_print(&load(&model, rule)?, &spec, closeness, json, attempts_png.as_deref())
 }
 
@@ -243,7 +162,8 @@ fn evaluate_and_print(
     }
     if !r.attempts.is_empty() {
         icrl_env::say!("attempts (no demonstration; each after the policy's own earlier attempts and rewards): distance ± 95% interval");
-        let header: Vec<String> = (1..=spec.attempts).map(|k| format!("attempt {k}")).collect();
+        let header: Vec<String> =
+            (1..=spec.measures.attempts).map(|k| format!("attempt {k}")).collect();
         icrl_env::say!(
             "{:<24} {}",
             "policy",
@@ -255,14 +175,14 @@ fn evaluate_and_print(
             icrl_env::say!("{:<24} {cells}", c.policy);
         }
         if !r.attempts_explored.is_empty() {
-            if spec.attempt_noise_learned {
+            if spec.measures.attempt_noise_learned {
                 icrl_env::say!(
                     "the same, exploring with the model's learned noise on all attempts but the last:"
                 );
             } else {
                 icrl_env::say!(
                     "the same, exploring (noise {} on all attempts but the last):",
-                    spec.attempt_noise
+                    spec.measures.attempt_noise
                 );
             }
             for c in &r.attempts_explored {
