@@ -330,7 +330,7 @@ pub struct ExploreConfig {
     /// must be a multiple of it. Default 2.
     pub group: usize,
     /// The deviation every attempt starts from. Default 0.15, the mean of
-    /// `attempt_noise = 0.3`'s uniform draw.
+    /// `attempt_noise_max = 0.3`'s uniform draw.
     pub init_scale: f32,
     /// The policy-gradient loss's weight beside the imitation loss. Default 1.
     pub weight: f64,
@@ -445,6 +445,7 @@ impl TrainConfig {
             let (key, raw) = ov
                 .split_once('=')
                 .ok_or_else(|| Error::Config(format!("override {ov:?} is not key=value")))?;
+            let key = renamed(key);
             let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
                 Ok(mut t) => t.remove("v").expect("parsed table has v"),
                 Err(_) => toml::Value::String(raw.to_string()),
@@ -607,8 +608,10 @@ impl TrainConfig {
         if seq.context != icrl_env::Context::Attempts {
             return bad("explore.learned is for data.sequence.context = \"attempts\"".into());
         }
-        if seq.attempt_noise > 0.0 {
-            return bad("explore.learned replaces data.sequence.attempt_noise; set it to 0".into());
+        if seq.attempt_noise_max > 0.0 {
+            return bad(
+                "explore.learned replaces data.sequence.attempt_noise_max; set it to 0".into()
+            );
         }
         if x.group < 2 || !self.data.batch_size.is_multiple_of(x.group) {
             return bad(format!(
@@ -652,9 +655,44 @@ impl TrainConfig {
     }
 }
 
+/// Config keys read under the name they had before, so that sweep files and
+/// overrides written then still run (and keep their point ids).
+const RENAMED_KEYS: [(&str, &str); 1] =
+    [("data.sequence.attempt_noise", "data.sequence.attempt_noise_max")];
+
+/// The key an override names now.
+fn renamed(key: &str) -> &str {
+    RENAMED_KEYS.iter().find(|(old, _)| *old == key).map_or(key, |(_, new)| new)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_training_bound_is_read_under_its_old_name_too() {
+        let set = |k: &str| {
+            TrainConfig::default()
+                .with_overrides(&[
+                    "data.sequence.context=\"attempts\"".into(),
+                    "data.sequence.episodes=4".into(),
+                    "model.block_size=208".into(),
+                    format!("{k}=0.3"),
+                ])
+                .unwrap()
+                .data
+                .sequence
+                .attempt_noise_max
+        };
+        assert_eq!(set("data.sequence.attempt_noise"), 0.3);
+        assert_eq!(set("data.sequence.attempt_noise_max"), 0.3);
+        // A run folder's config.toml written under the old name.
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        let old = text.replace("attempt_noise_max = 0.0", "attempt_noise = 0.2");
+        assert_ne!(old, text, "the key is in the written config");
+        let read: TrainConfig = toml::from_str(&old).unwrap();
+        assert_eq!(read.data.sequence.attempt_noise_max, 0.2);
+    }
 
     #[test]
     fn presets_parse_and_validate() {

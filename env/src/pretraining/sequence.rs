@@ -74,10 +74,14 @@ pub struct SequenceConfig {
     /// (the trainer plays every episode itself).
     pub context: Context,
     /// Exploration in the attempts context: each played episode draws a
-    /// deviation uniformly from `[0, attempt_noise]` and adds Gaussian noise
-    /// of that deviation to every action it executes (the step tokens hold
-    /// the executed actions and their rewards). Default 0 (off).
-    pub attempt_noise: f32,
+    /// deviation uniformly from `[0, attempt_noise_max]` and adds Gaussian
+    /// noise of that deviation to every action it executes (the step tokens
+    /// hold the executed actions and their rewards). Default 0 (off). The
+    /// bound of a draw, where an evaluation's `attempt_noise` is one fixed
+    /// deviation; files and overrides that name it `attempt_noise` (its
+    /// name before) are read as this.
+    #[serde(alias = "attempt_noise")]
+    pub attempt_noise_max: f32,
     /// Who plays the attempts after the first in the attempts context: the
     /// model itself, every attempt targeting the expert (`model`, default),
     /// or a probing teacher that the model learns to imitate
@@ -97,7 +101,7 @@ pub struct SequenceConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AttemptTeacher {
-    /// The model, with the exploration noise of `attempt_noise`; every
+    /// The model, with the exploration noise of `attempt_noise_max`; every
     /// attempt's target is the expert.
     #[default]
     Model,
@@ -108,7 +112,7 @@ pub enum AttemptTeacher {
     /// the expert.
     Trilateration,
     /// The same targets, but the model executes its own attempts 2 and 3
-    /// (with the `attempt_noise` exploration) and the teacher only labels
+    /// (with the `attempt_noise_max` exploration) and the teacher only labels
     /// them, from the circles the attempts before them actually drew (in
     /// the manner of DAgger): the later attempts then learn from the probes
     /// the model really plays, not the teacher's.
@@ -147,7 +151,7 @@ pub struct EpisodeSetup {
     /// The seed its episode was reset with (the goal image's noise).
     pub reset_seed: u64,
     /// The deviation of the noise added to a replay's executed actions
-    /// ([`SequenceConfig::attempt_noise`]; 0 outside the attempts context).
+    /// ([`SequenceConfig::attempt_noise_max`]; 0 outside the attempts context).
     pub noise_sd: f32,
     /// The seed of that noise.
     pub noise_seed: u64,
@@ -180,7 +184,7 @@ impl Default for SequenceConfig {
             trial_policy: TrialPolicy::Expert,
             model_trial_share: 1.0,
             context: Context::Demonstrations,
-            attempt_noise: 0.0,
+            attempt_noise_max: 0.0,
             attempt_teacher: AttemptTeacher::Model,
             probe_step: 0.1,
             probe_noise: 0.02,
@@ -203,10 +207,10 @@ impl SequenceConfig {
                 self.input_noise_max
             )));
         }
-        if !(self.attempt_noise.is_finite() && (0.0..=1.0).contains(&self.attempt_noise)) {
+        if !(self.attempt_noise_max.is_finite() && (0.0..=1.0).contains(&self.attempt_noise_max)) {
             return Err(Error::Config(format!(
-                "attempt_noise must be in [0, 1], got {}",
-                self.attempt_noise
+                "attempt_noise_max must be in [0, 1], got {}",
+                self.attempt_noise_max
             )));
         }
         if self.context == Context::Attempts {
@@ -227,9 +231,9 @@ impl SequenceConfig {
                     self.episodes
                 )));
             }
-        } else if self.attempt_noise > 0.0 {
+        } else if self.attempt_noise_max > 0.0 {
             return Err(Error::Config(
-                "attempt_noise is the exploration of context = \"attempts\"; it has no effect on demonstrations".into(),
+                "attempt_noise_max is the exploration of context = \"attempts\"; it has no effect on demonstrations".into(),
             ));
         }
         if self.attempt_teacher != AttemptTeacher::Model && self.context != Context::Attempts {
@@ -379,8 +383,8 @@ impl SequenceBuilder {
                 let reset_seed = rng.gen();
                 // Drawn only in the attempts context: other batches keep their random stream.
                 let (mut noise_sd, mut noise_seed) = match self.seq.context {
-                    Context::Attempts if self.seq.attempt_noise > 0.0 => {
-                        (rng.gen_range(0.0..=self.seq.attempt_noise), rng.gen())
+                    Context::Attempts if self.seq.attempt_noise_max > 0.0 => {
+                        (rng.gen_range(0.0..=self.seq.attempt_noise_max), rng.gen())
                     }
                     _ => (0.0, 0),
                 };
@@ -388,7 +392,7 @@ impl SequenceBuilder {
                     // The teacher's probes carry their own small noise; the draws
                     // above stay made, so the random stream is the model-played one's.
                     noise_sd = self.seq.probe_noise;
-                    if self.seq.attempt_noise == 0.0 {
+                    if self.seq.attempt_noise_max == 0.0 {
                         noise_seed = crate::world::seed::PROBE_NOISE.at(reset_seed, e as u64);
                     }
                 }
@@ -888,7 +892,7 @@ mod tests {
         let seq = SequenceConfig {
             episodes: 3,
             context: Context::Attempts,
-            attempt_noise: 0.2,
+            attempt_noise_max: 0.2,
             ..Default::default()
         };
         let b = builder_with(seq.clone());
@@ -950,10 +954,10 @@ mod tests {
         let bad = |s: SequenceConfig| s.validate().is_err();
         assert!(bad(SequenceConfig { pairing: Pairing::Transfer, ..seq.clone() }));
         assert!(bad(SequenceConfig { trial_policy: TrialPolicy::Model, ..seq.clone() }));
-        assert!(bad(SequenceConfig { attempt_noise: f32::NAN, ..seq.clone() }));
+        assert!(bad(SequenceConfig { attempt_noise_max: f32::NAN, ..seq.clone() }));
         assert!(bad(SequenceConfig { context: Context::Demonstrations, ..seq.clone() }));
         // Without noise the random stream is that of the demonstrations context.
-        let quiet = SequenceConfig { attempt_noise: 0.0, ..seq };
+        let quiet = SequenceConfig { attempt_noise_max: 0.0, ..seq };
         let demos = SequenceConfig { context: Context::Demonstrations, ..quiet.clone() };
         let build = |s: SequenceConfig| {
             builder_with(s).build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)).unwrap()
