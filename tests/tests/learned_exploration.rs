@@ -56,14 +56,7 @@ fn the_deviations_train_resume_export_and_play() {
 
     // The runtime plays the exploring curves with them; every policy is named so.
     let policy = IcrlPolicy::load(&full.onnx).unwrap();
-    let spec = EvalSpec {
-        measures: icrl_runtime::EvalMeasures {
-            attempts: 3,
-            attempt_noise_learned: true,
-            ..Default::default()
-        },
-        ..EvalSpec::new(Split::Test, 2, 4)
-    };
+    let spec = learned_curves();
     let report = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     assert_eq!(report.attempts_explored.len(), report.attempts.len());
     assert!(report.attempts_explored.iter().all(|c| c.policy.ends_with("(explore learned)")));
@@ -94,14 +87,7 @@ fn a_model_without_learned_deviations_is_refused_and_bad_settings_are_errors() {
     let run = train(&plain, dir.path(), &TrainOptions::default()).unwrap();
     let policy = IcrlPolicy::load(&run.onnx).unwrap();
     assert_eq!(policy.info().attempt_scales().unwrap(), None);
-    let spec = EvalSpec {
-        measures: icrl_runtime::EvalMeasures {
-            attempts: 3,
-            attempt_noise_learned: true,
-            ..Default::default()
-        },
-        ..EvalSpec::new(Split::Test, 2, 4)
-    };
+    let spec = learned_curves();
     let err = icrl_runtime::evaluate_policy(&policy, &spec, false).unwrap_err().to_string();
     assert!(err.contains("no learned attempt noise"), "{err}");
 
@@ -112,4 +98,17 @@ fn a_model_without_learned_deviations_is_refused_and_bad_settings_are_errors() {
     assert!(bad(&["data.sequence.attempt_noise=0.3"]).contains("replaces"));
     assert!(bad(&["data.sequence.context=\"demonstrations\""]).contains("attempts"));
     assert!(bad(&["explore.init_scale=0"]).contains("init_scale"));
+}
+
+/// Three attempts on two held-out tasks, the exploring curves with the
+/// model's learned deviations.
+fn learned_curves() -> EvalSpec {
+    EvalSpec {
+        measures: icrl_runtime::EvalMeasures {
+            attempts: 3,
+            attempt_noise_learned: true,
+            ..Default::default()
+        },
+        ..EvalSpec::new(Split::Test, 2, 4)
+    }
 }

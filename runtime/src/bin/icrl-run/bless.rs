@@ -46,33 +46,22 @@ pub struct BlessArgs {
 
 /// Runs `icrl-run bless`.
 pub fn run(args: BlessArgs, rule: SealRule) -> Result<()> {
-    let BlessArgs {
-        dir,
-        split,
-        tasks,
-        seed,
-        tolerance,
-        curve_tolerance,
-        data_set,
-        allow_unsealed,
-        attempts,
-    } = args;
-
-    refuse_contradiction(rule, allow_unsealed)?;
+    refuse_contradiction(rule, args.allow_unsealed)?;
     let spec = icrl_runtime::report::check::BlessSpec {
-        split,
-        tasks,
-        seed,
-        tolerance,
-        curve_tolerance,
-        data_set,
-        allow_unsealed,
-        attempts,
+        split: args.split,
+        tasks: args.tasks,
+        seed: args.seed,
+        tolerance: args.tolerance,
+        curve_tolerance: args.curve_tolerance,
+        data_set: args.data_set,
+        allow_unsealed: args.allow_unsealed,
+        attempts: args.attempts,
         ..Default::default()
     };
+    let dir = args.dir;
     let onnx = dir.join("model.onnx");
     if let Ok(b) = read_bounded(&onnx, FileKind::Model) {
-        if allow_unsealed
+        if spec.allow_unsealed
             && icrl_model_file::integrity::verify(&b)
                 == Ok(icrl_model_file::integrity::Integrity::Unsealed)
         {
