@@ -109,4 +109,4 @@ pub use world::render::GoalImage;
 pub use world::stroke_env::{
     EnvConfig, EpisodeStart, Info, Observation, Step, StrokeEnv, ACTION_DIM, OBS_DIM, OBS_LAYOUT,
 };
-pub use world::task::{Action, AugmentConfig, DrawingId, GlyphId, Task};
+pub use world::task::{stroke_starts, Action, AugmentConfig, DrawingId, GlyphId, Task};

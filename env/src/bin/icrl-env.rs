@@ -466,13 +466,7 @@ fn baselines(
 
 fn render_demo(demo: &DemoFile, side: u32) -> Result<RgbImage> {
     let pens = &demo.demonstration.pens;
-    let lifts: Vec<bool> = demo
-        .demonstration
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
-        .collect();
+    let lifts = icrl_env::stroke_starts(&demo.demonstration.actions);
     let mut panels = vec![
         (panel(&demo.demo_goal(), side, Some((pens, &lifts))), "demonstration"),
         (panel(&demo.query_goal(), side, None), "query goal"),

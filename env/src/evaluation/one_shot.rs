@@ -302,8 +302,8 @@ pub fn reference_policies(
 mod tests {
     use super::*;
 
-    #[test]
-    fn one_demonstration_reproduces_the_one_shot_figure() {
+    /// The held-out synthetic glyphs (N = all, pool seed 4) and the standard environment.
+    fn held_out_glyphs() -> (TaskSampler, EnvConfig) {
         let corpus = std::sync::Arc::new(
             crate::data::corpus::Corpus::synthetic(Default::default(), 50).unwrap(),
         );
@@ -316,6 +316,12 @@ mod tests {
             cfg.augment.clone(),
         )
         .unwrap();
+        (s, cfg)
+    }
+
+    #[test]
+    fn one_demonstration_reproduces_the_one_shot_figure() {
+        let (s, cfg) = held_out_glyphs();
         let tasks = sample_eval_tasks(&s, Pairing::Same, 5, 4).unwrap();
         let mut copy = CopyPolicy::default();
         let one = evaluate(&mut copy, &tasks, &cfg, 4).unwrap().one_shot.unwrap();
@@ -355,18 +361,7 @@ mod tests {
 
     #[test]
     fn n_shot_sequences_end_in_the_trial_and_transfer_defeats_copy() {
-        let corpus = std::sync::Arc::new(
-            crate::data::corpus::Corpus::synthetic(Default::default(), 50).unwrap(),
-        );
-        let cfg = EnvConfig::default();
-        let s = TaskSampler::new(
-            corpus,
-            crate::data::corpus::Split::Test,
-            crate::tasks::task_sampler::PoolSize::All,
-            4,
-            cfg.augment.clone(),
-        )
-        .unwrap();
+        let (s, cfg) = held_out_glyphs();
         assert_eq!(
             sample_eval_sequences(&s, Pairing::Same, 2, 6, 9).unwrap(),
             sample_eval_tasks(&s, Pairing::Same, 6, 9).unwrap()

@@ -131,6 +131,13 @@ impl AugmentConfig {
     }
 }
 
+/// Where the strokes of a played action sequence start (`[x, y, lift]` per
+/// step): the first step, and every step whose pen lifts (no ink is drawn
+/// into it). What a picture of the sequence needs to break its polyline.
+pub fn stroke_starts(actions: &[[f32; 3]]) -> Vec<bool> {
+    actions.iter().enumerate().map(|(t, a)| t == 0 || Action::from_array(*a).is_lift()).collect()
+}
+
 /// Identifies one synthetic drawing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct GlyphId {

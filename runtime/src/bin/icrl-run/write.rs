@@ -90,14 +90,7 @@ fn attempts(
         use icrl_env::shared::caption::titled_row;
         use icrl_env::shared::picture::{panel, save_png};
         let side = 192u32;
-        let lifts = |a: &icrl_runtime::DemoRollout| -> Vec<bool> {
-            a.actions
-                .iter()
-                .enumerate()
-                .map(|(t, x)| t == 0 || icrl_env::Action::from_array(*x).is_lift())
-                .collect()
-        };
-        let all: Vec<Vec<bool>> = out.iter().map(lifts).collect();
+        let all: Vec<Vec<bool>> = out.iter().map(|a| icrl_env::stroke_starts(&a.actions)).collect();
         let titles: Vec<String> = (1..=n).map(|k| format!("attempt {k}")).collect();
         let mut panels = vec![(panel(&demo.query_goal(), side, None), "goal")];
         for ((a, l), t) in out.iter().zip(&all).zip(&titles) {
@@ -120,19 +113,8 @@ fn render(demo: &DemoFile, out: &icrl_runtime::DemoRollout, path: &Path) -> Resu
     use icrl_env::shared::caption::titled_row;
     use icrl_env::shared::picture::{panel, save_png};
     let side = 256u32;
-    let demo_lifts: Vec<bool> = demo
-        .demonstration
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
-        .collect();
-    let lifts: Vec<bool> = out
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(t, a)| t == 0 || icrl_env::Action::from_array(*a).is_lift())
-        .collect();
+    let demo_lifts = icrl_env::stroke_starts(&demo.demonstration.actions);
+    let lifts = icrl_env::stroke_starts(&out.actions);
     let written = match out.distance {
         Some(d) => format!("written: mean distance {d:.3} per step to the expert's actions"),
         None => "written: the query's drawing is unknown, so no distance".to_string(),
