@@ -54,9 +54,19 @@ fn generated_tables_match_their_summaries_and_an_edit_is_caught() {
 #[test]
 fn document_links_resolve_and_a_broken_one_is_caught() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let docs = ["README.md", "docs/RESULTS.md", "docs/PERFORMANCE.md", "docs/USAGE.md"];
+    // Every document of the checkout, the dated notes included: a note
+    // moved into docs/notes/ keeps links written from docs/.
+    let mut paths = Vec::new();
+    for dir in ["", "docs", "docs/notes", "models", "python", "web"] {
+        for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "md") {
+                paths.push(path);
+            }
+        }
+    }
+    assert!(paths.len() > 10, "{paths:?}");
     let run = |files: &[&Path]| run_tool("doc_links.py", files);
-    let paths: Vec<_> = docs.iter().map(|d| root.join(d)).collect();
     let (ok, text) = run(&paths.iter().map(|p| p.as_path()).collect::<Vec<_>>());
     assert!(ok, "{text}");
 

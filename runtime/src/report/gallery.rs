@@ -54,10 +54,13 @@ pub fn gallery(
     let cols = models.len() as u32 + 2;
     let (w, ht) = (cols * side, STRIP + spec.tasks as u32 * (side + STRIP));
     let mut pic = RgbImage::from_pixel(w, ht, Rgb([255, 255, 255]));
-    let mut captions: Vec<(u32, u32, String)> =
-        vec![(0, 0, "demonstration".into()), (side, 0, "goal".into())];
+    let mut captions =
+        vec![Caption::new(0, 0, "demonstration", ""), Caption::new(side, 0, "goal", "")];
     captions.extend(
-        models.iter().enumerate().map(|(j, (label, _))| ((j as u32 + 2) * side, 0, label.clone())),
+        models
+            .iter()
+            .enumerate()
+            .map(|(j, (label, _))| Caption::new((j as u32 + 2) * side, 0, label, "")),
     );
     let mut distances = Vec::new();
     for (i, tasks) in set.tasks.iter().enumerate() {
@@ -98,12 +101,12 @@ pub fn gallery(
             let d = out
                 .distance
                 .ok_or_else(|| Error::BadInput("the gallery's tasks carry their targets".into()))?;
-            captions.push((x, y + side, format!("d = {d:.3}")));
+            captions.push(Caption::new(x, y + side, &format!("d = {d:.3}"), ""));
             row.push(d);
         }
         distances.push(row);
     }
-    write_captions(&mut pic, &captions)?;
+    write_captions(&mut pic, &captions, side)?;
     Ok((Gallery { models: models.iter().map(|(l, _)| l.clone()).collect(), distances }, pic))
 }
 
@@ -156,11 +159,11 @@ pub fn attempt_gallery(
     let cols = (models.len() * attempts) as u32 + 1;
     let (w, ht) = (cols * side, STRIP + spec.tasks as u32 * (side + STRIP));
     let mut pic = RgbImage::from_pixel(w, ht, Rgb([255, 255, 255]));
-    let mut captions: Vec<(u32, u32, String)> = vec![(0, 0, "goal".into())];
+    let mut captions = vec![Caption::new(0, 0, "goal", "")];
     for (j, (label, _)) in models.iter().enumerate() {
         for k in 0..attempts {
             let x = (1 + j * attempts + k) as u32 * side;
-            captions.push((x, 0, format!("{label}: attempt {}", k + 1)));
+            captions.push(Caption::new(x, 0, label, &format!(": attempt {}", k + 1)));
         }
     }
     let mut distances = Vec::new();
@@ -186,27 +189,62 @@ pub fn attempt_gallery(
                     x as i64,
                     y as i64,
                 );
-                captions.push((x, y + side, format!("d = {:.3}", r.distance())));
+                captions.push(Caption::new(x, y + side, &format!("d = {:.3}", r.distance()), ""));
             }
             row.push(recs.iter().map(|r| r.distance()).collect());
         }
         distances.push(row);
     }
-    write_captions(&mut pic, &captions)?;
+    write_captions(&mut pic, &captions, side)?;
     let labels = models.iter().map(|(l, _)| l.clone()).collect();
     Ok((AttemptGallery { models: labels, attempts, distances }, pic))
 }
 
-/// Draws each caption into the strip at `(x, y)`; nothing when no font is found.
-fn write_captions(pic: &mut RgbImage, captions: &[(u32, u32, String)]) -> Result<()> {
+/// A column title: a label, shortened with an ellipsis when the cell is too
+/// narrow for it, then a suffix that is always written whole (a run folder's
+/// name can be far wider than a 160-pixel cell, the attempt number must stay
+/// legible).
+struct Caption {
+    x: u32,
+    y: u32,
+    label: String,
+    suffix: String,
+}
+
+impl Caption {
+    fn new(x: u32, y: u32, label: &str, suffix: &str) -> Self {
+        Caption { x, y, label: label.to_owned(), suffix: suffix.to_owned() }
+    }
+
+    /// The longest text `label…suffix` (or the whole caption) that `fits`.
+    fn fitted(&self, fits: impl Fn(&str) -> bool) -> String {
+        let whole = format!("{}{}", self.label, self.suffix);
+        if fits(&whole) {
+            return whole;
+        }
+        let chars: Vec<char> = self.label.chars().collect();
+        (0..chars.len())
+            .rev()
+            .map(|n| format!("{}…{}", chars[..n].iter().collect::<String>(), self.suffix))
+            .find(|t| fits(t))
+            .unwrap_or_else(|| self.suffix.trim_start_matches(": ").to_owned())
+    }
+}
+
+/// Draws each caption into the strip of its cell (`width` pixels wide);
+/// nothing when no font is found.
+fn write_captions(pic: &mut RgbImage, captions: &[Caption], width: u32) -> Result<()> {
     if !icrl_env::shared::plot::ensure_font() {
         return Ok(());
     }
     let (w, h) = pic.dimensions();
     let root = BitMapBackend::with_buffer(pic.as_mut(), (w, h)).into_drawing_area();
     let style = ("sans-serif", (STRIP - 8) as f64).into_font().color(&BLACK);
-    for (x, y, text) in captions {
-        root.draw(&Text::new(text.clone(), (*x as i32 + 6, *y as i32 + 4), style.clone()))
+    let room = width.saturating_sub(10);
+    let fits = |t: &str| root.estimate_text_size(t, &style).is_ok_and(|(tw, _)| tw <= room);
+    for c in captions {
+        let text = c.fitted(&fits);
+        root.draw(&Text::new(text, (c.x as i32 + 6, c.y as i32 + 4), style.clone()))
             .map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
     }
     root.present().map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
@@ -229,4 +267,21 @@ pub fn default_label(path: &Path) -> String {
         .map(|c| c.as_os_str().to_string_lossy().into_owned())
         .find(|c| !skip(c))
         .unwrap_or_else(|| path.display().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Caption;
+
+    #[test]
+    fn a_caption_too_wide_for_its_cell_cuts_its_label_and_keeps_its_suffix() {
+        let fits = |t: &str| t.chars().count() <= 16;
+        assert_eq!(Caption::new(0, 0, "own", ": attempt 4").fitted(fits), "own: attempt 4");
+        assert_eq!(
+            Caption::new(0, 0, "tiny-attempts-synthetic", ": attempt 4").fitted(fits),
+            "tiny…: attempt 4"
+        );
+        assert_eq!(Caption::new(0, 0, "seed=0", "").fitted(|_| false), "");
+        assert_eq!(Caption::new(0, 0, "x", ": attempt 4").fitted(|_| false), "attempt 4");
+    }
 }
