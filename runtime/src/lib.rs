@@ -37,6 +37,7 @@ pub mod icrl;
 pub mod info;
 pub mod maml;
 pub mod policy_eval;
+pub mod progress;
 #[cfg(feature = "cli")]
 pub mod report;
 pub mod seal_rule;

@@ -211,7 +211,10 @@ pub fn evaluate_evaluand(
     spec.measures.validate()?;
     let TaskSet { tasks: set, env, train, source, n, pool_seed, pairing } =
         task_set(model.settings, spec)?;
+    let split = format!("{:?}", spec.split).to_lowercase();
+    let laps = crate::progress::Laps::start(format!("eval on {} {split} tasks", spec.tasks));
     let mut rows = vec![evaluate((model.open)().as_mut(), &set, &env, spec.seed)?];
+    laps.done(&format!("{}: one-shot and zero-shot", rows[0].policy));
     if spec.measures.constant_reward {
         let value = icrl_env::ConstantReward::<()>::expert_value(env.augment.stroke_noise);
         let mut player = (model.open)();
@@ -221,6 +224,7 @@ pub fn evaluate_evaluand(
             &env,
             spec.seed,
         )?);
+        laps.done("the constant-reward row");
     }
     if let Some(which) = spec.measures.blank_goal {
         let mut player = (model.open)();
@@ -230,16 +234,19 @@ pub fn evaluate_evaluand(
             &env,
             spec.seed,
         )?);
+        laps.done("the blank-goal row");
     }
     if references {
         for mut r in reference_policies(&train, pairing, &env, pool_seed)? {
             rows.push(evaluate(r.as_mut(), &set, &env, spec.seed)?);
+            laps.done(&format!("the reference {}", r.name()));
         }
     }
     if spec.measures.oracles {
         for mut oracle in OrderOracle::all(spec.seed) {
             rows.push(evaluate(&mut oracle, &set, &env, spec.seed)?);
         }
+        laps.done("the order oracles");
     }
     let mut order_free = Vec::new();
     if spec.measures.order_free {
@@ -256,16 +263,21 @@ pub fn evaluate_evaluand(
                     .push((r.name(), evaluate_order_free(r.as_mut(), &set, &env, spec.seed)?));
             }
         }
+        laps.done("the order-free scores");
     }
     let attempts = if spec.measures.attempts > 0 {
         let none = Exploration::default();
-        attempt_curves(model, &set, &env, &train, pool_seed, spec, references, none)?
+        let curves = attempt_curves(model, &set, &env, &train, pool_seed, spec, references, none)?;
+        laps.done(&format!("the curves of {} attempts", spec.measures.attempts));
+        curves
     } else {
         Vec::new()
     };
     let attempts_rewards_replaced = match attempts.first() {
         Some(own) if spec.measures.attempts_reward_ablation => {
-            Some(rewards_replaced(model, own, &set, &env, spec)?)
+            let replaced = rewards_replaced(model, own, &set, &env, spec)?;
+            laps.done("the attempts with their rewards replaced");
+            Some(replaced)
         }
         _ => None,
     };
@@ -273,11 +285,18 @@ pub fn evaluate_evaluand(
         .measures
         .demo_noise
         .iter()
-        .map(|&sd| suboptimal_demo(model, &set, &env, sd, spec.seed))
+        .map(|&sd| {
+            let level = suboptimal_demo(model, &set, &env, sd, spec.seed)?;
+            laps.done(&format!("the demonstrations at noise {sd}"));
+            Ok(level)
+        })
         .collect::<Result<Vec<_>>>()?;
     let attempts_explored = match exploration(model.settings, spec)? {
         Some(explore) => {
-            attempt_curves(model, &set, &env, &train, pool_seed, spec, references, explore)?
+            let curves =
+                attempt_curves(model, &set, &env, &train, pool_seed, spec, references, explore)?;
+            laps.done("the exploring curves");
+            curves
         }
         None => Vec::new(),
     };

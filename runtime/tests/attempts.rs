@@ -64,6 +64,11 @@ fn the_cli_prints_and_draws_the_curves_and_the_gallery_shows_the_attempts() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("attempt 2") && out.contains("reward-trilateration"), "{out}");
     assert!(image::open(&png).is_ok());
+    // Its log (stderr, a pipe here) notes each part as it ends.
+    let log = String::from_utf8_lossy(&o.stderr);
+    for part in ["one-shot and zero-shot done", "the reference mean done", "2 attempts done"] {
+        assert!(log.contains("icrl-run: eval on 2 test tasks: ") && log.contains(part), "{log}");
+    }
     // Three attempts do not fit the shipped model: exit 2, naming the block.
     let o = Command::new(env!("CARGO_BIN_EXE_icrl-run"))
         .args(["eval", "--tasks", "2", "--attempts", "3"])

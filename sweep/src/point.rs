@@ -25,7 +25,8 @@ pub const LINE_PREFIX: &str = "@icrl-sweep";
 /// How a point shows its progress.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Progress {
-    /// The trainer's own progress bar (a person at a terminal).
+    /// The trainer's own progress: a bar on a terminal, a plain line every
+    /// 30 s in a log (a scheduler's array task).
     Bar,
     /// Machine-readable lines on stderr for a parent process to draw.
     Lines,

@@ -104,6 +104,11 @@ fn a_killed_point_resumes_from_its_checkpoint_to_the_same_final_weights() {
     let (fa, fb) = (write_sweep(a.path(), "resume", head), write_sweep(b.path(), "resume", head));
     let o = cli(a.path(), &["run", fa.to_str().unwrap(), "--index", "0", "--threads", "1"]);
     assert!(o.status.success(), "{}", text(&o));
+    // Its stderr is a pipe, as a Slurm log is: plain progress lines, not the
+    // local runner's machine lines (one per quarter second of training).
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(!log.contains("@icrl-sweep"), "{log}");
+    assert!(log.contains("step 60/60"), "{log}");
 
     let plan = Plan::load(&fb, b.path()).unwrap();
     let run = plan.run_dir(&plan.points[0]);

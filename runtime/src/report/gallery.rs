@@ -243,7 +243,7 @@ fn write_captions(pic: &mut RgbImage, captions: &[Caption], width: u32) -> Resul
     let room = width.saturating_sub(10);
     let fits = |t: &str| root.estimate_text_size(t, &style).is_ok_and(|(tw, _)| tw <= room);
     for c in captions {
-        let text = c.fitted(&fits);
+        let text = c.fitted(fits);
         root.draw(&Text::new(text, (c.x as i32 + 6, c.y as i32 + 4), style.clone()))
             .map_err(|e| Error::BadInput(format!("drawing the gallery: {e}")))?;
     }

@@ -14,7 +14,6 @@
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -189,11 +188,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Run { common, jobs, threads, index, yes, progress_lines, no_report } => {
             let plan = load(&common)?;
             if let Some(i) = index {
-                let progress = if progress_lines || !std::io::stderr().is_terminal() {
-                    Progress::Lines
-                } else {
-                    Progress::Bar
-                };
+                // Machine lines only for the local runner that asks for them:
+                // in a scheduler's log the trainer's own progress (a plain
+                // line every 30 s when stderr is not a terminal) is what a
+                // person reads.
+                let progress = if progress_lines { Progress::Lines } else { Progress::Bar };
                 let opts = PointOptions { threads: threads.unwrap_or(0), progress };
                 let id = plan.point(i)?.id.clone();
                 return match run_point(&plan, i, &opts) {

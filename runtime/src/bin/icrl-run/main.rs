@@ -104,6 +104,9 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     let rule = SealRule::required_or_env(cli.require_seal)?;
+    // Each part of a long evaluation as it ends, on stderr: a log (Slurm, a
+    // pipe) would otherwise hold nothing between the start and the report.
+    icrl_runtime::progress::set_sink(Box::new(|line| eprintln!("icrl-run: {line}")));
     match cli.command {
         Some(Command::Eval(args)) => eval::run(args, rule),
         Some(Command::Maml(args)) => maml::run(args, rule),
