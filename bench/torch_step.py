@@ -1,10 +1,8 @@
 """PyTorch reference of one ICRL training step.
 
-The same model as trainer/src/model.rs and trainer/src/encoder.rs, built from
-the resolved config that `icrl-train --config PRESET --print-config` prints:
-GPT-2 style pre-LayerNorm decoder (learned positions, causal attention, erf
-GELU MLP, linear step projection and action head) and the ResNet goal-image
-encoder without normalisation (coordinate channels, flattened final map).
+The same model as trainer/src/model.rs and trainer/src/encoder.rs
+(examples/pytorch/icrl_torch.py), built from the resolved config that
+`icrl-train --config PRESET --print-config` prints.
 One step = forward over a batch of B sequences of K episodes, masked MSE,
 backward, gradient clipping by norm, AdamW: exactly what the Rust bench
 `cargo bench --profile dev -p icrl-trainer --bench train_step` times.
@@ -20,98 +18,16 @@ Prints one `RESULT <preset> <mode> <median ms> ...` line per attention mode.
 
 import argparse
 import os
-import math
-import statistics
+import sys
 import time
 import tomllib
 
 import torch
-import torch.nn as nn
-import torch.nn.functional as F
 
-OBS_DIM, ACTION_DIM = 7, 3
-
-
-class Attention(nn.Module):
-    def __init__(self, c, n_head, sdpa):
-        super().__init__()
-        self.c_attn, self.c_proj = nn.Linear(c, 3 * c), nn.Linear(c, c)
-        self.n_head, self.sdpa = n_head, sdpa
-
-    def forward(self, x):
-        b, t, c = x.shape
-        q, k, v = self.c_attn(x).split(c, dim=2)
-        q, k, v = (z.view(b, t, self.n_head, c // self.n_head).transpose(1, 2) for z in (q, k, v))
-        if self.sdpa:
-            y = F.scaled_dot_product_attention(q, k, v, is_causal=True)
-        else:
-            att = (q @ k.transpose(-2, -1)) / math.sqrt(k.size(-1))
-            mask = torch.ones(t, t, dtype=torch.bool).tril()
-            att = att.masked_fill(~mask, float("-inf")).softmax(dim=-1)
-            y = att @ v
-        return self.c_proj(y.transpose(1, 2).reshape(b, t, c))
-
-
-class Block(nn.Module):
-    def __init__(self, c, n_head, sdpa):
-        super().__init__()
-        self.ln_1, self.ln_2 = nn.LayerNorm(c), nn.LayerNorm(c)
-        self.attn = Attention(c, n_head, sdpa)
-        self.mlp = nn.Sequential(nn.Linear(c, 4 * c), nn.GELU(), nn.Linear(4 * c, c))
-
-    def forward(self, x):
-        x = x + self.attn(self.ln_1(x))
-        return x + self.mlp(self.ln_2(x))
-
-
-class ResBlock(nn.Module):
-    def __init__(self, c):
-        super().__init__()
-        self.conv1, self.conv2 = nn.Conv2d(c, c, 3, padding=1), nn.Conv2d(c, c, 3, padding=1)
-
-    def forward(self, x):
-        return F.relu(x + self.conv2(F.relu(self.conv1(x))))
-
-
-class Encoder(nn.Module):
-    def __init__(self, e, s, c_out):
-        super().__init__()
-        cin = 3 if e["coord_channels"] else 1
-        self.stem = nn.Conv2d(cin, e["stem_channels"], 3, padding=1)
-        layers, c, side = [], e["stem_channels"], s
-        for co, nb in zip(e["stage_channels"], e["blocks_per_stage"]):
-            layers += [nn.Conv2d(c, co, 3, stride=2, padding=1), nn.ReLU()] + [ResBlock(co) for _ in range(nb)]
-            c, side = co, (side + 1) // 2
-        self.stages = nn.Sequential(*layers)
-        self.proj = nn.Linear(c * side * side, c_out)
-        g = (torch.arange(s, dtype=torch.float32) + 0.5) / s
-        self.register_buffer("coords", torch.stack([g.view(1, s).expand(s, s), g.view(s, 1).expand(s, s)]) if cin == 3 else None)
-
-    def forward(self, img):
-        if self.coords is not None:
-            img = torch.cat([img, self.coords.expand(img.shape[0], -1, -1, -1)], 1)
-        return self.proj(self.stages(F.relu(self.stem(img))).flatten(1))
-
-
-class Icrl(nn.Module):
-    def __init__(self, cfg, sdpa):
-        super().__init__()
-        m, c = cfg["model"], cfg["model"]["n_embd"]
-        self.wte, self.wpe = nn.Linear(OBS_DIM, c), nn.Parameter(torch.randn(m["block_size"], c) * 0.01)
-        self.h = nn.ModuleList(Block(c, m["n_head"], sdpa) for _ in range(m["n_layer"]))
-        self.ln_f, self.head = nn.LayerNorm(c), nn.Linear(c, ACTION_DIM)
-        self.enc = Encoder(cfg["encoder"], cfg["data"]["env"]["image_size"], c)
-
-    def forward(self, images, steps):
-        b, k, s, _ = images.shape
-        h1, c = steps.shape[2], self.wpe.shape[1]
-        img = self.enc(images.reshape(b * k, 1, s, s)).reshape(b, k, 1, c)
-        x = torch.cat([img, self.wte(steps)], 2).reshape(b, k * (h1 + 1), c)
-        x = x + self.wpe[: x.shape[1]]
-        for blk in self.h:
-            x = blk(x)
-        out = self.head(self.ln_f(x)).reshape(b, k, h1 + 1, ACTION_DIM)
-        return out[:, :, 1:h1]
+# The model is the PyTorch example's (examples/pytorch/icrl_torch.py), so
+# that the benchmarked step and the trained peer are one model.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples", "pytorch"))
+from icrl_torch import ACTION_DIM, OBS_DIM, Icrl  # noqa: E402
 
 
 def sync(device):

@@ -191,3 +191,10 @@ impl ModelInfo {
         self.n_embd / self.n_head
     }
 }
+
+/// The `kind` a model file declares in its metadata (`icrl-policy`,
+/// `maml-policy`), read without building a plan; `name` labels errors.
+pub fn declared_kind(bytes: &[u8], name: &str) -> Result<String> {
+    let (_, metadata) = crate::tract_plan::read_proto(bytes, name)?;
+    Ok(ModelInfo::from_metadata(name, metadata)?.kind)
+}

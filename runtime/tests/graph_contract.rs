@@ -80,6 +80,28 @@ fn an_operator_the_exporter_never_writes_is_refused() {
 }
 
 #[test]
+fn sealing_a_graph_outside_the_contract_names_the_node_not_another_kind() {
+    // `icrl-run seal` tries an ICRL file, then a MAML one: an ICRL file
+    // refused for its graph (what a careless PyTorch export gives) is told
+    // why, not that it is "not a MAML policy".
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("bomb_shape", &[2], &[2, 2]));
+    g.node.insert(0, node("ConstantOfShape", &["bomb_shape"], "bomb"));
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("model.onnx");
+    std::fs::write(&file, m.encode_to_vec()).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_icrl-run"))
+        .args(["seal", "--without-data-set"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("is a ConstantOfShape") && !err.contains("MAML"), "{err}");
+}
+
+#[test]
 fn a_tensor_folded_from_constants_is_refused() {
     // Expand of a small stored tensor to [20000, 20000]: folded at load.
     let mut m = shipped_graph();

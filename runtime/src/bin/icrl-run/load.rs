@@ -42,6 +42,13 @@ pub fn load_any(
 ) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
     match IcrlPolicy::from_bytes_with(bytes, name, rule) {
         Ok(p) => Ok(p.info().clone()),
+        // An ICRL file refused for what its graph holds is reported as
+        // such, not as "not a MAML policy".
+        Err(icrl @ icrl_runtime::Error::Foreign { .. })
+            if icrl_runtime::info::declared_kind(bytes, name)? == icrl_runtime::info::ICRL_KIND =>
+        {
+            Err(icrl)
+        }
         Err(icrl_runtime::Error::Foreign { .. }) => {
             Ok(MamlPolicy::from_bytes_with(bytes, name, rule)?.info().clone())
         }
