@@ -11,7 +11,6 @@
 //! - `pretext.json`, `pretext.png`: the pretext stage's report, when it ran.
 
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -273,50 +272,6 @@ pub fn latest_checkpoint(out: &Path) -> Result<Option<LatestCheckpoint>> {
     Ok(Some(LatestCheckpoint { step: latest.step, dir: out.join(latest.dir) }))
 }
 
-/// Appends one record to `metrics.jsonl` as a whole line or not at all: a
-/// write that fails part way (a full disk) is cut back to the file's length
-/// before it, so that a strict JSONL reader never meets half a record.
-fn append_record(file: &mut std::fs::File, rec: &EvalRecord) -> std::io::Result<()> {
-    let before = file.metadata()?.len();
-    let line = format!("{}\n", serde_json::to_string(rec).expect("record serialises"));
-    match file.write_all(line.as_bytes()).and_then(|_| file.flush()) {
-        Ok(()) => Ok(()),
-        Err(e) => {
-            let _ = file.set_len(before);
-            Err(e)
-        }
-    }
-}
-
-/// Drops the evaluation records of `metrics.jsonl` after `step` (a resumed run
-/// re-evaluates what came after its checkpoint), rewriting the file atomically.
-/// A line that is not a whole JSON record (one cut by a crash or a full disk
-/// in an older run) is dropped too, and said so.
-fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
-    if !path.exists() {
-        return Ok(());
-    }
-    let text =
-        icrl_env::shared::io::read_text_bounded(path, icrl_env::shared::io::FileKind::Metrics)
-            .map_err(|e| file_err(path, e))?;
-    let mut cut = 0usize;
-    let kept: String = text
-        .lines()
-        .filter(|l| match serde_json::from_str::<serde_json::Value>(l) {
-            Ok(v) => !serde_json::from_value::<EvalRecord>(v).is_ok_and(|r| r.step > step),
-            Err(_) => {
-                cut += 1;
-                false
-            }
-        })
-        .map(|l| format!("{l}\n"))
-        .collect();
-    if cut > 0 {
-        eprintln!("{}: dropped {cut} line(s) that are not whole JSON records", path.display());
-    }
-    icrl_env::shared::io::write_atomic(path, kept.as_bytes()).map_err(Error::from)
-}
-
 /// Trains (or resumes, when `opts.resume` and `out/latest.json` exists) and
 /// returns the final evaluation.
 pub fn train(cfg: &TrainConfig, out: &Path, opts: &TrainOptions) -> Result<TrainSummary> {
@@ -463,7 +418,7 @@ fn resume_from(
     run.opt.load_state(&load("optimizer.safetensors")?, state.optimizer_t)?;
     run.start = state.step;
     run.batches = state.batches_drawn;
-    truncate_metrics(&out.join("metrics.jsonl"), run.start)?;
+    crate::metrics::truncate_metrics(&out.join("metrics.jsonl"), run.start)?;
     // Training time carries over: the records after a resume count from the time already spent.
     run.elapsed_before =
         crate::plot::read_records(&out.join("metrics.jsonl"))?.last().map_or(0.0, |r| r.elapsed_s);
@@ -583,7 +538,7 @@ fn evaluate_and_checkpoint(
         train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
         elapsed_s: run.elapsed_before + log.t0.elapsed().as_secs_f64(),
     };
-    append_record(&mut log.metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+    crate::metrics::append_record(&mut log.metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
     log.bar.println(format!(
         "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
         rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl
