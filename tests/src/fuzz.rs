@@ -58,11 +58,28 @@ pub enum Target {
     /// beside this one), run as a process in a folder of its own: a panic
     /// (exit 101), a signal or a hang of 60 s fails.
     Cli,
+    /// An SVG of `<g>` elements nested up to 200,000 deep (the parser
+    /// recursed once per level: a stack overflow aborts the process).
+    NestedSvg,
+    /// A `metrics.jsonl` cut or damaged as a crash or a full disk leaves it,
+    /// then cut back to a checkpoint as a resumed run does: every line left
+    /// must be a whole JSON record, none past the checkpoint.
+    CutJsonl,
+    /// A checkpoint folder with one of its files damaged (bytes edited,
+    /// cut, emptied): the digests a resume verifies must refuse it.
+    DamagedCheckpoint,
+    /// A file that never ends or is too large (`/dev/zero`, a link to it, a
+    /// sparse file one byte over the bound, a folder, a link loop) read as
+    /// each kind of input: refused at its bound, never read whole.
+    UnboundedFile,
+    /// Two to four writers racing for one run folder's lock, as two
+    /// `icrl-train` processes started together: never two holders at once.
+    ConcurrentWriters,
 }
 
 impl Target {
     /// Every target, in the order reports list them.
-    pub const ALL: [Target; 13] = [
+    pub const ALL: [Target; 18] = [
         Target::Demo,
         Target::Strokes,
         Target::Drawing,
@@ -76,6 +93,11 @@ impl Target {
         Target::GateRecord,
         Target::DataSet,
         Target::Cli,
+        Target::NestedSvg,
+        Target::CutJsonl,
+        Target::DamagedCheckpoint,
+        Target::UnboundedFile,
+        Target::ConcurrentWriters,
     ];
 
     /// True for the targets whose every mutant is damage to a sealed file.
@@ -88,9 +110,9 @@ impl Target {
     fn weight(self) -> u32 {
         match self {
             Target::Demo => 100,
-            Target::Strokes => 140,
+            Target::Strokes => 110,
             Target::Drawing => 100,
-            Target::Config => 190,
+            Target::Config => 150,
             Target::Sweep => 160,
             Target::SealedModel => 165,
             Target::ResealedGraph => 30,
@@ -101,6 +123,11 @@ impl Target {
             // A tract plan per case (~0.1 s), and a process per case.
             Target::DataSet => 3,
             Target::Cli => 2,
+            Target::NestedSvg => 20,
+            Target::CutJsonl => 20,
+            Target::DamagedCheckpoint => 15,
+            Target::UnboundedFile => 10,
+            Target::ConcurrentWriters => 5,
         }
     }
 
@@ -130,6 +157,9 @@ pub enum Outcome {
     Panicked(String),
     /// A damaged sealed model loaded: a bug.
     DamageAccepted,
+    /// A promise broken without a panic (a cut line kept, an unbounded file
+    /// read, a damaged checkpoint verified, two writers at once): a bug.
+    Broken(String),
 }
 
 /// Who refused an input.
@@ -147,7 +177,7 @@ pub enum Cause {
 impl Outcome {
     /// True for the outcomes that fail the fuzz run.
     pub fn is_failure(&self) -> bool {
-        matches!(self, Outcome::Panicked(_) | Outcome::DamageAccepted)
+        matches!(self, Outcome::Panicked(_) | Outcome::DamageAccepted | Outcome::Broken(_))
     }
 }
 
@@ -563,7 +593,7 @@ fn toml_mutant(text: &str, rng: &mut ChaCha8Rng) -> Option<String> {
 }
 
 /// Runs `f`, reporting an escaped panic as [`Outcome::Panicked`].
-fn contained(f: impl FnOnce() -> Outcome) -> Outcome {
+pub(crate) fn contained(f: impl FnOnce() -> Outcome) -> Outcome {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|p| {
         let msg = p
             .downcast_ref::<&str>()
@@ -782,6 +812,11 @@ pub fn run_target(corpus: &Corpus, target: Target, rng: &mut ChaCha8Rng) -> Outc
             }
             run_cli(&corpus.binaries[*binary], &args, dir.path())
         }
+        Target::NestedSvg => crate::fuzz_files::nested_svg(rng),
+        Target::CutJsonl => crate::fuzz_files::cut_jsonl(rng),
+        Target::DamagedCheckpoint => crate::fuzz_files::damaged_checkpoint(rng),
+        Target::UnboundedFile => crate::fuzz_files::unbounded_file(rng),
+        Target::ConcurrentWriters => crate::fuzz_files::concurrent_writers(rng),
     }
 }
 

@@ -6,4 +6,5 @@
 #![warn(missing_docs)]
 
 pub mod fuzz;
+pub mod fuzz_files;
 pub mod graph_mutants;

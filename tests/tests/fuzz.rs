@@ -1,7 +1,9 @@
 //! The fuzz harness in the ordinary test run: a few thousand seeded cases over
 //! demo, stroke, drawing (SVG, JSON), config and sweep files, `--dynamics`
 //! strings, model bytes (ICRL and MAML), re-sealed graphs beyond the contract, the gate's `eval.json` and data set,
-//! and `icrl-run` / `icrl-env` command lines, with no panic, no damaged model
+//! `icrl-run` / `icrl-env` command lines, nested SVG, cut `metrics.jsonl`,
+//! damaged checkpoints, unbounded files and racing writers of a run folder,
+//! with no panic, no broken promise, no damaged model
 //! accepted, every target reaching both its accepting and its refusing path,
 //! and the sealed mutants refused by the seal. The long run is `icrl-fuzz` (docs/HARDENING.md).
 
@@ -29,7 +31,9 @@ fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
         // checks (refusals) or the code behind them (acceptances). A sealed
         // file accepts no mutant; the few unsealed-model cases need not include
         // a refusal.
-        if t != Target::UnsealedModel {
+        // The racing writers have nothing to refuse: a case passes unless
+        // two held the lock at once.
+        if !matches!(t, Target::UnsealedModel | Target::ConcurrentWriters) {
             assert!(refused > 0, "{t:?}: no mutant was refused");
         }
         let by = |c: Cause| tally.causes.get(&(t, c)).copied().unwrap_or(0);

@@ -538,7 +538,8 @@ fn evaluate_and_checkpoint(
         train_loss_by_episode: host.loss_by_episode(&s.train_loss_batch)?,
         elapsed_s: run.elapsed_before + log.t0.elapsed().as_secs_f64(),
     };
-    crate::metrics::append_record(&mut log.metrics, &rec).map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
+    crate::metrics::append_record(&mut log.metrics, &rec)
+        .map_err(|e| file_err(&out.join("metrics.jsonl"), e))?;
     log.bar.println(format!(
         "step {done}: closed loop train {:.3}/{:.3}, test zero-shot {:.3}, one-shot {:.3} ± {:.3}; teacher-forced test loss {:.5}",
         rec.train_zero_shot, rec.train_one_shot, rec.test_zero_shot, rec.test_one_shot, rec.test_one_shot_ci, tl

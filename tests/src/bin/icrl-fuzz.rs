@@ -90,7 +90,7 @@ fn main() -> ExitCode {
     );
     let cause = |t: Target, c: Cause| tally.causes.get(&(t, c)).copied().unwrap_or(0);
     println!(
-        "{:<14} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "{:<18} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
         "target", "cases", "accepted", "refused", "by seal", "by tract", "by checks"
     );
     let mut targets = Vec::new();
@@ -98,7 +98,7 @@ fn main() -> ExitCode {
         let (n, a, r) = tally.per_target.get(&t).copied().unwrap_or_default();
         let (bs, bt, bv) =
             (cause(t, Cause::Seal), cause(t, Cause::Tract), cause(t, Cause::Validation));
-        println!("{:<14} {n:>10} {a:>10} {r:>10} {bs:>10} {bt:>10} {bv:>10}", format!("{t:?}"));
+        println!("{:<18} {n:>10} {a:>10} {r:>10} {bs:>10} {bt:>10} {bv:>10}", format!("{t:?}"));
         targets.push(serde_json::json!({
             "target": format!("{t:?}"), "cases": n, "accepted": a, "refused": r,
             "refused_by_seal": bs, "refused_by_tract": bt, "refused_by_validation": bv,
@@ -109,8 +109,12 @@ fn main() -> ExitCode {
         .iter()
         .filter(|f| matches!(f.2, icrl_tests::fuzz::Outcome::Panicked(_)))
         .count();
-    let damaged = tally.failures.len() - panics;
-    println!("{} cases, {panics} panics, {damaged} damaged models accepted; {} panics inside tract caught at the boundary and refused", tally.cases, tally.caught_panics);
+    let count = |f: fn(&icrl_tests::fuzz::Outcome) -> bool| {
+        tally.failures.iter().filter(|x| f(&x.2)).count()
+    };
+    let damaged = count(|o| matches!(o, icrl_tests::fuzz::Outcome::DamageAccepted));
+    let broken = count(|o| matches!(o, icrl_tests::fuzz::Outcome::Broken(_)));
+    println!("{} cases, {panics} panics, {damaged} damaged models accepted, {broken} other broken promises; {} panics inside tract caught at the boundary and refused", tally.cases, tally.caught_panics);
     if let Some(path) = &cli.record {
         let record = serde_json::json!({
             "command": std::env::args().collect::<Vec<_>>().join(" "),
@@ -118,7 +122,7 @@ fn main() -> ExitCode {
             "seed": cli.seed, "start": cli.start, "cases": tally.cases, "threads": threads,
             "seconds": t0.elapsed().as_secs_f64(),
             "cpus": std::thread::available_parallelism().map_or(1, |n| n.get()),
-            "panics": panics, "damaged_models_accepted": damaged,
+            "panics": panics, "damaged_models_accepted": damaged, "broken_promises": broken,
             "caught_tract_panics": tally.caught_panics,
             "targets": targets,
         });

@@ -29,6 +29,10 @@ mod svg;
 #[cfg(feature = "svg")]
 mod transform;
 
+/// The deepest nesting of SVG elements read (deeper files are refused).
+#[cfg(feature = "svg")]
+pub use svg::MAX_DEPTH as SVG_MAX_DEPTH;
+
 use std::path::Path;
 
 use crate::data::demo_file::DemoFile;
