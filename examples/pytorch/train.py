@@ -16,10 +16,12 @@ What it does, in order:
 3. exports `model.onnx` under docs/onnx-contract.md (`torch.onnx.export`,
    opset 17, the contract's names and metadata), with `test_data_set_0/`
    recorded from PyTorch's own outputs, and seals it (`icrl-run seal`);
-4. unless `--no-eval`: `icrl-run eval --json` on the sweeps' held-out tasks
-   (200, seed 7) into `eval-seed7.json`, then `icrl-run bless` (the gate's
-   record, 200 tasks of seed 1) and `icrl-run check`, which replays the data
-   set in tract against PyTorch's outputs (within 1e-4) and re-evaluates.
+4. unless `--no-eval`: `icrl-run eval --json` on the sweeps' tasks (200 of
+   seed 7, held out and training) into `summary.json` (with the host, the
+   versions and the wall time; `--summary FILE` copies it), then `icrl-run
+   bless` (the gate's record, 200 tasks of seed 1) and `icrl-run check`,
+   which replays the data set in tract against PyTorch's outputs (within
+   1e-4) and re-evaluates.
 
 Needs torch, numpy and onnx in this Python, the `icrl` package importable
 (python/README.md), and the workspace's binaries (`cargo build --workspace
@@ -194,7 +196,12 @@ def main():
     ap.add_argument("--out", required=True, help="a new folder for model.onnx, its data set and reports")
     ap.add_argument("--no-eval", action="store_true", help="stop after the sealed export")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    ap.add_argument("--summary", help="also write the run's summary (figures, host, versions) to this file")
+    ap.add_argument("--eval-only", action="store_true", help="score an --out this script trained before, and write its summary")
     a = ap.parse_args()
+    if a.eval_only:
+        evaluate(a.out, a.summary)
+        return
     if os.path.exists(a.out) and os.listdir(a.out) and not a.overwrite:
         sys.exit(f"error: {a.out} exists and is not empty: choose another --out or pass --overwrite")
     os.makedirs(a.out, exist_ok=True)
@@ -218,13 +225,37 @@ def main():
     print(f"wrote {onnx_path} ({train_s:.0f} s of training)", file=sys.stderr)
     if a.no_eval:
         return
-    report = run(binary("icrl-run"), "eval", "--model", onnx_path, "--split", "test", "--tasks", "200", "--seed", "7", "--json")
-    with open(os.path.join(a.out, "eval-seed7.json"), "w") as f:
-        f.write(report)
-    run(binary("icrl-run"), "bless", a.out)
-    print(run(binary("icrl-run"), "check", a.out), file=sys.stderr)
-    row = json.loads(report)["rows"][0]
-    print(json.dumps({"name": name, "one_shot": row["one_shot"], "zero_shot": row["zero_shot"], "train_s": train_s}))
+    evaluate(a.out, a.summary)
+
+
+def cpu_name():
+    info = open("/proc/cpuinfo").read().split("\n\n")[0]
+    fields = dict(l.split(":", 1) for l in info.splitlines() if ":" in l)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    return f'{fields.get("model name", "?")} (family {fields.get("cpu family")} model {fields.get("model")})'
+
+
+def evaluate(out, summary_path):
+    """Scores `out/model.onnx` as the sweeps score their points (200 tasks
+    of seed 7, held out and training), records the gate's `eval.json`,
+    runs the gate, and writes `summary.json` (and `summary_path`)."""
+    onnx_path = os.path.join(out, "model.onnx")
+    evals = {}
+    for split in ("test", "train"):
+        report = run(binary("icrl-run"), "eval", "--model", onnx_path, "--split", split, "--tasks", "200", "--seed", "7", "--json")
+        evals[split] = json.loads(report)
+    run(binary("icrl-run"), "bless", out)
+    print(run(binary("icrl-run"), "check", out), file=sys.stderr)
+    with open(os.path.join(out, "train.json")) as f:
+        record = json.load(f)
+    summary = {"format": "icrl-pytorch-peer", "version": 1, **record, "cpu": cpu_name(), "evals": evals}
+    text = json.dumps(summary, indent=1) + "\n"
+    for path in filter(None, (os.path.join(out, "summary.json"), summary_path)):
+        with open(path + ".tmp", "w") as f:
+            f.write(text)
+        os.replace(path + ".tmp", path)
+    row = evals["test"]["rows"][0]
+    print(json.dumps({"name": record["name"], "one_shot": row["one_shot"], "zero_shot": row["zero_shot"], "train_s": record["train_s"]}))
 
 
 if __name__ == "__main__":
