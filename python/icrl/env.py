@@ -17,7 +17,38 @@ BOX_LOW = np.array([-1.0, -1.0, 0.0], np.float32)
 BOX_HIGH = np.array([2.0, 2.0, 1.0], np.float32)
 
 
-def spaces_of(core, normalize_actions: bool):
+#: How the goal image is offered (``goal_format``): ``"square"`` ``(S, S)``
+#: float32 in [0, 1]; ``"channel"`` ``(1, S, S)`` float32, channel first;
+#: ``"uint8"`` ``(1, S, S)`` uint8 in [0, 255], what image wrappers and
+#: Stable-Baselines3's CNN policies expect.
+GOAL_FORMATS = ("square", "channel", "uint8")
+
+
+def check_goal_format(goal_format: str) -> str:
+    if goal_format not in GOAL_FORMATS:
+        raise ValueError(f"goal_format must be one of {GOAL_FORMATS}, got {goal_format!r}")
+    return goal_format
+
+
+def goal_space(s: int, goal_format: str) -> spaces.Box:
+    """The goal image's space in ``goal_format``."""
+    if goal_format == "uint8":
+        return spaces.Box(0, 255, (1, s, s), np.uint8)
+    return spaces.Box(0.0, 1.0, (1, s, s) if goal_format == "channel" else (s, s), np.float32)
+
+
+def format_goals(pixels: np.ndarray, goal_format: str) -> np.ndarray:
+    """Goal images ``(..., S, S)`` in [0, 1] in ``goal_format`` (a channel
+    axis before the last two; uint8 rounds ``255 p``)."""
+    if goal_format == "square":
+        return pixels
+    out = np.expand_dims(pixels, -3)
+    if goal_format == "uint8":
+        return np.rint(out * 255.0).astype(np.uint8)
+    return out
+
+
+def spaces_of(core, normalize_actions: bool, goal_format: str = "square"):
     """One environment's observation and action spaces for a native core
     (``EnvCore`` or ``VecEnvCore``), as :class:`StrokeEnv` documents them."""
     s = core.image_size
@@ -28,7 +59,7 @@ def spaces_of(core, normalize_actions: bool):
     else:
         token_space = spaces.Box(-np.inf, np.inf, (len(OBS_LAYOUT),), np.float32)
         action_space = spaces.Box(BOX_LOW, BOX_HIGH, dtype=np.float32)
-    return spaces.Dict({"goal_image": spaces.Box(0.0, 1.0, (s, s), np.float32), "step_token": token_space}), action_space
+    return spaces.Dict({"goal_image": goal_space(s, goal_format), "step_token": token_space}), action_space
 
 
 def unnormalize(action) -> np.ndarray:
@@ -80,7 +111,10 @@ class StrokeEnv(gymnasium.Env):
     Table 1; False: none; or a mapping of augmentation settings), ``data`` (the
     Omniglot folder; default ``$OMNIGLOT_DIR``), ``n`` (pool size N: "all" or a
     number of tasks drawn with ``pool_seed``), ``render_mode`` (None or
-    "rgb_array").
+    "rgb_array"), ``goal_format`` ("square": ``(S, S)`` float32; "channel":
+    ``(1, S, S)`` float32; "uint8": ``(1, S, S)`` uint8 in [0, 255], the image
+    space that Gymnasium's image wrappers and Stable-Baselines3's CNN
+    policies expect).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -99,6 +133,7 @@ class StrokeEnv(gymnasium.Env):
         render_mode: Optional[str] = None,
         render_side: int = 256,
         normalize_actions: bool = False,
+        goal_format: str = "square",
     ):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -108,14 +143,15 @@ class StrokeEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.render_side = int(render_side)
         self.normalize_actions = bool(normalize_actions)
-        self.observation_space, self.action_space = spaces_of(self._core, self.normalize_actions)
+        self.goal_format = check_goal_format(goal_format)
+        self.observation_space, self.action_space = spaces_of(self._core, self.normalize_actions, self.goal_format)
         self._goal: Optional[np.ndarray] = None
         self._expert: Optional[np.ndarray] = None
         self._last_expert: Optional[np.ndarray] = None
 
     def _obs(self, token) -> Dict[str, np.ndarray]:
         # A new array every call: users keep what an env returns (Gymnasium checks it).
-        return {"goal_image": self._goal.copy(), "step_token": np.asarray(token, dtype=np.float32)}
+        return {"goal_image": format_goals(self._goal.copy(), self.goal_format), "step_token": np.asarray(token, dtype=np.float32)}
 
     def _info(self, t: int, pen, distance: Optional[float]) -> Dict[str, Any]:
         info: Dict[str, Any] = {"t": t, "pen": np.asarray(pen, dtype=np.float32), "task": self._core.task_description()}

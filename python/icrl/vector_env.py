@@ -8,7 +8,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _icrl
 from ._config import env_config_json
-from .env import spaces_of, unnormalize
+from .env import check_goal_format, format_goals, spaces_of, unnormalize
 
 
 class StrokeVectorEnv(gymnasium.vector.VectorEnv):
@@ -44,12 +44,14 @@ class StrokeVectorEnv(gymnasium.vector.VectorEnv):
         n: Union[str, int] = "all",
         pool_seed: int = 0,
         normalize_actions: bool = False,
+        goal_format: str = "square",
     ):
+        self.goal_format = check_goal_format(goal_format)
         self._core = _icrl.VecEnvCore(int(num_envs), str(source), str(split), env_config_json(image_size, horizon, augment), str(n), int(pool_seed), None if data is None else str(data))
         self.num_envs = self._core.num_envs
         self.horizon = self._core.horizon
         self.normalize_actions = bool(normalize_actions)
-        self.single_observation_space, self.single_action_space = spaces_of(self._core, self.normalize_actions)
+        self.single_observation_space, self.single_action_space = spaces_of(self._core, self.normalize_actions, self.goal_format)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._s = self._core.image_size
@@ -57,7 +59,7 @@ class StrokeVectorEnv(gymnasium.vector.VectorEnv):
     def _obs(self, goals: bytearray, tokens: bytearray) -> Dict[str, np.ndarray]:
         n, s = self.num_envs, self._s
         return {
-            "goal_image": np.frombuffer(goals, dtype=np.float32).reshape(n, s, s),
+            "goal_image": format_goals(np.frombuffer(goals, dtype=np.float32).reshape(n, s, s), self.goal_format),
             "step_token": np.frombuffer(tokens, dtype=np.float32).reshape(n, len(_icrl.OBS_LAYOUT)),
         }
 

@@ -30,6 +30,29 @@ def test_normalized_actions_pass_gymnasiums_checker_without_a_warning():
     assert env.action_space.low.tolist() == [-1, -1, -1] and env.action_space.high.tolist() == [1, 1, 1]
 
 
+@pytest.mark.parametrize("goal_format", ["channel", "uint8"])
+def test_the_goal_image_with_a_channel_axis_or_as_uint8_passes_the_checker(goal_format):
+    import warnings
+
+    env = gymnasium.make("icrl/Strokes-v0", normalize_actions=True, goal_format=goal_format)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    # No "unconventional shape" warning: an image space, channel first.
+    assert [str(w.message) for w in caught] == []
+    square = icrl.StrokeEnv(normalize_actions=True)
+    obs, _ = env.reset(seed=5)
+    ref, _ = square.reset(seed=5)
+    assert obs["goal_image"].shape == (1, 32, 32) and env.observation_space.contains(obs)
+    if goal_format == "uint8":
+        assert obs["goal_image"].dtype == np.uint8
+        assert np.abs(obs["goal_image"][0] / 255.0 - ref["goal_image"]).max() <= 0.5 / 255 + 1e-7
+    else:
+        assert np.array_equal(obs["goal_image"][0], ref["goal_image"])
+    with pytest.raises(ValueError, match="goal_format"):
+        icrl.StrokeEnv(goal_format="rgb")
+
+
 def test_normalized_actions_map_onto_the_box_and_keep_the_tokens_in_bounds():
     plain = icrl.StrokeEnv(reveal_dynamics=True)
     norm = icrl.StrokeEnv(reveal_dynamics=True, normalize_actions=True)

@@ -40,6 +40,16 @@ def test_the_vector_env_plays_the_episodes_of_single_envs_autoreset_included(nor
     assert ended == 2 * n, "every environment ended two episodes"
 
 
+def test_the_vector_env_offers_the_goal_images_as_the_single_envs_do():
+    n = 2
+    ours = gymnasium.make_vec("icrl/Strokes-v0", num_envs=n, goal_format="uint8")
+    theirs = gymnasium.vector.SyncVectorEnv([lambda: icrl.StrokeEnv(goal_format="uint8") for _ in range(n)])
+    assert ours.single_observation_space == theirs.single_observation_space
+    a, b = ours.reset(seed=4)[0], theirs.reset(seed=4)[0]
+    assert a["goal_image"].shape == (n, 1, 32, 32) and a["goal_image"].dtype == np.uint8
+    assert np.array_equal(a["goal_image"], b["goal_image"])
+
+
 def test_the_vector_env_refuses_bad_actions_and_options():
     env = icrl.StrokeVectorEnv(num_envs=2)
     env.reset(seed=[3, 4])

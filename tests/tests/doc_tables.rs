@@ -57,7 +57,7 @@ fn document_links_resolve_and_a_broken_one_is_caught() {
     // Every document of the checkout, the dated notes included: a note
     // moved into docs/notes/ keeps links written from docs/.
     let mut paths = Vec::new();
-    for dir in ["", "docs", "docs/notes", "models", "python", "web"] {
+    for dir in ["", "docs", "docs/notes", "models", "python", "web", "examples/pytorch"] {
         for entry in std::fs::read_dir(root.join(dir)).unwrap() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "md") {
