@@ -150,6 +150,15 @@ impl MamlPolicy {
                 return Err(foreign(format!("the graph has no input {w:?}")));
             }
         }
+        // The graph is held to its contract before tract builds anything
+        // (a re-sealed file can carry an extra output or a constant bomb).
+        let mut outputs = vec![IMAGE_EMBEDDING.to_string()];
+        outputs.extend(names.iter().map(|n| contract::maml_meta(n)));
+        outputs.push(contract::maml_meta("inner_lr"));
+        outputs.push(contract::ACTIONS.to_string());
+        outputs.push(contract::MAML_LOSS.to_string());
+        outputs.extend(names.iter().map(|n| contract::maml_adapted(n)));
+        crate::graph_contract::check_graph(&proto, &outputs, name)?;
         let model = parse_model(&proto, name)?;
         let s = info.image_size;
         let slots = inputs

@@ -80,6 +80,41 @@ fn an_operator_the_exporter_never_writes_is_refused() {
 }
 
 #[test]
+fn a_maml_file_is_held_to_its_contract_too() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/maml-tiny-synthetic/model.onnx");
+    let bytes = std::fs::read(path).unwrap();
+    let body = icrl_model_file::integrity::unsealed_body(&bytes).unwrap();
+    let shipped = ModelProto::decode(body).unwrap();
+    let load = |m: &ModelProto| {
+        icrl_runtime::MamlPolicy::from_bytes_with(
+            &m.encode_to_vec(),
+            "bomb.onnx",
+            SealRule::Optional,
+        )
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+    };
+    load(&shipped).unwrap();
+    // The reported bomb, in the MAML graph: an extra output of ConstantOfShape.
+    let mut m = shipped.clone();
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("bomb_shape", &[2], &[20000, 20000]));
+    g.node.push(node("ConstantOfShape", &["bomb_shape"], "bomb"));
+    g.output.push(ValueInfoProto { name: "bomb".into(), ..Default::default() });
+    let e = load(&m).unwrap_err();
+    assert!(e.contains("an output \"bomb\" that the contract does not name"), "{e}");
+    // An Expand of a constant to 400 million elements, folded at load.
+    let mut m = shipped;
+    let g = m.graph.as_mut().unwrap();
+    g.initializer.push(int64s("one", &[1], &[1]));
+    g.initializer.push(int64s("huge", &[2], &[20000, 20000]));
+    g.node.insert(0, node("Expand", &["one", "huge"], "folded"));
+    let e = load(&m).unwrap_err();
+    assert!(e.contains("folded"), "{e}");
+}
+
+#[test]
 fn sealing_a_graph_outside_the_contract_names_the_node_not_another_kind() {
     // `icrl-run seal` tries an ICRL file, then a MAML one: an ICRL file
     // refused for its graph (what a careless PyTorch export gives) is told
