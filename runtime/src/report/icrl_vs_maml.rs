@@ -31,14 +31,17 @@ pub fn adaptation_curve(
     adapt: AdaptConfig,
 ) -> Result<Vec<Point>> {
     let set = task_set(maml.info(), spec)?;
+    let laps = crate::progress::Laps::start(format!("maml on {} tasks", spec.tasks));
     steps
         .iter()
         .map(|&k| {
             let mut agent = maml.agent(AdaptConfig { steps: k, ..adapt });
-            Ok(Point {
+            let point = Point {
                 x: k,
                 distance: evaluate_demos(&mut agent, &set.tasks, episodes, &set.env, spec.seed)?,
-            })
+            };
+            laps.done(&format!("{k} gradient steps on {episodes} episodes"));
+            Ok(point)
         })
         .collect()
 }
@@ -98,6 +101,7 @@ pub fn compare(
         )));
     }
     let set = task_set(icrl.info(), spec)?;
+    let laps = crate::progress::Laps::start(format!("compare on {} tasks", spec.tasks));
     let mut session = icrl.session();
     let icrl_points = [0, 1]
         .into_iter()
@@ -108,14 +112,17 @@ pub fn compare(
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    laps.done("ICRL after 0 and 1 demonstrated episodes");
     let mut agent = maml.agent(adapt);
     let maml_points = doubling(max_episodes)
         .into_iter()
         .map(|e| {
-            Ok(Point {
+            let point = Point {
                 x: e,
                 distance: evaluate_demos(&mut agent, &set.tasks, e, &set.env, spec.seed)?,
-            })
+            };
+            laps.done(&format!("MAML, {} steps on {e} episodes", adapt.steps));
+            Ok(point)
         })
         .collect::<Result<Vec<_>>>()?;
     let one_pass = doubling(max_episodes)
@@ -123,10 +130,12 @@ pub fn compare(
         .map(|e| {
             let mut agent =
                 maml.agent(AdaptConfig { steps: e.div_ceil(adapt.batch_episodes.max(1)), ..adapt });
-            Ok(Point {
+            let point = Point {
                 x: e,
                 distance: evaluate_demos(&mut agent, &set.tasks, e, &set.env, spec.seed)?,
-            })
+            };
+            laps.done(&format!("MAML, one pass over {e} episodes"));
+            Ok(point)
         })
         .collect::<Result<Vec<_>>>()?;
     let mut references = Vec::new();
