@@ -432,6 +432,17 @@ impl<'p> Session<'p> {
         let out = run(&self.policy.decoder, inputs, &self.policy.file)?;
         let acts = out[0].to_plain_array_view::<f32>()?;
         let acts: Vec<f32> = acts.iter().copied().collect();
+        // A graph within the contract's operators can still compute another
+        // shape (a re-sealed mutant's Slice): one action per token, or no answer.
+        if acts.len() != t * ACTION_DIM {
+            return Err(Error::Foreign {
+                path: self.policy.file.clone(),
+                reason: format!(
+                    "the decoder gave {} action values for {t} tokens, not the contract's (1, T, 3)",
+                    acts.len()
+                ),
+            });
+        }
         debug_assert_eq!(self.policy.dec_outputs.len(), out.len());
         self.cache = Some(out);
         self.past += t;

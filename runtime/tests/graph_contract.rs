@@ -80,6 +80,43 @@ fn an_operator_the_exporter_never_writes_is_refused() {
 }
 
 #[test]
+fn a_graph_that_computes_no_action_is_an_error_not_a_panic() {
+    // Found by the fuzz harness (a re-sealed mutant): within the contract's
+    // operators, `actions` sliced to no rows (or to fewer values than three a
+    // token); the session indexed the first action and panicked.
+    for end in [0i64, 1] {
+        let mut m = shipped_graph();
+        let g = m.graph.as_mut().unwrap();
+        let producer = g.node.iter_mut().find(|n| n.output.iter().any(|o| o == "actions")).unwrap();
+        for o in producer.output.iter_mut().filter(|o| *o == "actions") {
+            *o = "actions_full".into();
+        }
+        g.initializer.push(int64s("cut_start", &[1], &[0]));
+        g.initializer.push(int64s("cut_end", &[1], &[end]));
+        g.initializer.push(int64s("cut_axis", &[1], &[if end == 0 { 1 } else { 2 }]));
+        g.node.push(node(
+            "Slice",
+            &["actions_full", "cut_start", "cut_end", "cut_axis"],
+            "actions",
+        ));
+        let policy = load(&m).expect("within the contract's operators, it loads");
+        let demo = icrl_env::DemoFile::parse(
+            &std::fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/demo.json"),
+            )
+            .unwrap(),
+            "demo",
+        )
+        .unwrap();
+        let e = icrl_runtime::run_demo(&policy, &demo)
+            .err()
+            .expect("no action, no rollout")
+            .to_string();
+        assert!(e.contains("action values for") && e.contains("bomb.onnx"), "{e}");
+    }
+}
+
+#[test]
 fn a_maml_file_is_held_to_its_contract_too() {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/maml-tiny-synthetic/model.onnx");
