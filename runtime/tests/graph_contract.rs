@@ -108,10 +108,10 @@ fn a_graph_that_computes_no_action_is_an_error_not_a_panic() {
             "demo",
         )
         .unwrap();
-        let e = icrl_runtime::run_demo(&policy, &demo)
-            .err()
-            .expect("no action, no rollout")
-            .to_string();
+        let e = match icrl_runtime::run_demo(&policy, &demo) {
+            Ok(_) => panic!("a graph that computes no action was rolled out"),
+            Err(e) => e.to_string(),
+        };
         assert!(e.contains("action values for") && e.contains("bomb.onnx"), "{e}");
     }
 }
