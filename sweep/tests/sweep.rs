@@ -329,7 +329,7 @@ fn every_committed_sweep_file_plans() {
         "found {seen} sweep files (those reading Omniglot are skipped without OMNIGLOT_DIR)"
     );
     let augment = Plan::load(&root.join("sweeps/augment-synthetic.toml"), &root).unwrap();
-    assert_eq!(augment.points.len(), 32);
+    assert_eq!(augment.points.len(), 48); // 8 removals x 2 N x 3 seeds
     assert_eq!(augment.sweep.eval.augment, Some(icrl_env::AugmentConfig::default()));
 }
 
