@@ -1,6 +1,6 @@
 //! The fuzz targets over files a run leaves and finds: nested SVG, a cut
 //! `metrics.jsonl`, damaged checkpoints, unbounded files and racing writers
-//! of one run folder ([`crate::fuzz::Target`]). Each builds its input in a
+//! of one run folder (targets of the fuzz harness). Each builds its input in a
 //! temporary folder of its own from the case's generator, so a case is a
 //! function of its seed and index (the racing writers' timings aside, which
 //! decide nothing but whether the lock is ever held twice).
@@ -13,7 +13,7 @@ use std::time::Duration;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::fuzz::{Cause, Outcome};
+use crate::fuzz_case::{contained, mutate_bytes, Cause, Outcome};
 use icrl_env::shared::io::{read_bounded, FileKind};
 
 fn temp() -> Result<tempfile::TempDir, Outcome> {
@@ -44,17 +44,13 @@ pub fn nested_svg(rng: &mut ChaCha8Rng) -> Outcome {
     }
     svg.push_str("</svg>");
     let format = icrl_env::data::user_drawing::DrawingFormat::Svg;
-    crate::fuzz::contained(|| {
-        match icrl_env::data::user_drawing::parse_drawing(&svg, format, "nested svg") {
-            Ok(_) if depth > icrl_env::data::user_drawing::SVG_MAX_DEPTH => {
-                Outcome::Broken(format!(
-                    "an SVG nested {depth} deep was read (at most {} are)",
-                    icrl_env::data::user_drawing::SVG_MAX_DEPTH
-                ))
-            }
-            Ok(_) => Outcome::Accepted,
-            Err(_) => refused(),
-        }
+    contained(|| match icrl_env::data::user_drawing::parse_drawing(&svg, format, "nested svg") {
+        Ok(_) if depth > icrl_env::data::user_drawing::SVG_MAX_DEPTH => Outcome::Broken(format!(
+            "an SVG nested {depth} deep was read (at most {} are)",
+            icrl_env::data::user_drawing::SVG_MAX_DEPTH
+        )),
+        Ok(_) => Outcome::Accepted,
+        Err(_) => refused(),
     })
 }
 
@@ -87,7 +83,7 @@ pub fn cut_jsonl(rng: &mut ChaCha8Rng) -> Outcome {
     for _ in 0..rng.gen_range(1..=3) {
         match rng.gen_range(0..4) {
             0 => bytes.truncate(rng.gen_range(0..=bytes.len())),
-            1 => crate::fuzz::mutate_bytes(&mut bytes, rng),
+            1 => mutate_bytes(&mut bytes, rng),
             2 => {
                 let extra = record(10 * (n + 1));
                 let cut = rng.gen_range(0..extra.len());
@@ -108,7 +104,7 @@ pub fn cut_jsonl(rng: &mut ChaCha8Rng) -> Outcome {
     if let Err(e) = std::fs::write(&path, &bytes) {
         return Outcome::Panicked(format!("cannot write metrics.jsonl: {e}"));
     }
-    crate::fuzz::contained(|| {
+    contained(|| {
         if icrl_trainer::metrics::truncate_metrics(&path, checkpoint).is_err() {
             // Not UTF-8: the resume stops, naming the file, and changes nothing.
             return match std::fs::read(&path) {
@@ -172,9 +168,9 @@ pub fn damaged_checkpoint(rng: &mut ChaCha8Rng) -> Outcome {
         // The digest file itself: refused or, where the edit kept its
         // meaning (whitespace), passed; never a panic.
         let mut b = std::fs::read(dir.path().join(FILE)).unwrap_or_default();
-        crate::fuzz::mutate_bytes(&mut b, rng);
+        mutate_bytes(&mut b, rng);
         let _ = std::fs::write(dir.path().join(FILE), &b);
-        return crate::fuzz::contained(|| match verify(dir.path()) {
+        return contained(|| match verify(dir.path()) {
             Ok(_) => Outcome::Accepted,
             Err(_) => refused(),
         });
@@ -191,7 +187,7 @@ pub fn damaged_checkpoint(rng: &mut ChaCha8Rng) -> Outcome {
             }
             _ => {
                 while b == files[i] {
-                    crate::fuzz::mutate_bytes(&mut b, rng);
+                    mutate_bytes(&mut b, rng);
                 }
             }
         }
@@ -200,7 +196,7 @@ pub fn damaged_checkpoint(rng: &mut ChaCha8Rng) -> Outcome {
         }
         true
     };
-    crate::fuzz::contained(|| match (verify(dir.path()), damaged) {
+    contained(|| match (verify(dir.path()), damaged) {
         (Ok(_), false) => Outcome::Accepted,
         (Ok(_), true) => Outcome::Broken("a damaged checkpoint passed its digests".into()),
         (Err(_), true) => refused(),
@@ -271,7 +267,7 @@ pub fn unbounded_file(rng: &mut ChaCha8Rng) -> Outcome {
 /// Reads `path` as `kind` (and, for a model, loads it as a policy):
 /// `must_refuse` says whether accepting it breaks the bound.
 fn read_as(path: &Path, kind: FileKind, must_refuse: bool) -> Outcome {
-    crate::fuzz::contained(|| {
+    contained(|| {
         let read = read_bounded(path, kind).map(|b| b.len());
         let loaded = if kind == FileKind::Model {
             icrl_runtime::IcrlPolicy::load(path).map(|_| 0).map_err(|e| e.to_string())

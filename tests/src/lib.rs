@@ -6,5 +6,6 @@
 #![warn(missing_docs)]
 
 pub mod fuzz;
+pub mod fuzz_case;
 pub mod fuzz_files;
 pub mod graph_mutants;
