@@ -78,7 +78,7 @@ pub use data::omniglot::Omniglot;
 pub use data::synthetic::SyntheticConfig;
 pub use error::{Error, Result};
 pub use evaluation::attempts::{
-    attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Explore,
+    attempt_references, attempt_tasks, evaluate_attempts, AttemptCurve, Explore, Handover,
 };
 pub use evaluation::closeness::Shadowed;
 pub use evaluation::one_shot::{
@@ -87,6 +87,7 @@ pub use evaluation::one_shot::{
 };
 pub use evaluation::order_free::{evaluate_order_free, order_free_distance};
 pub use evaluation::rollout::{rollout, Actor, EpisodeRecord};
+pub use policies::continuity_oracle::{ContinuityConfig, ContinuityOracle};
 pub use policies::finite_posterior::FpsPolicy;
 pub use policies::image_oracle::ImageOracle;
 pub use policies::maml_agent::{DemoEpisode, MamlAgent, MamlBackend};

@@ -180,7 +180,9 @@ def evaluate(policy: Any, tasks: int = 200, split: str = "test", seed: int = 1, 
     ``attempts`` (N > 0) also plays N attempts at each task with no
     demonstration, each after the model's own earlier attempts and rewards:
     ``attempts`` in the result lists one curve per policy (the model's first,
-    then ``reward-trilateration``, ``reward-image``, ``reward-ink`` and ``mean``), each with the
+    then ``reward-trilateration``, ``reward-image``, ``reward-continuity``, ``reward-ink``, ``mean``
+    and, with N >= 2, ``<model> then reward-continuity``: the floor after the model's own
+    attempt 1), each with the
     distance of attempt 1..N. ``order_free`` also scores each one-shot trial
     against its ink in the best stroke order and directions (``order_free``
     in the result: ``[policy, interval]`` pairs, the model first).

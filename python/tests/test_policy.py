@@ -105,7 +105,9 @@ def test_evaluate_adds_the_drawing_order_oracles_as_the_cli_does():
 def test_evaluate_plays_own_attempts_as_the_cli_does():
     rust = cli_json("icrl-run", "eval", "--tasks", "3", "--seed", "2", "--attempts", "2", "--json")
     ours = icrl.evaluate(icrl.Policy(), tasks=3, seed=2, attempts=2)
-    assert [c["policy"] for c in ours["attempts"]][1:] == ["reward-trilateration", "reward-image", "reward-ink", "mean"]
+    names = [c["policy"] for c in ours["attempts"]]
+    assert names[1:] == ["reward-trilateration", "reward-image", "reward-continuity", "reward-ink", "mean",
+                         f"{names[0]} then reward-continuity"]
     for a, b in zip(ours["attempts"], rust["attempts"]):
         assert len(a["distance"]) == 2
         for x, y in zip(a["distance"], b["distance"]):

@@ -36,8 +36,11 @@ pub struct EvalMeasures {
     /// zero-shot), with the reward-learning references on the same tasks:
     /// `reward-trilateration` (rewards only), `reward-image` (told what the
     /// model is told: the image and its own actions, pens and rewards),
-    /// `reward-ink` (privileged: told the ink through the true dynamics)
-    /// and `mean`. The model's block_size must hold N episodes.
+    /// `reward-continuity` (told the same, and using that the strokes'
+    /// points follow one another), `reward-ink` (privileged: told the ink
+    /// through the true dynamics), `mean` and, with N >= 2, the continuity
+    /// floor after the model's own attempt 1 (`<model> then
+    /// reward-continuity`). The model's block_size must hold N episodes.
     #[cfg_attr(feature = "cli", arg(long, value_name = "N", default_value_t = 0))]
     pub attempts: usize,
     /// With --attempts: also play every policy's curve exploring, with

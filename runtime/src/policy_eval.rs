@@ -88,7 +88,9 @@ pub struct EvalReport {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub closeness: Vec<(String, Interval)>,
     /// With [`EvalSpec::attempts`]: the distance per attempt, the model's
-    /// curve first, then the references' ([`icrl_env::attempt_references`]).
+    /// curve first, then the references' ([`icrl_env::attempt_references`]),
+    /// then (with 2 attempts or more) `reward-continuity` after the model's
+    /// own attempt 1 ([`icrl_env::Handover`]).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub attempts: Vec<AttemptCurve>,
     /// With [`EvalSpec::attempt_noise`]: the same curves played exploring.
@@ -337,6 +339,11 @@ pub struct SuboptimalDemo {
     pub trial_rewards_replaced: Interval,
     /// The constant: the demonstrations' mean reward over all tasks.
     pub replaced_by: f32,
+    /// The trial of the reward-learning floors told what the model is told
+    /// (`reward-image`, `reward-continuity`) after the same demonstrations:
+    /// what they can teach.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub floors: Vec<(String, Interval)>,
 }
 
 /// Plays [`SuboptimalDemo`] at deviation `sd` on `set` (each sequence's
@@ -379,6 +386,17 @@ pub fn suboptimal_demo(
     let mut player = (model.open)();
     let mut ablated = icrl_env::ConstantReward { inner: player.as_mut(), value: replaced_by };
     let replaced: Vec<f64> = play(&mut ablated)?.iter().map(|p| p.1).collect();
+    let floors: [Box<dyn icrl_env::Policy>; 2] = [
+        Box::new(icrl_env::ImageOracle::default()),
+        Box::new(icrl_env::ContinuityOracle::default()),
+    ];
+    let floors = floors
+        .into_iter()
+        .map(|mut p| {
+            let trial: Vec<f64> = play(p.as_mut())?.iter().map(|p| p.1).collect();
+            Ok((p.name(), Interval::of(&trial)))
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok(SuboptimalDemo {
         demo_noise: sd,
         demonstration: Interval::of(&demo),
@@ -386,6 +404,7 @@ pub fn suboptimal_demo(
         trial_less_demonstration: Interval::of(&diff),
         trial_rewards_replaced: Interval::of(&replaced),
         replaced_by,
+        floors,
     })
 }
 
@@ -491,6 +510,13 @@ fn attempt_curves(
     if references {
         for mut r in attempt_references(train, env, pool_seed)? {
             out.push(play(r.as_mut())?);
+        }
+        if n >= 2 {
+            // What the model's own first attempt can teach a floor told what
+            // the model is told.
+            let mut first = (model.open)();
+            let then = icrl_env::ContinuityOracle::default();
+            out.push(play(&mut icrl_env::Handover::new(first.as_mut(), then))?);
         }
     }
     Ok(out)

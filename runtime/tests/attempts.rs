@@ -19,19 +19,28 @@ fn own_attempts_are_played_after_each_other_beside_the_references() {
     };
     let r = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     let names: Vec<&str> = r.attempts.iter().map(|c| c.policy.as_str()).collect();
-    assert_eq!(names[1..], ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
+    assert_eq!(
+        names[1..6],
+        ["reward-trilateration", "reward-image", "reward-continuity", "reward-ink", "mean"]
+    );
+    assert_eq!(names[6], format!("{} then reward-continuity", names[0]));
     // Attempt 1 is the zero-shot episode on the same tasks and seeds.
     let model = &r.attempts[0];
     assert!((model.distance[0].mean - r.rows[0].zero_shot.unwrap().mean).abs() < 1e-12);
     assert_eq!(model.per_task.len(), 6);
     // The mean policy ignores its context; the ink oracle learns from one circle.
-    let mean = &r.attempts[4];
+    let mean = &r.attempts[5];
     assert!((mean.distance[0].mean - mean.distance[1].mean).abs() < 1e-12);
-    let ink = &r.attempts[3];
+    let ink = &r.attempts[4];
     assert!(ink.distance[1].mean < ink.distance[0].mean);
     // So does the oracle told only what the model is told, from its own first attempt.
     let image = &r.attempts[2];
     assert!(image.distance[1].mean < image.distance[0].mean, "{image:?}");
+    // Handed the model's own attempt 1, the continuity floor plays the
+    // model's figure first and learns from it.
+    let relay = &r.attempts[6];
+    assert!((relay.distance[0].mean - model.distance[0].mean).abs() < 1e-12, "{relay:?}");
+    assert!(relay.distance[1].mean < relay.distance[0].mean, "{relay:?}");
     // The shipped model's block holds two episodes: a third attempt is bad input.
     let three = EvalSpec {
         measures: icrl_runtime::EvalMeasures { attempts: 3, ..spec.measures.clone() },

@@ -63,7 +63,11 @@ fn attempts_replay_in_the_runtime_as_in_candle() {
     };
     let report = icrl_runtime::evaluate_policy(&policy, &spec, true).unwrap();
     let names: Vec<&str> = report.attempts.iter().map(|c| c.policy.as_str()).collect();
-    assert_eq!(names[1..], ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
+    assert_eq!(
+        names[1..6],
+        ["reward-trilateration", "reward-image", "reward-continuity", "reward-ink", "mean"]
+    );
+    assert_eq!(names[6], format!("{} then reward-continuity", names[0]));
     assert!(report.attempts.iter().all(|c| c.distance.len() == 3));
     let too_many = icrl_runtime::EvalSpec {
         measures: icrl_runtime::EvalMeasures { attempts: 4, ..spec.measures.clone() },

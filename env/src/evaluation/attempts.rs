@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::evaluation::one_shot::{Interval, SuccessRate};
 use crate::evaluation::rollout::{rollout, Actor};
+use crate::policies::continuity_oracle::ContinuityOracle;
 use crate::policies::image_oracle::ImageOracle;
 use crate::policies::policy::Policy;
 use crate::policies::reward_oracles::{InkPosterior, Trilateration};
@@ -93,7 +94,8 @@ pub fn evaluate_attempts(
 /// The reference policies of an attempts evaluation, beside the model's
 /// curve: [`Trilateration`] (rewards only), [`ImageOracle`] (what the model
 /// is told: the goal image, its own actions, pens and rewards),
-/// [`InkPosterior`] (privileged: the clean ink through the true dynamics, and
+/// [`ContinuityOracle`] (told the same, using that the expert's points follow
+/// one another along the strokes), [`InkPosterior`] (privileged: the clean ink through the true dynamics, and
 /// the rewards) and `mean` (the context-free mean policy of `train`'s pool,
 /// as in [`crate::evaluation::one_shot::reference_policies`]).
 pub fn attempt_references(
@@ -108,9 +110,71 @@ pub fn attempt_references(
     Ok(vec![
         Box::new(Trilateration::default()),
         Box::new(ImageOracle::default()),
+        Box::new(ContinuityOracle::default()),
         Box::new(InkPosterior::default()),
         mean,
     ])
+}
+
+/// One policy's first attempt, then another's: `first` plays episode 1 of
+/// each sequence while `then` reads it token by token (as it would read a
+/// demonstration: the executed actions, pens and rewards), and `then` plays
+/// every later episode. With a reward-learning floor as `then`, its curve
+/// says what the model's own first attempt can teach.
+pub struct Handover<A, B> {
+    /// Plays attempt 1.
+    pub first: A,
+    /// Reads attempt 1, then plays the rest.
+    pub then: B,
+    episode: usize,
+}
+
+impl<A: Policy, B: Policy> Handover<A, B> {
+    /// `first`'s attempt 1, then `then`.
+    pub fn new(first: A, then: B) -> Self {
+        Handover { first, then, episode: 0 }
+    }
+}
+
+impl<A: Policy, B: Policy> Policy for Handover<A, B> {
+    fn name(&self) -> String {
+        format!("{} then {}", self.first.name(), self.then.name())
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.episode = 0;
+        self.first.reset()?;
+        self.then.reset()
+    }
+    fn begin_episode(&mut self, goal: &crate::world::render::GoalImage) -> Result<()> {
+        self.episode += 1;
+        if self.episode == 1 {
+            self.first.begin_episode(goal)?;
+        }
+        self.then.begin_episode(goal)
+    }
+    fn act(
+        &mut self,
+        obs: &crate::world::stroke_env::Observation,
+    ) -> Result<crate::world::task::Action> {
+        // `then` answers every step token so that its context grows as in a
+        // demonstration; in attempt 1 the executed action is `first`'s.
+        let own = self.then.act(obs)?;
+        if self.episode == 1 {
+            self.first.act(obs)
+        } else {
+            Ok(own)
+        }
+    }
+    fn end_episode(&mut self, last: &crate::world::stroke_env::Observation) -> Result<()> {
+        if self.episode == 1 {
+            self.first.end_episode(last)?;
+        }
+        self.then.end_episode(last)
+    }
+    fn observe_task(&mut self, task: &Task) {
+        self.first.observe_task(task);
+        self.then.observe_task(task)
+    }
 }
 
 /// Exploration at evaluation: plays `inner` with Gaussian noise added to the
@@ -217,7 +281,10 @@ mod tests {
         assert_eq!(tasks[3], same[3][0], "the one-shot evaluation's tasks");
         let refs = attempt_references(&train, &cfg, 0).unwrap();
         let names: Vec<String> = refs.iter().map(|r| r.name()).collect();
-        assert_eq!(names, ["reward-trilateration", "reward-image", "reward-ink", "mean"]);
+        assert_eq!(
+            names,
+            ["reward-trilateration", "reward-image", "reward-continuity", "reward-ink", "mean"]
+        );
         let curves: Vec<AttemptCurve> = refs
             .into_iter()
             .map(|mut p| evaluate_attempts(p.as_mut(), &tasks, 4, &cfg, 7).unwrap())
@@ -226,8 +293,7 @@ mod tests {
             assert_eq!((c.distance.len(), c.success.len(), c.per_task.len()), (4, 4, 12));
             assert_eq!(c.gains().len(), 3);
         }
-        let (tri, image, ink, mean) =
-            (curves[0].means(), curves[1].means(), curves[2].means(), curves[3].means());
+        let [tri, image, continuity, ink, mean] = [0, 1, 2, 3, 4].map(|k| curves[k].means());
         assert!(tri[3] < 1e-4 && ink[3] < 0.02, "{tri:?} {ink:?}");
         assert!(ink[1] < ink[0] && ink[2] < ink[1], "the ink posterior falls: {ink:?}");
         // Told only the image and its own steps, it falls at every attempt and
@@ -236,6 +302,10 @@ mod tests {
         assert!(image.windows(2).all(|w| w[1] < w[0]), "{image:?}");
         assert!(image[3] < 1e-3, "{image:?}");
         assert!(image[1] >= ink[1] - 0.01, "{image:?} {ink:?}");
+        // The path's continuity: the same first attempt, then two circles a
+        // step already fix it far better than the image's posterior does.
+        assert_eq!(continuity[0], image[0], "attempt 1 is reward-image's");
+        assert!(continuity[2] < 0.5 * image[2] && continuity[3] < 1e-3, "{continuity:?}");
         // The mean policy ignores its context: the same figure at every attempt.
         assert!(mean.iter().all(|&m| (m - mean[0]).abs() < 1e-12), "{mean:?}");
         eprintln!("reward-image {image:?}, reward-ink {ink:?}, trilateration {tri:?}");
@@ -272,5 +342,12 @@ mod tests {
         assert_eq!(f.per_task, o.per_task, "deviation 0 draws nothing: {:?}", f.means());
         assert!((f.means()[1] - mean[1]).abs() < 1e-12 && f.means()[0] > mean[0]);
         assert!(Explore::with_deviations(mean_policy.as_mut(), vec![0.1, -1.0], true, 0).is_err());
+        // Handed over after the mean policy's attempt 1, the continuity floor
+        // plays attempt 1 as the mean does and learns from its rewards.
+        let mut relay = Handover::new(mean_policy.as_mut(), ContinuityOracle::default());
+        assert_eq!(relay.name(), "mean then reward-continuity");
+        let h = evaluate_attempts(&mut relay, &tasks, 3, &cfg, 7).unwrap().means();
+        assert!((h[0] - mean[0]).abs() < 1e-12, "{h:?} vs {mean:?}");
+        assert!(h[1] < 0.75 * h[0] && h[2] < 0.01, "{h:?}");
     }
 }

@@ -33,13 +33,13 @@ const EXACT_MISFIT: f64 = 1e-8;
 
 /// An affine map `y = m x + b` in f64.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Map {
+pub(crate) struct Map {
     m: [[f64; 2]; 2],
     b: [f64; 2],
 }
 
 impl Map {
-    fn apply(&self, x: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn apply(&self, x: [f64; 2]) -> [f64; 2] {
         [
             self.m[0][0] * x[0] + self.m[0][1] * x[1] + self.b[0],
             self.m[1][0] * x[0] + self.m[1][1] * x[1] + self.b[1],
@@ -153,7 +153,8 @@ impl ImageOracle {
         0.5 / self.size.max(1) as f64 / det.sqrt()
     }
 
-    fn guess(&self, circles: &[Circle], t: usize) -> [f64; 2] {
+    /// The point to play at step `t` with these earlier circles.
+    pub(crate) fn guess(&self, circles: &[Circle], t: usize) -> [f64; 2] {
         if circles.len() >= 3 {
             if let Some(x) = solve(circles) {
                 if misfit(x, circles) < EXACT_MISFIT {
@@ -185,6 +186,31 @@ impl ImageOracle {
     }
 }
 
+impl ImageOracle {
+    /// Action space to canvas, once the oracle's own pens have fixed it.
+    pub(crate) fn dynamics(&self) -> Option<Map> {
+        self.dynamics
+    }
+
+    /// The evidence of every attempt so far.
+    pub(crate) fn attempts(&self) -> &Attempts {
+        &self.attempts
+    }
+
+    /// Reads a step token: the previous step's reward and (action, pen) pair.
+    /// Returns the step the next action is for (0-based).
+    pub(crate) fn read(&mut self, obs: &Observation) -> Result<usize> {
+        let t = self.attempts.step(obs)?;
+        self.learn(obs);
+        Ok(t)
+    }
+
+    /// Plays `x` (no pen lift: the rewards do not measure it).
+    pub(crate) fn play(&mut self, [x, y]: [f64; 2]) -> Action {
+        self.attempts.record(Action { x: x as f32, y: y as f32, lift: 0.0 })
+    }
+}
+
 impl Policy for ImageOracle {
     fn name(&self) -> String {
         "reward-image".into()
@@ -212,10 +238,9 @@ impl Policy for ImageOracle {
         Ok(())
     }
     fn act(&mut self, obs: &Observation) -> Result<Action> {
-        let t = self.attempts.step(obs)?;
-        self.learn(obs);
-        let [x, y] = self.guess(self.attempts.at(t), t);
-        Ok(self.attempts.record(Action { x: x as f32, y: y as f32, lift: 0.0 }))
+        let t = self.read(obs)?;
+        let x = self.guess(self.attempts.at(t), t);
+        Ok(self.play(x))
     }
     fn end_episode(&mut self, last: &Observation) -> Result<()> {
         self.attempts.observe(last)?;

@@ -99,6 +99,12 @@ impl Attempts {
     pub(crate) fn at(&self, t: usize) -> &[Circle] {
         self.circles.get(t).map_or(&[], Vec::as_slice)
     }
+
+    /// The steps that hold at least one circle (those of the longest
+    /// attempt so far).
+    pub(crate) fn steps(&self) -> usize {
+        self.circles.len()
+    }
 }
 
 /// Reward-only trilateration: see the module docs.

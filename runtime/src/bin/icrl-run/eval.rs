@@ -159,6 +159,17 @@ fn evaluate_and_print(
                 s.trial_rewards_replaced.to_string()
             );
         }
+        for s in &r.suboptimal_demos {
+            let floors: Vec<String> =
+                s.floors.iter().map(|(name, i)| format!("{name} {i}")).collect();
+            if !floors.is_empty() {
+                icrl_env::say!(
+                    "the floors' trial after the demonstrations at noise {}: {}",
+                    s.demo_noise,
+                    floors.join(", ")
+                );
+            }
+        }
     }
     if !r.attempts.is_empty() {
         icrl_env::say!("attempts (no demonstration; each after the policy's own earlier attempts and rewards): distance ± 95% interval");
