@@ -21,12 +21,6 @@ use crate::error::Result;
 use crate::model::{IcrlModel, KvCache};
 use crate::player::Player;
 
-/// The sequences whose trials the model plays: the first `round(share B)`.
-pub fn played_sequences(batch: usize, share: f32) -> Vec<usize> {
-    let n = ((share.clamp(0.0, 1.0) * batch as f32).round() as usize).min(batch);
-    (0..n).collect()
-}
-
 /// Plays the trials of the first `round(share B)` sequences of `batch` with
 /// `model` (see the module docs); the batch then trains as usual.
 pub fn play_trials(
@@ -35,7 +29,7 @@ pub fn play_trials(
     batch: &mut Batch,
     share: f32,
 ) -> Result<()> {
-    let seqs = played_sequences(batch.batch, share);
+    let seqs = icrl_env::pretraining::sequence::played_sequences(batch.batch, share);
     if seqs.is_empty() {
         return Ok(());
     }
@@ -197,17 +191,4 @@ fn prefix_cache(model: &IcrlModel, b: &Batch, n: usize, dev: &Device) -> Result<
     let prefix = tokens.narrow(1, 0, (k - 1) * (p + h + 1) + p)?.detach();
     let (_, cache) = model.decode(&prefix, None, false)?;
     Ok(cache.into_iter().map(|(kk, vv)| (kk.detach(), vv.detach())).collect())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_share_picks_the_first_sequences() {
-        assert_eq!(played_sequences(32, 1.0).len(), 32);
-        assert_eq!(played_sequences(32, 0.5), (0..16).collect::<Vec<_>>());
-        assert!(played_sequences(32, 0.0).is_empty());
-        assert_eq!(played_sequences(3, 0.5).len(), 2, "rounded");
-    }
 }

@@ -263,6 +263,14 @@ impl SequenceConfig {
     }
 }
 
+/// The sequences of a batch of `batch` whose trials the model plays
+/// ([`TrialPolicy::Model`] with [`SequenceConfig::model_trial_share`] =
+/// `share`): the first `round(share B)`.
+pub fn played_sequences(batch: usize, share: f32) -> Vec<usize> {
+    let n = ((share.clamp(0.0, 1.0) * batch as f32).round() as usize).min(batch);
+    (0..n).collect()
+}
+
 /// A batch of sequences (see the module docs for the shapes).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Batch {
@@ -614,6 +622,14 @@ impl SequenceBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_share_picks_the_first_sequences() {
+        assert_eq!(played_sequences(32, 1.0).len(), 32);
+        assert_eq!(played_sequences(32, 0.5), (0..16).collect::<Vec<_>>());
+        assert!(played_sequences(32, 0.0).is_empty());
+        assert_eq!(played_sequences(3, 0.5).len(), 2, "rounded");
+    }
     use crate::data::corpus::{Corpus, Split};
     use crate::tasks::task_sampler::PoolSize;
     use rand::SeedableRng;
