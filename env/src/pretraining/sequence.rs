@@ -622,6 +622,10 @@ impl SequenceBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::data::corpus::{Corpus, Split};
+    use crate::tasks::task_sampler::PoolSize;
+    use rand::SeedableRng;
+    use std::sync::Arc;
 
     #[test]
     fn the_share_picks_the_first_sequences() {
@@ -630,10 +634,6 @@ mod tests {
         assert!(played_sequences(32, 0.0).is_empty());
         assert_eq!(played_sequences(3, 0.5).len(), 2, "rounded");
     }
-    use crate::data::corpus::{Corpus, Split};
-    use crate::tasks::task_sampler::PoolSize;
-    use rand::SeedableRng;
-    use std::sync::Arc;
 
     fn builder(pairing: Pairing) -> SequenceBuilder {
         builder_with(SequenceConfig { episodes: 2, pairing, ..Default::default() })
