@@ -41,7 +41,82 @@ def test_batches_have_the_documented_shapes_and_the_played_contexts_are_refused(
     assert all(v.dtype == np.float32 for v in b.values())
     assert not np.array_equal(next(stream)["images"], b["images"]), "the stream moves on"
     assert stream.section["sequence"]["input_noise_max"] == 0.1, "the trainer's defaults"
-    with pytest.raises(ValueError, match="played by the model being trained"):
+    with pytest.raises(ValueError, match="played by the model being trained.*pass player="):
         icrl.data.sequences({"sequence": {"context": "attempts", "episodes": 4}})
+    with pytest.raises(ValueError, match="pass player="):
+        icrl.data.sequences({"sequence": {"trial_policy": "model", "model_trial_share": 0.5}})
     with pytest.raises(ValueError, match="unknown field `batch`"):
         icrl.data.sequences({"batch": 4})
+
+
+ATTEMPTS = {"batch_size": 3, "sequence": {"context": "attempts", "episodes": 4}}
+REWARD = list(icrl._icrl.OBS_LAYOUT).index("prev_reward")
+
+
+class Recorder:
+    """A player that writes at a fixed point and keeps every context it saw."""
+
+    def __init__(self, point=(0.5, 0.5)):
+        self.point, self.calls = point, []
+
+    def __call__(self, episode, step, context):
+        self.calls.append((episode, step, {k: np.array(v) for k, v in context.items()}))
+        n = len(context["sequences"])
+        return np.tile(np.array([*self.point, 0.0], dtype=np.float32), (n, 1))
+
+
+def test_the_attempts_are_the_players_and_it_reads_only_what_was_played():
+    player = Recorder()
+    stream = icrl.data.sequences(ATTEMPTS, seed=2, player=player)
+    b = next(stream)
+    k, h = stream.episodes, stream.horizon
+    assert [(e, t) for e, t, _ in player.calls] == [(e, t) for e in range(k) for t in range(h)]
+    # Every attempt executed the player's point: the tokens hold it, and each
+    # reward is minus its distance to the step's target (the expert's point).
+    assert np.allclose(b["steps"][:, :, 1:, :2], 0.5)
+    gap = np.linalg.norm(b["targets"][..., :2] - 0.5, axis=-1)
+    assert np.allclose(b["steps"][:, :, 1:, REWARD], -gap, atol=1e-6)
+    for e, t, ctx in player.calls:
+        assert ctx["sequences"].tolist() == [0, 1, 2] and np.array_equal(ctx["images"], b["images"])
+        seen = ctx["steps"]
+        assert np.array_equal(seen[:, :e], b["steps"][:, :e]), "earlier attempts as played"
+        assert np.array_equal(seen[:, e, : t + 1], b["steps"][:, e, : t + 1]), "this attempt so far"
+        assert not seen[:, e, t + 1 :].any() and not seen[:, e + 1 :].any(), "nothing to come"
+    # The same player and seed, the same batch; another point, other tokens.
+    again = next(icrl.data.sequences(ATTEMPTS, seed=2, player=Recorder()))
+    assert all(np.array_equal(again[key], b[key]) for key in b)
+    other = next(icrl.data.sequences(ATTEMPTS, seed=2, player=Recorder((0.3, 0.6))))
+    assert np.array_equal(other["images"], b["images"]) and not np.array_equal(other["steps"], b["steps"])
+
+
+def test_the_teachers_probes_and_the_on_policy_trials_ask_only_for_the_players_episodes():
+    probed = dict(ATTEMPTS, sequence=dict(ATTEMPTS["sequence"], attempt_teacher="trilateration", attempt_noise_max=0.3))
+    player = Recorder()
+    b = next(icrl.data.sequences(probed, seed=1, player=player))
+    assert sorted({e for e, _, _ in player.calls}) == [0, 3], "attempts 2 and 3 are the teacher's"
+    assert not np.allclose(b["steps"][:, 1:3, 1:, :2], 0.5), "the teacher executed its probes"
+    on_policy = {"batch_size": 4, "sequence": {"trial_policy": "model", "model_trial_share": 0.5}}
+    player = Recorder()
+    b = next(icrl.data.sequences(on_policy, seed=1, player=player))
+    assert {(e, tuple(ctx["sequences"].tolist())) for e, _, ctx in player.calls} == {(1, (0, 1))}
+    assert np.allclose(b["steps"][:2, 1, 1:, :2], 0.5) and not np.allclose(b["steps"][2:, 1, 1:, :2], 0.5)
+    plain = next(icrl.data.sequences(dict(on_policy, sequence={"trial_policy": "model", "model_trial_share": 0.0})))
+    assert plain["steps"].shape == b["steps"].shape, "a share of 0 needs no player"
+
+
+def test_a_bad_player_is_named():
+    def nan(e, t, ctx):
+        return np.full((len(ctx["sequences"]), 3), np.nan)
+
+    with pytest.raises(ValueError, match="non-finite value NaN for sequence 0"):
+        next(icrl.data.sequences(ATTEMPTS, player=nan))
+    with pytest.raises(ValueError, match=r"shape \(2,\), not \(3, 3\)"):
+        next(icrl.data.sequences(ATTEMPTS, player=lambda e, t, ctx: [0.5, 0.5]))
+
+    def broken(e, t, ctx):
+        raise KeyError("the user's own error")
+
+    with pytest.raises(KeyError, match="the user's own error"):
+        next(icrl.data.sequences(ATTEMPTS, player=broken))
+    with pytest.raises(ValueError, match="must be callable"):
+        icrl.data.sequences(ATTEMPTS, player=3)

@@ -94,13 +94,19 @@ pub fn plot_attempt_curves(lines: &[CurveLine], title: &str, path: &Path) -> Res
 }
 
 /// The lines of an attempts evaluation: the model's curve (labelled
-/// `model_label`) first, then the references'.
+/// `model_label`) first, then the references' (a reference that begins with
+/// the model's own attempt, `<model> then ...`, names it `model_label` too).
 pub fn lines_of(curves: &[icrl_env::AttemptCurve], model_label: &str) -> Vec<CurveLine> {
+    let model = curves.first().map(|c| format!("{} then ", c.policy));
     curves
         .iter()
         .enumerate()
         .map(|(i, c)| CurveLine {
-            label: if i == 0 { model_label.to_string() } else { c.policy.clone() },
+            label: match model.as_deref().and_then(|m| c.policy.strip_prefix(m)) {
+                _ if i == 0 => model_label.to_string(),
+                Some(rest) => format!("{model_label} then {rest}"),
+                None => c.policy.clone(),
+            },
             points: c.distance.clone(),
             reference: i > 0,
         })
@@ -127,5 +133,18 @@ mod tests {
         let nan =
             vec![CurveLine { label: "x".into(), points: vec![iv(f64::NAN)], reference: false }];
         plot_attempt_curves(&nan, "nan", &path).unwrap();
+    }
+
+    #[test]
+    fn a_reference_after_the_models_attempt_takes_the_models_label() {
+        let curve = |policy: &str| icrl_env::AttemptCurve {
+            policy: policy.into(),
+            distance: vec![],
+            success: vec![],
+            per_task: vec![],
+        };
+        let curves = [curve("tiny"), curve("mean"), curve("tiny then reward-continuity")];
+        let labels: Vec<String> = lines_of(&curves, "own").into_iter().map(|l| l.label).collect();
+        assert_eq!(labels, ["own", "mean", "own then reward-continuity"]);
     }
 }
