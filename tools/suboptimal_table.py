@@ -13,8 +13,9 @@ mean, and the ratio of that to the trial (how much farther the model writes
 without the rewards), all with 95% intervals over tasks. Where the reports
 hold the floors' trials after the same demonstrations (`reward-image`,
 `reward-continuity`: told what the model is told), a second table gives
-them per noise level, from the first report that holds them (they do not
-depend on the model). Point summaries
+them per report and noise level; they do not depend on the model, so a
+report whose floors repeat an earlier one's (the same tasks: a sweep's
+seeds) adds no row. Point summaries
 hold a split each (`--split` keeps one); `--across` adds, per noise level,
 the mean over the files with a Student-t interval across them (seeds).
 """
@@ -50,7 +51,7 @@ def main():
     ap.add_argument("--across", action="store_true")
     ap.add_argument("files", nargs="+")
     args = ap.parse_args()
-    by_level, floors = {}, {}
+    by_level, floors = {}, []
     print("| report | demo noise | demonstration | trial | trial - demonstration | trial, rewards replaced by their mean | replaced / trial |")
     print("|---|---|---|---|---|---|---|")
     for path in args.files:
@@ -60,7 +61,10 @@ def main():
             for s in rows:
                 ratio = s["trial_rewards_replaced"]["mean"] / s["trial"]["mean"]
                 by_level.setdefault(s["demo_noise"], []).append((s, ratio))
-                floors.setdefault(s["demo_noise"], (s["demonstration"], s.get("floors", [])))
+                if s.get("floors"):
+                    row = (name + label, s["demo_noise"], s["demonstration"], s["floors"])
+                    if not any(r[1:] == row[1:] for r in floors):
+                        floors.append(row)
                 print(f"| {name}{label} | {s['demo_noise']:g} | {fmt(s['demonstration'])} | {fmt(s['trial'])} "
                       f"| {fmt(s['trial_less_demonstration'])} | {fmt(s['trial_rewards_replaced'])} | {ratio:.2f}x |")
     if args.across:
@@ -69,16 +73,16 @@ def main():
             ratios = across([r for _, r in rows], 2)
             print(f"| across {len(rows)} | {level:g} | {col('demonstration')} | {col('trial')} "
                   f"| {col('trial_less_demonstration')} | {col('trial_rewards_replaced')} | ({ratios})x |")
-    names = [n for _, fs in floors.values() for n, _ in fs]
+    names = [n for _, _, _, fs in floors for n, _ in fs]
     names = list(dict.fromkeys(names))
     if names:
         print()
-        print("| demo noise | demonstration | " + " | ".join(f"`{n}` trial" for n in names) + " |")
-        print("|---|---|" + "---|" * len(names))
-        for level, (demo, fs) in sorted(floors.items()):
+        print("| floors of | demo noise | demonstration | " + " | ".join(f"`{n}` trial" for n in names) + " |")
+        print("|---|---|---|" + "---|" * len(names))
+        for source, level, demo, fs in floors:
             got = dict(fs)
             cells = " | ".join(fmt(got[n]) if n in got else "" for n in names)
-            print(f"| {level:g} | {fmt(demo)} | {cells} |")
+            print(f"| {source} | {level:g} | {fmt(demo)} | {cells} |")
 
 
 if __name__ == "__main__":
