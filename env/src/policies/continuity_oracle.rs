@@ -48,45 +48,27 @@ pub struct ContinuityConfig {
     pub jump: f64,
     /// The score of blank canvas against full ink, `ln(floor + ink)`.
     pub floor: f64,
+    /// After the pass, each point of a one-circle step is refined among
+    /// this many angles within half a candidate spacing either side of it,
+    /// its neighbours held (0: no refinement): the same precision from
+    /// fewer candidates.
+    pub refine: usize,
 }
 
 impl Default for ContinuityConfig {
     fn default() -> Self {
-        ContinuityConfig { angles: 256, step_sd: 0.15, jump: 0.1, floor: 0.02 }
+        ContinuityConfig { angles: 256, step_sd: 0.15, jump: 0.1, floor: 0.02, refine: 0 }
     }
 }
 
-/// Told what the model is told, using the path's continuity: see the module docs.
-#[derive(Debug, Clone, Default)]
-pub struct ContinuityOracle {
-    /// The settings of the Viterbi pass.
-    pub cfg: ContinuityConfig,
-    /// The calibration, the ink, the circles and attempt 1.
-    image: ImageOracle,
-    /// The current goal image.
-    goal: Option<GoalImage>,
-    /// This attempt's best path, one point per step that has circles.
-    path: Vec<[f64; 2]>,
-}
-
-impl ContinuityOracle {
-    /// The oracle with these settings.
-    pub fn new(cfg: ContinuityConfig) -> Self {
-        ContinuityOracle { cfg, ..Default::default() }
-    }
-
+impl ContinuityConfig {
     /// The candidates at a step with these circles.
     fn candidates(&self, circles: &[Circle]) -> Vec<[f64; 2]> {
         match circles {
             [] => Vec::new(),
             [c] => {
-                let n = if c.radius > 1e-9 { self.cfg.angles.max(1) } else { 1 };
-                (0..n)
-                    .map(|k| {
-                        let a = std::f64::consts::TAU * k as f64 / n as f64;
-                        [c.centre[0] + c.radius * a.cos(), c.centre[1] + c.radius * a.sin()]
-                    })
-                    .collect()
+                let n = if c.radius > 1e-9 { self.angles.max(1) } else { 1 };
+                (0..n).map(|k| on_circle(c, std::f64::consts::TAU * k as f64 / n as f64)).collect()
             }
             [a, b] => {
                 let [p, q] = intersections(a, b);
@@ -108,14 +90,83 @@ impl ContinuityOracle {
 
     /// The score of the ink at action-space point `x`.
     fn emission(&self, goal: &GoalImage, map: &Map, x: [f64; 2]) -> f64 {
-        (self.cfg.floor + ink_at(goal, map.apply(x))).ln()
+        (self.floor + ink_at(goal, map.apply(x))).ln()
     }
 
     /// The score of a move from `a` to `b`.
     fn transition(&self, a: [f64; 2], b: [f64; 2]) -> f64 {
         let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
-        let jump = self.cfg.jump.clamp(0.0, 1.0);
-        ((1.0 - jump) * (-d2 / (2.0 * self.cfg.step_sd.powi(2))).exp() + jump).ln()
+        let jump = self.jump.clamp(0.0, 1.0);
+        ((1.0 - jump) * (-d2 / (2.0 * self.step_sd.powi(2))).exp() + jump).ln()
+    }
+
+    /// The best path through every step's candidates given `circles[t]`
+    /// (the earlier attempts' circles at step `t`), the goal image and the
+    /// dynamics `map` (action space to canvas); empty when a step has no
+    /// circle.
+    pub(crate) fn best_path(
+        &self,
+        circles: &[&[Circle]],
+        goal: &GoalImage,
+        map: &Map,
+    ) -> Vec<[f64; 2]> {
+        let steps: Vec<Vec<[f64; 2]>> = circles.iter().map(|c| self.candidates(c)).collect();
+        if steps.iter().any(Vec::is_empty) {
+            return Vec::new();
+        }
+        let emission = |x| self.emission(goal, map, x);
+        let mut path = viterbi(&steps, emission, |a, b| self.transition(a, b));
+        if self.refine > 0 {
+            for t in 0..path.len() {
+                let [c] = circles[t] else { continue };
+                if c.radius <= 1e-9 {
+                    continue;
+                }
+                let score = |x: [f64; 2]| {
+                    let before = t.checked_sub(1).map_or(0.0, |u| self.transition(path[u], x));
+                    let after = path.get(t + 1).map_or(0.0, |&y| self.transition(x, y));
+                    emission(x) + before + after
+                };
+                let at = (path[t][1] - c.centre[1]).atan2(path[t][0] - c.centre[0]);
+                let half = std::f64::consts::PI / self.angles.max(1) as f64;
+                let mut best = (score(path[t]), path[t]);
+                for k in 0..=2 * self.refine {
+                    let a = at - half + half * k as f64 / self.refine as f64;
+                    let x = on_circle(c, a);
+                    let v = score(x);
+                    if v > best.0 {
+                        best = (v, x);
+                    }
+                }
+                path[t] = best.1;
+            }
+        }
+        path
+    }
+}
+
+/// The point of circle `c` at angle `a`.
+fn on_circle(c: &Circle, a: f64) -> [f64; 2] {
+    [c.centre[0] + c.radius * a.cos(), c.centre[1] + c.radius * a.sin()]
+}
+
+/// Told what the model is told, using the path's continuity: see the module docs.
+#[derive(Debug, Clone, Default)]
+pub struct ContinuityOracle {
+    /// The settings of the Viterbi pass.
+    pub cfg: ContinuityConfig,
+    /// The calibration, the ink, the circles and attempt 1.
+    image: ImageOracle,
+    /// The current goal image.
+    goal: Option<GoalImage>,
+    /// This attempt's best path, one point per step that has circles.
+    path: Vec<[f64; 2]>,
+}
+
+impl ContinuityOracle {
+    /// The oracle with these settings.
+    pub fn new(cfg: ContinuityConfig) -> Self {
+        ContinuityOracle { cfg, ..Default::default() }
     }
 
     /// The best path over every step with circles, or nothing before the
@@ -125,12 +176,8 @@ impl ContinuityOracle {
             return Vec::new();
         };
         let attempts = self.image.attempts();
-        let steps: Vec<Vec<[f64; 2]>> =
-            (0..attempts.steps()).map(|t| self.candidates(attempts.at(t))).collect();
-        if steps.iter().any(Vec::is_empty) {
-            return Vec::new();
-        }
-        viterbi(&steps, |x| self.emission(goal, &map, x), |a, b| self.transition(a, b))
+        let circles: Vec<&[Circle]> = (0..attempts.steps()).map(|t| attempts.at(t)).collect();
+        self.cfg.best_path(&circles, goal, &map)
     }
 }
 
@@ -255,7 +302,7 @@ mod tests {
 
     #[test]
     fn one_circle_gives_points_around_it_and_three_the_point() {
-        let o = ContinuityOracle::new(ContinuityConfig { angles: 8, ..Default::default() });
+        let o = ContinuityConfig { angles: 8, ..Default::default() };
         let c = Circle { centre: [0.5, 0.5], radius: 0.1 };
         let around = o.candidates(&[c]);
         assert_eq!(around.len(), 8);

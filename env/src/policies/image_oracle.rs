@@ -46,6 +46,16 @@ impl Map {
         ]
     }
 
+    /// The map of a task's dynamics (action space to canvas).
+    pub(crate) fn of_dynamics(d: &crate::world::geometry::Dynamics) -> Map {
+        let at = |x: f32, y: f32| {
+            let p = d.affine().apply([x, y]);
+            [p[0] as f64, p[1] as f64]
+        };
+        let (o, ex, ey) = (at(0.0, 0.0), at(1.0, 0.0), at(0.0, 1.0));
+        Map { m: [[ex[0] - o[0], ey[0] - o[0]], [ex[1] - o[1], ey[1] - o[1]]], b: o }
+    }
+
     fn det(&self) -> f64 {
         self.m[0][0] * self.m[1][1] - self.m[0][1] * self.m[1][0]
     }

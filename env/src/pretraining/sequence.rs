@@ -117,6 +117,27 @@ pub enum AttemptTeacher {
     /// the manner of DAgger): the later attempts then learn from the probes
     /// the model really plays, not the teacher's.
     TrilaterationLabels,
+    /// Attempts 2 and 3 are `reward-continuity`'s path
+    /// ([`crate::policies::continuity_oracle`]): from the circles of the
+    /// attempts before, the goal image the attempt is shown and the task's
+    /// dynamics (which the model can fit to its own pens), a Viterbi pass
+    /// over each step's candidates; executed by the teacher (with
+    /// `probe_noise`) and targeted. Where trilateration probes blindly, this
+    /// teacher's attempt 2 is already its best guess from one attempt, so
+    /// that the curve can fall at every attempt.
+    Continuity,
+}
+
+impl AttemptTeacher {
+    /// The name a config gives it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            AttemptTeacher::Model => "model",
+            AttemptTeacher::Trilateration => "trilateration",
+            AttemptTeacher::TrilaterationLabels => "trilateration-labels",
+            AttemptTeacher::Continuity => "continuity",
+        }
+    }
 }
 
 /// Who acts in a training sequence's last episode.
@@ -227,7 +248,8 @@ impl SequenceConfig {
             }
             if self.attempt_teacher != AttemptTeacher::Model && self.episodes < 4 {
                 return Err(Error::Config(format!(
-                    "attempt_teacher = \"trilateration\" probes in attempts 2 and 3 and needs an attempt of the model's after them: episodes must be at least 4, got {}",
+                    "attempt_teacher = \"{}\" plays attempts 2 and 3 and needs an attempt of the model's after them: episodes must be at least 4, got {}",
+                    self.attempt_teacher.name(),
                     self.episodes
                 )));
             }
@@ -262,6 +284,18 @@ impl SequenceConfig {
         Ok(())
     }
 }
+
+/// The continuity teacher's settings: the floor's, with fewer candidates
+/// refined (the same precision at a quarter of the cost, a pass per
+/// sequence and attempt in the data builder).
+const CONTINUITY_TEACHER: crate::policies::continuity_oracle::ContinuityConfig =
+    crate::policies::continuity_oracle::ContinuityConfig {
+        angles: 64,
+        step_sd: 0.15,
+        jump: 0.1,
+        floor: 0.02,
+        refine: 8,
+    };
 
 /// The sequences of a batch of `batch` whose trials the model plays
 /// ([`TrialPolicy::Model`] with [`SequenceConfig::model_trial_share`] =
@@ -396,7 +430,7 @@ impl SequenceBuilder {
                     }
                     _ => (0.0, 0),
                 };
-                if self.probes(e) && self.seq.attempt_teacher == AttemptTeacher::Trilateration {
+                if self.teacher_plays(e) {
                     // The teacher's probes carry their own small noise; the draws
                     // above stay made, so the random stream is the model-played one's.
                     noise_sd = self.seq.probe_noise;
@@ -513,7 +547,38 @@ impl SequenceBuilder {
     /// so a player may read the episode in one pass after
     /// [`SequenceBuilder::replay_episode`] (with any actions).
     pub fn teacher_plays(&self, e: usize) -> bool {
-        self.probes(e) && self.seq.attempt_teacher == AttemptTeacher::Trilateration
+        self.probes(e)
+            && matches!(
+                self.seq.attempt_teacher,
+                AttemptTeacher::Trilateration | AttemptTeacher::Continuity
+            )
+    }
+
+    /// The continuity teacher's path for episode `e` of sequence `b`, from
+    /// the executed points and rewards of the episodes before it, the
+    /// episode's goal image and its task's dynamics.
+    fn continuity_path(&self, batch: &Batch, b: usize, e: usize) -> Vec<[f64; 2]> {
+        use crate::policies::reward_oracles::Circle;
+        let (k, h, s) = (batch.episodes, batch.horizon, batch.image_size);
+        let circles: Vec<Vec<Circle>> = (0..h)
+            .map(|t| {
+                (0..e)
+                    .map(|j| {
+                        let at = ((b * k + j) * (h + 1) + t + 1) * OBS_DIM;
+                        let f = &batch.steps[at..at + OBS_DIM];
+                        Circle { centre: [f[0] as f64, f[1] as f64], radius: -(f[5] as f64) }
+                    })
+                    .collect()
+            })
+            .collect();
+        let views: Vec<&[Circle]> = circles.iter().map(Vec::as_slice).collect();
+        let goal = crate::world::render::GoalImage {
+            size: s,
+            pixels: batch.images[(b * k + e) * s * s..][..s * s].to_vec(),
+        };
+        let map =
+            crate::policies::image_oracle::Map::of_dynamics(&batch.setups[b * k + e].task.dynamics);
+        CONTINUITY_TEACHER.best_path(&views, &goal, &map)
     }
 
     /// Whether the probing teacher plays episode `e` of this builder's sequences.
@@ -568,6 +633,12 @@ impl SequenceBuilder {
         }
         let episode = |b: usize| b * k + e;
         let probe = self.probes(e);
+        let paths: Vec<Vec<[f64; 2]>> =
+            if probe && self.seq.attempt_teacher == AttemptTeacher::Continuity {
+                seqs.iter().map(|&b| self.continuity_path(batch, b, e)).collect()
+            } else {
+                Vec::new()
+            };
         let mut envs = Vec::with_capacity(seqs.len());
         let mut obs = Vec::with_capacity(seqs.len());
         let mut noise = Vec::with_capacity(seqs.len());
@@ -595,13 +666,18 @@ impl SequenceBuilder {
             for (i, (&b, action)) in seqs.iter().zip(&actions).enumerate() {
                 let at = (episode(b) * h + t) * ACTION_DIM;
                 let expert = envs[i].expert_actions()[t];
-                let teacher =
-                    if probe { Some(self.probe_action(batch, b, e, t, expert)) } else { None };
+                let teacher = match paths.get(i).and_then(|p| p.get(t)) {
+                    Some(&[x, y]) => Some(Action { x: x as f32, y: y as f32, lift: expert.lift }),
+                    None if probe => Some(self.probe_action(batch, b, e, t, expert)),
+                    None => None,
+                };
                 let target = teacher.unwrap_or(expert);
                 batch.targets[at..at + ACTION_DIM].copy_from_slice(&target.to_array());
                 let (sd, draws) = &noise[i];
                 let mut executed = match self.seq.attempt_teacher {
-                    AttemptTeacher::Trilateration => teacher.unwrap_or(*action),
+                    AttemptTeacher::Trilateration | AttemptTeacher::Continuity => {
+                        teacher.unwrap_or(*action)
+                    }
                     AttemptTeacher::Model | AttemptTeacher::TrilaterationLabels => *action,
                 };
                 if let Some([nx, ny]) = draws.get(t) {
@@ -772,6 +848,80 @@ mod tests {
         assert!(demos.validate().is_err());
         assert!(SequenceConfig { probe_step: 0.0, ..seq.clone() }.validate().is_err());
         assert!(SequenceConfig { probe_noise: f32::NAN, ..seq }.validate().is_err());
+    }
+
+    #[test]
+    fn a_continuity_teacher_writes_its_best_path_from_the_attempts_before() {
+        let seq = SequenceConfig {
+            episodes: 4,
+            context: Context::Attempts,
+            attempt_teacher: AttemptTeacher::Continuity,
+            probe_noise: 0.0,
+            ..Default::default()
+        };
+        for t in [
+            AttemptTeacher::Model,
+            AttemptTeacher::Trilateration,
+            AttemptTeacher::TrilaterationLabels,
+            AttemptTeacher::Continuity,
+        ] {
+            assert_eq!(serde_json::to_value(t).unwrap(), t.name(), "a config names it so");
+        }
+        let b = builder_with(seq);
+        assert!(b.teacher_plays(1) && b.teacher_plays(2) && !b.teacher_plays(3));
+        let mut batch = b.build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let (n, h, k) = (batch.batch, batch.horizon, batch.episodes);
+        let experts: Vec<Vec<Action>> = (0..n)
+            .map(|s| {
+                let env = StrokeEnv::new(batch.setups[s * k].task.clone(), b.env_config().clone());
+                env.unwrap().expert_actions().to_vec()
+            })
+            .collect();
+        // Attempt 1 near the ink, as a model's is: the expert's point moved
+        // 0.08 in a direction that turns with the step.
+        let near = |s: usize, t: usize| {
+            let (a, x) = (t as f32 * 0.7, experts[s][t]);
+            Action { x: x.x + 0.08 * a.cos(), y: x.y + 0.08 * a.sin(), lift: x.lift }
+        };
+        let seqs: Vec<usize> = (0..n).collect();
+        for e in 0..k {
+            b.replay_episode(&mut batch, &seqs, e, &mut |t, _| {
+                Ok((0..n).map(|s| near(s, t)).collect())
+            })
+            .unwrap();
+        }
+        let executed = |s: usize, e: usize, t: usize| {
+            let at = ((s * k + e) * (h + 1) + t + 1) * OBS_DIM;
+            [batch.steps[at], batch.steps[at + 1]]
+        };
+        let target = |s: usize, e: usize, t: usize| {
+            let at = ((s * k + e) * h + t) * ACTION_DIM;
+            [batch.targets[at], batch.targets[at + 1]]
+        };
+        let mean_gap = |e: usize| {
+            let mut sum = 0.0;
+            for s in 0..n {
+                for t in 0..h {
+                    let [x, y] = executed(s, e, t);
+                    sum += ((x - experts[s][t].x).powi(2) + (y - experts[s][t].y).powi(2)).sqrt();
+                }
+            }
+            sum / (n * h) as f32
+        };
+        // Attempts 2 and 3 are the teacher's, executed and targeted; from one
+        // attempt's circles its path is already far nearer, from two exact.
+        for s in 0..n {
+            for t in 0..h {
+                for e in [1, 2] {
+                    assert_eq!(executed(s, e, t), target(s, e, t), "seq {s} attempt {e} step {t}");
+                }
+                assert_eq!(target(s, 3, t), [experts[s][t].x, experts[s][t].y]);
+            }
+        }
+        let gaps: Vec<f32> = (0..k).map(mean_gap).collect();
+        assert!((gaps[0] - 0.08).abs() < 1e-4, "{gaps:?}");
+        assert!(gaps[1] < 0.5 * gaps[0] && gaps[2] < 0.01, "{gaps:?}");
+        assert!((gaps[3] - gaps[0]).abs() < 1e-4, "attempt 4 is the actor's: {gaps:?}");
     }
 
     #[test]
