@@ -19,8 +19,35 @@
 //! Every quantity is the model's own information: its executed actions and
 //! their rewards. The teacher's pen lift is the expert's (rewards do not
 //! measure the lift; it is read from the goal image).
+//!
+//! The continuity teacher (`attempt_teacher = "continuity"`,
+//! [`continuity_path`]) plays attempts 2 and 3 as the `reward-continuity`
+//! floor would: its best path from the circles before, the goal image and
+//! the dynamics (which the model can fit to its own pens exactly).
 
+use crate::policies::continuity_oracle::ContinuityConfig;
+use crate::policies::image_oracle::Map;
 use crate::policies::reward_oracles::{intersections, Circle};
+use crate::world::geometry::Dynamics;
+use crate::world::render::GoalImage;
+
+/// The continuity teacher's settings: the floor's, with fewer candidates
+/// refined (about the same precision at a sixteenth of the pass's cost, one
+/// pass per sequence and attempt in the data builder).
+const CONTINUITY_TEACHER: ContinuityConfig =
+    ContinuityConfig { angles: 64, step_sd: 0.15, jump: 0.1, floor: 0.02, refine: 8 };
+
+/// The continuity teacher's points for an attempt, one per step, from each
+/// step's circles of the attempts before, the attempt's goal image and the
+/// task's dynamics; empty when a step has no circle.
+pub(crate) fn continuity_path(
+    circles: &[Vec<Circle>],
+    goal: &GoalImage,
+    dynamics: &Dynamics,
+) -> Vec<[f64; 2]> {
+    let views: Vec<&[Circle]> = circles.iter().map(Vec::as_slice).collect();
+    CONTINUITY_TEACHER.best_path(&views, goal, &Map::of_dynamics(dynamics))
+}
 
 /// The attempts a probing teacher plays: the second and the third (0-based 1 and 2).
 pub const PROBE_EPISODES: std::ops::RangeInclusive<usize> = 1..=2;

@@ -285,18 +285,6 @@ impl SequenceConfig {
     }
 }
 
-/// The continuity teacher's settings: the floor's, with fewer candidates
-/// refined (the same precision at a quarter of the cost, a pass per
-/// sequence and attempt in the data builder).
-const CONTINUITY_TEACHER: crate::policies::continuity_oracle::ContinuityConfig =
-    crate::policies::continuity_oracle::ContinuityConfig {
-        angles: 64,
-        step_sd: 0.15,
-        jump: 0.1,
-        floor: 0.02,
-        refine: 8,
-    };
-
 /// The sequences of a batch of `batch` whose trials the model plays
 /// ([`TrialPolicy::Model`] with [`SequenceConfig::model_trial_share`] =
 /// `share`): the first `round(share B)`.
@@ -571,14 +559,15 @@ impl SequenceBuilder {
                     .collect()
             })
             .collect();
-        let views: Vec<&[Circle]> = circles.iter().map(Vec::as_slice).collect();
         let goal = crate::world::render::GoalImage {
             size: s,
             pixels: batch.images[(b * k + e) * s * s..][..s * s].to_vec(),
         };
-        let map =
-            crate::policies::image_oracle::Map::of_dynamics(&batch.setups[b * k + e].task.dynamics);
-        CONTINUITY_TEACHER.best_path(&views, &goal, &map)
+        crate::pretraining::probe_teacher::continuity_path(
+            &circles,
+            &goal,
+            &batch.setups[b * k + e].task.dynamics,
+        )
     }
 
     /// Whether the probing teacher plays episode `e` of this builder's sequences.
@@ -900,22 +889,22 @@ mod tests {
         };
         let mean_gap = |e: usize| {
             let mut sum = 0.0;
-            for s in 0..n {
-                for t in 0..h {
+            for (s, expert) in experts.iter().enumerate() {
+                for (t, a) in expert.iter().enumerate().take(h) {
                     let [x, y] = executed(s, e, t);
-                    sum += ((x - experts[s][t].x).powi(2) + (y - experts[s][t].y).powi(2)).sqrt();
+                    sum += ((x - a.x).powi(2) + (y - a.y).powi(2)).sqrt();
                 }
             }
             sum / (n * h) as f32
         };
         // Attempts 2 and 3 are the teacher's, executed and targeted; from one
         // attempt's circles its path is already far nearer, from two exact.
-        for s in 0..n {
-            for t in 0..h {
+        for (s, expert) in experts.iter().enumerate() {
+            for (t, a) in expert.iter().enumerate().take(h) {
                 for e in [1, 2] {
                     assert_eq!(executed(s, e, t), target(s, e, t), "seq {s} attempt {e} step {t}");
                 }
-                assert_eq!(target(s, 3, t), [experts[s][t].x, experts[s][t].y]);
+                assert_eq!(target(s, 3, t), [a.x, a.y]);
             }
         }
         let gaps: Vec<f32> = (0..k).map(mean_gap).collect();
