@@ -1,7 +1,7 @@
 """`icrl.data` as a PyTorch `IterableDataset`.
 
     loader = torch.utils.data.DataLoader(IcrlSequences("trainer/configs/tiny.toml", seed=0), batch_size=None)
-    for batch in loader:          # dict of float32 tensors: images, steps, targets, mask, dynamics
+    for batch in loader:          # dict of tensors: images, steps, targets, mask, dynamics (float32), task_ids (uint64)
         ...
 
 Each item is already a whole batch of the config's `data.batch_size`

@@ -41,8 +41,11 @@ class Sequences:
     - ``targets`` ``(B, K, H, 3)``: the action each step is trained towards;
     - ``mask`` ``(B, K, H)``: 1 where the loss counts;
     - ``dynamics`` ``(B, K, 6)``: each episode's hidden dynamics as the
-      affine map's matrix (row-major) and shift: what tells its task apart,
-      never an input of the trained model.
+      affine map's matrix (row-major) and shift, never an input of the
+      trained model;
+    - ``task_ids`` ``(B, K)`` uint64: each episode's task key (its drawing
+      and dynamics, hashed; equal for the same task in any batch), so that a
+      user can count the distinct tasks seen or hold some out.
 
     Where the model being trained plays some episodes itself (the attempts
     context, ``sequence.context = "attempts"``; on-policy trials,
@@ -107,7 +110,7 @@ class Sequences:
 
     def __next__(self) -> Dict[str, np.ndarray]:
         player = self._raw_player if self._player is not None else None
-        images, steps, targets, mask, dynamics = self._core.next_batch(player)
+        (images, steps, targets, mask, dynamics), task_ids = self._core.next_batch(player)
         b, k, h, s = self.batch_size, self.episodes, self.horizon, self.image_size
         return {
             "images": np.frombuffer(images, dtype=np.float32).reshape(b, k, s, s),
@@ -115,6 +118,7 @@ class Sequences:
             "targets": np.frombuffer(targets, dtype=np.float32).reshape(b, k, h, 3),
             "mask": np.frombuffer(mask, dtype=np.float32).reshape(b, k, h),
             "dynamics": np.frombuffer(dynamics, dtype=np.float32).reshape(b, k, self._dyn),
+            "task_ids": np.array(task_ids, dtype=np.uint64).reshape(b, k),
         }
 
 

@@ -49,7 +49,8 @@ impl DataCore {
                 && !played_sequences(self.section.batch_size, seq.model_trial_share).is_empty())
     }
 
-    /// The next batch of `data.batch_size` sequences. The episodes the model
+    /// The next batch of `data.batch_size` sequences, with each episode's
+    /// task key ([`icrl_env::Task::key`]). The episodes the model
     /// plays are played by `player(episode, step, sequences, images, steps)`
     /// (see `icrl.data.Sequences`), which returns the actions of the listed
     /// sequences as float32 bytes; `None` is refused when one is needed.
@@ -58,7 +59,7 @@ impl DataCore {
         &mut self,
         py: Python<'py>,
         player: Option<Bound<'py, PyAny>>,
-    ) -> PyResult<FiveArrays<'py>> {
+    ) -> PyResult<(FiveArrays<'py>, Vec<u64>)> {
         guarded(|| {
             let mut b =
                 self.builder.build(self.section.batch_size, &mut self.rng).map_err(env_error)?;
@@ -71,12 +72,16 @@ impl DataCore {
                 play(py, &self.builder, &self.section, &mut b, &player)?;
             }
             let bytes = |v: &[f32]| f32_bytes(py, v);
+            let keys = b.setups.iter().map(|e| e.task.key()).collect();
             Ok((
-                bytes(&b.images),
-                bytes(&b.steps),
-                bytes(&b.targets),
-                bytes(&b.mask),
-                bytes(&b.dynamics),
+                (
+                    bytes(&b.images),
+                    bytes(&b.steps),
+                    bytes(&b.targets),
+                    bytes(&b.mask),
+                    bytes(&b.dynamics),
+                ),
+                keys,
             ))
         })
     }

@@ -14,7 +14,9 @@ BIN = os.environ.get("ICRL_BIN_DIR", "target/debug")
 
 
 def digests(batch):
-    return {k: hashlib.sha256(np.ascontiguousarray(v, dtype="<f4").tobytes()).hexdigest() for k, v in batch.items()}
+    """The float arrays' digests, as icrl-train prints them (the task keys are not in its stream)."""
+    return {k: hashlib.sha256(np.ascontiguousarray(v, dtype="<f4").tobytes()).hexdigest()
+            for k, v in batch.items() if k != "task_ids"}
 
 
 def rust_digests(config, batches, seed):
@@ -38,7 +40,16 @@ def test_batches_have_the_documented_shapes_and_the_played_contexts_are_refused(
     k, h = stream.episodes, stream.horizon
     assert b["images"].shape == (2, k, 32, 32) and b["steps"].shape == (2, k, h + 1, 7)
     assert b["targets"].shape == (2, k, h, 3) and b["mask"].shape == (2, k, h) and b["dynamics"].shape == (2, k, 6)
-    assert all(v.dtype == np.float32 for v in b.values())
+    assert all(v.dtype == np.float32 for key, v in b.items() if key != "task_ids")
+    # The task keys: a sequence's episodes share their task under `same`, and
+    # a pool of 4 tasks shows at most 4 keys however many batches are drawn.
+    assert b["task_ids"].shape == (2, k) and b["task_ids"].dtype == np.uint64
+    assert (b["task_ids"] == b["task_ids"][:, :1]).all()
+    pooled = icrl.data.sequences({"batch_size": 8, "n": 4}, seed=0)
+    keys = {int(x) for _ in range(5) for x in next(pooled)["task_ids"].ravel()}
+    assert 1 < len(keys) <= 4, keys
+    fresh = next(icrl.data.sequences({"batch_size": 8}, seed=0))["task_ids"][:, 0]
+    assert len(set(fresh.tolist())) == 8, "N = all: a fresh task per sequence"
     assert not np.array_equal(next(stream)["images"], b["images"]), "the stream moves on"
     assert stream.section["sequence"]["input_noise_max"] == 0.1, "the trainer's defaults"
     with pytest.raises(ValueError, match="played by the model being trained.*pass player="):

@@ -185,6 +185,31 @@ impl Task {
         Ok(Task { id, target, dynamics, forward, inverse })
     }
 
+    /// A stable 64-bit key of the task: FNV-1a over its drawing's resampled
+    /// points and pen lifts and its dynamics' parameters, bit for bit. Equal
+    /// tasks have equal keys on every platform and build; different ones
+    /// differ but for a hash collision. What tells a batch's tasks apart
+    /// (`icrl.data`'s `task_ids`).
+    pub fn key(&self) -> u64 {
+        const PRIME: u64 = 0x0000_0100_0000_01b3;
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for &b in bytes {
+                h = (h ^ b as u64).wrapping_mul(PRIME);
+            }
+        };
+        for (p, lift) in self.target.points.iter().zip(&self.target.lifts) {
+            eat(&p[0].to_bits().to_le_bytes());
+            eat(&p[1].to_bits().to_le_bytes());
+            eat(&[*lift as u8]);
+        }
+        let d = &self.dynamics;
+        for v in [d.rotation, d.shear, d.zoom, d.shift[0], d.shift[1]] {
+            eat(&v.to_bits().to_le_bytes());
+        }
+        h
+    }
+
     /// The same dynamics on another drawing (the `cross` pairing).
     pub fn with_target(&self, id: DrawingId, target: Resampled) -> Task {
         Task { id, target, ..self.clone() }
@@ -217,6 +242,25 @@ mod tests {
     use super::*;
     use crate::world::geometry::distance;
     use rand::SeedableRng;
+
+    #[test]
+    fn a_tasks_key_is_its_drawing_and_dynamics() {
+        const PINNED: u64 = 0xd8b3_1077_05a7_e530;
+        let target = crate::world::drawing::Drawing { strokes: vec![vec![[0.1, 0.2], [0.9, 0.7]]] }
+            .resample(50)
+            .unwrap();
+        let d = Dynamics::default();
+        let a = Task::new(DrawingId::External, target.clone(), d).unwrap();
+        assert_eq!(a.key(), a.clone().key());
+        assert_eq!(a.key(), Task::new(DrawingId::Omniglot(3), target.clone(), d).unwrap().key());
+        let turned = Dynamics { rotation: 1e-6, ..d };
+        assert_ne!(a.key(), Task::new(DrawingId::External, target.clone(), turned).unwrap().key());
+        let other = crate::world::drawing::Drawing { strokes: vec![vec![[0.1, 0.2], [0.9, 0.8]]] };
+        assert_ne!(a.key(), a.with_target(DrawingId::External, other.resample(50).unwrap()).key());
+        // Stable across builds and platforms (FNV-1a of fixed bytes): the
+        // keys a user stored stay valid.
+        assert_eq!(a.key(), PINNED, "{:#x}", a.key());
+    }
 
     #[test]
     fn expert_pen_lands_on_the_drawing() {
