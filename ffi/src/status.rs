@@ -43,6 +43,7 @@ impl From<icrl_runtime::Error> for Failure {
             | E::Foreign { .. }
             | E::Damaged { .. }
             | E::Unsealed { .. }
+            | E::Untrusted { .. }
             | E::Model { .. }
             | E::Panicked { .. } => ICRL_ERR_MODEL,
             E::Tract(_) => ICRL_ERR_RUNTIME,

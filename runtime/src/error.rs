@@ -43,6 +43,15 @@ pub enum Error {
         /// The file.
         path: String,
     },
+    /// A model refused under `--trusted-key`: unsigned, signed by another
+    /// key, or not the bytes signed.
+    #[error("{path} is refused: {reason}")]
+    Untrusted {
+        /// The file.
+        path: String,
+        /// What the signature check found.
+        reason: String,
+    },
     /// tract rejected the model while loading or planning it.
     #[error("{path}: tract failed while {stage} the model: {reason}")]
     Model {

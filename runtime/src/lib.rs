@@ -42,6 +42,8 @@ pub mod progress;
 pub mod report;
 pub mod seal_rule;
 pub mod shipped;
+#[cfg(feature = "signatures")]
+pub mod signature;
 pub mod tract_kernels;
 mod tract_plan;
 

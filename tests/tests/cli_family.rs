@@ -31,7 +31,7 @@ fn seed_default(text: &str) -> Option<Option<u64>> {
 #[test]
 fn figure_commands_take_json_and_seeds_follow_one_convention() {
     // (binary, subcommand, prints figures, --seed default: None = no flag, Some(None) = no default)
-    let family: [(&str, &[&str], bool, Option<Option<u64>>); 15] = [
+    let family: [(&str, &[&str], bool, Option<Option<u64>>); 17] = [
         ("icrl-run", &["eval"], true, Some(Some(1))),
         ("icrl-run", &["maml"], true, Some(Some(1))),
         ("icrl-run", &["compare"], true, Some(Some(1))),
@@ -40,6 +40,8 @@ fn figure_commands_take_json_and_seeds_follow_one_convention() {
         ("icrl-run", &["bless"], false, Some(Some(1))),
         ("icrl-run", &["info"], false, None),
         ("icrl-run", &["seal"], false, None),
+        ("icrl-run", &["keygen"], false, None),
+        ("icrl-run", &["sign"], false, None),
         ("icrl-env", &["stats"], true, None),
         ("icrl-env", &["baselines"], true, Some(Some(1))),
         ("icrl-env", &["demo"], false, Some(Some(0))),
@@ -54,7 +56,7 @@ fn figure_commands_take_json_and_seeds_follow_one_convention() {
         assert_eq!(seed_default(&text), seed, "{bin} {sub:?}: --seed");
     }
     // Every subcommand of the two CLIs with subcommands is in the family above.
-    for (bin, listed) in [("icrl-run", 8), ("icrl-env", 5)] {
+    for (bin, listed) in [("icrl-run", 10), ("icrl-env", 5)] {
         let text = help(bin, &[]);
         let commands = text
             .split("Commands:")

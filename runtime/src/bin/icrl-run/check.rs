@@ -69,6 +69,9 @@ fn gate(
     if dirs.is_empty() {
         return Err(icrl_runtime::Error::BadInput("no model folder to check".into()).into());
     }
+    for d in &dirs {
+        crate::load::check_trust(&d.join("model.onnx"))?;
+    }
     let results: Vec<_> = dirs.iter().map(|d| check_model(d, opts)).collect();
     for r in results.iter().filter(|r| r.kind.is_some() && !r.sealed) {
         let file = Path::new(&r.dir).join("model.onnx").display().to_string();

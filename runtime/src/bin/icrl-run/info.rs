@@ -20,6 +20,7 @@ pub struct InfoArgs {
 /// Runs `icrl-run info`.
 pub fn run(args: InfoArgs, rule: SealRule) -> Result<()> {
     let InfoArgs { model } = args;
+    crate::load::check_trust(&model)?;
 
     let bytes = read_bounded(&model, FileKind::Model).map_err(|e| icrl_runtime::Error::Io {
         path: model.display().to_string(),

@@ -1,16 +1,59 @@
 //! Loading model files as every subcommand does: the seal rule applied, a
-//! warning for an unsealed file, either kind of policy.
+//! warning for an unsealed file, either kind of policy, and under
+//! `--trusted-key` only files signed by that key.
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use anyhow::Result;
 use icrl_runtime::{IcrlPolicy, MamlPolicy, SealRule};
+
+/// The public key (hex) every model must be signed by, when one is set.
+static TRUSTED_KEY: OnceLock<Option<String>> = OnceLock::new();
+
+/// Sets the trusted key from `--trusted-key FILE` or, without it, the file
+/// that ICRL_TRUSTED_KEY names; with neither, models are not asked for a
+/// signature.
+pub fn set_trusted_key(file: Option<&Path>) -> Result<()> {
+    let from_env =
+        std::env::var_os("ICRL_TRUSTED_KEY").filter(|v| !v.is_empty()).map(PathBuf::from);
+    let key = match file.map(Path::to_path_buf).or(from_env) {
+        Some(f) => Some(icrl_runtime::signature::read_small(&f)?.trim().to_string()),
+        None => None,
+    };
+    let _ = TRUSTED_KEY.set(key);
+    Ok(())
+}
+
+/// Refuses `path` unless it is signed by the trusted key (when one is set).
+pub fn check_trust(path: &Path) -> Result<()> {
+    if let Some(Some(key)) = TRUSTED_KEY.get() {
+        icrl_runtime::signature::verify_file(path, key)?;
+    }
+    Ok(())
+}
+
+/// Refuses a model built into the binary when a trusted key is set: it has
+/// no signature file.
+pub fn check_built_in(name: &str) -> Result<()> {
+    if let Some(Some(_)) = TRUSTED_KEY.get() {
+        return Err(icrl_runtime::Error::Untrusted {
+            path: name.into(),
+            reason: "a model built into the binary carries no signature: pass a signed file with --model".into(),
+        }
+        .into());
+    }
+    Ok(())
+}
 
 /// The ICRL policy at `model`, or the shipped default model.
 pub fn load(model: &Option<PathBuf>, rule: SealRule) -> Result<IcrlPolicy> {
     Ok(match model {
         Some(p) => load_icrl(p, rule)?,
-        None => icrl_runtime::default_policy()?,
+        None => {
+            check_built_in(icrl_runtime::shipped::DEFAULT_MODEL_NAME)?;
+            icrl_runtime::default_policy()?
+        }
     })
 }
 
@@ -23,12 +66,14 @@ pub fn warn_unsealed(info: &icrl_runtime::ModelInfo, path: &Path) {
 }
 
 pub fn load_icrl(path: &Path, rule: SealRule) -> Result<IcrlPolicy> {
+    check_trust(path)?;
     let p = IcrlPolicy::load_with(path, rule)?;
     warn_unsealed(p.info(), path);
     Ok(p)
 }
 
 pub fn load_maml(path: &Path, rule: SealRule) -> Result<MamlPolicy> {
+    check_trust(path)?;
     let p = MamlPolicy::load_with(path, rule)?;
     warn_unsealed(p.info(), path);
     Ok(p)

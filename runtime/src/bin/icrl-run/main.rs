@@ -28,6 +28,7 @@ mod info;
 mod load;
 mod maml;
 mod seal;
+mod sign;
 mod task_args;
 mod write;
 
@@ -49,6 +50,11 @@ struct Cli {
     /// ICRL_REQUIRE_SEAL=1 does); without it such a file runs with a warning.
     #[arg(long, global = true)]
     require_seal: bool,
+    /// Load only model files signed by this public key (a file from
+    /// `icrl-run keygen`; or the file ICRL_TRUSTED_KEY names): each needs
+    /// MODEL.sig beside it (`icrl-run sign`) over exactly its bytes.
+    #[arg(long, global = true, value_name = "FILE")]
+    trusted_key: Option<std::path::PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -82,6 +88,11 @@ enum Command {
     Seal(seal::SealArgs),
     /// Print a model's metadata and training configuration.
     Info(info::InfoArgs),
+    /// Make an Ed25519 key pair for signing models (NAME.key, NAME.pub).
+    Keygen(sign::KeygenArgs),
+    /// Sign model files with a secret key: MODEL.sig beside each, which
+    /// `--trusted-key` checks against the file's bytes.
+    Sign(sign::SignArgs),
 }
 
 fn main() -> ExitCode {
@@ -104,6 +115,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     let rule = SealRule::required_or_env(cli.require_seal)?;
+    load::set_trusted_key(cli.trusted_key.as_deref())?;
     // Each part of a long evaluation as it ends, on stderr: a log (Slurm, a
     // pipe) would otherwise hold nothing between the start and the report.
     icrl_runtime::progress::set_sink(Box::new(|line| eprintln!("icrl-run: {line}")));
@@ -116,6 +128,8 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Gallery(args)) => gallery::run(args, rule),
         Some(Command::Seal(args)) => seal::run(args),
         Some(Command::Info(args)) => info::run(args, rule),
+        Some(Command::Keygen(args)) => sign::keygen(args),
+        Some(Command::Sign(args)) => sign::sign(args),
         None => write::run(cli.run, rule),
     }
 }

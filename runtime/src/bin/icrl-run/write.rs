@@ -49,7 +49,10 @@ pub fn run(run: RunArgs, rule: SealRule) -> Result<()> {
     if let Some(n) = run.attempts {
         let policy = match &run.model {
             Some(p) => load_icrl(p, rule)?,
-            None => icrl_runtime::attempts_policy()?,
+            None => {
+                crate::load::check_built_in(icrl_runtime::shipped::ATTEMPTS_MODEL_NAME)?;
+                icrl_runtime::attempts_policy()?
+            }
         };
         return attempts(&policy, &demo, n, run.png.as_deref(), run.json);
     }
