@@ -790,15 +790,39 @@ pub fn run(
     threads: usize,
     on_case: Arc<dyn Fn() + Send + Sync>,
 ) -> Tally {
+    run_traced(corpus, seed, start, cases, threads, on_case, None)
+}
+
+/// [`run`], and with `trace` each worker `w` writes the index of the case it
+/// is about to run to `<trace>.w<w>` first: a crash that takes the whole
+/// process down (a segfault, an abort) then names its case, for `--start`.
+pub fn run_traced(
+    corpus: Arc<Corpus>,
+    seed: u64,
+    start: u64,
+    cases: u64,
+    threads: usize,
+    on_case: Arc<dyn Fn() + Send + Sync>,
+    trace: Option<std::path::PathBuf>,
+) -> Tally {
     icrl_runtime::guard::silence_caught_panics();
     let threads = threads.max(1) as u64;
     let handles: Vec<_> = (0..threads)
         .map(|w| {
             let (corpus, on_case) = (corpus.clone(), on_case.clone());
+            let trace = trace.as_ref().map(|p| {
+                let mut name = p.as_os_str().to_owned();
+                name.push(format!(".w{w}"));
+                std::path::PathBuf::from(name)
+            });
             std::thread::spawn(move || {
                 let mut tally = Tally::default();
                 let mut i = start + w;
                 while i < start + cases {
+                    if let Some(t) = &trace {
+                        // Best effort: a trace that cannot be written does not stop the run.
+                        let _ = std::fs::write(t, format!("{i}\n"));
+                    }
                     let (t, o) = run_case(&corpus, seed, i);
                     tally.add(i, t, o);
                     on_case();

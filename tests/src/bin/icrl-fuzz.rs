@@ -13,7 +13,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use clap::Parser;
-use icrl_tests::fuzz::{run, Cause, Corpus, Target};
+use icrl_tests::fuzz::{run_traced, Cause, Corpus, Target};
 
 /// The fuzz harness's long run.
 #[derive(Parser)]
@@ -37,6 +37,10 @@ struct Cli {
     /// Also write the run's record (command, revision, counts) as JSON here.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Before each case, write its index to FILE.wN (worker N): a crash that
+    /// takes the process down names its case, to replay with --start.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
 }
 
 /// `git rev-parse HEAD` of the root, with `-dirty` when the tree has changes.
@@ -78,8 +82,9 @@ fn main() -> ExitCode {
     bar.set_draw_target(indicatif::ProgressDrawTarget::stderr_with_hz(2));
     let ticker = bar.clone();
     let t0 = std::time::Instant::now();
+    let on_case = Arc::new(move || ticker.inc(1));
     let tally =
-        run(corpus, cli.seed, cli.start, cli.cases, threads, Arc::new(move || ticker.inc(1)));
+        run_traced(corpus, cli.seed, cli.start, cli.cases, threads, on_case, cli.trace.clone());
     bar.finish_and_clear();
     println!(
         "seed {}, cases {}..{}, {threads} threads, {:.0} s",
