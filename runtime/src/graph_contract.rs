@@ -8,7 +8,7 @@
 //! - every operator is one the exporter writes (an allow-list), so there is
 //!   no `ConstantOfShape`, `Tile`, `Loop` or custom domain;
 //! - every stored tensor (initializer, `Constant`) holds at most
-//!   [`MAX_ELEMENTS`];
+//!   [`MAX_ELEMENTS`], and exactly the elements its dimensions declare;
 //! - a node that computes from constants alone (tract folds it at load: a
 //!   folded `Expand` or `Concat` of constants is how a small file becomes a
 //!   large tensor) is bounded from its inputs' sizes before it is folded.
@@ -71,9 +71,55 @@ fn elements(t: &TensorProto) -> Option<u64> {
     t.dims.iter().try_fold(1u64, |n, &d| u64::try_from(d).ok().and_then(|d| n.checked_mul(d)))
 }
 
+/// The bytes of one element of an ONNX data type stored as `raw_data`
+/// (`None`: a type the exporter never stores).
+fn element_bytes(data_type: i32) -> Option<u64> {
+    Some(match data_type {
+        2 | 3 | 9 => 1,       // uint8, int8, bool
+        4 | 5 | 10 | 16 => 2, // uint16, int16, float16, bfloat16
+        1 | 6 | 12 => 4,      // float, int32, uint32
+        7 | 11 | 13 => 8,     // int64, double, uint64
+        _ => return None,
+    })
+}
+
+/// How many elements a stored tensor's data holds, from whichever field
+/// holds it (`None`: raw bytes of a type with no fixed size, or not a whole
+/// number of elements).
+fn stored_elements(t: &TensorProto) -> Option<u64> {
+    if !t.raw_data.is_empty() {
+        let size = element_bytes(t.data_type)?;
+        let len = t.raw_data.len() as u64;
+        return (len % size == 0).then_some(len / size);
+    }
+    let counts = [
+        t.float_data.len(),
+        t.int32_data.len(),
+        t.int64_data.len(),
+        t.double_data.len(),
+        t.uint64_data.len(),
+        t.string_data.len(),
+    ];
+    Some(counts.iter().copied().max().unwrap_or(0) as u64)
+}
+
 fn bounded(t: &TensorProto, what: &str, file: &str) -> Result<()> {
     match elements(t) {
-        Some(n) if n <= MAX_ELEMENTS => Ok(()),
+        // The data must hold exactly the elements the dimensions declare: a
+        // tensor declared with elements it does not store (no data at all,
+        // external data, a cut payload) is refused here, not handed to
+        // tract, whose optimiser reads such a tensor's first element
+        // unchecked (a segfault the fuzz harness found).
+        Some(n) if n <= MAX_ELEMENTS && stored_elements(t) == Some(n) => Ok(()),
+        Some(n) if n <= MAX_ELEMENTS => Err(refuse(
+            file,
+            format!(
+                "{what} {:?} declares dimensions {:?} ({n} elements) but its data holds {}: a tensor must store exactly its elements",
+                t.name,
+                t.dims,
+                stored_elements(t).map_or("no whole number of them".to_string(), |s| s.to_string())
+            ),
+        )),
         n => Err(refuse(
             file,
             format!(

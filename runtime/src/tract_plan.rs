@@ -113,8 +113,42 @@ pub(crate) fn plan(
         let outs =
             outputs.iter().map(|o| output_outlet(&m, o, file)).collect::<Result<Vec<_>>>()?;
         m.select_output_outlets(&outs).map_err(failed)?;
-        m.into_optimized().and_then(|m| m.into_runnable()).map_err(failed)
+        let typed = m.into_typed().map_err(failed)?;
+        refuse_empty_operands(&typed, file)?;
+        typed.into_optimized().and_then(|m| m.into_runnable()).map_err(failed)
     })
+}
+
+/// Refuses a binary arithmetic node with a constant operand of no element.
+/// tract's optimiser reads such a constant as a scalar without checking
+/// that it holds one (its pattern rules, the exact GELU's among them), which
+/// reads past the tensor: a segfault the fuzz harness found in a re-sealed
+/// graph whose folded constants came out empty. The exporter never writes one.
+fn refuse_empty_operands(model: &TypedModel, file: &str) -> Result<()> {
+    use tract_onnx::tract_core::ops::binary::TypedBinOp;
+    for node in &model.nodes {
+        if node.op_as::<TypedBinOp>().is_none() {
+            continue;
+        }
+        for input in &node.inputs {
+            let fact = model.outlet_fact(*input).map_err(|e| Error::Model {
+                path: file.to_string(),
+                stage: Stage::Plan,
+                reason: format!("{e:#}"),
+            })?;
+            if fact.konst.as_ref().is_some_and(|k| k.len() == 0) {
+                return Err(Error::Foreign {
+                    path: file.to_string(),
+                    reason: format!(
+                        "node {:?} ({}) has a constant operand with no element: the exporter never writes one",
+                        node.name,
+                        node.op.name()
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Runs a plan; a panic inside tract is an error naming `file`.

@@ -212,3 +212,65 @@ fn a_context_length_stretched_past_the_bound_is_refused_after_planning() {
     g.node[at + 1].input[1] = "stretched".into();
     refused(&m, "at a context of 104 tokens");
 }
+
+#[test]
+fn a_stored_tensor_must_hold_the_elements_it_declares() {
+    // Found by the fuzz harness (seed 1, case 280,069): an initializer that
+    // declares one float and stores none, wired into a node, made tract's
+    // optimiser read its first element unchecked: a segfault, no error.
+    let float = |name: &str, dims: &[i64], raw: Vec<u8>, floats: Vec<f32>| TensorProto {
+        name: name.into(),
+        dims: dims.to_vec(),
+        data_type: tensor_proto::DataType::Float as i32,
+        raw_data: raw,
+        float_data: floats,
+        ..Default::default()
+    };
+    let with = |t: TensorProto| {
+        let mut m = shipped_graph();
+        let g = m.graph.as_mut().unwrap();
+        // On the path: the first Mul's second input becomes the tensor.
+        let mul = g.node.iter_mut().find(|n| n.op_type == "Mul").expect("the graph has a Mul");
+        mul.input[1] = t.name.clone();
+        g.initializer.push(t);
+        m
+    };
+    refused(
+        &with(float("empty", &[1], vec![], vec![])),
+        "declares dimensions [1] (1 elements) but its data holds 0",
+    );
+    refused(&with(float("cut", &[2], vec![0; 4], vec![])), "its data holds 1");
+    refused(&with(float("ragged", &[1], vec![0; 3], vec![])), "no whole number of them");
+    refused(&with(float("short", &[3], vec![], vec![1.0])), "its data holds 1");
+    // A scalar stores one element; the same tensor with its data is no refusal of the contract's.
+    match load(&with(float("whole", &[], 1f32.to_le_bytes().to_vec(), vec![]))) {
+        Ok(_) => {}
+        Err(e) => assert!(!e.contains("declares dimensions"), "{e}"),
+    }
+}
+
+#[test]
+fn an_empty_constant_operand_is_refused_before_the_optimiser_reads_it() {
+    // The same fuzz case's mechanism, built by hand: the exact GELU's
+    // `1 + erf(..)` with its constant 1 replaced by a tensor of no element.
+    // tract's GELU rule reads that constant as a scalar unchecked; before
+    // the check the process died here with a segfault.
+    let mut m = shipped_graph();
+    let g = m.graph.as_mut().unwrap();
+    let erf = g.node.iter().find(|n| n.op_type == "Erf").expect("the graph's exact GELU").output[0]
+        .clone();
+    let add = g
+        .node
+        .iter_mut()
+        .find(|n| n.op_type == "Add" && n.input.contains(&erf))
+        .expect("the GELU's 1 + erf");
+    let slot = add.input.iter().position(|i| *i != erf).unwrap();
+    add.input[slot] = "empty_one".into();
+    g.initializer.push(TensorProto {
+        name: "empty_one".into(),
+        dims: vec![0],
+        data_type: tensor_proto::DataType::Float as i32,
+        ..Default::default()
+    });
+    refused(&m, "has a constant operand with no element");
+}
