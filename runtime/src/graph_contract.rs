@@ -90,7 +90,7 @@ fn stored_elements(t: &TensorProto) -> Option<u64> {
     if !t.raw_data.is_empty() {
         let size = element_bytes(t.data_type)?;
         let len = t.raw_data.len() as u64;
-        return (len % size == 0).then_some(len / size);
+        return len.is_multiple_of(size).then_some(len / size);
     }
     let counts = [
         t.float_data.len(),
