@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from table_stats import t975  # noqa: E402
+from table_stats import half_width  # noqa: E402
 
 
 def levels(path, split):
@@ -31,9 +31,7 @@ def levels(path, split):
 
 
 def across(values):
-    m = statistics.mean(values)
-    h = t975(len(values) - 1) * statistics.stdev(values) / len(values) ** 0.5 if len(values) > 1 else 0.0
-    return m, h
+    return statistics.mean(values), half_width(values) if len(values) > 1 else 0.0
 
 
 def main():

@@ -781,22 +781,11 @@ impl Tally {
 }
 
 /// Runs cases `start..start + cases` on `threads` threads; `on_case` is called
-/// after each (for a progress bar).
+/// after each (for a progress bar). With `trace` each worker `w` writes the
+/// index of the case it is about to run to `<trace>.w<w>` first: a crash that
+/// takes the whole process down (a segfault, an abort) then names its case,
+/// for `--start`.
 pub fn run(
-    corpus: Arc<Corpus>,
-    seed: u64,
-    start: u64,
-    cases: u64,
-    threads: usize,
-    on_case: Arc<dyn Fn() + Send + Sync>,
-) -> Tally {
-    run_traced(corpus, seed, start, cases, threads, on_case, None)
-}
-
-/// [`run`], and with `trace` each worker `w` writes the index of the case it
-/// is about to run to `<trace>.w<w>` first: a crash that takes the whole
-/// process down (a segfault, an abort) then names its case, for `--start`.
-pub fn run_traced(
     corpus: Arc<Corpus>,
     seed: u64,
     start: u64,

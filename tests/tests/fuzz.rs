@@ -16,7 +16,7 @@ use icrl_tests::fuzz::{run, Cause, Corpus, Outcome, Target};
 fn seeded_mutants_of_every_input_never_panic_and_damaged_models_are_refused() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let corpus = Arc::new(Corpus::load(&root).unwrap());
-    let tally = run(corpus, 2026, 0, 3000, 2, Arc::new(|| {}));
+    let tally = run(corpus, 2026, 0, 3000, 2, Arc::new(|| {}), None);
     assert_eq!(tally.cases, 3000);
     assert!(tally.failures.is_empty(), "failing cases (seed 2026): {:?}", tally.failures);
     for t in Target::ALL {

@@ -13,7 +13,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use clap::Parser;
-use icrl_tests::fuzz::{run_traced, Cause, Corpus, Target};
+use icrl_tests::fuzz::{run, Cause, Corpus, Target};
 
 /// The fuzz harness's long run.
 #[derive(Parser)]
@@ -83,8 +83,7 @@ fn main() -> ExitCode {
     let ticker = bar.clone();
     let t0 = std::time::Instant::now();
     let on_case = Arc::new(move || ticker.inc(1));
-    let tally =
-        run_traced(corpus, cli.seed, cli.start, cli.cases, threads, on_case, cli.trace.clone());
+    let tally = run(corpus, cli.seed, cli.start, cli.cases, threads, on_case, cli.trace.clone());
     bar.finish_and_clear();
     println!(
         "seed {}, cases {}..{}, {threads} threads, {:.0} s",
