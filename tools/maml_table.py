@@ -6,7 +6,7 @@ as one markdown table, for the docs' generated tables.
     python3 tools/maml_table.py --across synthetic=S0.json,S1.json,S2.json [omniglot=...]
 
 One row per number of demonstrated episodes; for each report (named by its
-file, without .json) three columns: ICRL (0 and 1 episode), MAML after the
+file, without .json) three columns: ICRL (0 to K - 1 episodes, what its context holds), MAML after the
 report's gradient steps, and MAML in one pass over the episodes, each the
 held-out trial distance with its 95% interval over tasks. The references on
 the same trials last. With `--across`, each named group of reports (one per

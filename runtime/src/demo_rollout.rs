@@ -114,7 +114,7 @@ pub fn run_attempts(
             demo.horizon, demo.image_size, info.horizon, info.image_size
         )));
     }
-    let fits = info.block_size / (info.horizon + 1 + info.image_tokens).max(1);
+    let fits = info.episodes_held();
     if attempts == 0 || attempts > fits {
         return Err(Error::BadInput(format!(
             "{attempts} attempts: the model's context holds 1 to {fits} episodes"

@@ -45,6 +45,13 @@ pub struct ModelInfo {
 }
 
 impl ModelInfo {
+    /// How many whole episodes (image tokens, steps, END) its context holds:
+    /// a model trained on K episodes reads up to K - 1 demonstrations or
+    /// attempts before the episode it plays. 0 for a MAML policy.
+    pub fn episodes_held(&self) -> usize {
+        self.block_size / (self.horizon + 1 + self.image_tokens).max(1)
+    }
+
     /// Whether the model reads its task's true dynamics (a ceiling reference
     /// trained with `model.dynamics_input`; its graph has the input `dynamics`).
     pub fn reads_dynamics(&self) -> bool {

@@ -195,7 +195,7 @@ pub fn evaluate_policy(
 ) -> Result<EvalReport> {
     let info = policy.info();
     let open = || Box::new(policy.session()) as Box<dyn icrl_env::Policy + '_>;
-    let holds = info.block_size / (info.horizon + 1 + info.image_tokens).max(1);
+    let holds = info.episodes_held();
     evaluate_evaluand(
         &Evaluand { settings: info, open: &open, holds_episodes: Some(holds) },
         spec,

@@ -98,6 +98,24 @@ fn the_maml_and_compare_commands_work_and_reject_bad_arguments() {
     assert_eq!(v["maml"][0]["distance"], v["maml_one_pass"][0]["distance"]);
     assert_eq!(v["icrl"].as_array().unwrap().len(), 2, "0 and 1 episodes");
     assert!(png.exists() && std::fs::metadata(&png).unwrap().len() > 1000);
+    // A model whose context holds four episodes is scored after 0 to 3
+    // demonstrations.
+    let four =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny-attempts-synthetic/model.onnx");
+    let out = icrl_run()
+        .arg("compare")
+        .arg("--icrl")
+        .arg(&four)
+        .arg("--maml")
+        .arg(maml_path())
+        .args(["--tasks", "2", "--max-episodes", "1", "--steps", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let xs: Vec<u64> =
+        v["icrl"].as_array().unwrap().iter().map(|p| p["x"].as_u64().unwrap()).collect();
+    assert_eq!(xs, vec![0, 1, 2, 3]);
 
     for (what, args) in [
         ("negative inner lr", vec!["--inner-lr", "-1"]),

@@ -146,7 +146,7 @@ pub fn attempt_gallery(
     }
     for (label, m) in models {
         let i = m.info();
-        let fits = i.block_size / (i.horizon + 1 + i.image_tokens).max(1);
+        let fits = i.episodes_held();
         if attempts > fits || i.horizon != first.info().horizon {
             return Err(Error::BadInput(format!(
                 "{label} holds {fits} episodes of {} steps; the gallery asks for {attempts} of {}",

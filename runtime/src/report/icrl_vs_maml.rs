@@ -1,7 +1,7 @@
 //! The paper's Figure 8 comparison: held-out distance against the number of
 //! demonstrated episodes, for MAML adapting by gradient steps (0 to 256
-//! episodes) and for the ICRL transformer reading them in context (0 and 1,
-//! what its context holds). Every point is the same trial episode of the same
+//! episodes) and for the ICRL transformer reading them in context (0 to
+//! K - 1 for a model trained on K episodes: what its context holds). Every point is the same trial episode of the same
 //! tasks ([`icrl_env::evaluate_demos`]), with a 95% interval.
 
 use icrl_env::{evaluate_demos, Interval};
@@ -67,7 +67,7 @@ pub struct Comparison {
     pub spec: EvalSpec,
     /// How MAML adapted.
     pub adapt: AdaptConfig,
-    /// ICRL: no demonstration and one.
+    /// ICRL: after 0 to K - 1 demonstrations (K the episodes its context holds).
     pub icrl: Vec<Point>,
     /// MAML: by number of demonstrations, `adapt.steps` gradient steps each.
     pub maml: Vec<Point>,
@@ -103,8 +103,10 @@ pub fn compare(
     let set = task_set(icrl.info(), spec)?;
     let laps = crate::progress::Laps::start(format!("compare on {} tasks", spec.tasks));
     let mut session = icrl.session();
-    let icrl_points = [0, 1]
-        .into_iter()
+    // As many demonstrations as its context holds before the trial: a model
+    // trained on K episodes is scored after 0 to K - 1.
+    let held = icrl.info().episodes_held().max(2);
+    let icrl_points = (0..held)
         .map(|e| {
             Ok(Point {
                 x: e,
@@ -112,7 +114,7 @@ pub fn compare(
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    laps.done("ICRL after 0 and 1 demonstrated episodes");
+    laps.done(&format!("ICRL after 0 to {} demonstrated episodes", held - 1));
     let mut agent = maml.agent(adapt);
     let maml_points = doubling(max_episodes)
         .into_iter()

@@ -7,7 +7,8 @@
 //!   adapts a MAML policy on each task's demonstrations with tract and reports the
 //!   trial distance after 0, 1, 2, 4, 8, 16 gradient steps.
 //! - `icrl-run compare --icrl m.onnx --maml maml.onnx [--png plot.png]`: distance
-//!   against demonstrated episodes (MAML 0 to 256, ICRL 0 and 1).
+//!   against demonstrated episodes (MAML 0 to 256, ICRL 0 to what its
+//!   context holds).
 //! - `icrl-run info m.onnx`.
 //! - `icrl-run seal m.onnx ...`: adds the integrity seal (a SHA-256 digest) to
 //!   exports made before sealing, so that damage to them is detected at load.
@@ -66,7 +67,8 @@ enum Command {
     Maml(maml::MamlArgs),
     /// Held-out distance against the number of demonstrated episodes: MAML
     /// (0, 1, 2, 4, .. up to --max-episodes; with --steps gradient steps, and in
-    /// one pass over the demonstrations) against ICRL (0 and 1).
+    /// one pass over the demonstrations) against ICRL (0 to K - 1 for a model
+    /// trained on K episodes).
     Compare(compare::CompareArgs),
     /// The regression gate: for each model folder (model.onnx, test_data_set_*/,
     /// eval.json), load the file, replay every data set in tract and re-run the
