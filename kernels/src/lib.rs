@@ -6,7 +6,8 @@
 //! [`dense`] (the GEMM calls of linear layers; at the AVX2 level mostly
 //! `gemm_avx2`'s packed kernel), [`attention`] (causal self-attention),
 //! [`im2col`] and [`trunk`] (the encoder's convolution stack as one op),
-//! [`block`] (a decoder block as one op), [`vector_math`] (AVX2 and AVX-512
+//! [`block`] (a decoder block as one op), [`decode_attention`] (one new
+//! token over a cache, for the trainer's closed loops), [`vector_math`] (AVX2 and AVX-512
 //! GELU and exponentials), [`isa`] (which instruction set runs) and
 //! `buffers` (their view of candle's storage). The trainer's `ops` picks the
 //! fused or the composite version of each layer.
@@ -17,6 +18,7 @@
 pub mod attention;
 pub mod block;
 pub(crate) mod buffers;
+pub mod decode_attention;
 pub mod dense;
 pub mod fused;
 #[cfg(target_arch = "x86_64")]

@@ -28,7 +28,8 @@ use crate::params::Params;
 /// Plays the attempts of `batch` exploring with the learned deviations
 /// (`log_scale`): the sequences made into groups with noise of draw `draw`,
 /// played by the model, and scored; returns the weighted policy-gradient loss
-/// of the deviations.
+/// of the deviations and the episodes' image tokens (as
+/// [`crate::on_policy::play_attempts`]).
 pub fn play_exploring(
     model: &IcrlModel,
     builder: &SequenceBuilder,
@@ -36,16 +37,16 @@ pub fn play_exploring(
     log_scale: &Var,
     cfg: &TrainConfig,
     draw: u64,
-) -> Result<Tensor> {
+) -> Result<(Tensor, Tensor)> {
     let played = scales(log_scale)?;
     let seed = icrl_env::world::seed::EXPLORE_NOISE.at(cfg.seed, draw);
     into_groups(batch, cfg.explore.group, &played, seed)?;
-    crate::on_policy::play_attempts(model, builder, batch)?;
+    let tokens = crate::on_policy::play_attempts(model, builder, batch)?;
     let rewards = episode_rewards(batch);
     let adv = advantages(&rewards, batch.batch, batch.episodes, cfg.explore.group);
     let energy = noise_energy(batch);
     let pg = policy_gradient_loss(log_scale.as_tensor(), &played, &adv, &energy, batch.horizon)?;
-    Ok((pg * cfg.explore.weight)?)
+    Ok(((pg * cfg.explore.weight)?, tokens))
 }
 
 /// The parameter holding the attempts' log-deviations, one per attempt.

@@ -82,16 +82,29 @@ impl Learner {
     /// The training objective on a batch: the teacher-forced MSE (or, with
     /// the discrete head, the bins' cross-entropy) of the ICRL model, the meta-loss (query MSE after adaptation) of MAML.
     pub fn loss(&self, b: &Batch, train: bool) -> Result<Tensor> {
+        self.loss_on(b, None, train)
+    }
+
+    /// [`Self::loss`] with the batch's image tokens already encoded by the
+    /// ICRL model (with their graph: what
+    /// [`crate::on_policy::play_attempts`] returns), or encoded here when
+    /// `None`. MAML has no image tokens and ignores them.
+    pub fn loss_on(&self, b: &Batch, image_tokens: Option<&Tensor>, train: bool) -> Result<Tensor> {
         let dev = self.device();
         Ok(match self {
             Learner::Icrl(m) => {
                 let (img, steps, tgt, mask) = crate::batch_stream::batch_tensors(b, dev)?;
-                let dynamics = if m.reads_dynamics() {
-                    Some(crate::batch_stream::dynamics_tensor(b, dev)?)
-                } else {
-                    None
-                };
-                m.objective(&img, &steps, dynamics.as_ref(), &tgt, &mask, train)?
+                match image_tokens {
+                    Some(tokens) => m.objective_on(tokens, &steps, &tgt, &mask, train)?,
+                    None => {
+                        let dynamics = if m.reads_dynamics() {
+                            Some(crate::batch_stream::dynamics_tensor(b, dev)?)
+                        } else {
+                            None
+                        };
+                        m.objective(&img, &steps, dynamics.as_ref(), &tgt, &mask, train)?
+                    }
+                }
             }
             Learner::Maml(m) => m.meta_loss(&MetaBatch::new(b, dev)?)?,
         })

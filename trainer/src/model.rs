@@ -514,10 +514,14 @@ impl IcrlModel {
         dynamics: Option<&Tensor>,
         train: bool,
     ) -> Result<Tensor> {
-        let (b, k, _, _) = images.dims4()?;
+        self.head_on(&self.episode_image_tokens(images, dynamics)?, steps, train)
+    }
+
+    /// [`Self::sequences_head`] from the episodes' image tokens `(B, K, P, C)`.
+    fn head_on(&self, image_tokens: &Tensor, steps: &Tensor, train: bool) -> Result<Tensor> {
+        let (b, k, p, _) = image_tokens.dims4()?;
         let (_, _, h1, _) = steps.dims4()?;
-        let p = self.image_tokens();
-        let tokens = self.sequence_tokens(images, steps, dynamics)?; // (B, T, C)
+        let tokens = self.tokens_with(image_tokens, steps)?; // (B, T, C)
         let out = self.decode_sequence(&tokens, train)?; // (B, T, 3 max(N, 1))
         let width = out.dim(2)?;
         out.reshape((b, k, h1 + p, width))?.narrow(2, p, h1 - 1) // (B, K, H, ..)
@@ -535,16 +539,35 @@ impl IcrlModel {
         steps: &Tensor,
         dynamics: Option<&Tensor>,
     ) -> Result<Tensor> {
+        self.tokens_with(&self.episode_image_tokens(images, dynamics)?, steps)
+    }
+
+    /// Every episode's image tokens.
+    ///
+    /// # Shapes
+    /// `images: (B, K, S, S)`, `dynamics: (B, K, DYNAMICS_DIM)` -> `(B, K, P, C)`
+    pub fn episode_image_tokens(
+        &self,
+        images: &Tensor,
+        dynamics: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let (b, k, s, _) = images.dims4()?;
-        let (_, _, h1, _) = steps.dims4()?;
-        let c = self.cfg.n_embd;
         let dynamics = dynamics.map(|d| d.reshape((b * k, icrl_env::DYNAMICS_DIM))).transpose()?;
-        let p = self.image_tokens();
-        let img = self
-            .encode_images(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?
-            .reshape((b, k, p, c))?; // (B, K, P, C)
+        self.encode_images(&images.reshape((b * k, 1, s, s))?, dynamics.as_ref())?.reshape((
+            b,
+            k,
+            self.image_tokens(),
+            self.cfg.n_embd,
+        ))
+    }
+
+    /// The sequences' tokens from their image tokens `(B, K, P, C)` and
+    /// steps `(B, K, H + 1, OBS_DIM)`: `(B, K (P + H + 1), C)`.
+    fn tokens_with(&self, image_tokens: &Tensor, steps: &Tensor) -> Result<Tensor> {
+        let (b, k, p, c) = image_tokens.dims4()?;
+        let (_, _, h1, _) = steps.dims4()?;
         let st = self.embed_steps(steps)?; // (B, K, H + 1, C)
-        Tensor::cat(&[img, st], 2)?.reshape((b, k * (h1 + p), c))
+        Tensor::cat(&[image_tokens, &st], 2)?.reshape((b, k * (h1 + p), c))
     }
 
     /// The training objective on a batch: masked MSE of the actions (linear
@@ -563,7 +586,32 @@ impl IcrlModel {
         mask: &Tensor,
         train: bool,
     ) -> Result<Tensor> {
-        let raw = self.sequences_head(images, steps, dynamics, train)?;
+        self.objective_on(
+            &self.episode_image_tokens(images, dynamics)?,
+            steps,
+            targets,
+            mask,
+            train,
+        )
+    }
+
+    /// [`Self::objective`] from image tokens already encoded
+    /// ([`Self::episode_image_tokens`], with their graph): a batch whose
+    /// closed loops were played with this model's current weights has had
+    /// its images encoded once already, and the gradient flows through
+    /// those tokens into the encoder as through fresh ones.
+    ///
+    /// # Shapes
+    /// `image_tokens: (B, K, P, C)`, the rest as [`Self::objective`]
+    pub fn objective_on(
+        &self,
+        image_tokens: &Tensor,
+        steps: &Tensor,
+        targets: &Tensor,
+        mask: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
+        let raw = self.head_on(image_tokens, steps, train)?;
         if self.cfg.action_bins == 0 {
             Self::mse(&raw, targets, mask)
         } else {

@@ -62,27 +62,31 @@ pub fn play_trials(
 /// step costs one token's decode for the whole batch; on the CPU with the
 /// linear head the [`Player`] decodes (host buffers, a cache written in
 /// place), elsewhere candle's ops.
+///
+/// Returns the episodes' image tokens `(B, K, P, C)` it encoded, with their
+/// graph: the batch's images are not changed by playing, so the loss reads
+/// them ([`IcrlModel::objective_on`]) instead of encoding them again.
 pub fn play_attempts(
     model: &IcrlModel,
     builder: &SequenceBuilder,
     batch: &mut Batch,
-) -> Result<()> {
+) -> Result<Tensor> {
     let (n, k, h, s) = (batch.batch, batch.episodes, batch.horizon, batch.image_size);
-    if n == 0 || k == 0 {
-        return Ok(());
-    }
     let dev = model.device().clone();
-    let seqs: Vec<usize> = (0..n).collect();
     // Every episode's image tokens at once: (n, K, P, C).
-    let images = Tensor::from_slice(&batch.images[..n * k * s * s], (n * k, 1, s, s), &dev)?;
+    let images = Tensor::from_slice(&batch.images[..n * k * s * s], (n, k, s, s), &dev)?;
     let dynamics = if model.reads_dynamics() {
-        let d = &batch.dynamics[..n * k * icrl_env::DYNAMICS_DIM];
-        Some(Tensor::from_slice(d, (n * k, icrl_env::DYNAMICS_DIM), &dev)?)
+        Some(crate::batch_stream::dynamics_tensor(batch, &dev)?)
     } else {
         None
     };
+    let tokens = model.episode_image_tokens(&images, dynamics.as_ref())?;
+    if n == 0 || k == 0 {
+        return Ok(tokens);
+    }
+    let seqs: Vec<usize> = (0..n).collect();
     let (p, c) = (model.image_tokens(), model.config().n_embd);
-    let img = model.encode_images(&images, dynamics.as_ref())?.reshape((n, k, p, c))?.detach();
+    let img = tokens.detach();
     let end_features = |batch: &Batch, e: usize| -> Vec<f32> {
         (0..n)
             .flat_map(|b| {
@@ -142,7 +146,7 @@ pub fn play_attempts(
             };
             builder.replay_episode(batch, &seqs, e, &mut act)?;
         }
-        return Ok(());
+        return Ok(tokens);
     }
     let mut cache: Option<KvCache> = None;
     for e in 0..k {
@@ -167,7 +171,7 @@ pub fn play_attempts(
         };
         builder.replay_episode(batch, &seqs, e, &mut act)?;
     }
-    Ok(())
+    Ok(tokens)
 }
 
 /// The cache after the first `n` sequences' tokens up to and including the

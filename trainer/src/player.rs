@@ -7,45 +7,51 @@
 //! (O(context) copying per token). Here the weights are read once per played
 //! batch, the cache is one preallocated buffer per layer written in place,
 //! and each token costs the products of its rows (the trainer's GEMM
-//! kernels), a layer norm, the GELU of the fused ops and attention over the
-//! cached keys. The arithmetic is the model's own (same weights, same GELU
+//! kernels, on weights transposed once), a layer norm, the GELU of the
+//! fused ops and attention over the cache
+//! ([`icrl_kernels::decode_attention`]). The arithmetic is the model's own (same weights, same GELU
 //! and layer norm), so actions agree with [`IcrlModel::decode`] to float
 //! rounding, tested below.
 //!
 //! # Shapes
 //! Tokens are fed a row per sequence: `(B, C)` embeddings (without positions)
-//! in, `(B, ACTION_DIM)` actions out; the cache holds `(B, heads, capacity,
-//! head_dim)` keys and values per layer.
+//! in, `(B, ACTION_DIM)` actions out; the cache holds `(B, heads, head_dim,
+//! capacity)` keys and values per layer.
 
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
 
+use crate::kernels::decode_attention::{attend_cached, HeadCache};
 use crate::kernels::dense::{rows_times, View};
-use crate::kernels::vector_math::{dot_lanes, gelu_into};
+use crate::kernels::vector_math::gelu_into;
 use crate::model::IcrlModel;
 use crate::ops::{LayerNorm, Linear};
 
-/// A linear layer's weight `(out, in)` row-major and its bias.
+/// A linear layer's weight, transposed to `(in, out)` row-major once per
+/// played batch (the product then reads it with unit stride, without the
+/// transpose it would otherwise take at every token), and its bias.
 pub(crate) struct HostLinear {
-    pub w: Vec<f32>,
+    pub wt: Vec<f32>,
     pub b: Vec<f32>,
     pub cin: usize,
     pub cout: usize,
 }
 
 impl HostLinear {
+    /// From candle's `(out, in)` weight.
+    fn from_weight(w: &[f32], b: Vec<f32>, cin: usize, cout: usize) -> HostLinear {
+        let mut wt = vec![0f32; cin * cout];
+        for (o, row) in w.chunks_exact(cin).enumerate() {
+            for (i, v) in row.iter().enumerate() {
+                wt[i * cout + o] = *v;
+            }
+        }
+        HostLinear { wt, b, cin, cout }
+    }
+
     /// `x (rows, in) -> (rows, out)`.
     fn apply(&self, x: &[f32], rows: usize) -> Vec<f32> {
-        // W (out, in) row-major read as the (in, out) right-hand side.
-        rows_times(
-            rows,
-            self.cout,
-            self.cin,
-            x,
-            &self.w,
-            View::rows(0, self.cin).t(),
-            Some(&self.b),
-        )
+        rows_times(rows, self.cout, self.cin, x, &self.wt, View::rows(0, self.cout), Some(&self.b))
     }
 }
 
@@ -103,7 +109,7 @@ impl HostDecoder {
                 Some(b) => host(b)?,
                 None => vec![0.0; cout],
             };
-            Ok(HostLinear { w: host(w)?, b, cin, cout })
+            Ok(HostLinear::from_weight(&host(w)?, b, cin, cout))
         };
         let norm = |n: &LayerNorm| -> Result<HostNorm> {
             let (w, b, eps) = n.parts();
@@ -143,10 +149,18 @@ pub struct Player {
     capacity: usize,
     /// Tokens in the cache (the same for every sequence).
     len: usize,
-    /// Per layer: keys and values, `(B, heads, capacity, head_dim)` each.
+    /// Per layer: keys and values, `(B, heads, head_dim, capacity)` each
+    /// (each head's cache transposed, for [`attend_cached`]).
     keys: Vec<Vec<f32>>,
     values: Vec<Vec<f32>>,
+    /// Sequences per block of [`Player::forward`]: the batch split over the
+    /// worker threads, at least [`MIN_BLOCK`] a block.
+    block: usize,
 }
+
+/// Fewest sequences a block of the player runs: fewer rows leave the
+/// products' tiles mostly empty.
+const MIN_BLOCK: usize = 8;
 
 impl Player {
     /// A player for `batch` sequences of up to `capacity` tokens, with the
@@ -172,6 +186,7 @@ impl Player {
             len: 0,
             keys: vec![vec![0f32; size]; layers],
             values: vec![vec![0f32; size]; layers],
+            block: batch.div_ceil(rayon::current_num_threads().max(1)).max(MIN_BLOCK),
         })
     }
 
@@ -212,7 +227,9 @@ impl Player {
     }
 
     /// The blocks over `t` new tokens per sequence: the hidden states
-    /// `(B t, C)` after the last block, the cache grown by `t`.
+    /// `(B t, C)` after the last block, the cache grown by `t`. The
+    /// sequences are independent, so they run in blocks, one per worker
+    /// thread, each through every layer ([`forward_block`]).
     fn forward(&mut self, x: &[f32], t: usize) -> Result<Vec<f32>> {
         let (b, c, pos) = (self.batch, self.dec.n_embd, self.len);
         if t == 0 || x.len() != b * t * c {
@@ -221,69 +238,93 @@ impl Player {
         if pos + t > self.capacity {
             candle_core::bail!("player: context of {} tokens exceeds its capacity", pos + t);
         }
-        let rows = b * t;
-        let (heads, hd) = (self.dec.n_head, c / self.dec.n_head);
-        let wpe = &self.dec.wpe;
-        let mut h: Vec<f32> = x
-            .chunks_exact(c)
-            .enumerate()
-            .flat_map(|(r, row)| {
-                let p = &wpe[(pos + r % t) * c..][..c];
-                row.iter().zip(p).map(|(a, p)| a + p)
-            })
-            .collect();
-        let scale = 1.0 / (hd as f32).sqrt();
-        let cap = self.capacity;
-        for (l, blk) in self.dec.blocks.iter().enumerate() {
-            let qkv = blk.c_attn.apply(&blk.ln_1.apply(&h), rows); // (B t, 3C)
-            let (keys, values) = (&mut self.keys[l], &mut self.values[l]);
-            for r in 0..rows {
-                let (s, i) = (r / t, r % t);
-                for hh in 0..heads {
-                    let at = ((s * heads + hh) * cap + pos + i) * hd;
-                    let src = r * 3 * c + hh * hd;
-                    keys[at..at + hd].copy_from_slice(&qkv[src + c..src + c + hd]);
-                    values[at..at + hd].copy_from_slice(&qkv[src + 2 * c..src + 2 * c + hd]);
-                }
+        let per = self.block.min(b).max(1);
+        let cache = c * self.capacity; // one sequence's cache values per layer
+        let mut blocks: Vec<(Vec<&mut [f32]>, Vec<&mut [f32]>)> =
+            (0..b.div_ceil(per)).map(|_| (Vec::new(), Vec::new())).collect();
+        for (keys, values) in self.keys.iter_mut().zip(self.values.iter_mut()) {
+            for (i, (k, v)) in
+                keys.chunks_mut(per * cache).zip(values.chunks_mut(per * cache)).enumerate()
+            {
+                blocks[i].0.push(k);
+                blocks[i].1.push(v);
             }
-            let (keys, values) = (&*keys, &*values);
-            // Attention of each new token over the cache up to itself.
-            let mut y = vec![0f32; rows * c];
-            y.par_chunks_mut(c).enumerate().for_each(|(r, ys)| {
-                let (s, i) = (r / t, r % t);
-                let mut scores = vec![0f32; pos + i + 1];
-                for hh in 0..heads {
-                    let q = &qkv[r * 3 * c + hh * hd..][..hd];
-                    let base = (s * heads + hh) * cap * hd;
-                    for (j, sc) in scores.iter_mut().enumerate() {
-                        *sc = dot_lanes(q, &keys[base + j * hd..][..hd]) * scale;
-                    }
-                    let top = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let mut sum = 0f32;
-                    for sc in scores.iter_mut() {
-                        *sc = (*sc - top).exp();
-                        sum += *sc;
-                    }
-                    let out = &mut ys[hh * hd..(hh + 1) * hd];
-                    for (j, &p) in scores.iter().enumerate() {
-                        let v = &values[base + j * hd..][..hd];
-                        for d in 0..hd {
-                            out[d] += p * v[d];
-                        }
-                    }
-                    out.iter_mut().for_each(|o| *o /= sum);
-                }
-            });
-            let a = blk.attn_proj.apply(&y, rows);
-            h.iter_mut().zip(&a).for_each(|(x, d)| *x += d);
-            let mut m = blk.c_fc.apply(&blk.ln_2.apply(&h), rows);
-            let pre = m.clone();
-            gelu_into(&pre, None, &mut m);
-            let m = blk.mlp_proj.apply(&m, rows);
-            h.iter_mut().zip(&m).for_each(|(x, d)| *x += d);
         }
+        let mut h = vec![0f32; b * t * c];
+        let dec = &self.dec;
+        let cap = self.capacity;
+        h.par_chunks_mut(per * t * c).zip(x.par_chunks(per * t * c)).zip(blocks).for_each(
+            |((h, x), (mut keys, mut values))| {
+                forward_block(dec, x, t, pos, cap, &mut keys, &mut values, h)
+            },
+        );
         self.len += t;
         Ok(h)
+    }
+}
+
+/// [`Player::forward`] for one block of sequences: `x` their `(S t, C)`
+/// embeddings, `keys` and `values` their caches per layer (`(S, heads, hd,
+/// cap)` each), `pos` the tokens already cached; writes the hidden states
+/// after the last block into `h`.
+#[allow(clippy::too_many_arguments)]
+fn forward_block(
+    dec: &HostDecoder,
+    x: &[f32],
+    t: usize,
+    pos: usize,
+    cap: usize,
+    keys: &mut [&mut [f32]],
+    values: &mut [&mut [f32]],
+    h: &mut [f32],
+) {
+    let c = dec.n_embd;
+    let rows = x.len() / c;
+    let (heads, hd) = (dec.n_head, c / dec.n_head);
+    for ((r, row), out) in x.chunks_exact(c).enumerate().zip(h.chunks_exact_mut(c)) {
+        let p = &dec.wpe[(pos + r % t) * c..][..c];
+        out.iter_mut().zip(row.iter().zip(p)).for_each(|(o, (a, p))| *o = a + p);
+    }
+    let scale = 1.0 / (hd as f32).sqrt();
+    let mut scores = vec![0f32; cap];
+    for (l, blk) in dec.blocks.iter().enumerate() {
+        let qkv = blk.c_attn.apply(&blk.ln_1.apply(h), rows); // (S t, 3C)
+        let (keys, values) = (&mut *keys[l], &mut *values[l]);
+        // Each head's cache is (hd, capacity): feature d of token j at d cap + j.
+        for r in 0..rows {
+            let (s, i) = (r / t, r % t);
+            for hh in 0..heads {
+                let at = (s * heads + hh) * hd * cap + pos + i;
+                let src = r * 3 * c + hh * hd;
+                for d in 0..hd {
+                    keys[at + d * cap] = qkv[src + c + d];
+                    values[at + d * cap] = qkv[src + 2 * c + d];
+                }
+            }
+        }
+        // Attention of each new token over the cache up to itself.
+        let mut y = vec![0f32; rows * c];
+        for (r, ys) in y.chunks_exact_mut(c).enumerate() {
+            let (s, i) = (r / t, r % t);
+            for (hh, out) in ys.chunks_exact_mut(hd).enumerate() {
+                let q = &qkv[r * 3 * c + hh * hd..][..hd];
+                let base = (s * heads + hh) * hd * cap;
+                let cache = HeadCache {
+                    keys: &keys[base..base + hd * cap],
+                    values: &values[base..base + hd * cap],
+                    capacity: cap,
+                    len: pos + i + 1,
+                };
+                attend_cached(q, cache, scale, &mut scores, out);
+            }
+        }
+        let a = blk.attn_proj.apply(&y, rows);
+        h.iter_mut().zip(&a).for_each(|(x, d)| *x += d);
+        let mut m = blk.c_fc.apply(&blk.ln_2.apply(h), rows);
+        let pre = m.clone();
+        gelu_into(&pre, None, &mut m);
+        let m = blk.mlp_proj.apply(&m, rows);
+        h.iter_mut().zip(&m).for_each(|(x, d)| *x += d);
     }
 }
 
@@ -298,6 +339,17 @@ mod tests {
     use crate::params::Params;
     use crate::TrainConfig;
     use candle_core::Device;
+
+    /// The largest difference of two action lists; infinite where either
+    /// holds a non-finite value.
+    fn max_gap(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(
+                |(p, q)| if p.is_finite() && q.is_finite() { (p - q).abs() } else { f32::INFINITY },
+            )
+            .fold(0f32, |m, d| if d > m { d } else { m })
+    }
 
     #[test]
     fn the_player_decodes_as_the_model_does() {
@@ -328,11 +380,7 @@ mod tests {
                     model.decode(&xt.narrow(1, k, 1).unwrap(), Some(&cache), false).unwrap();
                 cache = present;
                 let theirs = host(&out).unwrap();
-                let gap = ours
-                    .iter()
-                    .zip(&theirs)
-                    .map(|(a, b)| if a.is_finite() { (a - b).abs() } else { f32::INFINITY })
-                    .fold(0f32, |m, d| if d > m { d } else { m });
+                let gap = max_gap(&ours, &theirs);
                 assert!(gap < 1e-4, "token {k}: player and candle differ by {gap}");
             }
         }
@@ -353,15 +401,28 @@ mod tests {
         let last: Vec<f32> =
             (0..b).flat_map(|s| x[(s * t + t - 1) * c..(s * t + t) * c].to_vec()).collect();
         let (a, z) = (stepped.step(&last).unwrap(), prefilled.step(&last).unwrap());
-        let gap = a
-            .iter()
-            .zip(&z)
-            .map(
-                |(p, q)| if p.is_finite() && q.is_finite() { (p - q).abs() } else { f32::INFINITY },
-            )
-            .fold(0f32, |m, d| if d > m { d } else { m });
+        let gap = max_gap(&a, &z);
         assert!(gap < 1e-5, "prefilled and stepped caches differ: actions by {gap}");
         assert!(prefilled.prefill(&vec![0.0; b * 12 * c], 12).is_err(), "past its capacity");
+        // Blocks of sequences run apart (one per worker thread): the same
+        // actions as the whole batch at once.
+        let (wide, tw) = (10, 5);
+        let xw: Vec<f32> = (0..wide * tw * c).map(|i| (i * 53 % 89) as f32 / 89.0 - 0.5).collect();
+        let mut whole = Player::new(&model, wide, 12).unwrap();
+        whole.block = wide;
+        let mut split = Player::new(&model, wide, 12).unwrap();
+        split.block = 3;
+        let firsts: Vec<f32> =
+            (0..wide).flat_map(|s| xw[s * tw * c..(s * tw + tw - 1) * c].to_vec()).collect();
+        whole.prefill(&firsts, tw - 1).unwrap();
+        split.prefill(&firsts, tw - 1).unwrap();
+        let lasts: Vec<f32> =
+            (0..wide).flat_map(|s| xw[(s * tw + tw - 1) * c..(s * tw + tw) * c].to_vec()).collect();
+        let (a, z) = (whole.step(&lasts).unwrap(), split.step(&lasts).unwrap());
+        assert_eq!(a.len(), wide * 3);
+        // (To rounding: the products' kernels differ with the rows of a block.)
+        let gap = max_gap(&a, &z);
+        assert!(gap < 1e-5, "blocks of 3 and the whole batch differ: actions by {gap}");
         // Step embeddings are the model's.
         let f: Vec<f32> = (0..b * 7).map(|i| i as f32 / 10.0).collect();
         let theirs = host(

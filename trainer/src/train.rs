@@ -428,26 +428,37 @@ fn resume_from(
 
 /// Plays what the recipe has the model play in batch `b` before its loss
 /// (its own attempts, exploring when the exploration is learned, or its own
-/// trials); returns the exploration's policy-gradient loss where there is one.
-fn play(
-    cfg: &TrainConfig,
-    run: &OpenRun,
-    b: &mut icrl_env::Batch,
-    draw: u64,
-) -> Result<Option<Tensor>> {
-    let Learner::Icrl(m) = &run.learner else { return Ok(None) };
+/// trials); returns what the loss adds or reuses.
+fn play(cfg: &TrainConfig, run: &OpenRun, b: &mut icrl_env::Batch, draw: u64) -> Result<Played> {
+    let Learner::Icrl(m) = &run.learner else { return Ok(Played::default()) };
     if cfg.data.sequence.context == Context::Attempts {
         return match &run.log_scale {
             Some(ls) => {
-                crate::explore::play_exploring(m, &run.s.builder, b, ls, cfg, draw).map(Some)
+                let (pg, tokens) =
+                    crate::explore::play_exploring(m, &run.s.builder, b, ls, cfg, draw)?;
+                Ok(Played { explore_loss: Some(pg), image_tokens: Some(tokens) })
             }
-            None => crate::on_policy::play_attempts(m, &run.s.builder, b).map(|_| None),
+            None => Ok(Played {
+                explore_loss: None,
+                image_tokens: Some(crate::on_policy::play_attempts(m, &run.s.builder, b)?),
+            }),
         };
     }
     if cfg.data.sequence.trial_policy == TrialPolicy::Model {
         crate::on_policy::play_trials(m, &run.s.builder, b, cfg.data.sequence.model_trial_share)?;
     }
-    Ok(None)
+    Ok(Played::default())
+}
+
+/// What playing a batch leaves for its loss.
+#[derive(Default)]
+struct Played {
+    /// The learned exploration's policy-gradient loss, added to the objective.
+    explore_loss: Option<Tensor>,
+    /// The episodes' image tokens the play encoded with the current weights
+    /// (with their graph), which the objective reads instead of encoding the
+    /// images again.
+    image_tokens: Option<Tensor>,
 }
 
 /// One optimiser step (`step`, 0-based): the micro-batches drawn and played,
@@ -466,10 +477,10 @@ fn optimiser_step(
         let mut b = stream.next_batch()?;
         run.batches += 1;
         let draw = (step * cfg.optim.accumulation + micro) as u64;
-        let explore_loss = play(cfg, run, &mut b, draw)?;
+        let played = play(cfg, run, &mut b, draw)?;
         run.learner.set_dropout_draw(cfg.seed, draw);
-        let mut loss = run.learner.loss(&b, true)?;
-        if let Some(pg) = explore_loss {
+        let mut loss = run.learner.loss_on(&b, played.image_tokens.as_ref(), true)?;
+        if let Some(pg) = played.explore_loss {
             loss = (loss + pg)?;
         }
         let lv = loss.to_scalar::<f32>()?;

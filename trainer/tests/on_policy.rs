@@ -181,6 +181,48 @@ fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
 }
 
 #[test]
+fn the_loss_on_the_played_image_tokens_is_the_loss_and_gradient_of_fresh_ones() {
+    let ov: Vec<String> = [
+        "data.batch_size=3",
+        "data.sequence.episodes=3",
+        "data.sequence.context=\"attempts\"",
+        "model.block_size=156",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+    let params = Params::new(8);
+    let model = build_model(&cfg, &params).unwrap();
+    let learner = icrl_trainer::learner::Learner::Icrl(model);
+    let icrl_trainer::learner::Learner::Icrl(model) = &learner else { unreachable!() };
+    let b = builder(&cfg);
+    let mut played = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
+    let tokens = play_attempts(model, &b, &mut played).unwrap();
+    assert_eq!(tokens.dims(), &[3, 3, model.image_tokens(), cfg.model.n_embd]);
+    let reused = learner.loss_on(&played, Some(&tokens), true).unwrap();
+    let fresh = learner.loss(&played, true).unwrap();
+    let (r, f) = (reused.to_scalar::<f32>().unwrap(), fresh.to_scalar::<f32>().unwrap());
+    assert!(r.is_finite() && (r - f).abs() <= 1e-6 * f.abs(), "losses {r} and {f}");
+    // The gradient reaches the encoder through the reused tokens, as through fresh ones.
+    let (gr, gf) = (reused.backward().unwrap(), fresh.backward().unwrap());
+    let mut encoder_params = 0;
+    for (name, v) in params.named() {
+        let (a, z) = (gr.get(v.as_tensor()), gf.get(v.as_tensor()));
+        assert_eq!(a.is_some(), z.is_some(), "{name}: a gradient on one side only");
+        let (Some(a), Some(z)) = (a, z) else { continue };
+        let (a, z): (Vec<f32>, Vec<f32>) = (
+            a.flatten_all().unwrap().to_vec1().unwrap(),
+            z.flatten_all().unwrap().to_vec1().unwrap(),
+        );
+        let gap = worst_gap(&a, &z);
+        assert!(gap <= 1e-6, "{name}: gradients differ by {gap}");
+        encoder_params += name.starts_with("enc") as usize;
+    }
+    assert!(encoder_params > 0, "no encoder parameter has a gradient");
+}
+
+#[test]
 fn attempts_after_the_teachers_probes_read_in_one_pass_are_the_models_closed_loop() {
     let ov: Vec<String> = [
         "data.batch_size=3",
