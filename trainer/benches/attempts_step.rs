@@ -1,16 +1,16 @@
 //! The attempts context's training step against an expert-trial step of the
 //! same shape: the tiny preset with 4 episodes a sequence (3 attempts and the
 //! trial, block_size 208), batch 32, fused ops, as `icrl-train` runs it,
-//! each step building its batch: `expert` trains on the builder's expert episodes; `attempts`
-//! first plays all 4 episodes of all 32 sequences closed loop with the model
-//! (`icrl_trainer::on_policy::play_attempts`), then trains on the image
-//! tokens the play encoded (`objective_on`); `teacher` is the
-//! attempts context of the shipped attempts models (`attempt_teacher =
+//! each step building its batch: `expert` trains on the builder's expert
+//! episodes; `attempts` first plays all 4 episodes of all 32 sequences closed
+//! loop with the model (`icrl_trainer::on_policy::play_attempts`), then
+//! trains on the image tokens the play encoded (`objective_on`); `teacher`
+//! is the attempts context of the shipped attempts models (`attempt_teacher =
 //! "trilateration"`), where attempts 2 and 3 are the probing teacher's and
 //! are read in one pass, the model playing attempt 1 and the trial. The
 //! modes take turns a step at a time (one warm-up round, then `ROUNDS`,
-//! default 12). Prints the medians, the time spent playing, and each ratio
-//! to the expert step.
+//! default 12; `WIDTH=128` for the shipped attempts models' width). Prints
+//! the medians, the time spent playing, and each ratio to the expert step.
 //! Run: cargo bench --profile dev -p icrl-trainer --bench attempts_step
 
 #[global_allocator]
@@ -36,10 +36,14 @@ fn median(mut v: Vec<Duration>) -> f64 {
 
 fn run() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml");
-    let ov: Vec<String> = ["data.sequence.episodes=4", "model.block_size=208"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    // WIDTH=128: the width of the shipped attempts models.
+    let width = std::env::var("WIDTH").unwrap_or_else(|_| "64".into());
+    let ov: Vec<String> = [
+        "data.sequence.episodes=4".to_string(),
+        "model.block_size=208".into(),
+        format!("model.n_embd={width}"),
+    ]
+    .to_vec();
     let base = TrainConfig::read(&path).expect("preset").with_overrides(&ov).expect("overrides");
     println!(
         "CPU: {}; trainer kernels: {}; {} threads",
@@ -79,7 +83,8 @@ fn run() {
     for (m, (total, play)) in modes.iter().zip(times) {
         let (t, p) = (median(total), median(play));
         println!(
-            "tiny, 4 episodes, batch {}: {:<8} step {:.0} ms (playing {:.0} ms)",
+            "tiny, width {}, 4 episodes, batch {}: {:<8} step {:.0} ms (playing {:.0} ms)",
+            m.cfg.model.n_embd,
             m.cfg.data.batch_size,
             m.name,
             t * 1e3,
