@@ -129,20 +129,25 @@ fn teacher_forced(model: &icrl_trainer::model::IcrlModel, batch: &icrl_env::Batc
         .unwrap()
 }
 
+/// The attempts context with 3 episodes, batch 3, and `extra` overrides.
+fn three_attempts(extra: &[&str]) -> TrainConfig {
+    let mut ov: Vec<String> = [
+        "data.batch_size=3",
+        "data.sequence.episodes=3",
+        "data.sequence.context=\"attempts\"",
+        "model.block_size=156",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    ov.extend(extra.iter().map(|s| s.to_string()));
+    TrainConfig::default().with_overrides(&ov).unwrap()
+}
+
 #[test]
 fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
     for extra in [&[][..], &["encoder.spatial_tokens=true", "model.block_size=201"][..]] {
-        let mut ov: Vec<String> = [
-            "data.batch_size=3",
-            "data.sequence.episodes=3",
-            "data.sequence.context=\"attempts\"",
-            "model.block_size=156",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        ov.extend(extra.iter().map(|s| s.to_string()));
-        let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+        let cfg = three_attempts(extra);
         let model = build_model(&cfg, &Params::new(8)).unwrap();
         let b = builder(&cfg);
         let original = b.build(3, &mut rand_chacha::ChaCha8Rng::seed_from_u64(4)).unwrap();
@@ -182,16 +187,7 @@ fn played_attempts_are_the_models_closed_loop_after_its_own_attempts() {
 
 #[test]
 fn the_loss_on_the_played_image_tokens_is_the_loss_and_gradient_of_fresh_ones() {
-    let ov: Vec<String> = [
-        "data.batch_size=3",
-        "data.sequence.episodes=3",
-        "data.sequence.context=\"attempts\"",
-        "model.block_size=156",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let cfg = TrainConfig::default().with_overrides(&ov).unwrap();
+    let cfg = three_attempts(&[]);
     let params = Params::new(8);
     let model = build_model(&cfg, &params).unwrap();
     let learner = icrl_trainer::learner::Learner::Icrl(model);
