@@ -21,11 +21,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from maml_table import ICRL_RUNS  # noqa: E402
 from table_stats import half_width  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs", "results")
-# The ICRL sweeps whose point summaries hold each source's two-episode runs.
-ICRL_RUNS = {"synthetic": "peer-candle-synthetic", "omniglot": "icrl-omniglot-seeds"}
 
 
 def across(values):
