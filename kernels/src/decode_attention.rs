@@ -57,43 +57,41 @@ pub fn attend_cached(
         scores.len(),
         out.len()
     );
-    let isa = Isa::active();
+    let call = Call { isa: Isa::active(), q, cache, scale, scores, out };
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
-        unsafe fn wide(
-            isa: Isa,
-            q: &[f32],
-            c: HeadCache<'_>,
-            s: f32,
-            sc: &mut [f32],
-            o: &mut [f32],
-        ) {
-            body(isa, q, c, s, sc, o)
+        unsafe fn wide(call: Call<'_, '_>) {
+            body(call)
         }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn narrow(
-            isa: Isa,
-            q: &[f32],
-            c: HeadCache<'_>,
-            s: f32,
-            sc: &mut [f32],
-            o: &mut [f32],
-        ) {
-            body(isa, q, c, s, sc, o)
+        unsafe fn narrow(call: Call<'_, '_>) {
+            body(call)
         }
         // SAFETY: `Isa::active` only names levels the CPU has.
-        match isa {
-            Isa::Avx512 => return unsafe { wide(isa, q, cache, scale, scores, out) },
-            Isa::Avx2 => return unsafe { narrow(isa, q, cache, scale, scores, out) },
+        match call.isa {
+            Isa::Avx512 => return unsafe { wide(call) },
+            Isa::Avx2 => return unsafe { narrow(call) },
             Isa::Portable => {}
         }
     }
-    body(isa, q, cache, scale, scores, out)
+    body(call)
+}
+
+/// The arguments of one [`attend_cached`] call, as its bodies for each
+/// instruction set take them.
+struct Call<'c, 'o> {
+    isa: Isa,
+    q: &'o [f32],
+    cache: HeadCache<'c>,
+    scale: f32,
+    scores: &'o mut [f32],
+    out: &'o mut [f32],
 }
 
 #[inline(always)]
-fn body(isa: Isa, q: &[f32], c: HeadCache<'_>, scale: f32, scores: &mut [f32], out: &mut [f32]) {
+fn body(call: Call<'_, '_>) {
+    let Call { isa, q, cache: c, scale, scores, out } = call;
     let (cap, n) = (c.capacity, c.len);
     let sc = &mut scores[..n];
     sc.fill(0.0);
