@@ -22,7 +22,9 @@ use crate::model::{IcrlModel, KvCache};
 use crate::player::Player;
 
 /// Plays the trials of the first `round(share B)` sequences of `batch` with
-/// `model` (see the module docs); the batch then trains as usual.
+/// `model` (see the module docs); the batch then trains as usual. On the CPU
+/// with the linear head the [`Player`] decodes (the demonstrations read in
+/// one pass, then a token a step), elsewhere candle's ops.
 pub fn play_trials(
     model: &IcrlModel,
     builder: &SequenceBuilder,
@@ -34,8 +36,24 @@ pub fn play_trials(
         return Ok(());
     }
     let dev = model.device().clone();
-    let mut cache = prefix_cache(model, batch, seqs.len(), &dev)?;
     let n = seqs.len();
+    if dev.is_cpu() && model.config().action_bins == 0 {
+        // The host player: the prefix read in one pass, then a token a step.
+        let (prefix, len) = prefix_tokens(model, batch, n, &dev)?;
+        let mut player = Player::new(model, n, len + batch.horizon + 1)?;
+        player.prefill(&prefix, len)?;
+        let mut act = |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
+            let features: Vec<f32> = obs.iter().flat_map(|o| o.to_features()).collect();
+            let x = player.embed_steps(&features);
+            let v = player.step(&x).map_err(|e| {
+                icrl_env::Error::Policy(format!("the model playing a training trial: {e}"))
+            })?;
+            Ok(v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect())
+        };
+        builder.replay_trials(batch, &seqs, &mut act)?;
+        return Ok(());
+    }
+    let mut cache = prefix_cache(model, batch, n, &dev)?;
     let mut act = |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
         let mut step = || -> candle_core::Result<Vec<Action>> {
             let features: Vec<f32> = obs.iter().flat_map(|o| o.to_features()).collect();
@@ -177,6 +195,27 @@ pub fn play_attempts(
 /// The cache after the first `n` sequences' tokens up to and including the
 /// trial's image tokens (the demonstrations as the batch holds them).
 fn prefix_cache(model: &IcrlModel, b: &Batch, n: usize, dev: &Device) -> Result<KvCache> {
+    let prefix = prefix_tensor(model, b, n, dev)?;
+    let (_, cache) = model.decode(&prefix, None, false)?;
+    Ok(cache.into_iter().map(|(kk, vv)| (kk.detach(), vv.detach())).collect())
+}
+
+/// The same prefix's token embeddings on the host, `(n, L, C)` flattened,
+/// and its length `L`, for the [`Player`].
+fn prefix_tokens(
+    model: &IcrlModel,
+    b: &Batch,
+    n: usize,
+    dev: &Device,
+) -> Result<(Vec<f32>, usize)> {
+    let prefix = prefix_tensor(model, b, n, dev)?;
+    let len = prefix.dim(1)?;
+    Ok((prefix.flatten_all()?.to_vec1()?, len))
+}
+
+/// The first `n` sequences' token embeddings up to and including the
+/// trial's image tokens, `(n, L, C)`, without their graph.
+fn prefix_tensor(model: &IcrlModel, b: &Batch, n: usize, dev: &Device) -> Result<Tensor> {
     let (k, h, s) = (b.episodes, b.horizon, b.image_size);
     let images = Tensor::from_slice(&b.images[..n * k * s * s], (n, k, s, s), dev)?;
     let steps =
@@ -192,7 +231,5 @@ fn prefix_cache(model: &IcrlModel, b: &Batch, n: usize, dev: &Device) -> Result<
     };
     let p = model.image_tokens();
     let tokens = model.sequence_tokens(&images, &steps, dynamics.as_ref())?; // (n, K (P + H + 1), C)
-    let prefix = tokens.narrow(1, 0, (k - 1) * (p + h + 1) + p)?.detach();
-    let (_, cache) = model.decode(&prefix, None, false)?;
-    Ok(cache.into_iter().map(|(kk, vv)| (kk.detach(), vv.detach())).collect())
+    Ok(tokens.narrow(1, 0, (k - 1) * (p + h + 1) + p)?.detach())
 }
