@@ -48,7 +48,7 @@ pub fn play_trials(
             let v = player.step(&x).map_err(|e| {
                 icrl_env::Error::Policy(format!("the model playing a training trial: {e}"))
             })?;
-            Ok(v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect())
+            Ok(to_actions(v))
         };
         builder.replay_trials(batch, &seqs, &mut act)?;
         return Ok(());
@@ -61,7 +61,7 @@ pub fn play_trials(
             let (out, present) = model.decode(&emb, Some(&cache), false)?;
             cache = present;
             let v: Vec<f32> = out.flatten_all()?.to_vec1()?;
-            Ok(v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect())
+            Ok(to_actions(v))
         };
         step().map_err(|e| {
             icrl_env::Error::Policy(format!("the model playing a training trial: {e}"))
@@ -98,12 +98,13 @@ pub fn play_attempts(
     } else {
         None
     };
-    let tokens = model.episode_image_tokens(&images, dynamics.as_ref())?;
-    if n == 0 || k == 0 {
-        return Ok(tokens);
-    }
-    let seqs: Vec<usize> = (0..n).collect();
     let (p, c) = (model.image_tokens(), model.config().n_embd);
+    if n == 0 || k == 0 {
+        // Nothing to play, and no image for the encoder.
+        return Ok(Tensor::zeros((n, k, p, c), candle_core::DType::F32, &dev)?);
+    }
+    let tokens = model.episode_image_tokens(&images, dynamics.as_ref())?;
+    let seqs: Vec<usize> = (0..n).collect();
     let img = tokens.detach();
     let end_features = |batch: &Batch, e: usize| -> Vec<f32> {
         (0..n)
@@ -112,9 +113,6 @@ pub fn play_attempts(
                 batch.steps[at..at + OBS_DIM].to_vec()
             })
             .collect()
-    };
-    let to_actions = |v: Vec<f32>| -> Vec<Action> {
-        v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect()
     };
     let policy_err = |e: candle_core::Error| {
         icrl_env::Error::Policy(format!("the model playing a training attempt: {e}"))
@@ -190,6 +188,11 @@ pub fn play_attempts(
         builder.replay_episode(batch, &seqs, e, &mut act)?;
     }
     Ok(tokens)
+}
+
+/// Actions from the model's flat `(rows, 3)` output.
+fn to_actions(v: Vec<f32>) -> Vec<Action> {
+    v.chunks_exact(3).map(|a| Action { x: a[0], y: a[1], lift: a[2] }).collect()
 }
 
 /// The cache after the first `n` sequences' tokens up to and including the
