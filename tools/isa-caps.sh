@@ -3,7 +3,9 @@
 # host also holds the paths the smaller host kinds run (a test asserts on
 # features, never on a CPU's name): the trainer's kernels at AVX2 and
 # portable (ICRL_MAX_ISA), and tract on its own choice (AVX-512 where the
-# host has it) and on AVX without FMA, AVX-512 or VNNI (TRACT_CPU_ISA).
+# host has it) and on AVX without FMA, AVX-512 or VNNI (TRACT_CPU_ISA);
+# the runtime's own decoder on its portable body (ICRL_MAX_ISA=portable)
+# and against tract on each of tract's choices.
 # Run by tools/test.sh after `cargo test --workspace`, whose test binaries it
 # runs again as they are (a `cargo test -p` would resolve features anew and
 # rebuild for minutes).
@@ -39,7 +41,9 @@ for cap in avx2 portable; do
   echo "== ICRL_MAX_ISA=$cap: the trainer's kernels and fused passes"
   run_all "ICRL_MAX_ISA=$cap" icrl-kernels:lib icrl-trainer:fused_against_plain
 done
+echo "== ICRL_MAX_ISA=portable: the runtime's own decoder without FMA"
+run_all ICRL_MAX_ISA=portable icrl-runtime:native_decoder icrl-runtime:lib
 echo "== ICRL_TRACT_KERNELS=host: tract's own kernel choice"
-run_all ICRL_TRACT_KERNELS=host icrl-runtime:kernels icrl-runtime:runtime
+run_all ICRL_TRACT_KERNELS=host icrl-runtime:kernels icrl-runtime:runtime icrl-runtime:native_decoder
 echo "== TRACT_CPU_ISA: AVX only (no FMA, AVX-512 or VNNI)"
-run_all TRACT_CPU_ISA=-avx512f,-avx512vnni,-avx512fp16,-avxvnni,-fma icrl-runtime:kernels icrl-runtime:runtime
+run_all TRACT_CPU_ISA=-avx512f,-avx512vnni,-avx512fp16,-avxvnni,-fma icrl-runtime:kernels icrl-runtime:runtime icrl-runtime:native_decoder

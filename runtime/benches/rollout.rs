@@ -1,7 +1,9 @@
 //! Closed-loop inference speed of the shipped default model in tract: time per
 //! closed-loop step and per whole two-episode one-shot rollout (demonstration
 //! prefill + 50 policy steps), with the KV cache and without it (full recompute
-//! every step). Medians of 15 rollouts. Also writes the token stream of one
+//! every step), through the runtime's own decoder and through tract's plan
+//! (`IcrlPolicy::decoder_in_use`), and the encoder alone. Medians of 15
+//! rollouts. Also writes the token stream of one
 //! rollout to `target/rollout_tokens.json` for `bench/ort_rollout.py`.
 //! Run: cargo bench --profile dev -p icrl-runtime --bench rollout
 
@@ -36,13 +38,29 @@ fn main() {
         icrl_runtime::tract_kernels::in_use(),
         icrl_runtime::tract_kernels::KERNELS_VAR
     );
-    println!("tract, {} ({} layers x {}), one two-episode rollout = prefill 52 tokens + 51 single-token steps", model.display(), policy.info().n_layer, policy.info().n_embd);
-    let report = |name: &str, cached: bool| -> f64 {
+    println!(
+        "{} ({} layers x {}), one two-episode rollout = prefill 52 tokens + 51 single-token steps",
+        model.display(),
+        policy.info().n_layer,
+        policy.info().n_embd
+    );
+    println!("decoder: {}", policy.decoder_in_use());
+    #[derive(Clone, Copy, PartialEq)]
+    enum Mode {
+        Cached,
+        CachedTract,
+        Full,
+    }
+    let report = |name: &str, mode: Mode| -> f64 {
         let mut times: Vec<f64> = tasks
             .iter()
             .enumerate()
             .map(|(i, seq)| {
-                let mut s = if cached { policy.session() } else { policy.session_without_cache() };
+                let mut s = match mode {
+                    Mode::Cached => policy.session(),
+                    Mode::CachedTract => policy.session_on_tract(),
+                    Mode::Full => policy.session_without_cache(),
+                };
                 let t0 = Instant::now();
                 rollout(seq, &[Actor::Demonstrator, Actor::Policy], &mut s, &env, i as u64)
                     .expect("rollout");
@@ -58,7 +76,26 @@ fn main() {
         );
         med
     };
-    let cached = report("with KV cache", true);
-    let full = report("full recompute", false);
-    println!("cache speed-up: {:.1}x", full / cached);
+    let cached = report("with KV cache", Mode::Cached);
+    let tract = report("the same, tract decoding", Mode::CachedTract);
+    let full = report("full recompute", Mode::Full);
+    println!(
+        "cache speed-up: {:.1}x; tract's decoding / the runtime's: {:.2}x",
+        full / cached,
+        tract / cached
+    );
+    // (The encoder's cost does not depend on the pixels.)
+    let goal = icrl_env::GoalImage::blank(policy.info().image_size);
+    let mut enc: Vec<f64> = (0..31)
+        .map(|_| {
+            let t0 = Instant::now();
+            policy.encode(&goal).expect("encode");
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    enc.sort_by(f64::total_cmp);
+    println!(
+        "the encoder alone (tract), one goal image: median {:.3} ms (two a rollout)",
+        enc[15] * 1e3
+    );
 }

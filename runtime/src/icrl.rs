@@ -1,6 +1,9 @@
 //! An exported ICRL policy run by tract: the image encoder once per episode, the
 //! decoder token by token with cached keys and values (O(context) per step),
-//! and a one-pass prefill of demonstrated episodes.
+//! and a one-pass prefill of demonstrated episodes. The decoder runs as the
+//! runtime's own code ([`crate::native_decoder`]) where the file's decoder
+//! is the exported GPT-2 one, held to tract's actions on a probe at load;
+//! tract runs it otherwise, or when `ICRL_DECODER=tract`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -13,6 +16,7 @@ use tract_onnx::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::info::ModelInfo;
+use crate::native_decoder::{NativeCache, NativeDecoder};
 use crate::seal_rule::SealRule;
 use crate::tract_plan::{
     check_seal, input_names, parse_model, plan, read_file, read_proto, run, zeros, Plan,
@@ -29,7 +33,21 @@ pub struct IcrlPolicy {
     /// What each graph input is, in graph order (resolved once at load).
     slots: Vec<Slot>,
     dec_outputs: Vec<String>,
+    /// The runtime's own decoder, where it gave tract's actions on the probe.
+    native: Option<NativeDecoder>,
+    /// Which decoder runs, and why (see [`IcrlPolicy::decoder_in_use`]).
+    decoder_note: String,
 }
+
+/// The environment variable that picks the decoder: `tract` keeps tract's
+/// plan for every token; unset or `auto`, the runtime's own decoder runs
+/// wherever it agrees with tract at load.
+pub const DECODER_VAR: &str = "ICRL_DECODER";
+
+/// The largest difference from tract's actions the runtime's own decoder may
+/// show on the load-time probe, relative to the action's size where it is
+/// above 1.
+pub const NATIVE_TOLERANCE: f32 = 1e-5;
 
 /// One graph input of an ICRL file.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -180,7 +198,124 @@ impl IcrlPolicy {
         )?;
         crate::graph_contract::check_plan(&encoder, info.block_size, "encoder", name)?;
         crate::graph_contract::check_plan(&decoder, info.block_size, "decoder", name)?;
-        Ok(IcrlPolicy { info, file: name.to_string(), encoder, decoder, slots, dec_outputs })
+        let mut policy = IcrlPolicy {
+            info,
+            file: name.to_string(),
+            encoder,
+            decoder,
+            slots,
+            dec_outputs,
+            native: None,
+            decoder_note: String::new(),
+        };
+        policy.decoder_note = policy.choose_decoder(&proto)?;
+        Ok(policy)
+    }
+
+    /// Sets the runtime's own decoder where `ICRL_DECODER` allows it and it
+    /// gives tract's actions on the probe; returns what runs and why.
+    fn choose_decoder(&mut self, proto: &tract_onnx::pb::ModelProto) -> Result<String> {
+        let wanted = std::env::var(DECODER_VAR).unwrap_or_default();
+        match wanted.trim() {
+            "tract" => return Ok(format!("tract ({DECODER_VAR}=tract)")),
+            "" | "auto" => {}
+            other => {
+                return Err(Error::BadInput(format!(
+                    "{DECODER_VAR}={other:?} is not one of auto, tract"
+                )))
+            }
+        }
+        let native = match NativeDecoder::from_proto(proto, &self.info) {
+            Ok(n) => n,
+            Err(why) => {
+                return Ok(format!(
+                    "tract (the runtime's own decoder does not read this file: {why})"
+                ))
+            }
+        };
+        self.native = Some(native);
+        let gap = self.probe_gap()?;
+        if gap <= NATIVE_TOLERANCE {
+            let isa = crate::native_decoder::products_in_use();
+            Ok(format!("native ({isa}; {gap:.1e} from tract's actions on the load-time probe)"))
+        } else {
+            self.native = None;
+            Ok(format!(
+                "tract (the runtime's own decoder is {gap:.1e} from tract's actions on the probe)"
+            ))
+        }
+    }
+
+    /// Which decoder this policy's sessions run: `native (...)`, the
+    /// runtime's own, or `tract (why)`.
+    pub fn decoder_in_use(&self) -> &str {
+        &self.decoder_note
+    }
+
+    /// The largest difference between `native`'s actions and tract's on a
+    /// probe context of the whole block size (image and step tokens of
+    /// fixed pseudo-random values): read in one pass but its last three
+    /// tokens (every position's action compared), then those three one at a
+    /// time, and the first tokens one at a time from an empty cache (the
+    /// single-token graph). Infinite where either gives a non-finite value.
+    fn probe_gap(&self) -> Result<f32> {
+        let c = self.info.n_embd;
+        let n = self.info.block_size;
+        let every = self.info.horizon + 1 + self.info.image_tokens;
+        let mut seed = 0x9e37_79b9_u32;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed as f32 / u32::MAX as f32 * 2.0 - 1.0
+        };
+        let images: Vec<Vec<f32>> =
+            (0..n).map(|_| (0..c).map(|_| 2.0 * next()).collect()).collect();
+        let tokens: Vec<Token> = (0..n)
+            .map(|i| {
+                if i % every < self.info.image_tokens {
+                    Token::Image(&images[i])
+                } else {
+                    let mut f = [0f32; OBS_DIM];
+                    f.iter_mut().for_each(|v| *v = next());
+                    Token::Step(f)
+                }
+            })
+            .collect();
+        let gap = |a: &[Action], b: &[Action]| -> f32 {
+            a.iter().zip(b).flat_map(|(p, q)| [(p.x, q.x), (p.y, q.y), (p.lift, q.lift)]).fold(
+                0f32,
+                |m, (p, q)| {
+                    let d = if p.is_finite() && q.is_finite() {
+                        (p - q).abs() / q.abs().max(1.0)
+                    } else {
+                        f32::INFINITY
+                    };
+                    if d > m {
+                        d
+                    } else {
+                        m
+                    }
+                },
+            )
+        };
+        let split = n.saturating_sub(3).max(1);
+        let mut worst = 0f32;
+        let mut compare =
+            |ours: &mut Session, theirs: &mut Session, part: &[Token]| -> Result<()> {
+                worst = worst.max(gap(&ours.feed_cached(part)?, &theirs.feed_cached(part)?));
+                Ok(())
+            };
+        let (mut ours, mut theirs) = (self.session(), self.session_on_tract());
+        compare(&mut ours, &mut theirs, &tokens[..split])?;
+        for one in tokens[split..].chunks(1) {
+            compare(&mut ours, &mut theirs, one)?;
+        }
+        let (mut ours, mut theirs) = (self.session(), self.session_on_tract());
+        for one in tokens[..n.min(every + 2)].chunks(1) {
+            compare(&mut ours, &mut theirs, one)?;
+        }
+        Ok(worst)
     }
 
     /// The model's metadata.
@@ -199,8 +334,18 @@ impl IcrlPolicy {
         policy.session_of(PolicyRef::Shared(policy.clone()))
     }
 
+    /// A session that decodes through tract's plan whatever
+    /// [`Self::decoder_in_use`] says: the reference the runtime's own decoder
+    /// is held to, for checks and benchmarks.
+    pub fn session_on_tract(&self) -> Session<'_> {
+        let mut s = self.session();
+        s.native = None;
+        s
+    }
+
     fn session_of<'p>(&self, policy: PolicyRef<'p>) -> Session<'p> {
         Session {
+            native: self.native.as_ref().map(NativeDecoder::cache),
             policy,
             cache: None,
             past: 0,
@@ -315,7 +460,11 @@ impl std::ops::Deref for PolicyRef<'_> {
 /// [`icrl_env::Policy`], so the environment's evaluation drives it.
 pub struct Session<'p> {
     policy: PolicyRef<'p>,
+    /// tract's cache: its last call's outputs.
     cache: Option<TVec<TValue>>,
+    /// The runtime's own decoder's cache, where the policy decodes natively
+    /// (then `cache` stays empty).
+    native: Option<NativeCache>,
     past: usize,
     name: String,
     /// Without a cache: every token so far.
@@ -352,6 +501,15 @@ impl<'p> Session<'p> {
         }
     }
 
+    /// Empties the context.
+    fn forget(&mut self) {
+        self.cache = None;
+        self.past = 0;
+        if let Some(n) = self.native.as_mut() {
+            n.clear();
+        }
+    }
+
     /// Feeds tokens; returns the action predicted at each.
     fn feed(&mut self, tokens: &[Token]) -> Result<Vec<Action>> {
         if let Some(history) = self.recompute.as_mut() {
@@ -367,10 +525,9 @@ impl<'p> Session<'p> {
                     OwnedToken::Step(f) => Token::Step(*f),
                 })
                 .collect();
-            self.cache = None;
-            self.past = 0;
+            self.forget();
             let acts = self.feed_cached(&borrowed)?;
-            self.cache = None;
+            self.forget();
             return Ok(acts[acts.len() - tokens.len()..].to_vec());
         }
         self.feed_cached(tokens)
@@ -405,6 +562,24 @@ impl<'p> Session<'p> {
                     feats[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(f);
                 }
             }
+        }
+        if let (Some(cache), Some(native)) = (self.native.as_mut(), self.policy.native.as_ref()) {
+            debug_assert_eq!(cache.len(), self.past);
+            let mut emb = vec![0f32; t * c];
+            for ((tok, e), f) in
+                tokens.iter().zip(emb.chunks_exact_mut(c)).zip(feats.chunks_exact(OBS_DIM))
+            {
+                match tok {
+                    Token::Image(img) => e.copy_from_slice(img),
+                    Token::Step(_) => native.embed_step(f.try_into().expect("OBS_DIM values"), e),
+                }
+            }
+            let acts = native.run(cache, &emb);
+            self.past += t;
+            return Ok(acts
+                .chunks(ACTION_DIM)
+                .map(|a| Action { x: a[0], y: a[1], lift: a[2] })
+                .collect());
         }
         let cache = self.cache.take();
         let inputs: TVec<TValue> = self
@@ -465,8 +640,7 @@ impl icrl_env::Policy for Session<'_> {
     }
 
     fn reset(&mut self) -> icrl_env::Result<()> {
-        self.cache = None;
-        self.past = 0;
+        self.forget();
         self.in_episode = false;
         if let Some(h) = self.recompute.as_mut() {
             h.clear();

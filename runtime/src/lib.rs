@@ -36,6 +36,7 @@ pub mod guard;
 pub mod icrl;
 pub mod info;
 pub mod maml;
+mod native_decoder;
 pub mod policy_eval;
 pub mod progress;
 #[cfg(feature = "cli")]

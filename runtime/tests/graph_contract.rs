@@ -99,7 +99,16 @@ fn a_graph_that_computes_no_action_is_an_error_not_a_panic() {
             &["actions_full", "cut_start", "cut_end", "cut_axis"],
             "actions",
         ));
-        let policy = load(&m).expect("within the contract's operators, it loads");
+        // Refused at load (the runtime's own decoder is held to tract's
+        // actions on a probe there), or, with tract decoding, at the first
+        // token read.
+        let policy = match load(&m) {
+            Err(e) => {
+                assert!(e.contains("action values for") && e.contains("bomb.onnx"), "{e}");
+                continue;
+            }
+            Ok(p) => p,
+        };
         let demo = icrl_env::DemoFile::parse(
             &std::fs::read_to_string(
                 Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/demo.json"),

@@ -27,11 +27,14 @@ pub fn run(args: InfoArgs, rule: SealRule) -> Result<()> {
         reason: e.to_string(),
     })?;
     let name = model.display().to_string();
-    let info = &load_any(&bytes, &name, rule)?;
+    let (info, decoder) = &load_any(&bytes, &name, rule)?;
     warn_unsealed(info, &model);
     #[derive(Serialize)]
     struct Out<'a> {
         info: &'a icrl_runtime::ModelInfo,
+        /// Which decoder runs an ICRL policy here, and why.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        decoder: Option<&'a str>,
         training_config: Option<serde_json::Value>,
     }
     let mut shown = info.clone();
@@ -40,6 +43,7 @@ pub fn run(args: InfoArgs, rule: SealRule) -> Result<()> {
         "{}",
         serde_json::to_string_pretty(&Out {
             info: &shown,
+            decoder: decoder.as_deref(),
             training_config: info.training_config()
         })?
     );

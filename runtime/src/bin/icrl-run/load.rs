@@ -79,14 +79,15 @@ pub fn load_maml(path: &Path, rule: SealRule) -> Result<MamlPolicy> {
     Ok(p)
 }
 
-/// Loads the bytes as either kind of policy and returns its metadata.
+/// Loads the bytes as either kind of policy and returns its metadata, and
+/// for an ICRL policy which decoder runs it ([`IcrlPolicy::decoder_in_use`]).
 pub fn load_any(
     bytes: &[u8],
     name: &str,
     rule: SealRule,
-) -> Result<icrl_runtime::ModelInfo, icrl_runtime::Error> {
+) -> Result<(icrl_runtime::ModelInfo, Option<String>), icrl_runtime::Error> {
     match IcrlPolicy::from_bytes_with(bytes, name, rule) {
-        Ok(p) => Ok(p.info().clone()),
+        Ok(p) => Ok((p.info().clone(), Some(p.decoder_in_use().to_string()))),
         // An ICRL file refused for what its graph holds is reported as
         // such, not as "not a MAML policy".
         Err(icrl @ icrl_runtime::Error::Foreign { .. })
@@ -95,7 +96,7 @@ pub fn load_any(
             Err(icrl)
         }
         Err(icrl_runtime::Error::Foreign { .. }) => {
-            Ok(MamlPolicy::from_bytes_with(bytes, name, rule)?.info().clone())
+            Ok((MamlPolicy::from_bytes_with(bytes, name, rule)?.info().clone(), None))
         }
         Err(e) => Err(e),
     }

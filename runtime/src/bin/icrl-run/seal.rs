@@ -39,7 +39,7 @@ fn seal_files(models: &[PathBuf], without_data_set: bool) -> Result<()> {
             icrl_runtime::Error::Damaged { path: name.clone(), reason: d.to_string() }
         })?;
         // Only a file that loads as a policy is sealed: sealing must not bless a broken one.
-        let info = load_any(&sealed, &name, SealRule::Required)?;
+        let (info, _) = load_any(&sealed, &name, SealRule::Required)?;
         if sealed == bytes {
             eprintln!("{name} is already sealed (sha256 {})", info.digest.unwrap_or_default());
             continue;
