@@ -126,6 +126,15 @@ pub enum AttemptTeacher {
     /// teacher's attempt 2 is already its best guess from one attempt, so
     /// that the curve can fall at every attempt.
     Continuity,
+    /// Attempt 2 is the continuity teacher's best guess from attempt 1 (as
+    /// [`AttemptTeacher::Continuity`]) and attempt 3 the trilateration
+    /// probe where the circles of attempts 1 and 2 meet (as
+    /// [`AttemptTeacher::Trilateration`]), both executed by the teacher
+    /// and targeted: attempt 2 improves on attempt 1 instead of probing
+    /// blindly, and attempt 4 still solves from three circles, not by
+    /// repeating a nearly exact attempt 3 (which the continuity teacher's
+    /// attempt 3 is, and the model's own, at evaluation, is not).
+    ContinuityThenProbe,
 }
 
 impl AttemptTeacher {
@@ -136,6 +145,7 @@ impl AttemptTeacher {
             AttemptTeacher::Trilateration => "trilateration",
             AttemptTeacher::TrilaterationLabels => "trilateration-labels",
             AttemptTeacher::Continuity => "continuity",
+            AttemptTeacher::ContinuityThenProbe => "continuity-then-probe",
         }
     }
 }
@@ -538,7 +548,9 @@ impl SequenceBuilder {
         self.probes(e)
             && matches!(
                 self.seq.attempt_teacher,
-                AttemptTeacher::Trilateration | AttemptTeacher::Continuity
+                AttemptTeacher::Trilateration
+                    | AttemptTeacher::Continuity
+                    | AttemptTeacher::ContinuityThenProbe
             )
     }
 
@@ -622,12 +634,16 @@ impl SequenceBuilder {
         }
         let episode = |b: usize| b * k + e;
         let probe = self.probes(e);
-        let paths: Vec<Vec<[f64; 2]>> =
-            if probe && self.seq.attempt_teacher == AttemptTeacher::Continuity {
-                seqs.iter().map(|&b| self.continuity_path(batch, b, e)).collect()
-            } else {
-                Vec::new()
-            };
+        let guesses = match self.seq.attempt_teacher {
+            AttemptTeacher::Continuity => true,
+            AttemptTeacher::ContinuityThenProbe => e == 1,
+            _ => false,
+        };
+        let paths: Vec<Vec<[f64; 2]>> = if probe && guesses {
+            seqs.iter().map(|&b| self.continuity_path(batch, b, e)).collect()
+        } else {
+            Vec::new()
+        };
         let mut envs = Vec::with_capacity(seqs.len());
         let mut obs = Vec::with_capacity(seqs.len());
         let mut noise = Vec::with_capacity(seqs.len());
@@ -664,9 +680,9 @@ impl SequenceBuilder {
                 batch.targets[at..at + ACTION_DIM].copy_from_slice(&target.to_array());
                 let (sd, draws) = &noise[i];
                 let mut executed = match self.seq.attempt_teacher {
-                    AttemptTeacher::Trilateration | AttemptTeacher::Continuity => {
-                        teacher.unwrap_or(*action)
-                    }
+                    AttemptTeacher::Trilateration
+                    | AttemptTeacher::Continuity
+                    | AttemptTeacher::ContinuityThenProbe => teacher.unwrap_or(*action),
                     AttemptTeacher::Model | AttemptTeacher::TrilaterationLabels => *action,
                 };
                 if let Some([nx, ny]) = draws.get(t) {
@@ -841,21 +857,30 @@ mod tests {
 
     #[test]
     fn a_continuity_teacher_writes_its_best_path_from_the_attempts_before() {
-        let seq = SequenceConfig {
-            episodes: 4,
-            context: Context::Attempts,
-            attempt_teacher: AttemptTeacher::Continuity,
-            probe_noise: 0.0,
-            ..Default::default()
-        };
         for t in [
             AttemptTeacher::Model,
             AttemptTeacher::Trilateration,
             AttemptTeacher::TrilaterationLabels,
             AttemptTeacher::Continuity,
+            AttemptTeacher::ContinuityThenProbe,
         ] {
             assert_eq!(serde_json::to_value(t).unwrap(), t.name(), "a config names it so");
         }
+        continuity_teacher_attempts(AttemptTeacher::Continuity);
+        continuity_teacher_attempts(AttemptTeacher::ContinuityThenProbe);
+    }
+
+    /// Attempt 2 (and for [`AttemptTeacher::Continuity`] attempt 3) is the
+    /// floor's path; for [`AttemptTeacher::ContinuityThenProbe`] attempt 3
+    /// is the probe where the circles of attempts 1 and 2 meet.
+    fn continuity_teacher_attempts(teacher: AttemptTeacher) {
+        let seq = SequenceConfig {
+            episodes: 4,
+            context: Context::Attempts,
+            attempt_teacher: teacher,
+            probe_noise: 0.0,
+            ..Default::default()
+        };
         let b = builder_with(seq);
         assert!(b.teacher_plays(1) && b.teacher_plays(2) && !b.teacher_plays(3));
         let mut batch = b.build(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
@@ -909,8 +934,30 @@ mod tests {
         }
         let gaps: Vec<f32> = (0..k).map(mean_gap).collect();
         assert!((gaps[0] - 0.08).abs() < 1e-4, "{gaps:?}");
-        assert!(gaps[1] < 0.5 * gaps[0] && gaps[2] < 0.01, "{gaps:?}");
+        assert!(gaps[1] < 0.5 * gaps[0], "{gaps:?}");
         assert!((gaps[3] - gaps[0]).abs() < 1e-4, "attempt 4 is the actor's: {gaps:?}");
+        if teacher == AttemptTeacher::Continuity {
+            assert!(gaps[2] < 0.01, "{gaps:?}");
+            return;
+        }
+        // Attempt 3 on both circles attempts 1 and 2 drew, the probe's choice
+        // of their two meeting points.
+        for s in 0..n {
+            for t in 0..h {
+                let circle = |e: usize| {
+                    let at = ((s * k + e) * (h + 1) + t + 1) * OBS_DIM;
+                    ([batch.steps[at], batch.steps[at + 1]], -batch.steps[at + 5])
+                };
+                let want =
+                    crate::pretraining::probe_teacher::probe_point(&[circle(0), circle(1)], 0.1)
+                        .unwrap();
+                let got = executed(s, 2, t);
+                assert!(
+                    (got[0] - want[0]).abs() < 1e-5 && (got[1] - want[1]).abs() < 1e-5,
+                    "seq {s} step {t}: {got:?} against {want:?}"
+                );
+            }
+        }
     }
 
     #[test]
