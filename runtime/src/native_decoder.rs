@@ -39,9 +39,10 @@ impl Linear {
     }
 
     /// `y = x W^T + b` for one row.
-    fn apply(&self, x: &[f32], y: &mut [f32]) {
+    #[inline(always)]
+    fn apply<const FMA: bool>(&self, x: &[f32], y: &mut [f32]) {
         debug_assert!(x.len() == self.cin() && y.len() == self.b.len());
-        matvec(x, &self.wt, y);
+        matvec_body::<FMA>(x, &self.wt, y);
         y.iter_mut().zip(&self.b).for_each(|(o, b)| *o += b);
     }
 }
@@ -54,10 +55,12 @@ struct Norm {
 
 impl Norm {
     /// In the exported graph's order: `(x - mean) / sqrt(var + eps) * w + b`.
+    #[inline(always)]
     fn apply(&self, x: &[f32], y: &mut [f32]) {
         let n = x.len() as f32;
-        let mean = x.iter().sum::<f32>() / n;
-        let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        let mean = lane_sum(x) / n;
+        y.iter_mut().zip(x).for_each(|(o, v)| *o = (v - mean) * (v - mean));
+        let var = lane_sum(y) / n;
         let sd = (var + LN_EPS).sqrt();
         for ((o, v), (w, b)) in y.iter_mut().zip(x).zip(self.w.iter().zip(&self.b)) {
             *o = (v - mean) / sd * w + b;
@@ -212,7 +215,7 @@ impl NativeDecoder {
 
     /// A step token's embedding, `wte(features)`.
     pub(crate) fn embed_step(&self, features: &[f32; OBS_DIM], out: &mut [f32]) {
-        self.wte.apply(features, out);
+        self.wte.apply::<false>(features, out);
     }
 
     /// Reads `emb` (`(T, C)` token embeddings, without positions) after the
@@ -224,6 +227,25 @@ impl NativeDecoder {
     pub(crate) fn run(&self, cache: &mut NativeCache, emb: &[f32]) -> Vec<f32> {
         let c = self.n_embd;
         assert!(emb.len().is_multiple_of(c) && cache.len + emb.len() / c <= self.block_size);
+        #[cfg(target_arch = "x86_64")]
+        if fma_enabled() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { self.run_fma(cache, emb) };
+        }
+        self.run_on::<false>(cache, emb)
+    }
+
+    /// [`Self::run`] compiled for AVX2 and FMA: every loop of the token's
+    /// pass, not only the products, in 256-bit vectors.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn run_fma(&self, cache: &mut NativeCache, emb: &[f32]) -> Vec<f32> {
+        self.run_on::<true>(cache, emb)
+    }
+
+    #[inline(always)]
+    fn run_on<const FMA: bool>(&self, cache: &mut NativeCache, emb: &[f32]) -> Vec<f32> {
+        let c = self.n_embd;
         let mut s = Scratch::new(c, self.block_size);
         let mut out = Vec::with_capacity(emb.len() / c * ACTION_DIM);
         for row in emb.chunks_exact(c) {
@@ -232,12 +254,12 @@ impl NativeDecoder {
                 .zip(row.iter().zip(&self.wpe[pos * c..(pos + 1) * c]))
                 .for_each(|(h, (x, p))| *h = x + p);
             for (l, blk) in self.blocks.iter().enumerate() {
-                self.block(blk, &mut cache.keys[l], &mut cache.values[l], pos, &mut s);
+                self.block::<FMA>(blk, &mut cache.keys[l], &mut cache.values[l], pos, &mut s);
             }
             cache.len += 1;
             self.ln_f.apply(&s.h, &mut s.n);
             let mut a = [0f32; ACTION_DIM];
-            self.head.apply(&s.n, &mut a);
+            self.head.apply::<FMA>(&s.n, &mut a);
             out.extend_from_slice(&a);
         }
         out
@@ -245,7 +267,8 @@ impl NativeDecoder {
 
     /// One block over the token at `pos`, its key and value written to the
     /// cache first.
-    fn block(
+    #[inline(always)]
+    fn block<const FMA: bool>(
         &self,
         blk: &Block,
         keys: &mut [f32],
@@ -256,7 +279,7 @@ impl NativeDecoder {
         let (c, nh, cap) = (self.n_embd, self.n_head, self.block_size);
         let hd = c / nh;
         blk.ln_1.apply(&s.h, &mut s.n);
-        blk.c_attn.apply(&s.n, &mut s.qkv);
+        blk.c_attn.apply::<FMA>(&s.n, &mut s.qkv);
         for hh in 0..nh {
             for d in 0..hd {
                 keys[(hh * hd + d) * cap + pos] = s.qkv[c + hh * hd + d];
@@ -274,16 +297,10 @@ impl NativeDecoder {
                 scores.iter_mut().zip(krow).for_each(|(sc, k)| *sc += q * k);
             }
             // The graph's order: the product, then the scale, then the softmax.
-            let mut max = f32::NEG_INFINITY;
-            for sc in scores.iter_mut() {
-                *sc *= scale;
-                max = max.max(*sc);
-            }
-            let mut sum = 0f32;
-            for sc in scores.iter_mut() {
-                *sc = (*sc - max).exp();
-                sum += *sc;
-            }
+            scores.iter_mut().for_each(|sc| *sc *= scale);
+            let max = lane_max(scores);
+            scores.iter_mut().for_each(|sc| *sc = exp(*sc - max));
+            let sum = lane_sum(scores);
             let y = &mut s.y[hh * hd..][..hd];
             y.fill(0.0);
             for (j, p) in scores.iter().enumerate() {
@@ -293,15 +310,15 @@ impl NativeDecoder {
                     .for_each(|(o, v)| *o += w * v);
             }
         }
-        blk.attn_proj.apply(&s.y, &mut s.n);
+        blk.attn_proj.apply::<FMA>(&s.y, &mut s.n);
         s.h.iter_mut().zip(&s.n).for_each(|(h, a)| *h += a);
         blk.ln_2.apply(&s.h, &mut s.n);
-        blk.c_fc.apply(&s.n, &mut s.fc);
+        blk.c_fc.apply::<FMA>(&s.n, &mut s.fc);
         for f in s.fc.iter_mut() {
             // The graph's exact GELU: x (1 + erf(x / sqrt 2)) / 2.
-            *f = *f * (libm::erff(*f * std::f32::consts::FRAC_1_SQRT_2) + 1.0) * 0.5;
+            *f = *f * (erf(*f * std::f32::consts::FRAC_1_SQRT_2) + 1.0) * 0.5;
         }
-        blk.mlp_proj.apply(&s.fc, &mut s.n);
+        blk.mlp_proj.apply::<FMA>(&s.fc, &mut s.n);
         s.h.iter_mut().zip(&s.n).for_each(|(h, m)| *h += m);
     }
 }
@@ -329,18 +346,8 @@ impl Scratch {
     }
 }
 
-/// `y = x Wt` for `wt` of `(x.len(), y.len())` row-major: with FMA where
-/// the CPU has it (one binary for every x86-64 host), else the portable body.
-fn matvec(x: &[f32], wt: &[f32], y: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if fma_enabled() {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        return unsafe { matvec_fma(x, wt, y) };
-    }
-    matvec_body::<false>(x, wt, y)
-}
-
-/// Whether [`matvec`] runs its FMA body: the CPU has AVX2 and FMA, and
+/// Whether [`NativeDecoder::run`] runs its AVX2 + FMA body (one binary for
+/// every x86-64 host): the CPU has AVX2 and FMA, and
 /// `ICRL_MAX_ISA` (the trainer's kernels' cap, read the same way) is not
 /// `portable`.
 #[cfg(target_arch = "x86_64")]
@@ -353,7 +360,7 @@ fn fma_enabled() -> bool {
     })
 }
 
-/// The instruction set [`matvec`] runs, in words (for benches).
+/// The instruction set [`NativeDecoder::run`] runs, in words.
 pub(crate) fn products_in_use() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     if fma_enabled() {
@@ -362,13 +369,7 @@ pub(crate) fn products_in_use() -> &'static str {
     "portable"
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn matvec_fma(x: &[f32], wt: &[f32], y: &mut [f32]) {
-    matvec_body::<true>(x, wt, y)
-}
-
-/// Four input rows per pass over `y`, so that the output is loaded and
+/// `y = x Wt` for `wt` of `(x.len(), y.len())` row-major. Four input rows per pass over `y`, so that the output is loaded and
 /// stored a quarter as often as one row at a time would.
 #[inline(always)]
 fn matvec_body<const FMA: bool>(x: &[f32], wt: &[f32], y: &mut [f32]) {
@@ -390,6 +391,81 @@ fn matvec_body<const FMA: bool>(x: &[f32], wt: &[f32], y: &mut [f32]) {
     }
 }
 
+/// Lanes of the reductions: eight partial results, one 256-bit vector (the
+/// strict left-to-right order of a plain sum would keep them scalar).
+const LANES: usize = 8;
+
+/// The sum of `x` in [`LANES`] partial sums.
+#[inline(always)]
+fn lane_sum(x: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        acc.iter_mut().zip(c).for_each(|(a, v)| *a += v);
+    }
+    acc.iter().sum::<f32>() + chunks.remainder().iter().sum::<f32>()
+}
+
+/// The largest value of `x` (a NaN is passed over; the softmax is NaN
+/// anyway then, through the exponentials).
+#[inline(always)]
+fn lane_max(x: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        acc.iter_mut().zip(c).for_each(|(a, v)| *a = if *v > *a { *v } else { *a });
+    }
+    let rest = chunks.remainder().iter().chain(&acc);
+    rest.fold(f32::NEG_INFINITY, |m, v| if *v > m { *v } else { m })
+}
+
+/// `e^x` without a library call, so that a loop of them vectorises:
+/// `x = n ln 2 + r`, `|r| <= ln 2 / 2`, a degree-5 polynomial for
+/// `(e^r - 1 - r) / r^2` (Cephes' `expf` coefficients) and `2^n` from the
+/// exponent bits. Within 3 ulp of `f32::exp` where that is normal, tested
+/// below.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    let x = x.clamp(-88.0, 88.0);
+    // Rounded to the nearest integer by adding and taking away 1.5 2^23
+    // (exact for |x log2 e| < 2^22): `f32::round` is a library call where
+    // the build's baseline lacks SSE4.1, and would keep the loop scalar.
+    const SHIFT: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    // ln 2 in two parts, so that `x - n ln 2` keeps its low bits.
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let p = 1.987_569_1e-4_f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 5e-1;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// `erf(x)` as a rational function of `x` on `[-4, 4]` (beyond, erf is 1
+/// to f32 precision): the minimax fit Eigen uses for f32, within 1e-6 of
+/// `libm::erff` everywhere, tested below.
+#[inline(always)]
+fn erf(x: f32) -> f32 {
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let p = -2.726_142_3e-10_f32;
+    let p = p * x2 + 2.770_681_4e-8;
+    let p = p * x2 - 2.101_024e-6;
+    let p = p * x2 - 5.692_506_4e-5;
+    let p = p * x2 - 7.349_906_3e-4;
+    let p = p * x2 - 2.954_6e-3;
+    let p = p * x2 - 1.609_603_3e-2;
+    let q = -1.456_607_2e-5_f32;
+    let q = q * x2 - 2.133_740_6e-4;
+    let q = q * x2 - 1.682_827e-3;
+    let q = q * x2 - 7.373_329e-3;
+    let q = q * x2 - 1.426_474e-2;
+    x * p / q
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -400,7 +476,7 @@ mod tests {
             let x: Vec<f32> = (0..k).map(|i| (i * 37 % 11) as f32 / 11.0 - 0.5).collect();
             let wt: Vec<f32> = (0..k * n).map(|i| (i * 53 % 17) as f32 / 17.0 - 0.5).collect();
             let mut y = vec![f32::NAN; n];
-            matvec(&x, &wt, &mut y);
+            matvec_body::<false>(&x, &wt, &mut y);
             for (o, got) in y.iter().enumerate() {
                 let want: f64 = (0..k).map(|i| x[i] as f64 * wt[i * n + o] as f64).sum();
                 assert!(
@@ -409,5 +485,28 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn exp_and_erf_hold_to_the_library_functions() {
+        let mut worst_exp = 0f32;
+        for i in 0..=200_000 {
+            let x = -90.0 + i as f32 * 90.0 / 200_000.0;
+            let (ours, want) = (exp(x), x.exp());
+            if want > f32::MIN_POSITIVE {
+                worst_exp = worst_exp.max(((ours - want) / want).abs());
+            } else {
+                assert!(ours <= f32::MIN_POSITIVE * 2.0, "{x}: {ours}");
+            }
+        }
+        assert!(worst_exp < 3.0 * f32::EPSILON, "exp: relative {worst_exp}");
+        let mut worst_erf = 0f32;
+        for i in 0..=200_000 {
+            let x = -6.0 + i as f32 * 12.0 / 200_000.0;
+            worst_erf = worst_erf.max((erf(x) - libm::erff(x)).abs());
+        }
+        assert!(worst_erf < 1e-6, "erf: {worst_erf}");
+        assert_eq!(lane_sum(&[1.0; 19]), 19.0);
+        assert_eq!(lane_max(&[-3.0, 5.0, 1.0, 2.0, 4.0, 0.0, -1.0, 2.5, 7.0, 1.0]), 7.0);
     }
 }
