@@ -256,8 +256,10 @@ impl IcrlPolicy {
     /// probe context of the whole block size (image and step tokens of
     /// fixed pseudo-random values): read in one pass but its last three
     /// tokens (every position's action compared), then those three one at a
-    /// time, and the first tokens one at a time from an empty cache (the
-    /// single-token graph). Infinite where either gives a non-finite value.
+    /// time, and the first image tokens and two steps one at a time from an
+    /// empty cache (the single-token graph at its first positions; few, as
+    /// each is a whole call of tract's plan, slow in WebAssembly). Infinite
+    /// where either gives a non-finite value.
     fn probe_gap(&self) -> Result<f32> {
         let c = self.info.n_embd;
         let n = self.info.block_size;
@@ -312,7 +314,7 @@ impl IcrlPolicy {
             compare(&mut ours, &mut theirs, one)?;
         }
         let (mut ours, mut theirs) = (self.session(), self.session_on_tract());
-        for one in tokens[..n.min(every + 2)].chunks(1) {
+        for one in tokens[..n.min(self.info.image_tokens + 2)].chunks(1) {
             compare(&mut ours, &mut theirs, one)?;
         }
         Ok(worst)
