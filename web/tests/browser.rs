@@ -42,18 +42,26 @@ fn browser_available() -> bool {
 /// history (its executed actions, their pens and rewards): the native
 /// action at every step must equal the page's within 1e-4. Closed loop, a
 /// difference in the last float digit compounds over the 200 steps of four
-/// attempts; given the same history, each step is one computation.
-fn assert_attempts_step_for_step(page_run: &serde_json::Value, request: &WriteRequest, what: &str) {
+/// attempts; given the same history, each step is one computation. Returns
+/// the distance of each of the page's attempts as the native environment
+/// scores its actions.
+fn assert_attempts_step_for_step(
+    page_run: &serde_json::Value,
+    request: &WriteRequest,
+    what: &str,
+) -> Vec<f64> {
     use icrl_env::Policy;
     let attempts_model = icrl_runtime::attempts_policy().unwrap();
     let (demo, _) = icrl_web::page_run::demo_of(&attempts_model, request).unwrap();
     let mut session = attempts_model.session();
     session.reset().unwrap();
+    let mut distances = Vec::new();
     for (k, attempt) in page_run["attempts"].as_array().unwrap().iter().enumerate() {
         let page: Vec<[f32; 3]> = serde_json::from_value(attempt["actions"].clone()).unwrap();
         let mut world = icrl_runtime::demo_rollout::QueryWorld::new(&demo).unwrap();
         session.begin_episode(&demo.query_goal()).unwrap();
         let mut obs = icrl_env::Observation::default();
+        let mut reward_sum = 0.0f64;
         for (t, p) in page.iter().enumerate() {
             let n = session.act(&obs).unwrap().to_array();
             for i in 0..3 {
@@ -64,9 +72,12 @@ fn assert_attempts_step_for_step(page_run: &serde_json::Value, request: &WriteRe
                 );
             }
             obs = world.step(&icrl_env::Action::from_array(*p)).unwrap();
+            reward_sum += f64::from(obs.prev_reward);
         }
         session.end_episode(&obs).unwrap();
+        distances.push(-reward_sum / page.len() as f64);
     }
+    distances
 }
 
 fn assert_close(page: &serde_json::Value, native: &[[f32; 3]], what: &str) {
@@ -157,20 +168,27 @@ fn the_page_writes_a_drawing_as_the_native_runtime_does_and_refuses_a_damaged_mo
     let attempts = run["attempts"].as_array().unwrap();
     assert_eq!(attempts.len(), attempts_model.info().episodes);
     assert_eq!(attempts.len(), native.attempts.len());
-    assert_attempts_step_for_step(run, &request, "the drawing's");
+    let scored = assert_attempts_step_for_step(run, &request, "the drawing's");
+    // Each distance shown is the page's own attempt as the native
+    // environment scores its actions, to the three digits shown. Not native's
+    // own closed loop: without a demonstration the attempts are chaotic in the
+    // last float digit (docs/HARDENING.md), and the page's decoder runs
+    // without FMA, so two closed loops can end 0.01 apart.
     let shown: Vec<f64> =
         serde_json::from_value::<Vec<String>>(page["attempt_distances_shown"].clone())
             .unwrap()
             .iter()
             .map(|s| s.parse().unwrap())
             .collect();
-    for (k, (s, n)) in shown.iter().zip(&native.attempts).enumerate() {
+    assert_eq!(shown.len(), scored.len(), "a distance shown per attempt");
+    for (k, (s, n)) in shown.iter().zip(&scored).enumerate() {
+        let own = run["attempts"][k]["distance"].as_f64().unwrap();
         assert!(
-            (s - n.distance).abs() <= 2e-3,
-            "attempt {} shown {s}, native {}",
-            k + 1,
-            n.distance
+            (own - n).abs() <= 1e-5,
+            "attempt {}: the page's {own}, scored natively {n}",
+            k + 1
         );
+        assert!((s - n).abs() <= 5e-4 + 1e-9, "attempt {} shown {s}, scored natively {n}", k + 1);
     }
     assert_eq!(
         run["trained_on_attempts"],
