@@ -98,6 +98,10 @@ pub(crate) struct NativeCache {
     /// Per layer `(heads, capacity, hd)`.
     values: Vec<Vec<f32>>,
     len: usize,
+    /// A token's intermediate rows, kept with the cache so that a call
+    /// allocates nothing but its output (a one-token call is about 12 us,
+    /// and six allocations a call cost near one of them).
+    scratch: Scratch,
 }
 
 impl NativeCache {
@@ -210,6 +214,7 @@ impl NativeDecoder {
             keys: vec![vec![0f32; size]; self.blocks.len()],
             values: vec![vec![0f32; size]; self.blocks.len()],
             len: 0,
+            scratch: Scratch::new(self.n_embd, self.block_size),
         }
     }
 
@@ -246,17 +251,17 @@ impl NativeDecoder {
     #[inline(always)]
     fn run_on<const FMA: bool>(&self, cache: &mut NativeCache, emb: &[f32]) -> Vec<f32> {
         let c = self.n_embd;
-        let mut s = Scratch::new(c, self.block_size);
         let mut out = Vec::with_capacity(emb.len() / c * ACTION_DIM);
+        let NativeCache { keys, values, len, scratch: s } = cache;
         for row in emb.chunks_exact(c) {
-            let pos = cache.len;
+            let pos = *len;
             s.h.iter_mut()
                 .zip(row.iter().zip(&self.wpe[pos * c..(pos + 1) * c]))
                 .for_each(|(h, (x, p))| *h = x + p);
             for (l, blk) in self.blocks.iter().enumerate() {
-                self.block::<FMA>(blk, &mut cache.keys[l], &mut cache.values[l], pos, &mut s);
+                self.block::<FMA>(blk, &mut keys[l], &mut values[l], pos, s);
             }
-            cache.len += 1;
+            *len += 1;
             self.ln_f.apply(&s.h, &mut s.n);
             let mut a = [0f32; ACTION_DIM];
             self.head.apply::<FMA>(&s.n, &mut a);
@@ -324,6 +329,7 @@ impl NativeDecoder {
 }
 
 /// One token's intermediate rows.
+#[derive(Clone)]
 struct Scratch {
     h: Vec<f32>,
     n: Vec<f32>,
