@@ -193,8 +193,10 @@ impl CustomOp3 for LayerNormBackward {
     }
 }
 
-/// Layer norm of each row of `x` (rows of `w.len()` values).
-pub(crate) fn layer_norm_rows(x: &[f32], w: &[f32], b: &[f32], eps: f32) -> Vec<f32> {
+/// Layer norm of each row of `x` (rows of `w.len()` values): the fused
+/// op's forward, which the trainer's host player also runs so that its
+/// arithmetic is the training pass's.
+pub fn layer_norm_rows(x: &[f32], w: &[f32], b: &[f32], eps: f32) -> Vec<f32> {
     let c = w.len();
     let mut y = vec![0f32; x.len()];
     y.par_chunks_mut(c * ROWS_PER_TASK).zip(x.par_chunks(c * ROWS_PER_TASK)).for_each(

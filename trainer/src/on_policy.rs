@@ -146,15 +146,19 @@ pub fn play_attempts(
                 player.prefill(&x, per)?;
                 continue;
             }
-            if e > 0 {
-                let end = player.embed_steps(&end_features(batch, e - 1));
-                player.step(&end)?;
+            // The previous END and the image tokens, whose predictions no
+            // one reads, in one pass.
+            let ends =
+                if e > 0 { player.embed_steps(&end_features(batch, e - 1)) } else { Vec::new() };
+            let first = usize::from(e > 0);
+            let mut x = Vec::with_capacity(n * (first + p) * c);
+            for b in 0..n {
+                if e > 0 {
+                    x.extend_from_slice(&ends[b * c..(b + 1) * c]);
+                }
+                x.extend_from_slice(&img[(b * k + e) * p * c..][..p * c]);
             }
-            for j in 0..p {
-                let rows: Vec<f32> =
-                    (0..n).flat_map(|b| img[((b * k + e) * p + j) * c..][..c].to_vec()).collect();
-                player.step(&rows)?;
-            }
+            player.prefill(&x, first + p)?;
             let mut act = |_t: usize, obs: &[Observation]| -> icrl_env::Result<Vec<Action>> {
                 let features: Vec<f32> = obs.iter().flat_map(|o| o.to_features()).collect();
                 let x = player.embed_steps(&features);

@@ -23,6 +23,7 @@ use rayon::prelude::*;
 
 use crate::kernels::decode_attention::{attend_cached, HeadCache};
 use crate::kernels::dense::{rows_times, View};
+use crate::kernels::fused::layer_norm_rows;
 use crate::kernels::vector_math::gelu_into;
 use crate::model::IcrlModel;
 use crate::ops::{LayerNorm, Linear};
@@ -63,18 +64,9 @@ pub(crate) struct HostNorm {
 }
 
 impl HostNorm {
+    /// The fused op's layer norm of each row (its sums in vectors).
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let c = self.w.len();
-        let mut out = vec![0f32; x.len()];
-        for (row, o) in x.chunks_exact(c).zip(out.chunks_exact_mut(c)) {
-            let mean = row.iter().sum::<f32>() / c as f32;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / c as f32;
-            let inv = 1.0 / (var + self.eps).sqrt();
-            for i in 0..c {
-                o[i] = (row[i] - mean) * inv * self.w[i] + self.b[i];
-            }
-        }
-        out
+        layer_norm_rows(x, &self.w, &self.b, self.eps)
     }
 }
 
@@ -213,24 +205,29 @@ impl Player {
     /// Reads one token per sequence (`x`: `(B, C)` embeddings without
     /// positions) and returns the actions it predicts, `(B, ACTION_DIM)`.
     pub fn step(&mut self, x: &[f32]) -> Result<Vec<f32>> {
-        let h = self.forward(x, 1)?;
+        let h = self.forward(x, 1, false)?;
         Ok(self.dec.head.apply(&self.dec.ln_f.apply(&h), self.batch))
     }
 
     /// Reads `t` tokens per sequence in one pass (`x`: `(B, t, C)`
     /// embeddings without positions, causal among themselves), predicting
     /// nothing: for tokens that do not depend on the model's actions (an
-    /// episode its teacher plays), whose products then run as one batch of
-    /// `B t` rows instead of `t` batches of `B`.
+    /// episode its teacher plays; an image or END token, whose prediction
+    /// no one reads), whose products then run as one batch of `B t` rows
+    /// instead of `t` batches of `B`. As nothing reads their hidden states
+    /// after the last block, its pass stops at its keys and values: in a
+    /// two-layer model nearly half of the work.
     pub fn prefill(&mut self, x: &[f32], t: usize) -> Result<()> {
-        self.forward(x, t).map(|_| ())
+        self.forward(x, t, true).map(|_| ())
     }
 
     /// The blocks over `t` new tokens per sequence: the hidden states
     /// `(B t, C)` after the last block, the cache grown by `t`. The
     /// sequences are independent, so they run in blocks, one per worker
-    /// thread, each through every layer ([`forward_block`]).
-    fn forward(&mut self, x: &[f32], t: usize) -> Result<Vec<f32>> {
+    /// thread, each through every layer ([`forward_block`]); with
+    /// `cache_only` the last block only writes its keys and values, and the
+    /// states returned are not the last block's.
+    fn forward(&mut self, x: &[f32], t: usize, cache_only: bool) -> Result<Vec<f32>> {
         let (b, c, pos) = (self.batch, self.dec.n_embd, self.len);
         if t == 0 || x.len() != b * t * c {
             candle_core::bail!("player: {} values for {b} x {t} tokens of width {c}", x.len());
@@ -255,7 +252,7 @@ impl Player {
         let cap = self.capacity;
         h.par_chunks_mut(per * t * c).zip(x.par_chunks(per * t * c)).zip(blocks).for_each(
             |((h, x), (mut keys, mut values))| {
-                forward_block(dec, x, t, pos, cap, &mut keys, &mut values, h)
+                forward_block(dec, x, t, pos, cap, &mut keys, &mut values, cache_only, h)
             },
         );
         self.len += t;
@@ -266,7 +263,8 @@ impl Player {
 /// [`Player::forward`] for one block of sequences: `x` their `(S t, C)`
 /// embeddings, `keys` and `values` their caches per layer (`(S, heads, hd,
 /// cap)` each), `pos` the tokens already cached; writes the hidden states
-/// after the last block into `h`.
+/// after the last block into `h` (with `cache_only`, the last block writes
+/// its keys and values and stops: `h` holds the states before it).
 #[allow(clippy::too_many_arguments)]
 fn forward_block(
     dec: &HostDecoder,
@@ -276,6 +274,7 @@ fn forward_block(
     cap: usize,
     keys: &mut [&mut [f32]],
     values: &mut [&mut [f32]],
+    cache_only: bool,
     h: &mut [f32],
 ) {
     let c = dec.n_embd;
@@ -287,21 +286,26 @@ fn forward_block(
     }
     let scale = 1.0 / (hd as f32).sqrt();
     let mut scores = vec![0f32; cap];
+    let layers = dec.blocks.len();
     for (l, blk) in dec.blocks.iter().enumerate() {
-        let qkv = blk.c_attn.apply(&blk.ln_1.apply(h), rows); // (S t, 3C)
         let (keys, values) = (&mut *keys[l], &mut *values[l]);
-        // Each head's cache is (hd, capacity): feature d of token j at d cap + j.
-        for r in 0..rows {
-            let (s, i) = (r / t, r % t);
-            for hh in 0..heads {
-                let at = (s * heads + hh) * hd * cap + pos + i;
-                let src = r * 3 * c + hh * hd;
-                for d in 0..hd {
-                    keys[at + d * cap] = qkv[src + c + d];
-                    values[at + d * cap] = qkv[src + 2 * c + d];
-                }
-            }
+        if cache_only && l + 1 == layers {
+            // Only the keys and values: the product with the last 2C columns.
+            let lin = &blk.c_attn;
+            let kv = rows_times(
+                rows,
+                2 * c,
+                c,
+                &blk.ln_1.apply(h),
+                &lin.wt,
+                View { offset: c, rs: 3 * c, cs: 1 },
+                Some(&lin.b[c..]),
+            ); // (S t, 2C)
+            write_cache(&kv, 2 * c, 0, t, pos, cap, heads, hd, keys, values);
+            return;
         }
+        let qkv = blk.c_attn.apply(&blk.ln_1.apply(h), rows); // (S t, 3C)
+        write_cache(&qkv, 3 * c, c, t, pos, cap, heads, hd, keys, values);
         // Attention of each new token over the cache up to itself.
         let mut y = vec![0f32; rows * c];
         for (r, ys) in y.chunks_exact_mut(c).enumerate() {
@@ -325,6 +329,36 @@ fn forward_block(
         gelu_into(&pre, None, &mut m);
         let m = blk.mlp_proj.apply(&m, rows);
         h.iter_mut().zip(&m).for_each(|(x, d)| *x += d);
+    }
+}
+
+/// Writes the keys and values of `rows` (`(S t, width)`, the keys at column
+/// `at` and the values after them) into the caches, each head's `(hd,
+/// capacity)`: feature `d` of token `j` at `d cap + j`.
+#[allow(clippy::too_many_arguments)]
+fn write_cache(
+    rows: &[f32],
+    width: usize,
+    at: usize,
+    t: usize,
+    pos: usize,
+    cap: usize,
+    heads: usize,
+    hd: usize,
+    keys: &mut [f32],
+    values: &mut [f32],
+) {
+    let c = heads * hd;
+    for (r, row) in rows.chunks_exact(width).enumerate() {
+        let (s, i) = (r / t, r % t);
+        for hh in 0..heads {
+            let to = (s * heads + hh) * hd * cap + pos + i;
+            let from = at + hh * hd;
+            for d in 0..hd {
+                keys[to + d * cap] = row[from + d];
+                values[to + d * cap] = row[from + c + d];
+            }
+        }
     }
 }
 
