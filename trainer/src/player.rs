@@ -16,7 +16,7 @@
 //! # Shapes
 //! Tokens are fed a row per sequence: `(B, C)` embeddings (without positions)
 //! in, `(B, ACTION_DIM)` actions out; the cache holds `(B, heads, head_dim,
-//! capacity)` keys and values per layer.
+//! capacity)` keys and `(B, heads, capacity, head_dim)` values per layer.
 
 use candle_core::{Result, Tensor};
 use rayon::prelude::*;
@@ -141,8 +141,9 @@ pub struct Player {
     capacity: usize,
     /// Tokens in the cache (the same for every sequence).
     len: usize,
-    /// Per layer: keys and values, `(B, heads, head_dim, capacity)` each
-    /// (each head's cache transposed, for [`attend_cached`]).
+    /// Per layer: keys `(B, heads, head_dim, capacity)` and values `(B,
+    /// heads, capacity, head_dim)` (each head's keys transposed, for
+    /// [`attend_cached`]).
     keys: Vec<Vec<f32>>,
     values: Vec<Vec<f32>>,
     /// Sequences per block of [`Player::forward`]: the batch split over the
@@ -333,8 +334,9 @@ fn forward_block(
 }
 
 /// Writes the keys and values of `rows` (`(S t, width)`, the keys at column
-/// `at` and the values after them) into the caches, each head's `(hd,
-/// capacity)`: feature `d` of token `j` at `d cap + j`.
+/// `at` and the values after them) into the caches: each head's keys `(hd,
+/// capacity)` (feature `d` of token `j` at `d cap + j`) and values
+/// `(capacity, hd)` ([`HeadCache`]'s layout).
 #[allow(clippy::too_many_arguments)]
 fn write_cache(
     rows: &[f32],
@@ -352,12 +354,12 @@ fn write_cache(
     for (r, row) in rows.chunks_exact(width).enumerate() {
         let (s, i) = (r / t, r % t);
         for hh in 0..heads {
-            let to = (s * heads + hh) * hd * cap + pos + i;
+            let head = (s * heads + hh) * hd * cap;
             let from = at + hh * hd;
             for d in 0..hd {
-                keys[to + d * cap] = row[from + d];
-                values[to + d * cap] = row[from + c + d];
+                keys[head + d * cap + pos + i] = row[from + d];
             }
+            values[head + (pos + i) * hd..][..hd].copy_from_slice(&row[from + c..][..hd]);
         }
     }
 }
