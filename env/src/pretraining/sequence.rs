@@ -135,6 +135,16 @@ pub enum AttemptTeacher {
     /// repeating a nearly exact attempt 3 (which the continuity teacher's
     /// attempt 3 is, and the model's own, at evaluation, is not).
     ContinuityThenProbe,
+    /// Attempt 2 is the model's own guess from attempt 1, executed (with the
+    /// `attempt_noise_max` exploration) and targeted at the expert, as an
+    /// imitation-trained attempt is; attempt 3 is the trilateration probe
+    /// where the circles attempts 1 and 2 actually drew meet, executed by
+    /// the teacher (with `probe_noise`) and targeted. Where the continuity
+    /// teachers ask the model to imitate a Viterbi pass, this one asks only
+    /// for the expert's point at attempt 2 (imitation's attempt 2 falls to
+    /// about 0.75x attempt 1) and keeps the probe that lets attempt 4 solve
+    /// from three circles.
+    GuessThenProbe,
 }
 
 impl AttemptTeacher {
@@ -146,6 +156,7 @@ impl AttemptTeacher {
             AttemptTeacher::TrilaterationLabels => "trilateration-labels",
             AttemptTeacher::Continuity => "continuity",
             AttemptTeacher::ContinuityThenProbe => "continuity-then-probe",
+            AttemptTeacher::GuessThenProbe => "guess-then-probe",
         }
     }
 }
@@ -551,6 +562,7 @@ impl SequenceBuilder {
                 AttemptTeacher::Trilateration
                     | AttemptTeacher::Continuity
                     | AttemptTeacher::ContinuityThenProbe
+                    | AttemptTeacher::GuessThenProbe
             )
     }
 
@@ -584,9 +596,13 @@ impl SequenceBuilder {
 
     /// Whether the probing teacher plays episode `e` of this builder's sequences.
     fn probes(&self, e: usize) -> bool {
-        self.seq.context == Context::Attempts
-            && self.seq.attempt_teacher != AttemptTeacher::Model
-            && crate::pretraining::probe_teacher::PROBE_EPISODES.contains(&e)
+        let episodes = match self.seq.attempt_teacher {
+            AttemptTeacher::Model => return false,
+            // Attempt 2 is the model's own guess; only attempt 3 probes.
+            AttemptTeacher::GuessThenProbe => 2..=2,
+            _ => crate::pretraining::probe_teacher::PROBE_EPISODES,
+        };
+        self.seq.context == Context::Attempts && episodes.contains(&e)
     }
 
     /// The teacher's action at step `t` of episode `e` of sequence `b`, from
@@ -682,7 +698,8 @@ impl SequenceBuilder {
                 let mut executed = match self.seq.attempt_teacher {
                     AttemptTeacher::Trilateration
                     | AttemptTeacher::Continuity
-                    | AttemptTeacher::ContinuityThenProbe => teacher.unwrap_or(*action),
+                    | AttemptTeacher::ContinuityThenProbe
+                    | AttemptTeacher::GuessThenProbe => teacher.unwrap_or(*action),
                     AttemptTeacher::Model | AttemptTeacher::TrilaterationLabels => *action,
                 };
                 if let Some([nx, ny]) = draws.get(t) {
@@ -863,6 +880,7 @@ mod tests {
             AttemptTeacher::TrilaterationLabels,
             AttemptTeacher::Continuity,
             AttemptTeacher::ContinuityThenProbe,
+            AttemptTeacher::GuessThenProbe,
         ] {
             assert_eq!(serde_json::to_value(t).unwrap(), t.name(), "a config names it so");
         }
@@ -956,6 +974,69 @@ mod tests {
                     (got[0] - want[0]).abs() < 1e-5 && (got[1] - want[1]).abs() < 1e-5,
                     "seq {s} step {t}: {got:?} against {want:?}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn a_guessing_teacher_leaves_attempt_two_to_the_model_and_probes_where_its_circles_meet() {
+        let seq = SequenceConfig {
+            episodes: 4,
+            context: Context::Attempts,
+            attempt_teacher: AttemptTeacher::GuessThenProbe,
+            attempt_noise_max: 0.0,
+            probe_noise: 0.0,
+            ..Default::default()
+        };
+        let b = builder_with(seq);
+        assert!(!b.teacher_plays(0) && !b.teacher_plays(1) && b.teacher_plays(2));
+        assert!(!b.teacher_plays(3));
+        let mut batch = b.build(2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(6)).unwrap();
+        let (h, k) = (batch.horizon, batch.episodes);
+        // The model plays a different point in every attempt.
+        let plays = [[0.45, 0.55], [0.5, 0.5], [0.3, 0.6], [0.2, 0.2]];
+        for (e, p) in plays.iter().enumerate() {
+            let a = Action { x: p[0], y: p[1], lift: 0.0 };
+            b.replay_episode(&mut batch, &[0, 1], e, &mut |_, o| Ok(vec![a; o.len()])).unwrap();
+        }
+        for s in 0..2 {
+            let expert = StrokeEnv::new(batch.setups[s * k].task.clone(), b.env_config().clone())
+                .unwrap()
+                .expert_actions()
+                .to_vec();
+            for (t, star) in expert.iter().enumerate().take(h) {
+                let token = |e: usize| {
+                    let at = ((s * k + e) * (h + 1) + t + 1) * OBS_DIM;
+                    batch.steps[at..at + OBS_DIM].to_vec()
+                };
+                let target =
+                    |e: usize| batch.targets[((s * k + e) * h + t) * ACTION_DIM..][..3].to_vec();
+                // Attempts 1, 2 and 4: the model's point executed, the expert's targeted.
+                for e in [0, 1, 3] {
+                    assert_eq!(token(e)[..2], plays[e][..], "attempt {} is the model's", e + 1);
+                    assert_eq!(target(e), star.to_array().to_vec());
+                }
+                // Attempt 3: where the circles attempts 1 and 2 drew meet, executed and targeted.
+                let circles = [
+                    ([plays[0][0], plays[0][1]], -token(0)[5]),
+                    ([plays[1][0], plays[1][1]], -token(1)[5]),
+                ];
+                let want = crate::pretraining::probe_teacher::probe_point(&circles, 0.1).unwrap();
+                let third = token(2);
+                assert!((third[0] - want[0]).abs() < 1e-6 && (third[1] - want[1]).abs() < 1e-6);
+                assert_eq!(target(2)[..2], third[..2]);
+                assert_eq!(target(2)[2], star.lift, "the lift is the expert's");
+                // Two circles through the expert's point: the probe is it or its mirror.
+                let d =
+                    |p: [f32; 2]| ((third[0] - p[0]).powi(2) + (third[1] - p[1]).powi(2)).sqrt();
+                let (c0, c1) = (plays[0], plays[1]);
+                let (ux, uy) = (c1[0] - c0[0], c1[1] - c0[1]);
+                let n = (ux * ux + uy * uy).sqrt();
+                let (ux, uy) = (ux / n, uy / n);
+                let (px, py) = (star.x - c0[0], star.y - c0[1]);
+                let along = px * ux + py * uy;
+                let mirror = [c0[0] + 2.0 * along * ux - px, c0[1] + 2.0 * along * uy - py];
+                assert!(d([star.x, star.y]).min(d(mirror)) < 1e-3, "step {t}: {third:?}");
             }
         }
     }
