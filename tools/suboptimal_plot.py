@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from table_stats import half_width  # noqa: E402
+from table_stats import half_width, plot_args  # noqa: E402
 
 
 def levels(path, split):
@@ -35,15 +35,7 @@ def across(values):
 
 
 def main():
-    args = sys.argv[1:]
-    split = "test"
-    if "--split" in args:
-        i = args.index("--split")
-        split = args[i + 1]
-        del args[i : i + 2]
-    if len(args) < 2 or any("=" not in a for a in args[1:]):
-        sys.exit(__doc__)
-    out, groups = args[0], [a.split("=", 1) for a in args[1:]]
+    out, groups, split = plot_args(sys.argv[1:], __doc__)
     fig, ax = plt.subplots(figsize=(8.2, 5.2), dpi=100)
     demo, floors = None, {}
     for k, (label, files) in enumerate(groups):

@@ -2,6 +2,7 @@
 across seeds and the percentage format, so that every generated table
 computes them the same way."""
 import statistics
+import sys
 
 
 def t975(df):
@@ -27,3 +28,19 @@ def percent(rate):
     """A share as a percentage: whole numbers bare, else one decimal."""
     p = 100 * rate
     return f"{p:.0f}%" if abs(p - round(p)) < 1e-9 else f"{p:.1f}%"
+
+
+def plot_args(argv, usage):
+    """A figure script's arguments, `OUT.png LABEL=FILE[,FILE...] ... [--split S]`:
+    the output path, the (label, files) groups and the split (default test);
+    exits with `usage` when they do not parse."""
+    args, split = list(argv), "test"
+    if "--split" in args:
+        i = args.index("--split")
+        if i + 1 >= len(args):
+            sys.exit(usage)
+        split = args[i + 1]
+        del args[i : i + 2]
+    if len(args) < 2 or any("=" not in a for a in args[1:]):
+        sys.exit(usage)
+    return args[0], [a.split("=", 1) for a in args[1:]], split
