@@ -37,7 +37,7 @@ def attempts(path, split):
 def main():
     out, groups, split = plot_args(sys.argv[1:], __doc__)
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 5.2), dpi=100, gridspec_kw={"width_ratios": [1.25, 1]})
-    floors, handed_label = {}, "the floor handed that seed's attempt 1"
+    floors = {}
     for k, (label, files) in enumerate(groups):
         runs = [attempts(f, split) for f in files.split(",")]
         for r in runs:
@@ -62,9 +62,7 @@ def main():
         for r in runs:
             if HANDED in r:
                 h = r[HANDED]
-                right.scatter([h[1]["mean"] / h[0]["mean"]], [h[3]["mean"]], color=colour, marker="x", s=40,
-                              label=handed_label)
-                handed_label = None
+                right.scatter([h[1]["mean"] / h[0]["mean"]], [h[3]["mean"]], color=colour, marker="x", s=40)
     for j, name in enumerate(FLOORS):
         if floors.get(name):
             curve = [d["mean"] for d in floors[name]]
@@ -77,6 +75,7 @@ def main():
     left.set_ylim(bottom=0)
     left.grid(alpha=0.3)
     left.legend(fontsize=7.5)
+    right.scatter([], [], color="grey", marker="x", s=40, label="reward-continuity handed that seed's attempt 1")
     right.axvline(0.5, color="red", linewidth=0.8, alpha=0.6, label="goals: 0.5x and 0.020")
     right.axvline(1.0, color="black", linewidth=0.6, alpha=0.4)
     right.axhline(0.020, color="red", linewidth=0.8, alpha=0.6)
@@ -86,7 +85,7 @@ def main():
     right.set_xlim(left=0.3)
     right.set_ylim(bottom=-0.003)
     right.grid(alpha=0.3)
-    right.legend(fontsize=7.5)
+    right.legend(fontsize=7.5, loc="upper right", bbox_to_anchor=(1.0, 0.86))
     fig.tight_layout()
     fig.savefig(out)
 
